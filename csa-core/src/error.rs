@@ -1,0 +1,10 @@
+//! Errors of this crate.
+
+/// Everything that can go wrong in this crate.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum CsaError {
+    /// A feature that this crate will own but does not implement yet.
+    #[error("{what} is not implemented yet")]
+    NotImplemented { what: &'static str },
+}
