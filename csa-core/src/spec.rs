@@ -1,0 +1,861 @@
+//! The ShiftSpec: which shift factors a deployment has, and how strong each one is.
+//!
+//! A spec is parsed from a TOML *string* (reading the file is the caller's job), validated,
+//! and then sampled once per seed into a [`ResolvedSpec`] of concrete numbers. Every error
+//! names the offending field as a dotted path.
+
+use nalgebra::{DMatrix, DVector};
+use rand::{Rng, RngCore};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{CsaError, Result};
+use crate::ident::policy::PolicyRemap;
+use crate::mask::Mask;
+
+/// Policy remaps in a spec must be at least this well conditioned: a worse one cannot be
+/// inverted reliably from probes, so it is almost certainly a typo.
+pub const SPEC_CONDITION_LIMIT: f64 = 1e6;
+
+/// A magnitude: a fixed value, or a range `{ min, max }` sampled uniformly per seed.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(untagged, expecting = "a number or a table { min, max }")]
+pub enum Magnitude {
+    Value(f64),
+    Range(Range),
+}
+
+/// A closed interval of a real magnitude.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Range {
+    pub min: f64,
+    pub max: f64,
+}
+
+impl Magnitude {
+    /// The value for one seed: a range draws one uniform number from `rng`, a value or a
+    /// degenerate range draws nothing.
+    pub fn sample(&self, rng: &mut dyn RngCore) -> f64 {
+        match *self {
+            Magnitude::Value(v) => v,
+            Magnitude::Range(Range { min, max }) => {
+                if min == max {
+                    min
+                } else {
+                    rng.random_range(min..=max)
+                }
+            }
+        }
+    }
+
+    /// The interval of values this magnitude can take.
+    pub fn bounds(&self) -> (f64, f64) {
+        match *self {
+            Magnitude::Value(v) => (v, v),
+            Magnitude::Range(Range { min, max }) => (min, max),
+        }
+    }
+
+    /// The centre of the interval, used to check a spec before sampling.
+    pub fn nominal(&self) -> f64 {
+        let (lo, hi) = self.bounds();
+        0.5 * (lo + hi)
+    }
+
+    fn check_finite_range(&self, field: &str) -> Result<()> {
+        let (lo, hi) = self.bounds();
+        for value in [lo, hi] {
+            if !value.is_finite() {
+                return Err(CsaError::NonFinite {
+                    field: field.to_owned(),
+                    value,
+                });
+            }
+        }
+        if lo > hi {
+            return Err(CsaError::InvalidRange {
+                field: field.to_owned(),
+                min: lo,
+                max: hi,
+            });
+        }
+        Ok(())
+    }
+
+    fn check_positive(&self, field: &str) -> Result<()> {
+        self.check_finite_range(field)?;
+        let (lo, _) = self.bounds();
+        if lo <= 0.0 {
+            return Err(CsaError::NonPositive {
+                field: field.to_owned(),
+                value: lo,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// An integer magnitude (control steps): a value or a range sampled uniformly, inclusive.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(untagged, expecting = "an integer or a table { min, max } of integers")]
+pub enum StepMagnitude {
+    Value(i64),
+    Range(StepRange),
+}
+
+/// A closed interval of an integer magnitude.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StepRange {
+    pub min: i64,
+    pub max: i64,
+}
+
+impl StepMagnitude {
+    /// The interval of values this magnitude can take.
+    pub fn bounds(&self) -> (i64, i64) {
+        match *self {
+            StepMagnitude::Value(v) => (v, v),
+            StepMagnitude::Range(StepRange { min, max }) => (min, max),
+        }
+    }
+
+    fn sample(&self, rng: &mut dyn RngCore) -> i64 {
+        let (lo, hi) = self.bounds();
+        if lo == hi {
+            lo
+        } else {
+            rng.random_range(lo..=hi)
+        }
+    }
+}
+
+/// The whole spec, as written in TOML.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShiftSpec {
+    /// A label for reports.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub observation: Option<ObservationShift>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub policy: Option<PolicyShift>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dynamics: Option<DynamicsShift>,
+}
+
+/// Perception factor `E`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObservationShift {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pixel: Option<PixelShift>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub appearance: Option<AppearanceShift>,
+}
+
+/// Pixel translation: image content moves by `(dx, dy)` pixels (x right, y down).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PixelShift {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dx: Option<Magnitude>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dy: Option<Magnitude>,
+}
+
+/// Appearance: `out_c = contrast · colour_gain_c · in_c + brightness`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AppearanceShift {
+    /// Additive offset on pixel values.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub brightness: Option<Magnitude>,
+    /// Multiplier on all channels (positive).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contrast: Option<Magnitude>,
+    /// Per-channel multipliers (positive), e.g. `[r, g, b]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub colour_gain: Option<Vec<Magnitude>>,
+}
+
+/// Action-interface factor `g` on the arm part of the command: executed `= A u + b`.
+///
+/// `A` is `diag(scale)` or `matrix` (not both); `b` is `bias`; missing parts are identity
+/// and zero.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicyShift {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale: Option<Vec<Magnitude>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bias: Option<Vec<Magnitude>>,
+    /// Row-major square matrix.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub matrix: Option<Vec<Vec<Magnitude>>>,
+}
+
+/// Dynamics factor `f`: multipliers on the simulation model and a constant action delay.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DynamicsShift {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub object_mass: Option<Magnitude>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub object_friction: Option<Magnitude>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joint_damping: Option<Magnitude>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub actuator_gain: Option<Magnitude>,
+    /// Control steps between a command and its execution.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delay: Option<StepMagnitude>,
+}
+
+/// The allowed keys, walked before serde so an unknown key is reported with its full path
+/// (serde's `deny_unknown_fields` alone only knows the key, not where it is).
+enum Schema {
+    /// Any value; serde checks its type.
+    Leaf,
+    /// A [`Magnitude`]: a number or a `{ min, max }` table.
+    Magnitude,
+    /// An array whose items follow the inner schema.
+    List(&'static Schema),
+    /// A table with exactly these optional keys.
+    Table(&'static [(&'static str, Schema)]),
+}
+
+const PIXEL_KEYS: &[(&str, Schema)] = &[("dx", Schema::Magnitude), ("dy", Schema::Magnitude)];
+const APPEARANCE_KEYS: &[(&str, Schema)] = &[
+    ("brightness", Schema::Magnitude),
+    ("contrast", Schema::Magnitude),
+    ("colour_gain", Schema::List(&Schema::Magnitude)),
+];
+const OBSERVATION_KEYS: &[(&str, Schema)] = &[
+    ("pixel", Schema::Table(PIXEL_KEYS)),
+    ("appearance", Schema::Table(APPEARANCE_KEYS)),
+];
+const POLICY_KEYS: &[(&str, Schema)] = &[
+    ("scale", Schema::List(&Schema::Magnitude)),
+    ("bias", Schema::List(&Schema::Magnitude)),
+    ("matrix", Schema::List(&Schema::List(&Schema::Magnitude))),
+];
+const DYNAMICS_KEYS: &[(&str, Schema)] = &[
+    ("object_mass", Schema::Magnitude),
+    ("object_friction", Schema::Magnitude),
+    ("joint_damping", Schema::Magnitude),
+    ("actuator_gain", Schema::Magnitude),
+    ("delay", Schema::Magnitude),
+];
+const FACTOR_KEYS: &[(&str, Schema)] = &[
+    ("observation", Schema::Table(OBSERVATION_KEYS)),
+    ("policy", Schema::Table(POLICY_KEYS)),
+    ("dynamics", Schema::Table(DYNAMICS_KEYS)),
+];
+const RANGE_KEYS: &[&str] = &["min", "max"];
+
+fn check_keys(value: &toml::Value, schema: &Schema, path: &str) -> Result<()> {
+    match (schema, value) {
+        (Schema::Table(keys), toml::Value::Table(table)) => {
+            for (key, child) in table {
+                let child_path = format!("{path}.{key}");
+                match keys.iter().find(|(name, _)| name == key) {
+                    Some((_, child_schema)) => check_keys(child, child_schema, &child_path)?,
+                    None => {
+                        return Err(CsaError::UnknownField {
+                            field: child_path,
+                            expected: keys
+                                .iter()
+                                .map(|(name, _)| *name)
+                                .collect::<Vec<_>>()
+                                .join(", "),
+                        });
+                    }
+                }
+            }
+            Ok(())
+        }
+        (Schema::Magnitude, toml::Value::Table(table)) => {
+            for key in table.keys() {
+                if !RANGE_KEYS.contains(&key.as_str()) {
+                    return Err(CsaError::UnknownField {
+                        field: format!("{path}.{key}"),
+                        expected: RANGE_KEYS.join(", "),
+                    });
+                }
+            }
+            Ok(())
+        }
+        (Schema::List(item), toml::Value::Array(items)) => {
+            for (i, child) in items.iter().enumerate() {
+                check_keys(child, item, &format!("{path}[{i}]"))?;
+            }
+            Ok(())
+        }
+        // Wrong types are reported by serde, with the line.
+        _ => Ok(()),
+    }
+}
+
+impl ShiftSpec {
+    /// Parses and validates a spec from TOML text.
+    pub fn from_toml_str(text: &str) -> Result<ShiftSpec> {
+        let table: toml::Table = toml::from_str(text).map_err(|e| CsaError::Toml {
+            reason: e.to_string().trim_end().to_owned(),
+        })?;
+        for (key, value) in &table {
+            if key == "name" {
+                continue;
+            }
+            match FACTOR_KEYS.iter().find(|(name, _)| name == key) {
+                Some((_, schema)) => check_keys(value, schema, key)?,
+                None => return Err(CsaError::UnknownFactor { field: key.clone() }),
+            }
+        }
+        let spec: ShiftSpec = toml::Value::Table(table)
+            .try_into()
+            .map_err(|e: toml::de::Error| CsaError::Toml {
+                reason: e.to_string().trim_end().to_owned(),
+            })?;
+        spec.validate()?;
+        Ok(spec)
+    }
+
+    /// The spec as TOML text; parsing it back gives the same spec.
+    pub fn to_toml_string(&self) -> Result<String> {
+        toml::to_string(self).map_err(|e| CsaError::Toml {
+            reason: e.to_string(),
+        })
+    }
+
+    /// The factors this spec shifts.
+    pub fn mask(&self) -> Mask {
+        Mask::from_bits([
+            self.observation.is_some(),
+            self.policy.is_some(),
+            self.dynamics.is_some(),
+        ])
+    }
+
+    /// Checks every field; [`ShiftSpec::from_toml_str`] already calls this.
+    pub fn validate(&self) -> Result<()> {
+        if let Some(obs) = &self.observation {
+            if obs.pixel.is_none() && obs.appearance.is_none() {
+                return Err(empty("observation"));
+            }
+            if let Some(pixel) = &obs.pixel {
+                if pixel.dx.is_none() && pixel.dy.is_none() {
+                    return Err(empty("observation.pixel"));
+                }
+                check_opt(&pixel.dx, "observation.pixel.dx", Magnitude::check_finite_range)?;
+                check_opt(&pixel.dy, "observation.pixel.dy", Magnitude::check_finite_range)?;
+            }
+            if let Some(app) = &obs.appearance {
+                if app.brightness.is_none() && app.contrast.is_none() && app.colour_gain.is_none()
+                {
+                    return Err(empty("observation.appearance"));
+                }
+                check_opt(
+                    &app.brightness,
+                    "observation.appearance.brightness",
+                    Magnitude::check_finite_range,
+                )?;
+                check_opt(
+                    &app.contrast,
+                    "observation.appearance.contrast",
+                    Magnitude::check_positive,
+                )?;
+                if let Some(gains) = &app.colour_gain {
+                    if gains.is_empty() {
+                        return Err(CsaError::InvalidField {
+                            field: "observation.appearance.colour_gain".into(),
+                            reason: "needs at least one channel".into(),
+                        });
+                    }
+                    for (i, g) in gains.iter().enumerate() {
+                        g.check_positive(&format!("observation.appearance.colour_gain[{i}]"))?;
+                    }
+                }
+            }
+        }
+        if let Some(policy) = &self.policy {
+            validate_policy(policy)?;
+        }
+        if let Some(dynamics) = &self.dynamics {
+            let multipliers = [
+                (&dynamics.object_mass, "dynamics.object_mass"),
+                (&dynamics.object_friction, "dynamics.object_friction"),
+                (&dynamics.joint_damping, "dynamics.joint_damping"),
+                (&dynamics.actuator_gain, "dynamics.actuator_gain"),
+            ];
+            if multipliers.iter().all(|(m, _)| m.is_none()) && dynamics.delay.is_none() {
+                return Err(empty("dynamics"));
+            }
+            for (magnitude, field) in multipliers {
+                check_opt(magnitude, field, Magnitude::check_positive)?;
+            }
+            if let Some(delay) = &dynamics.delay {
+                let (lo, hi) = delay.bounds();
+                if lo > hi {
+                    return Err(CsaError::InvalidRange {
+                        field: "dynamics.delay".into(),
+                        min: lo as f64,
+                        max: hi as f64,
+                    });
+                }
+                if lo < 0 {
+                    return Err(CsaError::NegativeDelay {
+                        field: "dynamics.delay".into(),
+                        value: lo,
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Draws the concrete magnitudes for one seed.
+    ///
+    /// Fields are drawn in declaration order (observation, policy, dynamics; within each,
+    /// as listed in the structs), so the same spec and RNG state give the same numbers.
+    pub fn sample(&self, rng: &mut dyn RngCore) -> Result<ResolvedSpec> {
+        self.validate()?;
+        let observation = self.observation.as_ref().map(|obs| {
+            let pixel = obs.pixel.as_ref().map_or([0.0, 0.0], |p| {
+                [
+                    p.dx.map_or(0.0, |m| m.sample(rng)),
+                    p.dy.map_or(0.0, |m| m.sample(rng)),
+                ]
+            });
+            let appearance = obs.appearance.as_ref().map(|a| ResolvedAppearance {
+                brightness: a.brightness.map_or(0.0, |m| m.sample(rng)),
+                contrast: a.contrast.map_or(1.0, |m| m.sample(rng)),
+                colour_gain: a
+                    .colour_gain
+                    .as_ref()
+                    .map_or_else(|| vec![1.0], |g| g.iter().map(|m| m.sample(rng)).collect()),
+            });
+            ResolvedObservation { pixel, appearance }
+        });
+        let policy = match &self.policy {
+            Some(p) => {
+                let remap = policy_matrix(p, |m| m.sample(rng));
+                check_invertible(&remap, p)?;
+                Some(remap)
+            }
+            None => None,
+        };
+        let dynamics = self.dynamics.as_ref().map(|d| ResolvedDynamics {
+            object_mass: d.object_mass.map_or(1.0, |m| m.sample(rng)),
+            object_friction: d.object_friction.map_or(1.0, |m| m.sample(rng)),
+            joint_damping: d.joint_damping.map_or(1.0, |m| m.sample(rng)),
+            actuator_gain: d.actuator_gain.map_or(1.0, |m| m.sample(rng)),
+            // Validation guarantees a non-negative delay.
+            delay: d.delay.map_or(0, |m| m.sample(rng).max(0) as usize),
+        });
+        Ok(ResolvedSpec {
+            observation,
+            policy,
+            dynamics,
+        })
+    }
+}
+
+fn empty(field: &str) -> CsaError {
+    CsaError::EmptyFactor {
+        field: field.to_owned(),
+    }
+}
+
+fn check_opt(
+    magnitude: &Option<Magnitude>,
+    field: &str,
+    check: fn(&Magnitude, &str) -> Result<()>,
+) -> Result<()> {
+    magnitude.as_ref().map_or(Ok(()), |m| check(m, field))
+}
+
+fn validate_policy(policy: &PolicyShift) -> Result<()> {
+    if policy.scale.is_none() && policy.bias.is_none() && policy.matrix.is_none() {
+        return Err(empty("policy"));
+    }
+    if policy.scale.is_some() && policy.matrix.is_some() {
+        return Err(CsaError::ConflictingFields {
+            field: "policy.matrix".into(),
+            other: "policy.scale".into(),
+        });
+    }
+    let dim = policy
+        .matrix
+        .as_ref()
+        .map(Vec::len)
+        .or(policy.scale.as_ref().map(Vec::len))
+        .or(policy.bias.as_ref().map(Vec::len))
+        .unwrap_or(0);
+    if dim == 0 {
+        return Err(CsaError::InvalidField {
+            field: "policy".into(),
+            reason: "the remap needs at least one command dimension".into(),
+        });
+    }
+    if let Some(bias) = &policy.bias {
+        if bias.len() != dim {
+            return Err(CsaError::DimensionMismatch {
+                field: "policy.bias".into(),
+                expected: dim,
+                found: bias.len(),
+            });
+        }
+        for (i, b) in bias.iter().enumerate() {
+            b.check_finite_range(&format!("policy.bias[{i}]"))?;
+        }
+    }
+    if let Some(scale) = &policy.scale {
+        for (i, s) in scale.iter().enumerate() {
+            let field = format!("policy.scale[{i}]");
+            s.check_finite_range(&field)?;
+            let (lo, hi) = s.bounds();
+            // A scale range that reaches zero can be sampled singular.
+            if lo <= 0.0 && hi >= 0.0 {
+                return Err(CsaError::NotInvertible {
+                    field,
+                    reason: format!("scale range [{lo}, {hi}] contains zero"),
+                });
+            }
+        }
+    }
+    if let Some(matrix) = &policy.matrix {
+        for (r, row) in matrix.iter().enumerate() {
+            if row.len() != dim {
+                return Err(CsaError::DimensionMismatch {
+                    field: format!("policy.matrix[{r}]"),
+                    expected: dim,
+                    found: row.len(),
+                });
+            }
+            for (c, m) in row.iter().enumerate() {
+                m.check_finite_range(&format!("policy.matrix[{r}][{c}]"))?;
+            }
+        }
+    }
+    // Ranges are re-checked after sampling; the nominal remap catches typos early.
+    let nominal = policy_matrix(policy, |m| m.nominal());
+    check_invertible(&nominal, policy)
+}
+
+/// Builds `A`, `b` from a validated policy shift, evaluating each magnitude with `value`.
+fn policy_matrix(policy: &PolicyShift, mut value: impl FnMut(&Magnitude) -> f64) -> PolicyRemap {
+    let (a, dim) = if let Some(matrix) = &policy.matrix {
+        let dim = matrix.len();
+        let mut a = DMatrix::zeros(dim, dim);
+        for (r, row) in matrix.iter().enumerate() {
+            for (c, m) in row.iter().enumerate() {
+                a[(r, c)] = value(m);
+            }
+        }
+        (a, dim)
+    } else if let Some(scale) = &policy.scale {
+        let diag: Vec<f64> = scale.iter().map(&mut value).collect();
+        (DMatrix::from_diagonal(&DVector::from_vec(diag)), scale.len())
+    } else {
+        let dim = policy.bias.as_ref().map_or(0, Vec::len);
+        (DMatrix::identity(dim, dim), dim)
+    };
+    let b = policy.bias.as_ref().map_or_else(
+        || DVector::zeros(dim),
+        |bias| DVector::from_iterator(dim, bias.iter().map(value)),
+    );
+    PolicyRemap { a, b }
+}
+
+fn check_invertible(remap: &PolicyRemap, policy: &PolicyShift) -> Result<()> {
+    let field = if policy.matrix.is_some() {
+        "policy.matrix"
+    } else if policy.scale.is_some() {
+        "policy.scale"
+    } else {
+        // Bias only: the matrix is the identity.
+        return Ok(());
+    };
+    let condition = remap.condition_number();
+    if condition.is_finite() && condition <= SPEC_CONDITION_LIMIT {
+        Ok(())
+    } else {
+        Err(CsaError::NotInvertible {
+            field: field.to_owned(),
+            reason: format!("condition number {condition:.3e} exceeds {SPEC_CONDITION_LIMIT:e}"),
+        })
+    }
+}
+
+/// One seed's concrete shift: what `tasks` applies to a simulation.
+///
+/// A factor that the spec does not name is `None`; use [`ResolvedSpec::masked`] to switch
+/// factors off for a deployment mask.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ResolvedSpec {
+    pub observation: Option<ResolvedObservation>,
+    pub policy: Option<PolicyRemap>,
+    pub dynamics: Option<ResolvedDynamics>,
+}
+
+/// Concrete perception shift.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ResolvedObservation {
+    /// Content translation `(dx, dy)` in pixels.
+    pub pixel: [f64; 2],
+    pub appearance: Option<ResolvedAppearance>,
+}
+
+/// Concrete appearance shift: `out_c = contrast · colour_gain_c · in_c + brightness`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ResolvedAppearance {
+    pub brightness: f64,
+    pub contrast: f64,
+    /// One gain per channel; a single entry applies to every channel.
+    pub colour_gain: Vec<f64>,
+}
+
+impl ResolvedAppearance {
+    /// The gain applied to channel `c`.
+    pub fn gain(&self, c: usize) -> f64 {
+        let colour = if self.colour_gain.len() == 1 {
+            self.colour_gain[0]
+        } else {
+            self.colour_gain.get(c).copied().unwrap_or(1.0)
+        };
+        self.contrast * colour
+    }
+}
+
+/// Concrete dynamics shift: multipliers (1 = unchanged) and a delay in control steps.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ResolvedDynamics {
+    pub object_mass: f64,
+    pub object_friction: f64,
+    pub joint_damping: f64,
+    pub actuator_gain: f64,
+    pub delay: usize,
+}
+
+impl ResolvedSpec {
+    /// The same shift with the factors outside `mask` switched off.
+    pub fn masked(&self, mask: Mask) -> ResolvedSpec {
+        ResolvedSpec {
+            observation: self.observation.clone().filter(|_| mask.obs),
+            policy: self.policy.clone().filter(|_| mask.policy),
+            dynamics: self.dynamics.clone().filter(|_| mask.dynamics),
+        }
+    }
+
+    /// The factors this resolved spec shifts.
+    pub fn mask(&self) -> Mask {
+        Mask::from_bits([
+            self.observation.is_some(),
+            self.policy.is_some(),
+            self.dynamics.is_some(),
+        ])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    const FULL: &str = r#"
+name = "full"
+
+[observation.pixel]
+dx = 6.5
+dy = { min = -3.0, max = -2.0 }
+
+[observation.appearance]
+brightness = 0.05
+contrast = 1.2
+colour_gain = [1.0, 0.9, { min = 1.0, max = 1.1 }]
+
+[policy]
+matrix = [[1.2, 0.1, 0.0], [0.0, 0.8, 0.0], [0.0, 0.0, 1.0]]
+bias = [0.01, 0.0, -0.02]
+
+[dynamics]
+object_mass = 2.0
+object_friction = { min = 0.5, max = 0.7 }
+joint_damping = 3
+actuator_gain = 0.8
+delay = { min = 1, max = 2 }
+"#;
+
+    fn parse_err(text: &str) -> CsaError {
+        ShiftSpec::from_toml_str(text).expect_err("spec should be rejected")
+    }
+
+    #[test]
+    fn full_spec_parses_and_round_trips() {
+        let spec = ShiftSpec::from_toml_str(FULL).unwrap();
+        assert_eq!(spec.mask(), Mask::ALL);
+        let again = ShiftSpec::from_toml_str(&spec.to_toml_string().unwrap()).unwrap();
+        assert_eq!(again, spec);
+        assert_eq!(
+            spec.dynamics.as_ref().unwrap().joint_damping,
+            Some(Magnitude::Value(3.0))
+        );
+    }
+
+    #[test]
+    fn sampling_is_seeded_and_within_ranges() {
+        let spec = ShiftSpec::from_toml_str(FULL).unwrap();
+        let a = spec.sample(&mut ChaCha8Rng::seed_from_u64(7)).unwrap();
+        let b = spec.sample(&mut ChaCha8Rng::seed_from_u64(7)).unwrap();
+        assert_eq!(a, b);
+        let obs = a.observation.as_ref().unwrap();
+        assert_eq!(obs.pixel[0], 6.5);
+        assert!((-3.0..=-2.0).contains(&obs.pixel[1]));
+        let dynamics = a.dynamics.as_ref().unwrap();
+        assert!((0.5..=0.7).contains(&dynamics.object_friction));
+        assert!((1..=2).contains(&dynamics.delay));
+        let remap = a.policy.as_ref().unwrap();
+        assert_eq!(remap.a[(0, 1)], 0.1);
+        assert_eq!(remap.b[2], -0.02);
+        let seeds: Vec<f64> = (0..20)
+            .map(|s| {
+                spec.sample(&mut ChaCha8Rng::seed_from_u64(s))
+                    .unwrap()
+                    .observation
+                    .unwrap()
+                    .pixel[1]
+            })
+            .collect();
+        assert!(seeds.iter().any(|v| *v != seeds[0]), "ranges must vary by seed");
+    }
+
+    #[test]
+    fn masked_switches_factors_off() {
+        let spec = ShiftSpec::from_toml_str(FULL).unwrap();
+        let resolved = spec.sample(&mut ChaCha8Rng::seed_from_u64(1)).unwrap();
+        let only_dyn = resolved.masked(Mask::DYNAMICS);
+        assert_eq!(only_dyn.mask(), Mask::DYNAMICS);
+        assert_eq!(only_dyn.dynamics, resolved.dynamics);
+    }
+
+    #[test]
+    fn scale_only_policy_is_diagonal() {
+        let spec = ShiftSpec::from_toml_str("[policy]\nscale = [2.0, -0.5]\n").unwrap();
+        let remap = spec
+            .sample(&mut ChaCha8Rng::seed_from_u64(0))
+            .unwrap()
+            .policy
+            .unwrap();
+        assert_eq!(remap.a, DMatrix::from_diagonal(&DVector::from_vec(vec![2.0, -0.5])));
+        assert_eq!(remap.b, DVector::zeros(2));
+    }
+
+    // One test per error variant, each asserting the field it names.
+
+    #[test]
+    fn error_toml_syntax() {
+        match parse_err("[dynamics\nobject_mass = 2") {
+            CsaError::Toml { reason } => assert!(!reason.is_empty()),
+            other => panic!("expected Toml, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn error_toml_wrong_type() {
+        match parse_err("[dynamics]\ndelay = 1.5\n") {
+            CsaError::Toml { reason } => assert!(reason.contains("integer"), "{reason}"),
+            other => panic!("expected Toml, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn error_unknown_factor() {
+        let err = parse_err("[camera]\nfovy = 40\n");
+        assert!(matches!(err, CsaError::UnknownFactor { .. }), "{err:?}");
+        assert_eq!(err.field(), Some("camera"));
+    }
+
+    #[test]
+    fn error_unknown_field_names_full_path() {
+        let err = parse_err("[observation.pixel]\ndx = 1\ndz = 2\n");
+        assert!(matches!(err, CsaError::UnknownField { .. }), "{err:?}");
+        assert_eq!(err.field(), Some("observation.pixel.dz"));
+        let err = parse_err("[observation.blur]\nsigma = 1\n");
+        assert_eq!(err.field(), Some("observation.blur"));
+        let err = parse_err("[policy]\nbias = [0.0, { min = 0.0, mx = 1.0 }]\n");
+        assert_eq!(err.field(), Some("policy.bias[1].mx"));
+    }
+
+    #[test]
+    fn error_empty_factor() {
+        let err = parse_err("[dynamics]\n");
+        assert!(matches!(err, CsaError::EmptyFactor { .. }), "{err:?}");
+        assert_eq!(err.field(), Some("dynamics"));
+        assert_eq!(parse_err("[observation.pixel]\n").field(), Some("observation.pixel"));
+    }
+
+    #[test]
+    fn error_non_finite() {
+        let err = parse_err("[observation.pixel]\ndx = nan\n");
+        assert!(matches!(err, CsaError::NonFinite { .. }), "{err:?}");
+        assert_eq!(err.field(), Some("observation.pixel.dx"));
+    }
+
+    #[test]
+    fn error_non_positive_multiplier() {
+        let err = parse_err("[dynamics]\nobject_mass = { min = 0.0, max = 2.0 }\n");
+        assert!(matches!(err, CsaError::NonPositive { .. }), "{err:?}");
+        assert_eq!(err.field(), Some("dynamics.object_mass"));
+        let err = parse_err("[observation.appearance]\ncolour_gain = [1.0, -1.0]\n");
+        assert_eq!(err.field(), Some("observation.appearance.colour_gain[1]"));
+    }
+
+    #[test]
+    fn error_invalid_range() {
+        let err = parse_err("[dynamics]\nobject_friction = { min = 2.0, max = 1.0 }\n");
+        assert!(matches!(err, CsaError::InvalidRange { .. }), "{err:?}");
+        assert_eq!(err.field(), Some("dynamics.object_friction"));
+    }
+
+    #[test]
+    fn error_negative_delay() {
+        let err = parse_err("[dynamics]\ndelay = -1\n");
+        assert!(matches!(err, CsaError::NegativeDelay { value: -1, .. }), "{err:?}");
+        assert_eq!(err.field(), Some("dynamics.delay"));
+    }
+
+    #[test]
+    fn error_dimension_mismatch() {
+        let err = parse_err("[policy]\nscale = [1.0, 2.0]\nbias = [0.0]\n");
+        assert!(matches!(err, CsaError::DimensionMismatch { expected: 2, found: 1, .. }));
+        assert_eq!(err.field(), Some("policy.bias"));
+        let err = parse_err("[policy]\nmatrix = [[1.0, 0.0], [0.0]]\n");
+        assert_eq!(err.field(), Some("policy.matrix[1]"));
+    }
+
+    #[test]
+    fn error_conflicting_fields() {
+        let err = parse_err("[policy]\nscale = [1.0]\nmatrix = [[1.0]]\n");
+        assert!(matches!(err, CsaError::ConflictingFields { .. }), "{err:?}");
+        assert_eq!(err.field(), Some("policy.matrix"));
+    }
+
+    #[test]
+    fn error_not_invertible() {
+        let err = parse_err("[policy]\nmatrix = [[1.0, 2.0], [2.0, 4.0]]\n");
+        assert!(matches!(err, CsaError::NotInvertible { .. }), "{err:?}");
+        assert_eq!(err.field(), Some("policy.matrix"));
+        let err = parse_err("[policy]\nscale = [1.0, { min = -0.5, max = 0.5 }]\n");
+        assert_eq!(err.field(), Some("policy.scale[1]"));
+    }
+
+    #[test]
+    fn error_invalid_field() {
+        let err = parse_err("[observation.appearance]\ncolour_gain = []\n");
+        assert!(matches!(err, CsaError::InvalidField { .. }), "{err:?}");
+        assert_eq!(err.field(), Some("observation.appearance.colour_gain"));
+    }
+}

@@ -1,0 +1,438 @@
+//! Loading MJCF, typed ids by name, and the parameters that dynamics shifts edit.
+
+use std::ffi::{CStr, CString, c_int};
+use std::path::{Path, PathBuf};
+use std::ptr::NonNull;
+
+use mujoco_sys as sys;
+
+use crate::ids::{ActuatorId, BodyId, CameraId, GeomId, JointId, SensorId, SiteId};
+use crate::runtime::{check, ensure_init};
+use crate::{MjError, Result};
+
+const ERROR_LEN: usize = 1024;
+/// The name under which `from_xml_str` models are compiled inside MuJoCo's virtual file system.
+const VFS_NAME: &str = "model.xml";
+
+/// A compiled MuJoCo model. Read-only while shared (`Arc<Model>`); edit parameters on an owned
+/// copy from [`Model::try_clone`].
+#[derive(Debug)]
+pub struct Model {
+    ptr: NonNull<sys::mjModel>,
+    /// Where it came from, for error messages: a file path or `<string>`.
+    origin: PathBuf,
+    warning: Option<String>,
+}
+
+// SAFETY: an mjModel is a plain heap block that MuJoCo only reads during simulation and
+// rendering; every mutation goes through `&mut Model`, so shared references never race.
+unsafe impl Send for Model {}
+// SAFETY: as above: `&Model` only permits reads, which MuJoCo documents as thread-safe.
+unsafe impl Sync for Model {}
+
+impl Drop for Model {
+    fn drop(&mut self) {
+        // SAFETY: the pointer came from mj_loadXML or mj_copyModel and is freed exactly once.
+        unsafe { sys::mj_deleteModel(self.ptr.as_ptr()) };
+    }
+}
+
+impl Clone for Model {
+    /// Deep copy; panics only when MuJoCo cannot allocate the copy.
+    fn clone(&self) -> Self {
+        self.try_clone().expect("mj_copyModel failed to allocate a model copy")
+    }
+}
+
+/// Builds a slice over a MuJoCo array of `len` elements; empty arrays may be null pointers.
+///
+/// # Safety
+/// `ptr` must point to `len` initialised `T`s that stay valid and unaliased by writes for `'a`.
+pub(crate) unsafe fn slice<'a, T>(ptr: *const T, len: usize) -> &'a [T] {
+    if len == 0 || ptr.is_null() {
+        &[]
+    } else {
+        // SAFETY: guaranteed by the caller.
+        unsafe { std::slice::from_raw_parts(ptr, len) }
+    }
+}
+
+/// Mutable version of [`slice`].
+///
+/// # Safety
+/// As for [`slice`], and no other reference to the array may exist for `'a`.
+pub(crate) unsafe fn slice_mut<'a, T>(ptr: *mut T, len: usize) -> &'a mut [T] {
+    if len == 0 || ptr.is_null() {
+        &mut []
+    } else {
+        // SAFETY: guaranteed by the caller.
+        unsafe { std::slice::from_raw_parts_mut(ptr, len) }
+    }
+}
+
+
+/// Generates read and write accessors for model arrays of `rows × COLS` numbers.
+macro_rules! model_arrays {
+    ($($(#[$doc:meta])* $name:ident, $name_mut:ident: $field:ident, $rows:ident, $ty:ty;)*) => {
+        $(
+            $(#[$doc])*
+            pub fn $name(&self) -> &[$ty] {
+                let m = self.raw();
+                // SAFETY: MuJoCo allocates `$field` with `$rows` rows of the element type's
+                // width; `&self` keeps the model alive and unmodified for the borrow.
+                unsafe { slice(m.$field as *const $ty, m.$rows as usize) }
+            }
+
+            $(#[$doc])*
+            ///
+            /// Editing needs an owned model: clone a shared one first.
+            pub fn $name_mut(&mut self) -> &mut [$ty] {
+                let m = self.raw();
+                // SAFETY: as above, and `&mut self` makes this the only reference.
+                unsafe { slice_mut(m.$field as *mut $ty, m.$rows as usize) }
+            }
+        )*
+    };
+}
+
+/// Read-only accessors for model arrays whose entries MuJoCo uses as indices.
+macro_rules! model_arrays_ro {
+    ($($(#[$doc:meta])* $name:ident: $field:ident, $rows:ident, $ty:ty;)*) => {
+        $(
+            $(#[$doc])*
+            pub fn $name(&self) -> &[$ty] {
+                let m = self.raw();
+                // SAFETY: MuJoCo allocates `$field` with `$rows` rows of the element type;
+                // `&self` keeps the model alive and unmodified for the borrow.
+                unsafe { slice(m.$field as *const $ty, m.$rows as usize) }
+            }
+        )*
+    };
+}
+
+/// A camera's pinhole intrinsics at a given image size (MuJoCo cameras have square pixels and
+/// a vertical field of view).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraIntrinsics {
+    pub width: usize,
+    pub height: usize,
+    /// Vertical field of view in degrees.
+    pub fovy_deg: f64,
+    /// Focal length in pixels (the same on both axes).
+    pub focal_px: f64,
+    /// Principal point in pixels, from the top-left corner.
+    pub cx: f64,
+    pub cy: f64,
+}
+
+impl Model {
+    /// Loads and compiles an MJCF file. A compiler warning is kept in [`Model::compile_warning`].
+    pub fn from_xml_file(path: impl AsRef<Path>) -> Result<Model> {
+        ensure_init()?;
+        let path = path.as_ref();
+        let c_path = CString::new(path.as_os_str().as_encoded_bytes())
+            .map_err(|_| MjError::NulByte { what: "model path" })?;
+        Self::load(&c_path, std::ptr::null(), path.to_path_buf())
+    }
+
+    /// Compiles MJCF text. Relative `file=` references resolve against the working directory.
+    pub fn from_xml_str(xml: &str) -> Result<Model> {
+        ensure_init()?;
+        let name = CString::new(VFS_NAME).expect("constant has no NUL");
+        // The VFS holds its 2000-entry name table inline (about 2 MB), so it lives on the heap.
+        let mut vfs: Box<std::mem::MaybeUninit<sys::mjVFS>> = Box::new_uninit();
+        // SAFETY: mj_defaultVFS initialises every field of the struct it is given.
+        unsafe { sys::mj_defaultVFS(vfs.as_mut_ptr()) };
+        // SAFETY: initialised just above.
+        let mut vfs = unsafe { vfs.assume_init() };
+        let bytes = xml.as_bytes();
+        let size = c_int::try_from(bytes.len())
+            .map_err(|_| MjError::SizeMismatch { what: "MJCF string length", expected: i32::MAX as usize, actual: bytes.len() })?;
+        // SAFETY: `vfs` is initialised; the name is a valid C string.
+        let rc = unsafe { sys::mj_makeEmptyFileVFS(&mut *vfs, name.as_ptr(), size) };
+        if rc != 0 {
+            return Err(MjError::Load { file: "<string>".into(), message: format!("mj_makeEmptyFileVFS returned {rc}") });
+        }
+        // SAFETY: the file just added is the last one and has `size` bytes of storage.
+        unsafe {
+            let index = (vfs.nfile - 1) as usize;
+            std::ptr::copy_nonoverlapping(bytes.as_ptr(), vfs.filedata[index] as *mut u8, bytes.len());
+        }
+        let model = Self::load(&name, &*vfs, "<string>".into());
+        // SAFETY: frees the file buffers the VFS allocated; the model holds its own copy.
+        unsafe { sys::mj_deleteVFS(&mut *vfs) };
+        model
+    }
+
+    fn load(name: &CStr, vfs: *const sys::mjVFS, origin: PathBuf) -> Result<Model> {
+        let mut error = vec![0 as std::ffi::c_char; ERROR_LEN];
+        let mut out: *mut sys::mjModel = std::ptr::null_mut();
+        // SAFETY: valid C string, a null or initialised VFS, and an error buffer of the size
+        // passed. The guard returns non-zero if MuJoCo raised instead of returning.
+        let rc = unsafe { sys::csa_mj_loadXML(name.as_ptr(), vfs, error.as_mut_ptr(), ERROR_LEN as c_int, &mut out) };
+        // SAFETY: MuJoCo NUL-terminates what it writes, and the buffer started zeroed.
+        let text = unsafe { CStr::from_ptr(error.as_ptr()) }.to_string_lossy().trim().to_string();
+        check("mj_loadXML", rc).map_err(|err| MjError::Load { file: origin.clone(), message: err.to_string() })?;
+        // 2.2.2 returns a model *and* writes a compiler warning into the buffer: success is
+        // decided by the pointer alone.
+        match NonNull::new(out) {
+            Some(ptr) => Ok(Model { ptr, origin, warning: (!text.is_empty()).then_some(text) }),
+            None => Err(MjError::Load {
+                file: origin,
+                message: if text.is_empty() { "unknown error".into() } else { text },
+            }),
+        }
+    }
+
+    /// A deep copy whose parameters can be edited without touching this model.
+    pub fn try_clone(&self) -> Result<Model> {
+        let mut out: *mut sys::mjModel = std::ptr::null_mut();
+        // SAFETY: the source model is valid; the guard traps an allocation error.
+        let rc = unsafe { sys::csa_mj_copyModel(self.ptr.as_ptr(), &mut out) };
+        check("mj_copyModel", rc)?;
+        let ptr = NonNull::new(out).ok_or(MjError::Mujoco { call: "mj_copyModel", message: "returned null".into() })?;
+        Ok(Model { ptr, origin: self.origin.clone(), warning: self.warning.clone() })
+    }
+
+    /// The compiler warning MuJoCo reported while loading, if any.
+    pub fn compile_warning(&self) -> Option<&str> {
+        self.warning.as_deref()
+    }
+
+    /// The file the model came from, or `<string>`.
+    pub fn origin(&self) -> &Path {
+        &self.origin
+    }
+
+    pub(crate) fn raw(&self) -> &sys::mjModel {
+        // SAFETY: the pointer is valid for the model's lifetime.
+        unsafe { self.ptr.as_ref() }
+    }
+
+    pub(crate) fn as_ptr(&self) -> *const sys::mjModel {
+        self.ptr.as_ptr()
+    }
+
+    pub(crate) fn as_mut_ptr(&mut self) -> *mut sys::mjModel {
+        self.ptr.as_ptr()
+    }
+
+    fn id(&self, obj: sys::mjtObj, kind: &'static str, name: &str, count: i32) -> Result<usize> {
+        let unknown = || MjError::UnknownName { kind, name: name.to_string(), model: self.origin.display().to_string() };
+        let c_name = CString::new(name).map_err(|_| unknown())?;
+        // SAFETY: valid model and C string; mj_name2id only reads.
+        let id = unsafe { sys::mj_name2id(self.as_ptr(), obj as c_int, c_name.as_ptr()) };
+        if id < 0 || id >= count { Err(unknown()) } else { Ok(id as usize) }
+    }
+
+    /// The name of object `index` of a kind, or `None` if it is unnamed or out of range.
+    fn name(&self, obj: sys::mjtObj, index: usize) -> Option<String> {
+        let index = c_int::try_from(index).ok()?;
+        // SAFETY: mj_id2name returns null for out-of-range ids and a pointer into the model's
+        // name table otherwise.
+        let ptr = unsafe { sys::mj_id2name(self.as_ptr(), obj as c_int, index) };
+        if ptr.is_null() {
+            return None;
+        }
+        // SAFETY: the name table holds NUL-terminated strings living as long as the model.
+        let name = unsafe { CStr::from_ptr(ptr) }.to_string_lossy().into_owned();
+        (!name.is_empty()).then_some(name)
+    }
+
+    pub fn body_id(&self, name: &str) -> Result<BodyId> {
+        self.id(BodyId::OBJ, BodyId::KIND, name, self.raw().nbody).map(BodyId)
+    }
+    pub fn joint_id(&self, name: &str) -> Result<JointId> {
+        self.id(JointId::OBJ, JointId::KIND, name, self.raw().njnt).map(JointId)
+    }
+    pub fn geom_id(&self, name: &str) -> Result<GeomId> {
+        self.id(GeomId::OBJ, GeomId::KIND, name, self.raw().ngeom).map(GeomId)
+    }
+    pub fn site_id(&self, name: &str) -> Result<SiteId> {
+        self.id(SiteId::OBJ, SiteId::KIND, name, self.raw().nsite).map(SiteId)
+    }
+    pub fn camera_id(&self, name: &str) -> Result<CameraId> {
+        self.id(CameraId::OBJ, CameraId::KIND, name, self.raw().ncam).map(CameraId)
+    }
+    pub fn actuator_id(&self, name: &str) -> Result<ActuatorId> {
+        self.id(ActuatorId::OBJ, ActuatorId::KIND, name, self.raw().nu).map(ActuatorId)
+    }
+    pub fn sensor_id(&self, name: &str) -> Result<SensorId> {
+        self.id(SensorId::OBJ, SensorId::KIND, name, self.raw().nsensor).map(SensorId)
+    }
+
+    pub fn body_name(&self, id: BodyId) -> Option<String> {
+        self.name(BodyId::OBJ, id.0)
+    }
+    pub fn geom_name(&self, id: GeomId) -> Option<String> {
+        self.name(GeomId::OBJ, id.0)
+    }
+    pub fn joint_name(&self, id: JointId) -> Option<String> {
+        self.name(JointId::OBJ, id.0)
+    }
+
+    /// Every geom id in model order.
+    pub fn geoms(&self) -> impl Iterator<Item = GeomId> + use<> {
+        (0..self.ngeom()).map(GeomId)
+    }
+
+    /// The body a geom belongs to.
+    pub fn geom_body(&self, geom: GeomId) -> BodyId {
+        BodyId(self.geom_bodyid()[geom.0] as usize)
+    }
+
+    /// Index of a joint's first coordinate in `qpos`.
+    pub fn joint_qpos_adr(&self, joint: JointId) -> usize {
+        self.jnt_qposadr()[joint.0] as usize
+    }
+
+    /// Index of a joint's first degree of freedom in `qvel`.
+    pub fn joint_dof_adr(&self, joint: JointId) -> usize {
+        self.jnt_dofadr()[joint.0] as usize
+    }
+
+    /// Index of a sensor's first value in `sensordata`, and its dimension.
+    pub fn sensor_range(&self, sensor: SensorId) -> std::ops::Range<usize> {
+        let m = self.raw();
+        // SAFETY: both arrays have nsensor entries and `sensor` came from this model.
+        let (adr, dim) = unsafe { (*m.sensor_adr.add(sensor.0), *m.sensor_dim.add(sensor.0)) };
+        adr as usize..(adr + dim) as usize
+    }
+
+    pub fn nq(&self) -> usize {
+        self.raw().nq as usize
+    }
+    pub fn nv(&self) -> usize {
+        self.raw().nv as usize
+    }
+    pub fn nu(&self) -> usize {
+        self.raw().nu as usize
+    }
+    pub fn na(&self) -> usize {
+        self.raw().na as usize
+    }
+    pub fn nbody(&self) -> usize {
+        self.raw().nbody as usize
+    }
+    pub fn njnt(&self) -> usize {
+        self.raw().njnt as usize
+    }
+    pub fn ngeom(&self) -> usize {
+        self.raw().ngeom as usize
+    }
+    pub fn nsite(&self) -> usize {
+        self.raw().nsite as usize
+    }
+    pub fn ncam(&self) -> usize {
+        self.raw().ncam as usize
+    }
+    pub fn nmocap(&self) -> usize {
+        self.raw().nmocap as usize
+    }
+    pub fn nuserdata(&self) -> usize {
+        self.raw().nuserdata as usize
+    }
+    pub fn nsensordata(&self) -> usize {
+        self.raw().nsensordata as usize
+    }
+
+    /// The physics timestep in seconds (`<option timestep>`).
+    pub fn timestep(&self) -> f64 {
+        self.raw().opt.timestep
+    }
+
+    /// The offscreen framebuffer size that a renderer gets (`<visual><global offwidth offheight>`).
+    pub fn offscreen_size(&self) -> (usize, usize) {
+        let g = &self.raw().vis.global;
+        (g.offwidth as usize, g.offheight as usize)
+    }
+
+    /// Near and far clipping distances in metres (`znear`, `zfar` times the model extent).
+    pub fn clip_planes(&self) -> (f64, f64) {
+        let m = self.raw();
+        let extent = m.stat.extent;
+        (f64::from(m.vis.map.znear) * extent, f64::from(m.vis.map.zfar) * extent)
+    }
+
+    /// Pinhole intrinsics of a camera rendered at `width × height`.
+    pub fn camera_intrinsics(&self, camera: CameraId, width: usize, height: usize) -> CameraIntrinsics {
+        let fovy_deg = self.cam_fovy()[camera.0];
+        let focal_px = 0.5 * height as f64 / (0.5 * fovy_deg.to_radians()).tan();
+        CameraIntrinsics {
+            width,
+            height,
+            fovy_deg,
+            focal_px,
+            cx: 0.5 * width as f64,
+            cy: 0.5 * height as f64,
+        }
+    }
+
+    /// Recomputes the constants MuJoCo derives from the parameters (subtree masses, inverse
+    /// weights, ...) after an edit such as a mass change.
+    pub fn recompute_constants(&mut self) -> Result<()> {
+        let mut data: *mut sys::mjData = std::ptr::null_mut();
+        // SAFETY: valid model; the guard traps allocation errors.
+        check("mj_makeData", unsafe { sys::csa_mj_makeData(self.as_ptr(), &mut data) })?;
+        if data.is_null() {
+            return Err(MjError::Mujoco { call: "mj_makeData", message: "returned null".into() });
+        }
+        // SAFETY: `&mut self` is the only reference to the model; `data` was made for it.
+        let rc = unsafe { sys::csa_mj_setConst(self.as_mut_ptr(), data) };
+        // SAFETY: `data` was allocated above and is freed once.
+        unsafe { sys::mj_deleteData(data) };
+        check("mj_setConst", rc)
+    }
+
+    model_arrays! {
+        /// Body masses (kg), one per body.
+        body_mass, body_mass_mut: body_mass, nbody, f64;
+        /// Diagonal inertia in the body's inertial frame, one per body.
+        body_inertia, body_inertia_mut: body_inertia, nbody, [f64; 3];
+        /// Sliding, torsional and rolling friction, one per geom.
+        geom_friction, geom_friction_mut: geom_friction, ngeom, [f64; 3];
+        /// Geom sizes, one per geom.
+        geom_size, geom_size_mut: geom_size, ngeom, [f64; 3];
+        /// Geom colours, one per geom.
+        geom_rgba, geom_rgba_mut: geom_rgba, ngeom, [f32; 4];
+        /// Damping per degree of freedom.
+        dof_damping, dof_damping_mut: dof_damping, nv, f64;
+        /// Actuator gain parameters (`mjNGAIN` = 10 per actuator).
+        actuator_gainprm, actuator_gainprm_mut: actuator_gainprm, nu, [f64; 10];
+        /// Actuator bias parameters (`mjNBIAS` = 10 per actuator).
+        actuator_biasprm, actuator_biasprm_mut: actuator_biasprm, nu, [f64; 10];
+        /// Actuator control ranges.
+        actuator_ctrlrange, actuator_ctrlrange_mut: actuator_ctrlrange, nu, [f64; 2];
+        /// Actuator force ranges.
+        actuator_forcerange, actuator_forcerange_mut: actuator_forcerange, nu, [f64; 2];
+        /// Joint limits.
+        jnt_range, jnt_range_mut: jnt_range, njnt, [f64; 2];
+        /// Default configuration.
+        qpos0, qpos0_mut: qpos0, nq, f64;
+        /// Camera vertical field of view in degrees.
+        cam_fovy, cam_fovy_mut: cam_fovy, ncam, f64;
+        /// Camera position in the parent body frame.
+        cam_pos, cam_pos_mut: cam_pos, ncam, [f64; 3];
+        /// Camera orientation in the parent body frame (wxyz).
+        cam_quat, cam_quat_mut: cam_quat, ncam, [f64; 4];
+        /// Body positions in the parent frame.
+        body_pos, body_pos_mut: body_pos, nbody, [f64; 3];
+    }
+
+    model_arrays! {
+        /// Geom group (0..5), used for visibility in rendering.
+        geom_group, geom_group_mut: geom_group, ngeom, i32;
+    }
+
+    // Index arrays are read-only: MuJoCo trusts them when it writes into its buffers.
+    model_arrays_ro! {
+        /// Body that owns each geom.
+        geom_bodyid: geom_bodyid, ngeom, i32;
+        /// First `qpos` index of each joint.
+        jnt_qposadr: jnt_qposadr, njnt, i32;
+        /// First `qvel` index of each joint.
+        jnt_dofadr: jnt_dofadr, njnt, i32;
+        /// Parent of each body (0 for the world's children).
+        body_parentid: body_parentid, nbody, i32;
+    }
+}

@@ -1,0 +1,79 @@
+<!--
+  The shared tabletop scene of every task (ManiSkill's TableSceneBuilder), for
+  MuJoCo 2.2.2. Include it first in a scene file:  <include file="table_scene.xml"/>
+
+  World frame: z up, the table top is the plane z = 0. Table collision box
+  2.418 x 1.209 x 0.9196 m yawed +pi/2 about z, centred at x = -0.12, so its top spans
+  x in [-0.7245, 0.4845], y in [-1.209, 1.209]. Ground plane at z = -0.9196429.
+
+  Physics (the choice, and why; measured with a scripted pinch-and-lift of the 4 cm cube):
+    * timestep 0.005 s = 200 Hz, i.e. 10 physics steps per 20 Hz control step
+      (ManiSkill runs 100 Hz PhysX with 5 substeps). At 0.01 s the 25 g fingers under
+      kp = 1000 are at the explicit stability edge and tunnel through the cube when
+      closing; at 0.005 s the pinch is stable. The task crate takes the substep count as
+      round(0.05 / timestep), so changing the timestep here keeps 20 Hz control.
+    * implicit integrator: the 100 N.s/m (N.m.s/rad) joint damping that stands in for
+      the PD kv is integrated implicitly, which keeps kp = 1000 / kv = 100 stable.
+    * pyramidal friction cones (MuJoCo's default). Elliptic cones with the fingers'
+      friction 2.0 make the normal contact several times softer at this timestep
+      (a pinched cube sank 6-12 mm into the fingertips); pyramidal holds it with
+      about 2.6 mm of soft-contact penetration at the 27 N pinch force.
+    * contact solref (0.01, 1) = the stiffest time constant allowed at this timestep
+      (2 x timestep), solimp (0.95, 0.99, 0.001); Newton solver; 10 noslip iterations,
+      which stop a held cube from creeping down the fingers (2 mm without, 0.4 mm with,
+      over 3 s of transport).
+  Default contact material 0.3 sliding friction (ManiSkill's default), restitution 0.
+
+  Cameras (SAPIEN look_at(eye, target, up=+z) converted to MuJoCo xyaxes with
+  mj_x = -sapien_left, mj_y = sapien_up; a MuJoCo camera looks along its -z):
+    * base_camera: eye (0.3, 0, 0.6) -> target (-0.1, 0, 0.1), 128x128, fovy pi/2.
+    * render_camera: eye (0.6, 0.7, 0.6) -> (0, 0, 0.35), 512x512, fovy 1.0 rad.
+  Image sizes are not part of MJCF; the renderer takes them (128 for sensors, 512 for
+  render_camera). MuJoCo 2.2.2 has one near/far for all cameras: near = znear*extent,
+  far = zfar*extent; with extent fixed to 1 this gives ManiSkill's 0.01 / 100 m.
+
+  Geom groups: 0 world (table, ground), 1 robot, 2 objects and visible markers,
+  4 sites, 5 markers hidden from sensor cameras (PickCube's goal). MuJoCo's default
+  mjvOption shows groups 0-2 only.
+-->
+<mujoco model="table_scene">
+  <compiler angle="radian" coordinate="local" inertiafromgeom="auto"/>
+  <option timestep="0.005" integrator="implicit" cone="pyramidal" impratio="1"
+          solver="Newton" iterations="50" tolerance="1e-10" noslip_iterations="10"
+          gravity="0 0 -9.81"/>
+  <size njmax="600" nconmax="150"/>
+  <statistic extent="1" center="0 0 0.2"/>
+
+  <visual>
+    <global offwidth="512" offheight="512" fovy="45"/>
+    <quality offsamples="0" shadowsize="1024"/>
+    <map znear="0.01" zfar="100"/>
+    <headlight ambient="0.3 0.3 0.3" diffuse="0 0 0" specular="0 0 0"/>
+  </visual>
+
+  <default>
+    <geom friction="0.3 0.005 0.0001" solref="0.01 1" solimp="0.95 0.99 0.001"/>
+  </default>
+
+  <asset>
+    <texture name="grid" type="2d" builtin="checker" width="256" height="256"
+             rgb1="0.42 0.44 0.47" rgb2="0.36 0.38 0.41"/>
+    <material name="ground" texture="grid" texrepeat="40 40" reflectance="0"/>
+    <material name="table" rgba="0.82 0.72 0.58 1" reflectance="0"/>
+  </asset>
+
+  <worldbody>
+    <light name="sun1" directional="true" castshadow="true" pos="-1 -1 2" dir="1 1 -1" diffuse="1 1 1" specular="0.1 0.1 0.1"/>
+    <light name="sun2" directional="true" castshadow="false" pos="0 0 2" dir="0 0 -1" diffuse="1 1 1" specular="0.1 0.1 0.1"/>
+
+    <geom name="ground" type="plane" pos="0 0 -0.9196429" size="50 50 0.1" material="ground"
+          contype="1" conaffinity="1" group="0"/>
+    <geom name="table" type="box" pos="-0.12 0 -0.45982145" size="0.6045 1.209 0.45982145"
+          material="table" contype="1" conaffinity="1" group="0"/>
+
+    <camera name="base_camera" pos="0.3 0 0.6" fovy="90"
+            xyaxes="0 1 0 -0.780869 0 0.624695"/>
+    <camera name="render_camera" pos="0.6 0.7 0.6" fovy="57.29578"
+            xyaxes="-0.759257 0.650791 0 -0.170320 -0.198707 0.965146"/>
+  </worldbody>
+</mujoco>
