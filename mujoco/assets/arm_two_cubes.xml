@@ -1,5 +1,6 @@
 <!-- A test and benchmark scene of the size of a Panda with two cubes: a 7-joint arm, two
-     slide fingers, two free 4 cm cubes on a table, and a 128x128 camera. It is deliberately
+     slide fingers, two free 4 cm cubes on a table, and a 128x128 camera. It has no keyframe, so that `mujoco-testspeed` and
+     our step loop start from the same state (qpos0, zero controls). It is deliberately
      not the task's Panda (that lives in `tasks`), so that the safe layer's tests do not
      depend on the task crate. -->
 <mujoco model="arm_two_cubes">
@@ -82,7 +83,4 @@
     <position name="finger1" joint="finger1" kp="100"/>
     <position name="finger2" joint="finger2" kp="100"/>
   </actuator>
-  <keyframe>
-    <key name="home" qpos="0 0.3927 0 -1.9635 0 2.3562 0.7854 0.04 0.04  0.05 0.05 0.02 1 0 0 0  -0.05 -0.08 0.02 1 0 0 0" ctrl="0 0.3927 0 -1.9635 0 2.3562 0.7854 0.04 0.04"/>
-  </keyframe>
 </mujoco>

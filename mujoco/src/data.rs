@@ -214,6 +214,21 @@ impl Data {
         Ok(())
     }
 
+    /// Copies every buffer of `other` into this data with `mj_copyData`: the full, slow copy
+    /// (megabytes) that [`crate::Snapshot`] avoids. Both must belong to models of equal sizes.
+    pub fn copy_from(&mut self, other: &Data) -> Result<()> {
+        let (a, b) = (self.raw(), other.raw());
+        if (a.nbuffer, a.nstack) != (b.nbuffer, b.nstack) {
+            return Err(MjError::SizeMismatch { what: "mjData buffer size", expected: a.nbuffer as usize, actual: b.nbuffer as usize });
+        }
+        // SAFETY: sizes checked above (MuJoCo would raise otherwise, and the guard catches
+        // that too); `other` is not aliased by `self` because `&mut self` is unique.
+        let rc = unsafe { sys::csa_mj_copyData(self.ptr.as_ptr(), self.model.as_ptr(), other.ptr.as_ptr()) };
+        check("mj_copyData", rc)?;
+        self.poisoned = other.poisoned.clone();
+        Ok(())
+    }
+
     /// Whether an earlier call failed and the state needs a reset or restore.
     pub fn is_poisoned(&self) -> bool {
         self.poisoned.is_some()
