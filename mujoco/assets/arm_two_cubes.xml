@@ -19,7 +19,7 @@
   <worldbody>
     <light directional="true" pos="0 0 3" dir="0 0 -1"/>
     <geom name="table" type="plane" size="1 1 0.05" rgba="0.8 0.8 0.8 1"/>
-    <camera name="base_camera" pos="0.3 0 0.6" xyaxes="0 -1 0 0.781 0 0.625" fovy="90"/>
+    <camera name="base_camera" pos="0.3 0 0.6" xyaxes="0 1 0 -0.781 0 0.625" fovy="90"/>
     <body name="link0" pos="-0.615 0 0">
       <geom type="cylinder" size="0.06 0.05" pos="0 0 0.05" rgba="0.9 0.9 0.9 1"/>
       <body name="link1" pos="0 0 0.333">

@@ -28,7 +28,11 @@ fn median_per_iter(repeats: usize, iters: usize, mut f: impl FnMut()) -> f64 {
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
     let scene = args.next().ok_or("usage: bench_core SCENE.xml [NSTEP]")?;
-    let nstep: usize = args.next().map(|s| s.parse()).transpose()?.unwrap_or(20_000);
+    let nstep: usize = args
+        .next()
+        .map(|s| s.parse())
+        .transpose()?
+        .unwrap_or(20_000);
     let model = Arc::new(Model::from_xml_file(&scene)?);
 
     // Passive dynamics from qpos0 with zero controls: the same rollout as testspeed with
@@ -41,7 +45,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let steps_per_s = nstep as f64 / start.elapsed().as_secs_f64();
 
     let snapshot = Snapshot::capture(&data);
-    let restore_s = median_per_iter(7, 20_000, || snapshot.restore(black_box(&mut data)).unwrap());
+    let restore_s = median_per_iter(7, 20_000, || {
+        snapshot.restore(black_box(&mut data)).unwrap()
+    });
     let source = Data::new(model.clone())?;
     let copy_s = median_per_iter(7, 200, || data.copy_from(black_box(&source)).unwrap());
 
@@ -50,8 +56,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut frame = Frame::new(128, 128);
     let options = RenderOptions::default();
     renderer.render(&data, camera, &options, &mut frame)?; // warm up shaders and buffers
-    let frame_s = median_per_iter(5, 60, || renderer.render(&data, camera, &options, &mut frame).unwrap());
+    let frame_s = median_per_iter(5, 60, || {
+        renderer
+            .render(&data, camera, &options, &mut frame)
+            .unwrap()
+    });
 
+    #[allow(
+        clippy::print_stdout,
+        reason = "the JSON line is this program's output"
+    )]
     println!(
         "{{\"scene\": {:?}, \"nstep\": {nstep}, \"steps_per_s\": {steps_per_s:.1}, \"snapshot_restore_us\": {:.3}, \"copydata_us\": {:.2}, \"render_fps_128\": {:.1}, \"gl_renderer\": {:?}}}",
         scene,

@@ -9,7 +9,11 @@ use std::sync::Arc;
 use mujoco::{Data, Frame, Model, RenderOptions, Renderer};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let out = PathBuf::from(std::env::args().nth(1).unwrap_or_else(|| "results/smoke/frame.png".into()));
+    let out = PathBuf::from(
+        std::env::args()
+            .nth(1)
+            .unwrap_or_else(|| "results/smoke/frame.png".into()),
+    );
     let scene = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/arm_two_cubes.xml");
     let model = Arc::new(Model::from_xml_file(&scene)?);
     let mut data = Data::new(model.clone())?;

@@ -104,13 +104,20 @@ impl Data {
     pub fn new(model: Arc<Model>) -> Result<Data> {
         let mut out: *mut sys::mjData = std::ptr::null_mut();
         // SAFETY: valid model; the guard traps allocation errors.
-        check("mj_makeData", unsafe { sys::csa_mj_makeData(model.as_ptr(), &mut out) })?;
+        check("mj_makeData", unsafe {
+            sys::csa_mj_makeData(model.as_ptr(), &mut out)
+        })?;
         let ptr = NonNull::new(out).ok_or(MjError::Mujoco {
             call: "mj_makeData",
             message: "returned null: the model's buffers are too large".into(),
         })?;
         let warmstart = vec![0.0; model.nv()];
-        Ok(Data { ptr, model, poisoned: None, warmstart })
+        Ok(Data {
+            ptr,
+            model,
+            poisoned: None,
+            warmstart,
+        })
     }
 
     /// The model this state belongs to.
@@ -138,7 +145,9 @@ impl Data {
 
     fn ensure_usable(&self) -> Result<()> {
         match &self.poisoned {
-            Some(reason) => Err(MjError::Poisoned { reason: reason.clone() }),
+            Some(reason) => Err(MjError::Poisoned {
+                reason: reason.clone(),
+            }),
             None => Ok(()),
         }
     }
@@ -149,7 +158,11 @@ impl Data {
 
     /// Runs one guarded MuJoCo call and turns a raised error, a new warning or a non-finite
     /// state into an error that poisons this data.
-    fn run(&mut self, call: &'static str, f: unsafe extern "C" fn(*const sys::mjModel, *mut sys::mjData) -> i32) -> Result<()> {
+    fn run(
+        &mut self,
+        call: &'static str,
+        f: unsafe extern "C" fn(*const sys::mjModel, *mut sys::mjData) -> i32,
+    ) -> Result<()> {
         self.ensure_usable()?;
         let before = self.warning_counts();
         // SAFETY: the model and data are valid and belong together (`Data::new`); the guard
@@ -165,11 +178,17 @@ impl Data {
     fn check_divergence(&self, before: &[i32; sys::mjtWarning__mjNWARNING as usize]) -> Result<()> {
         let after = self.warning_counts();
         if let Some(i) = (0..after.len()).find(|&i| after[i] > before[i]) {
-            return Err(MjError::Divergence { time: self.time(), reason: WARNING_NAMES[i].to_string() });
+            return Err(MjError::Divergence {
+                time: self.time(),
+                reason: WARNING_NAMES[i].to_string(),
+            });
         }
         let finite = |xs: &[f64]| xs.iter().all(|x| x.is_finite());
         if !(finite(self.qpos()) && finite(self.qvel()) && finite(self.qacc())) {
-            return Err(MjError::Divergence { time: self.time(), reason: "non-finite qpos, qvel or qacc".into() });
+            return Err(MjError::Divergence {
+                time: self.time(),
+                reason: "non-finite qpos, qvel or qacc".into(),
+            });
         }
         Ok(())
     }
@@ -219,11 +238,17 @@ impl Data {
     pub fn copy_from(&mut self, other: &Data) -> Result<()> {
         let (a, b) = (self.raw(), other.raw());
         if (a.nbuffer, a.nstack) != (b.nbuffer, b.nstack) {
-            return Err(MjError::SizeMismatch { what: "mjData buffer size", expected: a.nbuffer as usize, actual: b.nbuffer as usize });
+            return Err(MjError::SizeMismatch {
+                what: "mjData buffer size",
+                expected: a.nbuffer as usize,
+                actual: b.nbuffer as usize,
+            });
         }
         // SAFETY: sizes checked above (MuJoCo would raise otherwise, and the guard catches
         // that too); `other` is not aliased by `self` because `&mut self` is unique.
-        let rc = unsafe { sys::csa_mj_copyData(self.ptr.as_ptr(), self.model.as_ptr(), other.ptr.as_ptr()) };
+        let rc = unsafe {
+            sys::csa_mj_copyData(self.ptr.as_ptr(), self.model.as_ptr(), other.ptr.as_ptr())
+        };
         check("mj_copyData", rc)?;
         self.poisoned = other.poisoned.clone();
         Ok(())
@@ -266,10 +291,21 @@ impl Data {
     /// The 6-D force (normal, two tangential, three torques) of contact `index`, in the
     /// contact frame. Panics if `index >= ncon`.
     pub fn contact_force(&self, index: usize) -> [f64; 6] {
-        assert!(index < self.ncon(), "contact index {index} out of range (ncon = {})", self.ncon());
+        assert!(
+            index < self.ncon(),
+            "contact index {index} out of range (ncon = {})",
+            self.ncon()
+        );
         let mut out = [0.0; 6];
         // SAFETY: index checked above; mj_contactForce only reads the data.
-        unsafe { sys::mj_contactForce(self.model.as_ptr(), self.ptr.as_ptr(), index as i32, out.as_mut_ptr()) };
+        unsafe {
+            sys::mj_contactForce(
+                self.model.as_ptr(),
+                self.ptr.as_ptr(),
+                index as i32,
+                out.as_mut_ptr(),
+            )
+        };
         out
     }
 
@@ -282,7 +318,15 @@ impl Data {
         assert!(site.0 < self.model.nsite(), "site id out of range");
         // SAFETY: buffers hold 3·nv numbers; the site id is in range; mj_jacSite reads only
         // the model and the data's kinematics.
-        unsafe { sys::mj_jacSite(self.model.as_ptr(), self.ptr.as_ptr(), jacp.as_mut_ptr(), jacr.as_mut_ptr(), site.0 as i32) };
+        unsafe {
+            sys::mj_jacSite(
+                self.model.as_ptr(),
+                self.ptr.as_ptr(),
+                jacp.as_mut_ptr(),
+                jacr.as_mut_ptr(),
+                site.0 as i32,
+            )
+        };
     }
 
     /// World position of a body's frame.

@@ -33,11 +33,19 @@ pub enum MjError {
 
     /// A named object does not exist in the model.
     #[error("model {model} has no {kind} named {name:?}")]
-    UnknownName { kind: &'static str, name: String, model: String },
+    UnknownName {
+        kind: &'static str,
+        name: String,
+        model: String,
+    },
 
     /// Two things that must have matching sizes do not.
     #[error("{what}: expected {expected}, got {actual}")]
-    SizeMismatch { what: &'static str, expected: usize, actual: usize },
+    SizeMismatch {
+        what: &'static str,
+        expected: usize,
+        actual: usize,
+    },
 
     /// A string handed to MuJoCo contained a NUL byte.
     #[error("{what} contains a NUL byte")]
@@ -52,7 +60,12 @@ pub enum MjError {
         "render size {width}x{height} exceeds the model's offscreen buffer {offwidth}x{offheight}: \
          raise <visual><global offwidth=\"{width}\" offheight=\"{height}\"/></visual> in the MJCF"
     )]
-    RenderTooLarge { width: usize, height: usize, offwidth: usize, offheight: usize },
+    RenderTooLarge {
+        width: usize,
+        height: usize,
+        offwidth: usize,
+        offheight: usize,
+    },
 }
 
 /// Shorthand used across this crate.

@@ -40,7 +40,8 @@ impl Drop for Model {
 impl Clone for Model {
     /// Deep copy; panics only when MuJoCo cannot allocate the copy.
     fn clone(&self) -> Self {
-        self.try_clone().expect("mj_copyModel failed to allocate a model copy")
+        self.try_clone()
+            .expect("mj_copyModel failed to allocate a model copy")
     }
 }
 
@@ -69,7 +70,6 @@ pub(crate) unsafe fn slice_mut<'a, T>(ptr: *mut T, len: usize) -> &'a mut [T] {
         unsafe { std::slice::from_raw_parts_mut(ptr, len) }
     }
 }
-
 
 /// Generates read and write accessors for model arrays of `rows × COLS` numbers.
 macro_rules! model_arrays {
@@ -146,17 +146,27 @@ impl Model {
         // SAFETY: initialised just above.
         let mut vfs = unsafe { vfs.assume_init() };
         let bytes = xml.as_bytes();
-        let size = c_int::try_from(bytes.len())
-            .map_err(|_| MjError::SizeMismatch { what: "MJCF string length", expected: i32::MAX as usize, actual: bytes.len() })?;
+        let size = c_int::try_from(bytes.len()).map_err(|_| MjError::SizeMismatch {
+            what: "MJCF string length",
+            expected: i32::MAX as usize,
+            actual: bytes.len(),
+        })?;
         // SAFETY: `vfs` is initialised; the name is a valid C string.
         let rc = unsafe { sys::mj_makeEmptyFileVFS(&mut *vfs, name.as_ptr(), size) };
         if rc != 0 {
-            return Err(MjError::Load { file: "<string>".into(), message: format!("mj_makeEmptyFileVFS returned {rc}") });
+            return Err(MjError::Load {
+                file: "<string>".into(),
+                message: format!("mj_makeEmptyFileVFS returned {rc}"),
+            });
         }
         // SAFETY: the file just added is the last one and has `size` bytes of storage.
         unsafe {
             let index = (vfs.nfile - 1) as usize;
-            std::ptr::copy_nonoverlapping(bytes.as_ptr(), vfs.filedata[index] as *mut u8, bytes.len());
+            std::ptr::copy_nonoverlapping(
+                bytes.as_ptr(),
+                vfs.filedata[index] as *mut u8,
+                bytes.len(),
+            );
         }
         let model = Self::load(&name, &*vfs, "<string>".into());
         // SAFETY: frees the file buffers the VFS allocated; the model holds its own copy.
@@ -169,17 +179,39 @@ impl Model {
         let mut out: *mut sys::mjModel = std::ptr::null_mut();
         // SAFETY: valid C string, a null or initialised VFS, and an error buffer of the size
         // passed. The guard returns non-zero if MuJoCo raised instead of returning.
-        let rc = unsafe { sys::csa_mj_loadXML(name.as_ptr(), vfs, error.as_mut_ptr(), ERROR_LEN as c_int, &mut out) };
+        let rc = unsafe {
+            sys::csa_mj_loadXML(
+                name.as_ptr(),
+                vfs,
+                error.as_mut_ptr(),
+                ERROR_LEN as c_int,
+                &mut out,
+            )
+        };
         // SAFETY: MuJoCo NUL-terminates what it writes, and the buffer started zeroed.
-        let text = unsafe { CStr::from_ptr(error.as_ptr()) }.to_string_lossy().trim().to_string();
-        check("mj_loadXML", rc).map_err(|err| MjError::Load { file: origin.clone(), message: err.to_string() })?;
+        let text = unsafe { CStr::from_ptr(error.as_ptr()) }
+            .to_string_lossy()
+            .trim()
+            .to_string();
+        check("mj_loadXML", rc).map_err(|err| MjError::Load {
+            file: origin.clone(),
+            message: err.to_string(),
+        })?;
         // 2.2.2 returns a model *and* writes a compiler warning into the buffer: success is
         // decided by the pointer alone.
         match NonNull::new(out) {
-            Some(ptr) => Ok(Model { ptr, origin, warning: (!text.is_empty()).then_some(text) }),
+            Some(ptr) => Ok(Model {
+                ptr,
+                origin,
+                warning: (!text.is_empty()).then_some(text),
+            }),
             None => Err(MjError::Load {
                 file: origin,
-                message: if text.is_empty() { "unknown error".into() } else { text },
+                message: if text.is_empty() {
+                    "unknown error".into()
+                } else {
+                    text
+                },
             }),
         }
     }
@@ -190,8 +222,15 @@ impl Model {
         // SAFETY: the source model is valid; the guard traps an allocation error.
         let rc = unsafe { sys::csa_mj_copyModel(self.ptr.as_ptr(), &mut out) };
         check("mj_copyModel", rc)?;
-        let ptr = NonNull::new(out).ok_or(MjError::Mujoco { call: "mj_copyModel", message: "returned null".into() })?;
-        Ok(Model { ptr, origin: self.origin.clone(), warning: self.warning.clone() })
+        let ptr = NonNull::new(out).ok_or(MjError::Mujoco {
+            call: "mj_copyModel",
+            message: "returned null".into(),
+        })?;
+        Ok(Model {
+            ptr,
+            origin: self.origin.clone(),
+            warning: self.warning.clone(),
+        })
     }
 
     /// The compiler warning MuJoCo reported while loading, if any.
@@ -218,11 +257,19 @@ impl Model {
     }
 
     fn id(&self, obj: sys::mjtObj, kind: &'static str, name: &str, count: i32) -> Result<usize> {
-        let unknown = || MjError::UnknownName { kind, name: name.to_string(), model: self.origin.display().to_string() };
+        let unknown = || MjError::UnknownName {
+            kind,
+            name: name.to_string(),
+            model: self.origin.display().to_string(),
+        };
         let c_name = CString::new(name).map_err(|_| unknown())?;
         // SAFETY: valid model and C string; mj_name2id only reads.
         let id = unsafe { sys::mj_name2id(self.as_ptr(), obj as c_int, c_name.as_ptr()) };
-        if id < 0 || id >= count { Err(unknown()) } else { Ok(id as usize) }
+        if id < 0 || id >= count {
+            Err(unknown())
+        } else {
+            Ok(id as usize)
+        }
     }
 
     /// The name of object `index` of a kind, or `None` if it is unnamed or out of range.
@@ -235,30 +282,39 @@ impl Model {
             return None;
         }
         // SAFETY: the name table holds NUL-terminated strings living as long as the model.
-        let name = unsafe { CStr::from_ptr(ptr) }.to_string_lossy().into_owned();
+        let name = unsafe { CStr::from_ptr(ptr) }
+            .to_string_lossy()
+            .into_owned();
         (!name.is_empty()).then_some(name)
     }
 
     pub fn body_id(&self, name: &str) -> Result<BodyId> {
-        self.id(BodyId::OBJ, BodyId::KIND, name, self.raw().nbody).map(BodyId)
+        self.id(BodyId::OBJ, BodyId::KIND, name, self.raw().nbody)
+            .map(BodyId)
     }
     pub fn joint_id(&self, name: &str) -> Result<JointId> {
-        self.id(JointId::OBJ, JointId::KIND, name, self.raw().njnt).map(JointId)
+        self.id(JointId::OBJ, JointId::KIND, name, self.raw().njnt)
+            .map(JointId)
     }
     pub fn geom_id(&self, name: &str) -> Result<GeomId> {
-        self.id(GeomId::OBJ, GeomId::KIND, name, self.raw().ngeom).map(GeomId)
+        self.id(GeomId::OBJ, GeomId::KIND, name, self.raw().ngeom)
+            .map(GeomId)
     }
     pub fn site_id(&self, name: &str) -> Result<SiteId> {
-        self.id(SiteId::OBJ, SiteId::KIND, name, self.raw().nsite).map(SiteId)
+        self.id(SiteId::OBJ, SiteId::KIND, name, self.raw().nsite)
+            .map(SiteId)
     }
     pub fn camera_id(&self, name: &str) -> Result<CameraId> {
-        self.id(CameraId::OBJ, CameraId::KIND, name, self.raw().ncam).map(CameraId)
+        self.id(CameraId::OBJ, CameraId::KIND, name, self.raw().ncam)
+            .map(CameraId)
     }
     pub fn actuator_id(&self, name: &str) -> Result<ActuatorId> {
-        self.id(ActuatorId::OBJ, ActuatorId::KIND, name, self.raw().nu).map(ActuatorId)
+        self.id(ActuatorId::OBJ, ActuatorId::KIND, name, self.raw().nu)
+            .map(ActuatorId)
     }
     pub fn sensor_id(&self, name: &str) -> Result<SensorId> {
-        self.id(SensorId::OBJ, SensorId::KIND, name, self.raw().nsensor).map(SensorId)
+        self.id(SensorId::OBJ, SensorId::KIND, name, self.raw().nsensor)
+            .map(SensorId)
     }
 
     pub fn body_name(&self, id: BodyId) -> Option<String> {
@@ -351,11 +407,19 @@ impl Model {
     pub fn clip_planes(&self) -> (f64, f64) {
         let m = self.raw();
         let extent = m.stat.extent;
-        (f64::from(m.vis.map.znear) * extent, f64::from(m.vis.map.zfar) * extent)
+        (
+            f64::from(m.vis.map.znear) * extent,
+            f64::from(m.vis.map.zfar) * extent,
+        )
     }
 
     /// Pinhole intrinsics of a camera rendered at `width × height`.
-    pub fn camera_intrinsics(&self, camera: CameraId, width: usize, height: usize) -> CameraIntrinsics {
+    pub fn camera_intrinsics(
+        &self,
+        camera: CameraId,
+        width: usize,
+        height: usize,
+    ) -> CameraIntrinsics {
         let fovy_deg = self.cam_fovy()[camera.0];
         let focal_px = 0.5 * height as f64 / (0.5 * fovy_deg.to_radians()).tan();
         CameraIntrinsics {
@@ -373,9 +437,14 @@ impl Model {
     pub fn recompute_constants(&mut self) -> Result<()> {
         let mut data: *mut sys::mjData = std::ptr::null_mut();
         // SAFETY: valid model; the guard traps allocation errors.
-        check("mj_makeData", unsafe { sys::csa_mj_makeData(self.as_ptr(), &mut data) })?;
+        check("mj_makeData", unsafe {
+            sys::csa_mj_makeData(self.as_ptr(), &mut data)
+        })?;
         if data.is_null() {
-            return Err(MjError::Mujoco { call: "mj_makeData", message: "returned null".into() });
+            return Err(MjError::Mujoco {
+                call: "mj_makeData",
+                message: "returned null".into(),
+            });
         }
         // SAFETY: `&mut self` is the only reference to the model; `data` was made for it.
         let rc = unsafe { sys::csa_mj_setConst(self.as_mut_ptr(), data) };

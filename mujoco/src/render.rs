@@ -30,7 +30,10 @@ pub struct RenderOptions {
 
 impl Default for RenderOptions {
     fn default() -> Self {
-        RenderOptions { geom_groups: [true, true, true, false, false, false], segmentation: true }
+        RenderOptions {
+            geom_groups: [true, true, true, false, false, false],
+            segmentation: true,
+        }
     }
 }
 
@@ -51,7 +54,13 @@ impl Frame {
     /// A zeroed frame of the given size.
     pub fn new(width: usize, height: usize) -> Frame {
         let n = width * height;
-        Frame { width, height, rgb: vec![0; 3 * n], depth: vec![0.0; n], segmentation: vec![-1; n] }
+        Frame {
+            width,
+            height,
+            rgb: vec![0; 3 * n],
+            depth: vec![0.0; n],
+            segmentation: vec![-1; n],
+        }
     }
 
     /// RGB at column `x`, row `y` (from the top).
@@ -90,7 +99,9 @@ pub struct Renderer {
 
 fn egl_error(buf: &[c_char]) -> MjError {
     // SAFETY: the shim NUL-terminates its message within the buffer.
-    let message = unsafe { CStr::from_ptr(buf.as_ptr()) }.to_string_lossy().into_owned();
+    let message = unsafe { CStr::from_ptr(buf.as_ptr()) }
+        .to_string_lossy()
+        .into_owned();
     MjError::Render { message }
 }
 
@@ -104,7 +115,12 @@ impl Renderer {
         ensure_init()?;
         let (offwidth, offheight) = model.offscreen_size();
         if width == 0 || height == 0 || width > offwidth || height > offheight {
-            return Err(MjError::RenderTooLarge { width, height, offwidth, offheight });
+            return Err(MjError::RenderTooLarge {
+                width,
+                height,
+                offwidth,
+                offheight,
+            });
         }
         let mut err = vec![0 as c_char; EGL_ERROR_LEN];
         // SAFETY: the buffer has the length passed; a null result carries a message.
@@ -140,16 +156,33 @@ impl Renderer {
         let mut settings: sys::mjModel = unsafe { std::ptr::read(renderer.model.as_ptr()) };
         settings.vis.quality.offsamples = 0;
         // SAFETY: a GL context is current on this thread; the guard traps MuJoCo's GL checks.
-        let rc = unsafe { sys::csa_mjr_makeContext(&settings, &mut *renderer.context, sys::mjtFontScale__mjFONTSCALE_50 as i32) };
+        let rc = unsafe {
+            sys::csa_mjr_makeContext(
+                &settings,
+                &mut *renderer.context,
+                sys::mjtFontScale__mjFONTSCALE_50 as i32,
+            )
+        };
         check("mjr_makeContext", rc)?;
         // SAFETY: as above; the offscreen buffer exists after mjr_makeContext.
-        let rc = unsafe { sys::csa_mjr_setBuffer(sys::mjtFramebuffer__mjFB_OFFSCREEN as i32, &mut *renderer.context) };
+        let rc = unsafe {
+            sys::csa_mjr_setBuffer(
+                sys::mjtFramebuffer__mjFB_OFFSCREEN as i32,
+                &mut *renderer.context,
+            )
+        };
         check("mjr_setBuffer", rc)?;
         let maxgeom = renderer.model.raw().ngeom + EXTRA_SCENE_GEOMS;
         // SAFETY: valid model and default-initialised scene.
-        let rc = unsafe { sys::csa_mjv_makeScene(renderer.model.as_ptr(), &mut *renderer.scene, maxgeom) };
+        let rc = unsafe {
+            sys::csa_mjv_makeScene(renderer.model.as_ptr(), &mut *renderer.scene, maxgeom)
+        };
         check("mjv_makeScene", rc)?;
-        for flag in [sys::mjtRndFlag__mjRND_SHADOW, sys::mjtRndFlag__mjRND_REFLECTION, sys::mjtRndFlag__mjRND_SKYBOX] {
+        for flag in [
+            sys::mjtRndFlag__mjRND_SHADOW,
+            sys::mjtRndFlag__mjRND_REFLECTION,
+            sys::mjtRndFlag__mjRND_SKYBOX,
+        ] {
             renderer.scene.flags[flag as usize] = 0;
         }
         Ok(renderer)
@@ -175,20 +208,42 @@ impl Renderer {
         }
         let mut err = vec![0 as c_char; EGL_ERROR_LEN];
         // SAFETY: valid handle and buffer of the length passed.
-        let rc = unsafe { sys::csa_egl_make_current(self.egl.as_ptr(), err.as_mut_ptr(), EGL_ERROR_LEN as i32) };
-        if rc != 0 { Err(egl_error(&err)) } else { Ok(()) }
+        let rc = unsafe {
+            sys::csa_egl_make_current(self.egl.as_ptr(), err.as_mut_ptr(), EGL_ERROR_LEN as i32)
+        };
+        if rc != 0 {
+            Err(egl_error(&err))
+        } else {
+            Ok(())
+        }
     }
 
     /// Renders `camera` as seen in `data` into `frame` (resized if needed). `data` may belong
     /// to an edited copy of the renderer's model, as long as the sizes agree.
-    pub fn render(&mut self, data: &Data, camera: CameraId, options: &RenderOptions, frame: &mut Frame) -> Result<()> {
+    pub fn render(
+        &mut self,
+        data: &Data,
+        camera: CameraId,
+        options: &RenderOptions,
+        frame: &mut Frame,
+    ) -> Result<()> {
         let model = data.model();
         let (m, mine) = (model.raw(), self.model.raw());
-        if (m.ngeom, m.nbody, m.ncam, m.nmat, m.ntex) != (mine.ngeom, mine.nbody, mine.ncam, mine.nmat, mine.ntex) {
-            return Err(MjError::SizeMismatch { what: "renderer model geoms", expected: mine.ngeom as usize, actual: m.ngeom as usize });
+        if (m.ngeom, m.nbody, m.ncam, m.nmat, m.ntex)
+            != (mine.ngeom, mine.nbody, mine.ncam, mine.nmat, mine.ntex)
+        {
+            return Err(MjError::SizeMismatch {
+                what: "renderer model geoms",
+                expected: mine.ngeom as usize,
+                actual: m.ngeom as usize,
+            });
         }
         if camera.index() >= model.ncam() {
-            return Err(MjError::SizeMismatch { what: "camera id", expected: model.ncam(), actual: camera.index() });
+            return Err(MjError::SizeMismatch {
+                what: "camera id",
+                expected: model.ncam(),
+                actual: camera.index(),
+            });
         }
         if (frame.width, frame.height) != (self.width, self.height) {
             *frame = Frame::new(self.width, self.height);
@@ -205,15 +260,39 @@ impl Renderer {
         // SAFETY: model and data belong together; the scene was made for a model of these
         // sizes; mjv_updateScene reads the data (and may use its scratch stack, which is why
         // Data is !Sync).
-        let rc = unsafe { sys::csa_mjv_updateScene(model.as_ptr(), data.as_mut_ptr(), &opt, &mut self.camera, &mut *self.scene) };
+        let rc = unsafe {
+            sys::csa_mjv_updateScene(
+                model.as_ptr(),
+                data.as_mut_ptr(),
+                &opt,
+                &mut self.camera,
+                &mut *self.scene,
+            )
+        };
         check("mjv_updateScene", rc)?;
-        let viewport = sys::mjrRect { left: 0, bottom: 0, width: self.width as i32, height: self.height as i32 };
+        let viewport = sys::mjrRect {
+            left: 0,
+            bottom: 0,
+            width: self.width as i32,
+            height: self.height as i32,
+        };
 
         // SAFETY: context current, viewport within the offscreen buffer (checked in `new`),
         // buffers sized 3·w·h bytes and w·h floats.
         unsafe {
-            check("mjr_render", sys::csa_mjr_render(viewport, &mut *self.scene, &*self.context))?;
-            check("mjr_readPixels", sys::csa_mjr_readPixels(frame.rgb.as_mut_ptr(), frame.depth.as_mut_ptr(), viewport, &*self.context))?;
+            check(
+                "mjr_render",
+                sys::csa_mjr_render(viewport, &mut *self.scene, &*self.context),
+            )?;
+            check(
+                "mjr_readPixels",
+                sys::csa_mjr_readPixels(
+                    frame.rgb.as_mut_ptr(),
+                    frame.depth.as_mut_ptr(),
+                    viewport,
+                    &*self.context,
+                ),
+            )?;
         }
         flip_rows(&mut frame.rgb, 3 * self.width);
         flip_rows(&mut frame.depth, self.width);
@@ -228,8 +307,20 @@ impl Renderer {
             self.scene.flags[sys::mjtRndFlag__mjRND_IDCOLOR as usize] = 1;
             // SAFETY: as for the colour pass; the scratch buffer holds 3·w·h bytes.
             let result = unsafe {
-                check("mjr_render", sys::csa_mjr_render(viewport, &mut *self.scene, &*self.context)).and_then(|()| {
-                    check("mjr_readPixels", sys::csa_mjr_readPixels(self.seg_rgb.as_mut_ptr(), std::ptr::null_mut(), viewport, &*self.context))
+                check(
+                    "mjr_render",
+                    sys::csa_mjr_render(viewport, &mut *self.scene, &*self.context),
+                )
+                .and_then(|()| {
+                    check(
+                        "mjr_readPixels",
+                        sys::csa_mjr_readPixels(
+                            self.seg_rgb.as_mut_ptr(),
+                            std::ptr::null_mut(),
+                            viewport,
+                            &*self.context,
+                        ),
+                    )
                 })
             };
             self.scene.flags[sys::mjtRndFlag__mjRND_SEGMENT as usize] = 0;
@@ -239,8 +330,13 @@ impl Renderer {
             let ngeom = self.scene.ngeom as usize;
             // SAFETY: the scene's geom array holds `ngeom` valid entries after the update.
             let geoms = unsafe { std::slice::from_raw_parts(self.scene.geoms, ngeom) };
-            for (out, px) in frame.segmentation.iter_mut().zip(self.seg_rgb.chunks_exact(3)) {
-                let segid = i64::from(px[0]) + 256 * i64::from(px[1]) + 65536 * i64::from(px[2]) - 1;
+            for (out, px) in frame
+                .segmentation
+                .iter_mut()
+                .zip(self.seg_rgb.chunks_exact(3))
+            {
+                let segid =
+                    i64::from(px[0]) + 256 * i64::from(px[1]) + 65536 * i64::from(px[2]) - 1;
                 *out = match usize::try_from(segid).ok().and_then(|i| geoms.get(i)) {
                     Some(g) if g.objtype == sys::mjtObj__mjOBJ_GEOM as i32 => g.objid,
                     _ => -1,

@@ -16,7 +16,10 @@ pub(crate) fn ensure_init() -> Result<()> {
         // SAFETY: mj_version takes no arguments and reads a constant.
         let library = unsafe { sys::mj_version() };
         if library != sys::mjVERSION_HEADER as i32 {
-            return Err(MjError::VersionMismatch { library, header: sys::mjVERSION_HEADER });
+            return Err(MjError::VersionMismatch {
+                library,
+                header: sys::mjVERSION_HEADER,
+            });
         }
         // SAFETY: writes two process-global function pointers before any other MuJoCo call
         // of ours; the handlers are valid for the whole process lifetime.
@@ -37,12 +40,21 @@ pub fn version() -> Result<i32> {
 pub(crate) fn last_error() -> String {
     // SAFETY: the shim returns a pointer to a NUL-terminated thread-local buffer that stays
     // valid until the next guarded call on this thread; we copy it out at once.
-    unsafe { CStr::from_ptr(sys::csa_last_error()) }.to_string_lossy().into_owned()
+    unsafe { CStr::from_ptr(sys::csa_last_error()) }
+        .to_string_lossy()
+        .into_owned()
 }
 
 /// Turns a guarded call's return code into a result.
 pub(crate) fn check(call: &'static str, rc: i32) -> Result<()> {
-    if rc == 0 { Ok(()) } else { Err(MjError::Mujoco { call, message: last_error() }) }
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(MjError::Mujoco {
+            call,
+            message: last_error(),
+        })
+    }
 }
 
 /// Runs `mju_error(message)` under the shim's guard, so that tests can show a MuJoCo error
@@ -52,12 +64,17 @@ pub fn raise_error_for_test(message: &str) -> MjError {
         return err;
     }
     let Ok(message) = CString::new(message) else {
-        return MjError::NulByte { what: "error message" };
+        return MjError::NulByte {
+            what: "error message",
+        };
     };
     // SAFETY: the message is a valid C string; mju_error longjmps back into the shim's guard.
     let rc = unsafe { sys::csa_mj_raise_error(message.as_ptr()) };
     match check("mju_error", rc) {
         Err(err) => err,
-        Ok(()) => MjError::Mujoco { call: "mju_error", message: "returned normally".into() },
+        Ok(()) => MjError::Mujoco {
+            call: "mju_error",
+            message: "returned normally".into(),
+        },
     }
 }

@@ -42,7 +42,11 @@ impl Snapshot {
         for f in fields {
             values.extend_from_slice(f);
         }
-        Snapshot { time: data.time(), values, sizes }
+        Snapshot {
+            time: data.time(),
+            values,
+            sizes,
+        }
     }
 
     /// Writes the captured state into `data`, which must belong to a model of the same sizes.
@@ -68,10 +72,16 @@ impl Snapshot {
         data.act_mut().copy_from_slice(take(s[2]));
         data.qacc_warmstart_mut().copy_from_slice(take(s[3]));
         data.ctrl_mut().copy_from_slice(take(s[4]));
-        data.mocap_pos_mut().as_flattened_mut().copy_from_slice(take(s[5]));
-        data.mocap_quat_mut().as_flattened_mut().copy_from_slice(take(s[6]));
+        data.mocap_pos_mut()
+            .as_flattened_mut()
+            .copy_from_slice(take(s[5]));
+        data.mocap_quat_mut()
+            .as_flattened_mut()
+            .copy_from_slice(take(s[6]));
         data.qfrc_applied_mut().copy_from_slice(take(s[7]));
-        data.xfrc_applied_mut().as_flattened_mut().copy_from_slice(take(s[8]));
+        data.xfrc_applied_mut()
+            .as_flattened_mut()
+            .copy_from_slice(take(s[8]));
         data.userdata_mut().copy_from_slice(take(s[9]));
         data.set_time(self.time);
         // A failed call may have left MuJoCo's scratch stack marked in use; between calls it is

@@ -8,7 +8,9 @@ use std::sync::Arc;
 use mujoco::{Data, Model};
 
 pub fn asset(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("assets")
+        .join(name)
 }
 
 pub fn arm_model() -> Arc<Model> {
@@ -28,5 +30,9 @@ pub fn drive(data: &mut Data, step: usize) {
 
 /// qpos and qvel as raw bits, for exact comparison.
 pub fn state_bits(data: &Data) -> Vec<u64> {
-    data.qpos().iter().chain(data.qvel()).map(|x| x.to_bits()).collect()
+    data.qpos()
+        .iter()
+        .chain(data.qvel())
+        .map(|x| x.to_bits())
+        .collect()
 }

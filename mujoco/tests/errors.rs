@@ -9,11 +9,17 @@ use mujoco::{Data, MjError, Model};
 
 #[test]
 fn bad_mjcf_string_returns_mujocos_message() {
-    let err = Model::from_xml_str("<mujoco><worldbody><geom type='box'/></worldbody></mujoco>").unwrap_err();
-    let MjError::Load { file, message } = &err else { panic!("expected a load error, got {err}") };
+    let err = Model::from_xml_str("<mujoco><worldbody><geom type='box'/></worldbody></mujoco>")
+        .unwrap_err();
+    let MjError::Load { file, message } = &err else {
+        panic!("expected a load error, got {err}")
+    };
     assert_eq!(file.to_str(), Some("<string>"));
     // MuJoCo's compiler complains that the box has no size.
-    assert!(message.to_lowercase().contains("size"), "message was {message:?}");
+    assert!(
+        message.to_lowercase().contains("size"),
+        "message was {message:?}"
+    );
 }
 
 #[test]
@@ -32,7 +38,10 @@ fn missing_file_names_the_file() {
 
 #[test]
 fn unknown_attribute_names_the_attribute() {
-    let err = Model::from_xml_str("<mujoco><worldbody><geom size='1' colour='red'/></worldbody></mujoco>").unwrap_err();
+    let err = Model::from_xml_str(
+        "<mujoco><worldbody><geom size='1' colour='red'/></worldbody></mujoco>",
+    )
+    .unwrap_err();
     assert!(err.to_string().contains("colour"), "{err}");
 }
 
@@ -40,7 +49,8 @@ fn unknown_attribute_names_the_attribute() {
 fn compiler_warnings_are_returned_not_lost() {
     // A zero-mass body that moves triggers a compiler warning or error; either way nothing is
     // silently dropped. A model with `<size nuserdata>` but fine otherwise loads without one.
-    let model = Model::from_xml_str("<mujoco><worldbody><geom size='1'/></worldbody></mujoco>").unwrap();
+    let model =
+        Model::from_xml_str("<mujoco><worldbody><geom size='1'/></worldbody></mujoco>").unwrap();
     assert_eq!(model.compile_warning(), None);
 }
 
@@ -48,7 +58,10 @@ fn compiler_warnings_are_returned_not_lost() {
 fn unknown_names_are_errors_that_name_them() {
     let model = arm_model();
     let err = model.body_id("no_such_body").unwrap_err();
-    assert!(err.to_string().contains("no_such_body") && err.to_string().contains("body"), "{err}");
+    assert!(
+        err.to_string().contains("no_such_body") && err.to_string().contains("body"),
+        "{err}"
+    );
     assert!(model.geom_id("cubeA").is_ok());
     assert!(model.site_id("tcp").is_ok());
     assert!(model.camera_id("base_camera").is_ok());
@@ -81,9 +94,16 @@ fn stack_overflow_inside_step_is_an_err_and_the_model_recovers() {
         </worldbody></mujoco>"#;
     let model = Arc::new(Model::from_xml_str(xml).unwrap());
     let mut data = Data::new(model.clone()).unwrap();
-    let err = (0..500).find_map(|_| data.step().err()).expect("the boxes land and overflow the stack");
-    let MjError::Mujoco { message, .. } = &err else { panic!("expected a MuJoCo error, got {err}") };
-    assert!(message.to_lowercase().contains("stack overflow"), "{message}");
+    let err = (0..500)
+        .find_map(|_| data.step().err())
+        .expect("the boxes land and overflow the stack");
+    let MjError::Mujoco { message, .. } = &err else {
+        panic!("expected a MuJoCo error, got {err}")
+    };
+    assert!(
+        message.to_lowercase().contains("stack overflow"),
+        "{message}"
+    );
     assert!(data.is_poisoned());
     assert!(matches!(data.step(), Err(MjError::Poisoned { .. })));
 

@@ -32,15 +32,28 @@ fn depth_matches_the_geometry_within_2mm() {
     let (model, data) = probe();
     let mut renderer = Renderer::new(model.clone(), SIZE, SIZE).unwrap();
     let mut frame = Frame::new(SIZE, SIZE);
-    renderer.render(&data, model.camera_id("top").unwrap(), &RenderOptions::default(), &mut frame).unwrap();
+    renderer
+        .render(
+            &data,
+            model.camera_id("top").unwrap(),
+            &RenderOptions::default(),
+            &mut frame,
+        )
+        .unwrap();
 
     // The box top (z = 0.2) under the image centre, and the floor (z = 0) near a corner.
     let (u, v, expected) = project(&model, [0.0, 0.0, 0.2]);
     let got = f64::from(frame.depth_at(u, v));
-    assert!((got - expected).abs() < 0.002, "box top: depth {got} at ({u}, {v}), expected {expected}");
+    assert!(
+        (got - expected).abs() < 0.002,
+        "box top: depth {got} at ({u}, {v}), expected {expected}"
+    );
     let (u, v, expected) = project(&model, [-0.4, 0.4, 0.0]);
     let got = f64::from(frame.depth_at(u, v));
-    assert!((got - expected).abs() < 0.002, "floor: depth {got} at ({u}, {v}), expected {expected}");
+    assert!(
+        (got - expected).abs() < 0.002,
+        "floor: depth {got} at ({u}, {v}), expected {expected}"
+    );
 }
 
 #[test]
@@ -49,19 +62,33 @@ fn segmentation_names_the_right_geoms() {
     let top = model.camera_id("top").unwrap();
     let mut renderer = Renderer::new(model.clone(), SIZE, SIZE).unwrap();
     let mut frame = Frame::new(SIZE, SIZE);
-    renderer.render(&data, top, &RenderOptions::default(), &mut frame).unwrap();
+    renderer
+        .render(&data, top, &RenderOptions::default(), &mut frame)
+        .unwrap();
 
-    let (box_id, floor_id, marker_id) = (model.geom_id("box").unwrap(), model.geom_id("floor").unwrap(), model.geom_id("marker").unwrap());
+    let (box_id, floor_id, marker_id) = (
+        model.geom_id("box").unwrap(),
+        model.geom_id("floor").unwrap(),
+        model.geom_id("marker").unwrap(),
+    );
     let (u, v, _) = project(&model, [0.0, 0.0, 0.2]);
     assert_eq!(frame.geom_at(u, v), Some(box_id));
     let [r, g, b] = frame.rgb_at(u, v);
-    assert!(r > 200 && r > g + 80 && r > b + 80, "the box is red, got {:?}", [r, g, b]);
+    assert!(
+        r > 200 && r > g + 80 && r > b + 80,
+        "the box is red, got {:?}",
+        [r, g, b]
+    );
     let (u, v, _) = project(&model, [-0.4, 0.4, 0.0]);
     assert_eq!(frame.geom_at(u, v), Some(floor_id));
 
     // The marker is in group 5, hidden from sensor renders unless asked for.
     let (u, v, _) = project(&model, [0.3, 0.3, 0.08]);
-    assert_eq!(frame.geom_at(u, v), Some(floor_id), "hidden marker must not appear");
+    assert_eq!(
+        frame.geom_at(u, v),
+        Some(floor_id),
+        "hidden marker must not appear"
+    );
     let mut options = RenderOptions::default();
     options.geom_groups[5] = true;
     renderer.render(&data, top, &options, &mut frame).unwrap();
@@ -76,20 +103,44 @@ fn image_rows_start_at_the_top() {
     let mut frame = Frame::new(SIZE, SIZE);
     let mut options = RenderOptions::default();
     options.geom_groups[5] = true;
-    renderer.render(&data, model.camera_id("top").unwrap(), &options, &mut frame).unwrap();
+    renderer
+        .render(&data, model.camera_id("top").unwrap(), &options, &mut frame)
+        .unwrap();
     let marker = model.geom_id("marker").unwrap().index() as i32;
-    let rows: Vec<usize> = frame.segmentation.iter().enumerate().filter(|(_, g)| **g == marker).map(|(i, _)| i / SIZE).collect();
+    let rows: Vec<usize> = frame
+        .segmentation
+        .iter()
+        .enumerate()
+        .filter(|(_, g)| **g == marker)
+        .map(|(i, _)| i / SIZE)
+        .collect();
     assert!(!rows.is_empty());
-    assert!(rows.iter().all(|&r| r < SIZE / 2), "marker rows {rows:?} should be in the top half");
+    assert!(
+        rows.iter().all(|&r| r < SIZE / 2),
+        "marker rows {rows:?} should be in the top half"
+    );
 }
 
 #[test]
 fn too_large_request_names_the_mjcf_attribute() {
     let (model, _) = probe();
     let err = Renderer::new(model, 512, 512).unwrap_err();
-    assert!(matches!(err, MjError::RenderTooLarge { offwidth: 256, offheight: 256, .. }), "{err}");
+    assert!(
+        matches!(
+            err,
+            MjError::RenderTooLarge {
+                offwidth: 256,
+                offheight: 256,
+                ..
+            }
+        ),
+        "{err}"
+    );
     let text = err.to_string();
-    assert!(text.contains("offwidth") && text.contains("offheight") && text.contains("<visual>"), "{text}");
+    assert!(
+        text.contains("offwidth") && text.contains("offheight") && text.contains("<visual>"),
+        "{text}"
+    );
 }
 
 #[test]

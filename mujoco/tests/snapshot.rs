@@ -23,7 +23,10 @@ fn replay_after_restore_is_bit_identical_for_500_steps() {
     run(&mut data, 0, 200);
     let snapshot = Snapshot::capture(&data);
     let first = run(&mut data, 200, 500);
-    assert_ne!(first[0], first[499], "the trajectory must move for the test to mean anything");
+    assert_ne!(
+        first[0], first[499],
+        "the trajectory must move for the test to mean anything"
+    );
 
     snapshot.restore(&mut data).unwrap();
     let second = run(&mut data, 200, 500);
@@ -55,13 +58,19 @@ fn forward_does_not_change_the_future() {
 
     snapshot.restore(&mut data).unwrap();
     data.forward().unwrap();
-    assert_eq!(run(&mut data, 100, 200), plain, "forward after restore perturbed the replay");
+    assert_eq!(
+        run(&mut data, 100, 200),
+        plain,
+        "forward after restore perturbed the replay"
+    );
 }
 
 #[test]
 fn snapshot_of_another_model_is_refused() {
     let arm = arm_model();
-    let probe = std::sync::Arc::new(mujoco::Model::from_xml_file(common::asset("depth_probe.xml")).unwrap());
+    let probe = std::sync::Arc::new(
+        mujoco::Model::from_xml_file(common::asset("depth_probe.xml")).unwrap(),
+    );
     let snapshot = Snapshot::capture(&Data::new(arm).unwrap());
     let mut other = Data::new(probe).unwrap();
     let err = snapshot.restore(&mut other).unwrap_err();

@@ -20,13 +20,25 @@ fn trajectory(model: std::sync::Arc<mujoco::Model>, phase: usize) -> Vec<u64> {
 fn threads_on_a_shared_model_match_serial_runs() {
     let model = arm_model();
     let phases = [0, 7, 13, 29];
-    let serial: Vec<_> = phases.iter().map(|&p| trajectory(model.clone(), p)).collect();
+    let serial: Vec<_> = phases
+        .iter()
+        .map(|&p| trajectory(model.clone(), p))
+        .collect();
     let parallel: Vec<_> = std::thread::scope(|s| {
-        let handles: Vec<_> = phases.iter().map(|&p| { let m = model.clone(); s.spawn(move || trajectory(m, p)) }).collect();
+        let handles: Vec<_> = phases
+            .iter()
+            .map(|&p| {
+                let m = model.clone();
+                s.spawn(move || trajectory(m, p))
+            })
+            .collect();
         handles.into_iter().map(|h| h.join().unwrap()).collect()
     });
     assert_eq!(serial, parallel);
-    assert_ne!(serial[0], serial[1], "different inputs must give different trajectories");
+    assert_ne!(
+        serial[0], serial[1],
+        "different inputs must give different trajectories"
+    );
 }
 
 #[test]

@@ -23,14 +23,24 @@ fn testspeed_steps_per_s(scene: &Path) -> Result<f64> {
         .output()
         .context("cannot run mujoco-testspeed (package libmujoco-samples)")?;
     let text = String::from_utf8_lossy(&out.stdout);
-    let line = text.lines().find(|l| l.contains("Steps per second")).with_context(|| format!("unexpected mujoco-testspeed output:\n{text}"))?;
+    let line = text
+        .lines()
+        .find(|l| l.contains("Steps per second"))
+        .with_context(|| format!("unexpected mujoco-testspeed output:\n{text}"))?;
     let value = line.rsplit(':').next().unwrap_or("").trim();
-    value.parse().with_context(|| format!("cannot parse {value:?} from mujoco-testspeed"))
+    value
+        .parse()
+        .with_context(|| format!("cannot parse {value:?} from mujoco-testspeed"))
 }
 
 fn bench_core(root: &Path, scene: &Path) -> Result<Value> {
     let binary = root.join("target/release/examples/bench_core");
-    let out = Command::new(&binary).arg(scene).arg(NSTEP.to_string()).stderr(Stdio::inherit()).output().with_context(|| format!("cannot run {}", binary.display()))?;
+    let out = Command::new(&binary)
+        .arg(scene)
+        .arg(NSTEP.to_string())
+        .stderr(Stdio::inherit())
+        .output()
+        .with_context(|| format!("cannot run {}", binary.display()))?;
     if !out.status.success() {
         bail!("bench_core failed ({})", out.status);
     }
@@ -45,20 +55,37 @@ fn median(mut xs: Vec<f64>) -> f64 {
 }
 
 pub fn run(root: &Path, json_out: bool) -> Result<()> {
-    crate::cargo(&["build", "--release", "--quiet", "-p", "mujoco", "--example", "bench_core"])?;
+    crate::cargo(&[
+        "build",
+        "--release",
+        "--quiet",
+        "-p",
+        "mujoco",
+        "--example",
+        "bench_core",
+    ])?;
     let scene = root.join(SCENE);
-    let (mut c, mut rust, mut restore, mut copy, mut fps) = (vec![], vec![], vec![], vec![], vec![]);
+    let (mut c, mut rust, mut restore, mut copy, mut fps) =
+        (vec![], vec![], vec![], vec![], vec![]);
     let mut gl = String::new();
     for round in 0..ROUNDS {
         c.push(testspeed_steps_per_s(&scene)?);
         let r = bench_core(root, &scene)?;
-        let get = |k: &str| r[k].as_f64().with_context(|| format!("bench_core JSON lacks {k}"));
+        let get = |k: &str| {
+            r[k].as_f64()
+                .with_context(|| format!("bench_core JSON lacks {k}"))
+        };
         rust.push(get("steps_per_s")?);
         restore.push(get("snapshot_restore_us")?);
         copy.push(get("copydata_us")?);
         fps.push(get("render_fps_128")?);
         gl = r["gl_renderer"].as_str().unwrap_or("").to_string();
-        eprintln!("bench round {}/{ROUNDS}: C {:.0} steps/s, Rust {:.0} steps/s", round + 1, c[round], rust[round]);
+        eprintln!(
+            "bench round {}/{ROUNDS}: C {:.0} steps/s, Rust {:.0} steps/s",
+            round + 1,
+            c[round],
+            rust[round]
+        );
     }
     let (c, rust) = (median(c), median(rust));
     let result = json!({
@@ -75,15 +102,30 @@ pub fn run(root: &Path, json_out: bool) -> Result<()> {
         "cpus": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
     });
     if !json_out {
-        #[allow(clippy::print_stdout, reason = "a report on the terminal is this command's output")]
+        #[allow(
+            clippy::print_stdout,
+            reason = "a report on the terminal is this command's output"
+        )]
         {
-            println!("step rate      {rust:>10.0} steps/s (Rust)  vs {c:>10.0} (mujoco-testspeed): ratio {:.3}", rust / c);
-            println!("snapshot       {:>10.3} us restore       vs {:>10.1} us mj_copyData", result["snapshot_restore_us"], result["copydata_us"]);
-            println!("render 128x128 {:>10.1} frames/s (RGB + depth + segmentation, {gl})", result["render_fps_128"]);
+            println!(
+                "step rate      {rust:>10.0} steps/s (Rust)  vs {c:>10.0} (mujoco-testspeed): ratio {:.3}",
+                rust / c
+            );
+            println!(
+                "snapshot       {:>10.3} us restore       vs {:>10.1} us mj_copyData",
+                result["snapshot_restore_us"], result["copydata_us"]
+            );
+            println!(
+                "render 128x128 {:>10.1} frames/s (RGB + depth + segmentation, {gl})",
+                result["render_fps_128"]
+            );
         }
     }
     if json_out {
-        #[allow(clippy::print_stdout, reason = "the JSON line is this command's output")]
+        #[allow(
+            clippy::print_stdout,
+            reason = "the JSON line is this command's output"
+        )]
         {
             println!("{result}");
         }

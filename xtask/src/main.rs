@@ -72,7 +72,17 @@ fn main() -> Result<()> {
 fn reproduce(root: &Path) -> Result<()> {
     cargo(&["build", "--release", "--workspace", "--examples"])?;
     let frame = root.join("results/smoke/frame.png");
-    cargo(&["run", "--release", "--quiet", "-p", "mujoco", "--example", "smoke", "--", frame.to_str().context("non-UTF-8 path")?])?;
+    cargo(&[
+        "run",
+        "--release",
+        "--quiet",
+        "-p",
+        "mujoco",
+        "--example",
+        "smoke",
+        "--",
+        frame.to_str().context("non-UTF-8 path")?,
+    ])?;
     eprintln!("reproduce: wrote {}", frame.display());
     Ok(())
 }
@@ -81,7 +91,10 @@ fn reproduce(root: &Path) -> Result<()> {
 pub(crate) fn cargo(args: &[&str]) -> Result<()> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     eprintln!("xtask: cargo {}", args.join(" "));
-    let status = Command::new(&cargo).args(args).status().with_context(|| format!("cannot run {cargo}"))?;
+    let status = Command::new(&cargo)
+        .args(args)
+        .status()
+        .with_context(|| format!("cannot run {cargo}"))?;
     if !status.success() {
         bail!("cargo {} failed ({status})", args.join(" "));
     }
@@ -89,5 +102,8 @@ pub(crate) fn cargo(args: &[&str]) -> Result<()> {
 }
 
 fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("xtask lives in the workspace root").to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("xtask lives in the workspace root")
+        .to_path_buf()
 }

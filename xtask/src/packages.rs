@@ -7,12 +7,30 @@ use anyhow::{Context, Result, bail};
 
 /// Package, and why the workspace needs it.
 const REQUIRED: &[(&str, &str)] = &[
-    ("libmujoco-dev", "MuJoCo 2.2.2 headers and library (mujoco-sys)"),
-    ("libmujoco-samples", "mujoco-testspeed, the C baseline for `cargo xtask bench`"),
-    ("libclang-dev", "libclang and clang's builtin headers for bindgen"),
-    ("libegl-dev", "EGL headers and libEGL for headless rendering"),
-    ("libegl-mesa0", "Mesa's EGL vendor library (surfaceless platform)"),
-    ("libgl1-mesa-dri", "Mesa's software OpenGL driver (llvmpipe)"),
+    (
+        "libmujoco-dev",
+        "MuJoCo 2.2.2 headers and library (mujoco-sys)",
+    ),
+    (
+        "libmujoco-samples",
+        "mujoco-testspeed, the C baseline for `cargo xtask bench`",
+    ),
+    (
+        "libclang-dev",
+        "libclang and clang's builtin headers for bindgen",
+    ),
+    (
+        "libegl-dev",
+        "EGL headers and libEGL for headless rendering",
+    ),
+    (
+        "libegl-mesa0",
+        "Mesa's EGL vendor library (surfaceless platform)",
+    ),
+    (
+        "libgl1-mesa-dri",
+        "Mesa's software OpenGL driver (llvmpipe)",
+    ),
     ("gcc", "the C compiler for the mujoco-sys shim"),
 ];
 
@@ -26,20 +44,31 @@ fn installed(package: &str) -> bool {
 }
 
 fn is_root() -> bool {
-    Command::new("id").arg("-u").output().map(|out| out.stdout.trim_ascii() == b"0").unwrap_or(false)
+    Command::new("id")
+        .arg("-u")
+        .output()
+        .map(|out| out.stdout.trim_ascii() == b"0")
+        .unwrap_or(false)
 }
 
 /// Checks every required package; installs the missing ones as root, otherwise fails with the
 /// exact command to run.
 pub fn ensure() -> Result<()> {
-    let missing: Vec<&str> = REQUIRED.iter().map(|(p, _)| *p).filter(|p| !installed(p)).collect();
+    let missing: Vec<&str> = REQUIRED
+        .iter()
+        .map(|(p, _)| *p)
+        .filter(|p| !installed(p))
+        .collect();
     if missing.is_empty() {
         return Ok(());
     }
     for (package, why) in REQUIRED.iter().filter(|(p, _)| missing.contains(p)) {
         eprintln!("xtask: missing {package}: {why}");
     }
-    let command = format!("apt-get update && apt-get install -y --no-install-recommends {}", missing.join(" "));
+    let command = format!(
+        "apt-get update && apt-get install -y --no-install-recommends {}",
+        missing.join(" ")
+    );
     if !is_root() {
         bail!("missing system packages; run as root:\n    {command}");
     }
@@ -51,13 +80,18 @@ pub fn ensure() -> Result<()> {
         .env("DEBIAN_FRONTEND", "noninteractive"))?;
     let still: Vec<&str> = missing.into_iter().filter(|p| !installed(p)).collect();
     if !still.is_empty() {
-        bail!("apt-get finished but these are still missing: {}", still.join(" "));
+        bail!(
+            "apt-get finished but these are still missing: {}",
+            still.join(" ")
+        );
     }
     Ok(())
 }
 
 fn run(command: &mut Command) -> Result<()> {
-    let status = command.status().with_context(|| format!("cannot run {command:?}"))?;
+    let status = command
+        .status()
+        .with_context(|| format!("cannot run {command:?}"))?;
     if !status.success() {
         bail!("{command:?} failed ({status})");
     }
