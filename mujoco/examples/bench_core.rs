@@ -4,6 +4,8 @@
 //!
 //! `cargo run --release -p mujoco --example bench_core -- SCENE.xml [NSTEP]`
 
+#![allow(clippy::print_stdout, reason = "the JSON line is this program's output")]
+
 use std::hint::black_box;
 use std::sync::Arc;
 use std::time::Instant;
@@ -62,10 +64,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .unwrap()
     });
 
-    #[allow(
-        clippy::print_stdout,
-        reason = "the JSON line is this program's output"
-    )]
     println!(
         "{{\"scene\": {:?}, \"nstep\": {nstep}, \"steps_per_s\": {steps_per_s:.1}, \"snapshot_restore_us\": {:.3}, \"copydata_us\": {:.2}, \"render_fps_128\": {:.1}, \"gl_renderer\": {:?}}}",
         scene,
