@@ -4,7 +4,10 @@
 //!
 //! `cargo run --release -p mujoco --example bench_core -- SCENE.xml [NSTEP]`
 
-#![allow(clippy::print_stdout, reason = "the JSON line is this program's output")]
+#![allow(
+    clippy::print_stdout,
+    reason = "the JSON line is this program's output"
+)]
 
 use std::hint::black_box;
 use std::sync::Arc;

@@ -46,9 +46,9 @@ fn unknown_attribute_names_the_attribute() {
 }
 
 #[test]
-fn compiler_warnings_are_returned_not_lost() {
-    // A zero-mass body that moves triggers a compiler warning or error; either way nothing is
-    // silently dropped. A model with `<size nuserdata>` but fine otherwise loads without one.
+fn clean_model_reports_no_compiler_warning() {
+    // 2.2.2 writes compiler warnings into the same buffer as errors; a clean model must not
+    // have its empty buffer mistaken for a warning (or an error).
     let model =
         Model::from_xml_str("<mujoco><worldbody><geom size='1'/></worldbody></mujoco>").unwrap();
     assert_eq!(model.compile_warning(), None);
