@@ -1,10 +1,30 @@
-//! Errors of this crate.
+//! Errors of the evaluation layer.
 
-/// Everything that can go wrong in this crate.
+use std::path::PathBuf;
+
+/// Everything that can go wrong while running a protocol.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum EvalError {
-    /// A feature that this crate will own but does not implement yet.
-    #[error("{what} is not implemented yet")]
-    NotImplemented { what: &'static str },
+    /// A results or config file could not be read or written.
+    #[error("{path}: {reason}")]
+    Io { path: PathBuf, reason: String },
+
+    /// A config file is invalid.
+    #[error("{file}: field `{field}`: {reason}")]
+    Config {
+        file: PathBuf,
+        field: String,
+        reason: String,
+    },
+
+    /// The results folder holds seeds of a different configuration.
+    #[error(
+        "{path} was written by a different configuration; rerun with --fresh to discard those results"
+    )]
+    StaleResults { path: PathBuf },
+
+    /// A figure could not be drawn.
+    #[error("figure {path}: {reason}")]
+    Figure { path: PathBuf, reason: String },
 }

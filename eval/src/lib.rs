@@ -1,6 +1,13 @@
 //! Protocols: arms run in closed loop, seeds, bootstrap CIs, Go/No-Go, tables, figures and
 //! results files, and the `csa` command line.
+//!
+//! The statistics and results modules are plain data and files; they know nothing of MuJoCo,
+//! so the decision rules are tested on their own.
 
 mod error;
+pub mod figure;
+pub mod results;
+pub mod stats;
+pub mod summary;
 
 pub use error::EvalError;

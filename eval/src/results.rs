@@ -1,0 +1,122 @@
+//! The results folder of one protocol run (DESIGN §8): resolved config, per-seed files written
+//! atomically (a rerun resumes from them), summary, table and figures.
+
+use std::path::{Path, PathBuf};
+
+use crate::EvalError;
+use crate::summary::{SeedResult, Summary};
+
+/// `results/<protocol>/<run>/`.
+#[derive(Debug, Clone)]
+pub struct ResultsDir {
+    root: PathBuf,
+}
+
+fn io_err(path: &Path, err: std::io::Error) -> EvalError {
+    EvalError::Io {
+        path: path.to_path_buf(),
+        reason: err.to_string(),
+    }
+}
+
+/// Writes through a temporary file and a rename, so that an interrupted run never leaves a
+/// half-written file that a resume would trust.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), EvalError> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+    }
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).map_err(|e| io_err(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| io_err(path, e))
+}
+
+impl ResultsDir {
+    pub fn new(results_root: &Path, protocol: &str, run: &str) -> ResultsDir {
+        ResultsDir {
+            root: results_root.join(protocol).join(run),
+        }
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.root
+    }
+
+    fn seed_path(&self, seed: u64) -> PathBuf {
+        self.root.join("seeds").join(format!("{seed}.json"))
+    }
+
+    /// Writes the resolved config. If one is already there and differs, the folder holds
+    /// another configuration's seeds and resuming from them would mix results: that is an
+    /// error unless `fresh` clears the folder first.
+    pub fn prepare(&self, config_toml: &str, fresh: bool) -> Result<(), EvalError> {
+        let config_path = self.root.join("config.toml");
+        if fresh && self.root.exists() {
+            std::fs::remove_dir_all(&self.root).map_err(|e| io_err(&self.root, e))?;
+        }
+        if let Ok(existing) = std::fs::read_to_string(&config_path) {
+            if existing != config_toml {
+                return Err(EvalError::StaleResults { path: config_path });
+            }
+            return Ok(());
+        }
+        write_atomic(&config_path, config_toml.as_bytes())
+    }
+
+    /// A seed computed by an earlier (possibly interrupted) run of the same config.
+    pub fn load_seed(&self, seed: u64) -> Result<Option<SeedResult>, EvalError> {
+        let path = self.seed_path(seed);
+        match std::fs::read(&path) {
+            Ok(bytes) => serde_json::from_slice(&bytes)
+                .map(Some)
+                .map_err(|e| EvalError::Io {
+                    path,
+                    reason: format!("unreadable seed result: {e}"),
+                }),
+            Err(err) if err.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            Err(err) => Err(io_err(&path, err)),
+        }
+    }
+
+    pub fn write_seed(&self, result: &SeedResult) -> Result<(), EvalError> {
+        let json = serde_json::to_vec_pretty(result).expect("seed results serialize");
+        write_atomic(&self.seed_path(result.seed), &json)
+    }
+
+    pub fn write_summary(&self, summary: &Summary) -> Result<(), EvalError> {
+        let mut json = serde_json::to_vec_pretty(summary).expect("summaries serialize");
+        json.push(b'\n');
+        write_atomic(&self.root.join("summary.json"), &json)?;
+        write_atomic(
+            &self.root.join("table.md"),
+            summary.table_markdown().as_bytes(),
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::BTreeMap;
+
+    #[test]
+    fn seeds_round_trip_and_a_changed_config_is_refused() {
+        let tmp = std::env::temp_dir().join(format!("csa-results-test-{}", std::process::id()));
+        let dir = ResultsDir::new(&tmp, "proto", "main");
+        dir.prepare("a = 1\n", true).unwrap();
+        assert_eq!(dir.load_seed(3).unwrap(), None);
+        let r = SeedResult {
+            seed: 3,
+            success: BTreeMap::new(),
+            diverged: vec!["x".into()],
+            extras: BTreeMap::from([("mix".into(), 0.5)]),
+        };
+        dir.write_seed(&r).unwrap();
+        assert_eq!(dir.load_seed(3).unwrap(), Some(r));
+        dir.prepare("a = 1\n", false).unwrap();
+        assert!(matches!(
+            dir.prepare("a = 2\n", false),
+            Err(EvalError::StaleResults { .. })
+        ));
+        std::fs::remove_dir_all(&tmp).unwrap();
+    }
+}
