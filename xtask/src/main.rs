@@ -54,7 +54,7 @@ fn main() -> Result<()> {
         Cmd::Deps => packages::ensure(),
         Cmd::Test { cargo_args } => {
             packages::ensure()?;
-            let mut args = vec!["test", "--workspace"];
+            let mut args = vec!["test", "--workspace", "--no-fail-fast"];
             args.extend(cargo_args.iter().map(String::as_str));
             cargo(&args)
         }

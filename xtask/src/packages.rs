@@ -32,7 +32,10 @@ const REQUIRED: &[(&str, &str)] = &[
         "Mesa's software OpenGL driver (llvmpipe)",
     ),
     ("gcc", "the C compiler for the mujoco-sys shim"),
-    ("fonts-dejavu-core", "the font that figure labels are drawn with"),
+    (
+        "fonts-dejavu-core",
+        "the font that figure labels are drawn with",
+    ),
 ];
 
 fn installed(package: &str) -> bool {
