@@ -133,3 +133,49 @@ impl CsaError {
 
 /// Shorthand used throughout the crate.
 pub type Result<T, E = CsaError> = std::result::Result<T, E>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn messages_are_lowercase_without_trailing_period() {
+        let samples = [
+            CsaError::Toml { reason: "x".into() },
+            CsaError::UnknownFactor {
+                field: "camera".into(),
+            },
+            CsaError::NonPositive {
+                field: "dynamics.object_mass".into(),
+                value: 0.0,
+            },
+            CsaError::HeldOutMask {
+                mask: "obs+dyn".into(),
+            },
+            CsaError::SingularSystem {
+                what: "policy fit".into(),
+            },
+            CsaError::probe("plant step", std::fmt::Error),
+        ];
+        for err in samples {
+            let msg = err.to_string();
+            let first = msg.chars().next().unwrap();
+            assert!(!first.is_uppercase(), "{msg}");
+            assert!(!msg.ends_with('.'), "{msg}");
+        }
+    }
+
+    #[test]
+    fn probe_errors_keep_their_source() {
+        let err = CsaError::probe("transition probe", std::fmt::Error);
+        assert!(matches!(
+            err,
+            CsaError::Probe {
+                stage: "transition probe",
+                ..
+            }
+        ));
+        assert!(std::error::Error::source(&err).is_some());
+        assert_eq!(err.field(), None);
+    }
+}

@@ -123,8 +123,7 @@ impl Image {
     }
 
     pub(crate) fn same_shape(&self, other: &Image, what: &str) -> Result<()> {
-        if (self.width, self.height, self.channels) != (other.width, other.height, other.channels)
-        {
+        if (self.width, self.height, self.channels) != (other.width, other.height, other.channels) {
             return Err(CsaError::ShapeMismatch {
                 what: format!(
                     "{what}: images {}x{}x{} and {}x{}x{}",
@@ -151,7 +150,11 @@ mod tests {
     fn new_checks_length() {
         assert!(matches!(
             Image::new(2, 2, 3, vec![0.0; 11]),
-            Err(CsaError::ShapeMismatch { expected: 12, found: 11, .. })
+            Err(CsaError::ShapeMismatch {
+                expected: 12,
+                found: 11,
+                ..
+            })
         ));
         assert!(matches!(
             Image::new(0, 2, 1, vec![]),

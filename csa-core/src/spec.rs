@@ -216,8 +216,6 @@ pub struct DynamicsShift {
 /// The allowed keys, walked before serde so an unknown key is reported with its full path
 /// (serde's `deny_unknown_fields` alone only knows the key, not where it is).
 enum Schema {
-    /// Any value; serde checks its type.
-    Leaf,
     /// A [`Magnitude`]: a number or a `{ min, max }` table.
     Magnitude,
     /// An array whose items follow the inner schema.
@@ -313,11 +311,12 @@ impl ShiftSpec {
                 None => return Err(CsaError::UnknownFactor { field: key.clone() }),
             }
         }
-        let spec: ShiftSpec = toml::Value::Table(table)
-            .try_into()
-            .map_err(|e: toml::de::Error| CsaError::Toml {
-                reason: e.to_string().trim_end().to_owned(),
-            })?;
+        let spec: ShiftSpec =
+            toml::Value::Table(table)
+                .try_into()
+                .map_err(|e: toml::de::Error| CsaError::Toml {
+                    reason: e.to_string().trim_end().to_owned(),
+                })?;
         spec.validate()?;
         Ok(spec)
     }
@@ -348,12 +347,19 @@ impl ShiftSpec {
                 if pixel.dx.is_none() && pixel.dy.is_none() {
                     return Err(empty("observation.pixel"));
                 }
-                check_opt(&pixel.dx, "observation.pixel.dx", Magnitude::check_finite_range)?;
-                check_opt(&pixel.dy, "observation.pixel.dy", Magnitude::check_finite_range)?;
+                check_opt(
+                    &pixel.dx,
+                    "observation.pixel.dx",
+                    Magnitude::check_finite_range,
+                )?;
+                check_opt(
+                    &pixel.dy,
+                    "observation.pixel.dy",
+                    Magnitude::check_finite_range,
+                )?;
             }
             if let Some(app) = &obs.appearance {
-                if app.brightness.is_none() && app.contrast.is_none() && app.colour_gain.is_none()
-                {
+                if app.brightness.is_none() && app.contrast.is_none() && app.colour_gain.is_none() {
                     return Err(empty("observation.appearance"));
                 }
                 check_opt(
@@ -557,7 +563,10 @@ fn policy_matrix(policy: &PolicyShift, mut value: impl FnMut(&Magnitude) -> f64)
         (a, dim)
     } else if let Some(scale) = &policy.scale {
         let diag: Vec<f64> = scale.iter().map(&mut value).collect();
-        (DMatrix::from_diagonal(&DVector::from_vec(diag)), scale.len())
+        (
+            DMatrix::from_diagonal(&DVector::from_vec(diag)),
+            scale.len(),
+        )
     } else {
         let dim = policy.bias.as_ref().map_or(0, Vec::len);
         (DMatrix::identity(dim, dim), dim)
@@ -729,7 +738,10 @@ delay = { min = 1, max = 2 }
                     .pixel[1]
             })
             .collect();
-        assert!(seeds.iter().any(|v| *v != seeds[0]), "ranges must vary by seed");
+        assert!(
+            seeds.iter().any(|v| *v != seeds[0]),
+            "ranges must vary by seed"
+        );
     }
 
     #[test]
@@ -749,7 +761,10 @@ delay = { min = 1, max = 2 }
             .unwrap()
             .policy
             .unwrap();
-        assert_eq!(remap.a, DMatrix::from_diagonal(&DVector::from_vec(vec![2.0, -0.5])));
+        assert_eq!(
+            remap.a,
+            DMatrix::from_diagonal(&DVector::from_vec(vec![2.0, -0.5]))
+        );
         assert_eq!(remap.b, DVector::zeros(2));
     }
 
@@ -794,7 +809,10 @@ delay = { min = 1, max = 2 }
         let err = parse_err("[dynamics]\n");
         assert!(matches!(err, CsaError::EmptyFactor { .. }), "{err:?}");
         assert_eq!(err.field(), Some("dynamics"));
-        assert_eq!(parse_err("[observation.pixel]\n").field(), Some("observation.pixel"));
+        assert_eq!(
+            parse_err("[observation.pixel]\n").field(),
+            Some("observation.pixel")
+        );
     }
 
     #[test]
@@ -823,14 +841,24 @@ delay = { min = 1, max = 2 }
     #[test]
     fn error_negative_delay() {
         let err = parse_err("[dynamics]\ndelay = -1\n");
-        assert!(matches!(err, CsaError::NegativeDelay { value: -1, .. }), "{err:?}");
+        assert!(
+            matches!(err, CsaError::NegativeDelay { value: -1, .. }),
+            "{err:?}"
+        );
         assert_eq!(err.field(), Some("dynamics.delay"));
     }
 
     #[test]
     fn error_dimension_mismatch() {
         let err = parse_err("[policy]\nscale = [1.0, 2.0]\nbias = [0.0]\n");
-        assert!(matches!(err, CsaError::DimensionMismatch { expected: 2, found: 1, .. }));
+        assert!(matches!(
+            err,
+            CsaError::DimensionMismatch {
+                expected: 2,
+                found: 1,
+                ..
+            }
+        ));
         assert_eq!(err.field(), Some("policy.bias"));
         let err = parse_err("[policy]\nmatrix = [[1.0, 0.0], [0.0]]\n");
         assert_eq!(err.field(), Some("policy.matrix[1]"));

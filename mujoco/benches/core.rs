@@ -25,12 +25,13 @@ fn physics(c: &mut Criterion) {
     let model = scene();
     let mut data = settled(&model);
     let snapshot = Snapshot::capture(&data);
-    c.bench_function("step", |b| {
-        b.iter_batched_ref(
-            || snapshot.restore(&mut data).unwrap(),
-            |()| data.step().unwrap(),
-            criterion::BatchSize::SmallInput,
-        )
+    // Restoring first keeps every iteration on the same state; a restore costs tens of
+    // nanoseconds against a step's tens of microseconds.
+    c.bench_function("restore_then_step", |b| {
+        b.iter(|| {
+            snapshot.restore(&mut data).unwrap();
+            data.step().unwrap()
+        })
     });
     c.bench_function("snapshot_restore", |b| {
         b.iter(|| snapshot.restore(&mut data).unwrap())

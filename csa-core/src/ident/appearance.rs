@@ -79,7 +79,7 @@ impl Appearance {
                 }
             }
             let var = sxx - sx * sx / n;
-            if !(var > 1e-12 * n) {
+            if var.is_nan() || var <= 1e-12 * n {
                 return Err(CsaError::SingularSystem {
                     what: format!("appearance fit: channel {c} of the source is flat"),
                 });
@@ -87,6 +87,52 @@ impl Appearance {
             let g = (sxy - sx * sy / n) / var;
             gain.push(g);
             offset.push((sy - g * sx) / n);
+        }
+        Ok(Appearance { gain, offset })
+    }
+
+    /// Fit by matching per-channel mean and standard deviation over the interior:
+    /// `gain = std(shifted) / std(source)`, `offset = mean(shifted) − gain · mean(source)`.
+    ///
+    /// For images that are aligned only to the nearest pixel: a sub-pixel remainder
+    /// decorrelates fine texture, which biases the least-squares slope toward zero, but it
+    /// barely changes the value distribution over the same region. Assumes a positive gain.
+    pub fn fit_moments(source: &Image, shifted: &Image, margin: usize) -> Result<Appearance> {
+        source.same_shape(shifted, "appearance fit")?;
+        let (w, h) = (source.width(), source.height());
+        if 2 * margin >= w || 2 * margin >= h {
+            return Err(CsaError::InvalidArgument {
+                name: "margin".into(),
+                reason: format!("margin {margin} leaves no pixels in a {w}x{h} image"),
+            });
+        }
+        let moments = |img: &Image, c: usize| {
+            let (mut n, mut s, mut ss) = (0.0, 0.0, 0.0);
+            for y in margin..h - margin {
+                for x in margin..w - margin {
+                    let v = f64::from(img.get(x, y, c));
+                    n += 1.0;
+                    s += v;
+                    ss += v * v;
+                }
+            }
+            let mean = s / n;
+            (mean, (ss / n - mean * mean).max(0.0).sqrt())
+        };
+        let channels = source.channels();
+        let mut gain = Vec::with_capacity(channels);
+        let mut offset = Vec::with_capacity(channels);
+        for c in 0..channels {
+            let (mx, sx) = moments(source, c);
+            let (my, sy) = moments(shifted, c);
+            if sx.is_nan() || sx <= 1e-12 {
+                return Err(CsaError::SingularSystem {
+                    what: format!("appearance fit: channel {c} of the source is flat"),
+                });
+            }
+            let g = sy / sx;
+            gain.push(g);
+            offset.push(my - g * mx);
         }
         Ok(Appearance { gain, offset })
     }
@@ -106,7 +152,16 @@ mod tests {
         };
         let shifted = truth.apply(&source).unwrap();
         let fit = Appearance::fit(&source, &shifted, 0).unwrap();
+        let moments = Appearance::fit_moments(&source, &shifted, 0).unwrap();
         for c in 0..3 {
+            assert!(
+                (moments.gain[c] - truth.gain[c]).abs() < 1e-5,
+                "{moments:?}"
+            );
+            assert!(
+                (moments.offset[c] - truth.offset[c]).abs() < 1e-5,
+                "{moments:?}"
+            );
             assert!((fit.gain[c] - truth.gain[c]).abs() < 1e-5, "{fit:?}");
             assert!((fit.offset[c] - truth.offset[c]).abs() < 1e-5, "{fit:?}");
         }

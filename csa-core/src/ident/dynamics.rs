@@ -84,9 +84,7 @@ impl DynamicsModel {
 
     /// The action block `∂z'/∂a`.
     pub fn action_block(&self) -> DMatrix<f64> {
-        self.m
-            .columns(self.state_dim, self.action_dim)
-            .into_owned()
+        self.m.columns(self.state_dim, self.action_dim).into_owned()
     }
 
     /// `M [z; a; 1]`.
@@ -164,12 +162,14 @@ impl DynamicsModel {
         for r in 0..p {
             gram[(r, r)] += ridge;
         }
-        let llt = gram.llt(Side::Lower).map_err(|_| CsaError::SingularSystem {
-            what: format!(
-                "dynamics fit on {n} samples with ridge {ridge} (need {p} independent samples \
+        let llt = gram
+            .llt(Side::Lower)
+            .map_err(|_| CsaError::SingularSystem {
+                what: format!(
+                    "dynamics fit on {n} samples with ridge {ridge} (need {p} independent samples \
                  or a positive ridge)"
-            ),
-        })?;
+                ),
+            })?;
         let w = llt.solve(&cross);
         let m = DMatrix::from_fn(state_dim, p, |i, j| w[(j, i)]);
         DynamicsModel::from_matrix(m, state_dim, action_dim)
@@ -280,12 +280,13 @@ impl ActionCorrector {
         for i in 0..normal.nrows() {
             normal[(i, i)] += ridge;
         }
-        let normal_inverse = normal
-            .cholesky()
-            .map(|c| c.inverse())
-            .ok_or_else(|| CsaError::SingularSystem {
-                what: format!("action correction with ridge {ridge}"),
-            })?;
+        let normal_inverse =
+            normal
+                .cholesky()
+                .map(|c| c.inverse())
+                .ok_or_else(|| CsaError::SingularSystem {
+                    what: format!("action correction with ridge {ridge}"),
+                })?;
         Ok(ActionCorrector {
             source,
             shifted,
@@ -352,6 +353,10 @@ pub struct RidgeMixChoice {
     pub grid: Vec<(f64, f64, f64)>,
 }
 
+/// Steps a validation pair's state in the shifted system with another action and returns
+/// the next state.
+pub type NextStateProbe<'a> = dyn FnMut(&TransitionPair, &[f64]) -> Result<Vec<f64>> + 'a;
+
 /// Picks `(ridge, mix)` by next-state match on validation pairs.
 ///
 /// For each grid point and each validation pair, the corrected action is stepped in the
@@ -364,7 +369,7 @@ pub fn select_ridge_mix(
     val: &[TransitionPair],
     ridges: &[f64],
     mixes: &[f64],
-    shifted_next: &mut dyn FnMut(&TransitionPair, &[f64]) -> Result<Vec<f64>>,
+    shifted_next: &mut NextStateProbe<'_>,
 ) -> Result<(ActionCorrector, RidgeMixChoice)> {
     if val.is_empty() {
         return Err(CsaError::NotEnoughData {
@@ -385,8 +390,11 @@ pub fn select_ridge_mix(
             .map(|(x, y)| (x - y).powi(2))
             .sum::<f64>()
     };
-    let uncorrected_error =
-        val.iter().map(|p| mismatch(&p.z_next_shifted, p)).sum::<f64>() / val.len() as f64;
+    let uncorrected_error = val
+        .iter()
+        .map(|p| mismatch(&p.z_next_shifted, p))
+        .sum::<f64>()
+        / val.len() as f64;
     let mut grid = Vec::with_capacity(ridges.len() * mixes.len());
     let mut best: Option<(ActionCorrector, f64)> = None;
     for &ridge in ridges {
@@ -435,7 +443,7 @@ mod tests {
 
     #[test]
     fn recovers_the_generator_of_a_known_linear_system() {
-        let system = LinearSystem::example(0.0);
+        let system = LinearSystem::example();
         let data = pairs(&system, 60, 1);
         let source = DynamicsModel::fit_source(&data, 1e-10).unwrap();
         let shifted = DynamicsModel::fit_shifted(&data, 1e-10).unwrap();
@@ -445,26 +453,33 @@ mod tests {
     }
 
     #[test]
-    fn full_mix_correction_restores_the_source_next_state() {
-        let system = LinearSystem::example(0.0);
+    fn full_mix_correction_is_the_least_squares_action() {
+        let system = LinearSystem::example();
         let corrector =
             ActionCorrector::new(system.source.clone(), system.shifted.clone(), 0.0, 1.0).unwrap();
         let (z, a) = (vec![0.1, -0.2, 0.3, 0.0], vec![0.5, -0.4]);
         let corrected = corrector.correct(&z, &a);
-        let target = system.source.predict(&z, &a);
-        let reached = system.shifted.predict(&z, &corrected);
-        // The example's shifted action block is square and invertible: exact match.
-        for (x, y) in reached.iter().zip(&target) {
-            assert!((x - y).abs() < 1e-9);
-        }
-        let none = ActionCorrector::new(system.source.clone(), system.shifted.clone(), 0.0, 0.0)
-            .unwrap();
+        let target = DVector::from_vec(system.source.predict(&z, &a));
+        let reached = DVector::from_vec(system.shifted.predict(&z, &corrected));
+        let uncorrected = DVector::from_vec(system.shifted.predict(&z, &a));
+        // Four states, two actions: no exact match, but the residual is orthogonal to the
+        // shifted action block (the normal equations) and smaller than doing nothing.
+        let normal = system.shifted.action_block().transpose() * (&reached - &target);
+        assert!(normal.abs().max() < 1e-12, "{normal}");
+        assert!((&reached - &target).norm() < 0.5 * (&uncorrected - &target).norm());
+        let none =
+            ActionCorrector::new(system.source.clone(), system.shifted.clone(), 0.0, 0.0).unwrap();
         assert_eq!(none.correct(&z, &a), a);
+        let damped =
+            ActionCorrector::new(system.source.clone(), system.shifted.clone(), 1e9, 1.0).unwrap();
+        for (x, y) in damped.correct(&z, &a).iter().zip(&a) {
+            assert!((x - y).abs() < 1e-6, "a huge ridge means no correction");
+        }
     }
 
     #[test]
     fn selection_prefers_correction_when_the_model_is_right() {
-        let system = LinearSystem::example(0.0);
+        let system = LinearSystem::example();
         let data = pairs(&system, 40, 2);
         let (corrector, choice) = select_ridge_mix(
             &system.source,
@@ -478,20 +493,31 @@ mod tests {
         assert_eq!(choice.mix, 1.0);
         assert_eq!(choice.ridge, 1e-6);
         assert_eq!(corrector.mix(), 1.0);
-        assert!(choice.val_error < 1e-6 * choice.uncorrected_error);
+        assert!(
+            choice.val_error < 0.5 * choice.uncorrected_error,
+            "{choice:?}"
+        );
         assert_eq!(choice.grid.len(), 6);
     }
 
     #[test]
     fn selection_picks_no_correction_when_the_model_is_wrong() {
-        let system = LinearSystem::example(0.0);
+        let system = LinearSystem::example();
         let data = pairs(&system, 40, 3);
         // A model that believes the action has the opposite effect.
-        let wrong = system.source.shifted_by(
-            -2.0,
-            &DMatrix::from_fn(4, 7, |i, j| if (4..6).contains(&j) { system.source.matrix()[(i, j)] } else { 0.0 }),
-        )
-        .unwrap();
+        let wrong = system
+            .source
+            .shifted_by(
+                -2.0,
+                &DMatrix::from_fn(4, 7, |i, j| {
+                    if (4..6).contains(&j) {
+                        system.source.matrix()[(i, j)]
+                    } else {
+                        0.0
+                    }
+                }),
+            )
+            .unwrap();
         let (_, choice) = select_ridge_mix(
             &system.source,
             &wrong,
@@ -506,7 +532,7 @@ mod tests {
 
     #[test]
     fn bad_inputs_are_refused() {
-        let system = LinearSystem::example(0.0);
+        let system = LinearSystem::example();
         let data = pairs(&system, 3, 4);
         assert!(matches!(
             DynamicsModel::fit_source(&data, 0.0),
@@ -525,7 +551,14 @@ mod tests {
             Err(CsaError::InvalidArgument { .. })
         ));
         assert!(matches!(
-            select_ridge_mix(&system.source, &system.shifted, &data, &[], &[1.0], &mut |_, _| Ok(vec![])),
+            select_ridge_mix(
+                &system.source,
+                &system.shifted,
+                &data,
+                &[],
+                &[1.0],
+                &mut |_, _| Ok(vec![])
+            ),
             Err(CsaError::InvalidArgument { .. })
         ));
     }

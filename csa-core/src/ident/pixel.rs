@@ -14,13 +14,17 @@ use crate::error::{CsaError, Result};
 use crate::image::Image;
 
 /// Knobs of [`estimate_translation`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct PhaseCorrelation {
     /// Fine-grid points per pixel in the refinement (resolution `1/upsample` px).
     pub upsample: usize,
     /// Multiply by a Hann window first, so content entering and leaving at the borders of a
     /// non-circular shift does not produce a spurious peak at zero.
     pub window: bool,
+    /// Added to each bin's magnitude before normalizing, as a fraction of the mean
+    /// magnitude: 0 is pure phase correlation.
+    pub whitening_floor: f64,
 }
 
 impl Default for PhaseCorrelation {
@@ -28,6 +32,7 @@ impl Default for PhaseCorrelation {
         PhaseCorrelation {
             upsample: 50,
             window: true,
+            whitening_floor: 0.1,
         }
     }
 }
@@ -43,7 +48,13 @@ pub struct Translation {
 }
 
 /// 2-D FFT of a real `height × width` grid, rows then columns, in place.
-fn fft2(data: &mut [Complex64], width: usize, height: usize, planner: &mut FftPlanner<f64>, inverse: bool) {
+fn fft2(
+    data: &mut [Complex64],
+    width: usize,
+    height: usize,
+    planner: &mut FftPlanner<f64>,
+    inverse: bool,
+) {
     let row_fft = if inverse {
         planner.plan_fft_inverse(width)
     } else {
@@ -96,7 +107,10 @@ fn channel_spectrum(
     for y in 0..h {
         for x in 0..w {
             let weight = if window { hann(w, x) * hann(h, y) } else { 1.0 };
-            data.push(Complex64::new((f64::from(img.get(x, y, c)) - mean) * weight, 0.0));
+            data.push(Complex64::new(
+                (f64::from(img.get(x, y, c)) - mean) * weight,
+                0.0,
+            ));
         }
     }
     fft2(&mut data, w, h, planner, false);
@@ -105,7 +119,11 @@ fn channel_spectrum(
 
 /// Signed frequency of DFT bin `k` of `n`.
 fn signed_freq(k: usize, n: usize) -> f64 {
-    if k > n / 2 { k as f64 - n as f64 } else { k as f64 }
+    if k > n / 2 {
+        k as f64 - n as f64
+    } else {
+        k as f64
+    }
 }
 
 /// Estimates the content translation from `source` to `shifted`.
@@ -136,18 +154,20 @@ pub fn estimate_translation(
         }
     }
     let scale = cross.iter().map(|z| z.norm()).fold(0.0, f64::max);
-    if !(scale > 0.0) {
+    if scale.is_nan() || scale <= 0.0 {
         return Err(CsaError::InvalidArgument {
             name: "image".into(),
             reason: "images have no texture to correlate".into(),
         });
     }
-    // Bins far below the strongest carry only rounding noise; normalizing them to unit
-    // magnitude would flood the correlation with it.
-    let floor = scale * 1e-12;
+    // Pure phase correlation sets every bin to unit magnitude, so bins that hold only noise
+    // (rendered scenes are far from white) would vote as loudly as real texture. A floor
+    // relative to the mean magnitude down-weights them; any real, symmetric weighting keeps
+    // the peak at the shift.
+    let mean_norm = cross.iter().map(|z| z.norm()).sum::<f64>() / cross.len() as f64;
+    let floor = options.whitening_floor * mean_norm + scale * 1e-12;
     for z in cross.iter_mut() {
-        let norm = z.norm();
-        *z = if norm > floor { *z / norm } else { Complex64::new(0.0, 0.0) };
+        *z /= z.norm() + floor;
     }
 
     let mut corr = cross.clone();
@@ -215,7 +235,11 @@ pub fn estimate_translation(
     // A parabola through the fine neighbours takes the estimate below the grid step.
     let parabola = |lo: f64, mid: f64, hi: f64| {
         let denom = lo - 2.0 * mid + hi;
-        if denom < 0.0 { 0.5 * (lo - hi) / denom } else { 0.0 }
+        if denom < 0.0 {
+            0.5 * (lo - hi) / denom
+        } else {
+            0.0
+        }
     };
     let sub_y = if fi > 0 && fi + 1 < m {
         parabola(fine[(fi - 1) * m + fj], fine_best, fine[(fi + 1) * m + fj])
@@ -272,7 +296,10 @@ mod tests {
         for (dx, dy) in [(3.3, -2.7), (-5.55, 0.4), (0.0, 7.25)] {
             let shifted = add_noise(&texture.image(64, 64, 1, dx, dy), 0.2, 2);
             let t = estimate_translation(&source, &shifted, &PhaseCorrelation::default()).unwrap();
-            assert!((t.dx - dx).abs() < 0.1 && (t.dy - dy).abs() < 0.1, "({dx}, {dy}) -> {t:?}");
+            assert!(
+                (t.dx - dx).abs() < 0.1 && (t.dy - dy).abs() < 0.1,
+                "({dx}, {dy}) -> {t:?}"
+            );
         }
     }
 
@@ -286,10 +313,14 @@ mod tests {
         .unwrap();
         let options = PhaseCorrelation {
             window: false,
+            whitening_floor: 0.0,
             ..Default::default()
         };
         let t = estimate_translation(&source, &shifted, &options).unwrap();
-        assert!((t.dx - 4.0).abs() < 1e-6 && (t.dy + 3.0).abs() < 1e-6, "{t:?}");
+        assert!(
+            (t.dx - 4.0).abs() < 1e-6 && (t.dy + 3.0).abs() < 1e-6,
+            "{t:?}"
+        );
         assert!(t.peak > 0.99);
     }
 

@@ -126,14 +126,18 @@ impl PolicyRemap {
                 });
             }
         }
-        let x = Mat::from_fn(n, dim + 1, |i, j| if j < dim { commanded[i][j] } else { 1.0 });
+        let x = Mat::from_fn(
+            n,
+            dim + 1,
+            |i, j| if j < dim { commanded[i][j] } else { 1.0 },
+        );
         let y = Mat::from_fn(n, dim, |i, j| executed[i][j]);
         let sv = x.singular_values().map_err(|_| CsaError::SingularSystem {
             what: "policy fit".into(),
         })?;
         let (max, min) = (sv[0], sv[sv.len() - 1]);
         // Commands that do not span the arm space leave some of A undetermined.
-        if !(min > max * 1e-10) {
+        if min.is_nan() || min <= max * 1e-10 {
             return Err(CsaError::SingularSystem {
                 what: "policy fit: probe commands do not span the command space".into(),
             });
@@ -275,7 +279,11 @@ mod tests {
         ));
         assert!(matches!(
             PolicyRemap::fit(&u[..2], &e[..2], 2),
-            Err(CsaError::NotEnoughData { needed: 3, found: 2, .. })
+            Err(CsaError::NotEnoughData {
+                needed: 3,
+                found: 2,
+                ..
+            })
         ));
         assert!(matches!(
             PolicyRemap::fit(&u, &e[..3], 2),
@@ -290,7 +298,8 @@ mod tests {
         assert!(text.contains("a = [["), "{text}");
         let back: PolicyRemap = toml::from_str(&text).unwrap();
         assert_eq!(back, truth);
-        let bad: std::result::Result<PolicyRemap, _> = toml::from_str("a = [[1.0]]\nb = [0.0, 1.0]\n");
+        let bad: std::result::Result<PolicyRemap, _> =
+            toml::from_str("a = [[1.0]]\nb = [0.0, 1.0]\n");
         assert!(bad.is_err());
     }
 }

@@ -1,0 +1,408 @@
+//! Parameter sets, additive generators and Abelian composition.
+//!
+//! A deployment's mechanism parameters `M` = (obs params, policy remap, dynamics model) are
+//! flattened into one vector with a fixed [`Layout`]. Each single-factor fit gives a
+//! generator `G_i = M_i − M_source` that is non-zero only in its own block, and
+//! `Φ_θ(M) = M_source + Σ θ_i G_i`. Composition adds coordinates, so it is commutative by
+//! construction: [`commutator`] measures exactly zero, which reports are expected to show as a
+//! check. Order-sensitive factors (delay) are in [`crate::ordered`].
+
+use std::ops::{Add, Mul, Neg, Range, Sub};
+
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{CsaError, Result};
+use crate::ident::appearance::Appearance;
+use crate::ident::dynamics::DynamicsModel;
+use crate::ident::policy::PolicyRemap;
+use crate::mask::{Factor, Mask};
+
+/// Generator coordinates `θ = (θ_obs, θ_policy, θ_dyn)`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Coords(pub [f64; 3]);
+
+impl Coords {
+    pub const ZERO: Coords = Coords([0.0; 3]);
+
+    pub fn get(self, factor: Factor) -> f64 {
+        self.0[factor.index()]
+    }
+}
+
+impl From<Mask> for Coords {
+    fn from(mask: Mask) -> Coords {
+        Coords(mask.coords())
+    }
+}
+
+impl Add for Coords {
+    type Output = Coords;
+    fn add(self, rhs: Coords) -> Coords {
+        Coords([0, 1, 2].map(|i| self.0[i] + rhs.0[i]))
+    }
+}
+
+impl Sub for Coords {
+    type Output = Coords;
+    fn sub(self, rhs: Coords) -> Coords {
+        Coords([0, 1, 2].map(|i| self.0[i] - rhs.0[i]))
+    }
+}
+
+impl Neg for Coords {
+    type Output = Coords;
+    fn neg(self) -> Coords {
+        Coords(self.0.map(|x| -x))
+    }
+}
+
+impl Mul<f64> for Coords {
+    type Output = Coords;
+    fn mul(self, s: f64) -> Coords {
+        Coords(self.0.map(|x| x * s))
+    }
+}
+
+/// Perception parameters: content translation (pixels) and appearance.
+///
+/// An appearance with zero channels means appearance is not modelled.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObsParams {
+    pub translation: [f64; 2],
+    pub appearance: Appearance,
+}
+
+impl ObsParams {
+    /// No shift, for `channels` appearance channels.
+    pub fn source(channels: usize) -> ObsParams {
+        ObsParams {
+            translation: [0.0, 0.0],
+            appearance: Appearance::identity(channels),
+        }
+    }
+}
+
+/// Sizes that fix the flat parameter layout.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Layout {
+    /// Appearance channels (0 when appearance is not modelled).
+    pub channels: usize,
+    /// Command entries the policy remap acts on.
+    pub arm_dim: usize,
+    pub state_dim: usize,
+    pub action_dim: usize,
+}
+
+impl Layout {
+    fn obs_len(&self) -> usize {
+        2 + 2 * self.channels
+    }
+
+    fn policy_len(&self) -> usize {
+        self.arm_dim * self.arm_dim + self.arm_dim
+    }
+
+    fn dynamics_len(&self) -> usize {
+        self.state_dim * (self.state_dim + self.action_dim + 1)
+    }
+
+    /// Length of a flat parameter vector.
+    pub fn len(&self) -> usize {
+        self.obs_len() + self.policy_len() + self.dynamics_len()
+    }
+
+    /// Whether the layout holds no parameters at all.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Where `factor`'s parameters live in a flat vector.
+    pub fn block(&self, factor: Factor) -> Range<usize> {
+        let (o, p) = (self.obs_len(), self.policy_len());
+        match factor {
+            Factor::Obs => 0..o,
+            Factor::Policy => o..o + p,
+            Factor::Dynamics => o + p..self.len(),
+        }
+    }
+}
+
+/// A full parameter set `M`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Params {
+    pub obs: ObsParams,
+    pub policy: PolicyRemap,
+    pub dynamics: DynamicsModel,
+}
+
+impl Params {
+    /// The source parameters: no observation or policy shift, the fitted source model.
+    pub fn source(channels: usize, arm_dim: usize, source_dynamics: DynamicsModel) -> Params {
+        Params {
+            obs: ObsParams::source(channels),
+            policy: PolicyRemap::identity(arm_dim),
+            dynamics: source_dynamics,
+        }
+    }
+
+    pub fn layout(&self) -> Layout {
+        Layout {
+            channels: self.obs.appearance.channels(),
+            arm_dim: self.policy.dim(),
+            state_dim: self.dynamics.state_dim(),
+            action_dim: self.dynamics.action_dim(),
+        }
+    }
+
+    /// The flat vector: `[tx, ty, gain.., offset.., A (row-major).., b.., M (row-major)..]`.
+    pub fn to_flat(&self) -> Vec<f64> {
+        let mut flat = Vec::with_capacity(self.layout().len());
+        flat.extend_from_slice(&self.obs.translation);
+        flat.extend_from_slice(&self.obs.appearance.gain);
+        flat.extend_from_slice(&self.obs.appearance.offset);
+        for row in self.policy.a.row_iter() {
+            flat.extend(row.iter());
+        }
+        flat.extend(self.policy.b.iter());
+        for row in self.dynamics.matrix().row_iter() {
+            flat.extend(row.iter());
+        }
+        flat
+    }
+
+    /// Inverse of [`Params::to_flat`].
+    pub fn from_flat(layout: Layout, flat: &[f64]) -> Result<Params> {
+        if flat.len() != layout.len() {
+            return Err(CsaError::ShapeMismatch {
+                what: "flat parameter vector".into(),
+                expected: layout.len(),
+                found: flat.len(),
+            });
+        }
+        let c = layout.channels;
+        let obs = ObsParams {
+            translation: [flat[0], flat[1]],
+            appearance: Appearance {
+                gain: flat[2..2 + c].to_vec(),
+                offset: flat[2 + c..2 + 2 * c].to_vec(),
+            },
+        };
+        let p = &flat[layout.block(Factor::Policy)];
+        let n = layout.arm_dim;
+        let policy = PolicyRemap {
+            a: DMatrix::from_row_slice(n, n, &p[..n * n]),
+            b: DVector::from_column_slice(&p[n * n..]),
+        };
+        let d = &flat[layout.block(Factor::Dynamics)];
+        let cols = layout.state_dim + layout.action_dim + 1;
+        let dynamics = DynamicsModel::from_matrix(
+            DMatrix::from_row_slice(layout.state_dim, cols, d),
+            layout.state_dim,
+            layout.action_dim,
+        )?;
+        Ok(Params {
+            obs,
+            policy,
+            dynamics,
+        })
+    }
+}
+
+/// An additive operator on flat parameters: `M ↦ M + δ`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AdditiveOp {
+    delta: Vec<f64>,
+}
+
+impl AdditiveOp {
+    /// `M ↦ M`.
+    pub fn identity(len: usize) -> AdditiveOp {
+        AdditiveOp {
+            delta: vec![0.0; len],
+        }
+    }
+
+    pub fn from_delta(delta: Vec<f64>) -> AdditiveOp {
+        AdditiveOp { delta }
+    }
+
+    pub fn delta(&self) -> &[f64] {
+        &self.delta
+    }
+
+    /// `self ∘ other`: coordinates add.
+    pub fn compose(&self, other: &AdditiveOp) -> Result<AdditiveOp> {
+        self.check_len(other.delta.len())?;
+        Ok(AdditiveOp {
+            delta: self
+                .delta
+                .iter()
+                .zip(&other.delta)
+                .map(|(a, b)| a + b)
+                .collect(),
+        })
+    }
+
+    /// The operator that undoes this one.
+    pub fn inverse(&self) -> AdditiveOp {
+        AdditiveOp {
+            delta: self.delta.iter().map(|x| -x).collect(),
+        }
+    }
+
+    /// `θ · self`.
+    pub fn scaled(&self, theta: f64) -> AdditiveOp {
+        AdditiveOp {
+            delta: self.delta.iter().map(|x| theta * x).collect(),
+        }
+    }
+
+    /// `M + δ`.
+    pub fn apply(&self, params: &[f64]) -> Result<Vec<f64>> {
+        self.check_len(params.len())?;
+        Ok(params.iter().zip(&self.delta).map(|(m, d)| m + d).collect())
+    }
+
+    fn check_len(&self, len: usize) -> Result<()> {
+        if len != self.delta.len() {
+            return Err(CsaError::ShapeMismatch {
+                what: "additive operator length".into(),
+                expected: self.delta.len(),
+                found: len,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// `max |(a ∘ b) − (b ∘ a)|` over coordinates. Exactly zero for additive operators, because
+/// floating-point addition is commutative; reported as a check, not assumed.
+pub fn commutator(a: &AdditiveOp, b: &AdditiveOp) -> Result<f64> {
+    let ab = a.compose(b)?;
+    let ba = b.compose(a)?;
+    Ok(ab
+        .delta
+        .iter()
+        .zip(&ba.delta)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max))
+}
+
+/// The source parameters and one generator per factor.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Generators {
+    source: Params,
+    source_flat: Vec<f64>,
+    generators: [AdditiveOp; 3],
+}
+
+impl Generators {
+    /// Builds `G_i = M_i − M_source` from each single-factor fit, where `M_i` is the source
+    /// with only factor `i`'s block replaced.
+    pub fn new(
+        source: Params,
+        obs: ObsParams,
+        policy: PolicyRemap,
+        dynamics: DynamicsModel,
+    ) -> Result<Generators> {
+        let layout = source.layout();
+        let source_flat = source.to_flat();
+        let single = |params: Params| -> Result<AdditiveOp> {
+            if params.layout() != layout {
+                return Err(CsaError::ShapeMismatch {
+                    what: "single-factor parameters".into(),
+                    expected: layout.len(),
+                    found: params.layout().len(),
+                });
+            }
+            let flat = params.to_flat();
+            Ok(AdditiveOp::from_delta(
+                flat.iter().zip(&source_flat).map(|(m, s)| m - s).collect(),
+            ))
+        };
+        let g_obs = single(Params {
+            obs,
+            ..source.clone()
+        })?;
+        let g_policy = single(Params {
+            policy,
+            ..source.clone()
+        })?;
+        let g_dyn = single(Params {
+            dynamics,
+            ..source.clone()
+        })?;
+        Ok(Generators {
+            source,
+            source_flat,
+            generators: [g_obs, g_policy, g_dyn],
+        })
+    }
+
+    pub fn source(&self) -> &Params {
+        &self.source
+    }
+
+    pub fn layout(&self) -> Layout {
+        self.source.layout()
+    }
+
+    pub fn generator(&self, factor: Factor) -> &AdditiveOp {
+        &self.generators[factor.index()]
+    }
+
+    /// `Σ θ_i G_i` as one operator.
+    pub fn operator(&self, theta: Coords) -> AdditiveOp {
+        let mut op = AdditiveOp::identity(self.source_flat.len());
+        for factor in Factor::ALL {
+            let term = self.generator(factor).scaled(theta.get(factor));
+            op = op.compose(&term).expect("generators share the layout");
+        }
+        op
+    }
+
+    /// `Φ_θ = M_source + Σ θ_i G_i`.
+    pub fn phi(&self, theta: Coords) -> Params {
+        let flat = self
+            .operator(theta)
+            .apply(&self.source_flat)
+            .expect("generators share the layout");
+        Params::from_flat(self.layout(), &flat).expect("layout is consistent")
+    }
+
+    /// The single-factor parameter set `M_source + G_factor`.
+    pub fn single(&self, factor: Factor) -> Params {
+        self.phi(factor.mask().into())
+    }
+
+    /// The average of the three single-factor parameter sets, whatever the deployment.
+    pub fn param_average(&self) -> Params {
+        self.phi(Coords([1.0 / 3.0; 3]))
+    }
+
+    /// Relative distance between parameters fitted directly on a training mix (obs∘policy)
+    /// and the composition `Φ_mask`: a consistency check of additivity.
+    pub fn consistency(&self, mask: Mask, fitted: &Params) -> Result<f64> {
+        let composed = self.phi(mask.into()).to_flat();
+        let direct = fitted.to_flat();
+        if direct.len() != composed.len() {
+            return Err(CsaError::ShapeMismatch {
+                what: "consistency parameters".into(),
+                expected: composed.len(),
+                found: direct.len(),
+            });
+        }
+        let mut num = 0.0;
+        let mut den = 0.0;
+        for ((d, c), s) in direct.iter().zip(&composed).zip(&self.source_flat) {
+            num += (d - c).powi(2);
+            den += (d - s).powi(2);
+        }
+        Ok(if den > 0.0 {
+            (num / den).sqrt()
+        } else {
+            num.sqrt()
+        })
+    }
+}

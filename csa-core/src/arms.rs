@@ -1,0 +1,482 @@
+//! Deployable corrections and the arms of DESIGN §5.
+//!
+//! A [`Correction`] is plain data that `eval` runs in closed loop: per step it gives the
+//! pixel offset to apply to perception, the corrected command, and the dynamics action
+//! correction it contains. An [`Arm`] is a correction with its key and coordinates.
+
+use std::collections::VecDeque;
+use std::fmt;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+
+use crate::algebra::{Coords, Generators, Params};
+use crate::error::{CsaError, Result};
+use crate::ident::appearance::Appearance;
+use crate::ident::delay::DelayEstimate;
+use crate::ident::dynamics::{ActionCorrector, DynamicsModel, RidgeMixChoice};
+use crate::ident::policy::{PolicyInverse, PolicyRemap};
+use crate::image::Image;
+use crate::mask::{Factor, Mask};
+
+/// The perception side of a correction.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObsCorrection {
+    /// Added to a perceived pixel (or the image content) to undo the translation.
+    pub pixel_offset: [f64; 2],
+    /// The estimated appearance map, undone on images before translating; `None` to leave
+    /// pixel values alone.
+    pub appearance: Option<Appearance>,
+}
+
+impl ObsCorrection {
+    pub fn identity() -> ObsCorrection {
+        ObsCorrection {
+            pixel_offset: [0.0, 0.0],
+            appearance: None,
+        }
+    }
+
+    /// Undoes the translation on a perceived pixel.
+    pub fn correct_pixel(&self, pixel: [f64; 2]) -> [f64; 2] {
+        [
+            pixel[0] + self.pixel_offset[0],
+            pixel[1] + self.pixel_offset[1],
+        ]
+    }
+
+    /// Undoes appearance, then translation, on a shifted image.
+    pub fn correct_image(&self, image: &Image) -> Result<Image> {
+        let unlit = match &self.appearance {
+            Some(app) => app.invert(image)?,
+            None => image.clone(),
+        };
+        if self.pixel_offset == [0.0, 0.0] {
+            return Ok(unlit);
+        }
+        Ok(unlit.translated(self.pixel_offset[0], self.pixel_offset[1]))
+    }
+}
+
+/// Order of the two command-side operators.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CommandOrder {
+    /// Dynamics correction on the intended action first, then the policy inverse maps it to
+    /// a command (the default: the corrected action is what the robot should execute).
+    DynThenPol,
+    /// Policy inverse first, then the dynamics correction on the inverted command.
+    PolThenDyn,
+}
+
+impl CommandOrder {
+    pub fn key(self) -> &'static str {
+        match self {
+            CommandOrder::DynThenPol => "dyn_then_pol",
+            CommandOrder::PolThenDyn => "pol_then_dyn",
+        }
+    }
+}
+
+/// Delay compensation: act on the state predicted `steps` steps ahead by `model`, rolled
+/// with the actions still in the queue.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DelayLead {
+    pub steps: usize,
+    pub model: DynamicsModel,
+}
+
+/// A deployable correction.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Correction {
+    pub obs: ObsCorrection,
+    /// Inverse of the estimated policy remap; `None` for no policy correction.
+    pub policy: Option<PolicyInverse>,
+    /// Closed-loop action correction; `None` for no dynamics correction.
+    pub dynamics: Option<ActionCorrector>,
+    /// Delay compensation; `None` for no lead.
+    pub delay_lead: Option<DelayLead>,
+    pub order: CommandOrder,
+}
+
+/// Per-episode state of a correction: the intended actions still in flight.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeState {
+    in_flight: VecDeque<Vec<f64>>,
+}
+
+/// What a correction produces for one control step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Corrected {
+    /// The perception offset in force (also in [`Correction::obs`]).
+    pub pixel_offset: [f64; 2],
+    /// The command to send.
+    pub command: Vec<f64>,
+    /// The dynamics part `mix · (a* − a)`, zero without dynamics correction.
+    pub action_correction: Vec<f64>,
+}
+
+impl Correction {
+    /// No correction at all (zero shot).
+    pub fn identity() -> Correction {
+        Correction {
+            obs: ObsCorrection::identity(),
+            policy: None,
+            dynamics: None,
+            delay_lead: None,
+            order: CommandOrder::DynThenPol,
+        }
+    }
+
+    /// Builds the correction that inverts the deployment described by `params`.
+    ///
+    /// `source_dynamics` is the source model whose behaviour the action correction restores;
+    /// no dynamics correction is built when `params.dynamics` equals it.
+    pub fn from_params(
+        params: &Params,
+        source_dynamics: &DynamicsModel,
+        ridge: f64,
+        mix: f64,
+        condition_limit: f64,
+        order: CommandOrder,
+    ) -> Result<Correction> {
+        let appearance = &params.obs.appearance;
+        let identity_appearance = Appearance::identity(appearance.channels());
+        let policy = if params.policy == PolicyRemap::identity(params.policy.dim()) {
+            None
+        } else {
+            Some(params.policy.inverse(condition_limit)?)
+        };
+        let dynamics = if &params.dynamics == source_dynamics {
+            None
+        } else {
+            Some(ActionCorrector::new(
+                source_dynamics.clone(),
+                params.dynamics.clone(),
+                ridge,
+                mix,
+            )?)
+        };
+        Ok(Correction {
+            obs: ObsCorrection {
+                pixel_offset: [-params.obs.translation[0], -params.obs.translation[1]],
+                appearance: (appearance != &identity_appearance).then(|| appearance.clone()),
+            },
+            policy,
+            dynamics,
+            delay_lead: None,
+            order,
+        })
+    }
+
+    /// Fresh per-episode state; the in-flight queue starts with zero actions, matching
+    /// [`crate::probe::ProbeSource::execute_sequence`]'s convention.
+    pub fn start_episode(&self) -> EpisodeState {
+        let in_flight = match &self.delay_lead {
+            Some(lead) => {
+                std::iter::repeat_n(vec![0.0; lead.model.action_dim()], lead.steps).collect()
+            }
+            None => VecDeque::new(),
+        };
+        EpisodeState { in_flight }
+    }
+
+    /// The state the controller should act on: `z` itself, or with a delay lead, `z` rolled
+    /// forward through the actions still in flight.
+    pub fn lead_state(&self, episode: &EpisodeState, z: &[f64]) -> Vec<f64> {
+        let mut state = z.to_vec();
+        if let Some(lead) = &self.delay_lead {
+            for action in &episode.in_flight {
+                let mut next = lead.model.predict(&state, action);
+                // Entries beyond the model (if any) are carried unchanged.
+                next.extend_from_slice(&state[next.len().min(state.len())..]);
+                state = next;
+            }
+        }
+        state
+    }
+
+    /// Corrects the controller's command `u` at perceived state `z`.
+    pub fn step(&self, episode: &mut EpisodeState, z: &[f64], u: &[f64]) -> Corrected {
+        let corrected = self.command_in_order(self.order, z, u);
+        if self.delay_lead.is_some() {
+            // The lead model is the source model, so it is rolled with intended actions.
+            episode.in_flight.pop_front();
+            episode.in_flight.push_back(u.to_vec());
+        }
+        corrected
+    }
+
+    fn command_in_order(&self, order: CommandOrder, z: &[f64], u: &[f64]) -> Corrected {
+        let dyn_correct = |a: &[f64]| -> (Vec<f64>, Vec<f64>) {
+            match &self.dynamics {
+                Some(corrector) => {
+                    let corrected = corrector.correct(z, a);
+                    let delta = corrected.iter().zip(a).map(|(c, x)| c - x).collect();
+                    (corrected, delta)
+                }
+                None => (a.to_vec(), vec![0.0; a.len()]),
+            }
+        };
+        let pol_invert = |a: &[f64]| -> Vec<f64> {
+            match &self.policy {
+                Some(inverse) => inverse.apply(a),
+                None => a.to_vec(),
+            }
+        };
+        let (command, action_correction) = match order {
+            CommandOrder::DynThenPol => {
+                let (a, delta) = dyn_correct(u);
+                (pol_invert(&a), delta)
+            }
+            CommandOrder::PolThenDyn => dyn_correct(&pol_invert(u)),
+        };
+        Corrected {
+            pixel_offset: self.obs.pixel_offset,
+            command,
+            action_correction,
+        }
+    }
+
+    /// `‖command(dyn→pol) − command(pol→dyn)‖₂` at one state: the measured commutator of
+    /// this correction's command-side operators.
+    pub fn order_commutator(&self, z: &[f64], u: &[f64]) -> f64 {
+        let a = self
+            .command_in_order(CommandOrder::DynThenPol, z, u)
+            .command;
+        let b = self
+            .command_in_order(CommandOrder::PolThenDyn, z, u)
+            .command;
+        a.iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    }
+}
+
+/// The arms of DESIGN §5, keyed as in `summary.json`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ArmKind {
+    ZeroShot,
+    BestSingle,
+    ParamAverage,
+    Compose,
+    ComposeFewshot,
+    OrderedCompose,
+    OracleMixed,
+}
+
+impl ArmKind {
+    pub const ALL: [ArmKind; 7] = [
+        ArmKind::ZeroShot,
+        ArmKind::BestSingle,
+        ArmKind::ParamAverage,
+        ArmKind::Compose,
+        ArmKind::ComposeFewshot,
+        ArmKind::OrderedCompose,
+        ArmKind::OracleMixed,
+    ];
+
+    /// The results key: `zero_shot`, `best_single`, ...
+    pub fn key(self) -> &'static str {
+        match self {
+            ArmKind::ZeroShot => "zero_shot",
+            ArmKind::BestSingle => "best_single",
+            ArmKind::ParamAverage => "param_average",
+            ArmKind::Compose => "compose",
+            ArmKind::ComposeFewshot => "compose_fewshot",
+            ArmKind::OrderedCompose => "ordered_compose",
+            ArmKind::OracleMixed => "oracle_mixed",
+        }
+    }
+}
+
+impl fmt::Display for ArmKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.key())
+    }
+}
+
+impl FromStr for ArmKind {
+    type Err = CsaError;
+    fn from_str(s: &str) -> Result<ArmKind> {
+        ArmKind::ALL
+            .into_iter()
+            .find(|k| k.key() == s)
+            .ok_or_else(|| CsaError::InvalidArgument {
+                name: "arm".into(),
+                reason: format!(
+                    "unknown arm `{s}`; expected one of {}",
+                    ArmKind::ALL.map(ArmKind::key).join(", ")
+                ),
+            })
+    }
+}
+
+/// A correction ready to deploy, with what it is for reports.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Arm {
+    pub kind: ArmKind,
+    /// Generator coordinates, for arms built from the algebra.
+    pub theta: Option<Coords>,
+    /// For best single: the factor chosen.
+    pub single: Option<Factor>,
+    pub correction: Correction,
+}
+
+/// Everything fitted from the single-factor probes of one seed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SingleFits {
+    pub generators: Generators,
+    /// `(ridge, mix)` chosen on the dynamics single's validation probes.
+    pub dynamics_choice: RidgeMixChoice,
+    /// Action delay found in the dynamics single.
+    pub delay: DelayEstimate,
+    /// Condition-number limit for policy inverses.
+    pub condition_limit: f64,
+}
+
+impl SingleFits {
+    /// The correction for `Φ_θ`, without delay lead.
+    pub fn correction(&self, theta: Coords, order: CommandOrder) -> Result<Correction> {
+        let params = self.generators.phi(theta);
+        Correction::from_params(
+            &params,
+            &self.generators.source().dynamics,
+            self.dynamics_choice.ridge,
+            self.dynamics_choice.mix,
+            self.condition_limit,
+            order,
+        )
+    }
+
+    fn arm(&self, kind: ArmKind, theta: Coords) -> Result<Arm> {
+        Ok(Arm {
+            kind,
+            theta: Some(theta),
+            single: None,
+            correction: self.correction(theta, CommandOrder::DynThenPol)?,
+        })
+    }
+}
+
+/// No correction.
+pub fn zero_shot() -> Arm {
+    Arm {
+        kind: ArmKind::ZeroShot,
+        theta: None,
+        single: None,
+        correction: Correction::identity(),
+    }
+}
+
+/// One single-factor operator, as a best-single candidate.
+pub fn single(fits: &SingleFits, factor: Factor) -> Result<Arm> {
+    let mut arm = fits.arm(ArmKind::BestSingle, factor.mask().into())?;
+    arm.single = Some(factor);
+    Ok(arm)
+}
+
+/// The single-factor operator that scores best on the deployed mix (an optimistic
+/// baseline: the choice looks at the mix). `score` runs an arm and returns its success;
+/// ties go to the earlier factor in obs, policy, dynamics order.
+pub fn best_single(
+    fits: &SingleFits,
+    score: &mut dyn FnMut(&Arm) -> Result<f64>,
+) -> Result<(Arm, [f64; 3])> {
+    let mut scores = [0.0; 3];
+    let mut best: Option<(Arm, f64)> = None;
+    for factor in Factor::ALL {
+        let arm = single(fits, factor)?;
+        let s = score(&arm)?;
+        scores[factor.index()] = s;
+        if best.as_ref().is_none_or(|(_, b)| s > *b) {
+            best = Some((arm, s));
+        }
+    }
+    Ok((best.expect("three candidates").0, scores))
+}
+
+/// The average of the single-factor parameter sets, whatever the mix.
+pub fn param_average(fits: &SingleFits) -> Result<Arm> {
+    fits.arm(ArmKind::ParamAverage, Coords([1.0 / 3.0; 3]))
+}
+
+/// `M_source + Σ m_i G_i` with the true mask.
+pub fn compose(fits: &SingleFits, mask: Mask) -> Result<Arm> {
+    fits.arm(ArmKind::Compose, mask.into())
+}
+
+/// Composition with coordinates estimated from few probes of the deployment
+/// ([`crate::identify::estimate_coordinates`]).
+pub fn compose_fewshot(fits: &SingleFits, theta: Coords) -> Result<Arm> {
+    fits.arm(ArmKind::ComposeFewshot, theta)
+}
+
+/// Composition in a declared command order, with the dynamics single's delay handled as a
+/// lead (an ordered, non-additive operator) when the mask has dynamics.
+///
+/// A delay has no additive generator, so here the dynamics block of the composition is the
+/// source model (the residual that absorbed the delay is not used) and the delay is
+/// compensated by the lead instead.
+pub fn ordered_compose(fits: &SingleFits, mask: Mask, order: CommandOrder) -> Result<Arm> {
+    let theta: Coords = mask.into();
+    let delay = fits.delay.delay;
+    let source_dynamics = fits.generators.source().dynamics.clone();
+    let correction = if mask.dynamics && delay > 0 {
+        let mut c = fits.correction(Coords([theta.0[0], theta.0[1], 0.0]), order)?;
+        c.delay_lead = Some(DelayLead {
+            steps: delay,
+            model: source_dynamics,
+        });
+        c
+    } else {
+        fits.correction(theta, order)?
+    };
+    Ok(Arm {
+        kind: ArmKind::OrderedCompose,
+        theta: Some(theta),
+        single: None,
+        correction,
+    })
+}
+
+/// Inverses fitted directly on a mixed deployment ([`crate::identify::identify_oracle`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct OracleFit {
+    pub params: Params,
+    pub source_dynamics: DynamicsModel,
+    pub dynamics_choice: RidgeMixChoice,
+    pub delay: DelayEstimate,
+    pub condition_limit: f64,
+}
+
+/// The upper bound: inverses fitted on the mixed deployment itself. Not deployable under
+/// the CSA claim, because it uses the held-out mix.
+///
+/// With a delay in the mix it gets the delay lead as well as its dynamics residual, whose
+/// mix was selected on one-step probes without the lead.
+pub fn oracle_mixed(fit: &OracleFit) -> Result<Arm> {
+    let mut correction = Correction::from_params(
+        &fit.params,
+        &fit.source_dynamics,
+        fit.dynamics_choice.ridge,
+        fit.dynamics_choice.mix,
+        fit.condition_limit,
+        CommandOrder::DynThenPol,
+    )?;
+    if fit.delay.delay > 0 {
+        correction.delay_lead = Some(DelayLead {
+            steps: fit.delay.delay,
+            model: fit.source_dynamics.clone(),
+        });
+    }
+    Ok(Arm {
+        kind: ArmKind::OracleMixed,
+        theta: None,
+        single: None,
+        correction,
+    })
+}

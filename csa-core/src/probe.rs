@@ -1,0 +1,276 @@
+//! The traits the simulator side implements: a probe source with exact reset, and a
+//! closed-loop plant.
+//!
+//! `tasks` implements these on MuJoCo; [`crate::synthetic`] implements them on linear
+//! systems for tests. csa-core never sees a simulator, only these calls.
+
+use rand::RngCore;
+
+use crate::arms::Correction;
+use crate::arms::ObsCorrection;
+use crate::error::{CsaError, Result};
+use crate::ident::dynamics::TransitionPair;
+use crate::image::Image;
+use crate::mask::Mask;
+
+/// One observation probe: the same state seen in the source and in the shifted deployment.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ObsPair {
+    /// Rendered images (vision protocols).
+    Images { source: Image, shifted: Image },
+    /// Projected pixels of the same points (state protocols, where the shift acts on the
+    /// projected object centre).
+    Pixels {
+        source: Vec<[f64; 2]>,
+        shifted: Vec<[f64; 2]>,
+    },
+}
+
+/// Exact-reset probes: restore probe state `state` into the source and into a simulation
+/// shifted by `mask`, apply the same input, return both results.
+///
+/// Probe states are indexed `0..n_states()`, typically snapshots along source solver
+/// trajectories. Implementations must be deterministic: the same calls give the same bits.
+pub trait ProbeSource {
+    type Error: std::error::Error + Send + Sync + 'static;
+
+    /// Number of stored probe states.
+    fn n_states(&self) -> usize;
+    /// Length of the task state `z`.
+    fn state_dim(&self) -> usize;
+    /// Length of the action / command vector.
+    fn action_dim(&self) -> usize;
+    /// Leading command entries that the policy factor remaps (the arm part).
+    fn arm_dim(&self) -> usize;
+
+    /// A random probe action at probe state `state`, e.g. the solver's action plus noise.
+    fn probe_action(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64>;
+
+    /// The observation at `state`, in the source and under `mask`.
+    fn observe_pair(&mut self, state: usize, mask: Mask) -> Result<ObsPair, Self::Error>;
+
+    /// Sends `commands` on consecutive control steps from `state` in the simulation shifted
+    /// by `mask`, and returns the arm commands the actuators executed on each step (after
+    /// the action interface and any delay queue; the queue starts with zero actions).
+    fn execute_sequence(
+        &mut self,
+        state: usize,
+        commands: &[Vec<f64>],
+        mask: Mask,
+    ) -> Result<Vec<Vec<f64>>, Self::Error>;
+
+    /// One control step with `action` from `state`, in the source and under `mask`.
+    fn step_pair(
+        &mut self,
+        state: usize,
+        action: &[f64],
+        mask: Mask,
+    ) -> Result<TransitionPair, Self::Error>;
+}
+
+/// A probe source bound to one deployment whose mask the caller does not see.
+///
+/// Few-shot estimation and the oracle take this, so they can probe a mixed deployment
+/// without being told which factors it has.
+pub trait DeployedProbe {
+    fn n_states(&self) -> usize;
+    fn state_dim(&self) -> usize;
+    fn action_dim(&self) -> usize;
+    fn arm_dim(&self) -> usize;
+    fn probe_action(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64>;
+    fn observe_pair(&mut self, state: usize) -> Result<ObsPair>;
+    fn execute_sequence(&mut self, state: usize, commands: &[Vec<f64>]) -> Result<Vec<Vec<f64>>>;
+    fn step_pair(&mut self, state: usize, action: &[f64]) -> Result<TransitionPair>;
+}
+
+/// A [`ProbeSource`] bound to a deployment mask.
+#[derive(Debug)]
+pub struct Deployment<'a, P> {
+    probe: &'a mut P,
+    mask: Mask,
+}
+
+impl<'a, P: ProbeSource> Deployment<'a, P> {
+    /// Binds `probe` to the deployment `mask`.
+    pub fn new(probe: &'a mut P, mask: Mask) -> Self {
+        Deployment { probe, mask }
+    }
+}
+
+impl<P: ProbeSource> DeployedProbe for Deployment<'_, P> {
+    fn n_states(&self) -> usize {
+        self.probe.n_states()
+    }
+    fn state_dim(&self) -> usize {
+        self.probe.state_dim()
+    }
+    fn action_dim(&self) -> usize {
+        self.probe.action_dim()
+    }
+    fn arm_dim(&self) -> usize {
+        self.probe.arm_dim()
+    }
+    fn probe_action(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64> {
+        self.probe.probe_action(state, rng)
+    }
+    fn observe_pair(&mut self, state: usize) -> Result<ObsPair> {
+        self.probe
+            .observe_pair(state, self.mask)
+            .map_err(|e| CsaError::probe("observation probe", e))
+    }
+    fn execute_sequence(&mut self, state: usize, commands: &[Vec<f64>]) -> Result<Vec<Vec<f64>>> {
+        self.probe
+            .execute_sequence(state, commands, self.mask)
+            .map_err(|e| CsaError::probe("command probe", e))
+    }
+    fn step_pair(&mut self, state: usize, action: &[f64]) -> Result<TransitionPair> {
+        self.probe
+            .step_pair(state, action, self.mask)
+            .map_err(|e| CsaError::probe("transition probe", e))
+    }
+}
+
+/// What a plant reports after a control step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PlantStatus {
+    /// The episode has ended (success, failure or time limit).
+    pub done: bool,
+    /// The task's success condition holds.
+    pub success: bool,
+}
+
+/// A deployed system run in closed loop: gymnasium-like reset and step.
+pub trait ClosedLoopPlant {
+    type Error: std::error::Error + Send + Sync + 'static;
+
+    /// Starts an episode; the seed picks the initial state.
+    fn reset(&mut self, episode_seed: u64) -> Result<(), Self::Error>;
+
+    /// The task state the controller acts on, perceived through the deployment's
+    /// observation path with `correction` applied (to the projected pixel or the images).
+    fn perceive(&mut self, correction: &ObsCorrection) -> Result<Vec<f64>, Self::Error>;
+
+    /// Sends one command through the deployment's action interface and dynamics.
+    fn step(&mut self, command: &[f64]) -> Result<PlantStatus, Self::Error>;
+}
+
+/// Result of [`run_episode`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeOutcome {
+    pub success: bool,
+    pub steps: usize,
+    /// Mean L2 norm of the dynamics action correction over the episode.
+    pub mean_action_correction: f64,
+}
+
+/// Runs one episode of `controller` on `plant` with `correction` deployed.
+///
+/// Each step: perceive with the observation correction, let the controller act on the
+/// (delay-led) state, correct the command, send it.
+pub fn run_episode<P: ClosedLoopPlant>(
+    plant: &mut P,
+    controller: &mut dyn FnMut(&[f64]) -> Vec<f64>,
+    correction: &Correction,
+    episode_seed: u64,
+    max_steps: usize,
+) -> Result<EpisodeOutcome> {
+    plant
+        .reset(episode_seed)
+        .map_err(|e| CsaError::probe("plant reset", e))?;
+    let mut episode = correction.start_episode();
+    let mut total_correction = 0.0;
+    for step in 0..max_steps {
+        let z = plant
+            .perceive(&correction.obs)
+            .map_err(|e| CsaError::probe("plant perception", e))?;
+        let led = correction.lead_state(&episode, &z);
+        let command = controller(&led);
+        let corrected = correction.step(&mut episode, &z, &command);
+        total_correction += corrected
+            .action_correction
+            .iter()
+            .map(|x| x * x)
+            .sum::<f64>()
+            .sqrt();
+        let status = plant
+            .step(&corrected.command)
+            .map_err(|e| CsaError::probe("plant step", e))?;
+        if status.done {
+            return Ok(EpisodeOutcome {
+                success: status.success,
+                steps: step + 1,
+                mean_action_correction: total_correction / (step + 1) as f64,
+            });
+        }
+    }
+    Ok(EpisodeOutcome {
+        success: false,
+        steps: max_steps,
+        mean_action_correction: total_correction / max_steps.max(1) as f64,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A probe source whose simulator always fails, to check errors are wrapped, not lost.
+    struct Broken;
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("simulation diverged")]
+    struct Diverged;
+
+    impl ProbeSource for Broken {
+        type Error = Diverged;
+        fn n_states(&self) -> usize {
+            1
+        }
+        fn state_dim(&self) -> usize {
+            1
+        }
+        fn action_dim(&self) -> usize {
+            1
+        }
+        fn arm_dim(&self) -> usize {
+            1
+        }
+        fn probe_action(&mut self, _: usize, _: &mut dyn RngCore) -> Vec<f64> {
+            vec![0.0]
+        }
+        fn observe_pair(&mut self, _: usize, _: Mask) -> Result<ObsPair, Diverged> {
+            Err(Diverged)
+        }
+        fn execute_sequence(
+            &mut self,
+            _: usize,
+            _: &[Vec<f64>],
+            _: Mask,
+        ) -> Result<Vec<Vec<f64>>, Diverged> {
+            Err(Diverged)
+        }
+        fn step_pair(&mut self, _: usize, _: &[f64], _: Mask) -> Result<TransitionPair, Diverged> {
+            Err(Diverged)
+        }
+    }
+
+    #[test]
+    fn simulator_errors_become_probe_errors_with_their_stage() {
+        let mut broken = Broken;
+        let mut deployed = Deployment::new(&mut broken, Mask::DYNAMICS);
+        match deployed.step_pair(0, &[0.0]) {
+            Err(CsaError::Probe { stage, source }) => {
+                assert_eq!(stage, "transition probe");
+                assert_eq!(source.to_string(), "simulation diverged");
+            }
+            other => panic!("expected Probe, got {other:?}"),
+        }
+        assert!(matches!(
+            deployed.observe_pair(0),
+            Err(CsaError::Probe {
+                stage: "observation probe",
+                ..
+            })
+        ));
+    }
+}

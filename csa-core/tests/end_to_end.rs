@@ -1,0 +1,225 @@
+//! The whole pipeline on the synthetic reaching world: a ShiftSpec, single-factor fits from
+//! exact-reset probes, and every arm in closed loop on the held-out mixes.
+
+use csa_core::arms::{self, CommandOrder};
+use csa_core::identify::{self, IdentifyConfig};
+use csa_core::probe::run_episode;
+use csa_core::synthetic::{ObsMode, ReachWorld};
+use csa_core::{Arm, CsaError, Factor, Holdout, Mask, ShiftSpec, TrainMask};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+const SPEC: &str = r#"
+[observation.pixel]
+dx = 7.3
+dy = { min = -5.0, max = -4.0 }
+
+[observation.appearance]
+brightness = 0.1
+contrast = 1.15
+
+[policy]
+matrix = [[1.3, 0.2], [-0.1, 0.7]]
+bias = [0.12, -0.1]
+
+[dynamics]
+actuator_gain = 0.6
+object_friction = 1.4
+"#;
+
+fn world(spec: &str, mode: ObsMode, seed: u64) -> ReachWorld {
+    let spec = ShiftSpec::from_toml_str(spec).unwrap();
+    let resolved = spec.sample(&mut ChaCha8Rng::seed_from_u64(seed)).unwrap();
+    ReachWorld::new(resolved, mode, seed)
+}
+
+fn success_rate(world: &mut ReachWorld, mask: Mask, arm: &Arm) -> f64 {
+    world.set_plant_mask(mask);
+    let episodes = 6;
+    let mut wins = 0;
+    for episode in 0..episodes {
+        let outcome = run_episode(
+            world,
+            &mut |z| ReachWorld::controller(z),
+            &arm.correction,
+            episode,
+            100,
+        )
+        .unwrap();
+        wins += usize::from(outcome.success);
+    }
+    wins as f64 / episodes as f64
+}
+
+#[test]
+fn singles_recover_the_spec_from_image_probes() {
+    let mut w = world(SPEC, ObsMode::Images, 3);
+    let config = IdentifyConfig::default();
+    let fits =
+        identify::identify_singles(&mut w, &config, &mut ChaCha8Rng::seed_from_u64(0)).unwrap();
+    let obs = fits.generators.single(Factor::Obs).obs;
+    let truth = ShiftSpec::from_toml_str(SPEC)
+        .unwrap()
+        .sample(&mut ChaCha8Rng::seed_from_u64(3))
+        .unwrap();
+    let pixel = truth.observation.as_ref().unwrap().pixel;
+    assert!(
+        (obs.translation[0] - pixel[0]).abs() < 0.1,
+        "{obs:?} vs {pixel:?}"
+    );
+    assert!(
+        (obs.translation[1] - pixel[1]).abs() < 0.1,
+        "{obs:?} vs {pixel:?}"
+    );
+    // The offset is only as good as the match of window means between the two views: here
+    // within 0.1 on a texture of standard deviation about 3.
+    for c in 0..3 {
+        assert!((obs.appearance.gain[c] - 1.15).abs() < 0.02, "{obs:?}");
+        assert!((obs.appearance.offset[c] - 0.1).abs() < 0.1, "{obs:?}");
+    }
+    let policy = fits.generators.single(Factor::Policy).policy;
+    assert!(policy.max_abs_diff(&w.true_remap()) < 1e-6, "{policy:?}");
+    assert_eq!(fits.delay.delay, 0);
+    // The dynamics single: the fitted action block is 0.6 × the source's.
+    let source = &fits.generators.source().dynamics;
+    let shifted = fits.generators.single(Factor::Dynamics).dynamics;
+    let ratio = shifted.action_block()[(0, 0)] / source.action_block()[(0, 0)];
+    assert!((ratio - 0.6).abs() < 1e-3, "{ratio}");
+    assert!(fits.dynamics_choice.mix > 0.5, "{:?}", fits.dynamics_choice);
+}
+
+#[test]
+fn fitting_on_a_held_out_mix_is_impossible() {
+    let mut w = world(SPEC, ObsMode::Pixels, 1);
+    let config = IdentifyConfig::default();
+    for mask in Holdout::HELD_OUT {
+        let err = TrainMask::new(mask)
+            .and_then(|m| {
+                identify::identify_dynamics(&mut w, m, &config, &mut ChaCha8Rng::seed_from_u64(0))
+            })
+            .unwrap_err();
+        assert!(matches!(err, CsaError::HeldOutMask { .. }), "{err:?}");
+    }
+    // The consistency mix is allowed.
+    let m = TrainMask::new(Mask::OBS_POLICY).unwrap();
+    assert!(identify::identify_observation(&mut w, m, &config).is_ok());
+}
+
+#[test]
+fn compose_recovers_every_held_out_mix_in_closed_loop() {
+    let mut w = world(SPEC, ObsMode::Pixels, 5);
+    let config = IdentifyConfig::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let fits = identify::identify_singles(&mut w, &config, &mut rng).unwrap();
+    let source_model = fits.generators.source().dynamics.clone();
+
+    // Sanity of the task: the source controller succeeds without any shift.
+    assert_eq!(success_rate(&mut w, Mask::SOURCE, &arms::zero_shot()), 1.0);
+
+    for mask in Holdout::HELD_OUT {
+        let zero = success_rate(&mut w, mask, &arms::zero_shot());
+        let compose = success_rate(&mut w, mask, &arms::compose(&fits, mask).unwrap());
+        assert_eq!(zero, 0.0, "{mask}: zero shot should fail");
+        assert_eq!(compose, 1.0, "{mask}: compose should succeed");
+
+        let (best, scores) =
+            arms::best_single(&fits, &mut |arm| Ok(success_rate(&mut w, mask, arm))).unwrap();
+        assert!(
+            scores.iter().all(|s| *s < 1.0),
+            "{mask}: a single should not suffice: {scores:?}"
+        );
+        assert_eq!(best.kind.key(), "best_single");
+        let average = success_rate(&mut w, mask, &arms::param_average(&fits).unwrap());
+        assert!(average < 1.0, "{mask}: param average should not suffice");
+
+        let estimate =
+            identify::estimate_coordinates_on(&mut w, mask, &fits, &config, &mut rng).unwrap();
+        for (got, want) in estimate.theta.0.iter().zip(mask.coords()) {
+            assert!(
+                (got - want).abs() < 0.05,
+                "{mask}: θ̂ = {:?}",
+                estimate.theta
+            );
+        }
+        let fewshot = arms::compose_fewshot(&fits, estimate.theta).unwrap();
+        assert_eq!(
+            success_rate(&mut w, mask, &fewshot),
+            1.0,
+            "{mask}: few-shot"
+        );
+
+        let oracle = identify::identify_oracle(
+            &mut csa_core::Deployment::new(&mut w, mask),
+            &source_model,
+            &config,
+            &mut rng,
+        )
+        .unwrap();
+        let oracle = arms::oracle_mixed(&oracle).unwrap();
+        assert_eq!(success_rate(&mut w, mask, &oracle), 1.0, "{mask}: oracle");
+    }
+}
+
+#[test]
+fn consistency_mix_agrees_with_composition() {
+    let mut w = world(SPEC, ObsMode::Pixels, 2);
+    let config = IdentifyConfig::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let fits = identify::identify_singles(&mut w, &config, &mut rng).unwrap();
+    let mix = TrainMask::new(Mask::OBS_POLICY).unwrap();
+    let fitted = identify::identify_train_mix(&mut w, mix, &fits, &config, &mut rng).unwrap();
+    let residual = fits
+        .generators
+        .consistency(Mask::OBS_POLICY, &fitted)
+        .unwrap();
+    assert!(residual < 1e-6, "{residual}");
+}
+
+const DELAY_SPEC: &str = r#"
+[policy]
+scale = [1.4, 0.7]
+bias = [0.1, -0.08]
+
+[dynamics]
+delay = 2
+"#;
+
+#[test]
+fn ordered_compose_handles_policy_times_delay_where_abelian_compose_does_not() {
+    let mut w = world(DELAY_SPEC, ObsMode::Pixels, 4);
+    let config = IdentifyConfig::default();
+    let fits =
+        identify::identify_singles(&mut w, &config, &mut ChaCha8Rng::seed_from_u64(3)).unwrap();
+    assert_eq!(fits.delay.delay, 2, "{:?}", fits.delay);
+    let mask = Mask::POLICY_DYNAMICS;
+    let abelian = success_rate(&mut w, mask, &arms::compose(&fits, mask).unwrap());
+    let ordered = success_rate(
+        &mut w,
+        mask,
+        &arms::ordered_compose(&fits, mask, CommandOrder::DynThenPol).unwrap(),
+    );
+    let zero = success_rate(&mut w, mask, &arms::zero_shot());
+    assert_eq!(ordered, 1.0);
+    assert!(abelian < ordered, "abelian {abelian} vs ordered {ordered}");
+    assert!(zero < ordered);
+}
+
+#[test]
+fn same_seed_gives_bit_identical_fits() {
+    let run = || {
+        let mut w = world(SPEC, ObsMode::Pixels, 9);
+        let fits = identify::identify_singles(
+            &mut w,
+            &IdentifyConfig::default(),
+            &mut ChaCha8Rng::seed_from_u64(9),
+        )
+        .unwrap();
+        fits.generators
+            .operator(Mask::ALL.into())
+            .delta()
+            .iter()
+            .map(|x| x.to_bits())
+            .collect::<Vec<u64>>()
+    };
+    assert_eq!(run(), run());
+}
