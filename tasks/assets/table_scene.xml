@@ -2,9 +2,10 @@
   The shared tabletop scene of every task (ManiSkill's TableSceneBuilder), for
   MuJoCo 2.2.2. Include it first in a scene file:  <include file="table_scene.xml"/>
 
-  World frame: z up, the table top is the plane z = 0. Table collision box
-  2.418 x 1.209 x 0.9196 m yawed +pi/2 about z, centred at x = -0.12, so its top spans
-  x in [-0.7245, 0.4845], y in [-1.209, 1.209]. Ground plane at z = -0.9196429.
+  World frame: z up, the table top is the plane z = 0. Table box 2.418 x 1.209 x 0.9196 m
+  yawed +pi/2 about z, centred at x = -0.12, so its top spans x in [-0.7245, 0.4845],
+  y in [-1.209, 1.209]. Ground plane at z = -0.9196429. The table collides as the plane
+  z = 0 ("table_top"; see below why), the box is drawn.
 
   Physics (the choice, and why; measured with a scripted pinch-and-lift of the 4 cm cube):
     * timestep 0.005 s = 200 Hz, i.e. 10 physics steps per 20 Hz control step
@@ -59,17 +60,25 @@
     <texture name="grid" type="2d" builtin="checker" width="256" height="256"
              rgb1="0.42 0.44 0.47" rgb2="0.36 0.38 0.41"/>
     <material name="ground" texture="grid" texrepeat="40 40" reflectance="0"/>
-    <material name="table" rgba="0.82 0.72 0.58 1" reflectance="0"/>
+    <material name="table" rgba="0.82 0.72 0.58 1" reflectance="0" specular="0.1"/>
   </asset>
 
   <worldbody>
-    <light name="sun1" directional="true" castshadow="true" pos="-1 -1 2" dir="1 1 -1" diffuse="1 1 1" specular="0.1 0.1 0.1"/>
-    <light name="sun2" directional="true" castshadow="false" pos="0 0 2" dir="0 0 -1" diffuse="1 1 1" specular="0.1 0.1 0.1"/>
+    <!-- ManiSkill's light directions; the intensities are lower than its (1, 1, 1) because
+         MuJoCo's fixed-function lighting adds them up and would saturate the table top. -->
+    <light name="sun1" directional="true" castshadow="true" pos="-1 -1 2" dir="1 1 -1" diffuse="0.5 0.5 0.5" specular="0.1 0.1 0.1"/>
+    <light name="sun2" directional="true" castshadow="false" pos="0 0 2" dir="0 0 -1" diffuse="0.4 0.4 0.4" specular="0.1 0.1 0.1"/>
 
     <geom name="ground" type="plane" pos="0 0 -0.9196429" size="50 50 0.1" material="ground"
           contype="1" conaffinity="1" group="0"/>
+    <!-- The table's collision is the plane z = 0 (MuJoCo 2.2.2's box-box test produces bogus
+         contacts over a metre deep between the 4 cm cubes and a table-sized box, which launch
+         the cube), so objects pushed past the table edge do not fall. The box is visual only;
+         the plane sits in group 3 so it is not drawn over the box top. -->
     <geom name="table" type="box" pos="-0.12 0 -0.45982145" size="0.6045 1.209 0.45982145"
-          material="table" contype="1" conaffinity="1" group="0"/>
+          material="table" contype="0" conaffinity="0" group="0"/>
+    <geom name="table_top" type="plane" pos="-0.12 0 0" size="0.6045 1.209 0.01"
+          contype="1" conaffinity="1" group="3" rgba="0.82 0.72 0.58 1"/>
 
     <camera name="base_camera" pos="0.3 0 0.6" fovy="90"
             xyaxes="0 1 0 -0.780869 0 0.624695"/>

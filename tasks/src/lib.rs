@@ -1,9 +1,68 @@
-//! Manipulation tasks on MuJoCo: the Panda arm and table scenes in MJCF, controllers with
-//! ManiSkill semantics, scripted solvers, the `Task` trait and its registry, and applying a
-//! ShiftSpec to a running simulation.
+//! Manipulation tasks on MuJoCo 2.2.2, re-creating ManiSkill3's tabletop tasks.
 //!
-//! It does not fit operators (that is `csa-core`) or run protocols (that is `eval`).
+//! What it has:
+//! - MJCF scenes in `assets/` (the Panda with its wrist camera, the table, the objects) for
+//!   StackCube-v1, PickCube-v1 and PushCube-v1; see `assets/table_scene.xml` for the physics
+//!   settings and why;
+//! - [`Sim`]: one scene in simulation, with ManiSkill's gravity-free robot (bias compensation
+//!   between `mj_step1` and `mj_step2`), 20 Hz control over 200 Hz physics, and
+//!   contact-force grasp detection;
+//! - [`Controller`]: ManiSkill's `pd_joint_delta_pos`, `pd_joint_pos` and `pd_ee_delta_pose`
+//!   action semantics (see [`controller`] for the rotation convention);
+//! - the [`Task`] trait, one file per task, a [`registry`], and [`Env`] with gym-like
+//!   `reset(seed)` / `step(action)`; the same seed reproduces an episode bit for bit;
+//! - scripted [`solver`]s, one per task, acting on the task state `z` only, each with a
+//!   fixed episode budget in its [`TaskEntry`] (StackCube 120, PickCube 80, PushCube 60
+//!   control steps; ManiSkill's `max_episode_steps` is 50 for all three, and the solvers'
+//!   success within 50 steps is reported by `examples/solve.rs` as well).
+//!
+//! What it does not do: fit or compose shift operators (`csa-core`), render or localize
+//! objects from images (`vision`), run protocols (`eval`). Reward shaping (ManiSkill's dense
+//! rewards) is not implemented; the sparse reward is the success flag.
 
+pub mod controller;
 mod error;
+pub mod kinematics;
+mod pick_cube;
+mod push_cube;
+pub mod sim;
+pub mod solver;
+mod stack_cube;
+pub mod task;
 
+pub use controller::{ControlMode, Controller, JointTargets};
 pub use error::TaskError;
+pub use pick_cube::PickCube;
+pub use push_cube::PushCube;
+pub use sim::Sim;
+pub use stack_cube::StackCube;
+pub use task::{
+    Env, EnvOptions, Evaluation, ObjectState, StepOutcome, Task, TaskEntry, TaskState, registry,
+    task_entry,
+};
+
+use solver::{PickCubeSolver, PushCubeSolver, Solver, StackCubeSolver};
+
+pub(crate) static REGISTRY: [TaskEntry; 3] = [
+    TaskEntry {
+        name: "StackCube-v1",
+        scene: "stack_cube.xml",
+        build: StackCube::build,
+        solver: |mode, sim| Box::new(StackCubeSolver::new(mode, sim)) as Box<dyn Solver>,
+        solver_budget: 120,
+    },
+    TaskEntry {
+        name: "PickCube-v1",
+        scene: "pick_cube.xml",
+        build: PickCube::build,
+        solver: |mode, sim| Box::new(PickCubeSolver::new(mode, sim)) as Box<dyn Solver>,
+        solver_budget: 80,
+    },
+    TaskEntry {
+        name: "PushCube-v1",
+        scene: "push_cube.xml",
+        build: PushCube::build,
+        solver: |mode, sim| Box::new(PushCubeSolver::new(mode, sim)) as Box<dyn Solver>,
+        solver_budget: 60,
+    },
+];
