@@ -25,6 +25,7 @@ mod error;
 pub mod kinematics;
 mod pick_cube;
 mod push_cube;
+pub mod shift;
 pub mod sim;
 pub mod solver;
 mod stack_cube;
@@ -34,6 +35,7 @@ pub use controller::{ControlMode, Controller, JointTargets};
 pub use error::TaskError;
 pub use pick_cube::PickCube;
 pub use push_cube::PushCube;
+pub use shift::{CameraProjection, ShiftedEnv};
 pub use sim::Sim;
 pub use stack_cube::StackCube;
 pub use task::{

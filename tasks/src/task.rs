@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use mujoco::Model;
+use mujoco::{Model, Snapshot};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -372,6 +372,19 @@ impl Env {
             elapsed_steps: self.elapsed_steps,
             evaluation,
         })
+    }
+
+    /// Puts the simulation back at `snapshot` (taken during an episode of this task) as if
+    /// `elapsed_steps` control steps had run. Derived quantities are recomputed without
+    /// touching the solver warm start, so the continuation is bit-identical.
+    pub fn restore(&mut self, snapshot: &Snapshot, elapsed_steps: usize) -> Result<(), TaskError> {
+        if self.seed.is_none() {
+            return Err(TaskError::NotReset);
+        }
+        snapshot.restore(self.sim.data_mut())?;
+        self.sim.data_mut().forward()?;
+        self.elapsed_steps = elapsed_steps;
+        Ok(())
     }
 
     /// The current task state `z`.
