@@ -7,6 +7,8 @@
 mod error;
 pub mod figure;
 pub mod results;
+pub mod rollout;
+pub mod solve;
 pub mod stats;
 pub mod summary;
 

@@ -1,0 +1,3 @@
+//! The `csa` command line.
+
+fn main() {}

@@ -1,0 +1,1 @@
+//! Recording one episode as frames and a trajectory (`csa rollout`).

@@ -1,0 +1,1 @@
+//! Running the scripted solvers over many seeds (`csa solve`).
