@@ -24,6 +24,14 @@ pub enum EvalError {
     )]
     StaleResults { path: PathBuf },
 
+    /// A fit in csa-core failed.
+    #[error("fit failed: {reason}")]
+    Fit { reason: String },
+
+    /// The simulation failed outside an episode (loading, probing).
+    #[error("simulation: {reason}")]
+    Simulation { reason: String },
+
     /// A figure could not be drawn.
     #[error("figure {path}: {reason}")]
     Figure { path: PathBuf, reason: String },

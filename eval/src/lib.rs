@@ -4,8 +4,11 @@
 //! The statistics and results modules are plain data and files; they know nothing of MuJoCo,
 //! so the decision rules are tested on their own.
 
+pub mod deploy;
+pub mod docs;
 mod error;
 pub mod figure;
+pub mod protocol;
 pub mod results;
 pub mod rollout;
 pub mod solve;

@@ -1,0 +1,134 @@
+//! The frozen results documents (`docs/CSA_*.md`), generated from each protocol's
+//! `summary.json` and calibration table, with the paper's number beside ours on every row.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+use crate::summary::{Summary, arm};
+
+/// What the paper reports for one protocol (`None`: not reported).
+#[derive(Debug, Clone, Copy)]
+pub struct PaperNumbers {
+    pub protocol: &'static str,
+    pub n_seeds: usize,
+    /// Per arm key.
+    pub arms: &'static [(&'static str, f64)],
+    pub notes: &'static str,
+}
+
+/// The paper's residual rows (Table I, §V-D text, Table IV).
+pub const RESIDUAL: [PaperNumbers; 3] = [
+    PaperNumbers {
+        protocol: "stack-residual",
+        n_seeds: 10,
+        arms: &[
+            (arm::COMPOSE, 1.0),
+            (arm::COMPOSE_FEWSHOT, 1.0),
+            (arm::ORACLE_MIXED, 1.0),
+            (arm::BEST_SINGLE, 0.33),
+            (arm::PARAM_AVERAGE, 0.33),
+            (arm::ZERO_SHOT, 0.33),
+        ],
+        notes: "seed-level GO rate 1.0; residual next-state improvement ratio 0.35 [0.25, 0.45]; mix often near 1",
+    },
+    PaperNumbers {
+        protocol: "pick-residual",
+        n_seeds: 10,
+        arms: &[
+            (arm::COMPOSE, 1.0),
+            (arm::ORACLE_MIXED, 1.0),
+            (arm::BEST_SINGLE, 0.33),
+        ],
+        notes: "best non-compositional 0.33; closed-loop residual mix 0 on all seeds",
+    },
+    PaperNumbers {
+        protocol: "push-residual",
+        n_seeds: 9,
+        arms: &[(arm::COMPOSE, 1.0), (arm::BEST_SINGLE, 0.67)],
+        notes: "best non-compositional 0.67 (+33 pp)",
+    },
+];
+
+fn fmt_opt(x: Option<f64>) -> String {
+    x.map_or("—".to_string(), |v| format!("{v:.2}"))
+}
+
+/// One protocol's section: the single-factor calibration table, the arm table with the
+/// paper's numbers, and the decision.
+pub fn protocol_section(
+    summary: &Summary,
+    paper: &PaperNumbers,
+    singles: &BTreeMap<String, f64>,
+    spec_toml: &str,
+) -> String {
+    let mut out = String::new();
+    let _ = writeln!(out, "## {}\n", summary.protocol);
+    let _ = writeln!(
+        out,
+        "ShiftSpec (frozen from the single-factor table below):\n\n```toml\n{}```\n",
+        spec_toml
+    );
+    let _ = writeln!(
+        out,
+        "### Single-factor calibration (mean over seeds; the rule: zero shot ≤ 0.30, own inverse ≥ 0.90)\n"
+    );
+    let _ = writeln!(
+        out,
+        "| single | zero shot | own inverse | rule met |\n|---|---|---|---|"
+    );
+    for single in ["obs", "pol", "dyn"] {
+        let zero = singles.get(&format!("single_{single}_zero_shot")).copied();
+        let own = singles
+            .get(&format!("single_{single}_own_inverse"))
+            .copied();
+        let met = matches!((zero, own), (Some(z), Some(o)) if z <= 0.3 && o >= 0.9);
+        let _ = writeln!(
+            out,
+            "| {single} | {} | {} | {} |",
+            fmt_opt(zero),
+            fmt_opt(own),
+            if met { "yes" } else { "**no**" }
+        );
+    }
+    let _ = writeln!(
+        out,
+        "\n### Held-out mixes ({} seeds here, {} in the paper)\n",
+        summary.n_seeds, paper.n_seeds
+    );
+    let _ = writeln!(
+        out,
+        "| arm | ours | 95% bootstrap CI | 95% t CI | paper |\n|---|---|---|---|---|"
+    );
+    for (name, a) in &summary.arms {
+        let theirs = paper.arms.iter().find(|(k, _)| k == name).map(|&(_, v)| v);
+        let _ = writeln!(
+            out,
+            "| {name} | {:.2} | [{:.2}, {:.2}] | [{:.2}, {:.2}] | {} |",
+            a.success_mean,
+            a.ci95_bootstrap[0],
+            a.ci95_bootstrap[1],
+            a.ci95_t[0],
+            a.ci95_t[1],
+            fmt_opt(theirs)
+        );
+    }
+    let extra = |k: &str| summary.extras_mean.get(k).copied();
+    let _ = writeln!(
+        out,
+        "\nDecision: **{}** (per-seed GO rate {:.2}; paper: GO). Selected dynamics mix, mean over seeds: {}; ridge: {}. Residual improvement ratio (share of the one-step next-state mismatch removed by the action correction on validation probes): {}. Diverged episodes: {}.\n\nPaper: {}.\n",
+        if summary.go { "GO" } else { "NO-GO" },
+        summary.go_rate,
+        fmt_opt(extra("mix")),
+        fmt_opt(extra("ridge")),
+        fmt_opt(extra("residual_improvement_ratio")),
+        summary.diverged_episodes,
+        paper.notes
+    );
+    let per_seed: Vec<String> = summary
+        .extras_per_seed
+        .get("mix")
+        .map(|v| v.iter().map(|m| format!("{m:.2}")).collect())
+        .unwrap_or_default();
+    let _ = writeln!(out, "Selected mix per seed: {}.\n", per_seed.join(", "));
+    out
+}
