@@ -1,3 +1,241 @@
-//! The `csa` command line.
+//! The `csa` command line: flags parse into an args struct, resolve into a validated config,
+//! go to the library (`eval::solve`, `eval::rollout`), and the result is printed.
+//!
+//! ```text
+//! csa solve   --task StackCube-v1 [--controller pd_ee_delta_pose] [--seeds 0..100] [--json] [--threads N]
+//! csa rollout --task StackCube-v1 --seed 3 --out DIR [--controller C] [--camera render_camera] [--every K]
+//! ```
+//!
+//! Logs go to stderr (`RUST_LOG`, default `warn`), as do progress bars (only on a terminal).
 
-fn main() {}
+#![allow(
+    clippy::print_stdout,
+    reason = "a command line reports its results on stdout"
+)]
+
+mod args;
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::{Args, Parser, Subcommand};
+use eval::rollout::{RolloutConfig, rollout};
+use eval::solve::{SolveConfig, SolveReport, solve};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use tasks::ControlMode;
+use tracing_subscriber::EnvFilter;
+
+use args::{SeedList, parse_controller, parse_positive, parse_seeds, parse_task};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "csa",
+    version,
+    about = "Compositional Shift Algebra on MuJoCo: run and look at tasks"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run a task's scripted solver on many seeds and report its success rate.
+    Solve(SolveArgs),
+    /// Record one solver episode: rollout.gif, strip.png and trajectory.json.
+    Rollout(RolloutArgs),
+}
+
+#[derive(Debug, Args)]
+struct SolveArgs {
+    /// Registered task, e.g. StackCube-v1, PickCube-v1, PushCube-v1.
+    #[arg(long, value_parser = parse_task)]
+    task: &'static str,
+    /// Controller (action space): pd_ee_delta_pose, pd_joint_delta_pos or pd_joint_pos.
+    #[arg(long, default_value = "pd_ee_delta_pose", value_parser = parse_controller)]
+    controller: ControlMode,
+    /// Seeds: a half-open range A..B or a comma list.
+    #[arg(long, default_value = "0..100", value_parser = parse_seeds)]
+    seeds: SeedList,
+    /// Print one JSON object (the last line of stdout) instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Worker threads (default: one per core); results do not depend on it.
+    #[arg(long, value_parser = parse_positive)]
+    threads: Option<usize>,
+}
+
+#[derive(Debug, Args)]
+struct RolloutArgs {
+    /// Registered task, e.g. StackCube-v1, PickCube-v1, PushCube-v1.
+    #[arg(long, value_parser = parse_task)]
+    task: &'static str,
+    /// Episode seed.
+    #[arg(long)]
+    seed: u64,
+    /// Output folder (created if missing).
+    #[arg(long)]
+    out: PathBuf,
+    /// Controller (action space): pd_ee_delta_pose, pd_joint_delta_pos or pd_joint_pos.
+    #[arg(long, default_value = "pd_ee_delta_pose", value_parser = parse_controller)]
+    controller: ControlMode,
+    /// Camera to render (the scenes have render_camera, base_camera, hand_camera).
+    #[arg(long, default_value = "render_camera")]
+    camera: String,
+    /// Render every K control steps (the GIF shows each frame for 50 ms × K).
+    #[arg(long, default_value = "1", value_parser = parse_positive)]
+    every: usize,
+    /// Square image size in pixels, at most the scene's offscreen size (512).
+    #[arg(long, default_value = "256", value_parser = parse_positive)]
+    size: usize,
+    /// Frames in strip.png.
+    #[arg(long, default_value = "8", value_parser = parse_positive)]
+    strip_frames: usize,
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let result = match Cli::parse().command {
+        Command::Solve(args) => run_solve(args),
+        Command::Rollout(args) => run_rollout(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // The cause chain on one line, without anyhow's backtrace.
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// A bar on stderr, hidden when stderr is not a terminal.
+fn progress_bar(len: usize, what: &str) -> ProgressBar {
+    let target = if std::io::stderr().is_terminal() {
+        ProgressDrawTarget::stderr()
+    } else {
+        ProgressDrawTarget::hidden()
+    };
+    let bar = ProgressBar::with_draw_target(Some(len as u64), target);
+    let template =
+        format!("{{prefix}} [{{bar:30}}] {{pos}}/{{len}} {what} {{elapsed}} (eta {{eta}})");
+    if let Ok(style) = ProgressStyle::with_template(&template) {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.enable_steady_tick(Duration::from_millis(200));
+    bar
+}
+
+fn run_solve(args: SolveArgs) -> anyhow::Result<()> {
+    let config = SolveConfig {
+        task: args.task.to_string(),
+        mode: args.controller,
+        seeds: args.seeds.0,
+        threads: args.threads,
+    };
+    let bar = progress_bar(config.seeds.len(), "seeds");
+    bar.set_prefix(format!("{} {}", config.task, config.mode));
+    let report = solve(&config, &|_| bar.inc(1))
+        .with_context(|| format!("csa solve {} {}", config.task, config.mode))?;
+    bar.finish_and_clear();
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        print_solve_table(&report);
+    }
+    Ok(())
+}
+
+fn print_solve_table(r: &SolveReport) {
+    let mean = r.mean_steps.map_or("-".to_string(), |m| format!("{m:.1}"));
+    let max = r.max_steps.map_or("-".to_string(), |m| m.to_string());
+    let within = format!("within {}", r.max_episode_steps);
+    println!(
+        "{:<14} {:<18} {:>5} {:>6} {:>7} {:>9} {:>10} {:>4} {:>6} {:>10} {:>7}",
+        "task",
+        "controller",
+        "n",
+        "budget",
+        "success",
+        within,
+        "mean steps",
+        "max",
+        "errors",
+        "ms/episode",
+        "threads"
+    );
+    println!(
+        "{:<14} {:<18} {:>5} {:>6} {:>7.3} {:>9.3} {:>10} {:>4} {:>6} {:>10.1} {:>7}",
+        r.task,
+        r.controller,
+        r.n,
+        r.budget,
+        r.success_rate,
+        r.success_rate_within_max_episode_steps,
+        mean,
+        max,
+        r.n_errors,
+        r.wall_ms_per_episode,
+        r.threads
+    );
+    let failed: Vec<String> = r
+        .failures()
+        .map(|e| match &e.error {
+            Some(reason) => format!("{} ({}: {reason})", e.seed, e.final_phase),
+            None => format!("{} ({})", e.seed, e.final_phase),
+        })
+        .collect();
+    if !failed.is_empty() {
+        println!("failed seeds (final phase): {}", failed.join(", "));
+    }
+}
+
+fn run_rollout(args: RolloutArgs) -> anyhow::Result<()> {
+    let config = RolloutConfig {
+        task: args.task.to_string(),
+        mode: args.controller,
+        seed: args.seed,
+        camera: args.camera,
+        every: args.every,
+        size: args.size,
+        strip_frames: args.strip_frames,
+    };
+    let budget = tasks::task_entry(&config.task)?.solver_budget;
+    let bar = progress_bar(budget, "steps");
+    bar.set_prefix(format!("{} seed {}", config.task, config.seed));
+    let recording = rollout(&config, &mut |_| bar.inc(1))
+        .with_context(|| format!("csa rollout {} seed {}", config.task, config.seed))?;
+    bar.finish_and_clear();
+    let files = recording.write(&args.out)?;
+    let t = &recording.trajectory;
+    match t.success_step {
+        Some(step) => println!(
+            "{} {} seed {}: success at step {step} ({} frames)",
+            t.task,
+            t.controller,
+            t.seed,
+            recording.frames.len()
+        ),
+        None => println!(
+            "{} {} seed {}: no success within {} steps, final phase {} ({} frames)",
+            t.task,
+            t.controller,
+            t.seed,
+            t.budget,
+            t.final_phase,
+            recording.frames.len()
+        ),
+    }
+    for path in [&files.gif, &files.strip, &files.trajectory] {
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,156 @@
+//! Runs the built `csa` binary: `solve --json` prints the fixed report keys on its last line,
+//! `rollout` writes a GIF, a strip and a trajectory with one entry per step, and a bad
+//! `--seeds` fails naming the flag.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+use image::AnimationDecoder;
+
+fn csa(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_csa"))
+        .args(args)
+        .output()
+        .expect("the csa binary runs")
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+#[test]
+fn solve_json_reports_the_fixed_keys() {
+    let out = csa(&[
+        "solve",
+        "--task",
+        "PushCube-v1",
+        "--controller",
+        "pd_ee_delta_pose",
+        "--seeds",
+        "0..3",
+        "--json",
+    ]);
+    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    let last = stdout.lines().last().expect("some output");
+    let report: serde_json::Value = serde_json::from_str(last).expect("last line is JSON");
+    for key in [
+        "task",
+        "controller",
+        "n",
+        "success_rate",
+        "mean_steps",
+        "wall_ms_per_episode",
+    ] {
+        assert!(report.get(key).is_some(), "missing key {key} in {last}");
+    }
+    assert_eq!(report["task"], "PushCube-v1");
+    assert_eq!(report["controller"], "pd_ee_delta_pose");
+    assert_eq!(report["n"], 3);
+    let rate = report["success_rate"].as_f64().expect("a number");
+    assert!((0.0..=1.0).contains(&rate), "success_rate {rate}");
+}
+
+#[test]
+fn solve_rejects_an_empty_seed_range_naming_the_flag() {
+    let out = csa(&["solve", "--task", "PushCube-v1", "--seeds", "5..2"]);
+    assert!(!out.status.success());
+    let stderr = text(&out.stderr);
+    assert!(stderr.contains("--seeds"), "stderr: {stderr}");
+    assert!(stderr.contains("A..B"), "stderr: {stderr}");
+}
+
+#[test]
+fn rollout_writes_gif_strip_and_trajectory() {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("csa_rollout_pick_cube_seed1");
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = csa(&[
+        "rollout",
+        "--task",
+        "PickCube-v1",
+        "--seed",
+        "1",
+        "--out",
+        dir.to_str().expect("utf-8 path"),
+    ]);
+    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    for name in ["rollout.gif", "strip.png", "trajectory.json"] {
+        assert!(dir.join(name).is_file(), "{name} missing");
+    }
+
+    let gif = std::fs::File::open(dir.join("rollout.gif")).expect("gif opens");
+    let decoder =
+        image::codecs::gif::GifDecoder::new(std::io::BufReader::new(gif)).expect("gif decodes");
+    let frames = decoder
+        .into_frames()
+        .collect_frames()
+        .expect("frames decode");
+    assert!(frames.len() > 1, "{} frames", frames.len());
+    // --every 1: one frame per 50 ms control step.
+    assert_eq!(frames[0].delay().numer_denom_ms(), (50, 1));
+
+    let strip = image::open(dir.join("strip.png")).expect("png decodes");
+    assert!(strip.width() > strip.height());
+
+    let json = std::fs::read_to_string(dir.join("trajectory.json")).expect("json reads");
+    let t: serde_json::Value = serde_json::from_str(&json).expect("valid JSON");
+    let steps = t["steps"].as_array().expect("steps array");
+    assert!(!steps.is_empty());
+    for (i, step) in steps.iter().enumerate() {
+        assert_eq!(
+            step["step"].as_u64(),
+            Some(i as u64 + 1),
+            "one entry per step"
+        );
+        for key in ["phase", "action", "tcp_pos", "objects", "success"] {
+            assert!(step.get(key).is_some(), "step {i} lacks {key}");
+        }
+    }
+    assert_eq!(t["seed"], 1);
+    assert_eq!(t["task"], "PickCube-v1");
+    assert_eq!(t["controller"], "pd_ee_delta_pose");
+    let last_success = steps.last().and_then(|s| s["success"].as_bool());
+    assert_eq!(t["success"].as_bool(), last_success);
+    if t["success"] == true {
+        assert_eq!(t["success_step"].as_u64(), Some(steps.len() as u64));
+    }
+}
+
+/// The per-seed results, timings removed.
+fn episodes_without_timings(stdout: &[u8]) -> Vec<serde_json::Value> {
+    let stdout = text(stdout);
+    let last = stdout.lines().last().expect("some output");
+    let report: serde_json::Value = serde_json::from_str(last).expect("last line is JSON");
+    let mut episodes = report["episodes"].as_array().expect("episodes").clone();
+    for e in &mut episodes {
+        e.as_object_mut().expect("an object").remove("wall_ms");
+    }
+    episodes
+}
+
+#[test]
+fn solve_results_do_not_depend_on_the_thread_count() {
+    let run = |threads: &str| {
+        let out = csa(&[
+            "solve",
+            "--task",
+            "PushCube-v1",
+            "--seeds",
+            "4,0,2,1",
+            "--json",
+            "--threads",
+            threads,
+        ]);
+        assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+        episodes_without_timings(&out.stdout)
+    };
+    let one = run("1");
+    assert_eq!(one.len(), 4);
+    let seeds: Vec<_> = one.iter().map(|e| e["seed"].as_u64()).collect();
+    assert_eq!(
+        seeds,
+        [Some(4), Some(0), Some(2), Some(1)],
+        "seed order kept"
+    );
+    assert_eq!(one, run("2"));
+}
