@@ -129,6 +129,16 @@ impl Protocol {
         })
     }
 
+    /// A small smoke configuration of the same protocol: 2 seeds, one episode per arm and
+    /// mix, fewer probes. Its results go to a separate run folder.
+    pub fn quick(mut self) -> Protocol {
+        self.config.n_seeds = self.config.n_seeds.min(2);
+        self.config.episodes_per_mix = 1;
+        self.config.probe_episodes = 1;
+        self.config.identify.n_transition_probes = self.config.identify.n_transition_probes.min(64);
+        self
+    }
+
     pub fn seeds(&self) -> Vec<u64> {
         (0..self.config.n_seeds as u64)
             .map(|i| self.config.first_seed + i)
@@ -358,10 +368,11 @@ pub fn run_seed(protocol: &Protocol, seed: u64) -> Result<SeedResult, EvalError>
 pub fn run(
     protocol: &Protocol,
     results_root: &Path,
+    run_name: &str,
     fresh: bool,
     progress: &(dyn Fn(u64) + Sync),
 ) -> Result<Summary, EvalError> {
-    let dir = ResultsDir::new(results_root, &protocol.config.protocol, "main");
+    let dir = ResultsDir::new(results_root, &protocol.config.protocol, run_name);
     let resolved_config = format!(
         "# resolved from {} by eval {}\n{}",
         protocol.path.display(),

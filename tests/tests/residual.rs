@@ -11,10 +11,9 @@ fn small(config: &str) -> Protocol {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../configs")
         .join(config);
-    let mut p = Protocol::load(&path).expect("shipped config is valid");
-    p.config.n_seeds = 2;
-    p.config.episodes_per_mix = 1;
-    p.config.probe_episodes = 1;
+    let mut p = Protocol::load(&path)
+        .expect("shipped config is valid")
+        .quick();
     p.config.identify.n_transition_probes = 48;
     p
 }
@@ -30,7 +29,7 @@ fn run_with_threads(p: &Protocol, root: &Path, threads: usize) -> Summary {
         .num_threads(threads)
         .build()
         .unwrap();
-    pool.install(|| protocol::run(p, root, false, &|_| {}))
+    pool.install(|| protocol::run(p, root, "main", false, &|_| {}))
         .expect("protocol runs")
 }
 

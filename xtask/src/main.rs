@@ -26,10 +26,32 @@ struct Cli {
     command: Cmd,
 }
 
+/// The residual protocols, in the order the paper reports them.
+const PROTOCOLS: [&str; 3] = ["stack-residual", "pick-residual", "push-residual"];
+
+#[derive(Debug, clap::Args)]
+struct ReproduceArgs {
+    /// Only this protocol (e.g. stack-residual); default: all of them.
+    #[arg(long)]
+    protocol: Option<String>,
+    /// Override each protocol's seed count.
+    #[arg(long)]
+    seeds: Option<usize>,
+    /// A small smoke run (2 seeds, 1 episode per arm and mix) into results/<protocol>/quick/.
+    #[arg(long)]
+    quick: bool,
+    /// Discard earlier results instead of resuming from them.
+    #[arg(long)]
+    fresh: bool,
+    /// Worker threads for the protocols (default: one per core).
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
 #[derive(Debug, Subcommand)]
 enum Cmd {
     /// Install what is missing, build, and regenerate every result under results/.
-    Reproduce,
+    Reproduce(ReproduceArgs),
     /// Install what is missing, then run the whole test suite.
     Test {
         /// Extra arguments passed to `cargo test` (after `--`).
@@ -58,9 +80,9 @@ fn main() -> Result<()> {
             args.extend(cargo_args.iter().map(String::as_str));
             cargo(&args)
         }
-        Cmd::Reproduce => {
+        Cmd::Reproduce(args) => {
             packages::ensure()?;
-            reproduce(&root)
+            reproduce(&root, &args)
         }
         Cmd::Bench { json } => {
             packages::ensure()?;
@@ -69,21 +91,55 @@ fn main() -> Result<()> {
     }
 }
 
-fn reproduce(root: &Path) -> Result<()> {
-    cargo(&["build", "--release", "--workspace", "--examples"])?;
+fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
+    cargo(&["build", "--release", "-p", "eval", "--bin", "csa"])?;
+    cargo(&["build", "--release", "-p", "mujoco", "--example", "smoke"])?;
     let frame = root.join("results/smoke/frame.png");
-    cargo(&[
-        "run",
-        "--release",
-        "--quiet",
-        "-p",
-        "mujoco",
-        "--example",
-        "smoke",
-        "--",
-        frame.to_str().context("non-UTF-8 path")?,
-    ])?;
-    eprintln!("reproduce: wrote {}", frame.display());
+    run(Command::new(root.join("target/release/examples/smoke")).arg(&frame))?;
+
+    let csa = root.join("target/release/csa");
+    let protocols: Vec<&str> = match &args.protocol {
+        Some(p) if PROTOCOLS.contains(&p.as_str()) => vec![p.as_str()],
+        Some(p) => bail!("unknown protocol {p:?}; known: {}", PROTOCOLS.join(", ")),
+        None => PROTOCOLS.to_vec(),
+    };
+    for protocol in protocols {
+        let config = root.join("configs").join(format!("{protocol}.toml"));
+        let mut command = Command::new(&csa);
+        command.arg("run").arg("--config").arg(&config);
+        if let Some(n) = args.seeds {
+            command.arg("--seeds").arg(n.to_string());
+        }
+        if let Some(n) = args.threads {
+            command.arg("--threads").arg(n.to_string());
+        }
+        if args.quick {
+            command.arg("--quick");
+        }
+        if args.fresh {
+            command.arg("--fresh");
+        }
+        run(&mut command)?;
+    }
+    if !args.quick {
+        run(Command::new(&csa).arg("docs"))?;
+    }
+    let rollout = root.join("results/rollouts/StackCube-v1-seed3");
+    run(Command::new(&csa)
+        .args(["rollout", "--task", "StackCube-v1", "--seed", "3", "--out"])
+        .arg(&rollout))?;
+    eprintln!("reproduce: done; see docs/CSA_RESIDUAL.md and results/");
+    Ok(())
+}
+
+fn run(command: &mut Command) -> Result<()> {
+    eprintln!("xtask: {command:?}");
+    let status = command
+        .status()
+        .with_context(|| format!("cannot run {command:?}"))?;
+    if !status.success() {
+        bail!("{command:?} failed ({status})");
+    }
     Ok(())
 }
 

@@ -47,6 +47,57 @@ enum Command {
     Solve(SolveArgs),
     /// Record one solver episode: rollout.gif, strip.png and trajectory.json.
     Rollout(RolloutArgs),
+    /// Run (or resume) a protocol: results/<protocol>/<run>/ with seeds, summary, table, figure.
+    Run(RunArgs),
+    /// Print the single-factor table the calibration rule reads (zero shot, own inverse).
+    Calibrate(CalibrateArgs),
+    /// Regenerate docs/CSA_RESIDUAL.md from the residual protocols' summaries.
+    Docs(DocsArgs),
+}
+
+#[derive(Debug, Args)]
+struct RunArgs {
+    /// Protocol config file, e.g. configs/stack-residual.toml.
+    #[arg(long)]
+    config: PathBuf,
+    /// Override the number of seeds.
+    #[arg(long, value_parser = parse_positive)]
+    seeds: Option<usize>,
+    /// A small smoke run (2 seeds, 1 episode per arm and mix) into results/<protocol>/quick/.
+    #[arg(long)]
+    quick: bool,
+    /// Discard earlier results of this run instead of resuming from them.
+    #[arg(long)]
+    fresh: bool,
+    /// Results root folder.
+    #[arg(long, default_value = "results")]
+    results: PathBuf,
+    /// Worker threads (default: one per core); results do not depend on it.
+    #[arg(long, value_parser = parse_positive)]
+    threads: Option<usize>,
+    /// Print summary.json's core as one JSON line at the end.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Args)]
+struct CalibrateArgs {
+    /// Protocol config file.
+    #[arg(long)]
+    config: PathBuf,
+    /// Seeds to calibrate on.
+    #[arg(long, default_value = "0..2", value_parser = parse_seeds)]
+    seeds: SeedList,
+}
+
+#[derive(Debug, Args)]
+struct DocsArgs {
+    #[arg(long, default_value = "results")]
+    results: PathBuf,
+    #[arg(long, default_value = "configs")]
+    configs: PathBuf,
+    #[arg(long, default_value = "docs/CSA_RESIDUAL.md")]
+    out: PathBuf,
 }
 
 #[derive(Debug, Args)]
@@ -106,6 +157,13 @@ fn main() -> ExitCode {
     let result = match Cli::parse().command {
         Command::Solve(args) => run_solve(args),
         Command::Rollout(args) => run_rollout(args),
+        Command::Run(args) => run_protocol(args),
+        Command::Calibrate(args) => run_calibrate(args),
+        Command::Docs(args) => {
+            eval::docs::write_residual_doc(&args.results, &args.configs, &args.out)
+                .map_err(anyhow::Error::from)
+                .map(|()| println!("wrote {}", args.out.display()))
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -236,6 +294,74 @@ fn run_rollout(args: RolloutArgs) -> anyhow::Result<()> {
     }
     for path in [&files.gif, &files.strip, &files.trajectory] {
         println!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+fn run_protocol(args: RunArgs) -> anyhow::Result<()> {
+    let mut protocol = eval::protocol::Protocol::load(&args.config)?;
+    let run_name = if args.quick { "quick" } else { "main" };
+    if args.quick {
+        protocol = protocol.quick();
+    }
+    if let Some(n) = args.seeds {
+        protocol.config.n_seeds = n;
+    }
+    let name = protocol.config.protocol.clone();
+    let bar = progress_bar(protocol.config.n_seeds, "seeds");
+    bar.set_prefix(name.clone());
+    let run = || {
+        eval::protocol::run(&protocol, &args.results, run_name, args.fresh, &|_| {
+            bar.inc(1)
+        })
+    };
+    let start = std::time::Instant::now();
+    let summary = match args.threads {
+        Some(n) => rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()?
+            .install(run),
+        None => run(),
+    }
+    .with_context(|| format!("csa run {}", args.config.display()))?;
+    bar.finish_and_clear();
+    let dir = args.results.join(&name).join(run_name);
+    eprintln!(
+        "{name}: {} seeds in {:.1} s; wrote {}",
+        summary.n_seeds,
+        start.elapsed().as_secs_f64(),
+        dir.display()
+    );
+    if args.json {
+        println!("{}", serde_json::to_string(&summary)?);
+    } else {
+        print!("{}", summary.table_markdown());
+    }
+    Ok(())
+}
+
+fn run_calibrate(args: CalibrateArgs) -> anyhow::Result<()> {
+    let protocol = eval::protocol::Protocol::load(&args.config)?;
+    println!(
+        "single-factor table of {} (rule: zero shot <= 0.30, own inverse >= 0.90)",
+        protocol.config.protocol
+    );
+    println!(
+        "{:>6} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}",
+        "seed", "obs zero", "obs own", "pol zero", "pol own", "dyn zero", "dyn own"
+    );
+    for seed in args.seeds.0 {
+        let t = eval::protocol::singles_table(&protocol, seed)?;
+        let get = |k: &str| t.get(k).copied().unwrap_or(f64::NAN);
+        println!(
+            "{seed:>6} {:>10.2} {:>10.2} {:>10.2} {:>10.2} {:>10.2} {:>10.2}",
+            get("single_obs_zero_shot"),
+            get("single_obs_own_inverse"),
+            get("single_pol_zero_shot"),
+            get("single_pol_own_inverse"),
+            get("single_dyn_zero_shot"),
+            get("single_dyn_own_inverse")
+        );
     }
     Ok(())
 }
