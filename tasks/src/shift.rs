@@ -38,12 +38,22 @@ impl CameraProjection {
     pub fn project(&self, world: [f64; 3]) -> ([f64; 2], f64) {
         let local = self.axes.transpose() * (Vector3::from(world) - self.pos);
         let depth = -local.z;
-        ([self.cx + self.focal_px * local.x / depth, self.cy - self.focal_px * local.y / depth], depth)
+        (
+            [
+                self.cx + self.focal_px * local.x / depth,
+                self.cy - self.focal_px * local.y / depth,
+            ],
+            depth,
+        )
     }
 
     /// The world point seen at `pixel` at optical depth `depth`.
     pub fn back_project(&self, pixel: [f64; 2], depth: f64) -> [f64; 3] {
-        let local = Vector3::new((pixel[0] - self.cx) * depth / self.focal_px, -(pixel[1] - self.cy) * depth / self.focal_px, -depth);
+        let local = Vector3::new(
+            (pixel[0] - self.cx) * depth / self.focal_px,
+            -(pixel[1] - self.cy) * depth / self.focal_px,
+            -depth,
+        );
         let p: Point3<f64> = Point3::from(self.pos + self.axes * local);
         [p.x, p.y, p.z]
     }
@@ -70,7 +80,11 @@ fn shifted_model(model: &Model, env: &Env, spec: &ResolvedSpec) -> Result<Model,
             copy.body_mass_mut()[body.index()] *= d.object_mass;
             let inertia = &mut copy.body_inertia_mut()[body.index()];
             inertia.iter_mut().for_each(|i| *i *= d.object_mass);
-            let geoms: Vec<usize> = copy.geoms().filter(|g| copy.geom_body(*g) == body).map(|g| g.index()).collect();
+            let geoms: Vec<usize> = copy
+                .geoms()
+                .filter(|g| copy.geom_body(*g) == body)
+                .map(|g| g.index())
+                .collect();
             for g in geoms {
                 copy.geom_friction_mut()[g][0] *= d.object_friction;
             }
@@ -93,16 +107,29 @@ fn shifted_model(model: &Model, env: &Env, spec: &ResolvedSpec) -> Result<Model,
 
 impl ShiftedEnv {
     /// The task `name` deployed under `spec` (already masked to the active factors).
-    pub fn make(name: &str, options: EnvOptions, spec: &ResolvedSpec) -> Result<ShiftedEnv, TaskError> {
+    pub fn make(
+        name: &str,
+        options: EnvOptions,
+        spec: &ResolvedSpec,
+    ) -> Result<ShiftedEnv, TaskError> {
         let entry = task_entry(name)?;
         let source = Arc::new(Model::from_xml_file(assets_dir().join(entry.scene))?);
         let source_env = Env::with_model(name, source.clone(), options.clone())?;
-        let model = if spec.dynamics.is_some() { Arc::new(shifted_model(&source, &source_env, spec)?) } else { source };
+        let model = if spec.dynamics.is_some() {
+            Arc::new(shifted_model(&source, &source_env, spec)?)
+        } else {
+            source
+        };
         let mut env = Env::with_model(name, model.clone(), options)?;
         // Poses are derived quantities: an episode start computes them.
         env.reset(0)?;
         let camera = projection(&env, model.camera_id(PERCEPTION_CAMERA)?)?;
-        let mut shifted = ShiftedEnv { env, spec: spec.clone(), camera, queue: VecDeque::new() };
+        let mut shifted = ShiftedEnv {
+            env,
+            spec: spec.clone(),
+            camera,
+            queue: VecDeque::new(),
+        };
         shifted.clear_queue();
         Ok(shifted)
     }
@@ -171,7 +198,10 @@ impl ShiftedEnv {
         let shift = self.spec.observation.as_ref().map_or([0.0; 2], |o| o.pixel);
         for object in &mut state.objects {
             let (px, depth) = self.camera.project(object.pos);
-            let moved = [px[0] + shift[0] + pixel_correction[0], px[1] + shift[1] + pixel_correction[1]];
+            let moved = [
+                px[0] + shift[0] + pixel_correction[0],
+                px[1] + shift[1] + pixel_correction[1],
+            ];
             object.pos = self.camera.back_project(moved, depth);
         }
         state
@@ -188,7 +218,9 @@ impl ShiftedEnv {
             return remapped;
         }
         self.queue.push_back(remapped);
-        self.queue.pop_front().expect("the queue holds `delay` entries")
+        self.queue
+            .pop_front()
+            .expect("the queue holds `delay` entries")
     }
 
     /// One control step of the deployment; returns the outcome and the executed command.
@@ -206,5 +238,11 @@ fn projection(env: &Env, camera: CameraId) -> Result<CameraProjection, TaskError
     let m = data.cam_xmat()[camera.index()];
     let axes = nalgebra::Matrix3::from_row_slice(&m);
     let pos = Vector3::from(data.cam_xpos()[camera.index()]);
-    Ok(CameraProjection { pos, axes, focal_px: k.focal_px, cx: k.cx, cy: k.cy })
+    Ok(CameraProjection {
+        pos,
+        axes,
+        focal_px: k.focal_px,
+        cx: k.cx,
+        cy: k.cy,
+    })
 }
