@@ -65,21 +65,25 @@ csa_egl* csa_egl_create(char* err, int err_sz) {
   if (!eglChooseConfig(dpy, config_attribs, &config, 1, &n_config) || n_config < 1) {
     snprintf(err, err_sz, "eglChooseConfig found no RGBA8/depth24 OpenGL config (EGL error 0x%x)",
              eglGetError());
-    eglTerminate(dpy);
     return NULL;
   }
   if (!eglBindAPI(EGL_OPENGL_API)) {
     snprintf(err, err_sz, "eglBindAPI(EGL_OPENGL_API) failed (EGL error 0x%x)", eglGetError());
-    eglTerminate(dpy);
     return NULL;
   }
   EGLContext ctx = eglCreateContext(dpy, config, EGL_NO_CONTEXT, NULL);
   if (ctx == EGL_NO_CONTEXT) {
     snprintf(err, err_sz, "eglCreateContext failed (EGL error 0x%x)", eglGetError());
-    eglTerminate(dpy);
     return NULL;
   }
+  // Error paths leave the display initialised: EGL shares it per process, and other threads'
+  // renderers may be using it.
   csa_egl* egl = (csa_egl*)malloc(sizeof(csa_egl));
+  if (!egl) {
+    snprintf(err, err_sz, "out of memory");
+    eglDestroyContext(dpy, ctx);
+    return NULL;
+  }
   egl->display = dpy;
   egl->context = ctx;
   return egl;

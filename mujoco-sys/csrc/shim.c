@@ -83,6 +83,9 @@ int csa_mj_loadXML(const char* filename, const mjVFS* vfs, char* error, int erro
                    mjModel** out) {
   CSA_GUARD(*out = mj_loadXML(filename, vfs, error, error_sz));
 }
+int csa_mj_makeEmptyFileVFS(mjVFS* vfs, const char* filename, int filesize, int* out) {
+  CSA_GUARD(*out = mj_makeEmptyFileVFS(vfs, filename, filesize));
+}
 int csa_mj_step(const mjModel* m, mjData* d) { CSA_GUARD(mj_step(m, d)); }
 int csa_mj_step1(const mjModel* m, mjData* d) { CSA_GUARD(mj_step1(m, d)); }
 int csa_mj_step2(const mjModel* m, mjData* d) { CSA_GUARD(mj_step2(m, d)); }

@@ -24,8 +24,11 @@ int csa_warning_count(void);
 void csa_clear_warnings(void);
 
 // mj_loadXML has its own guard for compile errors; this one also covers parse-time paths.
+// Known hazard: an mju_error raised inside MuJoCo's C++ parser outside its own handler (an
+// allocation failure) would longjmp over C++ frames, leaking the model under construction.
 int csa_mj_loadXML(const char* filename, const mjVFS* vfs, char* error, int error_sz,
                    mjModel** out);
+int csa_mj_makeEmptyFileVFS(mjVFS* vfs, const char* filename, int filesize, int* out);
 int csa_mj_step(const mjModel* m, mjData* d);
 int csa_mj_step1(const mjModel* m, mjData* d);
 int csa_mj_step2(const mjModel* m, mjData* d);
@@ -46,8 +49,8 @@ int csa_mjr_render(mjrRect viewport, mjvScene* scn, const mjrContext* con);
 int csa_mjr_readPixels(unsigned char* rgb, float* depth, mjrRect viewport,
                        const mjrContext* con);
 
-// Headless EGL: one OpenGL context with no surface, on the device platform if it initialises,
-// else on Mesa's surfaceless platform. Returns an opaque handle or NULL with a message in err.
+// Headless EGL: one OpenGL context with no surface, on Mesa's surfaceless platform if it
+// initialises, else on the first EGL device. Returns an opaque handle or NULL with a message in err.
 typedef struct csa_egl csa_egl;
 csa_egl* csa_egl_create(char* err, int err_sz);
 int csa_egl_make_current(csa_egl* egl, char* err, int err_sz);

@@ -164,6 +164,11 @@ impl Data {
         f: unsafe extern "C" fn(*const sys::mjModel, *mut sys::mjData) -> i32,
     ) -> Result<()> {
         self.ensure_usable()?;
+        // MuJoCo zeroes every counter when it resets a diverged state and then sets the bad
+        // one to 1, so a rise is only visible from zero: start each call there.
+        for w in self.raw_mut().warning.iter_mut() {
+            w.number = 0;
+        }
         let before = self.warning_counts();
         // SAFETY: the model and data are valid and belong together (`Data::new`); the guard
         // returns non-zero instead of letting mju_error exit.

@@ -146,13 +146,24 @@ impl Model {
         // SAFETY: initialised just above.
         let mut vfs = unsafe { vfs.assume_init() };
         let bytes = xml.as_bytes();
+        if bytes.is_empty() {
+            // mj_makeEmptyFileVFS raises on a zero-size file.
+            return Err(MjError::Load {
+                file: "<string>".into(),
+                message: "the MJCF string is empty".into(),
+            });
+        }
         let size = c_int::try_from(bytes.len()).map_err(|_| MjError::SizeMismatch {
             what: "MJCF string length",
             expected: i32::MAX as usize,
             actual: bytes.len(),
         })?;
-        // SAFETY: `vfs` is initialised; the name is a valid C string.
-        let rc = unsafe { sys::mj_makeEmptyFileVFS(&mut *vfs, name.as_ptr(), size) };
+        let mut rc = 0;
+        // SAFETY: `vfs` is initialised; the name is a valid C string; the guard traps an
+        // allocation error.
+        check("mj_makeEmptyFileVFS", unsafe {
+            sys::csa_mj_makeEmptyFileVFS(&mut *vfs, name.as_ptr(), size, &mut rc)
+        })?;
         if rc != 0 {
             return Err(MjError::Load {
                 file: "<string>".into(),
@@ -350,9 +361,16 @@ impl Model {
     /// Index of a sensor's first value in `sensordata`, and its dimension.
     pub fn sensor_range(&self, sensor: SensorId) -> std::ops::Range<usize> {
         let m = self.raw();
-        // SAFETY: both arrays have nsensor entries and `sensor` came from this model.
-        let (adr, dim) = unsafe { (*m.sensor_adr.add(sensor.0), *m.sensor_dim.add(sensor.0)) };
-        adr as usize..(adr + dim) as usize
+        let n = m.nsensor as usize;
+        // SAFETY: both arrays have nsensor entries; indexing the slices bounds-checks ids
+        // that came from another model.
+        let (adr, dim) = unsafe {
+            (
+                slice(m.sensor_adr as *const i32, n),
+                slice(m.sensor_dim as *const i32, n),
+            )
+        };
+        adr[sensor.0] as usize..(adr[sensor.0] + dim[sensor.0]) as usize
     }
 
     pub fn nq(&self) -> usize {

@@ -228,14 +228,32 @@ impl Renderer {
         frame: &mut Frame,
     ) -> Result<()> {
         let model = data.model();
-        let (m, mine) = (model.raw(), self.model.raw());
-        if (m.ngeom, m.nbody, m.ncam, m.nmat, m.ntex)
-            != (mine.ngeom, mine.nbody, mine.ncam, mine.nmat, mine.ntex)
-        {
+        // The scene was allocated for the renderer's model; MuJoCo fills it from the data's
+        // model, so every size it indexes by must agree (an edited copy qualifies).
+        let sizes = |m: &sys::mjModel| {
+            [
+                m.ngeom,
+                m.nbody,
+                m.ncam,
+                m.nmat,
+                m.ntex,
+                m.nskin,
+                m.nskinvert,
+                m.nskinface,
+                m.nmesh,
+                m.nmeshvert,
+                m.nhfield,
+                m.nlight,
+                m.nsite,
+                m.njnt,
+                m.ntendon,
+            ]
+        };
+        if !Arc::ptr_eq(model, &self.model) && sizes(model.raw()) != sizes(self.model.raw()) {
             return Err(MjError::SizeMismatch {
-                what: "renderer model geoms",
-                expected: mine.ngeom as usize,
-                actual: m.ngeom as usize,
+                what: "renderer model structure",
+                expected: self.model.ngeom(),
+                actual: model.ngeom(),
             });
         }
         if camera.index() >= model.ncam() {
@@ -245,9 +263,13 @@ impl Renderer {
                 actual: camera.index(),
             });
         }
-        if (frame.width, frame.height) != (self.width, self.height) {
-            *frame = Frame::new(self.width, self.height);
-        }
+        // The buffers are public, so their lengths are re-established on every call: MuJoCo
+        // writes exactly 3·w·h bytes and w·h floats into them.
+        let n = self.width * self.height;
+        (frame.width, frame.height) = (self.width, self.height);
+        frame.rgb.resize(3 * n, 0);
+        frame.depth.resize(n, 0.0);
+        frame.segmentation.resize(n, -1);
         self.make_current()?;
         self.camera.type_ = sys::mjtCamera__mjCAMERA_FIXED as i32;
         self.camera.fixedcamid = camera.index() as i32;
@@ -363,12 +385,11 @@ impl Drop for Renderer {
         // The GL objects must be freed with their context current; if that fails there is
         // nothing safe left to do but leak them.
         if self.make_current().is_ok() {
-            // SAFETY: context current on this thread; both structs were made by MuJoCo.
-            unsafe {
-                sys::mjr_freeContext(&mut *self.context);
-                sys::mjv_freeScene(&mut *self.scene);
-            }
+            // SAFETY: context current on this thread; the context was made by MuJoCo.
+            unsafe { sys::mjr_freeContext(&mut *self.context) };
         }
+        // SAFETY: the scene is plain CPU memory made by mjv_makeScene and freed once.
+        unsafe { sys::mjv_freeScene(&mut *self.scene) };
         // SAFETY: the handle came from csa_egl_create and is destroyed once.
         unsafe { sys::csa_egl_destroy(self.egl.as_ptr()) };
     }

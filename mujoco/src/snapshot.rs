@@ -87,6 +87,9 @@ impl Snapshot {
         // A failed call may have left MuJoCo's scratch stack marked in use; between calls it is
         // always empty.
         data.raw_mut().pstack = 0;
+        for w in data.raw_mut().warning.iter_mut() {
+            w.number = 0;
+        }
         data.clear_poison();
         Ok(())
     }

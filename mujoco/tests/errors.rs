@@ -125,3 +125,26 @@ fn divergence_is_an_error_not_a_silent_reset() {
     data.reset().unwrap();
     data.step().unwrap();
 }
+
+/// Regression: an empty string reached `mj_makeEmptyFileVFS`, whose `mju_error` on a zero
+/// size used to abort the process.
+#[test]
+fn empty_mjcf_string_is_an_error() {
+    let err = Model::from_xml_str("").unwrap_err();
+    assert!(err.to_string().contains("empty"), "{err}");
+}
+
+/// Regression: MuJoCo zeroes all warning counters when it resets a diverged state, so after
+/// restoring a snapshot into such a data a second divergence took BADQVEL 1 → 0 → 1 and went
+/// unnoticed.
+#[test]
+fn divergence_after_a_restore_is_still_detected() {
+    let model = arm_model();
+    let mut data = Data::new(model).unwrap();
+    let snapshot = mujoco::Snapshot::capture(&data);
+    data.qvel_mut()[0] = f64::NAN;
+    assert!(matches!(data.step(), Err(MjError::Divergence { .. })));
+    snapshot.restore(&mut data).unwrap();
+    data.qvel_mut()[0] = f64::NAN;
+    assert!(matches!(data.step(), Err(MjError::Divergence { .. })));
+}

@@ -150,3 +150,26 @@ fn runs_headless_on_an_egl_context() {
     let name = renderer.gl_renderer().unwrap();
     assert!(!name.is_empty());
 }
+
+/// Regression: `Frame`'s buffers are public; a caller that shrank one made MuJoCo write past
+/// its end. The renderer now re-sizes them on every call.
+#[test]
+fn shrunken_frame_buffers_are_resized_not_overrun() {
+    let (model, data) = probe();
+    let mut renderer = Renderer::new(model.clone(), SIZE, SIZE).unwrap();
+    let mut frame = Frame::new(SIZE, SIZE);
+    frame.rgb.clear();
+    frame.depth.truncate(3);
+    renderer
+        .render(
+            &data,
+            model.camera_id("top").unwrap(),
+            &RenderOptions::default(),
+            &mut frame,
+        )
+        .unwrap();
+    assert_eq!(
+        (frame.rgb.len(), frame.depth.len(), frame.segmentation.len()),
+        (3 * SIZE * SIZE, SIZE * SIZE, SIZE * SIZE)
+    );
+}
