@@ -63,6 +63,15 @@ pub fn protocol_section(
 ) -> String {
     let mut out = String::new();
     let _ = writeln!(out, "## {}\n", summary.protocol);
+    let rule_met = ["obs", "pol", "dyn"].iter().all(|f| {
+        matches!((singles.get(&format!("single_{f}_zero_shot")), singles.get(&format!("single_{f}_own_inverse"))), (Some(z), Some(o)) if *z <= 0.3 && *o >= 0.9)
+    });
+    if !rule_met {
+        let _ = writeln!(
+            out,
+            "**Calibration rule not met** (see the single-factor table): DESIGN §3 requires every single to be hurt (≤ 0.30) and restored by its own inverse (≥ 0.90) before a ShiftSpec is frozen. This ShiftSpec was frozen anyway and the held-out results are reported as measured, but they do not carry the paper's claim.\n"
+        );
+    }
     let _ = writeln!(
         out,
         "ShiftSpec (frozen from the single-factor table below):\n\n```toml\n{}```\n",
@@ -113,13 +122,25 @@ pub fn protocol_section(
         );
     }
     let extra = |k: &str| summary.extras_mean.get(k).copied();
+    if let (Some(c), Some(o)) = (
+        summary.arms.get(arm::COMPOSE),
+        summary.arms.get(arm::ORACLE_MIXED),
+    ) {
+        if c.success_mean > o.success_mean + crate::summary::MAX_GAP_TO_ORACLE {
+            let _ = writeln!(
+                out,
+                "\nCompose beats the oracle by {:+.0} pp: the oracle, fitted directly on each mix, is not an upper bound here, so the \"within 5 pp of the oracle\" half of the rule is met trivially.",
+                100.0 * (c.success_mean - o.success_mean)
+            );
+        }
+    }
     let _ = writeln!(
         out,
         "\nDecision: **{}** (per-seed GO rate {:.2}; paper: GO). Selected dynamics mix, mean over seeds: {}; ridge: {}. Residual improvement ratio (share of the one-step next-state mismatch removed by the action correction on validation probes): {}. Diverged episodes: {}.\n\nPaper: {}.\n",
         if summary.go { "GO" } else { "NO-GO" },
         summary.go_rate,
         fmt_opt(extra("mix")),
-        fmt_opt(extra("ridge")),
+        extra("ridge").map_or("—".to_string(), |r| format!("{r:.0e}")),
         fmt_opt(extra("residual_improvement_ratio")),
         summary.diverged_episodes,
         paper.notes
