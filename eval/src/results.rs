@@ -104,11 +104,19 @@ mod tests {
         let dir = ResultsDir::new(&tmp, "proto", "main");
         dir.prepare("a = 1\n", true).unwrap();
         assert_eq!(dir.load_seed(3).unwrap(), None);
+        // Regression: serde_json's default float parser is not correctly rounded, so a
+        // resumed run read a value such as 0.00010000000000000002 back one ULP off, and its
+        // summary differed from the uninterrupted run's.
+        let hard = 1e-4 * (1.0 + f64::EPSILON);
         let r = SeedResult {
             seed: 3,
             success: BTreeMap::new(),
             diverged: vec!["x".into()],
-            extras: BTreeMap::from([("mix".into(), 0.5)]),
+            extras: BTreeMap::from([
+                ("mix".into(), 0.5),
+                ("ridge".into(), hard),
+                ("third".into(), 0.1 + 0.2),
+            ]),
         };
         dir.write_seed(&r).unwrap();
         assert_eq!(dir.load_seed(3).unwrap(), Some(r));
