@@ -125,14 +125,13 @@ pub fn protocol_section(
     if let (Some(c), Some(o)) = (
         summary.arms.get(arm::COMPOSE),
         summary.arms.get(arm::ORACLE_MIXED),
-    ) {
-        if c.success_mean > o.success_mean + crate::summary::MAX_GAP_TO_ORACLE {
-            let _ = writeln!(
-                out,
-                "\nCompose beats the oracle by {:+.0} pp: the oracle, fitted directly on each mix, is not an upper bound here, so the \"within 5 pp of the oracle\" half of the rule is met trivially.",
-                100.0 * (c.success_mean - o.success_mean)
-            );
-        }
+    ) && c.success_mean > o.success_mean + crate::summary::MAX_GAP_TO_ORACLE
+    {
+        let _ = writeln!(
+            out,
+            "\nCompose beats the oracle by {:+.0} pp: the oracle, fitted directly on each mix, is not an upper bound here, so the \"within 5 pp of the oracle\" half of the rule is met trivially.",
+            100.0 * (c.success_mean - o.success_mean)
+        );
     }
     let _ = writeln!(
         out,

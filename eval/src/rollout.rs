@@ -20,6 +20,7 @@ use image::codecs::gif::{GifEncoder, Repeat};
 use image::{Delay, RgbImage, RgbaImage};
 use mujoco::{Frame, RenderOptions, Renderer};
 use serde::{Deserialize, Serialize};
+use tasks::solver::run_episode_observed;
 use tasks::{ControlMode, Env, EnvOptions, TaskError, TaskState};
 
 use crate::EvalError;
@@ -188,38 +189,47 @@ pub fn rollout(
     let budget = env.entry().solver_budget;
 
     let start = Instant::now();
-    let mut state = env.reset(config.seed)?;
-    solver.reset();
-    let initial = StateRecord::of(&state);
-    let mut frames = vec![grab(&mut renderer, &env, camera, &mut frame, 0)?];
+    let mut initial = None;
+    let mut frames = Vec::new();
     let mut steps = Vec::with_capacity(budget);
-    let mut success_step = None;
-    for step in 1..=budget {
-        let action = solver.act(&state);
-        let phase = solver.phase().name().to_string();
-        let outcome = env.step(&action)?;
-        state = env.state();
-        let success = outcome.evaluation.success;
-        let last = success || step == budget;
-        let rendered = step % every == 0 || last;
-        if rendered {
-            frames.push(grab(&mut renderer, &env, camera, &mut frame, step)?);
-        }
-        steps.push(StepRecord {
-            step,
-            phase,
-            action,
-            state: StateRecord::of(&state),
-            success,
-            is_grasped: outcome.evaluation.is_grasped,
-            rendered,
-        });
-        on_step(step);
-        if success {
-            success_step = Some(step);
-            break;
-        }
-    }
+    let result = run_episode_observed(
+        &mut env,
+        solver.as_mut(),
+        config.seed,
+        budget,
+        &mut |event| {
+            let state = event.env.state();
+            let Some(outcome) = event.outcome else {
+                initial = Some(StateRecord::of(&state));
+                frames.push(grab(&mut renderer, event.env, camera, &mut frame, 0)?);
+                return Ok(());
+            };
+            let success = outcome.evaluation.success;
+            let rendered = event.step % every == 0 || success || event.step == budget;
+            if rendered {
+                frames.push(grab(
+                    &mut renderer,
+                    event.env,
+                    camera,
+                    &mut frame,
+                    event.step,
+                )?);
+            }
+            steps.push(StepRecord {
+                step: event.step,
+                phase: event.phase.name().to_string(),
+                action: event.action.to_vec(),
+                state: StateRecord::of(&state),
+                success,
+                is_grasped: outcome.evaluation.is_grasped,
+                rendered,
+            });
+            on_step(event.step);
+            Ok(())
+        },
+    )?;
+    let initial = initial.expect("the observer sees the reset");
+    let success_step = result.success_step;
     tracing::info!(
         steps = steps.len(),
         frames = frames.len(),
@@ -236,7 +246,7 @@ pub fn rollout(
             budget,
             success: success_step.is_some(),
             success_step,
-            final_phase: solver.phase().name().to_string(),
+            final_phase: result.final_phase.name().to_string(),
             initial,
             steps,
         },

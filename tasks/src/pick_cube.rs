@@ -36,16 +36,7 @@ pub struct PickCube {
 
 impl PickCube {
     pub fn build(model: &Model) -> Result<Box<dyn Task>, TaskError> {
-        if model.nmocap() != 1 {
-            return Err(TaskError::BadScene {
-                file: model.origin().to_path_buf(),
-                reason: format!(
-                    "PickCube expects exactly one mocap body (the goal), found {}",
-                    model.nmocap()
-                ),
-            });
-        }
-        model.site_id("goal")?;
+        crate::task::require_goal(model, "PickCube", "the goal")?;
         Ok(Box::new(PickCube {
             cube: FreeBody::resolve(model, "cube", "cube_joint")?,
             goal: [0.0, 0.0, 0.2],

@@ -33,16 +33,7 @@ pub struct PushCube {
 
 impl PushCube {
     pub fn build(model: &Model) -> Result<Box<dyn Task>, TaskError> {
-        if model.nmocap() != 1 {
-            return Err(TaskError::BadScene {
-                file: model.origin().to_path_buf(),
-                reason: format!(
-                    "PushCube expects exactly one mocap body (the goal region), found {}",
-                    model.nmocap()
-                ),
-            });
-        }
-        model.site_id("goal")?;
+        crate::task::require_goal(model, "PushCube", "the goal region")?;
         Ok(Box::new(PushCube {
             cube: FreeBody::resolve(model, "cube", "cube_joint")?,
             goal: [0.2, 0.0, GOAL_Z],

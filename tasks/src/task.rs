@@ -158,6 +158,21 @@ pub trait Task: Send + std::fmt::Debug {
     fn evaluate(&self, sim: &Sim) -> Evaluation;
 }
 
+/// Checks that a scene has exactly one mocap body (`what`, the task's goal) and a `goal` site.
+pub(crate) fn require_goal(model: &Model, task: &str, what: &str) -> Result<(), TaskError> {
+    if model.nmocap() != 1 {
+        return Err(TaskError::BadScene {
+            file: model.origin().to_path_buf(),
+            reason: format!(
+                "{task} expects exactly one mocap body ({what}), found {}",
+                model.nmocap()
+            ),
+        });
+    }
+    model.site_id("goal")?;
+    Ok(())
+}
+
 /// One registry entry.
 #[derive(Debug, Clone, Copy)]
 pub struct TaskEntry {

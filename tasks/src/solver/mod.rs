@@ -390,6 +390,20 @@ pub struct EpisodeResult {
     pub final_phase: Phase,
 }
 
+/// What [`run_episode_observed`] shows its observer: once after the reset (`step` 0, no
+/// action, no outcome), then after every control step.
+#[derive(Debug)]
+pub struct StepEvent<'a> {
+    /// Control steps run so far (1-based after a step).
+    pub step: usize,
+    /// The solver's phase when it chose `action` (after the reset: the first phase).
+    pub phase: Phase,
+    pub action: &'a [f64],
+    pub outcome: Option<&'a crate::task::StepOutcome>,
+    /// The environment after the step.
+    pub env: &'a Env,
+}
+
 /// Resets `env` with `seed` and runs `solver` until success or `budget` control steps
 /// (ManiSkill ends an episode at its first success).
 pub fn run_episode(
@@ -397,6 +411,18 @@ pub fn run_episode(
     solver: &mut dyn Solver,
     seed: u64,
     budget: usize,
+) -> Result<EpisodeResult, TaskError> {
+    run_episode_observed(env, solver, seed, budget, &mut |_| Ok(()))
+}
+
+/// [`run_episode`], calling `observe` after the reset and after every step (for recording
+/// frames and trajectories); an observer error ends the episode with that error.
+pub fn run_episode_observed(
+    env: &mut Env,
+    solver: &mut dyn Solver,
+    seed: u64,
+    budget: usize,
+    observe: &mut dyn FnMut(&StepEvent<'_>) -> Result<(), TaskError>,
 ) -> Result<EpisodeResult, TaskError> {
     if solver.mode() != env.control_mode() {
         return Err(TaskError::ModeMismatch {
@@ -406,13 +432,28 @@ pub fn run_episode(
     }
     let mut state = env.reset(seed)?;
     solver.reset();
+    observe(&StepEvent {
+        step: 0,
+        phase: solver.phase(),
+        action: &[],
+        outcome: None,
+        env,
+    })?;
     let mut steps = 0;
     let mut success_step = None;
     while steps < budget {
         let action = solver.act(&state);
+        let phase = solver.phase();
         let outcome = env.step(&action)?;
         steps += 1;
         state = env.state();
+        observe(&StepEvent {
+            step: steps,
+            phase,
+            action: &action,
+            outcome: Some(&outcome),
+            env,
+        })?;
         if outcome.evaluation.success {
             success_step = Some(steps);
             break;
