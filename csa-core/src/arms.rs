@@ -137,6 +137,7 @@ impl Correction {
         source_dynamics: &DynamicsModel,
         ridge: f64,
         mix: f64,
+        corrected_dim: usize,
         condition_limit: f64,
         order: CommandOrder,
     ) -> Result<Correction> {
@@ -150,11 +151,12 @@ impl Correction {
         let dynamics = if &params.dynamics == source_dynamics {
             None
         } else {
-            Some(ActionCorrector::new(
+            Some(ActionCorrector::with_free(
                 source_dynamics.clone(),
                 params.dynamics.clone(),
                 ridge,
                 mix,
+                corrected_dim,
             )?)
         };
         Ok(Correction {
@@ -334,6 +336,8 @@ pub struct SingleFits {
     pub dynamics_choice: RidgeMixChoice,
     /// Action delay found in the dynamics single.
     pub delay: DelayEstimate,
+    /// Leading action entries the dynamics correction may change.
+    pub corrected_dim: usize,
     /// Condition-number limit for policy inverses.
     pub condition_limit: f64,
 }
@@ -347,6 +351,7 @@ impl SingleFits {
             &self.generators.source().dynamics,
             self.dynamics_choice.ridge,
             self.dynamics_choice.mix,
+            self.corrected_dim,
             self.condition_limit,
             order,
         )
@@ -450,6 +455,7 @@ pub struct OracleFit {
     pub source_dynamics: DynamicsModel,
     pub dynamics_choice: RidgeMixChoice,
     pub delay: DelayEstimate,
+    pub corrected_dim: usize,
     pub condition_limit: f64,
 }
 
@@ -464,6 +470,7 @@ pub fn oracle_mixed(fit: &OracleFit) -> Result<Arm> {
         &fit.source_dynamics,
         fit.dynamics_choice.ridge,
         fit.dynamics_choice.mix,
+        fit.corrected_dim,
         fit.condition_limit,
         CommandOrder::DynThenPol,
     )?;

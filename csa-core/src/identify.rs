@@ -6,7 +6,7 @@
 //! disclosed exceptions: the oracle is an upper bound fitted on the mix, and few-shot
 //! estimation probes the deployment it will correct, without being told its mask.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DVector;
 use rand::RngCore;
 use serde::{Deserialize, Serialize};
 
@@ -53,6 +53,8 @@ pub struct IdentifyConfig {
     pub n_fewshot_transitions: usize,
     /// Observation probes for few-shot coordinate estimation.
     pub n_fewshot_obs: usize,
+    /// Open-loop command sequences for few-shot coordinate estimation.
+    pub n_fewshot_sequences: usize,
 }
 
 impl Default for IdentifyConfig {
@@ -72,6 +74,7 @@ impl Default for IdentifyConfig {
             fit_appearance: true,
             n_fewshot_transitions: 8,
             n_fewshot_obs: 1,
+            n_fewshot_sequences: 1,
         }
     }
 }
@@ -223,6 +226,7 @@ fn dynamics(
     let (_, choice) = select_ridge_mix(
         &source,
         &shifted,
+        probe.corrected_dim(),
         &val,
         &config.ridges,
         &config.mixes,
@@ -304,6 +308,7 @@ pub fn identify_singles<P: ProbeSource>(
         generators,
         dynamics_choice: dynamics.choice,
         delay: dynamics.delay,
+        corrected_dim: probe.corrected_dim(),
         condition_limit: config.condition_limit,
     })
 }
@@ -336,8 +341,13 @@ pub fn identify_train_mix<P: ProbeSource>(
 }
 
 /// The oracle: every inverse fitted on the mixed deployment itself (an upper bound, not a
-/// CSA arm). The dynamics model is fitted on the executed actions, so it models physics
-/// only and composes with the fitted policy inverse.
+/// CSA arm).
+///
+/// Its dynamics model lives in executed-action space, so it models physics only and
+/// composes with the fitted policy inverse: each transition probe sends `ĝ⁻¹(a)` to the
+/// deployment and `a` to the source, so the deployment executes about `a`, the same
+/// actions the corrector will be asked about, and both halves of a pair answer the same
+/// action.
 pub fn identify_oracle(
     deployed: &mut dyn DeployedProbe,
     source_dynamics: &DynamicsModel,
@@ -347,10 +357,13 @@ pub fn identify_oracle(
     let obs = observe(deployed, config, config.n_obs_probes)?;
     let (policy, delay) = interface(deployed, config, rng)?;
     let inverse = policy.inverse(config.condition_limit)?;
-    let mut pairs = transitions(deployed, config.n_transition_probes, rng)?;
-    for p in &mut pairs {
-        p.action = policy.apply(&p.action);
-    }
+    let pairs = probe_states(deployed.n_states(), config.n_transition_probes)?
+        .iter()
+        .map(|&s| {
+            let action = deployed.probe_action(s, rng);
+            deployed.step_pair_commanded(s, &action, &inverse.apply(&action))
+        })
+        .collect::<Result<Vec<_>>>()?;
     // Validation steps must send the command that executes the corrected action.
     let (_, shifted, choice) = dynamics(deployed, pairs, config, &|a| inverse.apply(a))?;
     Ok(OracleFit {
@@ -362,6 +375,7 @@ pub fn identify_oracle(
         source_dynamics: source_dynamics.clone(),
         dynamics_choice: choice,
         delay,
+        corrected_dim: deployed.corrected_dim(),
         condition_limit: config.condition_limit,
     })
 }
@@ -374,16 +388,22 @@ pub struct FewShotEstimate {
     pub relative_residual: f64,
 }
 
-/// Estimates `θ̂` from a handful of probes of a deployment whose mask is not given: least
-/// squares of the observed deviations from source on what the generators predict.
+/// Estimates `θ̂` from a handful of probes of a deployment whose mask is not given, one
+/// coordinate per factor, each from its own probe channel by least squares of the measured
+/// deviation from source on the factor's generator:
 ///
-/// Observation rows: the observation parameters fitted on the pair, minus source, against
-/// `θ_obs G_obs`. Transition rows: `z'_shift − z'_source` against the model of the deployed
-/// chain, `(M_source + θ_dyn G_dyn) [z; g_θ(a); 1] − M_source [z; a; 1]` with
-/// `g_θ(a) = a + θ_pol ((Â a + b̂) − a)`. That model is bilinear in `(θ_pol, θ_dyn)`,
-/// because a remapped command is executed by the shifted dynamics; it is solved by
-/// Gauss–Newton from `θ = 0`, whose first step is the purely additive estimate. Each row
-/// block is weighted so pixels and state units count alike.
+/// - `θ_obs`: the observation parameters fitted on `n_fewshot_obs` pairs, minus source,
+///   against `G_obs`;
+/// - `θ_pol`: the remap `ĝ` fitted on `n_fewshot_sequences` open-loop command sequences (the
+///   readout of executed commands the policy single is fitted on), minus the identity,
+///   against `G_pol`;
+/// - `θ_dyn`: `n_fewshot_transitions` pairs that send `ĝ⁻¹(a)` to the deployment and `a` to
+///   the source, so the measured remap is cancelled and `z'_shift − z'_source` shows the
+///   dynamics alone, against `G_dyn [z; a; 1]`.
+///
+/// Cancelling `ĝ` is what keeps the coordinates apart: a remapped command excites the arm
+/// where the affine model is least accurate, and that error would otherwise be read as a
+/// dynamics shift. A channel with no probes gives its coordinate 0.
 pub fn estimate_coordinates(
     deployed: &mut dyn DeployedProbe,
     fits: &SingleFits,
@@ -393,125 +413,95 @@ pub fn estimate_coordinates(
     let generators = &fits.generators;
     let layout = generators.layout();
     let source = generators.source();
-
-    // Observation block: linear in θ_obs.
-    let mut obs_rows: Vec<(f64, f64)> = Vec::new();
-    if config.n_fewshot_obs > 0 {
-        let obs = observe(deployed, config, config.n_fewshot_obs)?;
-        let measured = Params {
-            obs,
-            ..source.clone()
-        };
-        if measured.layout() == layout {
-            let range = layout.block(Factor::Obs);
-            let g = &generators.generator(Factor::Obs).delta()[range.clone()];
-            let m = &measured.to_flat()[range.clone()];
-            let s0 = &source.to_flat()[range];
-            obs_rows = g
-                .iter()
-                .zip(m.iter().zip(s0))
-                .map(|(gi, (mi, si))| (*gi, mi - si))
-                .collect();
+    // `(generator entry, measured deviation)` rows, one block per factor.
+    let block_rows = |measured: &Params, factor: Factor| -> Vec<(f64, f64)> {
+        if measured.layout() != layout {
+            return Vec::new();
         }
-    }
-    let obs_weight = weight(obs_rows.iter().map(|(g, _)| *g));
+        let range = layout.block(factor);
+        let g = &generators.generator(factor).delta()[range.clone()];
+        let m = &measured.to_flat()[range.clone()];
+        let s0 = &source.to_flat()[range];
+        g.iter()
+            .zip(m.iter().zip(s0))
+            .map(|(gi, (mi, si))| (*gi, mi - si))
+            .collect()
+    };
 
-    let pairs = transitions(deployed, config.n_fewshot_transitions, rng)?;
-    let policy_single = generators.single(Factor::Policy).policy;
+    let obs_rows = if config.n_fewshot_obs > 0 {
+        let obs = observe(deployed, config, config.n_fewshot_obs)?;
+        block_rows(
+            &Params {
+                obs,
+                ..source.clone()
+            },
+            Factor::Obs,
+        )
+    } else {
+        Vec::new()
+    };
+
+    let mut cancel = None;
+    let pol_rows = if config.n_fewshot_sequences > 0 {
+        let few = IdentifyConfig {
+            n_command_sequences: config.n_fewshot_sequences,
+            ..config.clone()
+        };
+        let (policy, _) = interface(deployed, &few, rng)?;
+        // An ill-conditioned estimate is not inverted; the transitions then see it whole.
+        cancel = policy.inverse(fits.condition_limit).ok();
+        block_rows(
+            &Params {
+                policy,
+                ..source.clone()
+            },
+            Factor::Policy,
+        )
+    } else {
+        Vec::new()
+    };
+
     let g_dyn = generators
         .single(Factor::Dynamics)
         .dynamics
         .generator_from(&source.dynamics)?;
-    let pol_delta: Vec<DVector<f64>> = pairs
-        .iter()
-        .map(|p| {
-            DVector::from_vec(policy_single.apply(&p.action))
-                - DVector::from_column_slice(&p.action)
-        })
-        .collect();
-
-    let mut theta = [0.0; 3];
-    let mut trans_weight = None;
-    let mut relative_residual = 0.0;
-    for _ in 0..30 {
-        let model = source.dynamics.shifted_by(theta[2], &g_dyn)?;
-        let b_theta = model.action_block();
-        let mut rows: Vec<([f64; 3], f64)> = Vec::new();
-        for (p, delta) in pairs.iter().zip(&pol_delta) {
-            let executed: Vec<f64> = p
-                .action
-                .iter()
-                .zip(delta.iter())
-                .map(|(a, d)| a + theta[1] * d)
-                .collect();
-            let predicted = model.predict(&p.z, &executed);
-            let src = source.dynamics.predict(&p.z, &p.action);
-            let d_pol = &b_theta * delta;
-            let x = DVector::from_iterator(
-                p.z.len() + executed.len() + 1,
-                p.z.iter().chain(&executed).copied().chain([1.0]),
-            );
-            let d_dyn = &g_dyn * x;
-            for i in 0..p.z.len() {
-                let y = p.z_next_shifted[i] - p.z_next_source[i];
-                rows.push(([0.0, d_pol[i], d_dyn[i]], y - (predicted[i] - src[i])));
-            }
-        }
-        // Weights are fixed at the first iterate so the objective does not move.
-        let w_t = *trans_weight
-            .get_or_insert_with(|| weight(rows.iter().flat_map(|(j, _)| j.iter().copied())));
-        let mut jtj = DMatrix::<f64>::zeros(3, 3);
-        let mut jtr = DVector::<f64>::zeros(3);
-        let (mut res, mut norm) = (0.0, 0.0);
-        let obs_iter = obs_rows.iter().map(|(g, y)| {
-            (
-                [*g * obs_weight, 0.0, 0.0],
-                (y - theta[0] * g) * obs_weight,
-                y * obs_weight,
-            )
-        });
-        let trans_iter = rows
-            .iter()
-            .zip(pairs.iter().flat_map(|p| {
-                p.z_next_shifted
-                    .iter()
-                    .zip(&p.z_next_source)
-                    .map(|(a, b)| a - b)
-                    .collect::<Vec<_>>()
-            }))
-            .map(|((j, r), y)| (j.map(|v| v * w_t), r * w_t, y * w_t));
-        for (j, r, y) in obs_iter.chain(trans_iter) {
-            res += r * r;
-            norm += y * y;
-            for i in 0..3 {
-                jtr[i] += j[i] * r;
-                for k in 0..3 {
-                    jtj[(i, k)] += j[i] * j[k];
-                }
-            }
-        }
-        relative_residual = if norm > 0.0 { (res / norm).sqrt() } else { 0.0 };
-        // A generator that never shows in the probes (a zero factor) gets θ = 0.
-        let trace = jtj.trace().max(1e-300);
-        for i in 0..3 {
-            jtj[(i, i)] += 1e-9 * trace;
-        }
-        let step = jtj
-            .cholesky()
-            .ok_or_else(|| CsaError::SingularSystem {
-                what: "few-shot coordinates".into(),
-            })?
-            .solve(&jtr);
-        for i in 0..3 {
-            theta[i] += step[i];
-        }
-        if step.amax() < 1e-12 {
-            break;
+    let mut dyn_rows = Vec::new();
+    for &s in &probe_states(deployed.n_states(), config.n_fewshot_transitions)? {
+        let action = deployed.probe_action(s, rng);
+        let command = cancel
+            .as_ref()
+            .map_or_else(|| action.clone(), |inv| inv.apply(&action));
+        let p = deployed.step_pair_commanded(s, &action, &command)?;
+        let x = DVector::from_iterator(
+            p.z.len() + p.action.len() + 1,
+            p.z.iter().chain(&p.action).copied().chain([1.0]),
+        );
+        let predicted = &g_dyn * x;
+        for i in 0..p.z.len() {
+            dyn_rows.push((predicted[i], p.z_next_shifted[i] - p.z_next_source[i]));
         }
     }
+
+    // Each block's least-squares coordinate; the residual is over all blocks, each scaled
+    // by its generator's norm so pixels, remap entries and state units count alike.
+    let (mut res, mut norm) = (0.0, 0.0);
+    let theta = [&obs_rows, &pol_rows, &dyn_rows].map(|rows| {
+        let gg: f64 = rows.iter().map(|(g, _)| g * g).sum();
+        let theta = if gg > 0.0 {
+            rows.iter().map(|(g, y)| g * y).sum::<f64>() / gg
+        } else {
+            0.0
+        };
+        let w = weight(rows.iter().map(|(g, _)| *g));
+        for (g, y) in rows.iter() {
+            res += ((y - theta * g) * w).powi(2);
+            norm += (y * w).powi(2);
+        }
+        theta
+    });
     Ok(FewShotEstimate {
         theta: Coords(theta),
-        relative_residual,
+        relative_residual: if norm > 0.0 { (res / norm).sqrt() } else { 0.0 },
     })
 }
 

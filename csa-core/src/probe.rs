@@ -42,6 +42,11 @@ pub trait ProbeSource {
     fn action_dim(&self) -> usize;
     /// Leading command entries that the policy factor remaps (the arm part).
     fn arm_dim(&self) -> usize;
+    /// Leading action entries a dynamics correction may change; the rest (a gripper's
+    /// open/close choice, say) pass through. All of them unless a source says otherwise.
+    fn corrected_dim(&self) -> usize {
+        self.action_dim()
+    }
 
     /// A random probe action at probe state `state`, e.g. the solver's action plus noise.
     fn probe_action(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64>;
@@ -59,13 +64,26 @@ pub trait ProbeSource {
         mask: Mask,
     ) -> Result<Vec<Vec<f64>>, Self::Error>;
 
+    /// One control step from `state`: `action` in the source and `command` under `mask`.
+    /// The pair records `action`. Sending a different command lets a prober cancel a
+    /// factor it has measured (say, a fitted remap's inverse) and see the rest.
+    fn step_pair_commanded(
+        &mut self,
+        state: usize,
+        action: &[f64],
+        command: &[f64],
+        mask: Mask,
+    ) -> Result<TransitionPair, Self::Error>;
+
     /// One control step with `action` from `state`, in the source and under `mask`.
     fn step_pair(
         &mut self,
         state: usize,
         action: &[f64],
         mask: Mask,
-    ) -> Result<TransitionPair, Self::Error>;
+    ) -> Result<TransitionPair, Self::Error> {
+        self.step_pair_commanded(state, action, action, mask)
+    }
 }
 
 /// A probe source bound to one deployment whose mask the caller does not see.
@@ -77,10 +95,21 @@ pub trait DeployedProbe {
     fn state_dim(&self) -> usize;
     fn action_dim(&self) -> usize;
     fn arm_dim(&self) -> usize;
+    fn corrected_dim(&self) -> usize;
     fn probe_action(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64>;
     fn observe_pair(&mut self, state: usize) -> Result<ObsPair>;
     fn execute_sequence(&mut self, state: usize, commands: &[Vec<f64>]) -> Result<Vec<Vec<f64>>>;
-    fn step_pair(&mut self, state: usize, action: &[f64]) -> Result<TransitionPair>;
+    /// `action` in the source, `command` in the deployment (see
+    /// [`ProbeSource::step_pair_commanded`]).
+    fn step_pair_commanded(
+        &mut self,
+        state: usize,
+        action: &[f64],
+        command: &[f64],
+    ) -> Result<TransitionPair>;
+    fn step_pair(&mut self, state: usize, action: &[f64]) -> Result<TransitionPair> {
+        self.step_pair_commanded(state, action, action)
+    }
 }
 
 /// A [`ProbeSource`] bound to a deployment mask.
@@ -110,6 +139,9 @@ impl<P: ProbeSource> DeployedProbe for Deployment<'_, P> {
     fn arm_dim(&self) -> usize {
         self.probe.arm_dim()
     }
+    fn corrected_dim(&self) -> usize {
+        self.probe.corrected_dim()
+    }
     fn probe_action(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64> {
         self.probe.probe_action(state, rng)
     }
@@ -123,9 +155,14 @@ impl<P: ProbeSource> DeployedProbe for Deployment<'_, P> {
             .execute_sequence(state, commands, self.mask)
             .map_err(|e| CsaError::probe("command probe", e))
     }
-    fn step_pair(&mut self, state: usize, action: &[f64]) -> Result<TransitionPair> {
+    fn step_pair_commanded(
+        &mut self,
+        state: usize,
+        action: &[f64],
+        command: &[f64],
+    ) -> Result<TransitionPair> {
         self.probe
-            .step_pair(state, action, self.mask)
+            .step_pair_commanded(state, action, command, self.mask)
             .map_err(|e| CsaError::probe("transition probe", e))
     }
 }
@@ -249,7 +286,13 @@ mod tests {
         ) -> Result<Vec<Vec<f64>>, Diverged> {
             Err(Diverged)
         }
-        fn step_pair(&mut self, _: usize, _: &[f64], _: Mask) -> Result<TransitionPair, Diverged> {
+        fn step_pair_commanded(
+            &mut self,
+            _: usize,
+            _: &[f64],
+            _: &[f64],
+            _: Mask,
+        ) -> Result<TransitionPair, Diverged> {
             Err(Diverged)
         }
     }

@@ -200,12 +200,17 @@ pub struct PolicyShift {
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DynamicsShift {
+    /// Multiplier on each task object's mass and inertia.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub object_mass: Option<Magnitude>,
+    /// Multiplier on the sliding friction of each task object's geoms.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub object_friction: Option<Magnitude>,
+    /// Multiplier on the arm joints' damping.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub joint_damping: Option<Magnitude>,
+    /// Multiplier on the arm actuators' gain (MuJoCo's `gainprm[0]`), not their bias: a
+    /// position servo then settles at this fraction of its target.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub actuator_gain: Option<Magnitude>,
     /// Control steps between a command and its execution.

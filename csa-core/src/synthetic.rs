@@ -348,10 +348,11 @@ impl ProbeSource for ReachWorld {
             .collect())
     }
 
-    fn step_pair(
+    fn step_pair_commanded(
         &mut self,
         state: usize,
         action: &[f64],
+        command: &[f64],
         mask: Mask,
     ) -> Result<TransitionPair, SyntheticError> {
         let z = self.probe_states[state].clone();
@@ -359,7 +360,7 @@ impl ProbeSource for ReachWorld {
         let executed = if self.delay(mask) > 0 {
             vec![0.0; 2]
         } else {
-            self.remap(mask, action)
+            self.remap(mask, command)
         };
         Ok(TransitionPair {
             state,

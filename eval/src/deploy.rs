@@ -9,6 +9,7 @@ use csa_core::mask::Mask;
 use csa_core::probe::{ObsPair, ProbeSource};
 use csa_core::{Correction, ResolvedSpec};
 use mujoco::Snapshot;
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rand::{Rng, RngCore};
 use tasks::{ControlMode, EnvOptions, ShiftedEnv, TaskError, TaskState};
 
@@ -16,15 +17,30 @@ use tasks::{ControlMode, EnvOptions, ShiftedEnv, TaskError, TaskState};
 /// the TCP translation (the rotation and gripper entries pass through).
 pub const ARM_DIM: usize = 3;
 
-/// The flat task state `z` the fits work on (the paper's): TCP position, gripper opening,
-/// then each object's centre, in the task's object order.
+/// Leading `pd_ee_delta_pose` entries the dynamics correction may change: the TCP
+/// translation and rotation. The gripper entry is the solver's open/close choice and passes
+/// through.
+pub const CORRECTED_DIM: usize = 6;
+
+/// Entries of `z` before the gripper opening: TCP position, then its orientation.
+const TCP_DIM: usize = 6;
+
+/// The flat task state `z` the fits work on: the TCP position (3), the TCP orientation (3:
+/// the world x and y components of the gripper's approach axis, which are its tilt, and
+/// the yaw), the gripper opening, then each object's centre, in the task's object order.
 ///
-/// Joint velocities are left out, as in the paper. We tried adding them: the one-step model
-/// then fits the servo's lag better, but the closed-loop correction still did not restore the
-/// slowed arm (see docs/CSA_RESIDUAL.md).
+/// The orientation is there because an arm-level dynamics shift moves it as much as the
+/// position, and the solver waits for it (a grasp needs the yaw within 0.05 rad). Both
+/// parts respond linearly to a `pd_ee_delta_pose` rotation to first order, whatever the
+/// yaw: tilt by `r × axis`, yaw by `r_z`. The yaw is the task state's, in (−π, π]; on
+/// every task the solvers keep it more than 0.3 rad from the wrap at ±π (tested).
+/// Joint velocities are left out, as in the paper.
 pub fn flatten(state: &TaskState) -> Vec<f64> {
-    let mut z = Vec::with_capacity(4 + 3 * state.objects.len() + state.arm_qvel.len());
+    let mut z = Vec::with_capacity(TCP_DIM + 1 + 3 * state.objects.len());
     z.extend_from_slice(&state.tcp_pos);
+    let [w, x, y, q_z] = state.tcp_quat;
+    let axis = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, q_z)) * Vector3::z();
+    z.extend_from_slice(&[axis.x, axis.y, state.tcp_yaw]);
     z.push(state.gripper_opening());
     for o in &state.objects {
         z.extend_from_slice(&o.pos);
@@ -32,14 +48,15 @@ pub fn flatten(state: &TaskState) -> Vec<f64> {
     z
 }
 
-/// Writes a (predicted) flat state back into a task state, keeping everything `z` does not
-/// cover (orientations, joints) from `state`.
+/// Writes the positions of a (predicted) flat state back into a task state, keeping
+/// everything else (orientations, joints) from `state`.
 pub fn unflatten(state: &TaskState, z: &[f64]) -> TaskState {
     let mut out = state.clone();
     out.tcp_pos.copy_from_slice(&z[..3]);
-    out.fingers = [0.5 * z[3], 0.5 * z[3]];
+    out.fingers = [0.5 * z[TCP_DIM], 0.5 * z[TCP_DIM]];
     for (i, o) in out.objects.iter_mut().enumerate() {
-        o.pos.copy_from_slice(&z[4 + 3 * i..7 + 3 * i]);
+        let at = TCP_DIM + 1 + 3 * i;
+        o.pos.copy_from_slice(&z[at..at + 3]);
     }
     out
 }
@@ -164,6 +181,10 @@ impl ProbeSource for TaskProbes {
         ARM_DIM
     }
 
+    fn corrected_dim(&self) -> usize {
+        CORRECTED_DIM
+    }
+
     fn probe_action(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64> {
         let mut action = self.states[state].solver_action.clone();
         // Every entry is excited, rotation and gripper included: an entry the probes never
@@ -199,10 +220,11 @@ impl ProbeSource for TaskProbes {
             .collect()
     }
 
-    fn step_pair(
+    fn step_pair_commanded(
         &mut self,
         state: usize,
         action: &[f64],
+        command: &[f64],
         mask: Mask,
     ) -> Result<TransitionPair, TaskError> {
         self.restore_both(state, mask)?;
@@ -210,7 +232,7 @@ impl ProbeSource for TaskProbes {
         self.source.step(action)?;
         let z_next_source = flatten(&self.source.true_state());
         let deployed = self.deployment(mask)?;
-        deployed.step(action)?;
+        deployed.step(command)?;
         let z_next_shifted = flatten(&deployed.true_state());
         Ok(TransitionPair {
             state,
@@ -257,19 +279,7 @@ pub fn run_episode(
             unflatten(&perceived, &led)
         };
         let command = solver.act(&acting_on);
-        let mut corrected = correction.step(&mut episode, &z, &command);
-        // The dynamics correction acts on the TCP translation only, like the policy factor:
-        // rotation and gripper entries have no effect on `z`, so the action solve would move
-        // them without evidence.
-        for (c, d) in corrected
-            .command
-            .iter_mut()
-            .zip(&mut corrected.action_correction)
-            .skip(ARM_DIM)
-        {
-            *c -= *d;
-            *d = 0.0;
-        }
+        let corrected = correction.step(&mut episode, &z, &command);
         total += corrected
             .action_correction
             .iter()
@@ -303,4 +313,56 @@ pub fn run_episode(
         diverged: None,
         mean_action_correction: total / budget.max(1) as f64,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::PI;
+
+    /// The yaw entry of `z` is used as a linear coordinate; along the solvers' trajectories
+    /// it must stay clear of the ±π wrap.
+    #[test]
+    fn the_yaw_in_z_does_not_wrap_along_solver_trajectories() {
+        for task in ["StackCube-v1", "PickCube-v1", "PushCube-v1"] {
+            let mut env = ShiftedEnv::make(task, EnvOptions::default(), &source_spec()).unwrap();
+            let mut widest: f64 = 0.0;
+            for seed in 0..16 {
+                let mut solver = env.env().solver();
+                let mut state = env.reset(seed).unwrap();
+                let home = flatten(&state)[5];
+                for _ in 0..env.env().entry().solver_budget {
+                    let yaw = flatten(&state)[5];
+                    assert!(
+                        yaw.abs() < PI - 0.3,
+                        "{task} seed {seed}: yaw {yaw} near the wrap"
+                    );
+                    widest = widest.max((yaw - home).abs());
+                    let (outcome, _) = env.step(&solver.act(&state)).unwrap();
+                    state = env.true_state();
+                    if outcome.terminated {
+                        break;
+                    }
+                }
+            }
+            eprintln!("{task}: yaw within {widest:.2} rad of home");
+        }
+    }
+
+    #[test]
+    fn unflatten_writes_back_what_flatten_reads() {
+        let mut env =
+            ShiftedEnv::make("StackCube-v1", EnvOptions::default(), &source_spec()).unwrap();
+        let state = env.reset(3).unwrap();
+        let z = flatten(&state);
+        assert_eq!(z.len(), TCP_DIM + 1 + 3 * state.objects.len());
+        let moved: Vec<f64> = z.iter().map(|x| x + 0.01).collect();
+        let back = unflatten(&state, &moved);
+        let again = flatten(&back);
+        for i in (0..3).chain(TCP_DIM..z.len()) {
+            assert!((again[i] - moved[i]).abs() < 1e-12, "entry {i}");
+        }
+        // Orientation is not written back.
+        assert_eq!(&again[3..TCP_DIM], &z[3..TCP_DIM]);
+    }
 }

@@ -53,6 +53,35 @@ fn fmt_opt(x: Option<f64>) -> String {
     x.map_or("—".to_string(), |v| format!("{v:.2}"))
 }
 
+/// The record DESIGN §3 asks for when a frozen choice changes: what changed, why, and what
+/// had been seen. History, not results; every number in it was printed by the commands it
+/// names.
+const REVISIONS: &str = "\
+## Revisions
+
+- **Revision 1** (first session). Dynamics single: arm servo stiffness ×0.2 (kp and kv of every \
+arm actuator). It failed the calibration rule: own inverse 0.70 / 0.23 / 0.00 on \
+StackCube / PickCube / PushCube. The held-out results were run and seen (compose 0.70 / 0.23 / \
+0.00, oracle 0.27 / 0.09 / 0.00, few-shot θ_pol 0.04–0.2).
+- **Revision 2** (2026-12-13). Decided on single-factor and training-mask results only, then every \
+protocol was rerun:
+  - Dynamics single: arm actuator *gain* ×0.98 (`gainprm` only), so each joint settles at 98% of \
+its target. The slowed servo of revision 1 carries lag from step to step that a one-step model \
+of `z` cannot see: its fitted inverse over-drives the arm, while a fixed ×2 on the motion \
+entries restores 7 of 8 StackCube episodes. A gain error is quasi-static. `csa calibrate --seeds \
+0..6` on the three configs: dynamics zero shot 0.13 / 0.21 / 0.00, own inverse 0.96 / 1.00 / 1.00.
+  - `z` gained the TCP orientation (approach-axis tilt and yaw), and the dynamics correction \
+ranges over the TCP translation and rotation, not the gripper (`ProbeSource::corrected_dim`). \
+Revision 1 corrected translation only, so an arm-level shift could still leave the gripper \
+misaligned for the grasp.
+  - Few-shot reads θ_pol from a command-sequence probe and θ_dyn from transitions sent through \
+the measured remap's inverse. On the training masks θ̂ went from (0, 0.63–0.91, 0.02–0.53) on \
+the policy single to (0, 1.00, 0.00).
+  - The oracle probes its dynamics through its own remap's inverse, so its model is fitted where \
+it is used, and both halves of a probe pair answer the same action.
+
+";
+
 /// One protocol's section: the single-factor calibration table, the arm table with the
 /// paper's numbers, and the decision.
 pub fn protocol_section(
@@ -176,6 +205,7 @@ pub fn write_residual_doc(
          single's validation probes: 1 − error(corrected) / error(uncorrected), at the selected\n\
          `(ridge, mix)`.\n\n",
     );
+    doc += REVISIONS;
     for paper in &RESIDUAL {
         let path = results_root
             .join(paper.protocol)

@@ -145,7 +145,8 @@ impl Protocol {
             .collect()
     }
 
-    fn env_options(&self) -> EnvOptions {
+    /// The environment options every deployment of this protocol runs with.
+    pub fn env_options(&self) -> EnvOptions {
         EnvOptions {
             control_mode: self.mode,
             ..EnvOptions::default()

@@ -93,12 +93,10 @@ fn shifted_model(model: &Model, env: &Env, spec: &ResolvedSpec) -> Result<Model,
             copy.dof_damping_mut()[dof] *= d.joint_damping;
         }
         for act in robot.arm_actuators {
-            // A position servo: gain kp on the target and bias −kp on the position (and −kv
-            // on the velocity, where the actuator has one) scale together.
+            // The actuator's gain, not its bias: a position servo's force becomes
+            // `g·kp·target − kp·q`, so each joint settles at `g` times its target (a
+            // miscalibrated drive). Joint stiffness and damping stay.
             copy.actuator_gainprm_mut()[act][0] *= d.actuator_gain;
-            let bias = &mut copy.actuator_biasprm_mut()[act];
-            bias[1] *= d.actuator_gain;
-            bias[2] *= d.actuator_gain;
         }
         copy.recompute_constants()?;
     }

@@ -130,7 +130,7 @@ fn a_config_with_a_bad_field_names_file_and_field() {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/stack-residual.toml"),
     )
     .unwrap();
-    let bad = text.replace("actuator_gain = 0.2", "actuator_gain = -0.2");
+    let bad = text.replace("actuator_gain = 0.98", "actuator_gain = -0.98");
     let err = Protocol::from_toml(&bad, Path::new("configs/bad.toml"))
         .unwrap_err()
         .to_string();

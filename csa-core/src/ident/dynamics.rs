@@ -248,25 +248,53 @@ fn pair_dims(pairs: &[TransitionPair]) -> Result<(usize, usize)> {
 /// At each step the source target is `t = M_source [z; a; 1]`; `a*` minimizes
 /// `‖M_shift [z; a*; 1] − t‖² + ridge ‖a* − a‖²` (the ridge pulls toward the nominal action,
 /// so a large ridge means no correction), and `a + mix (a* − a)` is deployed.
+///
+/// The solve ranges over the leading `free` action entries only; the others keep their
+/// nominal values. A deployment names them ([`crate::ProbeSource::corrected_dim`]): for a
+/// robot arm, the motion entries, not the gripper's open/close choice.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ActionCorrector {
     source: DynamicsModel,
     shifted: DynamicsModel,
     ridge: f64,
     mix: f64,
-    /// `(B_sᵀ B_s + ridge I)⁻¹`, fixed per corrector, so a step is two small products.
+    free: usize,
+    /// `(B_fᵀ B_f + ridge I)⁻¹` over the free columns `B_f` of the shifted action block,
+    /// fixed per corrector, so a step is two small products.
     normal_inverse: DMatrix<f64>,
 }
 
 impl ActionCorrector {
-    /// Builds the corrector; fails when the action block is rank deficient and `ridge` is 0.
+    /// Builds a corrector free to change every action entry; fails when the action block is
+    /// rank deficient and `ridge` is 0.
     pub fn new(
         source: DynamicsModel,
         shifted: DynamicsModel,
         ridge: f64,
         mix: f64,
     ) -> Result<ActionCorrector> {
+        let free = shifted.action_dim;
+        ActionCorrector::with_free(source, shifted, ridge, mix, free)
+    }
+
+    /// Builds a corrector that changes only the leading `free` action entries.
+    pub fn with_free(
+        source: DynamicsModel,
+        shifted: DynamicsModel,
+        ridge: f64,
+        mix: f64,
+        free: usize,
+    ) -> Result<ActionCorrector> {
         source.same_dims(&shifted)?;
+        if free == 0 || free > shifted.action_dim {
+            return Err(CsaError::InvalidArgument {
+                name: "corrected action entries".into(),
+                reason: format!(
+                    "{free} of {} action entries; need between 1 and all",
+                    shifted.action_dim
+                ),
+            });
+        }
         for (name, value) in [("ridge", ridge), ("mix", mix)] {
             if !(value >= 0.0 && value.is_finite()) {
                 return Err(CsaError::InvalidArgument {
@@ -275,7 +303,7 @@ impl ActionCorrector {
                 });
             }
         }
-        let b = shifted.action_block();
+        let b = shifted.action_block().columns(0, free).into_owned();
         let mut normal = b.transpose() * &b;
         for i in 0..normal.nrows() {
             normal[(i, i)] += ridge;
@@ -292,6 +320,7 @@ impl ActionCorrector {
             shifted,
             ridge,
             mix,
+            free,
             normal_inverse,
         })
     }
@@ -302,6 +331,11 @@ impl ActionCorrector {
 
     pub fn mix(&self) -> f64 {
         self.mix
+    }
+
+    /// How many leading action entries the correction may change.
+    pub fn free(&self) -> usize {
+        self.free
     }
 
     pub fn source(&self) -> &DynamicsModel {
@@ -315,15 +349,20 @@ impl ActionCorrector {
     /// The action `a*` whose shifted prediction best matches the source target.
     pub fn solve(&self, z: &[f64], a: &[f64]) -> Vec<f64> {
         let target = DVector::from_vec(self.source.predict(z, a));
-        let a_vec = DVector::from_column_slice(&a[..self.shifted.action_dim]);
-        // Shifted prediction without the action part.
-        let zero_action = vec![0.0; self.shifted.action_dim];
-        let free = DVector::from_vec(self.shifted.predict(z, &zero_action));
-        let b = self.shifted.action_block();
-        let rhs = b.transpose() * (target - free) + &a_vec * self.ridge;
+        let a_free = DVector::from_column_slice(&a[..self.free]);
+        // Shifted prediction with the free entries zeroed and the others at their values.
+        let mut fixed_only = a[..self.shifted.action_dim].to_vec();
+        fixed_only[..self.free].fill(0.0);
+        let fixed = DVector::from_vec(self.shifted.predict(z, &fixed_only));
+        let b = self
+            .shifted
+            .action_block()
+            .columns(0, self.free)
+            .into_owned();
+        let rhs = b.transpose() * (target - fixed) + &a_free * self.ridge;
         let a_star = &self.normal_inverse * rhs;
         let mut out = a.to_vec();
-        out[..a_star.len()].copy_from_slice(a_star.as_slice());
+        out[..self.free].copy_from_slice(a_star.as_slice());
         out
     }
 
@@ -366,6 +405,7 @@ pub type NextStateProbe<'a> = dyn FnMut(&TransitionPair, &[f64]) -> Result<Vec<f
 pub fn select_ridge_mix(
     source: &DynamicsModel,
     shifted: &DynamicsModel,
+    free: usize,
     val: &[TransitionPair],
     ridges: &[f64],
     mixes: &[f64],
@@ -399,7 +439,8 @@ pub fn select_ridge_mix(
     let mut best: Option<(ActionCorrector, f64)> = None;
     for &ridge in ridges {
         for &mix in mixes {
-            let corrector = ActionCorrector::new(source.clone(), shifted.clone(), ridge, mix)?;
+            let corrector =
+                ActionCorrector::with_free(source.clone(), shifted.clone(), ridge, mix, free)?;
             let mut total = 0.0;
             for pair in val {
                 let action = corrector.correct(&pair.z, &pair.action);
@@ -478,12 +519,44 @@ mod tests {
     }
 
     #[test]
+    fn a_corrector_with_fewer_free_entries_leaves_the_others_nominal() {
+        let system = LinearSystem::example();
+        let one =
+            ActionCorrector::with_free(system.source.clone(), system.shifted.clone(), 0.0, 1.0, 1)
+                .unwrap();
+        assert_eq!(one.free(), 1);
+        let (z, a) = (vec![0.1, -0.2, 0.3, 0.0], vec![0.5, -0.4]);
+        let corrected = one.correct(&z, &a);
+        assert_eq!(corrected[1], a[1], "the fixed entry passes through");
+        // The free entry is the one-dimensional least-squares solve with the other fixed.
+        let target = DVector::from_vec(system.source.predict(&z, &a));
+        let b = system.shifted.action_block();
+        let rest = DVector::from_vec(system.shifted.predict(&z, &[0.0, a[1]]));
+        let col = b.column(0);
+        let expected = col.dot(&(target - rest)) / col.dot(&col);
+        assert!((corrected[0] - expected).abs() < 1e-12);
+        for free in [0, 3] {
+            assert!(matches!(
+                ActionCorrector::with_free(
+                    system.source.clone(),
+                    system.shifted.clone(),
+                    0.0,
+                    1.0,
+                    free
+                ),
+                Err(CsaError::InvalidArgument { .. })
+            ));
+        }
+    }
+
+    #[test]
     fn selection_prefers_correction_when_the_model_is_right() {
         let system = LinearSystem::example();
         let data = pairs(&system, 40, 2);
         let (corrector, choice) = select_ridge_mix(
             &system.source,
             &system.shifted,
+            2,
             &data,
             &[1e-6, 1.0],
             &[0.0, 0.5, 1.0],
@@ -521,6 +594,7 @@ mod tests {
         let (_, choice) = select_ridge_mix(
             &system.source,
             &wrong,
+            2,
             &data,
             &[1e-6],
             &[0.0, 0.5, 1.0],
@@ -554,6 +628,7 @@ mod tests {
             select_ridge_mix(
                 &system.source,
                 &system.shifted,
+                2,
                 &data,
                 &[],
                 &[1.0],
