@@ -347,10 +347,10 @@ pub fn identify_train_mix<P: ProbeSource>(
 /// composes with the fitted policy inverse: each transition probe sends `ĝ⁻¹(a)` to the
 /// deployment and `a` to the source, so the deployment executes about `a`, the same
 /// actions the corrector will be asked about, and both halves of a pair answer the same
-/// action.
+/// action. Its source model is fitted on the same pairs as its shifted one, as in the
+/// dynamics single, so the errors the two models share cancel in the correction.
 pub fn identify_oracle(
     deployed: &mut dyn DeployedProbe,
-    source_dynamics: &DynamicsModel,
     config: &IdentifyConfig,
     rng: &mut dyn RngCore,
 ) -> Result<OracleFit> {
@@ -365,14 +365,14 @@ pub fn identify_oracle(
         })
         .collect::<Result<Vec<_>>>()?;
     // Validation steps must send the command that executes the corrected action.
-    let (_, shifted, choice) = dynamics(deployed, pairs, config, &|a| inverse.apply(a))?;
+    let (source, shifted, choice) = dynamics(deployed, pairs, config, &|a| inverse.apply(a))?;
     Ok(OracleFit {
         params: Params {
             obs,
             policy,
             dynamics: shifted,
         },
-        source_dynamics: source_dynamics.clone(),
+        source_dynamics: source,
         dynamics_choice: choice,
         delay,
         corrected_dim: deployed.corrected_dim(),

@@ -111,7 +111,6 @@ fn compose_recovers_every_held_out_mix_in_closed_loop() {
     let config = IdentifyConfig::default();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let fits = identify::identify_singles(&mut w, &config, &mut rng).unwrap();
-    let source_model = fits.generators.source().dynamics.clone();
 
     // Sanity of the task: the source controller succeeds without any shift.
     assert_eq!(success_rate(&mut w, Mask::SOURCE, &arms::zero_shot()), 1.0);
@@ -150,7 +149,6 @@ fn compose_recovers_every_held_out_mix_in_closed_loop() {
 
         let oracle = identify::identify_oracle(
             &mut csa_core::Deployment::new(&mut w, mask),
-            &source_model,
             &config,
             &mut rng,
         )

@@ -1,7 +1,6 @@
 //! The frozen results documents (`docs/CSA_*.md`), generated from each protocol's
 //! `summary.json` and calibration table, with the paper's number beside ours on every row.
 
-use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
 use crate::summary::{Summary, arm};
@@ -79,6 +78,32 @@ the measured remap's inverse. On the training masks θ̂ went from (0, 0.63–0.
 the policy single to (0, 1.00, 0.00).
   - The oracle probes its dynamics through its own remap's inverse, so its model is fitted where \
 it is used, and both halves of a probe pair answer the same action.
+- **Revision 3** (2026-12-13, after revision 2's held-out results were seen: compose 0.97 / 1.00 / \
+0.89, oracle 0.88 / 0.93 / 0.73). The oracle's correction paired its shifted model, fitted on its \
+own probes, with the source model of the singles, fitted on other probes, and its `(ridge, mix)` \
+was selected with a third. It now uses the source model fitted on its own pairs, as the dynamics \
+single does. This can only help the oracle, that is narrow compose's margin; the ShiftSpec, seeds, \
+settings and the other arms are unchanged, and every protocol was rerun.
+
+";
+
+/// Why our numbers can differ from the paper's; read beside the tables below.
+const DIFFERENCES: &str = "\
+## Where ours differ from the paper, and why we think so
+
+- **Non-compositional arms are lower** (the paper's best single and zero shot are 0.33 on \
+StackCube and PickCube, 0.67 on PushCube). Our calibration rule makes every single hurt on its \
+own (zero shot ≤ 0.30), so each held-out mix holds at least two factors that each break the \
+solver, and no single inverse or average can fix both. The paper's non-compositional arms \
+succeeding on one mix in three suggests that one of its factors hardly hurt by itself.
+- **The selected dynamics mix is near 1 on every task** (the paper: near 1 on StackCube, 0 on \
+PickCube). Our dynamics single is a gain error, which is quasi-static and close to affine in `z`, \
+so the one-step residual model corrects it and the validation probes keep the correction.
+- **The residual improvement ratio is higher** (the paper: 0.35 on StackCube), for the same reason: \
+the one-step model explains most of this shift's next-state mismatch.
+- Physics and controllers are ours on MuJoCo 2.2.2 (DESIGN §3), not ManiSkill on PhysX, and the \
+solver's step budgets are those the task files state, so success rates are not comparable to the \
+second decimal.
 
 ";
 
@@ -87,15 +112,15 @@ it is used, and both halves of a probe pair answer the same action.
 pub fn protocol_section(
     summary: &Summary,
     paper: &PaperNumbers,
-    singles: &BTreeMap<String, f64>,
+    calibration_seeds: usize,
     spec_toml: &str,
 ) -> String {
     let mut out = String::new();
     let _ = writeln!(out, "## {}\n", summary.protocol);
-    let rule_met = ["obs", "pol", "dyn"].iter().all(|f| {
-        matches!((singles.get(&format!("single_{f}_zero_shot")), singles.get(&format!("single_{f}_own_inverse"))), (Some(z), Some(o)) if *z <= 0.3 && *o >= 0.9)
-    });
-    if !rule_met {
+    let calibration = singles_over(summary, calibration_seeds.min(summary.n_seeds));
+    let all = singles_over(summary, summary.n_seeds);
+    let calibrated = calibration_seeds > 0 && rule_met(&calibration);
+    if !calibrated {
         let _ = writeln!(
             out,
             "**Calibration rule not met** (see the single-factor table): DESIGN §3 requires every single to be hurt (≤ 0.30) and restored by its own inverse (≥ 0.90) before a ShiftSpec is frozen. This ShiftSpec was frozen anyway and the held-out results are reported as measured, but they do not carry the paper's claim.\n"
@@ -108,26 +133,31 @@ pub fn protocol_section(
     );
     let _ = writeln!(
         out,
-        "### Single-factor calibration (mean over seeds; the rule: zero shot ≤ 0.30, own inverse ≥ 0.90)\n"
+        "### Single-factor table (the rule: zero shot ≤ 0.30, own inverse ≥ 0.90)\n\nMeans over seeds; the calibration seeds are the ones the ShiftSpec was chosen on, the whole run re-measures the singles after freezing.\n"
     );
     let _ = writeln!(
         out,
-        "| single | zero shot | own inverse | rule met |\n|---|---|---|---|"
+        "| single | zero shot, calibration seeds 0–{c} | own inverse, calibration seeds | zero shot, all {n} seeds | own inverse, all seeds |\n|---|---|---|---|---|",
+        c = calibration_seeds.max(1) - 1,
+        n = summary.n_seeds
     );
-    for single in ["obs", "pol", "dyn"] {
-        let zero = singles.get(&format!("single_{single}_zero_shot")).copied();
-        let own = singles
-            .get(&format!("single_{single}_own_inverse"))
-            .copied();
-        let met = matches!((zero, own), (Some(z), Some(o)) if z <= 0.3 && o >= 0.9);
+    for ((factor, (cal_zero, cal_own)), (_, (all_zero, all_own))) in calibration.iter().zip(&all) {
         let _ = writeln!(
             out,
-            "| {single} | {} | {} | {} |",
-            fmt_opt(zero),
-            fmt_opt(own),
-            if met { "yes" } else { "**no**" }
+            "| {factor} | {} | {} | {} | {} |",
+            mark(*cal_zero, true),
+            mark(*cal_own, false),
+            mark(*all_zero, true),
+            mark(*all_own, false),
         );
     }
+    if calibrated && !rule_met(&all) {
+        let _ = writeln!(
+            out,
+            "\nThe rule held on the calibration seeds but not over the whole run (marked **bold**); the ShiftSpec was not changed after.",
+        );
+    }
+
     let _ = writeln!(
         out,
         "\n### Held-out mixes ({} seeds here, {} in the paper)\n",
@@ -182,6 +212,45 @@ pub fn protocol_section(
     out
 }
 
+/// `(factor, (zero shot, own inverse))` means over the first `n` seeds, per single.
+type SinglesTable = Vec<(&'static str, (Option<f64>, Option<f64>))>;
+
+fn singles_over(summary: &Summary, n: usize) -> SinglesTable {
+    let mean = |key: String| {
+        summary
+            .extras_per_seed
+            .get(&key)
+            .filter(|v| n > 0 && v.len() >= n)
+            .map(|v| v[..n].iter().sum::<f64>() / n as f64)
+    };
+    ["obs", "pol", "dyn"]
+        .into_iter()
+        .map(|f| {
+            (
+                f,
+                (
+                    mean(format!("single_{f}_zero_shot")),
+                    mean(format!("single_{f}_own_inverse")),
+                ),
+            )
+        })
+        .collect()
+}
+
+fn rule_met(table: &SinglesTable) -> bool {
+    table
+        .iter()
+        .all(|(_, v)| matches!(v, (Some(z), Some(o)) if *z <= 0.3 && *o >= 0.9))
+}
+
+/// A single-factor mean, bold when it breaks the rule.
+fn mark(value: Option<f64>, zero_shot: bool) -> String {
+    match value {
+        Some(v) if (zero_shot && v > 0.3) || (!zero_shot && v < 0.9) => format!("**{v:.2}**"),
+        other => fmt_opt(other),
+    }
+}
+
 /// Writes `docs/CSA_RESIDUAL.md` from the residual protocols' results. Protocols without a
 /// `summary.json` yet are listed as not run.
 pub fn write_residual_doc(
@@ -206,6 +275,7 @@ pub fn write_residual_doc(
          `(ridge, mix)`.\n\n",
     );
     doc += REVISIONS;
+    doc += DIFFERENCES;
     for paper in &RESIDUAL {
         let path = results_root
             .join(paper.protocol)
@@ -220,19 +290,16 @@ pub fn write_residual_doc(
                 path: path.clone(),
                 reason: e.to_string(),
             })?;
-        let singles: BTreeMap<String, f64> = summary
-            .extras_mean
-            .iter()
-            .filter(|(k, _)| k.starts_with("single_"))
-            .map(|(k, v)| (k.clone(), *v))
-            .collect();
         let config_path = configs_dir.join(format!("{}.toml", paper.protocol));
         let config = std::fs::read_to_string(&config_path).map_err(|e| io(&config_path, e))?;
+        let calibration_seeds = crate::protocol::Protocol::from_toml(&config, &config_path)?
+            .config
+            .calibration_seeds;
         let shift = config
             .split_once("[shift]")
             .map(|(_, rest)| format!("[shift]{rest}"))
             .unwrap_or_default();
-        doc += &protocol_section(&summary, paper, &singles, &shift);
+        doc += &protocol_section(&summary, paper, calibration_seeds, &shift);
     }
     if let Some(dir) = out.parent() {
         std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;

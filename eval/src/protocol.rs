@@ -43,6 +43,10 @@ pub struct ProtocolConfig {
     pub probe_noise: f64,
     #[serde(default = "default_resamples")]
     pub bootstrap_resamples: usize,
+    /// The first this-many seeds are the ones the ShiftSpec was calibrated on (DESIGN §3);
+    /// the frozen doc shows their single-factor table apart from the whole run's.
+    #[serde(default)]
+    pub calibration_seeds: usize,
     #[serde(default)]
     pub identify: IdentifyConfig,
     /// The ShiftSpec, as csa-core reads it.
@@ -344,7 +348,6 @@ pub fn run_seed(protocol: &Protocol, seed: u64) -> Result<SeedResult, EvalError>
         }
         let oracle_fit = identify_oracle(
             &mut Deployment::new(&mut probes, mask),
-            &fits.generators.source().dynamics,
             &c.identify,
             &mut rng,
         )
