@@ -367,6 +367,25 @@ pub fn run_seed(protocol: &Protocol, seed: u64) -> Result<SeedResult, EvalError>
     })
 }
 
+/// The config as a run records it in `config.toml`; a resumed run must produce the same
+/// text. It names the file but not its directory, so the same config matches wherever the
+/// checkout lives and a fresh clone can resume the committed results.
+pub fn resolved_config(protocol: &Protocol) -> Result<String, EvalError> {
+    let name = protocol.path.file_name().map_or_else(
+        || protocol.path.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    let body = toml::to_string(&protocol.config).map_err(|e| EvalError::Config {
+        file: protocol.path.clone(),
+        field: "(file)".into(),
+        reason: e.to_string(),
+    })?;
+    Ok(format!(
+        "# resolved from {name} by eval {}\n{body}",
+        env!("CARGO_PKG_VERSION")
+    ))
+}
+
 /// Runs (or resumes) a protocol: seeds in parallel, each written as it finishes, then the
 /// summary, table and figure. Results do not depend on the thread count.
 pub fn run(
@@ -377,16 +396,7 @@ pub fn run(
     progress: &(dyn Fn(u64) + Sync),
 ) -> Result<Summary, EvalError> {
     let dir = ResultsDir::new(results_root, &protocol.config.protocol, run_name);
-    let resolved_config = format!(
-        "# resolved from {} by eval {}\n{}",
-        protocol.path.display(),
-        env!("CARGO_PKG_VERSION"),
-        toml::to_string(&protocol.config).map_err(|e| EvalError::Config {
-            file: protocol.path.clone(),
-            field: "(file)".into(),
-            reason: e.to_string()
-        })?
-    );
+    let resolved_config = resolved_config(protocol)?;
     dir.prepare(&resolved_config, fresh)?;
     let results: Vec<Result<SeedResult, EvalError>> = protocol
         .seeds()
@@ -415,4 +425,35 @@ pub fn run(
     dir.write_summary(&summary)?;
     crate::figure::success_bars(&summary, &dir.path().join("success.png"))?;
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_recorded_config_does_not_depend_on_where_the_checkout_lives() {
+        let source = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/stack-residual.toml");
+        let text = std::fs::read_to_string(&source).unwrap();
+        let elsewhere = std::env::temp_dir()
+            .join(format!("csa-elsewhere-{}", std::process::id()))
+            .join("configs");
+        std::fs::create_dir_all(&elsewhere).unwrap();
+        let copy = elsewhere.join("stack-residual.toml");
+        std::fs::write(&copy, &text).unwrap();
+        let here = resolved_config(&Protocol::load(&source).unwrap()).unwrap();
+        let there = resolved_config(&Protocol::load(&copy).unwrap()).unwrap();
+        std::fs::remove_dir_all(elsewhere.parent().unwrap()).unwrap();
+        assert_eq!(here, there);
+        assert!(here.starts_with("# resolved from stack-residual.toml"));
+        // And it is what the committed results were written with, so they resume.
+        let committed = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../results/stack-residual/main/config.toml");
+        assert_eq!(
+            std::fs::read_to_string(committed).unwrap(),
+            here,
+            "results/stack-residual/main was written from another config; rerun \
+             `cargo xtask reproduce --protocol stack-residual --fresh`"
+        );
+    }
 }
