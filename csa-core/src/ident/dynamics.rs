@@ -259,8 +259,9 @@ pub struct ActionCorrector {
     ridge: f64,
     mix: f64,
     free: usize,
-    /// `(B_fᵀ B_f + ridge I)⁻¹` over the free columns `B_f` of the shifted action block,
-    /// fixed per corrector, so a step is two small products.
+    /// `B_fᵀ`, the transposed free columns of the shifted action block.
+    free_block_t: DMatrix<f64>,
+    /// `(B_fᵀ B_f + ridge I)⁻¹`, fixed per corrector, so a step is two small products.
     normal_inverse: DMatrix<f64>,
 }
 
@@ -304,7 +305,8 @@ impl ActionCorrector {
             }
         }
         let b = shifted.action_block().columns(0, free).into_owned();
-        let mut normal = b.transpose() * &b;
+        let free_block_t = b.transpose();
+        let mut normal = &free_block_t * &b;
         for i in 0..normal.nrows() {
             normal[(i, i)] += ridge;
         }
@@ -321,6 +323,7 @@ impl ActionCorrector {
             ridge,
             mix,
             free,
+            free_block_t,
             normal_inverse,
         })
     }
@@ -354,12 +357,7 @@ impl ActionCorrector {
         let mut fixed_only = a[..self.shifted.action_dim].to_vec();
         fixed_only[..self.free].fill(0.0);
         let fixed = DVector::from_vec(self.shifted.predict(z, &fixed_only));
-        let b = self
-            .shifted
-            .action_block()
-            .columns(0, self.free)
-            .into_owned();
-        let rhs = b.transpose() * (target - fixed) + &a_free * self.ridge;
+        let rhs = &self.free_block_t * (target - fixed) + &a_free * self.ridge;
         let a_star = &self.normal_inverse * rhs;
         let mut out = a.to_vec();
         out[..self.free].copy_from_slice(a_star.as_slice());
