@@ -176,17 +176,21 @@ fn interface(
     Ok((PolicyRemap::fit(&commanded, &executed, dim)?, delay))
 }
 
+/// `n` transition pairs spread over the probe states: a probe action `a` in the source and
+/// `to_command(a)` in the deployment (the identity, or a measured remap's inverse that
+/// cancels that remap so the pair shows the rest).
 fn transitions(
     probe: &mut dyn DeployedProbe,
     n: usize,
     rng: &mut dyn RngCore,
+    to_command: &dyn Fn(&[f64]) -> Vec<f64>,
 ) -> Result<Vec<TransitionPair>> {
     let states = probe_states(probe.n_states(), n)?;
     states
         .iter()
         .map(|&s| {
             let action = probe.probe_action(s, rng);
-            probe.step_pair(s, &action)
+            probe.step_pair_commanded(s, &action, &to_command(&action))
         })
         .collect()
 }
@@ -280,7 +284,9 @@ pub fn identify_dynamics<P: ProbeSource>(
 ) -> Result<DynamicsFit> {
     let mut deployed = Deployment::new(probe, mask.mask());
     let (_, delay) = interface(&mut deployed, config, rng)?;
-    let pairs = transitions(&mut deployed, config.n_transition_probes, rng)?;
+    let pairs = transitions(&mut deployed, config.n_transition_probes, rng, &|a| {
+        a.to_vec()
+    })?;
     let (source, shifted, choice) = dynamics(&mut deployed, pairs, config, &|a| a.to_vec())?;
     Ok(DynamicsFit {
         source,
@@ -357,13 +363,9 @@ pub fn identify_oracle(
     let obs = observe(deployed, config, config.n_obs_probes)?;
     let (policy, delay) = interface(deployed, config, rng)?;
     let inverse = policy.inverse(config.condition_limit)?;
-    let pairs = probe_states(deployed.n_states(), config.n_transition_probes)?
-        .iter()
-        .map(|&s| {
-            let action = deployed.probe_action(s, rng);
-            deployed.step_pair_commanded(s, &action, &inverse.apply(&action))
-        })
-        .collect::<Result<Vec<_>>>()?;
+    let pairs = transitions(deployed, config.n_transition_probes, rng, &|a| {
+        inverse.apply(a)
+    })?;
     // Validation steps must send the command that executes the corrected action.
     let (source, shifted, choice) = dynamics(deployed, pairs, config, &|a| inverse.apply(a))?;
     Ok(OracleFit {
@@ -465,13 +467,13 @@ pub fn estimate_coordinates(
         .single(Factor::Dynamics)
         .dynamics
         .generator_from(&source.dynamics)?;
-    let mut dyn_rows = Vec::new();
-    for &s in &probe_states(deployed.n_states(), config.n_fewshot_transitions)? {
-        let action = deployed.probe_action(s, rng);
-        let command = cancel
+    let pairs = transitions(deployed, config.n_fewshot_transitions, rng, &|a| {
+        cancel
             .as_ref()
-            .map_or_else(|| action.clone(), |inv| inv.apply(&action));
-        let p = deployed.step_pair_commanded(s, &action, &command)?;
+            .map_or_else(|| a.to_vec(), |inv| inv.apply(a))
+    })?;
+    let mut dyn_rows = Vec::new();
+    for p in &pairs {
         let x = DVector::from_iterator(
             p.z.len() + p.action.len() + 1,
             p.z.iter().chain(&p.action).copied().chain([1.0]),
