@@ -30,7 +30,8 @@ const TCP_DIM: usize = 6;
 /// the yaw), the gripper opening, then each object's centre, in the task's object order.
 ///
 /// The orientation is there because an arm-level dynamics shift moves it as much as the
-/// position, and the solver waits for it (a grasp needs the yaw within 0.05 rad). Both
+/// position, and the solver waits for it (it descends to a grasp only once the gripper is
+/// within 0.05 rad of the planned orientation). Both
 /// parts respond linearly to a `pd_ee_delta_pose` rotation to first order, whatever the
 /// yaw: tilt by `r × axis`, yaw by `r_z`. The yaw is the task state's, in (−π, π]; on
 /// every task the solvers keep it more than 0.3 rad from the wrap at ±π (tested).
@@ -48,8 +49,8 @@ pub fn flatten(state: &TaskState) -> Vec<f64> {
     z
 }
 
-/// Writes the positions of a (predicted) flat state back into a task state, keeping
-/// everything else (orientations, joints) from `state`.
+/// Writes the positions and the gripper opening of a (predicted) flat state back into a
+/// task state, keeping everything else (orientations, joints) from `state`.
 pub fn unflatten(state: &TaskState, z: &[f64]) -> TaskState {
     let mut out = state.clone();
     out.tcp_pos.copy_from_slice(&z[..3]);
