@@ -30,8 +30,8 @@ const TCP_DIM: usize = 6;
 /// the yaw), the gripper opening, then each object's centre, in the task's object order.
 ///
 /// The orientation is there because an arm-level dynamics shift moves it as much as the
-/// position, and the solver waits for it (it descends to a grasp only once the gripper is
-/// within 0.05 rad of the planned orientation). Both
+/// position, and the solver waits for it (StackCube's closes the gripper once the TCP is
+/// within 0.05 rad of the planned orientation, or after a 20-step timeout). Both
 /// parts respond linearly to a `pd_ee_delta_pose` rotation to first order, whatever the
 /// yaw: tilt by `r × axis`, yaw by `r_z`. The yaw is the task state's, in (−π, π]; on
 /// every task the solvers keep it more than 0.3 rad from the wrap at ±π (tested).
