@@ -386,7 +386,8 @@ pub fn identify_oracle(
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FewShotEstimate {
     pub theta: Coords,
-    /// `‖y − X θ‖ / ‖y‖` over all probe features.
+    /// `‖y − X θ‖ / ‖y‖` over all probe features, each block scaled by `1 / ‖its generator
+    /// entries‖` so pixels, remap entries and state units count alike.
     pub relative_residual: f64,
 }
 
@@ -415,19 +416,32 @@ pub fn estimate_coordinates(
     let generators = &fits.generators;
     let layout = generators.layout();
     let source = generators.source();
+    if config.n_fewshot_transitions > 0 && config.n_fewshot_sequences == 0 {
+        return Err(CsaError::InvalidArgument {
+            name: "n_fewshot_sequences".into(),
+            reason: "few-shot transitions need a command sequence to measure the remap they \
+                     cancel; set it to at least 1"
+                .into(),
+        });
+    }
     // `(generator entry, measured deviation)` rows, one block per factor.
-    let block_rows = |measured: &Params, factor: Factor| -> Vec<(f64, f64)> {
-        if measured.layout() != layout {
-            return Vec::new();
+    let block_rows = |measured: &Params, factor: Factor| -> Result<Vec<(f64, f64)>> {
+        let found = measured.layout();
+        if found != layout {
+            return Err(CsaError::ShapeMismatch {
+                what: format!("few-shot {} parameters", factor.short_name()),
+                expected: layout.len(),
+                found: found.len(),
+            });
         }
         let range = layout.block(factor);
         let g = &generators.generator(factor).delta()[range.clone()];
         let m = &measured.to_flat()[range.clone()];
         let s0 = &source.to_flat()[range];
-        g.iter()
+        Ok(g.iter()
             .zip(m.iter().zip(s0))
             .map(|(gi, (mi, si))| (*gi, mi - si))
-            .collect()
+            .collect())
     };
 
     let obs_rows = if config.n_fewshot_obs > 0 {
@@ -438,7 +452,7 @@ pub fn estimate_coordinates(
                 ..source.clone()
             },
             Factor::Obs,
-        )
+        )?
     } else {
         Vec::new()
     };
@@ -450,15 +464,14 @@ pub fn estimate_coordinates(
             ..config.clone()
         };
         let (policy, _) = interface(deployed, &few, rng)?;
-        // An ill-conditioned estimate is not inverted; the transitions then see it whole.
-        cancel = policy.inverse(fits.condition_limit).ok();
+        cancel = Some(policy.inverse(fits.condition_limit)?);
         block_rows(
             &Params {
                 policy,
                 ..source.clone()
             },
             Factor::Policy,
-        )
+        )?
     } else {
         Vec::new()
     };

@@ -221,3 +221,21 @@ fn same_seed_gives_bit_identical_fits() {
     };
     assert_eq!(run(), run());
 }
+
+#[test]
+fn few_shot_transitions_without_a_remap_probe_are_refused() {
+    let mut w = world(SPEC, ObsMode::Pixels, 2);
+    let config = IdentifyConfig::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let fits = identify::identify_singles(&mut w, &config, &mut rng).unwrap();
+    let few = IdentifyConfig {
+        n_fewshot_sequences: 0,
+        ..config
+    };
+    let err =
+        identify::estimate_coordinates_on(&mut w, Mask::ALL, &fits, &few, &mut rng).unwrap_err();
+    assert!(
+        matches!(err, CsaError::InvalidArgument { ref name, .. } if name == "n_fewshot_sequences"),
+        "{err:?}"
+    );
+}

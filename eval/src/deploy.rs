@@ -51,6 +51,10 @@ pub fn flatten(state: &TaskState) -> Vec<f64> {
 
 /// Writes the positions and the gripper opening of a (predicted) flat state back into a
 /// task state, keeping everything else (orientations, joints) from `state`.
+///
+/// Only the delay lead uses it. A led state therefore keeps the current TCP orientation,
+/// not the predicted one: enough for the residual protocols, which have no delay; the delay
+/// protocols will need the orientation rebuilt from `z[3..6]`.
 pub fn unflatten(state: &TaskState, z: &[f64]) -> TaskState {
     let mut out = state.clone();
     out.tcp_pos.copy_from_slice(&z[..3]);

@@ -82,8 +82,9 @@ it is used, and both halves of a probe pair answer the same action.
 0.89, oracle 0.88 / 0.93 / 0.73). The oracle's correction paired its shifted model, fitted on its \
 own probes, with the source model of the singles, fitted on other probes, and its `(ridge, mix)` \
 was selected with a third. It now uses the source model fitted on its own pairs, as the dynamics \
-single does. This can only help the oracle, that is narrow compose's margin; the ShiftSpec, seeds, \
-settings and the other arms are unchanged, and every protocol was rerun.
+single does. Only the oracle's code changed; the other arms gave the same means as in \
+revision 2, and the oracle rose to 0.97 / 1.00 / 0.89, which closed compose's lead over it. The \
+ShiftSpec, seeds and settings are unchanged, and every protocol was rerun.
 
 ";
 
@@ -91,8 +92,8 @@ settings and the other arms are unchanged, and every protocol was rerun.
 const DIFFERENCES: &str = "\
 ## Where ours differ from the paper, and why we think so
 
-- **Non-compositional arms are lower** (the paper's best single and zero shot are 0.33 on \
-StackCube and PickCube, 0.67 on PushCube). Our calibration rule makes every single hurt on its \
+- **Non-compositional arms are lower** (the paper's best single is 0.33 on StackCube and \
+PickCube and 0.67 on PushCube; its StackCube zero shot is 0.33 too). Our calibration rule makes every single hurt on its \
 own (zero shot ≤ 0.30), so each held-out mix holds at least two factors that each break the \
 solver, and no single inverse or average can fix both. The paper's non-compositional arms \
 succeeding on one mix in three suggests that one of its factors hardly hurt by itself.
@@ -101,7 +102,7 @@ PickCube). Our dynamics single is a gain error, which is quasi-static and close 
 so the one-step residual model corrects it and the validation probes keep the correction.
 - **The residual improvement ratio is higher** (the paper: 0.35 on StackCube), for the same reason: \
 the one-step model explains most of this shift's next-state mismatch.
-- Physics and controllers are ours on MuJoCo 2.2.2 (DESIGN §3), not ManiSkill on PhysX, and the \
+- Physics and controllers are ours on MuJoCo 2.2.2 (DESIGN §2–§3), not ManiSkill on PhysX, and the \
 solver's step budgets are those the task files state, so success rates are not comparable to the \
 second decimal.
 
@@ -112,14 +113,19 @@ second decimal.
 pub fn protocol_section(
     summary: &Summary,
     paper: &PaperNumbers,
-    calibration_seeds: usize,
+    protocol: &crate::protocol::ProtocolConfig,
     spec_toml: &str,
 ) -> String {
     let mut out = String::new();
     let _ = writeln!(out, "## {}\n", summary.protocol);
-    let calibration = singles_over(summary, calibration_seeds.min(summary.n_seeds));
     let all = singles_over(summary, summary.n_seeds);
-    let calibrated = calibration_seeds > 0 && rule_met(&calibration);
+    // Without recorded calibration seeds the rule is read on the whole run.
+    let calibration_seeds = match protocol.calibration_seeds.min(summary.n_seeds) {
+        0 => summary.n_seeds,
+        n => n,
+    };
+    let calibration = singles_over(summary, calibration_seeds);
+    let calibrated = rule_met(&calibration);
     if !calibrated {
         let _ = writeln!(
             out,
@@ -137,10 +143,17 @@ pub fn protocol_section(
     );
     let _ = writeln!(
         out,
-        "| single | zero shot, calibration seeds 0–{c} | own inverse, calibration seeds | zero shot, all {n} seeds | own inverse, all seeds |\n|---|---|---|---|---|",
-        c = calibration_seeds.max(1) - 1,
+        "| single | zero shot, calibration seeds {first}–{last} | own inverse, calibration seeds | zero shot, all {n} seeds | own inverse, all seeds |\n|---|---|---|---|---|",
+        first = protocol.first_seed,
+        last = protocol.first_seed + calibration_seeds as u64 - 1,
         n = summary.n_seeds
     );
+    if protocol.calibration_seeds == 0 {
+        let _ = writeln!(
+            out,
+            "\nThe config records no calibration seeds (`calibration_seeds`), so the first columns are the whole run too.\n"
+        );
+    }
     for ((factor, (cal_zero, cal_own)), (_, (all_zero, all_own))) in calibration.iter().zip(&all) {
         let _ = writeln!(
             out,
@@ -292,14 +305,12 @@ pub fn write_residual_doc(
             })?;
         let config_path = configs_dir.join(format!("{}.toml", paper.protocol));
         let config = std::fs::read_to_string(&config_path).map_err(|e| io(&config_path, e))?;
-        let calibration_seeds = crate::protocol::Protocol::from_toml(&config, &config_path)?
-            .config
-            .calibration_seeds;
+        let protocol = crate::protocol::Protocol::from_toml(&config, &config_path)?.config;
         let shift = config
             .split_once("[shift]")
             .map(|(_, rest)| format!("[shift]{rest}"))
             .unwrap_or_default();
-        doc += &protocol_section(&summary, paper, calibration_seeds, &shift);
+        doc += &protocol_section(&summary, paper, &protocol, &shift);
     }
     if let Some(dir) = out.parent() {
         std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;

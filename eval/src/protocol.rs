@@ -119,6 +119,15 @@ impl Protocol {
                 return Err(bad(field, "must be at least 1".into()));
             }
         }
+        if config.calibration_seeds > config.n_seeds {
+            return Err(bad(
+                "calibration_seeds",
+                format!(
+                    "{} calibration seeds, but the protocol runs only {}",
+                    config.calibration_seeds, config.n_seeds
+                ),
+            ));
+        }
         if config.bootstrap_resamples < MIN_BOOTSTRAP_RESAMPLES {
             return Err(bad(
                 "bootstrap_resamples",
@@ -135,11 +144,20 @@ impl Protocol {
 
     /// A small smoke configuration of the same protocol: 2 seeds, one episode per arm and
     /// mix, fewer probes. Its results go to a separate run folder.
-    pub fn quick(mut self) -> Protocol {
-        self.config.n_seeds = self.config.n_seeds.min(2);
-        self.config.episodes_per_mix = 1;
-        self.config.probe_episodes = 1;
-        self.config.identify.n_transition_probes = self.config.identify.n_transition_probes.min(64);
+    pub fn quick(self) -> Protocol {
+        let n = self.config.n_seeds.min(2);
+        let mut quick = self.with_seeds(n);
+        quick.config.episodes_per_mix = 1;
+        quick.config.probe_episodes = 1;
+        quick.config.identify.n_transition_probes =
+            quick.config.identify.n_transition_probes.min(64);
+        quick
+    }
+
+    /// The same protocol on its first `n` seeds (the calibration seeds among them).
+    pub fn with_seeds(mut self, n: usize) -> Protocol {
+        self.config.n_seeds = n;
+        self.config.calibration_seeds = self.config.calibration_seeds.min(n);
         self
     }
 
@@ -367,9 +385,15 @@ pub fn run_seed(protocol: &Protocol, seed: u64) -> Result<SeedResult, EvalError>
     })
 }
 
+/// The revision of the method behind a protocol's numbers (docs/CSA_RESIDUAL.md §
+/// Revisions). Raise it with every change that moves results without touching a config, so
+/// a resumed run never mixes seeds computed by two methods.
+pub const METHOD_REVISION: u32 = 3;
+
 /// The config as a run records it in `config.toml`; a resumed run must produce the same
 /// text. It names the file but not its directory, so the same config matches wherever the
-/// checkout lives and a fresh clone can resume the committed results.
+/// checkout lives and a fresh clone can resume the committed results, and it names the
+/// [`METHOD_REVISION`].
 pub fn resolved_config(protocol: &Protocol) -> Result<String, EvalError> {
     let name = protocol.path.file_name().map_or_else(
         || protocol.path.display().to_string(),
@@ -381,7 +405,7 @@ pub fn resolved_config(protocol: &Protocol) -> Result<String, EvalError> {
         reason: e.to_string(),
     })?;
     Ok(format!(
-        "# resolved from {name} by eval {}\n{body}",
+        "# resolved from {name} by eval {}, method revision {METHOD_REVISION}\n{body}",
         env!("CARGO_PKG_VERSION")
     ))
 }
@@ -432,6 +456,19 @@ mod tests {
     use super::*;
 
     #[test]
+    fn calibration_seeds_must_be_among_the_run_and_follow_a_seed_override() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/stack-residual.toml");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let bad = text.replace("calibration_seeds = 6", "calibration_seeds = 11");
+        let err = Protocol::from_toml(&bad, &path).unwrap_err().to_string();
+        assert!(err.contains("calibration_seeds"), "{err}");
+        let protocol = Protocol::from_toml(&text, &path).unwrap();
+        assert_eq!(protocol.config.calibration_seeds, 6);
+        assert_eq!(protocol.clone().with_seeds(3).config.calibration_seeds, 3);
+        assert_eq!(protocol.quick().config.calibration_seeds, 2);
+    }
+
+    #[test]
     fn the_recorded_config_does_not_depend_on_where_the_checkout_lives() {
         let source = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/stack-residual.toml");
         let text = std::fs::read_to_string(&source).unwrap();
@@ -446,6 +483,12 @@ mod tests {
         std::fs::remove_dir_all(elsewhere.parent().unwrap()).unwrap();
         assert_eq!(here, there);
         assert!(here.starts_with("# resolved from stack-residual.toml"));
+        assert!(
+            here.lines()
+                .next()
+                .unwrap()
+                .ends_with(&format!("method revision {METHOD_REVISION}"))
+        );
         // And it is what the committed results were written with, so they resume.
         let committed = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../results/stack-residual/main/config.toml");

@@ -305,7 +305,7 @@ fn run_protocol(args: RunArgs) -> anyhow::Result<()> {
         protocol = protocol.quick();
     }
     if let Some(n) = args.seeds {
-        protocol.config.n_seeds = n;
+        protocol = protocol.with_seeds(n);
     }
     let name = protocol.config.protocol.clone();
     let bar = progress_bar(protocol.config.n_seeds, "seeds");
