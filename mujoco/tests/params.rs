@@ -16,6 +16,9 @@ fn rollout(model: Arc<Model>) -> Vec<u64> {
     state_bits(&data)
 }
 
+/// A named parameter edit on a model copy.
+type Edit = (&'static str, Box<dyn Fn(&mut Model)>);
+
 #[test]
 fn edits_on_a_copy_change_its_dynamics_only() {
     let source = arm_model();
@@ -24,7 +27,7 @@ fn edits_on_a_copy_change_its_dynamics_only() {
     let link = source.body_id("link5").unwrap().index();
     let original_mass = source.body_mass()[cube.index()];
 
-    let edits: [(&str, Box<dyn Fn(&mut Model)>); 4] = [
+    let edits: [Edit; 4] = [
         (
             "mass",
             Box::new(move |m: &mut Model| m.body_mass_mut()[link] *= 3.0),
