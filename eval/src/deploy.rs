@@ -6,11 +6,13 @@ use std::collections::BTreeMap;
 
 use csa_core::ident::dynamics::TransitionPair;
 use csa_core::mask::Mask;
-use csa_core::probe::{ObsPair, ProbeSource};
-use csa_core::{Correction, ResolvedSpec};
+use csa_core::probe::{ClosedLoopPlant, ObsPair, PlantStatus, ProbeSource};
+use csa_core::{Correction, CsaError, ObsCorrection, ResolvedSpec};
 use mujoco::Snapshot;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rand::{Rng, RngCore};
+use std::cell::RefCell;
+use std::rc::Rc;
 use tasks::{ControlMode, EnvOptions, ShiftedEnv, TaskError, TaskState};
 
 /// Length of the arm part of a `pd_ee_delta_pose` command that the policy factor remaps:
@@ -260,63 +262,83 @@ pub struct Episode {
     pub mean_action_correction: f64,
 }
 
-/// Runs the task's scripted solver on `env` from `seed` with `correction` deployed: each
-/// step the solver sees the corrected perception (led through any delay), its command is
-/// corrected, and the deployment executes it.
+/// A task deployment as csa-core's closed-loop plant. `z` is [`flatten`] of the perceived
+/// state, which is kept for the solver (it acts on the whole task state). A MuJoCo error
+/// ends the episode as a failure and is kept, rather than ending the run.
+struct TaskPlant<'a> {
+    env: &'a mut ShiftedEnv,
+    perceived: Rc<RefCell<Option<TaskState>>>,
+    diverged: Option<String>,
+}
+
+impl ClosedLoopPlant for TaskPlant<'_> {
+    type Error = TaskError;
+
+    fn reset(&mut self, episode_seed: u64) -> Result<(), TaskError> {
+        self.env.reset(episode_seed).map(|_| ())
+    }
+
+    fn perceive(&mut self, correction: &ObsCorrection) -> Result<Vec<f64>, TaskError> {
+        let state = self.env.perceive(correction.pixel_offset);
+        let z = flatten(&state);
+        *self.perceived.borrow_mut() = Some(state);
+        Ok(z)
+    }
+
+    fn step(&mut self, command: &[f64]) -> Result<PlantStatus, TaskError> {
+        match self.env.step(command) {
+            Ok((outcome, _)) => Ok(PlantStatus {
+                done: outcome.terminated,
+                success: outcome.evaluation.success,
+            }),
+            Err(TaskError::Mujoco(err)) => {
+                self.diverged = Some(err.to_string());
+                Ok(PlantStatus {
+                    done: true,
+                    success: false,
+                })
+            }
+            Err(err) => Err(err),
+        }
+    }
+}
+
+/// Runs the task's scripted solver on `env` from `seed` with `correction` deployed, through
+/// csa-core's closed loop ([`csa_core::probe::run_episode`]): each step the solver sees the
+/// corrected perception (led through any delay), its command is corrected, and the
+/// deployment executes it.
 pub fn run_episode(
     env: &mut ShiftedEnv,
     correction: &Correction,
     seed: u64,
-) -> Result<Episode, TaskError> {
+) -> Result<Episode, CsaError> {
     let mut solver = env.env().solver();
     // The solver's documented budget (the task file states it), not ManiSkill's 50 steps.
     let budget = env.env().entry().solver_budget;
-    env.reset(seed)?;
-    let mut episode = correction.start_episode();
-    let mut total = 0.0;
-    for step in 0..budget {
-        let perceived = env.perceive(correction.obs.pixel_offset);
-        let z = flatten(&perceived);
-        let led = correction.lead_state(&episode, &z);
-        let acting_on = if led == z {
-            perceived
-        } else {
-            unflatten(&perceived, &led)
-        };
-        let command = solver.act(&acting_on);
-        let corrected = correction.step(&mut episode, &z, &command);
-        total += corrected
-            .action_correction
-            .iter()
-            .map(|x| x * x)
-            .sum::<f64>()
-            .sqrt();
-        let outcome = match env.step(&corrected.command) {
-            Ok((outcome, _)) => outcome,
-            Err(TaskError::Mujoco(err)) => {
-                return Ok(Episode {
-                    success: false,
-                    steps: step + 1,
-                    diverged: Some(err.to_string()),
-                    mean_action_correction: total / (step + 1) as f64,
-                });
-            }
-            Err(err) => return Err(err),
-        };
-        if outcome.terminated {
-            return Ok(Episode {
-                success: outcome.evaluation.success,
-                steps: step + 1,
-                diverged: None,
-                mean_action_correction: total / (step + 1) as f64,
-            });
-        }
-    }
-    Ok(Episode {
-        success: false,
-        steps: budget,
+    let perceived = Rc::new(RefCell::new(None));
+    let mut plant = TaskPlant {
+        env,
+        perceived: perceived.clone(),
         diverged: None,
-        mean_action_correction: total / budget.max(1) as f64,
+    };
+    let mut controller = |led: &[f64]| {
+        let seen = perceived.borrow();
+        let seen = seen
+            .as_ref()
+            .expect("the loop perceives before it asks the controller");
+        if led == flatten(seen).as_slice() {
+            solver.act(seen)
+        } else {
+            solver.act(&unflatten(seen, led))
+        }
+    };
+    let outcome =
+        csa_core::probe::run_episode(&mut plant, &mut controller, correction, seed, budget)?;
+    Ok(Episode {
+        success: outcome.success,
+        steps: outcome.steps,
+        diverged: plant.diverged,
+        mean_action_correction: outcome.mean_action_correction,
     })
 }
 

@@ -219,7 +219,7 @@ fn success_rate(
 ) -> Result<f64, EvalError> {
     let mut wins = 0;
     for &s in seeds {
-        let episode = run_episode(env, correction, s).map_err(task_err)?;
+        let episode = run_episode(env, correction, s).map_err(csa_err)?;
         if let Some(reason) = episode.diverged {
             diverged.push(format!("episode {s}: {reason}"));
         }
