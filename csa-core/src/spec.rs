@@ -206,11 +206,12 @@ pub struct DynamicsShift {
     /// Multiplier on the sliding friction of each task object's geoms.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub object_friction: Option<Magnitude>,
-    /// Multiplier on the arm joints' damping.
+    /// Multiplier on the arm drive's damping `kd`, which acts inside the drive's force clamp
+    /// (the PhysX drive law `clamp(kp·(g·q* − q) − kd·q̇, ±limit)` that `tasks` emulates).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub joint_damping: Option<Magnitude>,
-    /// Multiplier on the arm actuators' gain (MuJoCo's `gainprm[0]`), not their bias: a
-    /// position servo then settles at this fraction of its target.
+    /// Multiplier `g` on the arm drive's setpoint in that law, not on its stiffness: each
+    /// joint then settles at this fraction of its target (a miscalibrated drive).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub actuator_gain: Option<Magnitude>,
     /// Control steps between a command and its execution.

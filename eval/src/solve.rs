@@ -16,7 +16,6 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use tasks::solver::{Solver, run_episode};
-use tasks::task::assets_dir;
 use tasks::{ControlMode, Env, EnvOptions, TaskError, task_entry};
 
 /// What to solve: a validated configuration, with explicit seeds.
@@ -157,9 +156,7 @@ pub fn solve(
 ) -> Result<SolveReport, TaskError> {
     let _span = tracing::info_span!("solve", task = %config.task, mode = %config.mode).entered();
     let entry = task_entry(&config.task)?;
-    let model = Arc::new(mujoco::Model::from_xml_file(
-        assets_dir().join(entry.scene),
-    )?);
+    let model = Arc::new(entry.load_model()?);
     // One env up front, so a task that cannot be built fails the run rather than every seed.
     let probe = Env::with_model(
         entry.name,

@@ -32,8 +32,15 @@ pub struct Data {
     model: Arc<Model>,
     /// Set when a call failed; the state is undefined until `reset` or a snapshot restore.
     poisoned: Option<String>,
-    /// Scratch copy of `qacc_warmstart`, so that `forward` does not change the future.
+    /// Scratch copies of the state `forward` must not change.
+    saved: ForwardScratch,
+}
+
+/// What [`Data::forward`] saves and puts back.
+#[derive(Debug, Default)]
+struct ForwardScratch {
     warmstart: Vec<f64>,
+    qpos: Vec<f64>,
 }
 
 // SAFETY: an mjData is a heap block used only through `&mut Data` (or `&Data` on the owning
@@ -111,12 +118,15 @@ impl Data {
             call: "mj_makeData",
             message: "returned null: the model's buffers are too large".into(),
         })?;
-        let warmstart = vec![0.0; model.nv()];
+        let saved = ForwardScratch {
+            warmstart: vec![0.0; model.nv()],
+            qpos: vec![0.0; model.nq()],
+        };
         Ok(Data {
             ptr,
             model,
             poisoned: None,
-            warmstart,
+            saved,
         })
     }
 
@@ -216,16 +226,18 @@ impl Data {
     }
 
     /// Recomputes every derived quantity (poses, contacts, sensors) for the current state
-    /// without advancing time. `qacc_warmstart` is preserved, so calling it never changes a
-    /// later trajectory.
+    /// without advancing time. `qacc_warmstart` and `qpos` are preserved, so calling it never
+    /// changes a later trajectory: `mj_forward` rewrites the warm start, and it normalizes
+    /// free-joint quaternions in `qpos` in place, which can move an already normalized one by
+    /// an ulp (measured: a restored StackCube state diverged from its replay at the first step).
     pub fn forward(&mut self) -> Result<()> {
-        let mut warmstart = std::mem::take(&mut self.warmstart);
-        warmstart.copy_from_slice(self.qacc_warmstart());
-        self.warmstart = warmstart;
+        let mut saved = std::mem::take(&mut self.saved);
+        saved.warmstart.copy_from_slice(self.qacc_warmstart());
+        saved.qpos.copy_from_slice(self.qpos());
         let result = self.run("mj_forward", sys::csa_mj_forward);
-        let warmstart = std::mem::take(&mut self.warmstart);
-        self.qacc_warmstart_mut().copy_from_slice(&warmstart);
-        self.warmstart = warmstart;
+        self.qacc_warmstart_mut().copy_from_slice(&saved.warmstart);
+        self.qpos_mut().copy_from_slice(&saved.qpos);
+        self.saved = saved;
         result
     }
 
@@ -334,6 +346,16 @@ impl Data {
         };
     }
 
+    /// The dense joint-space inertia matrix (nv × nv, row-major) of the last `step1` or
+    /// `forward`, written into `out` (resized to nv²).
+    pub fn full_inertia(&self, out: &mut Vec<f64>) {
+        let nv = self.model.nv();
+        out.resize(nv * nv, 0.0);
+        // SAFETY: `out` holds nv² numbers and `qM` holds the model's nM entries; mj_fullM only
+        // reads the model's sparsity structure and cannot raise.
+        unsafe { sys::mj_fullM(self.model.as_ptr(), out.as_mut_ptr(), self.raw().qM) };
+    }
+
     /// World position of a body's frame.
     pub fn body_pos(&self, body: BodyId) -> [f64; 3] {
         self.xpos()[body.0]
@@ -403,5 +425,11 @@ impl Data {
         cam_xpos: cam_xpos, ncam, [f64; 3];
         /// Camera orientations (columns: camera x, y, z axes in world; it looks along −z).
         cam_xmat: cam_xmat, ncam, [f64; 9];
+        /// World position of each joint's anchor.
+        xanchor: xanchor, njnt, [f64; 3];
+        /// World direction of each joint's axis.
+        xaxis: xaxis, njnt, [f64; 3];
+        /// Centre of mass of the subtree rooted at each body.
+        subtree_com: subtree_com, nbody, [f64; 3];
     }
 }

@@ -25,7 +25,7 @@ mod snapshot;
 pub use data::{Contact, Data};
 pub use error::{MjError, Result};
 pub use ids::{ActuatorId, BodyId, CameraId, GeomId, JointId, SensorId, SiteId};
-pub use model::{CameraIntrinsics, Model};
+pub use model::{CameraIntrinsics, Model, SolverOptions};
 #[cfg(feature = "render")]
 pub use render::{Frame, RenderOptions, Renderer};
 pub use runtime::{raise_error_for_test, version};

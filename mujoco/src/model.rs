@@ -110,6 +110,16 @@ macro_rules! model_arrays_ro {
     };
 }
 
+/// The `<option>` settings that decide a step's cost: timestep (s), constraint-solver
+/// iterations and tolerance, and noslip iterations.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolverOptions {
+    pub timestep: f64,
+    pub iterations: usize,
+    pub tolerance: f64,
+    pub noslip_iterations: usize,
+}
+
 /// A camera's pinhole intrinsics at a given image size (MuJoCo cameras have square pixels and
 /// a vertical field of view).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -415,6 +425,50 @@ impl Model {
         self.raw().opt.timestep
     }
 
+    /// The integration and constraint-solver settings of `<option>`.
+    pub fn solver_options(&self) -> SolverOptions {
+        let o = &self.raw().opt;
+        SolverOptions {
+            timestep: o.timestep,
+            iterations: o.iterations as usize,
+            tolerance: o.tolerance,
+            noslip_iterations: o.noslip_iterations as usize,
+        }
+    }
+
+    /// Changes the settings of `<option>` that [`SolverOptions`] holds, on an owned model
+    /// (for measuring cheaper physics settings without editing the scene files).
+    pub fn set_solver_options(&mut self, options: &SolverOptions) -> Result<()> {
+        let to_int = |what: &'static str, n: usize| {
+            i32::try_from(n).map_err(|_| MjError::SizeMismatch {
+                what,
+                expected: i32::MAX as usize,
+                actual: n,
+            })
+        };
+        let iterations = to_int("solver iterations", options.iterations)?;
+        let noslip = to_int("noslip iterations", options.noslip_iterations)?;
+        // SAFETY: `&mut self` is the only reference to this owned model.
+        let o = unsafe { &mut (*self.ptr.as_ptr()).opt };
+        o.timestep = options.timestep;
+        o.iterations = iterations;
+        o.tolerance = options.tolerance;
+        o.noslip_iterations = noslip;
+        Ok(())
+    }
+
+    /// The gravity vector (`<option gravity>`, m/s²).
+    pub fn gravity(&self) -> [f64; 3] {
+        self.raw().opt.gravity
+    }
+
+    /// Whether joint `joint` is a slide joint (otherwise hinge, ball or free).
+    pub fn joint_is_slide(&self, joint: JointId) -> bool {
+        // SAFETY: `jnt_type` has njnt entries; the id came from this model.
+        let kind = unsafe { *self.raw().jnt_type.add(joint.index()) };
+        kind == sys::mjtJoint__mjJNT_SLIDE as i32
+    }
+
     /// The offscreen framebuffer size that a renderer gets (`<visual><global offwidth offheight>`).
     pub fn offscreen_size(&self) -> (usize, usize) {
         let g = &self.raw().vis.global;
@@ -484,6 +538,8 @@ impl Model {
         geom_rgba, geom_rgba_mut: geom_rgba, ngeom, [f32; 4];
         /// Damping per degree of freedom.
         dof_damping, dof_damping_mut: dof_damping, nv, f64;
+        /// Rotor armature (added inertia) per degree of freedom.
+        dof_armature, dof_armature_mut: dof_armature, nv, f64;
         /// Actuator gain parameters (`mjNGAIN` = 10 per actuator).
         actuator_gainprm, actuator_gainprm_mut: actuator_gainprm, nu, [f64; 10];
         /// Actuator bias parameters (`mjNBIAS` = 10 per actuator).
@@ -509,6 +565,10 @@ impl Model {
     model_arrays! {
         /// Geom group (0..5), used for visibility in rendering.
         geom_group, geom_group_mut: geom_group, ngeom, i32;
+        /// Geom contact type bits.
+        geom_contype, geom_contype_mut: geom_contype, ngeom, i32;
+        /// Geom contact affinity bits.
+        geom_conaffinity, geom_conaffinity_mut: geom_conaffinity, ngeom, i32;
     }
 
     // Index arrays are read-only: MuJoCo trusts them when it writes into its buffers.
@@ -521,5 +581,12 @@ impl Model {
         jnt_dofadr: jnt_dofadr, njnt, i32;
         /// Parent of each body (0 for the world's children).
         body_parentid: body_parentid, nbody, i32;
+        /// Body that owns each joint.
+        jnt_bodyid: jnt_bodyid, njnt, i32;
+    }
+
+    model_arrays_ro! {
+        /// Mass of the subtree rooted at each body (`mj_setConst` keeps it current).
+        body_subtreemass: body_subtreemass, nbody, f64;
     }
 }

@@ -76,3 +76,21 @@ fn snapshot_of_another_model_is_refused() {
     let err = snapshot.restore(&mut other).unwrap_err();
     assert!(matches!(err, mujoco::MjError::SizeMismatch { .. }), "{err}");
 }
+
+#[test]
+fn forward_leaves_qpos_untouched_even_an_unnormalized_quaternion() {
+    // mj_forward normalizes free-joint quaternions in qpos in place; a normalized one can move
+    // by an ulp, which made a restored task state diverge from its replay. Data::forward
+    // must leave the state exactly as it was.
+    let model = arm_model();
+    let mut data = Data::new(model.clone()).unwrap();
+    run(&mut data, 0, 50);
+    let free = (0..model.njnt())
+        .find(|&j| model.jnt_qposadr()[j] as usize + 7 <= model.nq() && j >= 9)
+        .expect("the scene has free-jointed cubes after the 9 arm joints");
+    let adr = model.jnt_qposadr()[free] as usize;
+    data.qpos_mut()[adr + 3..adr + 7].copy_from_slice(&[2.0, 0.0, 0.0, 0.0]);
+    let before = state_bits(&data);
+    data.forward().unwrap();
+    assert_eq!(state_bits(&data), before);
+}

@@ -14,26 +14,28 @@
   Actuator order: act_joint1..7, act_finger_left, act_finger_right.
 
   Drive. ManiSkill drives every joint with a PhysX force drive of stiffness 1e3,
-  damping 1e2 and force limit 100. Here:
-    * stiffness: <position kp="1000"> with forcerange +-100 (clamps the P term only);
-    * damping: joint damping="100" (qfrc_passive), which the implicit integrator
-      treats implicitly, so the stiff PD stays stable at the control timestep. It is
-      the same law as the drive (target velocity is always 0) except that PhysX also
-      clamps the D term at 100 N(m); at the speeds these tasks reach the clamp is
-      never active. Scaling "arm joint damping" therefore scales kv.
-    * a small rotor armature (0.01) only for numerical margin on the light distal links.
+  damping 1e2 and force limit 100 on the whole drive force (P + D), solved
+  implicitly inside PhysX's position iterations. Here:
+    * arm: the drive is computed in code (tasks/src/sim.rs, ArmDrive: the PhysX law,
+      with the ShiftSpec's actuator_gain and joint_damping), so the arm joints carry no
+      damping and no armature (PhysX sets neither), and the act_joint* actuators are
+      plain motors through which the code applies the drive's torque each step;
+    * fingers: <position kp="1000"> with forcerange +-100 plus joint damping 100, which
+      MuJoCo's Euler integrator treats implicitly. The largest finger error is 0.05 m,
+      so |kp e| <= 50 and PhysX's clamp on P + D never engages: the same law. The fingers
+      keep a rotor armature of 0.01 (PhysX has none) for numerical margin: without it the
+      15 g finger under kp = 1000 is near the explicit stability edge at 200 Hz and the
+      pinch fails (measured: PickCube's solver 0.85, the fingers sinking into the cube).
   The gripper uses two independent position actuators that the controller always
   sets to the same target (ManiSkill's mimic controller does the same); ctrlrange
   [-0.01, 0.04] so a "closed" command keeps squeezing below the 0 joint limit.
 
   Gravity compensation. ManiSkill disables gravity on every robot link; MuJoCo 2.2.2
   has no gravcomp attribute. The `tasks` crate splits every physics step into
-  mj_step1 / mj_step2 and in between writes
-      qfrc_applied[dof] = qfrc_bias[dof]   for dofs 0..8 (7 arm joints + 2 fingers)
-  (qfrc_bias is the gravity + Coriolis/centrifugal bias of the robot's own links,
-  which form a separate kinematic tree from the objects, so a grasped object's weight
-  is NOT compensated, as in ManiSkill). Compensating the velocity-product part too is
-  a small deviation from "gravity off" that is negligible at these speeds.
+  mj_step1 / mj_step2 and in between writes each robot joint's gravity hold torque
+  (from its subtree's mass and centre of mass) into qfrc_applied. Gravity only: PhysX
+  keeps the Coriolis and centrifugal terms, and so do we; a grasped object's weight is
+  not compensated, as in ManiSkill.
 
   Collision bits: robot geoms contype=2 conaffinity=1, world/objects contype=1
   conaffinity=1. So the robot collides with the table and the objects, and never with
@@ -44,19 +46,30 @@
   friction so a pinched cube does not spin about the finger normal). Everything else
   keeps MuJoCo's default sliding friction overridden to 0.3 by the scene defaults.
 
-  Wrist camera: every scene carries the panda_wristcam mount (panda_v3): a 0.564 kg
+  Wrist camera: this file is the panda_wristcam robot (panda_v3): a 0.564 kg
   camera_link on the hand and the camera "hand_camera" looking along the hand +z
   (the approach direction), 128x128, fovy 90 deg. The camera is at the identity pose
   of camera_link; MuJoCo cameras look along their -z with y up, so in the hand frame
   the camera axes are x = hand +y, y = hand +x (xyaxes "0 1 0 1 0 0").
   Mount chain: realsense_joint (0.035, 0, 0.036) rpy (0, -pi/2, pi) then
   camera_link_joint (0, 0.02, 0.0115) gives hand-frame position (0.0465, -0.02, 0.036).
+  The plain `panda` robot (panda_v2: PickCube, PushCube) has no camera; `tasks` makes it
+  from this file at load (tasks::scene::load) by removing the mount's mass, inertia and
+  collision, so one robot file serves both and the camera frame stays for renders.
 -->
 <mujoco model="panda">
   <default>
     <default class="panda">
-      <joint damping="100" armature="0.01" limited="true"/>
-      <position kp="1000" forcelimited="true" forcerange="-100 100" ctrllimited="true"/>
+      <joint damping="0" armature="0" limited="true"/>
+      <!-- MuJoCo's actuator shortcuts share one default, so the arm motors and the finger
+           servos each get a class of their own. -->
+      <default class="panda_arm_motor">
+        <motor ctrllimited="false" forcelimited="false"/>
+      </default>
+      <default class="panda_finger_joint">
+        <joint damping="100" armature="0.01"/>
+        <position kp="1000" forcelimited="true" forcerange="-100 100" ctrllimited="true"/>
+      </default>
       <default class="panda_col">
         <geom contype="2" conaffinity="1" condim="3" friction="0.3 0.005 0.0001"
               group="1" rgba="0.95 0.95 0.95 1"/>
@@ -145,7 +158,7 @@
 
                       <body name="panda_leftfinger" pos="0 0 0.0584">
                         <inertial pos="0 0.01 0.03" mass="0.015" diaginertia="2.375e-06 2.375e-06 7.5e-07"/>
-                        <joint name="panda_finger_joint1" type="slide" axis="0 1 0" range="0 0.04"/>
+                        <joint name="panda_finger_joint1" class="panda_finger_joint" type="slide" axis="0 1 0" range="0 0.04"/>
                         <geom name="left_mount" class="panda_finger" type="box" pos="0 0.0185 0.011" size="0.011 0.0075 0.01"/>
                         <geom name="left_carriage" class="panda_finger" type="box" pos="0 0.0068 0.0022" size="0.011 0.0044 0.0019"/>
                         <geom name="left_diagonal" class="panda_finger" type="box" pos="0 0.0159 0.02835" euler="0.5236 0 0" size="0.00875 0.0035 0.01175"/>
@@ -153,7 +166,7 @@
                       </body>
                       <body name="panda_rightfinger" pos="0 0 0.0584">
                         <inertial pos="0 -0.01 0.03" mass="0.015" diaginertia="2.375e-06 2.375e-06 7.5e-07"/>
-                        <joint name="panda_finger_joint2" type="slide" axis="0 -1 0" range="0 0.04"/>
+                        <joint name="panda_finger_joint2" class="panda_finger_joint" type="slide" axis="0 -1 0" range="0 0.04"/>
                         <geom name="right_mount" class="panda_finger" type="box" pos="0 -0.0185 0.011" size="0.011 0.0075 0.01"/>
                         <geom name="right_carriage" class="panda_finger" type="box" pos="0 -0.0068 0.0022" size="0.011 0.0044 0.0019"/>
                         <geom name="right_diagonal" class="panda_finger" type="box" pos="0 -0.0159 0.02835" euler="-0.5236 0 0" size="0.00875 0.0035 0.01175"/>
@@ -171,14 +184,14 @@
   </worldbody>
 
   <actuator>
-    <position name="act_joint1" class="panda" joint="panda_joint1" ctrlrange="-2.8973 2.8973"/>
-    <position name="act_joint2" class="panda" joint="panda_joint2" ctrlrange="-1.7628 1.7628"/>
-    <position name="act_joint3" class="panda" joint="panda_joint3" ctrlrange="-2.8973 2.8973"/>
-    <position name="act_joint4" class="panda" joint="panda_joint4" ctrlrange="-3.0718 -0.0698"/>
-    <position name="act_joint5" class="panda" joint="panda_joint5" ctrlrange="-2.8973 2.8973"/>
-    <position name="act_joint6" class="panda" joint="panda_joint6" ctrlrange="-0.0175 3.7525"/>
-    <position name="act_joint7" class="panda" joint="panda_joint7" ctrlrange="-2.8973 2.8973"/>
-    <position name="act_finger_left" class="panda" joint="panda_finger_joint1" ctrlrange="-0.01 0.04"/>
-    <position name="act_finger_right" class="panda" joint="panda_finger_joint2" ctrlrange="-0.01 0.04"/>
+    <motor name="act_joint1" class="panda_arm_motor" joint="panda_joint1"/>
+    <motor name="act_joint2" class="panda_arm_motor" joint="panda_joint2"/>
+    <motor name="act_joint3" class="panda_arm_motor" joint="panda_joint3"/>
+    <motor name="act_joint4" class="panda_arm_motor" joint="panda_joint4"/>
+    <motor name="act_joint5" class="panda_arm_motor" joint="panda_joint5"/>
+    <motor name="act_joint6" class="panda_arm_motor" joint="panda_joint6"/>
+    <motor name="act_joint7" class="panda_arm_motor" joint="panda_joint7"/>
+    <position name="act_finger_left" class="panda_finger_joint" joint="panda_finger_joint1" ctrlrange="-0.01 0.04"/>
+    <position name="act_finger_right" class="panda_finger_joint" joint="panda_finger_joint2" ctrlrange="-0.01 0.04"/>
   </actuator>
 </mujoco>

@@ -7,22 +7,34 @@
   y in [-1.209, 1.209]. Ground plane at z = -0.9196429. The table collides as the plane
   z = 0 ("table_top"; see below why), the box is drawn.
 
-  Physics (the choice, and why; measured with a scripted pinch-and-lift of the 4 cm cube):
-    * timestep 0.005 s = 200 Hz, i.e. 10 physics steps per 20 Hz control step
-      (ManiSkill runs 100 Hz PhysX with 5 substeps). At 0.01 s the 25 g fingers under
-      kp = 1000 are at the explicit stability edge and tunnel through the cube when
-      closing; at 0.005 s the pinch is stable. The task crate takes the substep count as
+  Physics (the choice, and why; measured with eval/examples/physics_candidates.rs: solver
+  success per task and controller, the held cube's creep in the hand over a 3 s transport,
+  exact replay, conformance with the recorded ManiSkill responses, step rate):
+    * timestep 0.005 s = 200 Hz, i.e. 10 physics steps per 20 Hz control step (ManiSkill runs
+      100 Hz PhysX with 5 substeps). The arm drive (tasks/src/sim.rs) is solved in code in 8
+      sub-iterations per step and clamped per 10 ms window, PhysX's step. 100 Hz was tried:
+      the 25 g fingers under kp = 1000 are then at the explicit stability edge; with finger
+      armature 0.05 the pinch holds but StackCube drops to 0.97 and the creep doubles
+      (4.2 mm mean), so it was not adopted. The task crate takes the substep count as
       round(0.05 / timestep), so changing the timestep here keeps 20 Hz control.
-    * implicit integrator: the 100 N.s/m (N.m.s/rad) joint damping that stands in for
-      the PD kv is integrated implicitly, which keeps kp = 1000 / kv = 100 stable.
+    * Euler integrator: the arm carries no stiff passive force any more (its drive is in
+      code), and Euler still treats the fingers' joint damping (100) implicitly; it is cheaper
+      than the implicit integrator, whose velocity derivative of a clamped actuator is wrong
+      in 2.2.2 anyway.
     * pyramidal friction cones (MuJoCo's default). Elliptic cones with the fingers'
       friction 2.0 make the normal contact several times softer at this timestep
       (a pinched cube sank 6-12 mm into the fingertips); pyramidal holds it with
       about 2.6 mm of soft-contact penetration at the 27 N pinch force.
     * contact solref (0.01, 1) = the stiffest time constant allowed at this timestep
-      (2 x timestep), solimp (0.95, 0.99, 0.001); Newton solver; 10 noslip iterations,
-      which stop a held cube from creeping down the fingers (2 mm without, 0.4 mm with,
-      over 3 s of transport).
+      (2 x timestep), solimp (0.95, 0.99, 0.001).
+    * Newton solver, 50 iterations, tolerance 1e-10, 10 noslip iterations. Cheaper settings
+      were measured (30 seeds per task and controller): tolerance 1e-6, 10 iterations and
+      2 noslip iterations each keep every solver at 1.00, the creep (2.08 mm mean, 3.79 mm
+      max over 10 PickCube transports) and the conformance unchanged, and none is measurably
+      faster (Newton converges in a few iterations, noslip in one or two). Only dropping
+      noslip is: 1.8x the step rate, because it also skips MuJoCo's dense constraint
+      projection (about a fifth of a step), but the creep grows to 2.71 / 4.37 mm, past the
+      bound, so noslip stays.
   Default contact material 0.3 sliding friction (ManiSkill's default), restitution 0.
 
   Cameras (SAPIEN look_at(eye, target, up=+z) converted to MuJoCo xyaxes with
@@ -39,7 +51,7 @@
 -->
 <mujoco model="table_scene">
   <compiler angle="radian" coordinate="local" inertiafromgeom="auto"/>
-  <option timestep="0.005" integrator="implicit" cone="pyramidal" impratio="1"
+  <option timestep="0.005" integrator="Euler" cone="pyramidal" impratio="1"
           solver="Newton" iterations="50" tolerance="1e-10" noslip_iterations="10"
           gravity="0 0 -9.81"/>
   <size njmax="600" nconmax="150"/>

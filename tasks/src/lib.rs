@@ -3,9 +3,11 @@
 //! What it has:
 //! - MJCF scenes in `assets/` (the Panda with its wrist camera, the table, the objects) for
 //!   StackCube-v1, PickCube-v1 and PushCube-v1; see `assets/table_scene.xml` for the physics
-//!   settings and why;
-//! - [`Sim`]: one scene in simulation, with ManiSkill's gravity-free robot (bias compensation
-//!   between `mj_step1` and `mj_step2`), 20 Hz control over 200 Hz physics, and
+//!   settings and why; [`TaskEntry::load_model`] loads a scene as the task's robot variant
+//!   (`panda_wristcam` or the camera-less `panda`, as in ManiSkill);
+//! - [`Sim`]: one scene in simulation, with ManiSkill's PhysX joint drive computed in code
+//!   ([`sim::ArmDrive`]: the whole P + D force clamped per 10 ms, solved implicitly in
+//!   sub-iterations), gravity-only compensation, 20 Hz control over 200 Hz physics, and
 //!   contact-force grasp detection;
 //! - [`Controller`]: ManiSkill's `pd_joint_delta_pos`, `pd_joint_pos` and `pd_ee_delta_pose`
 //!   action semantics (see [`controller`] for the rotation convention);

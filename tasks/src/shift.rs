@@ -14,7 +14,7 @@ use mujoco::{CameraId, Model, Snapshot};
 use nalgebra::{Point3, Vector3};
 
 use crate::TaskError;
-use crate::task::{Env, EnvOptions, StepOutcome, TaskState, assets_dir, task_entry};
+use crate::task::{Env, EnvOptions, StepOutcome, TaskState, task_entry};
 
 /// The camera whose pixels the observation shift moves (ManiSkill's sensor camera).
 pub const PERCEPTION_CAMERA: &str = "base_camera";
@@ -69,11 +69,11 @@ pub struct ShiftedEnv {
     queue: VecDeque<Vec<f64>>,
 }
 
-/// Multiplies the dynamics parameters a ShiftSpec names, on an owned copy of the scene.
+/// Multiplies the object parameters a ShiftSpec names (mass, friction) on an owned copy of
+/// the scene. The arm's drive is not in the model: [`shift_drive`] edits it.
 fn shifted_model(model: &Model, env: &Env, spec: &ResolvedSpec) -> Result<Model, TaskError> {
     let mut copy = model.try_clone()?;
     if let Some(d) = &spec.dynamics {
-        let robot = env.sim().robot().clone();
         let (objects, _) = env.task().objects(env.sim());
         for object in &objects {
             let body = copy.body_id(object.name)?;
@@ -89,18 +89,23 @@ fn shifted_model(model: &Model, env: &Env, spec: &ResolvedSpec) -> Result<Model,
                 copy.geom_friction_mut()[g][0] *= d.object_friction;
             }
         }
-        for dof in robot.arm_dofs {
-            copy.dof_damping_mut()[dof] *= d.joint_damping;
-        }
-        for act in robot.arm_actuators {
-            // The actuator's gain, not its bias: a position servo's force becomes
-            // `g·kp·target − kp·q`, so each joint settles at `g` times its target (a
-            // miscalibrated drive). Joint stiffness and damping stay.
-            copy.actuator_gainprm_mut()[act][0] *= d.actuator_gain;
-        }
         copy.recompute_constants()?;
     }
     Ok(copy)
+}
+
+/// Applies a ShiftSpec's arm factors to the PhysX-law drive (`tasks::sim::ArmDrive`):
+/// `actuator_gain` scales the setpoint (`kp·(g·q* − q)`, so each joint settles at `g` times
+/// its target: a miscalibrated drive) and `joint_damping` multiplies the drive's damping,
+/// which acts inside the force clamp as PhysX's does.
+pub fn shift_drive(drive: &mut crate::sim::ArmDrive, spec: &ResolvedSpec) {
+    if let Some(d) = &spec.dynamics {
+        drive
+            .target_gain
+            .iter_mut()
+            .for_each(|g| *g *= d.actuator_gain);
+        drive.damping.iter_mut().for_each(|c| *c *= d.joint_damping);
+    }
 }
 
 impl ShiftedEnv {
@@ -111,7 +116,7 @@ impl ShiftedEnv {
         spec: &ResolvedSpec,
     ) -> Result<ShiftedEnv, TaskError> {
         let entry = task_entry(name)?;
-        let source = Arc::new(Model::from_xml_file(assets_dir().join(entry.scene))?);
+        let source = Arc::new(entry.load_model()?);
         let source_env = Env::with_model(name, source.clone(), options.clone())?;
         let model = if spec.dynamics.is_some() {
             Arc::new(shifted_model(&source, &source_env, spec)?)
@@ -119,6 +124,7 @@ impl ShiftedEnv {
             source
         };
         let mut env = Env::with_model(name, model.clone(), options)?;
+        shift_drive(env.sim_mut().drive_mut(), spec);
         // Poses are derived quantities: an episode start computes them.
         env.reset(0)?;
         let camera = projection(&env, model.camera_id(PERCEPTION_CAMERA)?)?;

@@ -1,12 +1,42 @@
 //! One simulated scene with the Panda in it: named handles into the model, the physics step
-//! with gravity compensation, the control step (targets held over the substeps), and
-//! contact-based grasp detection.
+//! (ManiSkill's PhysX joint drive computed in code, gravity compensation), the control step
+//! (targets held over the substeps), and contact-based grasp detection.
+//!
+//! # The arm drive, and why it is computed here
+//!
+//! ManiSkill drives every Panda joint with a PhysX articulation drive (stiffness 1e3, damping
+//! 1e2, force limit 100, `eDRIVE_LIMITS_ARE_FORCES`). PhysX's TGS solver runs the drive
+//! implicitly in each of its 15 position iterations of a 10 ms step and clamps the impulse the
+//! drive accumulates over that step to ±limit·dt, so the *whole* force `kp·e − kd·q̇` saturates
+//! and a large error spends the allowance early in the step
+//! (`../shared/facts/physx_drive_vs_mujoco.md`). MJCF cannot say that in MuJoCo 2.2.2: a
+//! `position` actuator clamps only the P term, joint damping adds an unclamped D term, and the
+//! implicit integrator keeps a clamped actuator's velocity derivative. Measured against the
+//! recorded ManiSkill responses (`csa conformance`), the MJCF drive is off by up to 203 mm of
+//! TCP on a full-range step, the best MJCF-only variant still by 64 mm.
+//!
+//! So [`ArmDrive`] emulates the PhysX drive: at every MuJoCo step it runs
+//! [`ArmDrive::iterations`] Gauss–Seidel sub-iterations of the backward-Euler drive impulse
+//! over the arm's 7×7 joint-space inertia, clamps the impulse accumulated over each 10 ms
+//! window (ManiSkill's physics step), hands MuJoCo the step's impulse as a joint torque
+//! (the arm's `motor` actuators), and after MuJoCo's step moves the arm joints by the
+//! sub-iterations' displacement plus MuJoCo's own velocity change from everything else
+//! (contacts, limits, Coriolis) times the step. Contacts stay MuJoCo's; the cost is a 7×7
+//! inverse and 7·n scalar updates per step (see `cargo xtask bench`).
+//!
+//! The fingers keep MuJoCo's own drive (`position` kp 1000, force range ±100, joint damping
+//! 100, implicit in MuJoCo's Euler integrator): the largest finger error is 0.05 m, so
+//! |kp·e| ≤ 50 < 100 and ManiSkill's clamp on P + D never engages; the two laws agree.
+//!
+//! Gravity compensation removes gravity only (ManiSkill sets `disable_gravity` on every robot
+//! link; PhysX keeps the Coriolis terms): the hold torque of each robot joint is computed from
+//! its subtree's mass and centre of mass, so a grasped object's weight is not compensated.
 
 use std::path::Path;
 use std::sync::Arc;
 
 use mujoco::{BodyId, Data, Model, SiteId};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, SMatrix, Translation3, UnitQuaternion, Vector3};
 
 use crate::TaskError;
 use crate::controller::JointTargets;
@@ -14,6 +44,66 @@ use crate::kinematics::{ARM_DOF, ArmChain};
 
 /// Control period (s): ManiSkill's 20 Hz.
 pub const CONTROL_DT: f64 = 0.05;
+
+/// ManiSkill's physics step (s): its drive clamps the impulse of one such window.
+pub const PHYSX_DT: f64 = 0.01;
+/// Position iterations of ManiSkill's TGS solver per physics step.
+pub const PHYSX_POSITION_ITERATIONS: usize = 15;
+/// ManiSkill's arm drive (`PDJointPosControllerConfig` of the Panda): stiffness (N·m/rad),
+/// damping (N·m·s/rad) and force limit (N·m).
+pub const ARM_STIFFNESS: f64 = 1e3;
+pub const ARM_DAMPING: f64 = 1e2;
+pub const ARM_FORCE_LIMIT: f64 = 100.0;
+
+/// The arm's joint drive: the PhysX law, per joint, with the ShiftSpec's handles.
+///
+/// The torque it stands for is `clamp(kp·(g·q* − q) − kd·q̇, ±limit)`, solved implicitly:
+/// `target_gain` (`g`, the ShiftSpec's `actuator_gain`) scales the setpoint, so a joint
+/// settles at `g` times its target (a miscalibrated drive); `damping` (the ShiftSpec's
+/// `joint_damping` multiplies it) acts inside the clamp, as PhysX's does.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ArmDrive {
+    pub stiffness: [f64; ARM_DOF],
+    pub damping: [f64; ARM_DOF],
+    pub force_limit: [f64; ARM_DOF],
+    pub target_gain: [f64; ARM_DOF],
+}
+
+impl Default for ArmDrive {
+    fn default() -> Self {
+        ArmDrive {
+            stiffness: [ARM_STIFFNESS; ARM_DOF],
+            damping: [ARM_DAMPING; ARM_DOF],
+            force_limit: [ARM_FORCE_LIMIT; ARM_DOF],
+            target_gain: [1.0; ARM_DOF],
+        }
+    }
+}
+
+impl ArmDrive {
+    /// Sub-iterations per MuJoCo step of length `timestep`, so that each lasts about as long
+    /// as one of PhysX's position iterations (8 at 200 Hz, 15 at 100 Hz).
+    pub fn iterations(timestep: f64) -> usize {
+        ((PHYSX_POSITION_ITERATIONS as f64) * timestep / PHYSX_DT)
+            .round()
+            .max(1.0) as usize
+    }
+}
+
+/// Per-step scratch of the drive, kept so that a step allocates nothing.
+#[derive(Debug, Clone)]
+struct DriveScratch {
+    /// Dense joint-space inertia (nv × nv).
+    inertia: Vec<f64>,
+    /// Impulse (N·m·s) accumulated in the current 10 ms window, per arm joint.
+    window_impulse: [f64; ARM_DOF],
+    /// MuJoCo steps taken in the current window.
+    window_step: usize,
+    /// `dq − h·v_end` of the last drive solve, added to the arm qpos after `mj_step2`.
+    qpos_correction: [f64; ARM_DOF],
+    /// Gravity hold torque of each robot dof (arm, then fingers).
+    hold: [f64; ARM_DOF + 2],
+}
 
 /// Names the robot must have in the scene (see `assets/panda.xml`).
 const ARM_JOINTS: [&str; ARM_DOF] = [
@@ -40,6 +130,10 @@ const FINGER_ACTUATORS: [&str; 2] = ["act_finger_left", "act_finger_right"];
 /// Indices of the robot's joints, actuators, bodies and sites in one model.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RobotHandles {
+    /// Joint indices (arm, then the two fingers).
+    pub joints: [usize; ARM_DOF + 2],
+    /// Whether each of those joints slides (the fingers) rather than turns.
+    pub slide: [bool; ARM_DOF + 2],
     pub arm_qpos: [usize; ARM_DOF],
     pub arm_dofs: [usize; ARM_DOF],
     pub finger_qpos: [usize; 2],
@@ -57,11 +151,15 @@ impl RobotHandles {
     fn resolve(model: &Model) -> Result<RobotHandles, TaskError> {
         let joint = |name: &str| model.joint_id(name);
         let actuator = |name: &str| model.actuator_id(name).map(|a| a.index());
+        let mut joints = [0; ARM_DOF + 2];
+        let mut slide = [false; ARM_DOF + 2];
         let mut arm_qpos = [0; ARM_DOF];
         let mut arm_dofs = [0; ARM_DOF];
         let mut arm_actuators = [0; ARM_DOF];
         for i in 0..ARM_DOF {
             let j = joint(ARM_JOINTS[i])?;
+            joints[i] = j.index();
+            slide[i] = model.joint_is_slide(j);
             arm_qpos[i] = model.joint_qpos_adr(j);
             arm_dofs[i] = model.joint_dof_adr(j);
             arm_actuators[i] = actuator(ARM_ACTUATORS[i])?;
@@ -71,11 +169,15 @@ impl RobotHandles {
         let mut finger_actuators = [0; 2];
         for i in 0..2 {
             let j = joint(FINGER_JOINTS[i])?;
+            joints[ARM_DOF + i] = j.index();
+            slide[ARM_DOF + i] = model.joint_is_slide(j);
             finger_qpos[i] = model.joint_qpos_adr(j);
             finger_dofs[i] = model.joint_dof_adr(j);
             finger_actuators[i] = actuator(FINGER_ACTUATORS[i])?;
         }
         Ok(RobotHandles {
+            joints,
+            slide,
             arm_qpos,
             arm_dofs,
             finger_qpos,
@@ -140,9 +242,16 @@ pub struct Sim {
     model: Arc<Model>,
     data: Data,
     robot: RobotHandles,
-    robot_dofs: Vec<usize>,
     substeps: usize,
     base: Isometry3<f64>,
+    drive: ArmDrive,
+    /// The arm targets the drive holds (the controller's, before `target_gain`).
+    arm_targets: [f64; ARM_DOF],
+    /// Drive sub-iterations per MuJoCo step.
+    iterations: usize,
+    /// MuJoCo steps per 10 ms drive window.
+    window_steps: usize,
+    scratch: DriveScratch,
 }
 
 impl Sim {
@@ -162,13 +271,16 @@ impl Sim {
                 reason: format!("timestep {timestep} does not divide the 0.05 s control period"),
             });
         }
-        let mut robot_dofs: Vec<usize> = robot
-            .arm_dofs
-            .iter()
-            .chain(&robot.finger_dofs)
-            .copied()
-            .collect();
-        robot_dofs.sort_unstable();
+        let window_steps = (PHYSX_DT / timestep).round() as usize;
+        if window_steps == 0 || !substeps.is_multiple_of(window_steps) {
+            return Err(TaskError::BadScene {
+                file: model.origin().to_path_buf(),
+                reason: format!(
+                    "timestep {timestep} must divide ManiSkill's 0.01 s physics step, which the \
+                     arm drive clamps over"
+                ),
+            });
+        }
         let mut data = Data::new(model.clone())?;
         data.forward()?;
         let p = data.body_pos(robot.base);
@@ -177,13 +289,24 @@ impl Sim {
             Translation3::new(p[0], p[1], p[2]),
             UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3])),
         );
+        let iterations = ArmDrive::iterations(timestep);
         Ok(Sim {
             model,
             data,
             robot,
-            robot_dofs,
             substeps,
             base,
+            drive: ArmDrive::default(),
+            arm_targets: [0.0; ARM_DOF],
+            iterations,
+            window_steps,
+            scratch: DriveScratch {
+                inertia: Vec::new(),
+                window_impulse: [0.0; ARM_DOF],
+                window_step: 0,
+                qpos_correction: [0.0; ARM_DOF],
+                hold: [0.0; ARM_DOF + 2],
+            },
         })
     }
 
@@ -219,39 +342,141 @@ impl Sim {
         ArmChain::panda(self.base)
     }
 
-    /// One physics step with gravity compensation: after `mj_step1` the robot's own bias
-    /// forces (gravity and velocity products of its links) are written into `qfrc_applied` for
-    /// the 9 robot dofs, standing in for ManiSkill's gravity-free robot links.
+    /// The arm's drive parameters.
+    pub fn drive(&self) -> &ArmDrive {
+        &self.drive
+    }
+
+    /// The arm's drive parameters, for dynamics shifts.
+    pub fn drive_mut(&mut self) -> &mut ArmDrive {
+        &mut self.drive
+    }
+
+    /// One MuJoCo step: `mj_step1`, gravity compensation and the arm drive's impulse, then
+    /// `mj_step2` and the drive's in-step displacement (see the module docs).
     pub fn physics_step(&mut self) -> Result<(), TaskError> {
+        if self.scratch.window_step == self.window_steps {
+            self.scratch.window_impulse = [0.0; ARM_DOF];
+            self.scratch.window_step = 0;
+        }
         self.data.step1()?;
-        let bias: Vec<f64> = self
-            .robot_dofs
-            .iter()
-            .map(|&d| self.data.qfrc_bias()[d])
-            .collect();
+        self.scratch.hold = self.gravity_hold();
+        let torque = self.solve_drive();
+        let robot = &self.robot;
         let applied = self.data.qfrc_applied_mut();
-        for (&d, b) in self.robot_dofs.iter().zip(bias) {
-            applied[d] = b;
+        for (i, &d) in robot.arm_dofs.iter().chain(&robot.finger_dofs).enumerate() {
+            applied[d] = self.scratch.hold[i];
+        }
+        let ctrl = self.data.ctrl_mut();
+        for i in 0..ARM_DOF {
+            ctrl[robot.arm_actuators[i]] = torque[i];
         }
         self.data.step2()?;
+        let qpos = self.data.qpos_mut();
+        for i in 0..ARM_DOF {
+            qpos[self.robot.arm_qpos[i]] += self.scratch.qpos_correction[i];
+        }
+        self.scratch.window_step += 1;
         Ok(())
     }
 
-    /// Writes the targets into the actuators' controls.
-    pub fn set_targets(&mut self, targets: &JointTargets) {
-        let robot = &self.robot;
-        let ctrl = self.data.ctrl_mut();
-        for i in 0..ARM_DOF {
-            ctrl[robot.arm_actuators[i]] = targets.arm[i];
+    /// Each robot joint's gravity hold torque (arm, then fingers): minus the generalized
+    /// gravity force on the subtree it carries (hinge: `a·((c − p) × m g)`, slide:
+    /// `a·(m g)`), from the kinematics of the last `step1` or `forward`.
+    pub fn gravity_hold(&self) -> [f64; ARM_DOF + 2] {
+        let g = Vector3::from(self.model.gravity());
+        let anchors = self.data.xanchor();
+        let axes = self.data.xaxis();
+        let coms = self.data.subtree_com();
+        let masses = self.model.body_subtreemass();
+        let bodies = self.model.jnt_bodyid();
+        let mut hold = [0.0; ARM_DOF + 2];
+        for (i, &j) in self.robot.joints.iter().enumerate() {
+            let b = bodies[j] as usize;
+            let axis = Vector3::from(axes[j]);
+            let weight = masses[b] * g;
+            let force = if self.robot.slide[i] {
+                axis.dot(&weight)
+            } else {
+                let lever = Vector3::from(coms[b]) - Vector3::from(anchors[j]);
+                axis.dot(&lever.cross(&weight))
+            };
+            hold[i] = -force;
         }
-        for &a in &robot.finger_actuators {
+        hold
+    }
+
+    /// The PhysX drive over one MuJoCo step: Gauss–Seidel sub-iterations of the implicit
+    /// drive impulse on the arm's inertia, clamped per 10 ms window. Returns the torque that
+    /// delivers the step's impulse and leaves the in-step displacement in the scratch.
+    fn solve_drive(&mut self) -> [f64; ARM_DOF] {
+        type M7 = SMatrix<f64, ARM_DOF, ARM_DOF>;
+        let h = self.model.timestep();
+        let nv = self.model.nv();
+        self.data.full_inertia(&mut self.scratch.inertia);
+        let dofs = self.robot.arm_dofs;
+        let inertia = M7::from_fn(|r, c| self.scratch.inertia[dofs[r] * nv + dofs[c]]);
+        // The arm's inertia is positive definite; fall back to its diagonal if rounding ever
+        // says otherwise, rather than fail a step.
+        let minv = inertia
+            .cholesky()
+            .map(|c| c.inverse())
+            .unwrap_or_else(|| M7::from_diagonal(&inertia.diagonal().map(|m| 1.0 / m)));
+        let qpos = self.data.qpos();
+        let qvel = self.data.qvel();
+        let bias = self.data.qfrc_bias();
+        // Velocity after this step's non-drive smooth forces (Coriolis; gravity is held), as
+        // PhysX integrates external forces before its iterations.
+        let coriolis =
+            SMatrix::<f64, ARM_DOF, 1>::from_fn(|i, _| bias[dofs[i]] - self.scratch.hold[i]);
+        let mut v = SMatrix::<f64, ARM_DOF, 1>::from_fn(|i, _| qvel[dofs[i]]) - minv * coriolis * h;
+        let drive = &self.drive;
+        let e0: [f64; ARM_DOF] = std::array::from_fn(|i| {
+            drive.target_gain[i] * self.arm_targets[i] - qpos[self.robot.arm_qpos[i]]
+        });
+        let n = self.iterations;
+        let hs = h / n as f64;
+        let window = PHYSX_DT;
+        let mut dq = [0.0; ARM_DOF];
+        let mut impulse = [0.0; ARM_DOF];
+        for _ in 0..n {
+            for j in 0..ARM_DOF {
+                let (k, c) = (drive.stiffness[j], drive.damping[j]);
+                let a = hs * (hs * k + c);
+                let x = 1.0 / (1.0 + a * minv[(j, j)]);
+                let free = x * (k * hs * (e0[j] - dq[j]) - a * v[j]);
+                let limit = drive.force_limit[j] * window;
+                let total = (self.scratch.window_impulse[j] + free).clamp(-limit, limit);
+                let dj = total - self.scratch.window_impulse[j];
+                self.scratch.window_impulse[j] = total;
+                impulse[j] += dj;
+                for i in 0..ARM_DOF {
+                    v[i] += minv[(i, j)] * dj;
+                }
+            }
+            for i in 0..ARM_DOF {
+                dq[i] += v[i] * hs;
+            }
+        }
+        self.scratch.qpos_correction = std::array::from_fn(|i| dq[i] - h * v[i]);
+        impulse.map(|j| j / h)
+    }
+
+    /// Sets the targets the drives hold: the arm's in the drive, the fingers' in their
+    /// actuators.
+    pub fn set_targets(&mut self, targets: &JointTargets) {
+        self.arm_targets = targets.arm;
+        let ctrl = self.data.ctrl_mut();
+        for &a in &self.robot.finger_actuators {
             ctrl[a] = targets.gripper;
         }
     }
 
-    /// Holds `targets` for one control period (all substeps).
+    /// Holds `targets` for one control period (all substeps). A control step starts a new
+    /// drive window.
     pub fn control_step(&mut self, targets: &JointTargets) -> Result<(), TaskError> {
         self.set_targets(targets);
+        self.scratch.window_step = self.window_steps;
         for _ in 0..self.substeps {
             self.physics_step()?;
         }

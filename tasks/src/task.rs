@@ -188,6 +188,44 @@ pub struct TaskEntry {
     pub solver_budget: usize,
 }
 
+impl TaskEntry {
+    /// Loads the task's scene as its robot variant: the scenes carry the `panda_wristcam`
+    /// robot, and for the plain `panda` (ManiSkill's panda_v2, which PickCube and PushCube
+    /// use) the wrist camera mount's 0.564 kg and collision box are removed on the loaded
+    /// model (see `assets/panda.xml`).
+    pub fn load_model(&self) -> Result<Model, TaskError> {
+        let mut model = Model::from_xml_file(assets_dir().join(self.scene))?;
+        if (self.build)(&model)?.robot_variant() == RobotVariant::Panda {
+            strip_wrist_camera(&mut model)?;
+        }
+        Ok(model)
+    }
+}
+
+/// The `panda_wristcam` robot's camera body.
+pub const WRIST_CAMERA_BODY: &str = "camera_link";
+
+/// Turns the `panda_wristcam` robot of a loaded scene into the plain `panda`: the camera
+/// body keeps its frame (renders may still use it) but carries no mass and its geoms neither
+/// collide nor show in the default render groups.
+pub fn strip_wrist_camera(model: &mut Model) -> Result<(), TaskError> {
+    let body = model.body_id(WRIST_CAMERA_BODY)?;
+    model.body_mass_mut()[body.index()] = 0.0;
+    model.body_inertia_mut()[body.index()] = [0.0; 3];
+    let geoms: Vec<usize> = model
+        .geoms()
+        .filter(|g| model.geom_body(*g) == body)
+        .map(|g| g.index())
+        .collect();
+    for g in geoms {
+        model.geom_contype_mut()[g] = 0;
+        model.geom_conaffinity_mut()[g] = 0;
+        model.geom_group_mut()[g] = 3;
+    }
+    model.recompute_constants()?;
+    Ok(())
+}
+
 /// Every registered task.
 pub fn registry() -> &'static [TaskEntry] {
     &crate::REGISTRY
@@ -259,8 +297,7 @@ impl Env {
     /// Loads the named task's scene.
     pub fn make(name: &str, options: EnvOptions) -> Result<Env, TaskError> {
         let entry = task_entry(name)?;
-        let model = Model::from_xml_file(assets_dir().join(entry.scene))?;
-        Env::with_model(name, Arc::new(model), options)
+        Env::with_model(name, Arc::new(entry.load_model()?), options)
     }
 
     /// A task on an already loaded (possibly edited) copy of its scene.
@@ -399,6 +436,51 @@ impl Env {
         snapshot.restore(self.sim.data_mut())?;
         self.sim.data_mut().forward()?;
         self.elapsed_steps = elapsed_steps;
+        Ok(())
+    }
+
+    /// Puts the robot at `q` (7 arm joints + 2 fingers) at rest, holding it there, during an
+    /// episode (for replaying recorded responses from their start configuration).
+    pub fn place_robot(&mut self, q: &[f64; ARM_DOF + 2]) -> Result<(), TaskError> {
+        if self.seed.is_none() {
+            return Err(TaskError::NotReset);
+        }
+        self.sim.set_robot_qpos(q);
+        let arm: [f64; ARM_DOF] = q[..ARM_DOF].try_into().expect("7 arm joints");
+        self.sim.set_targets(&JointTargets {
+            arm,
+            gripper: q[ARM_DOF],
+        });
+        self.sim.data_mut().forward()?;
+        Ok(())
+    }
+
+    /// Moves every object of the task to rest on the table out of the arm's reach (y ≥ 0.8 m),
+    /// for replays that must not touch them.
+    pub fn park_objects(&mut self) -> Result<(), TaskError> {
+        if self.seed.is_none() {
+            return Err(TaskError::NotReset);
+        }
+        let (objects, _) = self.task.objects(&self.sim);
+        for (i, object) in objects.iter().enumerate() {
+            let model = self.sim.model().clone();
+            let body = model.body_id(object.name)?;
+            let joint = (0..model.njnt())
+                .find(|&j| model.jnt_bodyid()[j] as usize == body.index())
+                .ok_or_else(|| TaskError::BadScene {
+                    file: model.origin().to_path_buf(),
+                    reason: format!("object `{}` has no joint", object.name),
+                })?;
+            let free = crate::sim::FreeBody {
+                body,
+                qpos_adr: model.jnt_qposadr()[joint] as usize,
+                dof_adr: model.jnt_dofadr()[joint] as usize,
+            };
+            let z = object.pos[2];
+            self.sim
+                .set_free_body_pose(&free, [0.2, 0.8 + 0.1 * i as f64, z], object.quat);
+        }
+        self.sim.data_mut().forward()?;
         Ok(())
     }
 

@@ -170,12 +170,16 @@ fn reset_is_deterministic_bit_for_bit() {
     }
 }
 
-#[test]
-fn snapshot_restore_replays_an_episode_exactly() {
+/// 15 solver steps of StackCube from a snapshot taken 10 steps in, then the same actions
+/// again after `restore`; returns both runs' final qpos bits.
+fn replay_from_snapshot(
+    mode: ControlMode,
+    restore: &dyn Fn(&mut Env, &Snapshot),
+) -> (Vec<u64>, Vec<u64>) {
     let mut env = Env::make(
         "StackCube-v1",
         EnvOptions {
-            control_mode: ControlMode::PdJointDeltaPos,
+            control_mode: mode,
             ..EnvOptions::default()
         },
     )
@@ -196,25 +200,42 @@ fn snapshot_restore_replays_an_episode_exactly() {
             a
         })
         .collect();
-    let first: Vec<u64> = env
-        .sim()
-        .data()
-        .qpos()
-        .iter()
-        .map(|v| v.to_bits())
-        .collect();
-    snapshot.restore(env.sim_mut().data_mut()).unwrap();
+    let bits = |env: &Env| -> Vec<u64> {
+        env.sim()
+            .data()
+            .qpos()
+            .iter()
+            .map(|v| v.to_bits())
+            .collect()
+    };
+    let first = bits(&env);
+    restore(&mut env, &snapshot);
     for a in &actions {
         env.step(a).unwrap();
     }
-    let second: Vec<u64> = env
-        .sim()
-        .data()
-        .qpos()
-        .iter()
-        .map(|v| v.to_bits())
-        .collect();
-    assert_eq!(first, second);
+    (first, bits(&env))
+}
+
+#[test]
+fn snapshot_restore_replays_an_episode_exactly() {
+    for mode in [ControlMode::PdJointDeltaPos, ControlMode::PdEeDeltaPose] {
+        let (first, second) = replay_from_snapshot(mode, &|env, snapshot| {
+            snapshot.restore(env.sim_mut().data_mut()).unwrap();
+        });
+        assert_eq!(first, second, "{mode}");
+    }
+}
+
+#[test]
+fn env_restore_recomputes_poses_without_changing_the_replay() {
+    // Env::restore also runs mj_forward (so the restored state can be observed); the probes
+    // use it, so it must replay bit for bit too.
+    for mode in [ControlMode::PdJointDeltaPos, ControlMode::PdEeDeltaPose] {
+        let (first, second) = replay_from_snapshot(mode, &|env, snapshot| {
+            env.restore(snapshot, 10).unwrap();
+        });
+        assert_eq!(first, second, "{mode}");
+    }
 }
 
 #[test]
@@ -346,4 +367,122 @@ fn scripted_solvers_succeed_on_20_seeds() {
         }
     }
     assert!(task_entry("PickCube-v1").is_ok());
+}
+
+#[test]
+fn gravity_hold_is_the_bias_at_rest() {
+    // At zero velocity MuJoCo's bias force is gravity alone, so the hold torque computed from
+    // subtree masses must match it on every robot dof, for both robot variants.
+    for entry in registry() {
+        let mut env = Env::make(entry.name, quiet(ControlMode::PdJointPos)).unwrap();
+        env.reset(1).unwrap();
+        let q = [0.3, 0.2, -0.4, -1.7, 0.5, 2.1, -0.2, 0.03, 0.03];
+        env.sim_mut().set_robot_qpos(&q);
+        env.sim_mut().data_mut().forward().unwrap();
+        let sim = env.sim();
+        let hold = sim.gravity_hold();
+        let robot = sim.robot();
+        for (i, &d) in robot.arm_dofs.iter().chain(&robot.finger_dofs).enumerate() {
+            let bias = sim.data().qfrc_bias()[d];
+            assert!(
+                (hold[i] - bias).abs() < 1e-9 * (1.0 + bias.abs()),
+                "{}: dof {d}: hold {} vs bias {bias}",
+                entry.name,
+                hold[i]
+            );
+        }
+    }
+}
+
+#[test]
+fn robot_variants_carry_the_wrist_camera_only_where_maniskill_does() {
+    // ManiSkill: StackCube uses panda_wristcam (0.564 kg camera), PickCube and PushCube panda.
+    let camera_mass = |name: &str| {
+        let env = Env::make(name, quiet(ControlMode::PdJointPos)).unwrap();
+        let model = env.sim().model();
+        let body = model.body_id(tasks::task::WRIST_CAMERA_BODY).unwrap();
+        model.body_mass()[body.index()]
+    };
+    assert!((camera_mass("StackCube-v1") - 0.564).abs() < 1e-12);
+    assert_eq!(camera_mass("PickCube-v1"), 0.0);
+    assert_eq!(camera_mass("PushCube-v1"), 0.0);
+}
+
+#[test]
+fn drive_clamps_the_impulse_of_each_physx_step() {
+    // A 1 rad step on every arm joint saturates the drive: the impulse it applies over each
+    // 10 ms window (two 5 ms MuJoCo steps) reaches the force limit × 10 ms and never exceeds it.
+    let mut env = Env::make("PickCube-v1", quiet(ControlMode::PdJointPos)).unwrap();
+    env.reset(0).unwrap();
+    let q = env.sim().arm_qpos();
+    let mut targets = tasks::JointTargets {
+        arm: q,
+        gripper: 0.04,
+    };
+    targets.arm[0] += 1.0;
+    targets.arm[1] -= 0.5;
+    let sim = env.sim_mut();
+    sim.set_targets(&targets);
+    let h = sim.model().timestep();
+    let window = (tasks::sim::PHYSX_DT / h).round() as usize;
+    let actuators = sim.robot().arm_actuators;
+    let limit = tasks::sim::ARM_FORCE_LIMIT * tasks::sim::PHYSX_DT;
+    let mut impulse = [0.0f64; 7];
+    for step in 0..20 {
+        if step % window == 0 {
+            impulse = [0.0; 7];
+        }
+        sim.physics_step().unwrap();
+        for (k, &a) in actuators.iter().enumerate() {
+            impulse[k] += sim.data().ctrl()[a] * h;
+        }
+        for (k, j) in impulse.iter().enumerate() {
+            assert!(
+                j.abs() <= limit * (1.0 + 1e-12),
+                "step {step}, joint {k}: {j}"
+            );
+        }
+        if step == window - 1 {
+            assert!(
+                (impulse[0] - limit).abs() < 1e-9,
+                "joint 1 saturates in the first window: {}",
+                impulse[0]
+            );
+        }
+    }
+}
+
+#[test]
+fn maniskill_reference_responses_are_matched() {
+    // Recorded ManiSkill3 3.0.1 responses (tests/data, copied from the shared reference):
+    // the same q0 and actions, compared after each control step. Before the PhysX drive law
+    // the large pd_joint_pos steps were 203 mm off at the TCP.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("data/maniskill_pickcube_response.json");
+    let file = eval::conformance::read_reference(&path).unwrap();
+    let report = eval::conformance::run(&file).unwrap();
+    assert_eq!(report.groups.len(), 6, "{}", report.table());
+    // Measured (`csa conformance`, 200 Hz, the adopted settings): worst TCP error 0.2 mm over
+    // the small groups and 2.4 mm over the large ones (pd_joint_pos), worst arm joint error
+    // 0.0035 rad (pd_ee_delta_pose large: IK null space, < 1 mm at the TCP). The bounds leave
+    // about 2x for solver-setting changes; both stay inside the goal of 3 / 10 mm.
+    for g in &report.groups {
+        let tcp_bound_mm = if g.kind == "small" { 0.5 } else { 4.0 };
+        assert!(
+            g.max_tcp_err_mm <= tcp_bound_mm,
+            "{} {}: {:.2} mm\n{}",
+            g.mode,
+            g.kind,
+            g.max_tcp_err_mm,
+            report.table()
+        );
+        assert!(
+            g.max_joint_err <= 0.007,
+            "{} {}: {:.4} rad\n{}",
+            g.mode,
+            g.kind,
+            g.max_joint_err,
+            report.table()
+        );
+    }
 }

@@ -49,6 +49,69 @@ fn bench_core(root: &Path, scene: &Path) -> Result<Value> {
     serde_json::from_str(last).with_context(|| format!("bench_core printed {last:?}"))
 }
 
+/// Per task: solver episodes through the env against bare `mj_step` on their recorded inputs
+/// (`tasks/examples/bench_tasks.rs`), and `mujoco-testspeed` on the task's scene file.
+fn bench_tasks(root: &Path) -> Result<Value> {
+    let binary = root.join("target/release/examples/bench_tasks");
+    let mut runs = Vec::new();
+    for _ in 0..ROUNDS {
+        let out = Command::new(&binary)
+            .arg("20")
+            .stderr(Stdio::inherit())
+            .output()
+            .with_context(|| format!("cannot run {}", binary.display()))?;
+        if !out.status.success() {
+            bail!("bench_tasks failed ({})", out.status);
+        }
+        let text = String::from_utf8_lossy(&out.stdout);
+        let last = text.lines().last().context("bench_tasks printed nothing")?;
+        let v: Value =
+            serde_json::from_str(last).with_context(|| format!("bench_tasks printed {last:?}"))?;
+        runs.push(v);
+    }
+    let tasks: Vec<String> = runs[0]
+        .as_object()
+        .context("bench_tasks JSON is not an object")?
+        .keys()
+        .cloned()
+        .collect();
+    let mut out = serde_json::Map::new();
+    for key in [
+        "env_steps_per_s",
+        "c_steps_per_s",
+        "env_vs_raw",
+        "episode_ms",
+    ] {
+        out.insert(key.to_string(), json!({}));
+    }
+    for task in &tasks {
+        let field = |k: &str| -> Result<f64> {
+            Ok(median(
+                runs.iter()
+                    .map(|r| {
+                        r[task][k]
+                            .as_f64()
+                            .with_context(|| format!("{task} lacks {k}"))
+                    })
+                    .collect::<Result<Vec<_>>>()?,
+            ))
+        };
+        let scene = runs[0][task]["scene"]
+            .as_str()
+            .with_context(|| format!("{task} lacks scene"))?;
+        let c = median(
+            (0..ROUNDS)
+                .map(|_| testspeed_steps_per_s(&root.join(scene)))
+                .collect::<Result<Vec<_>>>()?,
+        );
+        out["env_steps_per_s"][task] = json!(field("env_steps_per_s")?);
+        out["c_steps_per_s"][task] = json!(c);
+        out["env_vs_raw"][task] = json!(field("env_vs_raw")?);
+        out["episode_ms"][task] = json!(field("episode_ms")?);
+    }
+    Ok(Value::Object(out))
+}
+
 fn median(mut xs: Vec<f64>) -> f64 {
     xs.sort_by(f64::total_cmp);
     xs[xs.len() / 2]
@@ -63,6 +126,15 @@ pub fn run(root: &Path, json_out: bool) -> Result<()> {
         "mujoco",
         "--example",
         "bench_core",
+    ])?;
+    crate::cargo(&[
+        "build",
+        "--release",
+        "--quiet",
+        "-p",
+        "tasks",
+        "--example",
+        "bench_tasks",
     ])?;
     let scene = root.join(SCENE);
     let (mut c, mut rust, mut restore, mut copy, mut fps) =
@@ -88,7 +160,8 @@ pub fn run(root: &Path, json_out: bool) -> Result<()> {
         );
     }
     let (c, rust) = (median(c), median(rust));
-    let result = json!({
+    let per_task = bench_tasks(root)?;
+    let mut result = json!({
         "scene": SCENE,
         "nstep": NSTEP,
         "rounds": ROUNDS,
@@ -101,6 +174,9 @@ pub fn run(root: &Path, json_out: bool) -> Result<()> {
         "gl_renderer": gl,
         "cpus": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
     });
+    for (key, per) in per_task.as_object().expect("built as an object") {
+        result[key] = per.clone();
+    }
     if !json_out {
         #[allow(
             clippy::print_stdout,
@@ -119,6 +195,26 @@ pub fn run(root: &Path, json_out: bool) -> Result<()> {
                 "render 128x128 {:>10.1} frames/s (RGB + depth + segmentation, {gl})",
                 result["render_fps_128"]
             );
+            println!();
+            println!(
+                "| task | env control steps/s | mujoco-testspeed steps/s | env vs raw mj_step | episode ms |"
+            );
+            println!("|---|---|---|---|---|");
+            for task in per_task["env_steps_per_s"]
+                .as_object()
+                .expect("object")
+                .keys()
+            {
+                println!(
+                    "| {task} | {:.0} | {:.0} | {:.3} | {:.1} |",
+                    per_task["env_steps_per_s"][task]
+                        .as_f64()
+                        .unwrap_or(f64::NAN),
+                    per_task["c_steps_per_s"][task].as_f64().unwrap_or(f64::NAN),
+                    per_task["env_vs_raw"][task].as_f64().unwrap_or(f64::NAN),
+                    per_task["episode_ms"][task].as_f64().unwrap_or(f64::NAN),
+                );
+            }
         }
     }
     if json_out {

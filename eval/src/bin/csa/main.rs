@@ -4,6 +4,7 @@
 //! ```text
 //! csa solve   --task StackCube-v1 [--controller pd_ee_delta_pose] [--seeds 0..100] [--json] [--threads N]
 //! csa rollout --task StackCube-v1 --seed 3 --out DIR [--controller C] [--camera render_camera] [--every K]
+//! csa conformance [--reference tests/data/maniskill_pickcube_response.json] [--json]
 //! ```
 //!
 //! Logs go to stderr (`RUST_LOG`, default `warn`), as do progress bars (only on a terminal).
@@ -53,6 +54,18 @@ enum Command {
     Calibrate(CalibrateArgs),
     /// Regenerate docs/CSA_RESIDUAL.md from the residual protocols' summaries.
     Docs(DocsArgs),
+    /// Replay recorded ManiSkill responses and report how far our robot ends up, per mode.
+    Conformance(ConformanceArgs),
+}
+
+#[derive(Debug, Args)]
+struct ConformanceArgs {
+    /// Recorded responses (JSON), e.g. tests/data/maniskill_pickcube_response.json.
+    #[arg(long, default_value = "tests/data/maniskill_pickcube_response.json")]
+    reference: PathBuf,
+    /// Also print one JSON object, `{"groups": [...]}`, as the last line of stdout.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -159,6 +172,7 @@ fn main() -> ExitCode {
         Command::Rollout(args) => run_rollout(args),
         Command::Run(args) => run_protocol(args),
         Command::Calibrate(args) => run_calibrate(args),
+        Command::Conformance(args) => run_conformance(args),
         Command::Docs(args) => {
             eval::docs::write_residual_doc(&args.results, &args.configs, &args.out)
                 .map_err(anyhow::Error::from)
@@ -173,6 +187,20 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+fn run_conformance(args: ConformanceArgs) -> anyhow::Result<()> {
+    let file = eval::conformance::read_reference(&args.reference)?;
+    let report = eval::conformance::run(&file)?;
+    println!("reference: {}", file.source);
+    print!("{}", report.table());
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({ "groups": report.groups, "records": report.records })
+        );
+    }
+    Ok(())
 }
 
 /// A bar on stderr, hidden when stderr is not a terminal.
