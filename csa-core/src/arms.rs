@@ -386,11 +386,12 @@ pub fn single(fits: &SingleFits, factor: Factor) -> Result<Arm> {
 
 /// The single-factor operator that scores best on the deployed mix (an optimistic
 /// baseline: the choice looks at the mix). `score` runs an arm and returns its success;
-/// ties go to the earlier factor in obs, policy, dynamics order.
-pub fn best_single(
+/// ties go to the earlier factor in obs, policy, dynamics order. The scorer's error type is
+/// the caller's, so its errors come back unchanged.
+pub fn best_single<E: From<CsaError>>(
     fits: &SingleFits,
-    score: &mut dyn FnMut(&Arm) -> Result<f64>,
-) -> Result<(Arm, [f64; 3])> {
+    score: &mut dyn FnMut(&Arm) -> std::result::Result<f64, E>,
+) -> std::result::Result<(Arm, [f64; 3]), E> {
     let mut scores = [0.0; 3];
     let mut best: Option<(Arm, f64)> = None;
     for factor in Factor::ALL {

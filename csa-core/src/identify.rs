@@ -308,6 +308,36 @@ pub fn identify_singles<P: ProbeSource>(
     let obs = identify_observation(probe, TrainMask::single(Factor::Obs), config)?;
     let (policy, _) = identify_policy(probe, TrainMask::single(Factor::Policy), config, rng)?;
     let dynamics = identify_dynamics(probe, TrainMask::single(Factor::Dynamics), config, rng)?;
+    single_fits(probe, config, obs, policy, dynamics)
+}
+
+/// [`identify_singles`] with one random stream per single's fit, so the draws one fit makes
+/// never move another's (the observation fit draws nothing).
+pub fn identify_singles_per_stream<P: ProbeSource>(
+    probe: &mut P,
+    config: &IdentifyConfig,
+    policy_rng: &mut dyn RngCore,
+    dynamics_rng: &mut dyn RngCore,
+) -> Result<SingleFits> {
+    let obs = identify_observation(probe, TrainMask::single(Factor::Obs), config)?;
+    let (policy, _) =
+        identify_policy(probe, TrainMask::single(Factor::Policy), config, policy_rng)?;
+    let dynamics = identify_dynamics(
+        probe,
+        TrainMask::single(Factor::Dynamics),
+        config,
+        dynamics_rng,
+    )?;
+    single_fits(probe, config, obs, policy, dynamics)
+}
+
+fn single_fits<P: ProbeSource>(
+    probe: &P,
+    config: &IdentifyConfig,
+    obs: ObsParams,
+    policy: PolicyRemap,
+    dynamics: DynamicsFit,
+) -> Result<SingleFits> {
     let source = Params::source(obs.appearance.channels(), policy.dim(), dynamics.source);
     let generators = crate::algebra::Generators::new(source, obs, policy, dynamics.shifted)?;
     Ok(SingleFits {

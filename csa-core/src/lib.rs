@@ -21,7 +21,7 @@
 //! - [`arms`]: [`Correction`] (pixel offset, corrected command, action correction) and the
 //!   arm builders `zero_shot`, `best_single`, `param_average`, `compose`, `compose_fewshot`,
 //!   `ordered_compose`, `oracle_mixed`.
-//! - [`probe`]: the traits `tasks` implements ([`ProbeSource`], [`ClosedLoopPlant`]) and
+//! - [`probe`]: the traits `eval` implements over `tasks` ([`ProbeSource`], [`ClosedLoopPlant`]) and
 //!   [`probe::run_episode`].
 //! - [`synthetic`]: textures and linear stand-in worlds for tests and benchmarks.
 //!

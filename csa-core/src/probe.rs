@@ -1,7 +1,7 @@
 //! The traits the simulator side implements: a probe source with exact reset, and a
 //! closed-loop plant.
 //!
-//! `tasks` implements these on MuJoCo; [`crate::synthetic`] implements them on linear
+//! `eval` implements these on MuJoCo (over `tasks`' deployments); [`crate::synthetic`] implements them on linear
 //! systems for tests. csa-core never sees a simulator, only these calls.
 
 use rand::RngCore;

@@ -307,6 +307,12 @@ impl ShiftSpec {
         let table: toml::Table = toml::from_str(text).map_err(|e| CsaError::Toml {
             reason: e.to_string().trim_end().to_owned(),
         })?;
+        ShiftSpec::from_toml_table(table)
+    }
+
+    /// Validates a spec already parsed as a TOML table (e.g. a `[shift]` table of a larger
+    /// file), with the same checks and field paths as [`ShiftSpec::from_toml_str`].
+    pub fn from_toml_table(table: toml::Table) -> Result<ShiftSpec> {
         for (key, value) in &table {
             if key == "name" {
                 continue;

@@ -121,8 +121,10 @@ fn compose_recovers_every_held_out_mix_in_closed_loop() {
         assert_eq!(zero, 0.0, "{mask}: zero shot should fail");
         assert_eq!(compose, 1.0, "{mask}: compose should succeed");
 
-        let (best, scores) =
-            arms::best_single(&fits, &mut |arm| Ok(success_rate(&mut w, mask, arm))).unwrap();
+        let (best, scores) = arms::best_single(&fits, &mut |arm| {
+            Ok::<_, csa_core::CsaError>(success_rate(&mut w, mask, arm))
+        })
+        .unwrap();
         assert!(
             scores.iter().all(|s| *s < 1.0),
             "{mask}: a single should not suffice: {scores:?}"
