@@ -112,6 +112,18 @@ impl ShiftedEnv {
     ) -> Result<ShiftedEnv, TaskError> {
         let entry = task_entry(name)?;
         let source = Arc::new(Model::from_xml_file(assets_dir().join(entry.scene))?);
+        ShiftedEnv::with_source(name, source, options, spec)
+    }
+
+    /// The task `name` deployed under `spec`, on an already loaded source scene: many
+    /// deployments share one load, and a dynamics shift edits a copy of `source`, never
+    /// `source` itself.
+    pub fn with_source(
+        name: &str,
+        source: Arc<Model>,
+        options: EnvOptions,
+        spec: &ResolvedSpec,
+    ) -> Result<ShiftedEnv, TaskError> {
         let source_env = Env::with_model(name, source.clone(), options.clone())?;
         let model = if spec.dynamics.is_some() {
             Arc::new(shifted_model(&source, &source_env, spec)?)
