@@ -8,11 +8,12 @@ use csa_core::ident::dynamics::TransitionPair;
 use csa_core::mask::Mask;
 use csa_core::probe::{ClosedLoopPlant, ObsPair, PlantStatus, ProbeSource};
 use csa_core::{Correction, CsaError, ObsCorrection, ResolvedSpec};
-use mujoco::Snapshot;
+use mujoco::{Model, Snapshot};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rand::{Rng, RngCore};
 use std::cell::RefCell;
 use std::rc::Rc;
+use std::sync::Arc;
 use tasks::{ControlMode, EnvOptions, ShiftedEnv, TaskError, TaskState};
 
 /// Length of the arm part of a `pd_ee_delta_pose` command that the policy factor remaps:
@@ -91,6 +92,8 @@ struct ProbeState {
 #[derive(Debug)]
 pub struct TaskProbes {
     task: String,
+    /// The source scene every deployment is built on (dynamics edits go to copies).
+    scene: Arc<Model>,
     options: EnvOptions,
     spec: ResolvedSpec,
     source: ShiftedEnv,
@@ -103,15 +106,18 @@ pub struct TaskProbes {
 
 impl TaskProbes {
     /// Runs the source solver for the given episodes and keeps every `every`-th state.
+    /// `scene` is the task's loaded scene, shared by the source and every deployment.
     pub fn collect(
         task: &str,
+        scene: Arc<Model>,
         options: EnvOptions,
         spec: &ResolvedSpec,
         episode_seeds: &[u64],
         every: usize,
         noise: f64,
     ) -> Result<TaskProbes, TaskError> {
-        let mut source = ShiftedEnv::make(task, options.clone(), &source_spec())?;
+        let mut source =
+            ShiftedEnv::with_source(task, scene.clone(), options.clone(), &source_spec())?;
         let mut states = Vec::new();
         let mut state_dim = 0;
         for &seed in episode_seeds {
@@ -137,6 +143,7 @@ impl TaskProbes {
         }
         Ok(TaskProbes {
             task: task.to_string(),
+            scene,
             options,
             spec: spec.clone(),
             source,
@@ -150,8 +157,12 @@ impl TaskProbes {
     fn deployment(&mut self, mask: Mask) -> Result<&mut ShiftedEnv, TaskError> {
         let key = mask.to_string();
         if !self.deployments.contains_key(&key) {
-            let mut env =
-                ShiftedEnv::make(&self.task, self.options.clone(), &self.spec.masked(mask))?;
+            let mut env = ShiftedEnv::with_source(
+                &self.task,
+                self.scene.clone(),
+                self.options.clone(),
+                &self.spec.masked(mask),
+            )?;
             // Restoring needs an episode in progress; any seed starts one.
             env.reset(0)?;
             self.deployments.insert(key.clone(), env);

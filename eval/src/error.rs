@@ -1,4 +1,5 @@
-//! Errors of the evaluation layer.
+//! Errors of the evaluation layer. Each variant keeps the error it wraps as its
+//! `#[source]`, so a binary prints the whole chain.
 
 use std::path::PathBuf;
 
@@ -7,10 +8,42 @@ use std::path::PathBuf;
 #[non_exhaustive]
 pub enum EvalError {
     /// A results or config file could not be read or written.
-    #[error("{path}: {reason}")]
-    Io { path: PathBuf, reason: String },
+    #[error("{path}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
 
-    /// A config file is invalid.
+    /// A file could not be encoded or decoded (JSON, PNG, GIF).
+    #[error("{path}: {what}")]
+    Encode {
+        path: PathBuf,
+        what: &'static str,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+
+    /// A config file is not valid TOML or does not match the config's fields.
+    #[error("{file}: {field}")]
+    ConfigSyntax {
+        file: PathBuf,
+        /// The table it was read from (`(file)` for the top level).
+        field: String,
+        #[source]
+        source: Box<toml::de::Error>,
+    },
+
+    /// A config file's ShiftSpec is invalid.
+    #[error("{file}: field `shift.{field}`")]
+    Spec {
+        file: PathBuf,
+        field: String,
+        #[source]
+        source: csa_core::CsaError,
+    },
+
+    /// A config file breaks a rule of its protocol kind.
     #[error("{file}: field `{field}`: {reason}")]
     Config {
         file: PathBuf,
@@ -24,15 +57,34 @@ pub enum EvalError {
     )]
     StaleResults { path: PathBuf },
 
-    /// A fit in csa-core failed.
-    #[error("fit failed: {reason}")]
-    Fit { reason: String },
+    /// A fit or an arm in csa-core failed.
+    #[error("fit failed")]
+    Fit(#[from] csa_core::CsaError),
 
     /// The simulation failed outside an episode (loading, probing).
-    #[error("simulation: {reason}")]
-    Simulation { reason: String },
+    #[error("simulation")]
+    Simulation(#[from] tasks::TaskError),
 
     /// A figure could not be drawn.
     #[error("figure {path}: {reason}")]
     Figure { path: PathBuf, reason: String },
+}
+
+impl EvalError {
+    pub(crate) fn io(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> EvalError {
+        let path = path.into();
+        move |source| EvalError::Io { path, source }
+    }
+
+    pub(crate) fn encode<E: std::error::Error + Send + Sync + 'static>(
+        path: impl Into<PathBuf>,
+        what: &'static str,
+    ) -> impl FnOnce(E) -> EvalError {
+        let path = path.into();
+        move |source| EvalError::Encode {
+            path,
+            what,
+            source: Box::new(source),
+        }
+    }
 }

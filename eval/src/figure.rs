@@ -3,6 +3,7 @@
 use std::path::Path;
 use std::sync::OnceLock;
 
+use csa_core::ArmKind;
 use plotters::prelude::*;
 
 use crate::EvalError;
@@ -31,7 +32,7 @@ pub fn success_bars(summary: &Summary, path: &Path) -> Result<(), EvalError> {
         reason,
     };
     ensure_font().map_err(fail)?;
-    let arms: Vec<(&String, &crate::summary::ArmSummary)> = summary.arms.iter().collect();
+    let arms: Vec<(&ArmKind, &crate::summary::ArmSummary)> = summary.arms.iter().collect();
     let root = BitMapBackend::new(path, (160 + 110 * arms.len() as u32, 480)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| fail(e.to_string()))?;
     let title = format!(
@@ -52,16 +53,18 @@ pub fn success_bars(summary: &Summary, path: &Path) -> Result<(), EvalError> {
         .x_label_formatter(&|x| match x {
             SegmentValue::CenterOf(i) => arms
                 .get(*i)
-                .map(|(n, _)| n.replace('_', " "))
+                .map(|(n, _)| n.key().replace('_', " "))
                 .unwrap_or_default(),
             _ => String::new(),
         })
         .label_style(("sans-serif", 13))
         .draw()
         .map_err(|e| fail(e.to_string()))?;
-    let colour = |name: &str| match name {
-        "compose" | "compose_fewshot" | "ordered_compose" => RGBColor(31, 119, 180),
-        "oracle_mixed" => RGBColor(44, 160, 44),
+    let colour = |arm: &ArmKind| match arm {
+        ArmKind::Compose | ArmKind::ComposeFewshot | ArmKind::OrderedCompose => {
+            RGBColor(31, 119, 180)
+        }
+        ArmKind::OracleMixed => RGBColor(44, 160, 44),
         _ => RGBColor(150, 150, 150),
     };
     chart
@@ -95,25 +98,34 @@ pub fn success_bars(summary: &Summary, path: &Path) -> Result<(), EvalError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::summary::{SeedResult, Summary, arm};
+    use crate::rules::ComposeVsOracle;
+    use crate::summary::{SeedResult, Summary};
+    use csa_core::Mask;
     use std::collections::BTreeMap;
 
     #[test]
     fn draws_a_png_with_one_bar_per_arm() {
-        let mix = |v: f64| BTreeMap::from([("obs+dyn".to_string(), v)]);
+        let mix = |v: f64| BTreeMap::from([(Mask::OBS_DYNAMICS, v)]);
         let seeds: Vec<SeedResult> = (0..4)
             .map(|s| SeedResult {
                 seed: s,
                 success: BTreeMap::from([
-                    (arm::COMPOSE.into(), mix(0.75 + 0.05 * s as f64)),
-                    (arm::ORACLE_MIXED.into(), mix(1.0)),
-                    (arm::ZERO_SHOT.into(), mix(0.25)),
+                    (ArmKind::Compose, mix(0.75 + 0.05 * s as f64)),
+                    (ArmKind::OracleMixed, mix(1.0)),
+                    (ArmKind::ZeroShot, mix(0.25)),
                 ]),
                 diverged: vec![],
                 extras: BTreeMap::new(),
             })
             .collect();
-        let summary = Summary::from_seeds("demo", &["obs+dyn".into()], &seeds, 2000, 1);
+        let summary = Summary::from_seeds(
+            "demo",
+            &[Mask::OBS_DYNAMICS],
+            &seeds,
+            2000,
+            1,
+            &ComposeVsOracle,
+        );
         let path = std::env::temp_dir().join(format!("csa-figure-{}.png", std::process::id()));
         success_bars(&summary, &path).unwrap();
         let bytes = std::fs::read(&path).unwrap();

@@ -11,6 +11,7 @@ pub mod figure;
 pub mod protocol;
 pub mod results;
 pub mod rollout;
+pub mod rules;
 pub mod solve;
 pub mod stats;
 pub mod summary;

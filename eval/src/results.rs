@@ -12,22 +12,15 @@ pub struct ResultsDir {
     root: PathBuf,
 }
 
-fn io_err(path: &Path, err: std::io::Error) -> EvalError {
-    EvalError::Io {
-        path: path.to_path_buf(),
-        reason: err.to_string(),
-    }
-}
-
 /// Writes through a temporary file and a rename, so that an interrupted run never leaves a
 /// half-written file that a resume would trust.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), EvalError> {
     if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+        std::fs::create_dir_all(dir).map_err(EvalError::io(dir))?;
     }
     let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).map_err(|e| io_err(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| io_err(path, e))
+    std::fs::write(&tmp, bytes).map_err(EvalError::io(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(EvalError::io(path))
 }
 
 impl ResultsDir {
@@ -51,7 +44,7 @@ impl ResultsDir {
     pub fn prepare(&self, config_toml: &str, fresh: bool) -> Result<(), EvalError> {
         let config_path = self.root.join("config.toml");
         if fresh && self.root.exists() {
-            std::fs::remove_dir_all(&self.root).map_err(|e| io_err(&self.root, e))?;
+            std::fs::remove_dir_all(&self.root).map_err(EvalError::io(&self.root))?;
         }
         if let Ok(existing) = std::fs::read_to_string(&config_path) {
             if existing != config_toml {
@@ -68,12 +61,9 @@ impl ResultsDir {
         match std::fs::read(&path) {
             Ok(bytes) => serde_json::from_slice(&bytes)
                 .map(Some)
-                .map_err(|e| EvalError::Io {
-                    path,
-                    reason: format!("unreadable seed result: {e}"),
-                }),
+                .map_err(EvalError::encode(path, "unreadable seed result")),
             Err(err) if err.kind() == std::io::ErrorKind::NotFound => Ok(None),
-            Err(err) => Err(io_err(&path, err)),
+            Err(err) => Err(EvalError::io(path)(err)),
         }
     }
 

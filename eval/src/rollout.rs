@@ -255,13 +255,6 @@ pub fn rollout(
     })
 }
 
-fn io_error(path: &Path, reason: impl std::fmt::Display) -> EvalError {
-    EvalError::Io {
-        path: path.to_path_buf(),
-        reason: reason.to_string(),
-    }
-}
-
 /// Indices of `m` frames spread evenly over `n`, first and last included.
 fn strip_indices(n: usize, m: usize) -> Vec<usize> {
     if n == 0 {
@@ -280,7 +273,7 @@ impl Recording {
     /// Writes `rollout.gif`, `strip.png` and `trajectory.json` into `dir` (created if
     /// missing).
     pub fn write(&self, dir: &Path) -> Result<RolloutFiles, EvalError> {
-        std::fs::create_dir_all(dir).map_err(|e| io_error(dir, e))?;
+        std::fs::create_dir_all(dir).map_err(EvalError::io(dir))?;
         let files = RolloutFiles {
             gif: dir.join("rollout.gif"),
             strip: dir.join("strip.png"),
@@ -289,18 +282,18 @@ impl Recording {
         self.write_gif(&files.gif)?;
         self.write_strip(&files.strip)?;
         let json = serde_json::to_vec_pretty(&self.trajectory)
-            .map_err(|e| io_error(&files.trajectory, e))?;
-        std::fs::write(&files.trajectory, json).map_err(|e| io_error(&files.trajectory, e))?;
+            .map_err(EvalError::encode(&files.trajectory, "trajectory JSON"))?;
+        std::fs::write(&files.trajectory, json).map_err(EvalError::io(&files.trajectory))?;
         Ok(files)
     }
 
     fn write_gif(&self, path: &Path) -> Result<(), EvalError> {
-        let file = File::create(path).map_err(|e| io_error(path, e))?;
+        let file = File::create(path).map_err(EvalError::io(path))?;
         // Speed 10 of 30: NeuQuant at speed 1 (the default) takes seconds per 512² frame.
         let mut encoder = GifEncoder::new_with_speed(BufWriter::new(file), 10);
         encoder
             .set_repeat(Repeat::Infinite)
-            .map_err(|e| io_error(path, e))?;
+            .map_err(EvalError::encode(path, "GIF"))?;
         for (i, recorded) in self.frames.iter().enumerate() {
             // Each frame lasts until the next one is taken; the last one holds a while.
             let ms = match self.frames.get(i + 1) {
@@ -309,7 +302,9 @@ impl Recording {
             };
             let rgba: RgbaImage = image::DynamicImage::ImageRgb8(recorded.image.clone()).into();
             let frame = image::Frame::from_parts(rgba, 0, 0, Delay::from_numer_denom_ms(ms, 1));
-            encoder.encode_frame(frame).map_err(|e| io_error(path, e))?;
+            encoder
+                .encode_frame(frame)
+                .map_err(EvalError::encode(path, "GIF"))?;
         }
         Ok(())
     }
@@ -317,7 +312,10 @@ impl Recording {
     fn write_strip(&self, path: &Path) -> Result<(), EvalError> {
         let picked = strip_indices(self.frames.len(), self.strip_frames);
         let Some(first) = self.frames.first() else {
-            return Err(io_error(path, "no frames were rendered"));
+            return Err(EvalError::Figure {
+                path: path.to_path_buf(),
+                reason: "no frames were rendered".into(),
+            });
         };
         let (w, h) = first.image.dimensions();
         let m = picked.len() as u32;
@@ -327,7 +325,7 @@ impl Recording {
             let x = i64::from((w + STRIP_GAP) * k as u32);
             image::imageops::replace(&mut strip, &self.frames[i].image, x, 0);
         }
-        strip.save(path).map_err(|e| io_error(path, e))
+        strip.save(path).map_err(EvalError::encode(path, "PNG"))
     }
 }
 

@@ -2,64 +2,64 @@
 
 use std::collections::BTreeMap;
 
+use csa_core::{ArmKind, Factor, Mask};
 use serde::{Deserialize, Serialize};
 
+use crate::rules::{DecisionRule, NON_COMPOSITIONAL, SinglesTable};
 use crate::stats::{self, Interval};
-
-/// Arm keys, as fixed by DESIGN §8.
-pub mod arm {
-    pub const ZERO_SHOT: &str = "zero_shot";
-    pub const BEST_SINGLE: &str = "best_single";
-    pub const PARAM_AVERAGE: &str = "param_average";
-    pub const COMPOSE: &str = "compose";
-    pub const COMPOSE_FEWSHOT: &str = "compose_fewshot";
-    pub const ORDERED_COMPOSE: &str = "ordered_compose";
-    pub const ORACLE_MIXED: &str = "oracle_mixed";
-
-    /// Arms that see the same singles but do not compose: the baselines composition must beat.
-    pub const NON_COMPOSITIONAL: [&str; 3] = [ZERO_SHOT, BEST_SINGLE, PARAM_AVERAGE];
-}
-
-/// Go/No-Go thresholds of DESIGN §7, in success-rate units.
-pub const MAX_GAP_TO_ORACLE: f64 = 0.05;
-pub const MIN_GAIN_OVER_NON_COMPOSITIONAL: f64 = 0.08;
 
 /// What one seed (one independent fit + evaluation) measured.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SeedResult {
     pub seed: u64,
-    /// Success rate per arm and held-out mix.
-    pub success: BTreeMap<String, BTreeMap<String, f64>>,
+    /// Success rate per arm and held-out mix; both serialize as their names
+    /// (`compose`, `obs+dyn`), the keys DESIGN §8 fixes.
+    pub success: BTreeMap<ArmKind, BTreeMap<Mask, f64>>,
     /// Episodes that failed through physics divergence, with reasons.
     pub diverged: Vec<String>,
-    /// Protocol-specific numbers reported per seed (selected ridge and mix, ratios, ...).
+    /// Protocol-specific numbers reported per seed (selected ridge and mix, ratios, the
+    /// single-factor table under [`single_key`], ...).
     pub extras: BTreeMap<String, f64>,
+}
+
+/// The two arms of the single-factor table (DESIGN §3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SingleArm {
+    ZeroShot,
+    OwnInverse,
+}
+
+/// The extras key of a single's score: `single_obs_zero_shot`, `single_dyn_own_inverse`.
+pub fn single_key(factor: Factor, arm: SingleArm) -> String {
+    let arm = match arm {
+        SingleArm::ZeroShot => "zero_shot",
+        SingleArm::OwnInverse => "own_inverse",
+    };
+    format!("single_{}_{arm}", factor.mask())
+}
+
+/// Writes a single-factor table into a seed's extras.
+pub fn record_singles(extras: &mut BTreeMap<String, f64>, table: &SinglesTable) {
+    for (factor, scores) in table {
+        extras.insert(single_key(*factor, SingleArm::ZeroShot), scores.zero_shot);
+        extras.insert(
+            single_key(*factor, SingleArm::OwnInverse),
+            scores.own_inverse,
+        );
+    }
 }
 
 impl SeedResult {
     /// Mean success of an arm over this seed's held-out mixes.
-    pub fn arm_mean(&self, arm: &str) -> Option<f64> {
-        let per_mix = self.success.get(arm)?;
+    pub fn arm_mean(&self, arm: ArmKind) -> Option<f64> {
+        let per_mix = self.success.get(&arm)?;
         Some(stats::mean(&per_mix.values().copied().collect::<Vec<_>>()))
     }
 
-    /// GO for this seed: compose within 5 pp of the oracle and ≥ 8 pp above the best
-    /// non-compositional arm.
-    pub fn go(&self) -> bool {
-        go_decision(|arm| self.arm_mean(arm))
+    /// Records an arm's success on a mix.
+    pub fn record(&mut self, arm: ArmKind, mix: Mask, success: f64) {
+        self.success.entry(arm).or_default().insert(mix, success);
     }
-}
-
-fn go_decision(mean_of: impl Fn(&str) -> Option<f64>) -> bool {
-    let (Some(compose), Some(oracle)) = (mean_of(arm::COMPOSE), mean_of(arm::ORACLE_MIXED)) else {
-        return false;
-    };
-    let best_non = arm::NON_COMPOSITIONAL
-        .iter()
-        .filter_map(|a| mean_of(a))
-        .fold(f64::NEG_INFINITY, f64::max);
-    compose >= oracle - MAX_GAP_TO_ORACLE - 1e-12
-        && compose - best_non >= MIN_GAIN_OVER_NON_COMPOSITIONAL - 1e-12
 }
 
 /// One arm's line of the summary.
@@ -69,7 +69,7 @@ pub struct ArmSummary {
     pub ci95_bootstrap: [f64; 2],
     pub ci95_t: [f64; 2],
     pub per_seed: Vec<f64>,
-    pub per_mix: BTreeMap<String, f64>,
+    pub per_mix: BTreeMap<Mask, f64>,
 }
 
 /// `summary.json`: its core fields are fixed by DESIGN §8; more may follow.
@@ -77,8 +77,8 @@ pub struct ArmSummary {
 pub struct Summary {
     pub protocol: String,
     pub n_seeds: usize,
-    pub held_out: Vec<String>,
-    pub arms: BTreeMap<String, ArmSummary>,
+    pub held_out: Vec<Mask>,
+    pub arms: BTreeMap<ArmKind, ArmSummary>,
     pub go: bool,
     pub go_rate: f64,
     pub per_seed_go: Vec<bool>,
@@ -90,23 +90,25 @@ pub struct Summary {
 }
 
 impl Summary {
-    /// Aggregates seeds (in seed order) into the summary. The bootstrap is seeded from
-    /// `bootstrap_seed` and the arm's position, so the summary is a pure function of the seeds.
+    /// Aggregates seeds (in seed order) into the summary; `rule` decides GO per seed and
+    /// over seeds. The bootstrap is seeded from `bootstrap_seed` and the arm's position among
+    /// the arms present, so the summary is a pure function of the seeds.
     pub fn from_seeds(
         protocol: &str,
-        held_out: &[String],
+        held_out: &[Mask],
         seeds: &[SeedResult],
         resamples: usize,
         bootstrap_seed: u64,
+        rule: &dyn DecisionRule,
     ) -> Summary {
-        let arm_names: Vec<String> = seeds
+        let arm_names: Vec<ArmKind> = seeds
             .iter()
-            .flat_map(|s| s.success.keys().cloned())
+            .flat_map(|s| s.success.keys().copied())
             .collect::<std::collections::BTreeSet<_>>()
             .into_iter()
             .collect();
         let mut arms = BTreeMap::new();
-        for (k, name) in arm_names.iter().enumerate() {
+        for (k, &name) in arm_names.iter().enumerate() {
             let per_seed: Vec<f64> = seeds.iter().filter_map(|s| s.arm_mean(name)).collect();
             let Interval {
                 mean,
@@ -115,16 +117,16 @@ impl Summary {
             } = stats::interval(&per_seed, resamples, bootstrap_seed.wrapping_add(k as u64));
             let per_mix = held_out
                 .iter()
-                .map(|mix| {
+                .map(|&mix| {
                     let xs: Vec<f64> = seeds
                         .iter()
-                        .filter_map(|s| s.success.get(name)?.get(mix).copied())
+                        .filter_map(|s| s.success.get(&name)?.get(&mix).copied())
                         .collect();
-                    (mix.clone(), stats::mean(&xs))
+                    (mix, stats::mean(&xs))
                 })
                 .collect();
             arms.insert(
-                name.clone(),
+                name,
                 ArmSummary {
                     success_mean: mean,
                     ci95_bootstrap,
@@ -134,14 +136,14 @@ impl Summary {
                 },
             );
         }
-        let per_seed_go: Vec<bool> = seeds.iter().map(SeedResult::go).collect();
+        let per_seed_go: Vec<bool> = seeds.iter().map(|s| rule.go(&|a| s.arm_mean(a))).collect();
         let go_rate = stats::mean(
             &per_seed_go
                 .iter()
                 .map(|&g| f64::from(u8::from(g)))
                 .collect::<Vec<_>>(),
         );
-        let go = go_decision(|a| arms.get(a).map(|s| s.success_mean));
+        let go = rule.go(&|a| arms.get(&a).map(|s: &ArmSummary| s.success_mean));
         let extra_names: std::collections::BTreeSet<String> = seeds
             .iter()
             .flat_map(|s| s.extras.keys().cloned())
@@ -177,10 +179,10 @@ impl Summary {
 
     /// The markdown table of arms: success with both intervals and the gaps the decision uses.
     pub fn table_markdown(&self) -> String {
-        let oracle = self.arms.get(arm::ORACLE_MIXED).map(|a| a.success_mean);
-        let best_non = arm::NON_COMPOSITIONAL
+        let oracle = self.arms.get(&ArmKind::OracleMixed).map(|a| a.success_mean);
+        let best_non = NON_COMPOSITIONAL
             .iter()
-            .filter_map(|a| self.arms.get(*a))
+            .filter_map(|a| self.arms.get(a))
             .map(|a| a.success_mean)
             .fold(f64::NAN, f64::max);
         let mut out = format!(
@@ -209,12 +211,12 @@ impl Summary {
                 a.ci95_bootstrap[1],
                 a.ci95_t[0],
                 a.ci95_t[1],
-                if name == arm::ORACLE_MIXED {
+                if *name == ArmKind::OracleMixed {
                     "—".into()
                 } else {
                     pp(oracle)
                 },
-                if arm::NON_COMPOSITIONAL.contains(&name.as_str()) {
+                if NON_COMPOSITIONAL.contains(name) {
                     "—".into()
                 } else {
                     pp(Some(best_non))
@@ -239,15 +241,16 @@ impl Summary {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::rules::ComposeVsOracle;
 
     fn seed(seed: u64, compose: f64, oracle: f64, zero: f64) -> SeedResult {
-        let mix = |v: f64| BTreeMap::from([("obs+dyn".to_string(), v), ("pol+dyn".to_string(), v)]);
+        let mix = |v: f64| BTreeMap::from([(Mask::OBS_DYNAMICS, v), (Mask::POLICY_DYNAMICS, v)]);
         SeedResult {
             seed,
             success: BTreeMap::from([
-                (arm::COMPOSE.to_string(), mix(compose)),
-                (arm::ORACLE_MIXED.to_string(), mix(oracle)),
-                (arm::ZERO_SHOT.to_string(), mix(zero)),
+                (ArmKind::Compose, mix(compose)),
+                (ArmKind::OracleMixed, mix(oracle)),
+                (ArmKind::ZeroShot, mix(zero)),
             ]),
             diverged: vec![],
             extras: BTreeMap::from([("mix".to_string(), 1.0)]),
@@ -255,28 +258,42 @@ mod tests {
     }
 
     #[test]
-    fn go_needs_both_the_oracle_gap_and_the_baseline_gain() {
-        assert!(seed(0, 1.0, 1.0, 0.33).go());
-        assert!(!seed(0, 0.9, 1.0, 0.33).go(), "10 pp below oracle");
-        assert!(!seed(0, 1.0, 1.0, 0.95).go(), "only 5 pp over the baseline");
-        assert!(
-            seed(0, 0.96, 1.0, 0.88).go(),
-            "4 pp below oracle and 8 pp above the baseline"
-        );
-    }
-
-    #[test]
     fn summary_aggregates_per_seed_and_per_mix() {
-        let held = vec!["obs+dyn".to_string(), "pol+dyn".to_string()];
+        let held = vec![Mask::OBS_DYNAMICS, Mask::POLICY_DYNAMICS];
         let seeds = [seed(0, 1.0, 1.0, 0.0), seed(1, 0.5, 1.0, 0.0)];
-        let s = Summary::from_seeds("p", &held, &seeds, 1000, 3);
-        let c = &s.arms[arm::COMPOSE];
+        let s = Summary::from_seeds("p", &held, &seeds, 1000, 3, &ComposeVsOracle);
+        let c = &s.arms[&ArmKind::Compose];
         assert_eq!(c.per_seed, vec![1.0, 0.5]);
         assert!((c.success_mean - 0.75).abs() < 1e-12);
-        assert!((c.per_mix["pol+dyn"] - 0.75).abs() < 1e-12);
+        assert!((c.per_mix[&Mask::POLICY_DYNAMICS] - 0.75).abs() < 1e-12);
         assert_eq!(s.per_seed_go, vec![true, false]);
         assert!((s.go_rate - 0.5).abs() < 1e-12);
         assert!(c.ci95_bootstrap[0] <= c.success_mean && c.success_mean <= c.ci95_bootstrap[1]);
         assert!(s.table_markdown().contains("| compose | 0.75 |"));
+    }
+
+    /// The typed keys serialize as the names DESIGN §8 fixes, and read back.
+    #[test]
+    fn typed_keys_serialize_as_the_fixed_names() {
+        let held = vec![Mask::OBS_DYNAMICS, Mask::POLICY_DYNAMICS];
+        let s = Summary::from_seeds(
+            "p",
+            &held,
+            &[seed(0, 1.0, 1.0, 0.0)],
+            1000,
+            3,
+            &ComposeVsOracle,
+        );
+        let json: serde_json::Value = serde_json::to_value(&s).unwrap();
+        assert_eq!(json["held_out"], serde_json::json!(["obs+dyn", "pol+dyn"]));
+        for arm in ["compose", "oracle_mixed", "zero_shot"] {
+            assert!(json["arms"][arm]["per_mix"]["obs+dyn"].is_number(), "{arm}");
+        }
+        let back: Summary = serde_json::from_value(json).unwrap();
+        assert_eq!(back, s);
+        assert_eq!(
+            single_key(Factor::Dynamics, SingleArm::OwnInverse),
+            "single_dyn_own_inverse"
+        );
     }
 }

@@ -26,9 +26,6 @@ struct Cli {
     command: Cmd,
 }
 
-/// The residual protocols, in the order the paper reports them.
-const PROTOCOLS: [&str; 3] = ["stack-residual", "pick-residual", "push-residual"];
-
 #[derive(Debug, clap::Args)]
 struct ReproduceArgs {
     /// Only this protocol (e.g. stack-residual); default: all of them.
@@ -40,7 +37,7 @@ struct ReproduceArgs {
     /// A small smoke run (2 seeds, 1 episode per arm and mix) into results/<protocol>/quick/.
     #[arg(long)]
     quick: bool,
-    /// Discard earlier results instead of resuming from them.
+    /// Recompute every seed instead of resuming from the seed files already in results/.
     #[arg(long)]
     fresh: bool,
     /// Worker threads for the protocols (default: one per core).
@@ -98,15 +95,30 @@ fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
     run(Command::new(root.join("target/release/examples/smoke")).arg(&frame))?;
 
     let csa = root.join("target/release/csa");
-    let protocols: Vec<&str> = match &args.protocol {
-        Some(p) if PROTOCOLS.contains(&p.as_str()) => vec![p.as_str()],
-        Some(p) => bail!("unknown protocol {p:?}; known: {}", PROTOCOLS.join(", ")),
-        None => PROTOCOLS.to_vec(),
+    // The protocols are the configs, in the paper's order, as the registry lists them.
+    let all = protocols(&csa)?;
+    let chosen: Vec<&(String, PathBuf)> = match &args.protocol {
+        Some(p) => match all.iter().find(|(id, _)| id == p) {
+            Some(found) => vec![found],
+            None => bail!(
+                "unknown protocol {p:?}; known: {}",
+                all.iter()
+                    .map(|(id, _)| id.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        },
+        None => all.iter().collect(),
     };
-    for protocol in protocols {
-        let config = root.join("configs").join(format!("{protocol}.toml"));
+    if !args.fresh && !args.quick {
+        eprintln!(
+            "reproduce: resuming from the seed files already in results/ (each run says how many \
+             it resumed and computed); pass --fresh to recompute every seed"
+        );
+    }
+    for (_, config) in chosen {
         let mut command = Command::new(&csa);
-        command.arg("run").arg("--config").arg(&config);
+        command.arg("run").arg("--config").arg(config);
         if let Some(n) = args.seeds {
             command.arg("--seeds").arg(n.to_string());
         }
@@ -128,8 +140,30 @@ fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
     run(Command::new(&csa)
         .args(["rollout", "--task", "StackCube-v1", "--seed", "3", "--out"])
         .arg(&rollout))?;
-    eprintln!("reproduce: done; see docs/CSA_RESIDUAL.md and results/");
+    eprintln!("reproduce: done; see docs/CSA_*.md and results/");
     Ok(())
+}
+
+/// `csa list`: each protocol's id and config file, in the paper's order.
+fn protocols(csa: &Path) -> Result<Vec<(String, PathBuf)>> {
+    let out = Command::new(csa)
+        .arg("list")
+        .output()
+        .with_context(|| format!("cannot run {} list", csa.display()))?;
+    if !out.status.success() {
+        bail!(
+            "{} list failed: {}",
+            csa.display(),
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|line| match line.split('\t').collect::<Vec<_>>()[..] {
+            [id, _kind, config] => Ok((id.to_string(), PathBuf::from(config))),
+            _ => bail!("unexpected line from csa list: {line:?}"),
+        })
+        .collect()
 }
 
 fn run(command: &mut Command) -> Result<()> {

@@ -4,6 +4,10 @@
 //! ```text
 //! csa solve   --task StackCube-v1 [--controller pd_ee_delta_pose] [--seeds 0..100] [--json] [--threads N]
 //! csa rollout --task StackCube-v1 --seed 3 --out DIR [--controller C] [--camera render_camera] [--every K]
+//! csa run       --config configs/stack-residual.toml [--seeds N] [--quick] [--fresh] [--threads N] [--json]
+//! csa calibrate --config configs/stack-residual.toml [--seeds 0..2]
+//! csa docs      [--results results] [--configs configs] [--docs docs]
+//! csa list      [--configs configs]
 //! ```
 //!
 //! Logs go to stderr (`RUST_LOG`, default `warn`), as do progress bars (only on a terminal).
@@ -51,8 +55,16 @@ enum Command {
     Run(RunArgs),
     /// Print the single-factor table the calibration rule reads (zero shot, own inverse).
     Calibrate(CalibrateArgs),
-    /// Regenerate docs/CSA_RESIDUAL.md from the residual protocols' summaries.
+    /// Regenerate the frozen docs (docs/CSA_*.md, one per protocol kind) from the summaries.
     Docs(DocsArgs),
+    /// List the protocols (one per config, in the paper's order): id, kind, config file.
+    List(ListArgs),
+}
+
+#[derive(Debug, Args)]
+struct ListArgs {
+    #[arg(long, default_value = "configs")]
+    configs: PathBuf,
 }
 
 #[derive(Debug, Args)]
@@ -66,7 +78,8 @@ struct RunArgs {
     /// A small smoke run (2 seeds, 1 episode per arm and mix) into results/<protocol>/quick/.
     #[arg(long)]
     quick: bool,
-    /// Discard earlier results of this run instead of resuming from them.
+    /// Recompute every seed: discard earlier results of this run instead of resuming from
+    /// them.
     #[arg(long)]
     fresh: bool,
     /// Results root folder.
@@ -96,8 +109,9 @@ struct DocsArgs {
     results: PathBuf,
     #[arg(long, default_value = "configs")]
     configs: PathBuf,
-    #[arg(long, default_value = "docs/CSA_RESIDUAL.md")]
-    out: PathBuf,
+    /// Folder the documents are written to.
+    #[arg(long, default_value = "docs")]
+    docs: PathBuf,
 }
 
 #[derive(Debug, Args)]
@@ -159,11 +173,14 @@ fn main() -> ExitCode {
         Command::Rollout(args) => run_rollout(args),
         Command::Run(args) => run_protocol(args),
         Command::Calibrate(args) => run_calibrate(args),
-        Command::Docs(args) => {
-            eval::docs::write_residual_doc(&args.results, &args.configs, &args.out)
-                .map_err(anyhow::Error::from)
-                .map(|()| println!("wrote {}", args.out.display()))
-        }
+        Command::Docs(args) => eval::docs::write_docs(&args.results, &args.configs, &args.docs)
+            .map_err(anyhow::Error::from)
+            .map(|written| {
+                for path in written {
+                    println!("wrote {}", path.display());
+                }
+            }),
+        Command::List(args) => run_list(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -307,8 +324,8 @@ fn run_protocol(args: RunArgs) -> anyhow::Result<()> {
     if let Some(n) = args.seeds {
         protocol = protocol.with_seeds(n);
     }
-    let name = protocol.config.protocol.clone();
-    let bar = progress_bar(protocol.config.n_seeds, "seeds");
+    let name = protocol.id().to_string();
+    let bar = progress_bar(protocol.common.n_seeds, "seeds");
     bar.set_prefix(name.clone());
     let run = || {
         eval::protocol::run(&protocol, &args.results, run_name, args.fresh, &|_| {
@@ -316,7 +333,7 @@ fn run_protocol(args: RunArgs) -> anyhow::Result<()> {
         })
     };
     let start = std::time::Instant::now();
-    let summary = match args.threads {
+    let report = match args.threads {
         Some(n) => rayon::ThreadPoolBuilder::new()
             .num_threads(n)
             .build()?
@@ -325,17 +342,31 @@ fn run_protocol(args: RunArgs) -> anyhow::Result<()> {
     }
     .with_context(|| format!("csa run {}", args.config.display()))?;
     bar.finish_and_clear();
-    let dir = args.results.join(&name).join(run_name);
-    eprintln!(
-        "{name}: {} seeds in {:.1} s; wrote {}",
-        summary.n_seeds,
-        start.elapsed().as_secs_f64(),
-        dir.display()
-    );
-    if args.json {
-        println!("{}", serde_json::to_string(&summary)?);
+    // A resumed seed is read back, not recomputed: say so, and how to recompute.
+    let seconds = start.elapsed().as_secs_f64();
+    let per_seed = if report.computed > 0 {
+        format!(
+            ", {:.1} s per computed seed",
+            seconds / report.computed as f64
+        )
     } else {
-        print!("{}", summary.table_markdown());
+        String::new()
+    };
+    eprintln!(
+        "{name}: {} seeds: {} computed, {} resumed from {} ({seconds:.1} s{per_seed}); wrote {}",
+        report.summary.n_seeds,
+        report.computed,
+        report.resumed,
+        report.dir.join("seeds").display(),
+        report.dir.display()
+    );
+    if report.resumed > 0 {
+        eprintln!("{name}: resumed seeds were not recomputed; add --fresh to recompute every seed");
+    }
+    if args.json {
+        println!("{}", serde_json::to_string(&report.summary)?);
+    } else {
+        print!("{}", report.summary.table_markdown());
     }
     Ok(())
 }
@@ -343,25 +374,34 @@ fn run_protocol(args: RunArgs) -> anyhow::Result<()> {
 fn run_calibrate(args: CalibrateArgs) -> anyhow::Result<()> {
     let protocol = eval::protocol::Protocol::load(&args.config)?;
     println!(
-        "single-factor table of {} (rule: zero shot <= 0.30, own inverse >= 0.90)",
-        protocol.config.protocol
+        "single-factor table of {} (rule: {})",
+        protocol.id(),
+        eval::rules::calibration_rule_text()
     );
-    println!(
-        "{:>6} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}",
-        "seed", "obs zero", "obs own", "pol zero", "pol own", "dyn zero", "dyn own"
-    );
-    for seed in args.seeds.0 {
-        let t = eval::protocol::singles_table(&protocol, seed)?;
-        let get = |k: &str| t.get(k).copied().unwrap_or(f64::NAN);
-        println!(
-            "{seed:>6} {:>10.2} {:>10.2} {:>10.2} {:>10.2} {:>10.2} {:>10.2}",
-            get("single_obs_zero_shot"),
-            get("single_obs_own_inverse"),
-            get("single_pol_zero_shot"),
-            get("single_pol_own_inverse"),
-            get("single_dyn_zero_shot"),
-            get("single_dyn_own_inverse")
+    let mut header = format!("{:>6}", "seed");
+    for factor in csa_core::Factor::ALL {
+        header += &format!(
+            " {:>10} {:>10}",
+            format!("{factor} zero"),
+            format!("{factor} own")
         );
+    }
+    println!("{header} {:>5}", "rule");
+    for seed in args.seeds.0 {
+        let table = protocol.kind().singles(&protocol, seed)?;
+        let mut row = format!("{seed:>6}");
+        for (_, scores) in &table {
+            row += &format!(" {:>10.2} {:>10.2}", scores.zero_shot, scores.own_inverse);
+        }
+        let met = table.iter().all(|(_, s)| s.meets_rule());
+        println!("{row} {:>5}", if met { "met" } else { "NOT" });
+    }
+    Ok(())
+}
+
+fn run_list(args: ListArgs) -> anyhow::Result<()> {
+    for p in eval::protocol::load_all(&args.configs)? {
+        println!("{}\t{}\t{}", p.id(), p.kind().name(), p.path.display());
     }
     Ok(())
 }

@@ -1,0 +1,563 @@
+//! The residual kind (paper Table I, DESIGN §4–§7) on the state stack: per seed, sample the
+//! ShiftSpec, collect exact-reset probes along source solver trajectories, fit the
+//! single-factor operators, and run every arm in closed loop on each held-out mix.
+
+use std::fmt::Write as _;
+use std::sync::Arc;
+
+use csa_core::arms::{self, Arm};
+use csa_core::identify::{
+    IdentifyConfig, estimate_coordinates, identify_oracle, identify_singles_per_stream,
+};
+use csa_core::{ArmKind, Correction, Deployment, Factor, Holdout, Mask, ResolvedSpec, SingleFits};
+use mujoco::Model;
+use serde::{Deserialize, Serialize};
+use tasks::{ControlMode, ShiftedEnv};
+
+use super::streams::{Purpose, episode_seeds, rng};
+use super::{KindConfig, KindDoc, Protocol, ProtocolKind};
+use crate::EvalError;
+use crate::deploy::{TaskProbes, run_episode};
+use crate::rules::{
+    self, CALIBRATION_MAX_ZERO_SHOT, CALIBRATION_MIN_OWN_INVERSE, ComposeVsOracle, DecisionRule,
+    MAX_GAP_TO_ORACLE, MIN_GAIN_OVER_NON_COMPOSITIONAL, SingleScores, SinglesTable,
+};
+use crate::summary::{SeedResult, SingleArm, Summary, record_singles, single_key};
+
+/// The residual kind.
+#[derive(Debug, Clone, Copy)]
+pub struct Residual;
+
+/// The residual kind's settings (the config's `[residual]` table).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ResidualConfig {
+    /// Source solver episodes whose states become probe states.
+    pub probe_episodes: usize,
+    /// Keep every n-th control step of those episodes as a probe state.
+    pub probe_every: usize,
+    /// Standard deviation of the noise on the solver's command in probes.
+    pub probe_noise: f64,
+    #[serde(default)]
+    pub identify: IdentifyConfig,
+}
+
+impl ResidualConfig {
+    pub(super) fn quick(&mut self) {
+        self.probe_episodes = 1;
+        self.identify.n_transition_probes = self.identify.n_transition_probes.min(64);
+    }
+}
+
+fn settings(protocol: &Protocol) -> &ResidualConfig {
+    let KindConfig::Residual(c) = &protocol.settings;
+    c
+}
+
+const ARMS: [ArmKind; 6] = [
+    ArmKind::ZeroShot,
+    ArmKind::BestSingle,
+    ArmKind::ParamAverage,
+    ArmKind::Compose,
+    ArmKind::ComposeFewshot,
+    ArmKind::OracleMixed,
+];
+
+/// One seed's shared work: the scene (loaded once), the sampled spec, the probes and the
+/// singles' fits.
+struct Fitted {
+    scene: Arc<Model>,
+    resolved: ResolvedSpec,
+    probes: TaskProbes,
+    fits: SingleFits,
+    episodes: Vec<u64>,
+}
+
+impl Fitted {
+    fn new(protocol: &Protocol, seed: u64) -> Result<Fitted, EvalError> {
+        let c = settings(protocol);
+        let scene = protocol.load_scene()?;
+        let resolved = protocol.spec.sample(&mut rng(seed, Purpose::Spec))?;
+        let mut probes = TaskProbes::collect(
+            &protocol.common.task,
+            scene.clone(),
+            protocol.env_options(),
+            &resolved,
+            &episode_seeds(seed, Purpose::ProbeEpisodes, c.probe_episodes),
+            c.probe_every,
+            c.probe_noise,
+        )?;
+        let fits = identify_singles_per_stream(
+            &mut probes,
+            &c.identify,
+            &mut rng(seed, Purpose::Fit(Factor::Policy)),
+            &mut rng(seed, Purpose::Fit(Factor::Dynamics)),
+        )?;
+        Ok(Fitted {
+            scene,
+            resolved,
+            probes,
+            fits,
+            episodes: episode_seeds(seed, Purpose::Episodes, protocol.common.episodes_per_mix),
+        })
+    }
+
+    fn deployment(&self, protocol: &Protocol, mask: Mask) -> Result<ShiftedEnv, EvalError> {
+        Ok(ShiftedEnv::with_source(
+            &protocol.common.task,
+            self.scene.clone(),
+            protocol.env_options(),
+            &self.resolved.masked(mask),
+        )?)
+    }
+
+    /// Zero shot and the single's own inverse on each single-factor deployment.
+    fn singles(
+        &self,
+        protocol: &Protocol,
+        diverged: &mut Vec<String>,
+    ) -> Result<SinglesTable, EvalError> {
+        let mut table = Vec::new();
+        for factor in Factor::ALL {
+            let mut env = self.deployment(protocol, factor.mask())?;
+            let zero_shot =
+                success_rate(&mut env, &Correction::identity(), &self.episodes, diverged)?;
+            let own = arms::single(&self.fits, factor)?;
+            let own_inverse = success_rate(&mut env, &own.correction, &self.episodes, diverged)?;
+            table.push((
+                factor,
+                SingleScores {
+                    zero_shot,
+                    own_inverse,
+                },
+            ));
+        }
+        Ok(table)
+    }
+}
+
+/// Success rate of `correction` on a deployment over the seed's episodes; diverged episodes
+/// are failures and their reasons are kept.
+fn success_rate(
+    env: &mut ShiftedEnv,
+    correction: &Correction,
+    seeds: &[u64],
+    diverged: &mut Vec<String>,
+) -> Result<f64, EvalError> {
+    let mut wins = 0;
+    for &s in seeds {
+        let episode = run_episode(env, correction, s)?;
+        if let Some(reason) = episode.diverged {
+            diverged.push(format!("episode {s}: {reason}"));
+        }
+        wins += usize::from(episode.success);
+    }
+    Ok(wins as f64 / seeds.len() as f64)
+}
+
+impl ProtocolKind for Residual {
+    fn name(&self) -> &'static str {
+        "residual"
+    }
+
+    fn validate(&self, protocol: &Protocol) -> Result<(), EvalError> {
+        let c = settings(protocol);
+        if protocol.spec.mask() != Mask::ALL {
+            return Err(protocol.bad(
+                "shift",
+                format!(
+                    "a residual protocol shifts all three factors, this one only {}",
+                    protocol.spec.mask()
+                ),
+            ));
+        }
+        if protocol.common.controller != ControlMode::PdEeDeltaPose {
+            return Err(protocol.bad(
+                "controller",
+                "the state protocols remap TCP translations, so they need pd_ee_delta_pose",
+            ));
+        }
+        for (field, value) in [
+            ("residual.probe_episodes", c.probe_episodes),
+            ("residual.probe_every", c.probe_every),
+        ] {
+            if value == 0 {
+                return Err(protocol.bad(field, "must be at least 1"));
+            }
+        }
+        Ok(())
+    }
+
+    fn arms(&self) -> &'static [ArmKind] {
+        &ARMS
+    }
+
+    fn held_out(&self) -> &'static [Mask] {
+        &Holdout::HELD_OUT
+    }
+
+    fn run_seed(
+        &self,
+        protocol: &Protocol,
+        seed: u64,
+        mixes: &[Mask],
+    ) -> Result<SeedResult, EvalError> {
+        let c = settings(protocol);
+        let mut fitted = Fitted::new(protocol, seed)?;
+        let mut result = SeedResult {
+            seed,
+            success: Default::default(),
+            diverged: Vec::new(),
+            extras: Default::default(),
+        };
+        let choice = fitted.fits.dynamics_choice.clone();
+        result.extras.insert("ridge".into(), choice.ridge);
+        result.extras.insert("mix".into(), choice.mix);
+        let removed = if choice.uncorrected_error > 0.0 {
+            1.0 - choice.val_error / choice.uncorrected_error
+        } else {
+            0.0
+        };
+        result
+            .extras
+            .insert("residual_improvement_ratio".into(), removed);
+        let singles = fitted.singles(protocol, &mut result.diverged)?;
+        record_singles(&mut result.extras, &singles);
+
+        for &mask in mixes {
+            let mut env = fitted.deployment(protocol, mask)?;
+            let episodes = fitted.episodes.clone();
+            let diverged = &mut result.diverged;
+            let mut score =
+                |correction: &Correction| success_rate(&mut env, correction, &episodes, diverged);
+            let mut success = Vec::new();
+            success.push((ArmKind::ZeroShot, score(&Correction::identity())?));
+            let (_, scores) = arms::best_single(&fitted.fits, &mut |candidate: &Arm| {
+                score(&candidate.correction)
+            })?;
+            success.push((
+                ArmKind::BestSingle,
+                scores.iter().copied().fold(0.0, f64::max),
+            ));
+            let average = arms::param_average(&fitted.fits)?;
+            success.push((ArmKind::ParamAverage, score(&average.correction)?));
+            let composed = arms::compose(&fitted.fits, mask)?;
+            success.push((ArmKind::Compose, score(&composed.correction)?));
+
+            // The few-shot estimate and the oracle probe the deployed mix itself, each with
+            // its own stream for this mix.
+            let estimate = estimate_coordinates(
+                &mut Deployment::new(&mut fitted.probes, mask),
+                &fitted.fits,
+                &c.identify,
+                &mut rng(seed, Purpose::FewShot(mask)),
+            )?;
+            let fewshot = arms::compose_fewshot(&fitted.fits, estimate.theta)?;
+            success.push((ArmKind::ComposeFewshot, score(&fewshot.correction)?));
+            let oracle_fit = identify_oracle(
+                &mut Deployment::new(&mut fitted.probes, mask),
+                &c.identify,
+                &mut rng(seed, Purpose::Oracle(mask)),
+            )?;
+            let oracle = arms::oracle_mixed(&oracle_fit)?;
+            success.push((ArmKind::OracleMixed, score(&oracle.correction)?));
+
+            for (arm, value) in success {
+                result.record(arm, mask, value);
+            }
+            for factor in Factor::ALL {
+                result.extras.insert(
+                    format!("fewshot_theta_{factor}_{mask}"),
+                    estimate.theta.0[factor.index()],
+                );
+            }
+            result
+                .extras
+                .insert(format!("oracle_mix_{mask}"), oracle_fit.dynamics_choice.mix);
+        }
+        Ok(result)
+    }
+
+    fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
+        Fitted::new(protocol, seed)?.singles(protocol, &mut Vec::new())
+    }
+
+    fn decision(&self) -> &'static dyn DecisionRule {
+        &ComposeVsOracle
+    }
+
+    fn doc(&self) -> KindDoc {
+        let mut preamble = format!(
+            "# Residual CSA: StackCube, PickCube, PushCube\n\n\
+             Generated by `cargo xtask reproduce` from `results/<protocol>/main/summary.json`; do not edit.\n\
+             Every number in the *ours* columns is measured by this code on MuJoCo 2.2.2; the *paper* column is\n\
+             the paper's (ManiSkill, PhysX). Arms, statistics and the Go/No-Go rule are those of DESIGN §5–§7:\n\
+             mean success over seeds, 95% bootstrap percentile CI over seed means, Student-t CI, GO when\n\
+             compose is within {:.0} pp of the oracle and ≥ {:.0} pp above the best non-compositional arm.\n\n\
+             The residual improvement ratio is the share of the one-step next-state mismatch between the\n\
+             dynamics-shifted and the source simulation that the action correction removes on the dynamics\n\
+             single's validation probes: 1 − error(corrected) / error(uncorrected), at the selected\n\
+             `(ridge, mix)`.\n\n",
+            100.0 * MAX_GAP_TO_ORACLE,
+            100.0 * MIN_GAIN_OVER_NON_COMPOSITIONAL,
+        );
+        preamble += REVISIONS;
+        preamble += DIFFERENCES;
+        KindDoc {
+            file: "CSA_RESIDUAL.md",
+            preamble,
+        }
+    }
+
+    fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String {
+        section(summary, protocol)
+    }
+}
+
+/// The record DESIGN §3 asks for when a frozen choice changes: what changed, why, and what
+/// had been seen. History, not results; every number in it was printed by the commands it
+/// names.
+const REVISIONS: &str = "\
+## Revisions
+
+- **Revision 1** (first session). Dynamics single: arm servo stiffness ×0.2 (kp and kv of every \
+arm actuator). It failed the calibration rule: own inverse 0.70 / 0.23 / 0.00 on \
+StackCube / PickCube / PushCube. The held-out results were run and seen (compose 0.70 / 0.23 / \
+0.00, oracle 0.27 / 0.09 / 0.00, few-shot θ_pol 0.04–0.2).
+- **Revision 2** (2026-12-13). Decided on single-factor and training-mask results only, then every \
+protocol was rerun:
+  - Dynamics single: arm actuator *gain* ×0.98 (`gainprm` only), so each joint settles at 98% of \
+its target. The slowed servo of revision 1 carries lag from step to step that a one-step model \
+of `z` cannot see: its fitted inverse over-drives the arm, while a fixed ×2 on the motion \
+entries restores 7 of 8 StackCube episodes. A gain error is quasi-static. `csa calibrate --seeds \
+0..6` on the three configs: dynamics zero shot 0.13 / 0.21 / 0.00, own inverse 0.96 / 1.00 / 1.00.
+  - `z` gained the TCP orientation (approach-axis tilt and yaw), and the dynamics correction \
+ranges over the TCP translation and rotation, not the gripper (`ProbeSource::corrected_dim`). \
+Revision 1 corrected translation only, so an arm-level shift could still leave the gripper \
+misaligned for the grasp.
+  - Few-shot reads θ_pol from a command-sequence probe and θ_dyn from transitions sent through \
+the measured remap's inverse. On the training masks θ̂ went from (0, 0.63–0.91, 0.02–0.53) on \
+the policy single to (0, 1.00, 0.00).
+  - The oracle probes its dynamics through its own remap's inverse, so its model is fitted where \
+it is used, and both halves of a probe pair answer the same action.
+- **Revision 3** (2026-12-13, after revision 2's held-out results were seen: compose 0.97 / 1.00 / \
+0.89, oracle 0.88 / 0.93 / 0.73). The oracle's correction paired its shifted model, fitted on its \
+own probes, with the source model of the singles, fitted on other probes, and its `(ridge, mix)` \
+was selected with a third. It now uses the source model fitted on its own pairs, as the dynamics \
+single does. Only the oracle's code changed; the other arms gave the same means as in \
+revision 2, and the oracle rose to 0.97 / 1.00 / 0.89, which closed compose's lead over it. The \
+ShiftSpec, seeds and settings are unchanged, and every protocol was rerun.
+- **Revision 4** (one random stream per purpose). Revision 3 continued one random stream from \
+the policy fit into the dynamics fit, then into each mix's few-shot estimate and oracle in turn, \
+so a mix's oracle depended on the mixes before it. Every stream is now derived from the seed and \
+its purpose (the dynamics fit, and the few-shot estimate and the oracle per mix). The sampled \
+ShiftSpec, the probe and episode states and the policy fit keep revision 3's streams. The \
+ShiftSpec, seeds and settings are unchanged; every protocol is rerun with the physics revision \
+it ships with.
+
+";
+
+/// Why our numbers can differ from the paper's; read beside the tables below.
+const DIFFERENCES: &str = "\
+## Where ours differ from the paper, and why we think so
+
+- **Non-compositional arms are lower** (the paper's best single is 0.33 on StackCube and \
+PickCube and 0.67 on PushCube; its StackCube zero shot is 0.33 too). Our calibration rule makes every single hurt on its \
+own (zero shot ≤ 0.30), so each held-out mix holds at least two factors that each break the \
+solver, and no single inverse or average can fix both. The paper's non-compositional arms \
+succeeding on one mix in three suggests that one of its factors hardly hurt by itself.
+- **The selected dynamics mix is near 1 on every task** (the paper: near 1 on StackCube, 0 on \
+PickCube). Our dynamics single is a gain error, which is quasi-static and close to affine in `z`, \
+so the one-step residual model corrects it and the validation probes keep the correction.
+- **The residual improvement ratio is higher** (the paper: 0.35 on StackCube), for the same reason: \
+the one-step model explains most of this shift's next-state mismatch.
+- Physics and controllers are ours on MuJoCo 2.2.2 (DESIGN §2–§3), not ManiSkill on PhysX, and the \
+solver's step budgets are those the task files state, so success rates are not comparable to the \
+second decimal.
+
+";
+
+fn fmt_opt(x: Option<f64>) -> String {
+    x.map_or("—".to_string(), |v| format!("{v:.2}"))
+}
+
+/// Single-factor means over the first `n` seeds, per factor (`None` where a seed lacks one).
+fn singles_over(summary: &Summary, n: usize) -> Vec<(Factor, Option<f64>, Option<f64>)> {
+    let mean = |key: String| {
+        summary
+            .extras_per_seed
+            .get(&key)
+            .filter(|v| n > 0 && v.len() >= n)
+            .map(|v| v[..n].iter().sum::<f64>() / n as f64)
+    };
+    Factor::ALL
+        .into_iter()
+        .map(|f| {
+            (
+                f,
+                mean(single_key(f, SingleArm::ZeroShot)),
+                mean(single_key(f, SingleArm::OwnInverse)),
+            )
+        })
+        .collect()
+}
+
+fn rule_met(table: &[(Factor, Option<f64>, Option<f64>)]) -> bool {
+    table.iter().all(|(_, z, o)| match (z, o) {
+        (Some(zero_shot), Some(own_inverse)) => SingleScores {
+            zero_shot: *zero_shot,
+            own_inverse: *own_inverse,
+        }
+        .meets_rule(),
+        _ => false,
+    })
+}
+
+/// A single-factor mean, bold when it breaks the rule.
+fn mark(value: Option<f64>, zero_shot: bool) -> String {
+    match value {
+        Some(v)
+            if (zero_shot && !rules::single_hurts(v))
+                || (!zero_shot && !rules::single_restored(v)) =>
+        {
+            format!("**{v:.2}**")
+        }
+        other => fmt_opt(other),
+    }
+}
+
+/// The `[shift]` tables of the config file, comments included, for the frozen doc: from
+/// `[shift]` to the next table that is not part of it.
+fn shift_text(protocol: &Protocol) -> String {
+    let Ok(text) = std::fs::read_to_string(&protocol.path) else {
+        return protocol.spec.to_toml_string().unwrap_or_default();
+    };
+    let mut out = String::new();
+    let mut inside = false;
+    for line in text.lines() {
+        let trimmed = line.trim_start();
+        if trimmed.starts_with('[') {
+            inside = trimmed.starts_with("[shift]") || trimmed.starts_with("[shift.");
+        }
+        if inside {
+            out += line;
+            out.push('\n');
+        }
+    }
+    out
+}
+
+/// One protocol's section: the single-factor calibration table, the arm table with the
+/// paper's numbers, and the decision.
+fn section(summary: &Summary, protocol: &Protocol) -> String {
+    let paper = &protocol.paper;
+    let common = &protocol.common;
+    let mut out = String::new();
+    let _ = writeln!(out, "## {}\n", summary.protocol);
+    let all = singles_over(summary, summary.n_seeds);
+    // Without recorded calibration seeds the rule is read on the whole run.
+    let calibration_seeds = match common.calibration_seeds.min(summary.n_seeds) {
+        0 => summary.n_seeds,
+        n => n,
+    };
+    let calibration = singles_over(summary, calibration_seeds);
+    let calibrated = rule_met(&calibration);
+    let rule = rules::calibration_rule_text();
+    if !calibrated {
+        let _ = writeln!(
+            out,
+            "**Calibration rule not met** (see the single-factor table): DESIGN §3 requires every single to be hurt (≤ {CALIBRATION_MAX_ZERO_SHOT:.2}) and restored by its own inverse (≥ {CALIBRATION_MIN_OWN_INVERSE:.2}) before a ShiftSpec is frozen. This ShiftSpec was frozen anyway and the held-out results are reported as measured, but they do not carry the paper's claim.\n"
+        );
+    }
+    let _ = writeln!(
+        out,
+        "ShiftSpec (frozen from the single-factor table below):\n\n```toml\n{}```\n",
+        shift_text(protocol)
+    );
+    let _ = writeln!(
+        out,
+        "### Single-factor table (the rule: {rule})\n\nMeans over seeds; the calibration seeds are the ones the ShiftSpec was chosen on, the whole run re-measures the singles after freezing.\n"
+    );
+    let _ = writeln!(
+        out,
+        "| single | zero shot, calibration seeds {first}–{last} | own inverse, calibration seeds | zero shot, all {n} seeds | own inverse, all seeds |\n|---|---|---|---|---|",
+        first = common.first_seed,
+        last = common.first_seed + calibration_seeds as u64 - 1,
+        n = summary.n_seeds
+    );
+    if common.calibration_seeds == 0 {
+        let _ = writeln!(
+            out,
+            "\nThe config records no calibration seeds (`calibration_seeds`), so the first columns are the whole run too.\n"
+        );
+    }
+    for ((factor, cal_zero, cal_own), (_, all_zero, all_own)) in calibration.iter().zip(&all) {
+        let _ = writeln!(
+            out,
+            "| {factor} | {} | {} | {} | {} |",
+            mark(*cal_zero, true),
+            mark(*cal_own, false),
+            mark(*all_zero, true),
+            mark(*all_own, false),
+        );
+    }
+    if calibrated && !rule_met(&all) {
+        let _ = writeln!(
+            out,
+            "\nThe rule held on the calibration seeds but not over the whole run (marked **bold**); the ShiftSpec was not changed after.",
+        );
+    }
+
+    let _ = writeln!(
+        out,
+        "\n### Held-out mixes ({} seeds here, {} in the paper)\n",
+        summary.n_seeds, paper.n_seeds
+    );
+    let _ = writeln!(
+        out,
+        "| arm | ours | 95% bootstrap CI | 95% t CI | paper |\n|---|---|---|---|---|"
+    );
+    for (name, a) in &summary.arms {
+        let _ = writeln!(
+            out,
+            "| {name} | {:.2} | [{:.2}, {:.2}] | [{:.2}, {:.2}] | {} |",
+            a.success_mean,
+            a.ci95_bootstrap[0],
+            a.ci95_bootstrap[1],
+            a.ci95_t[0],
+            a.ci95_t[1],
+            fmt_opt(paper.arms.get(name).copied())
+        );
+    }
+    let extra = |k: &str| summary.extras_mean.get(k).copied();
+    if let (Some(c), Some(o)) = (
+        summary.arms.get(&ArmKind::Compose),
+        summary.arms.get(&ArmKind::OracleMixed),
+    ) && c.success_mean > o.success_mean + MAX_GAP_TO_ORACLE
+    {
+        let _ = writeln!(
+            out,
+            "\nCompose beats the oracle by {:+.0} pp: the oracle, fitted directly on each mix, is not an upper bound here, so the \"within {:.0} pp of the oracle\" half of the rule is met trivially.",
+            100.0 * (c.success_mean - o.success_mean),
+            100.0 * MAX_GAP_TO_ORACLE
+        );
+    }
+    let _ = writeln!(
+        out,
+        "\nDecision: **{}** (per-seed GO rate {:.2}; paper: GO). Selected dynamics mix, mean over seeds: {}; ridge: {}. Residual improvement ratio (share of the one-step next-state mismatch removed by the action correction on validation probes): {}. Diverged episodes: {}.\n\nPaper: {}.\n",
+        if summary.go { "GO" } else { "NO-GO" },
+        summary.go_rate,
+        fmt_opt(extra("mix")),
+        extra("ridge").map_or("—".to_string(), |r| format!("{r:.0e}")),
+        fmt_opt(extra("residual_improvement_ratio")),
+        summary.diverged_episodes,
+        paper.notes
+    );
+    let per_seed: Vec<String> = summary
+        .extras_per_seed
+        .get("mix")
+        .map(|v| v.iter().map(|m| format!("{m:.2}")).collect())
+        .unwrap_or_default();
+    let _ = writeln!(out, "Selected mix per seed: {}.\n", per_seed.join(", "));
+    out
+}

@@ -1,0 +1,138 @@
+//! The decision rules of DESIGN §3 and §7, and their thresholds, named once. Summaries,
+//! tables, docs and the `csa calibrate` header read them from here.
+
+use csa_core::{ArmKind, Factor};
+
+/// Calibration rule (DESIGN §3): each single must hurt the zero-shot controller to at most
+/// this success rate...
+pub const CALIBRATION_MAX_ZERO_SHOT: f64 = 0.30;
+/// ...and its own single-factor inverse must restore it to at least this one.
+pub const CALIBRATION_MIN_OWN_INVERSE: f64 = 0.90;
+
+/// Go/No-Go (DESIGN §7): compose within this many success-rate units of the oracle...
+pub const MAX_GAP_TO_ORACLE: f64 = 0.05;
+/// ...and at least this many above the best non-compositional arm.
+pub const MIN_GAIN_OVER_NON_COMPOSITIONAL: f64 = 0.08;
+
+/// Arms that see the same singles but do not compose: the baselines composition must beat.
+pub const NON_COMPOSITIONAL: [ArmKind; 3] = [
+    ArmKind::ZeroShot,
+    ArmKind::BestSingle,
+    ArmKind::ParamAverage,
+];
+
+/// Tolerance on the thresholds, for means of episode counts that land on them exactly.
+const EPS: f64 = 1e-12;
+
+/// The calibration rule's wording, for table headers.
+pub fn calibration_rule_text() -> String {
+    format!(
+        "zero shot ≤ {CALIBRATION_MAX_ZERO_SHOT:.2}, own inverse ≥ {CALIBRATION_MIN_OWN_INVERSE:.2}"
+    )
+}
+
+/// Whether a single's zero shot is hurt enough.
+pub fn single_hurts(zero_shot: f64) -> bool {
+    zero_shot <= CALIBRATION_MAX_ZERO_SHOT + EPS
+}
+
+/// Whether a single's own inverse restores enough.
+pub fn single_restored(own_inverse: f64) -> bool {
+    own_inverse >= CALIBRATION_MIN_OWN_INVERSE - EPS
+}
+
+/// What one single scored on its own deployment: the calibration rule reads only these.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SingleScores {
+    pub zero_shot: f64,
+    pub own_inverse: f64,
+}
+
+impl SingleScores {
+    pub fn meets_rule(&self) -> bool {
+        single_hurts(self.zero_shot) && single_restored(self.own_inverse)
+    }
+}
+
+/// The single-factor table of one seed, or of means over seeds, in factor order.
+pub type SinglesTable = Vec<(Factor, SingleScores)>;
+
+/// A decision rule over an arm's mean success (per seed, or over seeds).
+pub trait DecisionRule: Sync {
+    fn go(&self, mean_of: &dyn Fn(ArmKind) -> Option<f64>) -> bool;
+}
+
+/// DESIGN §7: compose within [`MAX_GAP_TO_ORACLE`] of the oracle and at least
+/// [`MIN_GAIN_OVER_NON_COMPOSITIONAL`] above the best non-compositional arm.
+#[derive(Debug, Clone, Copy)]
+pub struct ComposeVsOracle;
+
+impl DecisionRule for ComposeVsOracle {
+    fn go(&self, mean_of: &dyn Fn(ArmKind) -> Option<f64>) -> bool {
+        let (Some(compose), Some(oracle)) =
+            (mean_of(ArmKind::Compose), mean_of(ArmKind::OracleMixed))
+        else {
+            return false;
+        };
+        let best_non = NON_COMPOSITIONAL
+            .iter()
+            .filter_map(|a| mean_of(*a))
+            .fold(f64::NEG_INFINITY, f64::max);
+        compose >= oracle - MAX_GAP_TO_ORACLE - EPS
+            && compose - best_non >= MIN_GAIN_OVER_NON_COMPOSITIONAL - EPS
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_calibration_rule_holds_on_its_thresholds_and_fails_past_them() {
+        assert!(
+            SingleScores {
+                zero_shot: 0.30,
+                own_inverse: 0.90
+            }
+            .meets_rule()
+        );
+        assert!(
+            !SingleScores {
+                zero_shot: 0.31,
+                own_inverse: 1.0
+            }
+            .meets_rule()
+        );
+        assert!(
+            !SingleScores {
+                zero_shot: 0.0,
+                own_inverse: 0.89
+            }
+            .meets_rule()
+        );
+    }
+
+    #[test]
+    fn go_needs_both_the_oracle_gap_and_the_baseline_gain() {
+        let means = |compose: f64, oracle: f64, zero: f64| {
+            move |arm: ArmKind| match arm {
+                ArmKind::Compose => Some(compose),
+                ArmKind::OracleMixed => Some(oracle),
+                ArmKind::ZeroShot => Some(zero),
+                _ => None,
+            }
+        };
+        let rule = ComposeVsOracle;
+        assert!(rule.go(&means(1.0, 1.0, 0.33)));
+        assert!(!rule.go(&means(0.9, 1.0, 0.33)), "10 pp below oracle");
+        assert!(
+            !rule.go(&means(1.0, 1.0, 0.95)),
+            "only 5 pp over the baseline"
+        );
+        assert!(
+            rule.go(&means(0.96, 1.0, 0.88)),
+            "4 pp below oracle and 8 pp above the baseline"
+        );
+        assert!(!rule.go(&|_| None), "no arms, no decision");
+    }
+}

@@ -1,0 +1,202 @@
+//! Every protocol config, whatever its kind, end to end on a small configuration (2 seeds,
+//! one episode per arm and mix): the shared pipeline checks on real closed-loop runs, not
+//! the headline numbers. One test binary for all protocols, so a new config or kind is
+//! tested the moment it exists, without a new link.
+
+use std::path::{Path, PathBuf};
+
+use csa_core::{Holdout, Mask, TrainMask};
+use eval::protocol::{self, KINDS, Protocol};
+use eval::summary::{SeedResult, Summary};
+
+fn configs_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs")
+}
+
+fn small(p: Protocol) -> Protocol {
+    let mut p = p.quick();
+    let protocol::KindConfig::Residual(c) = &mut p.settings;
+    c.identify.n_transition_probes = 48;
+    p
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("csa-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn run_with_threads(p: &Protocol, root: &Path, threads: usize) -> protocol::RunReport {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    pool.install(|| protocol::run(p, root, "main", false, &|_| {}))
+        .expect("protocol runs")
+}
+
+/// The shared checks: every arm on every held-out mix, intervals around their means, the
+/// files of DESIGN §8, and a resumed one-thread run that gives the same bytes.
+fn check_pipeline(p: &Protocol) -> Summary {
+    let id = p.id().to_string();
+    let kind = p.kind();
+    let root = scratch(&id);
+    let report = run_with_threads(p, &root, 2);
+    assert_eq!((report.computed, report.resumed), (2, 0), "{id}");
+    let summary = report.summary;
+    let dir = root.join(&id).join("main");
+
+    assert_eq!(summary.held_out, kind.held_out(), "{id}");
+    for &arm in kind.arms() {
+        let a = summary
+            .arms
+            .get(&arm)
+            .unwrap_or_else(|| panic!("{id}: arm {arm} missing"));
+        assert_eq!(a.per_seed.len(), 2, "{id}: {arm} per seed");
+        for mix in kind.held_out() {
+            assert!(
+                a.per_mix[mix].is_finite(),
+                "{id}: {arm} not evaluated on {mix}"
+            );
+        }
+        assert!(
+            a.ci95_bootstrap[0] <= a.success_mean + 1e-12
+                && a.success_mean <= a.ci95_bootstrap[1] + 1e-12,
+            "{id}: {arm} bootstrap CI"
+        );
+        assert!(
+            a.ci95_t[0] <= a.success_mean + 1e-12 && a.success_mean <= a.ci95_t[1] + 1e-12,
+            "{id}: {arm} t CI"
+        );
+    }
+    assert_eq!(
+        summary.arms.keys().copied().collect::<Vec<_>>().len(),
+        kind.arms().len(),
+        "{id}: arms the kind does not declare"
+    );
+    for f in [
+        "config.toml",
+        "summary.json",
+        "table.md",
+        "success.png",
+        "seeds/0.json",
+        "seeds/1.json",
+    ] {
+        assert!(dir.join(f).is_file(), "{id}: {f} missing");
+    }
+
+    // A resumed run (one seed lost) on one thread gives the same bytes, and says what it
+    // resumed.
+    let original = std::fs::read(dir.join("summary.json")).unwrap();
+    std::fs::remove_file(dir.join("seeds/1.json")).unwrap();
+    let again = run_with_threads(p, &root, 1);
+    assert_eq!((again.computed, again.resumed), (1, 1), "{id}");
+    assert_eq!(
+        std::fs::read(dir.join("summary.json")).unwrap(),
+        original,
+        "{id}: resumed one-thread run differs"
+    );
+    std::fs::remove_dir_all(&root).unwrap();
+    summary
+}
+
+#[test]
+fn every_protocol_passes_the_shared_pipeline_checks() {
+    let protocols = protocol::load_all(&configs_dir()).expect("shipped configs are valid");
+    for kind in KINDS {
+        assert!(
+            protocols.iter().any(|p| p.kind().name() == kind.name()),
+            "kind {} is registered but has no config to test",
+            kind.name()
+        );
+    }
+    for p in protocols {
+        let summary = check_pipeline(&small(p));
+        eprintln!("{}", summary.table_markdown());
+    }
+}
+
+/// The held-out guard: every kind evaluates only on held-out mixes, and no fit can be
+/// given one.
+#[test]
+fn every_kind_evaluates_only_held_out_mixes_and_fitting_on_one_is_refused() {
+    for kind in KINDS {
+        assert!(!kind.held_out().is_empty(), "{}", kind.name());
+        for &mask in kind.held_out() {
+            assert!(
+                mask.is_held_out(),
+                "{}: {mask} is not held out",
+                kind.name()
+            );
+            let err = TrainMask::new(mask).unwrap_err();
+            assert!(err.to_string().contains(&mask.to_string()), "{err}");
+        }
+    }
+    assert!(TrainMask::new(Mask::OBS).is_ok());
+    assert_eq!(Holdout::HELD_OUT.len(), 3);
+}
+
+/// Regression (revision 3): one random stream ran on from the singles' fits through each
+/// mix's few-shot estimate and oracle in turn, so the last mix's numbers depended on the
+/// mixes before it. Now each has its own stream: a seed's result on one mix is the same
+/// whether or not the other mixes run.
+#[test]
+fn a_seeds_result_on_one_mix_does_not_depend_on_the_other_mixes() {
+    for kind in KINDS {
+        let p = protocol::load_all(&configs_dir())
+            .unwrap()
+            .into_iter()
+            .find(|p| p.kind().name() == kind.name())
+            .unwrap();
+        let p = small(p);
+        let seed = p.seeds()[0];
+        let all = kind.held_out();
+        let last = *all.last().unwrap();
+        let full = kind.run_seed(&p, seed, all).unwrap();
+        let alone = kind.run_seed(&p, seed, &[last]).unwrap();
+        let on = |r: &SeedResult, mix: Mask| -> Vec<(String, f64)> {
+            let mut v: Vec<(String, f64)> = r
+                .success
+                .iter()
+                .filter_map(|(arm, per_mix)| Some((arm.to_string(), *per_mix.get(&mix)?)))
+                .collect();
+            v.extend(
+                r.extras
+                    .iter()
+                    .filter(|(k, _)| k.ends_with(&format!("_{mix}")))
+                    .map(|(k, x)| (k.clone(), *x)),
+            );
+            v
+        };
+        let (a, b) = (on(&full, last), on(&alone, last));
+        assert_eq!(a.len(), kind.arms().len() + 4, "{}: {a:?}", p.id());
+        for ((ka, xa), (kb, xb)) in a.iter().zip(&b) {
+            assert_eq!(ka, kb);
+            assert_eq!(xa.to_bits(), xb.to_bits(), "{}: {ka} on {last}", p.id());
+        }
+        assert_eq!(a.len(), b.len());
+        // The seed-level numbers (singles, the dynamics choice) do not depend on the mixes
+        // either.
+        for (k, x) in &alone.extras {
+            if !k.ends_with(&format!("_{last}")) {
+                assert_eq!(full.extras[k].to_bits(), x.to_bits(), "{}: {k}", p.id());
+            }
+        }
+    }
+}
+
+#[test]
+fn a_config_with_a_bad_field_names_file_and_field() {
+    let text = std::fs::read_to_string(configs_dir().join("stack-residual.toml")).unwrap();
+    let bad = text.replace("actuator_gain = 0.98", "actuator_gain = -0.98");
+    let err = Protocol::from_toml(&bad, Path::new("configs/bad.toml")).unwrap_err();
+    let chain = format!("{err}: {}", std::error::Error::source(&err).unwrap());
+    assert!(
+        chain.contains("configs/bad.toml") && chain.contains("actuator_gain"),
+        "{chain}"
+    );
+    let unknown = text.replace("episodes_per_mix", "episodes_per_mixx");
+    let err = Protocol::from_toml(&unknown, Path::new("configs/bad.toml")).unwrap_err();
+    let chain = format!("{err}: {}", std::error::Error::source(&err).unwrap());
+    assert!(chain.contains("episodes_per_mixx"), "{chain}");
+}
