@@ -9,6 +9,7 @@
 //! on success or 1 with the message in [`csa_last_error`]. With the `egl` feature the shim also
 //! creates headless EGL contexts (`csa_egl_*`).
 
+#![allow(unsafe_code, reason = "FFI bindings are unsafe by nature")]
 #![allow(
     non_upper_case_globals,
     non_camel_case_types,

@@ -13,6 +13,11 @@
 //!
 //! This crate knows nothing of tasks, controllers or shifts; those live in `tasks`.
 
+#![allow(
+    unsafe_code,
+    reason = "the safe layer over mujoco-sys: every unsafe block says which invariant makes it sound"
+)]
+
 mod data;
 mod error;
 mod ids;
