@@ -79,15 +79,9 @@ pub struct Report {
 
 /// Reads a reference file; errors name the file and what is wrong.
 pub fn read_reference(path: &Path) -> Result<ReferenceFile, EvalError> {
-    let text = std::fs::read_to_string(path).map_err(|e| EvalError::Io {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    })?;
-    let file: ReferenceFile = serde_json::from_str(&text).map_err(|e| EvalError::Config {
-        file: path.to_path_buf(),
-        field: "records".into(),
-        reason: e.to_string(),
-    })?;
+    let text = std::fs::read_to_string(path).map_err(EvalError::io(path))?;
+    let file: ReferenceFile =
+        serde_json::from_str(&text).map_err(EvalError::encode(path, "reference JSON"))?;
     for (i, r) in file.records.iter().enumerate() {
         let bad = |field: &str, reason: String| EvalError::Config {
             file: path.to_path_buf(),
@@ -131,9 +125,7 @@ pub type SceneEdit<'a> = Option<&'a (dyn Fn(&mut Model) -> Result<(), TaskError>
 
 /// Replays one record from its `q0`, on the task's scene after `edit`.
 pub fn replay(record: &Record, edit: SceneEdit<'_>) -> Result<RecordResult, EvalError> {
-    let sim_err = |e: TaskError| EvalError::Simulation {
-        reason: format!("{} seed {}: {e}", record.mode, record.reset_seed),
-    };
+    let sim_err = EvalError::Simulation;
     let mode = ControlMode::from_name(&record.mode).map_err(sim_err)?;
     let mut model = task_entry(&record.task)
         .and_then(|e| e.load_model())
