@@ -358,6 +358,13 @@ impl Model {
         BodyId(self.geom_bodyid()[geom.0] as usize)
     }
 
+    /// The geoms of one body, in model order.
+    pub fn body_geoms(&self, body: BodyId) -> Vec<GeomId> {
+        self.geoms()
+            .filter(|g| self.geom_body(*g) == body)
+            .collect()
+    }
+
     /// Index of a joint's first coordinate in `qpos`.
     pub fn joint_qpos_adr(&self, joint: JointId) -> usize {
         self.jnt_qposadr()[joint.0] as usize

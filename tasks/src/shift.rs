@@ -80,12 +80,7 @@ fn shifted_model(model: &Model, env: &Env, spec: &ResolvedSpec) -> Result<Model,
             copy.body_mass_mut()[body.index()] *= d.object_mass;
             let inertia = &mut copy.body_inertia_mut()[body.index()];
             inertia.iter_mut().for_each(|i| *i *= d.object_mass);
-            let geoms: Vec<usize> = copy
-                .geoms()
-                .filter(|g| copy.geom_body(*g) == body)
-                .map(|g| g.index())
-                .collect();
-            for g in geoms {
+            for g in copy.body_geoms(body).into_iter().map(|g| g.index()) {
                 copy.geom_friction_mut()[g][0] *= d.object_friction;
             }
         }

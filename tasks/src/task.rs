@@ -212,12 +212,7 @@ pub fn strip_wrist_camera(model: &mut Model) -> Result<(), TaskError> {
     let body = model.body_id(WRIST_CAMERA_BODY)?;
     model.body_mass_mut()[body.index()] = 0.0;
     model.body_inertia_mut()[body.index()] = [0.0; 3];
-    let geoms: Vec<usize> = model
-        .geoms()
-        .filter(|g| model.geom_body(*g) == body)
-        .map(|g| g.index())
-        .collect();
-    for g in geoms {
+    for g in model.body_geoms(body).into_iter().map(|g| g.index()) {
         model.geom_contype_mut()[g] = 0;
         model.geom_conaffinity_mut()[g] = 0;
         model.geom_group_mut()[g] = 3;
