@@ -123,19 +123,22 @@ pub fn read_reference(path: &Path) -> Result<ReferenceFile, EvalError> {
 /// scene as it is.
 pub type SceneEdit<'a> = Option<&'a (dyn Fn(&mut Model) -> Result<(), TaskError> + Sync)>;
 
-/// Replays one record from its `q0`, on the task's scene after `edit`.
-pub fn replay(record: &Record, edit: SceneEdit<'_>) -> Result<RecordResult, EvalError> {
+/// A task's scene, loaded as its robot variant and changed by `edit`.
+pub fn load_scene(task: &str, edit: SceneEdit<'_>) -> Result<Arc<Model>, EvalError> {
+    let mut model = task_entry(task)?.load_model()?;
+    if let Some(edit) = edit {
+        edit(&mut model)?;
+    }
+    Ok(Arc::new(model))
+}
+
+/// Replays one record from its `q0`, on `scene` (the record's task, see [`load_scene`]).
+pub fn replay(record: &Record, scene: Arc<Model>) -> Result<RecordResult, EvalError> {
     let sim_err = EvalError::Simulation;
     let mode = ControlMode::from_name(&record.mode).map_err(sim_err)?;
-    let mut model = task_entry(&record.task)
-        .and_then(|e| e.load_model())
-        .map_err(sim_err)?;
-    if let Some(edit) = edit {
-        edit(&mut model).map_err(sim_err)?;
-    }
     let mut env = Env::with_model(
         &record.task,
-        Arc::new(model),
+        scene,
         EnvOptions {
             control_mode: mode,
             robot_init_qpos_noise: 0.0,
@@ -186,11 +189,20 @@ pub fn run(file: &ReferenceFile) -> Result<Report, EvalError> {
 
 /// [`run`] on scenes changed by `edit`.
 pub fn run_with(file: &ReferenceFile, edit: SceneEdit<'_>) -> Result<Report, EvalError> {
-    let records = file
-        .records
-        .iter()
-        .map(|r| replay(r, edit))
-        .collect::<Result<Vec<_>, _>>()?;
+    // One load per task: every replay of it shares the scene.
+    let mut scenes: BTreeMap<&str, Arc<Model>> = BTreeMap::new();
+    let mut records = Vec::with_capacity(file.records.len());
+    for r in &file.records {
+        let scene = match scenes.get(r.task.as_str()) {
+            Some(scene) => scene.clone(),
+            None => {
+                let scene = load_scene(&r.task, edit)?;
+                scenes.insert(&r.task, scene.clone());
+                scene
+            }
+        };
+        records.push(replay(r, scene)?);
+    }
     let mut groups: BTreeMap<(String, String), Group> = BTreeMap::new();
     for r in &records {
         let g = groups

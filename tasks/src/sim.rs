@@ -11,9 +11,10 @@
 //! and a large error spends the allowance early in the step
 //! (`../shared/facts/physx_drive_vs_mujoco.md`). MJCF cannot say that in MuJoCo 2.2.2: a
 //! `position` actuator clamps only the P term, joint damping adds an unclamped D term, and the
-//! implicit integrator keeps a clamped actuator's velocity derivative. Measured against the
-//! recorded ManiSkill responses (`csa conformance`), the MJCF drive is off by up to 203 mm of
-//! TCP on a full-range step, the best MJCF-only variant still by 64 mm.
+//! implicit integrator keeps a clamped actuator's velocity derivative. Against the recorded
+//! ManiSkill responses, the former MJCF drive was off by up to 203 mm of TCP on a full-range
+//! step (issue 9's measurement), and the facts sheet's best MJCF-only variant by 64 mm; this
+//! emulation by 2.4 mm (`csa conformance`).
 //!
 //! So [`ArmDrive`] emulates the PhysX drive: at every MuJoCo step it runs
 //! [`ArmDrive::iterations`] Gauss–Seidel sub-iterations of the backward-Euler drive impulse

@@ -456,7 +456,7 @@ fn drive_clamps_the_impulse_of_each_physx_step() {
 fn maniskill_reference_responses_are_matched() {
     // Recorded ManiSkill3 3.0.1 responses (tests/data, copied from the shared reference):
     // the same q0 and actions, compared after each control step. Before the PhysX drive law
-    // the large pd_joint_pos steps were 203 mm off at the TCP.
+    // the large pd_joint_pos steps were 203 mm off at the TCP (issue 9's measurement).
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("data/maniskill_pickcube_response.json");
     let file = eval::conformance::read_reference(&path).unwrap();

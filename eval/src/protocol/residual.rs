@@ -353,7 +353,7 @@ results only, then every protocol was rerun). \
 the whole force `kp·(g·q* − q) − kd·q̇` is clamped per 10 ms and solved implicitly in \
 sub-iterations; gravity compensation removes gravity only; PickCube and PushCube use the \
 camera-less `panda`; Euler integration. Against recorded ManiSkill responses (`csa conformance`) \
-the worst TCP error fell from 203 mm to 2.4 mm. `actuator_gain` now scales the drive's setpoint \
+the worst TCP error fell from 203 mm (issue 9's measurement of the old drive) to 2.4 mm. `actuator_gain` now scales the drive's setpoint \
 and `joint_damping` its damping inside the clamp. \
 (2) *Streams.* Revision 3 continued one random stream from the policy fit into the dynamics fit, \
 then into each mix's few-shot estimate and oracle in turn, so a mix's oracle depended on the \
