@@ -67,7 +67,7 @@ impl Default for IdentifyConfig {
             n_transition_probes: 96,
             val_fraction: 0.25,
             model_ridge: 1e-6,
-            ridges: vec![1e-4, 1e-2, 1.0],
+            ridges: vec![1e-8, 1e-6, 1e-4, 1e-2, 1.0],
             mixes: vec![0.0, 0.25, 0.5, 0.75, 1.0],
             condition_limit: DEFAULT_CONDITION_LIMIT,
             phase: PhaseCorrelation::default(),

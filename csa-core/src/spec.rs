@@ -333,6 +333,80 @@ impl ShiftSpec {
         Ok(spec)
     }
 
+    /// The same spec with one scalar magnitude set, by its dotted path (e.g.
+    /// `dynamics.actuator_gain`, `observation.pixel.dx`), then validated again: what a
+    /// sweep cell deploys. A path that names no scalar magnitude is
+    /// [`CsaError::UnknownField`] with the keys allowed there; a value the spec's rules
+    /// refuse is the error those rules give, naming the field.
+    pub fn with_value(&self, path: &str, value: f64) -> Result<ShiftSpec> {
+        let segments: Vec<&str> = path.split('.').collect();
+        let mut keys = FACTOR_KEYS;
+        let mut walked = String::new();
+        let mut leaf_is_steps = false;
+        for (i, segment) in segments.iter().enumerate() {
+            let here = if walked.is_empty() {
+                segment.to_string()
+            } else {
+                format!("{walked}.{segment}")
+            };
+            let unknown = |expected: &[(&str, Schema)]| CsaError::UnknownField {
+                field: here.clone(),
+                expected: expected
+                    .iter()
+                    .map(|(name, _)| *name)
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            };
+            let Some((_, schema)) = keys.iter().find(|(name, _)| name == segment) else {
+                return Err(unknown(keys));
+            };
+            let last = i + 1 == segments.len();
+            match (schema, last) {
+                (Schema::Table(inner), false) => keys = inner,
+                (Schema::Magnitude, true) => leaf_is_steps = here == "dynamics.delay",
+                _ => {
+                    return Err(CsaError::InvalidField {
+                        field: here,
+                        reason: "a sweep sets one number; name a scalar magnitude such as \
+                                 dynamics.actuator_gain or observation.pixel.dx"
+                            .into(),
+                    });
+                }
+            }
+            walked = here;
+        }
+        if !value.is_finite() {
+            return Err(CsaError::NonFinite {
+                field: path.to_string(),
+                value,
+            });
+        }
+        let leaf = if leaf_is_steps {
+            if value.fract() != 0.0 {
+                return Err(CsaError::InvalidField {
+                    field: path.to_string(),
+                    reason: format!("a delay is a whole number of control steps, got {value}"),
+                });
+            }
+            toml::Value::Integer(value as i64)
+        } else {
+            toml::Value::Float(value)
+        };
+        let mut table = toml::Table::try_from(self).map_err(|e| CsaError::Toml {
+            reason: e.to_string(),
+        })?;
+        let mut at = &mut table;
+        for segment in &segments[..segments.len() - 1] {
+            at = at
+                .entry(segment.to_string())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+                .as_table_mut()
+                .expect("the schema walk above checked this is a table");
+        }
+        at.insert(segments[segments.len() - 1].to_string(), leaf);
+        ShiftSpec::from_toml_table(table)
+    }
+
     /// The spec as TOML text; parsing it back gives the same spec.
     pub fn to_toml_string(&self) -> Result<String> {
         toml::to_string(self).map_err(|e| CsaError::Toml {
@@ -712,6 +786,43 @@ delay = { min = 1, max = 2 }
 
     fn parse_err(text: &str) -> CsaError {
         ShiftSpec::from_toml_str(text).expect_err("spec should be rejected")
+    }
+
+    #[test]
+    fn with_value_sets_one_magnitude_and_revalidates() {
+        let spec = ShiftSpec::from_toml_str(FULL).unwrap();
+        let set = spec.with_value("dynamics.actuator_gain", 0.95).unwrap();
+        let d = set.dynamics.as_ref().unwrap();
+        assert_eq!(d.actuator_gain, Some(Magnitude::Value(0.95)));
+        assert_eq!(d.object_mass, spec.dynamics.as_ref().unwrap().object_mass);
+        assert_eq!(set.observation, spec.observation);
+        // A range becomes the one value; a missing factor table is created.
+        let fixed = spec.with_value("observation.pixel.dy", 4.0).unwrap();
+        assert_eq!(
+            fixed.observation.unwrap().pixel.unwrap().dy,
+            Some(Magnitude::Value(4.0))
+        );
+        let only_obs = ShiftSpec::from_toml_str("[observation.pixel]\ndx = 1.0\n").unwrap();
+        let added = only_obs.with_value("dynamics.joint_damping", 2.0).unwrap();
+        assert!(added.mask().dynamics);
+        let delay = spec.with_value("dynamics.delay", 3.0).unwrap();
+        assert_eq!(delay.dynamics.unwrap().delay, Some(StepMagnitude::Value(3)));
+    }
+
+    #[test]
+    fn with_value_names_the_field_it_refuses() {
+        let spec = ShiftSpec::from_toml_str(FULL).unwrap();
+        for (path, value, expect) in [
+            ("dynamics.actuator_gainn", 0.9, "dynamics.actuator_gainn"),
+            ("dynamic.actuator_gain", 0.9, "dynamic"),
+            ("dynamics", 0.9, "dynamics"),
+            ("policy.matrix", 1.0, "policy.matrix"),
+            ("dynamics.actuator_gain", -1.0, "dynamics.actuator_gain"),
+            ("dynamics.delay", 1.5, "dynamics.delay"),
+        ] {
+            let err = spec.with_value(path, value).unwrap_err();
+            assert_eq!(err.field(), Some(expect), "{path}={value}: {err}");
+        }
     }
 
     #[test]

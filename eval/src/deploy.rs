@@ -28,9 +28,15 @@ pub const CORRECTED_DIM: usize = 6;
 /// Entries of `z` before the gripper opening: TCP position, then its orientation.
 const TCP_DIM: usize = 6;
 
-/// The flat task state `z` the fits work on: the TCP position (3), the TCP orientation (3:
-/// the world x and y components of the gripper's approach axis, which are its tilt, and
-/// the yaw), the gripper opening, then each object's centre, in the task's object order.
+/// Length of `z`: the TCP pose, the gripper opening and the TCP's motion over one control
+/// step.
+pub const STATE_DIM: usize = TCP_DIM + 1 + 6;
+
+/// The flat task state `z` the fits work on (method revision 5): the robot's own state.
+/// The TCP position (3), the TCP orientation (3: the world x and y components of the
+/// gripper's approach axis, which are its tilt, and the yaw), the gripper opening, then the
+/// TCP's velocity (linear, then angular) times the control step, i.e. how far it moves in
+/// one step at its current speed (m, rad), so that it is on the scale of the pose entries.
 ///
 /// The orientation is there because an arm-level dynamics shift moves it as much as the
 /// position, and the solver waits for it (StackCube's closes the gripper once the TCP is
@@ -38,34 +44,36 @@ const TCP_DIM: usize = 6;
 /// parts respond linearly to a `pd_ee_delta_pose` rotation to first order, whatever the
 /// yaw: tilt by `r × axis`, yaw by `r_z`. The yaw is the task state's, in (−π, π]; on
 /// every task the solvers keep it more than 0.3 rad from the wrap at ±π (tested).
-/// Joint velocities are left out, as in the paper.
+///
+/// The velocity is there because the drive lags: a joint covers about 40% of a setpoint
+/// change in one 50 ms step, so the next state depends on the motion already under way,
+/// and a damping shift acts on nothing else. The objects are not in `z`: the dynamics
+/// correction restores the robot's response, and the objects follow it through contact.
+/// Revision 4's `z` (pose, gripper, object centres, no velocity) left a one-step TCP
+/// mismatch of 2–3.5 mm on StackCube's actuator-gain ×0.97 single where the exact inverse
+/// of that shift leaves 0.04 mm, and its own inverse failed from ×0.97 down
+/// (`eval/examples/dynamics_features.rs` compares the classes).
 pub fn flatten(state: &TaskState) -> Vec<f64> {
-    let mut z = Vec::with_capacity(TCP_DIM + 1 + 3 * state.objects.len());
+    let mut z = Vec::with_capacity(STATE_DIM);
     z.extend_from_slice(&state.tcp_pos);
     let [w, x, y, q_z] = state.tcp_quat;
     let axis = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, q_z)) * Vector3::z();
     z.extend_from_slice(&[axis.x, axis.y, state.tcp_yaw]);
     z.push(state.gripper_opening());
-    for o in &state.objects {
-        z.extend_from_slice(&o.pos);
-    }
+    z.extend(state.tcp_vel.iter().map(|v| v * tasks::sim::CONTROL_DT));
     z
 }
 
-/// Writes the positions and the gripper opening of a (predicted) flat state back into a
-/// task state, keeping everything else (orientations, joints) from `state`.
+/// Writes the position and the gripper opening of a (predicted) flat state back into a
+/// task state, keeping everything else (orientation, joints, objects) from `state`.
 ///
-/// Only the delay lead uses it. A led state therefore keeps the current TCP orientation,
-/// not the predicted one: enough for the residual protocols, which have no delay; the delay
-/// protocols will need the orientation rebuilt from `z[3..6]`.
+/// Only the delay lead uses it. A led state therefore keeps the current TCP orientation
+/// and object positions, not predicted ones: enough for the residual protocols, which have
+/// no delay; the delay protocols will need the orientation rebuilt from `z[3..6]`.
 pub fn unflatten(state: &TaskState, z: &[f64]) -> TaskState {
     let mut out = state.clone();
     out.tcp_pos.copy_from_slice(&z[..3]);
     out.fingers = [0.5 * z[TCP_DIM], 0.5 * z[TCP_DIM]];
-    for (i, o) in out.objects.iter_mut().enumerate() {
-        let at = TCP_DIM + 1 + 3 * i;
-        o.pos.copy_from_slice(&z[at..at + 3]);
-    }
     out
 }
 
@@ -393,14 +401,41 @@ mod tests {
             ShiftedEnv::make("StackCube-v1", EnvOptions::default(), &source_spec()).unwrap();
         let state = env.reset(3).unwrap();
         let z = flatten(&state);
-        assert_eq!(z.len(), TCP_DIM + 1 + 3 * state.objects.len());
+        assert_eq!(z.len(), STATE_DIM);
         let moved: Vec<f64> = z.iter().map(|x| x + 0.01).collect();
         let back = unflatten(&state, &moved);
         let again = flatten(&back);
-        for i in (0..3).chain(TCP_DIM..z.len()) {
+        for i in (0..3).chain([TCP_DIM]) {
             assert!((again[i] - moved[i]).abs() < 1e-12, "entry {i}");
         }
-        // Orientation is not written back.
+        // Orientation and velocity are not written back.
         assert_eq!(&again[3..TCP_DIM], &z[3..TCP_DIM]);
+        assert_eq!(&again[TCP_DIM + 1..], &z[TCP_DIM + 1..]);
+    }
+
+    /// The velocity entries are the TCP's motion over one step at its current speed: after
+    /// a move, they match the measured displacement over the next step to first order.
+    #[test]
+    fn the_velocity_entries_predict_the_next_displacement() {
+        let options = EnvOptions {
+            control_mode: ControlMode::PdEeDeltaPose,
+            ..EnvOptions::default()
+        };
+        let mut env = ShiftedEnv::make("StackCube-v1", options, &source_spec()).unwrap();
+        env.reset(1).unwrap();
+        // Steady moves along +x, well inside the arm's reach.
+        let action = [0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0];
+        for _ in 0..2 {
+            env.step(&action).unwrap();
+        }
+        let z = flatten(&env.true_state());
+        env.step(&action).unwrap();
+        let next = flatten(&env.true_state());
+        let (predicted, moved) = (z[TCP_DIM + 1], next[0] - z[0]);
+        assert!(predicted > 0.005, "the TCP moves along +x: {predicted}");
+        assert!(
+            (predicted - moved).abs() < 0.5 * moved.abs(),
+            "{predicted} vs {moved}"
+        );
     }
 }

@@ -95,6 +95,269 @@ pub fn success_bars(summary: &Summary, path: &Path) -> Result<(), EvalError> {
     root.present().map_err(|e| fail(e.to_string()))
 }
 
+/// A sweep's figure: for one field, each single's own inverse and zero shot (singles mode)
+/// or each arm's success (arms mode) against the field's value, with 95% bootstrap
+/// intervals; for two fields, a heatmap of the dynamics single's own inverse (singles) or
+/// of compose (arms), each cell labelled. More fields draw nothing (`sweep.md` has them).
+pub fn sweep_plot(
+    sweep: &crate::sweep::Sweep,
+    summary: &crate::sweep::SweepSummary,
+    bands: &crate::sweep::SingleBands,
+    path: &Path,
+) -> Result<(), EvalError> {
+    let fail = |reason: String| EvalError::Figure {
+        path: path.to_path_buf(),
+        reason,
+    };
+    ensure_font().map_err(fail)?;
+    // A field given one value is fixed, not plotted.
+    let varying: Vec<&crate::sweep::Axis> =
+        sweep.axes.iter().filter(|a| a.values.len() > 1).collect();
+    match varying.as_slice() {
+        [] => sweep_lines(&sweep.axes[0], sweep.mode, summary, bands, path).map_err(fail),
+        [x] => sweep_lines(x, sweep.mode, summary, bands, path).map_err(fail),
+        [x, y] => sweep_heatmap(x, y, sweep.mode, summary, path).map_err(fail),
+        _ => Ok(()),
+    }
+}
+
+/// `(label, colour, dashed, points (x, mean, lo, hi))` of each line.
+type Line = (String, RGBColor, bool, Vec<(f64, f64, f64, f64)>);
+
+const PALETTE: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(127, 127, 127),
+    RGBColor(23, 190, 207),
+];
+
+fn sweep_lines(
+    axis: &crate::sweep::Axis,
+    mode: crate::sweep::SweepMode,
+    summary: &crate::sweep::SweepSummary,
+    bands: &crate::sweep::SingleBands,
+    path: &Path,
+) -> Result<(), String> {
+    let field = &axis.field;
+    let mut lines: Vec<Line> = Vec::new();
+    let xs: Vec<f64> = summary.cells.iter().map(|c| c.set[field]).collect();
+    match mode {
+        crate::sweep::SweepMode::Singles => {
+            let names = crate::sweep::single_names(summary);
+            for (k, name) in names.iter().enumerate() {
+                for (which, dashed) in [(1usize, false), (0usize, true)] {
+                    let points = summary
+                        .cells
+                        .iter()
+                        .zip(bands)
+                        .zip(&xs)
+                        .map(|((c, b), &x)| {
+                            let s = &c.singles.as_ref().expect("singles mode")[name];
+                            let mean = if which == 1 {
+                                s.own_inverse
+                            } else {
+                                s.zero_shot
+                            };
+                            let [lo, hi] = b[name][which];
+                            (x, mean, lo, hi)
+                        })
+                        .collect();
+                    let label = format!(
+                        "{name} {}",
+                        if which == 1 {
+                            "own inverse"
+                        } else {
+                            "zero shot"
+                        }
+                    );
+                    lines.push((label, PALETTE[k % PALETTE.len()], dashed, points));
+                }
+            }
+        }
+        crate::sweep::SweepMode::Arms => {
+            let arms: Vec<ArmKind> = summary.cells[0]
+                .arms
+                .as_ref()
+                .map(|a| a.keys().copied().collect())
+                .unwrap_or_default();
+            for (k, arm) in arms.iter().enumerate() {
+                let points = summary
+                    .cells
+                    .iter()
+                    .zip(&xs)
+                    .map(|(c, &x)| {
+                        let a = &c.arms.as_ref().expect("arms mode")[arm];
+                        (x, a.success_mean, a.ci95_bootstrap[0], a.ci95_bootstrap[1])
+                    })
+                    .collect();
+                lines.push((
+                    arm.key().replace('_', " "),
+                    PALETTE[k % PALETTE.len()],
+                    false,
+                    points,
+                ));
+            }
+        }
+    }
+    let (lo, hi) = xs
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
+    let pad = if hi > lo {
+        0.05 * (hi - lo)
+    } else {
+        0.5 * lo.abs().max(1.0)
+    };
+    let root = BitMapBackend::new(path, (900, 520)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let title = format!(
+        "{}: {} over {} ({} seeds, 95% bootstrap CI)",
+        summary.protocol,
+        match mode {
+            crate::sweep::SweepMode::Singles => "singles",
+            crate::sweep::SweepMode::Arms => "held-out arms",
+        },
+        field,
+        summary.seeds.len()
+    );
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(50)
+        .build_cartesian_2d((lo - pad)..(hi + pad), -0.02..1.05f64)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc(field.as_str())
+        .y_desc("success rate")
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    for (label, colour, dashed, points) in &lines {
+        let style = if *dashed {
+            colour.mix(0.5).stroke_width(2)
+        } else {
+            colour.stroke_width(2)
+        };
+        chart
+            .draw_series(LineSeries::new(points.iter().map(|p| (p.0, p.1)), style))
+            .map_err(|e| e.to_string())?
+            .label(label.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], style));
+        chart
+            .draw_series(
+                points
+                    .iter()
+                    .map(|&(x, m, l, h)| ErrorBar::new_vertical(x, l, m, h, style, 8)),
+            )
+            .map_err(|e| e.to_string())?;
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 12))
+        .position(SeriesLabelPosition::LowerRight)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    root.present().map_err(|e| e.to_string())
+}
+
+fn sweep_heatmap(
+    fx: &crate::sweep::Axis,
+    fy: &crate::sweep::Axis,
+    mode: crate::sweep::SweepMode,
+    summary: &crate::sweep::SweepSummary,
+    path: &Path,
+) -> Result<(), String> {
+    let (what, value): (String, Box<dyn Fn(&crate::sweep::CellSummary) -> f64>) = match mode {
+        crate::sweep::SweepMode::Singles => {
+            let name = summary.cells[0]
+                .singles
+                .as_ref()
+                .and_then(|s| {
+                    s.keys()
+                        .find(|k| *k == "dyn")
+                        .or_else(|| s.keys().next())
+                        .cloned()
+                })
+                .unwrap_or_default();
+            let key = name.clone();
+            (
+                format!("{name} own inverse"),
+                Box::new(move |c| c.singles.as_ref().map_or(f64::NAN, |s| s[&key].own_inverse)),
+            )
+        }
+        crate::sweep::SweepMode::Arms => (
+            "compose".to_string(),
+            Box::new(|c| {
+                c.arms
+                    .as_ref()
+                    .and_then(|a| a.get(&ArmKind::Compose))
+                    .map_or(f64::NAN, |a| a.success_mean)
+            }),
+        ),
+    };
+    let (nx, ny) = (fx.values.len(), fy.values.len());
+    let root =
+        BitMapBackend::new(path, (140 + 90 * nx as u32, 140 + 60 * ny as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!(
+                "{}: {what} ({} seeds)",
+                summary.protocol,
+                summary.seeds.len()
+            ),
+            ("sans-serif", 16),
+        )
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0..nx, 0..ny)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc(fx.field.as_str())
+        .y_desc(fy.field.as_str())
+        .x_labels(nx + 1)
+        .y_labels(ny + 1)
+        .x_label_formatter(&|i| fx.values.get(*i).map(|v| v.to_string()).unwrap_or_default())
+        .y_label_formatter(&|j| fy.values.get(*j).map(|v| v.to_string()).unwrap_or_default())
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    // Cells are in grid order, the later field varying faster; fixed fields have one value.
+    for (k, cell) in summary.cells.iter().enumerate() {
+        let (i, j) = (k / ny, k % ny);
+        let v = value(cell);
+        let t = if v.is_finite() {
+            v.clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let colour = RGBColor(
+            (255.0 * (1.0 - t)) as u8,
+            (90.0 + 110.0 * t) as u8,
+            (90.0 + 40.0 * t) as u8,
+        );
+        chart
+            .draw_series([Rectangle::new([(i, j), (i + 1, j + 1)], colour.filled())])
+            .map_err(|e| e.to_string())?;
+        chart
+            .draw_series([Text::new(format!("{v:.2}"), (i, j), ("sans-serif", 14))])
+            .map_err(|e| e.to_string())?;
+    }
+    root.present().map_err(|e| e.to_string())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -16,5 +16,6 @@ pub mod rules;
 pub mod solve;
 pub mod stats;
 pub mod summary;
+pub mod sweep;
 
 pub use error::EvalError;

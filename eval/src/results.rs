@@ -55,8 +55,12 @@ impl ResultsDir {
         write_atomic(&config_path, config_toml.as_bytes())
     }
 
-    /// A seed computed by an earlier (possibly interrupted) run of the same config.
-    pub fn load_seed(&self, seed: u64) -> Result<Option<SeedResult>, EvalError> {
+    /// A seed computed by an earlier (possibly interrupted) run of the same config: a
+    /// protocol's [`SeedResult`], or a sweep cell's single-factor table.
+    pub fn load_seed<T: serde::de::DeserializeOwned>(
+        &self,
+        seed: u64,
+    ) -> Result<Option<T>, EvalError> {
         let path = self.seed_path(seed);
         match std::fs::read(&path) {
             Ok(bytes) => serde_json::from_slice(&bytes)
@@ -68,8 +72,17 @@ impl ResultsDir {
     }
 
     pub fn write_seed(&self, result: &SeedResult) -> Result<(), EvalError> {
-        let json = serde_json::to_vec_pretty(result).expect("seed results serialize");
-        write_atomic(&self.seed_path(result.seed), &json)
+        self.write_seed_as(result.seed, result)
+    }
+
+    /// Writes any per-seed record (atomically, like [`ResultsDir::write_seed`]).
+    pub fn write_seed_as<T: serde::Serialize>(
+        &self,
+        seed: u64,
+        value: &T,
+    ) -> Result<(), EvalError> {
+        let json = serde_json::to_vec_pretty(value).expect("seed records serialize");
+        write_atomic(&self.seed_path(seed), &json)
     }
 
     pub fn write_summary(&self, summary: &Summary) -> Result<(), EvalError> {
@@ -93,7 +106,7 @@ mod tests {
         let tmp = std::env::temp_dir().join(format!("csa-results-test-{}", std::process::id()));
         let dir = ResultsDir::new(&tmp, "proto", "main");
         dir.prepare("a = 1\n", true).unwrap();
-        assert_eq!(dir.load_seed(3).unwrap(), None);
+        assert_eq!(dir.load_seed::<SeedResult>(3).unwrap(), None);
         // Regression: serde_json's default float parser is not correctly rounded, so a
         // resumed run read a value such as 0.00010000000000000002 back one ULP off, and its
         // summary differed from the uninterrupted run's.

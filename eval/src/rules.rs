@@ -42,7 +42,7 @@ pub fn single_restored(own_inverse: f64) -> bool {
 }
 
 /// What one single scored on its own deployment: the calibration rule reads only these.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SingleScores {
     pub zero_shot: f64,
     pub own_inverse: f64,

@@ -52,6 +52,9 @@ pub struct TaskState {
     pub fingers: [f64; 2],
     pub arm_qpos: [f64; ARM_DOF],
     pub arm_qvel: [f64; ARM_DOF],
+    /// TCP velocity, world frame: linear (m/s) then angular (rad/s), `J(q) q̇` of the arm
+    /// chain.
+    pub tcp_vel: [f64; 6],
     /// The task's objects, in the task's fixed order.
     pub objects: Vec<ObjectState>,
     /// The goal position, for tasks that have one.
@@ -479,6 +482,13 @@ impl Env {
         Ok(())
     }
 
+    /// The TCP's world-frame twist (linear, angular) from the arm joints' velocities.
+    fn tcp_velocity(&self) -> [f64; 6] {
+        let (_, jacobian) = self.controller.chain().fk_jacobian(&self.sim.arm_qpos());
+        let qvel = nalgebra::SVector::<f64, ARM_DOF>::from(self.sim.arm_qvel());
+        (jacobian * qvel).into()
+    }
+
     /// The current task state `z`.
     pub fn state(&self) -> TaskState {
         let tcp = self.sim.tcp_pose();
@@ -491,6 +501,7 @@ impl Env {
             fingers: self.sim.finger_qpos(),
             arm_qpos: self.sim.arm_qpos(),
             arm_qvel: self.sim.arm_qvel(),
+            tcp_vel: self.tcp_velocity(),
             objects,
             goal,
             elapsed_steps: self.elapsed_steps,

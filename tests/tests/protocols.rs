@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use csa_core::{Holdout, Mask, TrainMask};
 use eval::protocol::{self, KINDS, Protocol};
 use eval::summary::{SeedResult, Summary};
+use eval::sweep::{self, Sweep, SweepMode};
 
 fn configs_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs")
@@ -188,7 +189,7 @@ fn a_seeds_result_on_one_mix_does_not_depend_on_the_other_mixes() {
 #[test]
 fn a_config_with_a_bad_field_names_file_and_field() {
     let text = std::fs::read_to_string(configs_dir().join("stack-residual.toml")).unwrap();
-    let bad = text.replace("actuator_gain = 0.98", "actuator_gain = -0.98");
+    let bad = text.replace("actuator_gain = 0.97", "actuator_gain = -0.97");
     let err = Protocol::from_toml(&bad, Path::new("configs/bad.toml")).unwrap_err();
     let chain = format!("{err}: {}", std::error::Error::source(&err).unwrap());
     assert!(
@@ -199,4 +200,139 @@ fn a_config_with_a_bad_field_names_file_and_field() {
     let err = Protocol::from_toml(&unknown, Path::new("configs/bad.toml")).unwrap_err();
     let chain = format!("{err}: {}", std::error::Error::source(&err).unwrap());
     assert!(chain.contains("episodes_per_mixx"), "{chain}");
+}
+
+fn sweep_with_threads(sweep: &Sweep, root: &Path, threads: usize) -> sweep::SweepReport {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    pool.install(|| sweep::run(sweep, root, false, &|| {}))
+        .expect("sweep runs")
+}
+
+fn small_stack() -> Protocol {
+    small(Protocol::load(&configs_dir().join("stack-residual.toml")).unwrap())
+}
+
+/// A singles sweep writes one folder per cell, `sweep.json` in its fixed schema, `sweep.md`
+/// and the figure; a resumed one-thread run (one unit lost) gives the same bytes as the
+/// two-thread run and says what it resumed.
+#[test]
+fn a_sweep_resumes_and_is_identical_at_one_and_two_threads() {
+    let axes = vec!["dynamics.actuator_gain=0.97,0.99".parse().unwrap()];
+    let s = Sweep::new(small_stack(), axes, SweepMode::Singles, 3..5, None).unwrap();
+    assert_eq!(s.name, "dynamics.actuator_gain-singles");
+    let root = scratch("sweep");
+    let first = sweep_with_threads(&s, &root, 2);
+    assert_eq!((first.computed, first.resumed), (4, 0));
+    let dir = s.dir(&root);
+    for f in [
+        "sweep.json",
+        "sweep.md",
+        "sweep.png",
+        "cells/dynamics.actuator_gain=0.97/seeds/3.json",
+        "cells/dynamics.actuator_gain=0.99/seeds/4.json",
+        "cells/dynamics.actuator_gain=0.99/config.toml",
+    ] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+    }
+    let bytes = std::fs::read(dir.join("sweep.json")).unwrap();
+    let json: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+    assert_eq!(json["protocol"], "stack-residual");
+    assert_eq!(
+        json["fields"],
+        serde_json::json!(["dynamics.actuator_gain"])
+    );
+    assert_eq!(json["seeds"], serde_json::json!([3, 4]));
+    let cells = json["cells"].as_array().unwrap();
+    assert_eq!(cells.len(), 2);
+    assert_eq!(cells[1]["set"]["dynamics.actuator_gain"], 0.99);
+    for factor in ["obs", "pol", "dyn"] {
+        let single = &cells[0]["singles"][factor];
+        for key in ["zero_shot", "own_inverse"] {
+            let x = single[key].as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&x), "{factor} {key} {x}");
+        }
+        assert_eq!(single["n"], 2, "2 seeds x 1 episode");
+    }
+    assert!(cells[0].get("arms").is_none());
+    // Each cell deploys its own value.
+    let recorded =
+        std::fs::read_to_string(dir.join("cells/dynamics.actuator_gain=0.97/config.toml")).unwrap();
+    assert!(recorded.contains("actuator_gain = 0.97"), "{recorded}");
+
+    std::fs::remove_file(dir.join("cells/dynamics.actuator_gain=0.97/seeds/4.json")).unwrap();
+    let again = sweep_with_threads(&s, &root, 1);
+    assert_eq!((again.computed, again.resumed), (1, 3));
+    assert_eq!(std::fs::read(dir.join("sweep.json")).unwrap(), bytes);
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+/// Without `--singles`, a cell runs the kind's held-out arms, each on every held-out mix,
+/// and `sweep.json` reports them under `arms`.
+#[test]
+fn an_arms_sweep_reports_every_arm_of_the_kind() {
+    let p = small_stack();
+    let kind = p.kind();
+    let axes = vec!["dynamics.actuator_gain=0.98".parse().unwrap()];
+    let s = Sweep::new(p, axes, SweepMode::Arms, 0..1, None).unwrap();
+    let root = scratch("sweep-arms");
+    let report = sweep_with_threads(&s, &root, 2);
+    let arms = report.summary.cells[0].arms.as_ref().unwrap();
+    for arm in kind.arms() {
+        let a = &arms[arm];
+        assert!(a.ci95_bootstrap[0] <= a.success_mean && a.success_mean <= a.ci95_bootstrap[1]);
+    }
+    assert!(report.summary.cells[0].singles.is_none());
+    let cell = s.dir(&root).join("cells/dynamics.actuator_gain=0.98");
+    let summary: Summary =
+        serde_json::from_slice(&std::fs::read(cell.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary.held_out, kind.held_out());
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+/// `--set` with a field the ShiftSpec does not have, or a value its rules refuse, is an
+/// error naming the config file and the field; so is a cell that would break the kind's
+/// rules. A cell keeps every factor of the protocol, so its fits stay on training masks
+/// and its arms on the held-out mixes.
+#[test]
+fn a_sweep_refuses_bad_fields_and_values_and_keeps_the_held_out_guard() {
+    let p = small_stack();
+    for (set, field) in [
+        ("dynamics.actuator_gainn=0.9", "dynamics.actuator_gainn"),
+        ("dynamics.actuator_gain=-0.9", "dynamics.actuator_gain"),
+        ("observation.pixel.dz=1", "observation.pixel.dz"),
+        ("policy.matrix=1", "policy.matrix"),
+    ] {
+        let axes = vec![set.parse().unwrap()];
+        let err = Sweep::new(p.clone(), axes, SweepMode::Singles, 0..1, None).unwrap_err();
+        let chain = format!(
+            "{err}: {}",
+            std::error::Error::source(&err).map_or(String::new(), |s| s.to_string())
+        );
+        assert!(
+            chain.contains(field) && chain.contains("stack-residual.toml"),
+            "{set}: {chain}"
+        );
+    }
+    assert!("dynamics.actuator_gain".parse::<sweep::Axis>().is_err());
+    assert!(
+        "dynamics.actuator_gain=0.9,x"
+            .parse::<sweep::Axis>()
+            .is_err()
+    );
+    assert!(
+        "dynamics.actuator_gain=0.9,0.9"
+            .parse::<sweep::Axis>()
+            .is_err()
+    );
+    let axes = vec!["dynamics.joint_damping=2,4".parse().unwrap()];
+    let s = Sweep::new(p.clone(), axes, SweepMode::Singles, 0..2, None).unwrap();
+    for cell in &s.cells {
+        assert_eq!(cell.protocol.spec.mask(), Mask::ALL);
+        for &mask in cell.protocol.kind().held_out() {
+            assert!(mask.is_held_out() && TrainMask::new(mask).is_err());
+        }
+    }
 }

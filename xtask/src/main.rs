@@ -97,13 +97,13 @@ fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
     let csa = root.join("target/release/csa");
     // The protocols are the configs, in the paper's order, as the registry lists them.
     let all = protocols(&csa)?;
-    let chosen: Vec<&(String, PathBuf)> = match &args.protocol {
-        Some(p) => match all.iter().find(|(id, _)| id == p) {
+    let chosen: Vec<&(String, PathBuf, usize)> = match &args.protocol {
+        Some(p) => match all.iter().find(|(id, _, _)| id == p) {
             Some(found) => vec![found],
             None => bail!(
                 "unknown protocol {p:?}; known: {}",
                 all.iter()
-                    .map(|(id, _)| id.as_str())
+                    .map(|(id, _, _)| id.as_str())
                     .collect::<Vec<_>>()
                     .join(", ")
             ),
@@ -116,7 +116,7 @@ fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
              it resumed and computed); pass --fresh to recompute every seed"
         );
     }
-    for (_, config) in chosen {
+    for (_, config, sweeps) in chosen {
         let mut command = Command::new(&csa);
         command.arg("run").arg("--config").arg(config);
         if let Some(n) = args.seeds {
@@ -132,6 +132,22 @@ fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
             command.arg("--fresh");
         }
         run(&mut command)?;
+        // The robustness sweeps the config declares (its own seeds; not in a smoke run).
+        if *sweeps > 0 && !args.quick {
+            let mut command = Command::new(&csa);
+            command
+                .arg("sweep")
+                .arg("--config")
+                .arg(config)
+                .arg("--planned");
+            if let Some(n) = args.threads {
+                command.arg("--threads").arg(n.to_string());
+            }
+            if args.fresh {
+                command.arg("--fresh");
+            }
+            run(&mut command)?;
+        }
     }
     if !args.quick {
         run(Command::new(&csa).arg("docs"))?;
@@ -145,7 +161,8 @@ fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
 }
 
 /// `csa list`: each protocol's id and config file, in the paper's order.
-fn protocols(csa: &Path) -> Result<Vec<(String, PathBuf)>> {
+/// `(id, config, declared sweeps)` of every protocol, in the paper's order.
+fn protocols(csa: &Path) -> Result<Vec<(String, PathBuf, usize)>> {
     let out = Command::new(csa)
         .arg("list")
         .output()
@@ -160,7 +177,13 @@ fn protocols(csa: &Path) -> Result<Vec<(String, PathBuf)>> {
     String::from_utf8_lossy(&out.stdout)
         .lines()
         .map(|line| match line.split('\t').collect::<Vec<_>>()[..] {
-            [id, _kind, config] => Ok((id.to_string(), PathBuf::from(config))),
+            [id, _kind, config, sweeps] => Ok((
+                id.to_string(),
+                PathBuf::from(config),
+                sweeps
+                    .parse()
+                    .with_context(|| format!("sweep count in {line:?}"))?,
+            )),
             _ => bail!("unexpected line from csa list: {line:?}"),
         })
         .collect()

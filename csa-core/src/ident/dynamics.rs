@@ -602,6 +602,89 @@ mod tests {
         assert_eq!(choice.mix, 0.0);
     }
 
+    /// A lagged plant, as the arm drive is: a position that integrates a velocity, which
+    /// relaxes toward the command at a rate set by the damping. The shift is a sagging,
+    /// more damped drive (a setpoint gain, a pull toward zero and a slower relaxation), so
+    /// its effect depends on the velocity. With the velocity in the state (revision 5's `z`)
+    /// the affine class recovers the shifted plant exactly and the correction removes most
+    /// of the one-step mismatch; on the position alone the same class cannot see what the
+    /// shift does, and its correction leaves several times more.
+    #[test]
+    fn with_the_velocity_in_the_state_a_lagged_plant_is_recovered_and_corrected() {
+        use rand::Rng;
+        // Per axis: v' = ρ v + (1 − ρ) k (g u + s x), x' = x + h v'.
+        let (h, k) = (0.05, 2.0);
+        let step = |z: &[f64], u: &[f64], shifted: bool| -> Vec<f64> {
+            let (rho, g, sag) = if shifted {
+                (0.75, 0.9, -0.3)
+            } else {
+                (0.6, 1.0, 0.0)
+            };
+            let mut next = vec![0.0; 4];
+            for i in 0..2 {
+                let v = rho * z[2 + i] + (1.0 - rho) * k * (g * u[i] + sag * z[i]);
+                next[2 + i] = v;
+                next[i] = z[i] + h * v;
+            }
+            next
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let pairs: Vec<TransitionPair> = (0..80)
+            .map(|i| {
+                let z: Vec<f64> = (0..4).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let action: Vec<f64> = (0..2).map(|_| rng.random_range(-1.0..1.0)).collect();
+                TransitionPair {
+                    state: i,
+                    z_next_source: step(&z, &action, false),
+                    z_next_shifted: step(&z, &action, true),
+                    z,
+                    action,
+                }
+            })
+            .collect();
+        let source = DynamicsModel::fit_source(&pairs, 1e-12).unwrap();
+        let shifted = DynamicsModel::fit_shifted(&pairs, 1e-12).unwrap();
+        let (z, a) = (vec![0.3, -0.2, 0.8, -0.6], vec![0.5, -0.7]);
+        for (m, truth) in shifted.predict(&z, &a).iter().zip(step(&z, &a, true)) {
+            assert!((m - truth).abs() < 1e-9, "the shifted plant is recovered");
+        }
+        let full = ActionCorrector::new(source, shifted, 0.0, 1.0).unwrap();
+        let want = step(&z, &a, false);
+        let mismatch = |u: &[f64]| -> f64 {
+            let got = step(&z, u, true);
+            (0..4)
+                .map(|i| (got[i] - want[i]).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        };
+        let (none, corrected) = (mismatch(&a), mismatch(&full.correct(&z, &a)));
+        assert!(corrected < 0.1 * none, "{corrected} vs {none} uncorrected");
+
+        let positions: Vec<TransitionPair> = pairs
+            .iter()
+            .map(|p| TransitionPair {
+                state: p.state,
+                z: p.z[..2].to_vec(),
+                action: p.action.clone(),
+                z_next_source: p.z_next_source[..2].to_vec(),
+                z_next_shifted: p.z_next_shifted[..2].to_vec(),
+            })
+            .collect();
+        let blind = ActionCorrector::new(
+            DynamicsModel::fit_source(&positions, 1e-12).unwrap(),
+            DynamicsModel::fit_shifted(&positions, 1e-12).unwrap(),
+            0.0,
+            1.0,
+        )
+        .unwrap();
+        let blind_fixed = blind.correct(&z[..2], &a);
+        assert!(
+            mismatch(&blind_fixed) > 3.0 * corrected,
+            "{} vs {corrected}",
+            mismatch(&blind_fixed)
+        );
+    }
+
     #[test]
     fn bad_inputs_are_refused() {
         let system = LinearSystem::example();

@@ -163,6 +163,28 @@ struct PaperTable {
     notes: String,
 }
 
+/// A sweep a config declares (its `[[sweeps]]` array): what `csa sweep --planned` and
+/// `cargo xtask reproduce` run and the kind's document reports. Like `[paper]`, it is not
+/// part of the resolved config: it does not change the protocol's own results.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlannedSweep {
+    /// The folder is `results/<protocol>/sweep-<name>/`.
+    pub name: String,
+    pub axes: Vec<crate::sweep::Axis>,
+    pub singles: bool,
+    pub seeds: std::ops::Range<u64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SweepTable {
+    name: String,
+    set: Vec<String>,
+    #[serde(default)]
+    singles: bool,
+    seeds: String,
+}
+
 /// A config read from a file and validated. The ShiftSpec is parsed once, from the file's
 /// `[shift]` table; nothing keeps the raw text.
 #[derive(Debug, Clone)]
@@ -171,6 +193,8 @@ pub struct Protocol {
     pub settings: KindConfig,
     pub spec: ShiftSpec,
     pub paper: PaperNumbers,
+    /// The sweeps the config declares, in file order.
+    pub sweeps: Vec<PlannedSweep>,
     pub path: PathBuf,
     kind: &'static dyn ProtocolKind,
 }
@@ -245,6 +269,47 @@ impl Protocol {
             arms,
             notes: paper.notes,
         };
+        let sweep_tables: Vec<SweepTable> = match table.remove("sweeps") {
+            Some(v) => v.try_into().map_err(syntax("sweeps"))?,
+            None => Vec::new(),
+        };
+        let mut sweeps = Vec::new();
+        for (i, t) in sweep_tables.into_iter().enumerate() {
+            let field = format!("sweeps[{i}]");
+            let axes = t
+                .set
+                .iter()
+                .map(|s| {
+                    s.parse()
+                        .map_err(|e: String| bad(&format!("{field}.set"), e))
+                })
+                .collect::<Result<Vec<crate::sweep::Axis>, _>>()?;
+            let seeds = t
+                .seeds
+                .split_once("..")
+                .and_then(|(a, b)| {
+                    Some(a.trim().parse::<u64>().ok()?..b.trim().parse::<u64>().ok()?)
+                })
+                .filter(|r| !r.is_empty())
+                .ok_or_else(|| {
+                    bad(
+                        &format!("{field}.seeds"),
+                        format!("{:?} is not a non-empty range A..B", t.seeds),
+                    )
+                })?;
+            if sweeps.iter().any(|s: &PlannedSweep| s.name == t.name) {
+                return Err(bad(
+                    &format!("{field}.name"),
+                    format!("two sweeps are named {:?}", t.name),
+                ));
+            }
+            sweeps.push(PlannedSweep {
+                name: t.name,
+                axes,
+                singles: t.singles,
+                seeds,
+            });
+        }
         let kind_name = match table.get("kind") {
             Some(toml::Value::String(s)) => s.clone(),
             _ => {
@@ -305,6 +370,7 @@ impl Protocol {
             settings,
             spec,
             paper,
+            sweeps,
             path: path.to_path_buf(),
             kind,
         };
@@ -385,7 +451,7 @@ pub fn load_all(configs_dir: &Path) -> Result<Vec<Protocol>, EvalError> {
 /// The revision of the method behind a protocol's numbers (the kind's doc § Revisions).
 /// Raise it with every change that moves results without touching a config, so a resumed
 /// run never mixes seeds computed by two methods.
-pub const METHOD_REVISION: u32 = 4;
+pub const METHOD_REVISION: u32 = 5;
 
 #[derive(Serialize)]
 struct Resolved<'a> {
@@ -534,6 +600,38 @@ mod tests {
             chain.contains("probe_everyy") && chain.contains("residual"),
             "{chain}"
         );
+    }
+
+    #[test]
+    fn declared_sweeps_are_read_and_a_bad_one_names_its_entry() {
+        let path = shipped("stack-residual.toml");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let protocol = Protocol::from_toml(&text, &path).unwrap();
+        let gain = protocol
+            .sweeps
+            .iter()
+            .find(|s| s.name == "dynamics.actuator_gain-singles")
+            .expect("the shipped config declares the gain sweep");
+        assert!(gain.singles);
+        assert_eq!(gain.axes[0].field, "dynamics.actuator_gain");
+        assert!(gain.axes[0].values.len() >= 5);
+        assert!(!gain.seeds.is_empty());
+        // Declared sweeps do not change the protocol's own results, so they are not part
+        // of the recorded config.
+        assert!(!resolved_config(&protocol).unwrap().contains("sweeps"));
+        for (from, to, field) in [
+            ("seeds = \"0..6\"", "seeds = \"6..0\"", "sweeps[0].seeds"),
+            (
+                "\"dynamics.actuator_gain=0.9,",
+                "\"dynamics.actuator_gain=x,",
+                "sweeps[0].set",
+            ),
+        ] {
+            let bad = text.replacen(from, to, 1);
+            assert_ne!(bad, text, "{from}");
+            let err = Protocol::from_toml(&bad, &path).unwrap_err().to_string();
+            assert!(err.contains(field), "{err}");
+        }
     }
 
     #[test]

@@ -303,6 +303,7 @@ impl ProtocolKind for Residual {
         );
         preamble += REVISIONS;
         preamble += DIFFERENCES;
+        preamble += ROBUSTNESS;
         KindDoc {
             file: "CSA_RESIDUAL.md",
             preamble,
@@ -365,6 +366,79 @@ on the calibration seeds (own inverse mean 0.71). Re-chosen from singles alone (
 seeds 0–5): ×0.9825 zero shot 0.00 / own inverse 0.96, ×0.985 0.00 / 1.00, ×0.9875 0.42 / 1.00, \
 ×0.99 0.79 / 1.00; ×0.985, the middle of that band, is frozen. StackCube (0.00 / 1.00) and \
 PickCube (0.21 / 1.00) keep ×0.98. Seeds and the other settings are unchanged.
+- **Revision 5** (2026-12-16: the dynamics operator across magnitudes; decided on single-factor \
+results only, the robustness sweeps below, then every protocol was rerun). \
+(1) *State.* `z` is the robot's own state: the TCP pose, the gripper opening and the TCP's \
+velocity times the control step; the object centres left it. The drive lags (a joint covers \
+about 40% of a setpoint change in one 50 ms step), so the next state depends on the motion under \
+way, which revision 4's `z` could not see: on StackCube's gain ×0.97 single its correction left \
+a one-step TCP mismatch of 2–3.5 mm where the exact inverse of the shift leaves 0.04 mm \
+(`eval/examples/dynamics_features.rs`), and the objects' rows and columns added variance but no \
+information the arm's rows lack. \
+(2) *Ridge grid.* The action solve's candidate ridges gained 1e-8 and 1e-6 (they were 1e-4, \
+1e-2, 1), so a validation split that wants the full least-squares action can choose it. \
+(3) *Magnitudes.* Own inverse of the gain single, revision 4's method → revision 5's, seeds \
+0–5 (`csa sweep`): StackCube ×0.96 0.50 → 0.96, ×0.97 0.67 → 1.00; PickCube ×0.95 0.12 → 0.92, \
+×0.96 0.62 → 1.00; PushCube ×0.97 0.12 → 0.88, ×0.98 0.71 → 1.00. Each gain was re-chosen as \
+the middle of its band where the rule holds: StackCube ×0.97 (band ×0.96–×0.98), PickCube \
+×0.97 (band ×0.95–×0.98, middle ×0.965), PushCube ×0.98 (band ×0.975–×0.985). Seeds, episode \
+counts, probe settings and the other factors are unchanged.
+
+";
+
+/// What the robustness sweeps of each section show, and why their bands end where they do.
+/// Every number was printed by the commands it names, on seeds 0–5 (4 episodes each).
+const ROBUSTNESS: &str = "\
+## Dynamics robustness
+
+Every held-out mix contains the dynamics factor, so every GO below rests on the dynamics \
+single's own inverse. Each protocol's section ends with its robustness sweeps \
+(`csa sweep --config configs/<protocol>.toml --planned`): each dynamics family alone, at each \
+magnitude, on the single-factor deployments.
+
+**The ceiling.** The drive is ManiSkill's PhysX law (stiffness 1000, damping 100, ±100 N·m per \
+joint) behind `pd_ee_delta_pose`, whose action is bounded (0.1 m per position entry, 0.1 rad of \
+rotation per step). A drive shift is undone exactly by an action whose IK target is \
+`(q* + (d − 1)·c·q̇ / k) / g` for a setpoint gain `g` and a damping factor `d`: the drive then \
+gets the source's setpoint and damping torque. This *exact inverse* knows the shift, so it is \
+no arm; clipped to the action bound it is the ceiling of any one-step action correction. Its \
+success, and the share of steps on which it needed more than the bound \
+(`cargo run --release -p eval --example dynamics_features -- CONFIG SEED 256 exact`, CONFIG \
+the protocol's config with the field set and the gain at 1 otherwise):
+
+| single | StackCube | PickCube | PushCube |
+| --- | --- | --- | --- |
+| gain ×0.96 | 1.00 (28%) | 1.00 (18%) | 1.00 (0%) |
+| gain ×0.95 | 0.92 (43%) | 0.92 (30%) | 1.00 (0%) |
+| gain ×0.94 | 0.79 (55%) | 0.88 (41%) | 1.00 (2%) |
+| gain ×0.92 | 0.58 (77%) | 0.75 (62%) | 1.00 (30%) |
+| gain ×0.90 | 0.17 (91%) | 0.46 (91%) | 0.38 (94%) |
+| damping ×4 | 0.92 (51%) | 0.88 (44%) | 1.00 (37%) |
+| damping ×6 | 0.79 (70%) | 0.62 (72%) | 1.00 (67%) |
+| damping ×8 | 0.58 (80%) | 0.50 (84%) | 0.75 (84%) |
+| damping ×12 | 0.33 (90%) | 0.12 (90%) | 0.12 (87%) |
+
+**Where the bands end, and why.**
+
+- *Actuator gain.* Above ×0.98 (×0.99) the single does not hurt enough (zero shot 0.79–1.00). \
+Below, StackCube's and PickCube's bands end where the ceiling does, within one grid step: under \
+×0.95 no action within the bound can give the drive the source's setpoint often enough (the \
+ceiling is 0.79 / 0.88 at ×0.94, with 55% / 41% of steps past the bound, and 0.17 / 0.46 at \
+×0.90). StackCube's own inverse at ×0.95 (0.71 against a ceiling of 0.92) is our model's \
+shortfall. PushCube's moves are slow, so its ceiling stays at 1.00 down to ×0.92; its band \
+(×0.975–×0.985) ends at ×0.97 (0.88) because of our model, not the physics: an affine one-step \
+model in `z` does not capture the gain's configuration-dependent pull well enough there. That \
+gap is open.
+- *Joint damping* hurts (zero shot ≤ 0.30) from ×6 on StackCube, ×4 on PickCube and ×3 on \
+PushCube. Where it hurts the ceiling is below the rule on StackCube (×6: 0.79) and PickCube \
+(×4: 0.88): the extra damping torque of a moving arm needs more setpoint than the action bound \
+allows on 70% / 44% of steps, so no per-step action correction can meet the rule there, and ours \
+does not (0.58 / 0.88). On PushCube the rule holds at ×3 (own inverse 1.00); at ×4 and ×6 the \
+ceiling is 1.00 and ours 0.79 and 0.08: our model's gap again.
+- *Object mass and friction* hurt nowhere in the range swept (mass ×0.25–×10, friction \
+×0.2–×2) except mass ×10 on StackCube and PickCube (zero shot 0.50 / 0.67), which is not enough \
+to hurt by the rule, and which the dynamics correction does not help (0.67 / 0.71: `z` holds \
+the robot, not the objects). The drive carries a cube of any of these masses.
 
 ";
 
@@ -378,8 +452,9 @@ own (zero shot ≤ 0.30), so each held-out mix holds at least two factors that e
 solver, and no single inverse or average can fix both. The paper's non-compositional arms \
 succeeding on one mix in three suggests that one of its factors hardly hurt by itself.
 - **The selected dynamics mix is near 1 on every task** (the paper: near 1 on StackCube, 0 on \
-PickCube). Our dynamics single is a gain error, which is quasi-static and close to affine in `z`, \
-so the one-step residual model corrects it and the validation probes keep the correction.
+PickCube). Our dynamics single is a gain error of the drive, and with the TCP's velocity in `z` \
+the one-step residual model corrects it well enough that the validation probes keep the whole \
+correction.
 - **The residual improvement ratio is higher** (the paper: 0.35 on StackCube), for the same reason: \
 the one-step model explains most of this shift's next-state mismatch.
 - Physics and controllers are ours on MuJoCo 2.2.2 (DESIGN §2–§3), not ManiSkill on PhysX, and the \

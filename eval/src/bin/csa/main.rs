@@ -6,6 +6,8 @@
 //! csa rollout --task StackCube-v1 --seed 3 --out DIR [--controller C] [--camera render_camera] [--every K]
 //! csa run       --config configs/stack-residual.toml [--seeds N] [--quick] [--fresh] [--threads N] [--json]
 //! csa calibrate --config configs/stack-residual.toml [--seeds 0..2]
+//! csa sweep     --config configs/stack-residual.toml --set dynamics.actuator_gain=0.95,0.98 [--set ...]
+//!               [--singles] --seeds 0..6 [--name N] [--threads N] [--json] [--fresh]
 //! csa docs      [--results results] [--configs configs] [--docs docs]
 //! csa list      [--configs configs]
 //! csa conformance [--reference tests/data/maniskill_pickcube_response.json] [--json]
@@ -33,7 +35,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use tasks::ControlMode;
 use tracing_subscriber::EnvFilter;
 
-use args::{SeedList, parse_controller, parse_positive, parse_seeds, parse_task};
+use args::{SeedList, parse_controller, parse_positive, parse_seed_range, parse_seeds, parse_task};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -56,11 +58,15 @@ enum Command {
     Run(RunArgs),
     /// Print the single-factor table the calibration rule reads (zero shot, own inverse).
     Calibrate(CalibrateArgs),
+    /// Run (or resume) a protocol over a grid of ShiftSpec values:
+    /// results/<protocol>/sweep-<name>/ with one folder per cell, sweep.json, sweep.md, sweep.png.
+    Sweep(SweepArgs),
     /// Regenerate the frozen docs (docs/CSA_*.md, one per protocol kind) from the summaries.
     Docs(DocsArgs),
     /// Replay recorded ManiSkill responses and report how far our robot ends up, per mode.
     Conformance(ConformanceArgs),
-    /// List the protocols (one per config, in the paper's order): id, kind, config file.
+    /// List the protocols (one per config, in the paper's order): id, kind, config file,
+    /// and how many sweeps it declares, tab-separated.
     List(ListArgs),
 }
 
@@ -114,6 +120,47 @@ struct CalibrateArgs {
     /// Seeds to calibrate on.
     #[arg(long, default_value = "0..2", value_parser = parse_seeds)]
     seeds: SeedList,
+}
+
+#[derive(Debug, Args)]
+struct SweepArgs {
+    /// Protocol config file, e.g. configs/stack-residual.toml.
+    #[arg(long)]
+    config: PathBuf,
+    /// A ShiftSpec field by its dotted path and the values it takes, e.g.
+    /// dynamics.actuator_gain=0.9,0.95,0.98; several --set make a product grid.
+    #[arg(
+        long = "set",
+        required_unless_present = "planned",
+        conflicts_with = "planned"
+    )]
+    set: Vec<eval::sweep::Axis>,
+    /// Run the sweeps the config declares in its [[sweeps]] array instead (what
+    /// `cargo xtask reproduce` and docs/CSA_*.md use).
+    #[arg(long)]
+    planned: bool,
+    /// Measure each single's zero shot and own inverse (the calibration table) instead of
+    /// the held-out arms.
+    #[arg(long)]
+    singles: bool,
+    /// Seeds: a half-open range A..B.
+    #[arg(long, value_parser = parse_seed_range, required_unless_present = "planned")]
+    seeds: Option<std::ops::Range<u64>>,
+    /// The sweep's folder is sweep-<name> (default: the fields, and -singles with --singles).
+    #[arg(long)]
+    name: Option<String>,
+    /// Recompute every unit: discard this sweep's earlier results instead of resuming.
+    #[arg(long)]
+    fresh: bool,
+    /// Worker threads (default: one per core); results do not depend on it.
+    #[arg(long, value_parser = parse_positive)]
+    threads: Option<usize>,
+    /// Also print sweep.json as the last line of stdout.
+    #[arg(long)]
+    json: bool,
+    /// Results root folder.
+    #[arg(long, default_value = "results")]
+    results: PathBuf,
 }
 
 #[derive(Debug, Args)]
@@ -186,6 +233,7 @@ fn main() -> ExitCode {
         Command::Rollout(args) => run_rollout(args),
         Command::Run(args) => run_protocol(args),
         Command::Calibrate(args) => run_calibrate(args),
+        Command::Sweep(args) => run_sweep(args),
         Command::Conformance(args) => run_conformance(args),
         Command::Docs(args) => eval::docs::write_docs(&args.results, &args.configs, &args.docs)
             .map_err(anyhow::Error::from)
@@ -343,6 +391,76 @@ fn run_rollout(args: RolloutArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn run_sweep(args: SweepArgs) -> anyhow::Result<()> {
+    let protocol = eval::protocol::Protocol::load(&args.config)?;
+    let mode = if args.singles {
+        eval::sweep::SweepMode::Singles
+    } else {
+        eval::sweep::SweepMode::Arms
+    };
+    let sweeps = if args.planned {
+        if protocol.sweeps.is_empty() {
+            anyhow::bail!("{} declares no [[sweeps]]", args.config.display());
+        }
+        protocol
+            .sweeps
+            .iter()
+            .map(|planned| eval::sweep::Sweep::planned(&protocol, planned))
+            .collect::<Result<Vec<_>, _>>()?
+    } else {
+        let seeds = args
+            .seeds
+            .clone()
+            .expect("clap requires --seeds without --planned");
+        vec![eval::sweep::Sweep::new(
+            protocol,
+            args.set.clone(),
+            mode,
+            seeds,
+            args.name.clone(),
+        )?]
+    };
+    for sweep in &sweeps {
+        run_one_sweep(sweep, &args)?;
+    }
+    Ok(())
+}
+
+fn run_one_sweep(sweep: &eval::sweep::Sweep, args: &SweepArgs) -> anyhow::Result<()> {
+    let units = sweep.cells.len() * sweep.seeds().len();
+    let bar = progress_bar(units, "cell seeds");
+    bar.set_prefix(format!("{} sweep-{}", sweep.protocol.id(), sweep.name));
+    let run = || eval::sweep::run(sweep, &args.results, args.fresh, &|| bar.inc(1));
+    let start = std::time::Instant::now();
+    let report = match args.threads {
+        Some(n) => rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()?
+            .install(run),
+        None => run(),
+    }
+    .with_context(|| format!("csa sweep {}", args.config.display()))?;
+    bar.finish_and_clear();
+    eprintln!(
+        "{}: {} cells x {} seeds: {} computed, {} resumed ({:.1} s); wrote {}",
+        sweep.protocol.id(),
+        sweep.cells.len(),
+        sweep.seeds().len(),
+        report.computed,
+        report.resumed,
+        start.elapsed().as_secs_f64(),
+        report.dir.display()
+    );
+    if report.resumed > 0 {
+        eprintln!("resumed units were not recomputed; add --fresh to recompute every unit");
+    }
+    print!("{}", eval::sweep::table_markdown(sweep, &report.summary));
+    if args.json {
+        println!("{}", serde_json::to_string(&report.summary)?);
+    }
+    Ok(())
+}
+
 fn run_protocol(args: RunArgs) -> anyhow::Result<()> {
     let mut protocol = eval::protocol::Protocol::load(&args.config)?;
     let run_name = if args.quick { "quick" } else { "main" };
@@ -429,7 +547,13 @@ fn run_calibrate(args: CalibrateArgs) -> anyhow::Result<()> {
 
 fn run_list(args: ListArgs) -> anyhow::Result<()> {
     for p in eval::protocol::load_all(&args.configs)? {
-        println!("{}\t{}\t{}", p.id(), p.kind().name(), p.path.display());
+        println!(
+            "{}\t{}\t{}\t{}",
+            p.id(),
+            p.kind().name(),
+            p.path.display(),
+            p.sweeps.len()
+        );
     }
     Ok(())
 }

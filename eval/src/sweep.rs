@@ -1,0 +1,559 @@
+//! Sweeps (DESIGN §11): one protocol over a grid of ShiftSpec values.
+//!
+//! `--set FIELD=V1,V2,...` names a scalar magnitude of the protocol's ShiftSpec by its dotted
+//! path; several make a product grid. Each grid point is a *cell*: the protocol with that
+//! spec, validated like a config file. With `singles`, a cell measures each single's zero
+//! shot and own inverse (the calibration table, DESIGN §3); without, it runs the protocol's
+//! held-out arms. Seeds run through the same per-seed code as `csa run`, are written to
+//! `results/<protocol>/sweep-<name>/cells/<cell>/seeds/<n>.json` as they finish, and are
+//! resumed from there; every (cell, seed) unit is independent, so results do not depend on
+//! the thread count. Then `sweep.json` (a fixed schema other tools read), `sweep.md` and a
+//! figure: a line plot with 95% intervals for one field, a heatmap for two.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use csa_core::{ArmKind, Factor};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::EvalError;
+use crate::protocol::{Protocol, resolved_config};
+use crate::results::{ResultsDir, write_atomic};
+use crate::rules::{SingleScores, calibration_rule_text};
+use crate::stats;
+use crate::summary::{SeedResult, Summary};
+
+/// One `--set FIELD=V1,V2,...`: a ShiftSpec field and the values it takes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Axis {
+    pub field: String,
+    pub values: Vec<f64>,
+}
+
+impl std::str::FromStr for Axis {
+    type Err = String;
+
+    /// `dynamics.actuator_gain=0.9,0.95,0.98`.
+    fn from_str(arg: &str) -> Result<Axis, String> {
+        let (field, values) = arg.split_once('=').ok_or_else(|| {
+            format!("`{arg}`: expected FIELD=V1,V2,... e.g. dynamics.actuator_gain=0.95,0.98")
+        })?;
+        let field = field.trim();
+        if field.is_empty() {
+            return Err(format!("`{arg}`: the field name is empty"));
+        }
+        let values = values
+            .split(',')
+            .map(|v| {
+                v.trim()
+                    .parse::<f64>()
+                    .map_err(|_| format!("`{arg}`: `{v}` is not a number (field {field})"))
+            })
+            .collect::<Result<Vec<f64>, String>>()?;
+        let mut seen = values.clone();
+        seen.sort_by(f64::total_cmp);
+        seen.dedup();
+        if seen.len() != values.len() {
+            return Err(format!("`{arg}`: a value of {field} is listed twice"));
+        }
+        Ok(Axis {
+            field: field.to_string(),
+            values,
+        })
+    }
+}
+
+/// What a cell measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SweepMode {
+    /// Zero shot and own inverse of each single the ShiftSpec holds.
+    Singles,
+    /// The protocol's held-out arms.
+    Arms,
+}
+
+/// A validated sweep: the protocol, its grid and what each cell measures.
+#[derive(Debug, Clone)]
+pub struct Sweep {
+    pub protocol: Protocol,
+    pub axes: Vec<Axis>,
+    pub mode: SweepMode,
+    /// The folder is `sweep-<name>`.
+    pub name: String,
+    pub cells: Vec<Cell>,
+}
+
+/// One grid point: the values set, and the protocol deployed there.
+#[derive(Debug, Clone)]
+pub struct Cell {
+    pub set: Vec<(String, f64)>,
+    pub protocol: Protocol,
+}
+
+impl Cell {
+    /// The cell's folder name: `dynamics.actuator_gain=0.95`, fields joined by `,`.
+    pub fn dir_name(&self) -> String {
+        self.set
+            .iter()
+            .map(|(f, v)| format!("{f}={v}"))
+            .collect::<Vec<_>>()
+            .join(",")
+    }
+}
+
+impl Sweep {
+    /// Builds every cell of the grid; a field the ShiftSpec does not have, or a value its
+    /// rules refuse, is an error naming the config file and the field. `seeds` replaces
+    /// the protocol's own seed range.
+    pub fn new(
+        protocol: Protocol,
+        axes: Vec<Axis>,
+        mode: SweepMode,
+        seeds: std::ops::Range<u64>,
+        name: Option<String>,
+    ) -> Result<Sweep, EvalError> {
+        if axes.is_empty() {
+            return Err(protocol.bad("--set", "a sweep needs at least one --set FIELD=V1,V2,..."));
+        }
+        for (i, a) in axes.iter().enumerate() {
+            if axes[..i].iter().any(|b| b.field == a.field) {
+                return Err(protocol.bad(&a.field, "set twice; give its values in one --set"));
+            }
+        }
+        if seeds.is_empty() {
+            return Err(protocol.bad("--seeds", "the seed range is empty"));
+        }
+        let mut base = protocol;
+        base.common.first_seed = seeds.start;
+        base.common.n_seeds = (seeds.end - seeds.start) as usize;
+        base.common.calibration_seeds = base.common.calibration_seeds.min(base.common.n_seeds);
+        let mut cells = Vec::new();
+        let mut index = vec![0usize; axes.len()];
+        loop {
+            let set: Vec<(String, f64)> = axes
+                .iter()
+                .zip(&index)
+                .map(|(a, &i)| (a.field.clone(), a.values[i]))
+                .collect();
+            let mut spec = base.spec.clone();
+            for (field, value) in &set {
+                spec = spec
+                    .with_value(field, *value)
+                    .map_err(|source| EvalError::Spec {
+                        file: base.path.clone(),
+                        field: source.field().unwrap_or(field).to_string(),
+                        source,
+                    })?;
+            }
+            let mut protocol = base.clone();
+            protocol.spec = spec;
+            protocol.kind().validate(&protocol)?;
+            cells.push(Cell { set, protocol });
+            // The last axis varies fastest.
+            let mut k = axes.len();
+            loop {
+                if k == 0 {
+                    let name = name.unwrap_or_else(|| default_name(&axes, mode));
+                    return Ok(Sweep {
+                        protocol: base,
+                        axes,
+                        mode,
+                        name,
+                        cells,
+                    });
+                }
+                k -= 1;
+                index[k] += 1;
+                if index[k] < axes[k].values.len() {
+                    break;
+                }
+                index[k] = 0;
+            }
+        }
+    }
+
+    /// A sweep the protocol's config declares (`[[sweeps]]`).
+    pub fn planned(
+        protocol: &Protocol,
+        planned: &crate::protocol::PlannedSweep,
+    ) -> Result<Sweep, EvalError> {
+        let mode = if planned.singles {
+            SweepMode::Singles
+        } else {
+            SweepMode::Arms
+        };
+        Sweep::new(
+            protocol.clone(),
+            planned.axes.clone(),
+            mode,
+            planned.seeds.clone(),
+            Some(planned.name.clone()),
+        )
+    }
+
+    pub fn seeds(&self) -> Vec<u64> {
+        self.protocol.seeds()
+    }
+
+    /// `results/<protocol>/sweep-<name>/`.
+    pub fn dir(&self, results_root: &Path) -> PathBuf {
+        results_root
+            .join(self.protocol.id())
+            .join(format!("sweep-{}", self.name))
+    }
+
+    fn cell_dir(&self, results_root: &Path, cell: &Cell) -> ResultsDir {
+        ResultsDir::new(
+            results_root,
+            self.protocol.id(),
+            &format!("sweep-{}/cells/{}", self.name, cell.dir_name()),
+        )
+    }
+}
+
+/// `dynamics.actuator_gain` (or `a+b` for two fields), with `-singles` when it measures
+/// the singles.
+fn default_name(axes: &[Axis], mode: SweepMode) -> String {
+    let fields = axes
+        .iter()
+        .map(|a| a.field.as_str())
+        .collect::<Vec<_>>()
+        .join("+");
+    match mode {
+        SweepMode::Singles => format!("{fields}-singles"),
+        SweepMode::Arms => fields,
+    }
+}
+
+/// A sweep cell's per-seed record in singles mode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SinglesSeed {
+    pub seed: u64,
+    /// Per single (`obs`, `pol`, `dyn`): zero shot and own inverse.
+    pub singles: BTreeMap<String, SingleScores>,
+}
+
+/// One single's line in `sweep.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SingleCell {
+    pub zero_shot: f64,
+    pub own_inverse: f64,
+    /// Episodes per arm behind the means (seeds × episodes per seed).
+    pub n: usize,
+}
+
+/// One arm's line in `sweep.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ArmCell {
+    pub success_mean: f64,
+    pub ci95_bootstrap: [f64; 2],
+}
+
+/// One cell of `sweep.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CellSummary {
+    pub set: BTreeMap<String, f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub singles: Option<BTreeMap<String, SingleCell>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub arms: Option<BTreeMap<ArmKind, ArmCell>>,
+}
+
+/// `sweep.json`. Its schema is fixed (other tools read it): `protocol`, `fields`, `seeds`,
+/// `cells` with `set` and `singles` (singles mode) or `arms` (arms mode).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SweepSummary {
+    pub protocol: String,
+    pub fields: Vec<String>,
+    pub seeds: Vec<u64>,
+    pub cells: Vec<CellSummary>,
+}
+
+/// What a sweep run did.
+#[derive(Debug, Clone)]
+pub struct SweepReport {
+    pub summary: SweepSummary,
+    /// Units (cell, seed) read back from an earlier run.
+    pub resumed: usize,
+    /// Units computed by this run.
+    pub computed: usize,
+    pub dir: PathBuf,
+}
+
+/// Per cell and single: the 95% bootstrap intervals over seeds of its zero shot and own
+/// inverse (the figure's error bars; `sweep.json` keeps only the means).
+pub type SingleBands = Vec<BTreeMap<String, [[f64; 2]; 2]>>;
+
+enum Unit {
+    Singles(SinglesSeed),
+    Arms(SeedResult),
+}
+
+/// Runs (or resumes) every (cell, seed) unit on the caller's rayon pool, then writes
+/// `sweep.json`, `sweep.md` and the figure. `progress` is called once per finished unit.
+pub fn run(
+    sweep: &Sweep,
+    results_root: &Path,
+    fresh: bool,
+    progress: &(dyn Fn() + Sync),
+) -> Result<SweepReport, EvalError> {
+    let dir = sweep.dir(results_root);
+    if fresh && dir.exists() {
+        std::fs::remove_dir_all(&dir).map_err(EvalError::io(&dir))?;
+    }
+    let marker = match sweep.mode {
+        SweepMode::Singles => "# sweep cell: singles\n",
+        SweepMode::Arms => "# sweep cell: held-out arms\n",
+    };
+    for cell in &sweep.cells {
+        let text = format!("{marker}{}", resolved_config(&cell.protocol)?);
+        sweep.cell_dir(results_root, cell).prepare(&text, false)?;
+    }
+    let seeds = sweep.seeds();
+    let units: Vec<(usize, u64)> = (0..sweep.cells.len())
+        .flat_map(|c| seeds.iter().map(move |&s| (c, s)))
+        .collect();
+    let done: Vec<Result<(Unit, bool), EvalError>> = units
+        .par_iter()
+        .map(|&(c, seed)| {
+            let cell = &sweep.cells[c];
+            let out = sweep.cell_dir(results_root, cell);
+            let kind = cell.protocol.kind();
+            let unit = match sweep.mode {
+                SweepMode::Singles => match out.load_seed::<SinglesSeed>(seed)? {
+                    Some(s) => (Unit::Singles(s), true),
+                    None => {
+                        let table = kind.singles(&cell.protocol, seed)?;
+                        let record = SinglesSeed {
+                            seed,
+                            singles: table
+                                .into_iter()
+                                .map(|(f, s)| (f.mask().to_string(), s))
+                                .collect(),
+                        };
+                        out.write_seed_as(seed, &record)?;
+                        (Unit::Singles(record), false)
+                    }
+                },
+                SweepMode::Arms => match out.load_seed::<SeedResult>(seed)? {
+                    Some(r) => (Unit::Arms(r), true),
+                    None => {
+                        let r = kind.run_seed(&cell.protocol, seed, kind.held_out())?;
+                        out.write_seed(&r)?;
+                        (Unit::Arms(r), false)
+                    }
+                },
+            };
+            progress();
+            Ok(unit)
+        })
+        .collect();
+    let done: Vec<(Unit, bool)> = done.into_iter().collect::<Result<_, _>>()?;
+    let resumed = done.iter().filter(|(_, r)| *r).count();
+    let computed = done.len() - resumed;
+    let mut per_cell: Vec<Vec<Unit>> = (0..sweep.cells.len()).map(|_| Vec::new()).collect();
+    for ((c, _), (unit, _)) in units.iter().zip(done) {
+        per_cell[*c].push(unit);
+    }
+    let episodes = sweep.protocol.common.episodes_per_mix;
+    let mut cells = Vec::new();
+    let mut bands = Vec::new();
+    for (cell, units) in sweep.cells.iter().zip(per_cell) {
+        let set = cell.set.iter().cloned().collect();
+        match sweep.mode {
+            SweepMode::Singles => {
+                let records: Vec<SinglesSeed> = units
+                    .into_iter()
+                    .map(|u| match u {
+                        Unit::Singles(s) => s,
+                        Unit::Arms(_) => unreachable!("one mode per sweep"),
+                    })
+                    .collect();
+                let mut singles = BTreeMap::new();
+                let mut band = BTreeMap::new();
+                for factor in Factor::ALL {
+                    let key = factor.mask().to_string();
+                    let scores: Vec<&SingleScores> =
+                        records.iter().filter_map(|r| r.singles.get(&key)).collect();
+                    if scores.is_empty() {
+                        continue;
+                    }
+                    let own: Vec<f64> = scores.iter().map(|s| s.own_inverse).collect();
+                    let zero: Vec<f64> = scores.iter().map(|s| s.zero_shot).collect();
+                    let resamples = sweep.protocol.common.bootstrap_resamples;
+                    band.insert(
+                        key.clone(),
+                        [
+                            stats::interval(&zero, resamples, sweep.protocol.common.first_seed)
+                                .ci95_bootstrap,
+                            stats::interval(&own, resamples, sweep.protocol.common.first_seed)
+                                .ci95_bootstrap,
+                        ],
+                    );
+                    singles.insert(
+                        key,
+                        SingleCell {
+                            zero_shot: stats::mean(&zero),
+                            own_inverse: stats::mean(&own),
+                            n: scores.len() * episodes,
+                        },
+                    );
+                }
+                bands.push(band);
+                cells.push(CellSummary {
+                    set,
+                    singles: Some(singles),
+                    arms: None,
+                });
+            }
+            SweepMode::Arms => {
+                let seeds: Vec<SeedResult> = units
+                    .into_iter()
+                    .map(|u| match u {
+                        Unit::Arms(r) => r,
+                        Unit::Singles(_) => unreachable!("one mode per sweep"),
+                    })
+                    .collect();
+                let kind = cell.protocol.kind();
+                let summary = Summary::from_seeds(
+                    cell.protocol.id(),
+                    kind.held_out(),
+                    &seeds,
+                    cell.protocol.common.bootstrap_resamples,
+                    cell.protocol.common.first_seed,
+                    kind.decision(),
+                );
+                sweep.cell_dir(results_root, cell).write_summary(&summary)?;
+                let arms = summary
+                    .arms
+                    .iter()
+                    .map(|(&arm, a)| {
+                        (
+                            arm,
+                            ArmCell {
+                                success_mean: a.success_mean,
+                                ci95_bootstrap: a.ci95_bootstrap,
+                            },
+                        )
+                    })
+                    .collect();
+                cells.push(CellSummary {
+                    set,
+                    singles: None,
+                    arms: Some(arms),
+                });
+            }
+        }
+    }
+    let summary = SweepSummary {
+        protocol: sweep.protocol.id().to_string(),
+        fields: sweep.axes.iter().map(|a| a.field.clone()).collect(),
+        seeds,
+        cells,
+    };
+    let mut json = serde_json::to_vec_pretty(&summary).expect("sweep summaries serialize");
+    json.push(b'\n');
+    write_atomic(&dir.join("sweep.json"), &json)?;
+    write_atomic(
+        &dir.join("sweep.md"),
+        table_markdown(sweep, &summary).as_bytes(),
+    )?;
+    crate::figure::sweep_plot(sweep, &summary, &bands, &dir.join("sweep.png"))?;
+    Ok(SweepReport {
+        summary,
+        resumed,
+        computed,
+        dir,
+    })
+}
+
+/// `sweep.md`: one row per cell.
+pub fn table_markdown(sweep: &Sweep, summary: &SweepSummary) -> String {
+    let mut out = format!(
+        "# Sweep `{}` of {} ({} seeds: {}..{})\n\n",
+        sweep.name,
+        summary.protocol,
+        summary.seeds.len(),
+        summary.seeds.first().copied().unwrap_or(0),
+        summary.seeds.last().map_or(0, |s| s + 1),
+    );
+    let mut header: Vec<String> = summary.fields.clone();
+    match sweep.mode {
+        SweepMode::Singles => {
+            out += &format!(
+                "Each single's zero shot and own inverse, mean over seeds; rule: {} (met: ✓).\n\n",
+                calibration_rule_text()
+            );
+            let singles = single_names(summary);
+            for s in &singles {
+                header.push(format!("{s} zero"));
+                header.push(format!("{s} own"));
+                header.push(format!("{s} rule"));
+            }
+            out += &row(&header);
+            out += &row(&vec!["---".to_string(); header.len()]);
+            for cell in &summary.cells {
+                let mut r: Vec<String> = summary
+                    .fields
+                    .iter()
+                    .map(|f| format!("{}", cell.set[f]))
+                    .collect();
+                for s in &singles {
+                    let c = &cell.singles.as_ref().expect("singles mode")[s];
+                    let met = SingleScores {
+                        zero_shot: c.zero_shot,
+                        own_inverse: c.own_inverse,
+                    }
+                    .meets_rule();
+                    r.push(format!("{:.2}", c.zero_shot));
+                    r.push(format!("{:.2}", c.own_inverse));
+                    r.push(if met { "✓" } else { "" }.to_string());
+                }
+                out += &row(&r);
+            }
+        }
+        SweepMode::Arms => {
+            out += "Mean held-out success per arm over seeds, with its 95% bootstrap interval.\n\n";
+            let arms: Vec<ArmKind> = summary
+                .cells
+                .first()
+                .and_then(|c| c.arms.as_ref())
+                .map(|a| a.keys().copied().collect())
+                .unwrap_or_default();
+            header.extend(arms.iter().map(|a| a.key().to_string()));
+            out += &row(&header);
+            out += &row(&vec!["---".to_string(); header.len()]);
+            for cell in &summary.cells {
+                let mut r: Vec<String> = summary
+                    .fields
+                    .iter()
+                    .map(|f| format!("{}", cell.set[f]))
+                    .collect();
+                for a in &arms {
+                    let c = &cell.arms.as_ref().expect("arms mode")[a];
+                    r.push(format!(
+                        "{:.2} [{:.2}, {:.2}]",
+                        c.success_mean, c.ci95_bootstrap[0], c.ci95_bootstrap[1]
+                    ));
+                }
+                out += &row(&r);
+            }
+        }
+    }
+    out
+}
+
+/// The singles a singles-mode summary holds, in factor order (obs, pol, dyn).
+pub fn single_names(summary: &SweepSummary) -> Vec<String> {
+    let present = summary.cells.first().and_then(|c| c.singles.as_ref());
+    Factor::ALL
+        .iter()
+        .map(|f| f.mask().to_string())
+        .filter(|k| present.is_some_and(|s| s.contains_key(k)))
+        .collect()
+}
+
+fn row(cells: &[String]) -> String {
+    format!("| {} |\n", cells.join(" | "))
+}
