@@ -426,20 +426,28 @@ fn run_sweep(args: SweepArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Runs `work` on a rayon pool of `threads` workers, or on the global pool (one per core).
+fn on_threads<T: Send>(
+    threads: Option<usize>,
+    work: impl FnOnce() -> T + Send,
+) -> anyhow::Result<T> {
+    Ok(match threads {
+        Some(n) => rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()?
+            .install(work),
+        None => work(),
+    })
+}
+
 fn run_one_sweep(sweep: &eval::sweep::Sweep, args: &SweepArgs) -> anyhow::Result<()> {
     let units = sweep.cells.len() * sweep.seeds().len();
     let bar = progress_bar(units, "cell seeds");
     bar.set_prefix(format!("{} sweep-{}", sweep.protocol.id(), sweep.name));
     let run = || eval::sweep::run(sweep, &args.results, args.fresh, &|| bar.inc(1));
     let start = std::time::Instant::now();
-    let report = match args.threads {
-        Some(n) => rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build()?
-            .install(run),
-        None => run(),
-    }
-    .with_context(|| format!("csa sweep {}", args.config.display()))?;
+    let report = on_threads(args.threads, run)?
+        .with_context(|| format!("csa sweep {}", args.config.display()))?;
     bar.finish_and_clear();
     eprintln!(
         "{}: {} cells x {} seeds: {} computed, {} resumed ({:.1} s); wrote {}",
@@ -479,14 +487,8 @@ fn run_protocol(args: RunArgs) -> anyhow::Result<()> {
         })
     };
     let start = std::time::Instant::now();
-    let report = match args.threads {
-        Some(n) => rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build()?
-            .install(run),
-        None => run(),
-    }
-    .with_context(|| format!("csa run {}", args.config.display()))?;
+    let report = on_threads(args.threads, run)?
+        .with_context(|| format!("csa run {}", args.config.display()))?;
     bar.finish_and_clear();
     // A resumed seed is read back, not recomputed: say so, and how to recompute.
     let seconds = start.elapsed().as_secs_f64();
