@@ -234,11 +234,7 @@ fn dynamics(
         &val,
         &config.ridges,
         &config.mixes,
-        &mut |pair, action| {
-            Ok(probe
-                .step_pair(pair.state, &to_command(action))?
-                .z_next_shifted)
-        },
+        &mut |pair, action| probe.step_shifted(pair.state, &to_command(action)),
     )?;
     Ok((source, shifted, choice))
 }

@@ -84,6 +84,21 @@ pub trait ProbeSource {
     ) -> Result<TransitionPair, Self::Error> {
         self.step_pair_commanded(state, action, action, mask)
     }
+
+    /// The next state under `mask` after `command` from `state`, without stepping the
+    /// source: what a validation step needs. Must equal the `z_next_shifted` of
+    /// [`ProbeSource::step_pair_commanded`] bit for bit; a source can do it in half the
+    /// simulation.
+    fn step_shifted(
+        &mut self,
+        state: usize,
+        command: &[f64],
+        mask: Mask,
+    ) -> Result<Vec<f64>, Self::Error> {
+        Ok(self
+            .step_pair_commanded(state, command, command, mask)?
+            .z_next_shifted)
+    }
 }
 
 /// A probe source bound to one deployment whose mask the caller does not see.
@@ -109,6 +124,12 @@ pub trait DeployedProbe {
     ) -> Result<TransitionPair>;
     fn step_pair(&mut self, state: usize, action: &[f64]) -> Result<TransitionPair> {
         self.step_pair_commanded(state, action, action)
+    }
+    /// The deployment's next state only (see [`ProbeSource::step_shifted`]).
+    fn step_shifted(&mut self, state: usize, command: &[f64]) -> Result<Vec<f64>> {
+        Ok(self
+            .step_pair_commanded(state, command, command)?
+            .z_next_shifted)
     }
 }
 
@@ -163,6 +184,11 @@ impl<P: ProbeSource> DeployedProbe for Deployment<'_, P> {
     ) -> Result<TransitionPair> {
         self.probe
             .step_pair_commanded(state, action, command, self.mask)
+            .map_err(|e| CsaError::probe("transition probe", e))
+    }
+    fn step_shifted(&mut self, state: usize, command: &[f64]) -> Result<Vec<f64>> {
+        self.probe
+            .step_shifted(state, command, self.mask)
             .map_err(|e| CsaError::probe("transition probe", e))
     }
 }

@@ -268,6 +268,22 @@ impl ProbeSource for TaskProbes {
             z_next_shifted,
         })
     }
+
+    fn step_shifted(
+        &mut self,
+        state: usize,
+        command: &[f64],
+        mask: Mask,
+    ) -> Result<Vec<f64>, TaskError> {
+        let (snapshot, elapsed) = (
+            self.states[state].snapshot.clone(),
+            self.states[state].elapsed_steps,
+        );
+        let deployed = self.deployment(mask)?;
+        deployed.restore(&snapshot, elapsed)?;
+        deployed.step(command)?;
+        Ok(flatten(&deployed.true_state()))
+    }
 }
 
 /// How one closed-loop episode ended.
@@ -392,6 +408,42 @@ mod tests {
                 }
             }
             eprintln!("{task}: yaw within {widest:.2} rad of home");
+        }
+    }
+
+    /// Validation steps use `step_shifted`, which steps only the deployment; it must give
+    /// the same bits as the pair's shifted half, whatever was probed before.
+    #[test]
+    fn a_shifted_only_step_equals_the_pairs_shifted_half() {
+        let options = EnvOptions {
+            control_mode: ControlMode::PdEeDeltaPose,
+            ..EnvOptions::default()
+        };
+        let scene = Arc::new(
+            tasks::task_entry("StackCube-v1")
+                .unwrap()
+                .load_model()
+                .unwrap(),
+        );
+        let spec = ResolvedSpec {
+            dynamics: Some(csa_core::spec::ResolvedDynamics {
+                object_mass: 1.0,
+                object_friction: 1.0,
+                joint_damping: 1.0,
+                actuator_gain: 0.97,
+                delay: 0,
+            }),
+            ..source_spec()
+        };
+        let mut probes =
+            TaskProbes::collect("StackCube-v1", scene, options, &spec, &[5], 10, 0.1).unwrap();
+        let command = [0.3, -0.2, 0.1, 0.0, 0.05, 0.0, 1.0];
+        for state in [3, 0, 3] {
+            let pair = probes.step_pair(state, &command, Mask::DYNAMICS).unwrap();
+            let alone = probes
+                .step_shifted(state, &command, Mask::DYNAMICS)
+                .unwrap();
+            assert_eq!(alone, pair.z_next_shifted, "state {state}");
         }
     }
 
