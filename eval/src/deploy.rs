@@ -45,14 +45,14 @@ pub const STATE_DIM: usize = TCP_DIM + 1 + 6;
 /// yaw: tilt by `r × axis`, yaw by `r_z`. The yaw is the task state's, in (−π, π]; on
 /// every task the solvers keep it more than 0.3 rad from the wrap at ±π (tested).
 ///
-/// The velocity is there because the drive lags: a joint covers about 40% of a setpoint
-/// change in one 50 ms step, so the next state depends on the motion already under way,
-/// and a damping shift acts on nothing else. The objects are not in `z`: the dynamics
+/// The velocity is there because the drive lags (its damping-to-stiffness ratio is 0.1 s,
+/// two control steps), so the next state depends on the motion already under way, and a
+/// damping shift acts on nothing else. The objects are not in `z`: the dynamics
 /// correction restores the robot's response, and the objects follow it through contact.
-/// Revision 4's `z` (pose, gripper, object centres, no velocity) left a one-step TCP
-/// mismatch of 2–3.5 mm on StackCube's actuator-gain ×0.97 single where the exact inverse
-/// of that shift leaves 0.04 mm, and its own inverse failed from ×0.97 down
-/// (`eval/examples/dynamics_features.rs` compares the classes).
+/// Revision 4's `z` (pose, gripper, object centres, no velocity) gave the gain single's
+/// own inverse 0.67 on StackCube at ×0.97 where this one gives 1.00 (the robustness
+/// sweeps in `docs/CSA_RESIDUAL.md`; `eval/examples/dynamics_features.rs` compares
+/// feature sets).
 pub fn flatten(state: &TaskState) -> Vec<f64> {
     let mut z = Vec::with_capacity(STATE_DIM);
     z.extend_from_slice(&state.tcp_pos);

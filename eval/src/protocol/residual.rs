@@ -369,12 +369,11 @@ PickCube (0.21 / 1.00) keep ×0.98. Seeds and the other settings are unchanged.
 - **Revision 5** (2026-12-16: the dynamics operator across magnitudes; decided on single-factor \
 results only, the robustness sweeps below, then every protocol was rerun). \
 (1) *State.* `z` is the robot's own state: the TCP pose, the gripper opening and the TCP's \
-velocity times the control step; the object centres left it. The drive lags (a joint covers \
-about 40% of a setpoint change in one 50 ms step), so the next state depends on the motion under \
-way, which revision 4's `z` could not see: on StackCube's gain ×0.97 single its correction left \
-a one-step TCP mismatch of 2–3.5 mm where the exact inverse of the shift leaves 0.04 mm \
-(`eval/examples/dynamics_features.rs`), and the objects' rows and columns added variance but no \
-information the arm's rows lack. \
+velocity times the control step; the object centres left it. The drive lags (its \
+damping-to-stiffness ratio is 0.1 s, two control steps), so the next state depends on the \
+motion under way, which revision 4's `z` could not see; the objects' rows and columns added \
+variance but no information the arm's rows lack (`eval/examples/dynamics_features.rs` compares \
+feature sets). \
 (2) *Ridge grid.* The action solve's candidate ridges gained 1e-8 and 1e-6 (they were 1e-4, \
 1e-2, 1), so a validation split that wants the full least-squares action can choose it. \
 (3) *Magnitudes.* Own inverse of the gain single, revision 4's method → revision 5's, seeds \
