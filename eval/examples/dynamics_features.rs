@@ -5,14 +5,13 @@
 //!   the shifted system under each class's corrected action and the source under the
 //!   solver's action, for affine models over several feature sets, global and
 //!   kernel-weighted;
-//! - `wins`: closed-loop successes of each feature set, and of the exact inverse;
-//! - `exact`: only the exact inverse of the drive shift (setpoint gain `g` and damping factor
-//!   `d`: the IK target `(q* + (d − 1) c q̇ / k) / g`, so the drive's setpoint and damping
-//!   torque are the source's), clipped to the action bound, with how often it had to be
-//!   clipped. It knows the shift, so it is no CSA arm: it is the ceiling of any action
-//!   correction that matches one step.
+//! - `wins`: closed-loop successes of each feature set, and of the exact inverse of a gain
+//!   (`eval::ceiling`).
 //!
-//! `cargo run --release -p eval --example dynamics_features -- CONFIG SEED [N_PAIRS] [wins|exact]`
+//! `eval/examples/dynamics_gap.rs` compares the protocol's own fitted operator with the exact
+//! inverse, entry by entry.
+//!
+//! `cargo run --release -p eval --example dynamics_features -- CONFIG SEED [N_PAIRS] [wins]`
 
 use std::path::Path;
 
@@ -172,32 +171,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         &resolved.masked(csa_core::Mask::DYNAMICS),
     )?;
     dep.reset(0)?;
-    if mode == "exact" {
-        let d = resolved.dynamics.as_ref().expect("a dynamics single");
-        let (mut w, mut over, mut steps) = (0, 0, 0);
-        for &ep in &episode_seeds(seed, Purpose::Episodes, protocol.common.episodes_per_mix) {
-            let mut st = dep.reset(ep)?;
-            let mut solver = dep.env().solver();
-            for _ in 0..dep.env().entry().solver_budget {
-                let a = solver.act(&st);
-                let (exact, needed) =
-                    static_inverse(&dep, &st, &a, d.actuator_gain, d.joint_damping);
-                over += usize::from(needed > 1.0 + 1e-9);
-                steps += 1;
-                let (o, _) = dep.step(&exact)?;
-                st = dep.true_state();
-                if o.terminated {
-                    w += usize::from(o.evaluation.success);
-                    break;
-                }
-            }
-        }
-        println!(
-            "seed {seed} exact {w}/{} over-bound {over}/{steps}",
-            protocol.common.episodes_per_mix
-        );
-        return Ok(());
-    }
     // Probe states along source solver episodes.
     let mut states = Vec::new();
     for ep in episode_seeds(seed, Purpose::ProbeEpisodes, c.probe_episodes) {
@@ -367,10 +340,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut solver = dep.env().solver();
             for _ in 0..dep.env().entry().solver_budget {
                 let a = solver.act(&st);
-                let (exact, needed) = static_inverse(&dep, &st, &a, gain, 1.0);
-                over += usize::from(needed > 1.0 + 1e-9);
+                let exact = eval::ceiling::exact_inverse(&dep, &st, &a, gain, 1.0)?;
+                over += usize::from(exact.bound_ratio > 1.0 + 1e-9);
                 steps += 1;
-                let (o, _) = dep.step(&exact)?;
+                let (o, _) = dep.step(&exact.action)?;
                 st = dep.true_state();
                 if o.terminated {
                     w += usize::from(o.evaluation.success);
@@ -432,40 +405,4 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     Ok(())
-}
-
-/// The action whose IK target is the (clipped) solver target divided by the gain, so the
-/// drive's setpoint is the source's; and how far it is past the action bound (the largest
-/// position entry or the rotation norm, in units of the bound).
-///
-/// A damping factor `d` adds `(d − 1) c q̇` of drive torque inside the clamp; a setpoint
-/// offset of `(d − 1) c q̇ / k` cancels it at the step's initial velocity.
-fn static_inverse(
-    env: &ShiftedEnv,
-    st: &TaskState,
-    action: &[f64],
-    g: f64,
-    d: f64,
-) -> (Vec<f64>, f64) {
-    let q = &st.arm_qpos;
-    let mut controller = env.env().controller().clone();
-    let clipped: Vec<f64> = action.iter().map(|x| x.clamp(-1.0, 1.0)).collect();
-    let mut target = controller.targets(&clipped, q).expect("valid action").arm;
-    for i in 0..7 {
-        target[i] = (target[i]
-            + (d - 1.0) * tasks::sim::ARM_DAMPING * st.arm_qvel[i] / tasks::sim::ARM_STIFFNESS)
-            / g;
-    }
-    let chain = controller.chain();
-    let e = tasks::kinematics::pose_error(&chain.fk(&target), &chain.fk(q));
-    let mut out = action.to_vec();
-    for i in 0..3 {
-        out[i] = e[i] / tasks::controller::EE_POS_LIMIT;
-    }
-    for i in 3..6 {
-        out[i] = e[i] / tasks::controller::EE_ROT_LIMIT;
-    }
-    let pos = (0..3).fold(0.0f64, |m, i| m.max(out[i].abs()));
-    let rot = (out[3].powi(2) + out[4].powi(2) + out[5].powi(2)).sqrt();
-    (out, pos.max(rot))
 }

@@ -402,8 +402,11 @@ rotation per step). A drive shift is undone exactly by an action whose IK target
 gets the source's setpoint and damping torque. This *exact inverse* knows the shift, so it is \
 no arm; clipped to the action bound it is the ceiling of any one-step action correction. Its \
 success, and the share of steps on which it needed more than the bound \
-(`cargo run --release -p eval --example dynamics_features -- CONFIG SEED 256 exact`, CONFIG \
-the protocol's config with the field set and the gain at 1 otherwise):
+(`cargo run --release -p eval --example dynamics_gap -- CONFIG SEED GAIN DAMPING exact`, \
+`eval::ceiling`). For a gain it is exact: on a StackCube episode it takes the one-step TCP error \
+of ×0.95 from 11 mm to 0.03 mm. For damping it is first order (it cancels the extra damping \
+torque at the step's initial velocity, and the velocity changes within the step): it removes \
+about half the one-step error at ×4, so its damping rows are a floor under the ceiling:
 
 | single | StackCube | PickCube | PushCube |
 | --- | --- | --- | --- |
@@ -429,15 +432,29 @@ shortfall. PushCube's moves are slow, so its ceiling stays at 1.00 down to ×0.9
 model in `z` does not capture the gain's configuration-dependent pull well enough there. That \
 gap is open.
 - *Joint damping* hurts (zero shot ≤ 0.30) from ×6 on StackCube, ×4 on PickCube and ×3 on \
-PushCube. Where it hurts the ceiling is below the rule on StackCube (×6: 0.79) and PickCube \
+PushCube. Where it hurts, the first-order inverse is below the rule on StackCube (×6: 0.79) and PickCube \
 (×4: 0.88): the extra damping torque of a moving arm needs more setpoint than the action bound \
-allows on 70% / 44% of steps, so no per-step action correction can meet the rule there, and ours \
-does not (0.58 / 0.88). On PushCube the rule holds at ×3 (own inverse 1.00); at ×4 and ×6 the \
+allows on 70% / 44% of steps, and ours does not meet the rule either (0.58 / 0.88); since that \
+inverse is first order, whether a better per-step correction could is open. On PushCube the rule holds at ×3 (own inverse 1.00); at ×4 and ×6 the \
 ceiling is 1.00 and ours 0.79 and 0.08: our model's gap again.
 - *Object mass and friction* hurt nowhere in the range swept (mass ×0.25–×10, friction \
 ×0.2–×2) except mass ×10 on StackCube and PickCube (zero shot 0.50 / 0.67), which is not enough \
 to hurt by the rule, and which the dynamics correction does not help (0.67 / 0.71: `z` holds \
 the robot, not the objects). The drive carries a cube of any of these masses.
+
+**Tried on the singles and not adopted** (own inverse, seeds 0–5; revision 5's is StackCube \
+×0.92 / ×0.95 / ×0.97 0.04 / 0.71 / 1.00, damping ×4 / ×6 0.92 / 0.58; PushCube 0.04 / 0.33 / \
+0.88, damping ×4 / ×6 0.79 / 0.08). Matching only the TCP position rows in the action solve: \
+PushCube 0.04 / 0.42 / 0.96. A ridge on standardized features (scale-free, intercept not \
+penalized), 1e-6 to 1e-2: PushCube 0.04–0.08 / 0.33–0.42 / 0.88. The arm's joint positions \
+added to `z` with that ridge, the solve matching the pose and gripper rows: PushCube 0.17 / \
+0.88 / 1.00, damping 0.88 / 0.83, but StackCube 0.17 / 0.42 / 0.96, damping 0.88 / 0.62, and \
+PickCube ×0.95 0.92 → 0.88; with four times the probes, PushCube ×0.95 1.00 and StackCube ×0.95 \
+0.33. No variant raised every task, so none became revision 6. The StackCube ×0.95 episode \
+that fails on seed 1 stalls until the step budget in states where the source model's one-step \
+tilt prediction is off by 46 mrad on average, against 5–10 mrad on the episodes that succeed \
+(`dynamics_gap -- configs/stack-residual.toml 1 0.95 1`); our guess is contact, which a global \
+affine model of the robot's own state does not see.
 
 ";
 
