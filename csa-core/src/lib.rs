@@ -61,6 +61,7 @@
 pub mod algebra;
 pub mod arms;
 mod error;
+pub mod gate;
 pub mod ident;
 pub mod identify;
 pub mod image;

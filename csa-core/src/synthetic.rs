@@ -163,6 +163,10 @@ pub struct ReachWorld {
     pub dt: f64,
     pub tolerance: f64,
     pub horizon: usize,
+    /// Standard deviation of Gaussian noise on what the deployment's probes read (its
+    /// observed pixels, executed commands and next states); 0 by default.
+    pub probe_noise: f64,
+    noise_rng: ChaCha8Rng,
     texture: Texture,
     probe_states: Vec<Vec<f64>>,
     // Closed-loop state.
@@ -182,6 +186,8 @@ impl ReachWorld {
             dt: 0.2,
             tolerance: 0.02,
             horizon: 40,
+            probe_noise: 0.0,
+            noise_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x006e_6f69_7365),
             texture: Texture::new(seed),
             probe_states: Vec::new(),
             plant_mask: Mask::SOURCE,
@@ -199,6 +205,22 @@ impl ReachWorld {
             }
         }
         world
+    }
+
+    /// The same world with noise of standard deviation `sigma` on the deployment's probe
+    /// readings (for tests that drown a shift).
+    pub fn with_probe_noise(mut self, sigma: f64) -> ReachWorld {
+        self.probe_noise = sigma;
+        self
+    }
+
+    fn noisy(&mut self, mut v: Vec<f64>) -> Vec<f64> {
+        if self.probe_noise > 0.0 {
+            for x in &mut v {
+                *x += self.probe_noise * gaussian(&mut self.noise_rng);
+            }
+        }
+        v
     }
 
     /// The source controller: proportional reach toward the perceived goal.
@@ -323,9 +345,10 @@ impl ProbeSource for ReachWorld {
             ObsMode::Pixels => {
                 let px = [z[2] * self.pixels_per_unit, z[3] * self.pixels_per_unit];
                 let d = self.pixel_shift(mask);
+                let shifted = self.noisy(vec![px[0] + d[0], px[1] + d[1]]);
                 ObsPair::Pixels {
                     source: vec![px],
-                    shifted: vec![[px[0] + d[0], px[1] + d[1]]],
+                    shifted: vec![[shifted[0], shifted[1]]],
                 }
             }
         })
@@ -339,13 +362,13 @@ impl ProbeSource for ReachWorld {
     ) -> Result<Vec<Vec<f64>>, SyntheticError> {
         let k = self.delay(mask);
         let mut queue: VecDeque<Vec<f64>> = std::iter::repeat_n(vec![0.0; 2], k).collect();
-        Ok(commands
-            .iter()
-            .map(|u| {
-                queue.push_back(self.remap(mask, u));
-                queue.pop_front().expect("queue is non-empty")
-            })
-            .collect())
+        let mut executed = Vec::with_capacity(commands.len());
+        for u in commands {
+            queue.push_back(self.remap(mask, u));
+            let e = queue.pop_front().expect("queue is non-empty");
+            executed.push(self.noisy(e));
+        }
+        Ok(executed)
     }
 
     fn step_pair_commanded(
@@ -362,10 +385,11 @@ impl ProbeSource for ReachWorld {
         } else {
             self.remap(mask, command)
         };
+        let z_next_shifted = self.physics(mask, &z, &executed);
         Ok(TransitionPair {
             state,
             z_next_source: self.physics(Mask::SOURCE, &z, action),
-            z_next_shifted: self.physics(mask, &z, &executed),
+            z_next_shifted: self.noisy(z_next_shifted),
             z,
             action: action.to_vec(),
         })

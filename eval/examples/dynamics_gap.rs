@@ -155,7 +155,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     println!(
         "seed {seed}: {} {wins}/{}; the exact inverse was past the bound on {over}/{total_steps} steps",
-        if deploy_exact { "exact inverse" } else { "own inverse" },
+        if deploy_exact {
+            "exact inverse"
+        } else {
+            "own inverse"
+        },
         episodes.len()
     );
     Ok(())

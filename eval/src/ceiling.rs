@@ -98,8 +98,8 @@ mod tests {
             ..EnvOptions::default()
         };
         for (gain, damping, left) in [(0.95, 1.0, 0.02), (1.0, 4.0, 0.75)] {
-            let mut source = ShiftedEnv::make("StackCube-v1", options.clone(), &source_spec())
-                .unwrap();
+            let mut source =
+                ShiftedEnv::make("StackCube-v1", options.clone(), &source_spec()).unwrap();
             let mut shifted =
                 ShiftedEnv::make("StackCube-v1", options.clone(), &dynamics(gain, damping))
                     .unwrap();
@@ -122,9 +122,8 @@ mod tests {
                     source.restore(&snapshot, state.elapsed_steps).unwrap();
                     let (outcome, _) = source.step(&action).unwrap();
                     let want = tcp(&source);
-                    let dist = |p: [f64; 3]| {
-                        (0..3).map(|i| (p[i] - want[i]).powi(2)).sum::<f64>().sqrt()
-                    };
+                    let dist =
+                        |p: [f64; 3]| (0..3).map(|i| (p[i] - want[i]).powi(2)).sum::<f64>().sqrt();
                     uncorrected += dist(plain);
                     corrected += dist(fixed);
                     steps += 1;

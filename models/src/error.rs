@@ -7,4 +7,7 @@ pub enum ModelError {
     /// A feature that this crate will own but does not implement yet.
     #[error("{what} is not implemented yet")]
     NotImplemented { what: &'static str },
+    /// Training data that cannot fit the model, and why.
+    #[error("cannot train {model}: {reason}")]
+    BadTrainingData { model: &'static str, reason: String },
 }
