@@ -264,20 +264,32 @@ pub enum ArmKind {
     ZeroShot,
     BestSingle,
     ParamAverage,
+    /// Every single's correction at once, whatever the mix (IGA's fixed baseline).
+    FullUpdate,
     Compose,
     ComposeFewshot,
     OrderedCompose,
+    /// IGA: the singles a source-calibrated threshold gate flags.
+    Iga,
+    /// IGA with the learned gate.
+    IgaLearned,
+    /// IGA routed by the true mask (the gate's upper bound).
+    IgaOracleSparse,
     OracleMixed,
 }
 
 impl ArmKind {
-    pub const ALL: [ArmKind; 7] = [
+    pub const ALL: [ArmKind; 11] = [
         ArmKind::ZeroShot,
         ArmKind::BestSingle,
         ArmKind::ParamAverage,
+        ArmKind::FullUpdate,
         ArmKind::Compose,
         ArmKind::ComposeFewshot,
         ArmKind::OrderedCompose,
+        ArmKind::Iga,
+        ArmKind::IgaLearned,
+        ArmKind::IgaOracleSparse,
         ArmKind::OracleMixed,
     ];
 
@@ -287,9 +299,13 @@ impl ArmKind {
             ArmKind::ZeroShot => "zero_shot",
             ArmKind::BestSingle => "best_single",
             ArmKind::ParamAverage => "param_average",
+            ArmKind::FullUpdate => "full_update",
             ArmKind::Compose => "compose",
             ArmKind::ComposeFewshot => "compose_fewshot",
             ArmKind::OrderedCompose => "ordered_compose",
+            ArmKind::Iga => "iga",
+            ArmKind::IgaLearned => "iga_learned",
+            ArmKind::IgaOracleSparse => "iga_oracle_sparse",
             ArmKind::OracleMixed => "oracle_mixed",
         }
     }
@@ -413,6 +429,16 @@ pub fn param_average(fits: &SingleFits) -> Result<Arm> {
 /// `M_source + Σ m_i G_i` with the true mask.
 pub fn compose(fits: &SingleFits, mask: Mask) -> Result<Arm> {
     fits.arm(ArmKind::Compose, mask.into())
+}
+
+/// The single corrections of the modules in `flagged`, deployed together (`θ = flagged`):
+/// IGA's routing (`kind` names which gate flagged them), and, with every module flagged,
+/// the full update.
+///
+/// With additive generators this is composition at the flagged mask, so it equals
+/// [`compose`] exactly when the gate is right; what IGA measures is what a wrong gate costs.
+pub fn gated(fits: &SingleFits, flagged: Mask, kind: ArmKind) -> Result<Arm> {
+    fits.arm(kind, flagged.into())
 }
 
 /// Composition with coordinates estimated from few probes of the deployment

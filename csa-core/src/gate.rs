@@ -8,9 +8,10 @@
 //!   the same restored state (pixels, or the mean absolute image difference);
 //! - policy: the mean distance between the commands sent and the arm commands executed;
 //! - dynamics: the mean distance between the deployment's next state and the source model's
-//!   one-step prediction, for the same action; the probes are sent through the inverse of the
-//!   remap measured on the policy probes, as few-shot's are, so that a remapped command is
-//!   not read as a dynamics change.
+//!   one-step prediction, read two ways on the same states and actions ([`DynamicsReading`]):
+//!   *raw*, the same action in both (the paper's), and *cancelled*, the deployment's command
+//!   sent through the inverse of the remap measured on the policy probes, as few-shot's are,
+//!   so that a remapped command is not read as a dynamics change.
 //!
 //! A gate maps residuals to a mask. [`ThresholdGate`] flags a factor whose residual exceeds a
 //! high quantile of its distribution on the source. A learned gate lives in `models`; it
@@ -29,13 +30,41 @@ use crate::identify::IdentifyConfig;
 use crate::mask::{Factor, Mask, TrainMask};
 use crate::probe::{DeployedProbe, Deployment, ObsPair, ProbeSource};
 
-/// One measurement of the three residuals, in factor order (obs, pol, dyn).
+/// How the dynamics residual is read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DynamicsReading {
+    /// The same action in source and deployment: the paper's residual. A policy remap changes
+    /// the executed action, so it moves the next state too and reads as dynamics.
+    Raw,
+    /// The deployment's command sent through the inverse of the remap measured on the policy
+    /// probes, as few-shot's are, so a remap does not read as dynamics.
+    Cancelled,
+}
+
+/// One measurement of the probe residuals.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Residuals(pub [f64; 3]);
+pub struct Residuals {
+    pub obs: f64,
+    pub pol: f64,
+    /// The dynamics residual, [`DynamicsReading::Raw`].
+    pub dyn_raw: f64,
+    /// The dynamics residual, [`DynamicsReading::Cancelled`], on the same states and actions.
+    pub dyn_cancelled: f64,
+}
 
 impl Residuals {
-    pub fn get(&self, factor: Factor) -> f64 {
-        self.0[factor.index()]
+    /// The three residuals a gate reads, in factor order, with the dynamics one as `reading`.
+    pub fn per_factor(&self, reading: DynamicsReading) -> [f64; 3] {
+        let dynamics = match reading {
+            DynamicsReading::Raw => self.dyn_raw,
+            DynamicsReading::Cancelled => self.dyn_cancelled,
+        };
+        [self.obs, self.pol, dynamics]
+    }
+
+    /// Every reading: obs, pol, dynamics raw, dynamics cancelled.
+    pub fn all(&self) -> [f64; 4] {
+        [self.obs, self.pol, self.dyn_raw, self.dyn_cancelled]
     }
 }
 
@@ -122,19 +151,27 @@ pub fn measure_residuals(
         commanded_all.extend(commanded);
         executed_all.extend(executed);
     }
-    // The dynamics probes go through the measured remap's inverse, as few-shot's do, so a
-    // remapped command is not read as a dynamics change.
     let cancel =
         PolicyRemap::fit(&commanded_all, &executed_all, arm)?.inverse(config.condition_limit)?;
-    let mut dynamics = Vec::new();
+    let (mut raw, mut cancelled) = (Vec::new(), Vec::new());
     for _ in 0..config.n_fewshot_transitions {
         let state = rng.random_range(0..n_states);
         let action = deployed.probe_action(state, rng);
-        let pair = deployed.step_pair_commanded(state, &action, &cancel.apply(&action))?;
-        let predicted = source_dynamics.predict(&pair.z, &pair.action);
-        dynamics.push(distance(&pair.z_next_shifted, &predicted));
+        for (command, out) in [
+            (action.clone(), &mut raw),
+            (cancel.apply(&action), &mut cancelled),
+        ] {
+            let pair = deployed.step_pair_commanded(state, &action, &command)?;
+            let predicted = source_dynamics.predict(&pair.z, &pair.action);
+            out.push(distance(&pair.z_next_shifted, &predicted));
+        }
     }
-    Ok(Residuals([mean(&obs), mean(&pol), mean(&dynamics)]))
+    Ok(Residuals {
+        obs: mean(&obs),
+        pol: mean(&pol),
+        dyn_raw: mean(&raw),
+        dyn_cancelled: mean(&cancelled),
+    })
 }
 
 /// Residuals measured on a training deployment, labelled with its mask. Only
@@ -186,11 +223,16 @@ pub trait Gate {
 pub struct ThresholdGate {
     pub thresholds: [f64; 3],
     pub quantile: f64,
+    pub reading: DynamicsReading,
 }
 
 impl ThresholdGate {
     /// Thresholds from samples of the source deployment; refuses samples of any other.
-    pub fn calibrate(source: &[GateSample], quantile: f64) -> Result<ThresholdGate> {
+    pub fn calibrate(
+        source: &[GateSample],
+        quantile: f64,
+        reading: DynamicsReading,
+    ) -> Result<ThresholdGate> {
         if !(0.0..=1.0).contains(&quantile) {
             return Err(CsaError::InvalidArgument {
                 name: "quantile".into(),
@@ -214,7 +256,10 @@ impl ThresholdGate {
             });
         }
         let thresholds = Factor::ALL.map(|f| {
-            let mut values: Vec<f64> = source.iter().map(|s| s.residuals.get(f)).collect();
+            let mut values: Vec<f64> = source
+                .iter()
+                .map(|s| s.residuals.per_factor(reading)[f.index()])
+                .collect();
             values.sort_by(f64::total_cmp);
             // The empirical quantile: the smallest value with at least `quantile` of the
             // samples at or below it.
@@ -224,13 +269,15 @@ impl ThresholdGate {
         Ok(ThresholdGate {
             thresholds,
             quantile,
+            reading,
         })
     }
 }
 
 impl Gate for ThresholdGate {
     fn infer(&self, residuals: &Residuals) -> Mask {
-        Mask::from_bits(Factor::ALL.map(|f| residuals.get(f) > self.thresholds[f.index()]))
+        let r = residuals.per_factor(self.reading);
+        Mask::from_bits(Factor::ALL.map(|f| r[f.index()] > self.thresholds[f.index()]))
     }
 }
 
@@ -303,7 +350,7 @@ mod tests {
             &mut rng,
         )
         .unwrap();
-        let gate = ThresholdGate::calibrate(&samples, 0.95).unwrap();
+        let gate = ThresholdGate::calibrate(&samples, 0.95, DynamicsReading::Cancelled).unwrap();
         let mut out = [Confusion::default(); 3];
         for mask in Mask::EVERY {
             for _ in 0..draws {
@@ -352,6 +399,31 @@ mod tests {
     }
 
     #[test]
+    fn the_raw_dynamics_reading_takes_a_remap_for_dynamics_and_the_cancelled_one_does_not() {
+        let mut w = world(LARGE, 0.0);
+        let config = IdentifyConfig::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let fits = identify_singles(&mut w, &config, &mut rng).unwrap();
+        let source = fits.generators.source().dynamics.clone();
+        let train = TrainMask::new(Mask::SOURCE).unwrap();
+        let samples = gate_samples(&mut w, train, &source, &config, 32, &mut rng).unwrap();
+        let raw = ThresholdGate::calibrate(&samples, 0.95, DynamicsReading::Raw).unwrap();
+        let cancelled =
+            ThresholdGate::calibrate(&samples, 0.95, DynamicsReading::Cancelled).unwrap();
+        for _ in 0..4 {
+            let r = measure_residuals(
+                &mut Deployment::new(&mut w, Mask::POLICY),
+                &source,
+                &config,
+                &mut rng,
+            )
+            .unwrap();
+            assert_eq!(raw.infer(&r), Mask::POLICY_DYNAMICS, "{r:?}");
+            assert_eq!(cancelled.infer(&r), Mask::POLICY, "{r:?}");
+        }
+    }
+
+    #[test]
     fn a_gate_cannot_be_calibrated_or_trained_on_a_held_out_mix() {
         for mask in Holdout::HELD_OUT {
             assert!(
@@ -374,7 +446,7 @@ mod tests {
         )
         .unwrap();
         assert!(obs.iter().all(|s| s.mask() == Mask::OBS));
-        let err = ThresholdGate::calibrate(&obs, 0.95).unwrap_err();
+        let err = ThresholdGate::calibrate(&obs, 0.95, DynamicsReading::Raw).unwrap_err();
         assert!(err.to_string().contains("source"), "{err}");
     }
 }

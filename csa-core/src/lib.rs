@@ -20,7 +20,9 @@
 //!   oracle and few-shot coordinates.
 //! - [`arms`]: [`Correction`] (pixel offset, corrected command, action correction) and the
 //!   arm builders `zero_shot`, `best_single`, `param_average`, `compose`, `compose_fewshot`,
-//!   `ordered_compose`, `oracle_mixed`.
+//!   `ordered_compose`, `gated` (IGA's routing and the full update), `oracle_mixed`.
+//! - [`gate`]: IGA's probe residuals per module, the source-calibrated threshold gate, and
+//!   the training samples a learned gate (in `models`) may use.
 //! - [`probe`]: the traits `eval` implements over `tasks` ([`ProbeSource`], [`ClosedLoopPlant`]) and
 //!   [`probe::run_episode`].
 //! - [`synthetic`]: textures and linear stand-in worlds for tests and benchmarks.

@@ -13,11 +13,13 @@
 //!
 //! `cargo run --release -p eval --example dynamics_features -- CONFIG SEED [N_PAIRS] [wins]`
 
+#![allow(clippy::print_stdout)] // an example reports on the terminal
+
 use std::path::Path;
 
 use eval::deploy::{flatten, source_spec};
+use eval::protocol::Protocol;
 use eval::protocol::streams::{Purpose, episode_seeds, rng};
-use eval::protocol::{KindConfig, Protocol};
 use mujoco::Snapshot;
 use nalgebra::{DMatrix, DVector};
 use rand::Rng;
@@ -158,7 +160,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let seed: u64 = args[1].parse()?;
     let n_pairs: usize = args.get(2).map_or(256, |n| n.parse().unwrap());
     let mode = args.get(3).map_or("", String::as_str);
-    let KindConfig::Residual(c) = &protocol.settings;
+    let c = protocol
+        .settings
+        .residual()
+        .ok_or("not a residual-probe protocol")?;
     let scene = protocol.load_scene()?;
     let resolved = protocol.spec.sample(&mut rng(seed, Purpose::Spec))?;
     let task = protocol.common.task.clone();

@@ -11,14 +11,16 @@
 //!
 //! `cargo run --release -p eval --example dynamics_gap -- CONFIG SEED GAIN DAMPING [exact]`
 
+#![allow(clippy::print_stdout)] // an example reports on the terminal
+
 use std::path::Path;
 
 use csa_core::identify::identify_singles_per_stream;
 use csa_core::{Factor, Mask};
 use eval::ceiling::exact_inverse;
 use eval::deploy::{TaskProbes, flatten, source_spec};
+use eval::protocol::Protocol;
 use eval::protocol::streams::{Purpose, episode_seeds, rng};
-use eval::protocol::{KindConfig, Protocol};
 use mujoco::Snapshot;
 use tasks::ShiftedEnv;
 
@@ -35,7 +37,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .spec
         .with_value("dynamics.actuator_gain", gain)?
         .with_value("dynamics.joint_damping", damping)?;
-    let KindConfig::Residual(c) = &protocol.settings;
+    let c = protocol
+        .settings
+        .residual()
+        .ok_or("not a residual-probe protocol")?;
     let scene = protocol.load_scene()?;
     let resolved = protocol.spec.sample(&mut rng(seed, Purpose::Spec))?;
     let task = &protocol.common.task;

@@ -65,6 +65,10 @@ pub enum EvalError {
     #[error("simulation")]
     Simulation(#[from] tasks::TaskError),
 
+    /// A learned model could not be trained.
+    #[error("model")]
+    Model(#[from] models::ModelError),
+
     /// A figure could not be drawn.
     #[error("figure {path}: {reason}")]
     Figure { path: PathBuf, reason: String },

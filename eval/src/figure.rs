@@ -121,6 +121,9 @@ pub fn sweep_plot(
     }
 }
 
+/// What a sweep plot shows per cell.
+type CellValue = Box<dyn Fn(&crate::sweep::CellSummary) -> f64>;
+
 /// `(label, colour, dashed, points (x, mean, lo, hi))` of each line.
 type Line = (String, RGBColor, bool, Vec<(f64, f64, f64, f64)>);
 
@@ -276,7 +279,7 @@ fn sweep_heatmap(
     summary: &crate::sweep::SweepSummary,
     path: &Path,
 ) -> Result<(), String> {
-    let (what, value): (String, Box<dyn Fn(&crate::sweep::CellSummary) -> f64>) = match mode {
+    let (what, value): (String, CellValue) = match mode {
         crate::sweep::SweepMode::Singles => {
             let name = summary.cells[0]
                 .singles

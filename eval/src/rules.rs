@@ -21,6 +21,14 @@ pub const NON_COMPOSITIONAL: [ArmKind; 3] = [
     ArmKind::ParamAverage,
 ];
 
+/// Arms that deploy the same correction whatever the mix: the baselines a gate must beat.
+pub const FIXED: [ArmKind; 4] = [
+    ArmKind::ZeroShot,
+    ArmKind::BestSingle,
+    ArmKind::ParamAverage,
+    ArmKind::FullUpdate,
+];
+
 /// Tolerance on the thresholds, for means of episode counts that land on them exactly.
 const EPS: f64 = 1e-12;
 
@@ -83,6 +91,28 @@ impl DecisionRule for ComposeVsOracle {
     }
 }
 
+/// IGA as a method (paper §VI, DESIGN §7's thresholds): the gated arm within
+/// [`MAX_GAP_TO_ORACLE`] of the oracle and at least [`MIN_GAIN_OVER_NON_COMPOSITIONAL`] above
+/// the best [`FIXED`] arm.
+#[derive(Debug, Clone, Copy)]
+pub struct GateVsOracle {
+    pub arm: ArmKind,
+}
+
+impl DecisionRule for GateVsOracle {
+    fn go(&self, mean_of: &dyn Fn(ArmKind) -> Option<f64>) -> bool {
+        let (Some(gated), Some(oracle)) = (mean_of(self.arm), mean_of(ArmKind::OracleMixed)) else {
+            return false;
+        };
+        let best_fixed = FIXED
+            .iter()
+            .filter_map(|a| mean_of(*a))
+            .fold(f64::NEG_INFINITY, f64::max);
+        gated >= oracle - MAX_GAP_TO_ORACLE - EPS
+            && gated - best_fixed >= MIN_GAIN_OVER_NON_COMPOSITIONAL - EPS
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -134,5 +164,26 @@ mod tests {
             "4 pp below oracle and 8 pp above the baseline"
         );
         assert!(!rule.go(&|_| None), "no arms, no decision");
+    }
+
+    #[test]
+    fn the_gate_rule_compares_the_gated_arm_with_the_oracle_and_the_fixed_arms() {
+        let means = |iga: f64, oracle: f64, full: f64| {
+            move |arm: ArmKind| match arm {
+                ArmKind::Iga => Some(iga),
+                ArmKind::OracleMixed => Some(oracle),
+                ArmKind::FullUpdate => Some(full),
+                ArmKind::Compose => Some(1.0),
+                _ => None,
+            }
+        };
+        let rule = GateVsOracle { arm: ArmKind::Iga };
+        assert!(rule.go(&means(0.96, 1.0, 0.5)));
+        assert!(!rule.go(&means(0.9, 1.0, 0.5)), "10 pp below oracle");
+        assert!(
+            !rule.go(&means(1.0, 1.0, 0.95)),
+            "5 pp over the full update"
+        );
+        assert!(!rule.go(&|_| None));
     }
 }

@@ -1,4 +1,5 @@
-//! IGA's learned gate: one logistic regression per module on the log residuals, trained on
+//! IGA's learned gate: one logistic regression per module on the log residuals (every
+//! reading: obs, pol, dynamics raw and cancelled), trained on
 //! the training deployments' [`GateSample`]s only (csa-core makes them from a `TrainMask`,
 //! so a held-out mix cannot reach this).
 
@@ -17,8 +18,8 @@ pub const DEFAULT_L2: f64 = 1e-2;
 /// A multi-label gate: module `i` is flagged when its regression gives it `P > 0.5`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LearnedGate {
-    mean: [f64; 3],
-    scale: [f64; 3],
+    mean: [f64; 4],
+    scale: [f64; 4],
     modules: [LogisticRegression; 3],
 }
 
@@ -31,19 +32,19 @@ impl LearnedGate {
                 reason: "no samples".into(),
             });
         }
-        let logs: Vec<[f64; 3]> = samples
+        let logs: Vec<[f64; 4]> = samples
             .iter()
             .map(|s| log_residuals(&s.residuals()))
             .collect();
         let n = logs.len() as f64;
-        let mean = [0, 1, 2].map(|j| logs.iter().map(|l| l[j]).sum::<f64>() / n);
-        let scale = [0, 1, 2].map(|j| {
+        let mean = [0, 1, 2, 3].map(|j| logs.iter().map(|l| l[j]).sum::<f64>() / n);
+        let scale = [0, 1, 2, 3].map(|j| {
             let var = logs.iter().map(|l| (l[j] - mean[j]).powi(2)).sum::<f64>() / n;
             if var > 1e-24 { var.sqrt() } else { 1.0 }
         });
         let x: Vec<Vec<f64>> = logs
             .iter()
-            .map(|l| (0..3).map(|j| (l[j] - mean[j]) / scale[j]).collect())
+            .map(|l| (0..l.len()).map(|j| (l[j] - mean[j]) / scale[j]).collect())
             .collect();
         let fit = |factor: Factor| {
             let y: Vec<bool> = samples.iter().map(|s| s.mask().contains(factor)).collect();
@@ -69,15 +70,15 @@ impl LearnedGate {
     /// `P(module changed)` per module, in factor order.
     pub fn probabilities(&self, residuals: &Residuals) -> [f64; 3] {
         let l = log_residuals(residuals);
-        let x: Vec<f64> = (0..3)
+        let x: Vec<f64> = (0..l.len())
             .map(|j| (l[j] - self.mean[j]) / self.scale[j])
             .collect();
         [0, 1, 2].map(|i| self.modules[i].probability(&x))
     }
 }
 
-fn log_residuals(r: &Residuals) -> [f64; 3] {
-    r.0.map(|v| (v.max(0.0) + LOG_FLOOR).ln())
+fn log_residuals(r: &Residuals) -> [f64; 4] {
+    r.all().map(|v| (v.max(0.0) + LOG_FLOOR).ln())
 }
 
 impl Gate for LearnedGate {

@@ -68,8 +68,9 @@ impl LogisticRegression {
         })
     }
 
-    /// `P(y = 1 | x)`.
+    /// `P(y = 1 | x)`; `x` has as many features as the training samples.
     pub fn probability(&self, x: &[f64]) -> f64 {
+        assert_eq!(x.len() + 1, self.weights.len(), "feature count");
         let t = self.weights[0]
             + self.weights[1..]
                 .iter()

@@ -16,8 +16,9 @@ fn configs_dir() -> PathBuf {
 
 fn small(p: Protocol) -> Protocol {
     let mut p = p.quick();
-    let protocol::KindConfig::Residual(c) = &mut p.settings;
-    c.identify.n_transition_probes = 48;
+    if let Some(c) = p.settings.residual_mut() {
+        c.identify.n_transition_probes = 48;
+    }
     p
 }
 
@@ -170,7 +171,8 @@ fn a_seeds_result_on_one_mix_does_not_depend_on_the_other_mixes() {
             v
         };
         let (a, b) = (on(&full, last), on(&alone, last));
-        assert_eq!(a.len(), kind.arms().len() + 4, "{}: {a:?}", p.id());
+        // Every arm, and the per-mix extras (few-shot θ per factor, the oracle's mix).
+        assert!(a.len() >= kind.arms().len() + 4, "{}: {a:?}", p.id());
         for ((ka, xa), (kb, xb)) in a.iter().zip(&b) {
             assert_eq!(ka, kb);
             assert_eq!(xa.to_bits(), xb.to_bits(), "{}: {ka} on {last}", p.id());

@@ -11,6 +11,7 @@
 //! What it does not do: no printing (the binaries report), no thread pool of its own (the
 //! caller's rayon pool runs the seeds).
 
+pub mod iga;
 pub mod residual;
 pub mod streams;
 
@@ -74,7 +75,7 @@ pub struct KindDoc {
 }
 
 /// Every registered kind.
-pub static KINDS: [&dyn ProtocolKind; 1] = [&residual::Residual];
+pub static KINDS: [&dyn ProtocolKind; 2] = [&residual::Residual, &iga::Iga];
 
 /// The kind named `name`; the error lists the registered ones.
 pub fn kind(name: &str) -> Option<&'static dyn ProtocolKind> {
@@ -86,6 +87,7 @@ pub fn kind(name: &str) -> Option<&'static dyn ProtocolKind> {
 #[serde(rename_all = "snake_case")]
 pub enum KindConfig {
     Residual(residual::ResidualConfig),
+    Iga(iga::IgaConfig),
 }
 
 impl KindConfig {
@@ -93,6 +95,24 @@ impl KindConfig {
     fn quick(&mut self) {
         match self {
             KindConfig::Residual(c) => c.quick(),
+            KindConfig::Iga(c) => c.quick(),
+        }
+    }
+
+    /// The probe and identification settings of the kinds built on the residual protocols'
+    /// probes.
+    pub fn residual(&self) -> Option<&residual::ResidualConfig> {
+        match self {
+            KindConfig::Residual(c) => Some(c),
+            KindConfig::Iga(c) => Some(&c.residual),
+        }
+    }
+
+    /// [`KindConfig::residual`], to edit.
+    pub fn residual_mut(&mut self) -> Option<&mut residual::ResidualConfig> {
+        match self {
+            KindConfig::Residual(c) => Some(c),
+            KindConfig::Iga(c) => Some(&mut c.residual),
         }
     }
 }

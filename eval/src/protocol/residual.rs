@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use tasks::{ControlMode, ShiftedEnv};
 
 use super::streams::{Purpose, episode_seeds, rng};
-use super::{KindConfig, KindDoc, Protocol, ProtocolKind};
+use super::{KindDoc, Protocol, ProtocolKind};
 use crate::EvalError;
 use crate::deploy::{TaskProbes, run_episode};
 use crate::rules::{
@@ -50,8 +50,10 @@ impl ResidualConfig {
 }
 
 fn settings(protocol: &Protocol) -> &ResidualConfig {
-    let KindConfig::Residual(c) = &protocol.settings;
-    c
+    protocol
+        .settings
+        .residual()
+        .expect("a kind built on the residual probes has residual settings")
 }
 
 const ARMS: [ArmKind; 6] = [
@@ -64,17 +66,26 @@ const ARMS: [ArmKind; 6] = [
 ];
 
 /// One seed's shared work: the scene (loaded once), the sampled spec, the probes and the
-/// singles' fits.
-struct Fitted {
+/// singles' fits. Kinds built on the residual protocols' probes (IGA) share it.
+pub(super) struct Fitted {
     scene: Arc<Model>,
     resolved: ResolvedSpec,
-    probes: TaskProbes,
-    fits: SingleFits,
+    pub(super) probes: TaskProbes,
+    pub(super) fits: SingleFits,
     episodes: Vec<u64>,
 }
 
+/// A kind's own arms on one mix: given the probes, the singles' fits and a scorer that runs a
+/// correction on the mix's deployment and episodes, their successes.
+pub(super) type MoreArms<'a> = dyn FnMut(
+        &mut TaskProbes,
+        &SingleFits,
+        &mut dyn FnMut(&Correction) -> Result<f64, EvalError>,
+    ) -> Result<Vec<(ArmKind, f64)>, EvalError>
+    + 'a;
+
 impl Fitted {
-    fn new(protocol: &Protocol, seed: u64) -> Result<Fitted, EvalError> {
+    pub(super) fn new(protocol: &Protocol, seed: u64) -> Result<Fitted, EvalError> {
         let c = settings(protocol);
         let scene = protocol.load_scene()?;
         let resolved = protocol.spec.sample(&mut rng(seed, Purpose::Spec))?;
@@ -111,8 +122,101 @@ impl Fitted {
         )?)
     }
 
+    /// A seed's result with the seed-level extras every residual-probe kind reports: the
+    /// dynamics choice, the improvement ratio and the single-factor table.
+    pub(super) fn seed_result(
+        &self,
+        protocol: &Protocol,
+        seed: u64,
+    ) -> Result<SeedResult, EvalError> {
+        let mut result = SeedResult {
+            seed,
+            success: Default::default(),
+            diverged: Vec::new(),
+            extras: Default::default(),
+        };
+        let choice = &self.fits.dynamics_choice;
+        result.extras.insert("ridge".into(), choice.ridge);
+        result.extras.insert("mix".into(), choice.mix);
+        let removed = if choice.uncorrected_error > 0.0 {
+            1.0 - choice.val_error / choice.uncorrected_error
+        } else {
+            0.0
+        };
+        result
+            .extras
+            .insert("residual_improvement_ratio".into(), removed);
+        let singles = self.singles(protocol, &mut result.diverged)?;
+        record_singles(&mut result.extras, &singles);
+        Ok(result)
+    }
+
+    /// Every residual arm on the held-out mix `mask`, then the kind's `more` arms on the same
+    /// deployment and episodes, recorded into `result`.
+    pub(super) fn run_mix(
+        &mut self,
+        protocol: &Protocol,
+        seed: u64,
+        mask: Mask,
+        result: &mut SeedResult,
+        more: &mut MoreArms<'_>,
+    ) -> Result<(), EvalError> {
+        let c = settings(protocol);
+        let mut env = self.deployment(protocol, mask)?;
+        let episodes = self.episodes.clone();
+        let diverged = &mut result.diverged;
+        let mut score =
+            |correction: &Correction| success_rate(&mut env, correction, &episodes, diverged);
+        let mut success = Vec::new();
+        success.push((ArmKind::ZeroShot, score(&Correction::identity())?));
+        let (_, scores) = arms::best_single(&self.fits, &mut |candidate: &Arm| {
+            score(&candidate.correction)
+        })?;
+        success.push((
+            ArmKind::BestSingle,
+            scores.iter().copied().fold(0.0, f64::max),
+        ));
+        let average = arms::param_average(&self.fits)?;
+        success.push((ArmKind::ParamAverage, score(&average.correction)?));
+        let composed = arms::compose(&self.fits, mask)?;
+        success.push((ArmKind::Compose, score(&composed.correction)?));
+
+        // The few-shot estimate and the oracle probe the deployed mix itself, each with its
+        // own stream for this mix.
+        let estimate = estimate_coordinates(
+            &mut Deployment::new(&mut self.probes, mask),
+            &self.fits,
+            &c.identify,
+            &mut rng(seed, Purpose::FewShot(mask)),
+        )?;
+        let fewshot = arms::compose_fewshot(&self.fits, estimate.theta)?;
+        success.push((ArmKind::ComposeFewshot, score(&fewshot.correction)?));
+        let oracle_fit = identify_oracle(
+            &mut Deployment::new(&mut self.probes, mask),
+            &c.identify,
+            &mut rng(seed, Purpose::Oracle(mask)),
+        )?;
+        let oracle = arms::oracle_mixed(&oracle_fit)?;
+        success.push((ArmKind::OracleMixed, score(&oracle.correction)?));
+        success.extend(more(&mut self.probes, &self.fits, &mut score)?);
+
+        for (arm, value) in success {
+            result.record(arm, mask, value);
+        }
+        for factor in Factor::ALL {
+            result.extras.insert(
+                format!("fewshot_theta_{factor}_{mask}"),
+                estimate.theta.0[factor.index()],
+            );
+        }
+        result
+            .extras
+            .insert(format!("oracle_mix_{mask}"), oracle_fit.dynamics_choice.mix);
+        Ok(())
+    }
+
     /// Zero shot and the single's own inverse on each single-factor deployment.
-    fn singles(
+    pub(super) fn singles(
         &self,
         protocol: &Protocol,
         diverged: &mut Vec<String>,
@@ -134,6 +238,37 @@ impl Fitted {
         }
         Ok(table)
     }
+}
+
+/// The rules of every kind built on the residual probes: all three factors shifted, the
+/// `pd_ee_delta_pose` controller, and probe settings (in the config's `table`) that give
+/// probe states.
+pub(super) fn validate_probes(protocol: &Protocol, table: &str) -> Result<(), EvalError> {
+    let c = settings(protocol);
+    if protocol.spec.mask() != Mask::ALL {
+        return Err(protocol.bad(
+            "shift",
+            format!(
+                "a residual protocol shifts all three factors, this one only {}",
+                protocol.spec.mask()
+            ),
+        ));
+    }
+    if protocol.common.controller != ControlMode::PdEeDeltaPose {
+        return Err(protocol.bad(
+            "controller",
+            "the state protocols remap TCP translations, so they need pd_ee_delta_pose",
+        ));
+    }
+    for (field, value) in [
+        (format!("{table}.probe_episodes"), c.probe_episodes),
+        (format!("{table}.probe_every"), c.probe_every),
+    ] {
+        if value == 0 {
+            return Err(protocol.bad(&field, "must be at least 1"));
+        }
+    }
+    Ok(())
 }
 
 /// Success rate of `correction` on a deployment over the seed's episodes; diverged episodes
@@ -161,31 +296,7 @@ impl ProtocolKind for Residual {
     }
 
     fn validate(&self, protocol: &Protocol) -> Result<(), EvalError> {
-        let c = settings(protocol);
-        if protocol.spec.mask() != Mask::ALL {
-            return Err(protocol.bad(
-                "shift",
-                format!(
-                    "a residual protocol shifts all three factors, this one only {}",
-                    protocol.spec.mask()
-                ),
-            ));
-        }
-        if protocol.common.controller != ControlMode::PdEeDeltaPose {
-            return Err(protocol.bad(
-                "controller",
-                "the state protocols remap TCP translations, so they need pd_ee_delta_pose",
-            ));
-        }
-        for (field, value) in [
-            ("residual.probe_episodes", c.probe_episodes),
-            ("residual.probe_every", c.probe_every),
-        ] {
-            if value == 0 {
-                return Err(protocol.bad(field, "must be at least 1"));
-            }
-        }
-        Ok(())
+        validate_probes(protocol, "residual")
     }
 
     fn arms(&self) -> &'static [ArmKind] {
@@ -202,78 +313,12 @@ impl ProtocolKind for Residual {
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
-        let c = settings(protocol);
         let mut fitted = Fitted::new(protocol, seed)?;
-        let mut result = SeedResult {
-            seed,
-            success: Default::default(),
-            diverged: Vec::new(),
-            extras: Default::default(),
-        };
-        let choice = fitted.fits.dynamics_choice.clone();
-        result.extras.insert("ridge".into(), choice.ridge);
-        result.extras.insert("mix".into(), choice.mix);
-        let removed = if choice.uncorrected_error > 0.0 {
-            1.0 - choice.val_error / choice.uncorrected_error
-        } else {
-            0.0
-        };
-        result
-            .extras
-            .insert("residual_improvement_ratio".into(), removed);
-        let singles = fitted.singles(protocol, &mut result.diverged)?;
-        record_singles(&mut result.extras, &singles);
-
+        let mut result = fitted.seed_result(protocol, seed)?;
         for &mask in mixes {
-            let mut env = fitted.deployment(protocol, mask)?;
-            let episodes = fitted.episodes.clone();
-            let diverged = &mut result.diverged;
-            let mut score =
-                |correction: &Correction| success_rate(&mut env, correction, &episodes, diverged);
-            let mut success = Vec::new();
-            success.push((ArmKind::ZeroShot, score(&Correction::identity())?));
-            let (_, scores) = arms::best_single(&fitted.fits, &mut |candidate: &Arm| {
-                score(&candidate.correction)
+            fitted.run_mix(protocol, seed, mask, &mut result, &mut |_, _, _| {
+                Ok(Vec::new())
             })?;
-            success.push((
-                ArmKind::BestSingle,
-                scores.iter().copied().fold(0.0, f64::max),
-            ));
-            let average = arms::param_average(&fitted.fits)?;
-            success.push((ArmKind::ParamAverage, score(&average.correction)?));
-            let composed = arms::compose(&fitted.fits, mask)?;
-            success.push((ArmKind::Compose, score(&composed.correction)?));
-
-            // The few-shot estimate and the oracle probe the deployed mix itself, each with
-            // its own stream for this mix.
-            let estimate = estimate_coordinates(
-                &mut Deployment::new(&mut fitted.probes, mask),
-                &fitted.fits,
-                &c.identify,
-                &mut rng(seed, Purpose::FewShot(mask)),
-            )?;
-            let fewshot = arms::compose_fewshot(&fitted.fits, estimate.theta)?;
-            success.push((ArmKind::ComposeFewshot, score(&fewshot.correction)?));
-            let oracle_fit = identify_oracle(
-                &mut Deployment::new(&mut fitted.probes, mask),
-                &c.identify,
-                &mut rng(seed, Purpose::Oracle(mask)),
-            )?;
-            let oracle = arms::oracle_mixed(&oracle_fit)?;
-            success.push((ArmKind::OracleMixed, score(&oracle.correction)?));
-
-            for (arm, value) in success {
-                result.record(arm, mask, value);
-            }
-            for factor in Factor::ALL {
-                result.extras.insert(
-                    format!("fewshot_theta_{factor}_{mask}"),
-                    estimate.theta.0[factor.index()],
-                );
-            }
-            result
-                .extras
-                .insert(format!("oracle_mix_{mask}"), oracle_fit.dynamics_choice.mix);
         }
         Ok(result)
     }
@@ -553,9 +598,48 @@ fn shift_text(protocol: &Protocol) -> String {
 /// paper's numbers, and the decision.
 fn section(summary: &Summary, protocol: &Protocol) -> String {
     let paper = &protocol.paper;
-    let common = &protocol.common;
     let mut out = String::new();
     let _ = writeln!(out, "## {}\n", summary.protocol);
+    out += &calibration_part(summary, protocol);
+    out += &arm_table(summary, protocol);
+    let extra = |k: &str| summary.extras_mean.get(k).copied();
+    if let (Some(c), Some(o)) = (
+        summary.arms.get(&ArmKind::Compose),
+        summary.arms.get(&ArmKind::OracleMixed),
+    ) && c.success_mean > o.success_mean + MAX_GAP_TO_ORACLE
+    {
+        let _ = writeln!(
+            out,
+            "\nCompose beats the oracle by {:+.0} pp: the oracle, fitted directly on each mix, is not an upper bound here, so the \"within {:.0} pp of the oracle\" half of the rule is met trivially.",
+            100.0 * (c.success_mean - o.success_mean),
+            100.0 * MAX_GAP_TO_ORACLE
+        );
+    }
+    let _ = writeln!(
+        out,
+        "\nDecision: **{}** (per-seed GO rate {:.2}; paper: GO). Selected dynamics mix, mean over seeds: {}; ridge: {}. Residual improvement ratio (share of the one-step next-state mismatch removed by the action correction on validation probes): {}. Diverged episodes: {}.\n\nPaper: {}.\n",
+        if summary.go { "GO" } else { "NO-GO" },
+        summary.go_rate,
+        fmt_opt(extra("mix")),
+        extra("ridge").map_or("—".to_string(), |r| format!("{r:.0e}")),
+        fmt_opt(extra("residual_improvement_ratio")),
+        summary.diverged_episodes,
+        paper.notes
+    );
+    let per_seed: Vec<String> = summary
+        .extras_per_seed
+        .get("mix")
+        .map(|v| v.iter().map(|m| format!("{m:.2}")).collect())
+        .unwrap_or_default();
+    let _ = writeln!(out, "Selected mix per seed: {}.\n", per_seed.join(", "));
+    out
+}
+
+/// The calibration half of a section: the frozen ShiftSpec and the single-factor table, with
+/// a warning when the rule was not met on the calibration seeds.
+pub(super) fn calibration_part(summary: &Summary, protocol: &Protocol) -> String {
+    let common = &protocol.common;
+    let mut out = String::new();
     let all = singles_over(summary, summary.n_seeds);
     // Without recorded calibration seeds the rule is read on the whole run.
     let calibration_seeds = match common.calibration_seeds.min(summary.n_seeds) {
@@ -610,6 +694,13 @@ fn section(summary: &Summary, protocol: &Protocol) -> String {
         );
     }
 
+    out
+}
+
+/// The held-out arms' table, the paper's number beside ours.
+pub(super) fn arm_table(summary: &Summary, protocol: &Protocol) -> String {
+    let paper = &protocol.paper;
+    let mut out = String::new();
     let _ = writeln!(
         out,
         "\n### Held-out mixes ({} seeds here, {} in the paper)\n",
@@ -631,35 +722,5 @@ fn section(summary: &Summary, protocol: &Protocol) -> String {
             fmt_opt(paper.arms.get(name).copied())
         );
     }
-    let extra = |k: &str| summary.extras_mean.get(k).copied();
-    if let (Some(c), Some(o)) = (
-        summary.arms.get(&ArmKind::Compose),
-        summary.arms.get(&ArmKind::OracleMixed),
-    ) && c.success_mean > o.success_mean + MAX_GAP_TO_ORACLE
-    {
-        let _ = writeln!(
-            out,
-            "\nCompose beats the oracle by {:+.0} pp: the oracle, fitted directly on each mix, is not an upper bound here, so the \"within {:.0} pp of the oracle\" half of the rule is met trivially.",
-            100.0 * (c.success_mean - o.success_mean),
-            100.0 * MAX_GAP_TO_ORACLE
-        );
-    }
-    let _ = writeln!(
-        out,
-        "\nDecision: **{}** (per-seed GO rate {:.2}; paper: GO). Selected dynamics mix, mean over seeds: {}; ridge: {}. Residual improvement ratio (share of the one-step next-state mismatch removed by the action correction on validation probes): {}. Diverged episodes: {}.\n\nPaper: {}.\n",
-        if summary.go { "GO" } else { "NO-GO" },
-        summary.go_rate,
-        fmt_opt(extra("mix")),
-        extra("ridge").map_or("—".to_string(), |r| format!("{r:.0e}")),
-        fmt_opt(extra("residual_improvement_ratio")),
-        summary.diverged_episodes,
-        paper.notes
-    );
-    let per_seed: Vec<String> = summary
-        .extras_per_seed
-        .get("mix")
-        .map(|v| v.iter().map(|m| format!("{m:.2}")).collect())
-        .unwrap_or_default();
-    let _ = writeln!(out, "Selected mix per seed: {}.\n", per_seed.join(", "));
     out
 }

@@ -23,6 +23,10 @@ pub enum Purpose {
     FewShot(Mask),
     /// The oracle's fit on one deployed mix.
     Oracle(Mask),
+    /// The gate's training draws on one training deployment (IGA).
+    GateTrain(Mask),
+    /// The gate's residuals on one deployment, which it is scored and routed on (IGA).
+    Gate(Mask),
 }
 
 fn mask_index(mask: Mask) -> u64 {
@@ -48,6 +52,8 @@ impl Purpose {
             Purpose::Fit(Factor::Dynamics) => 6,
             Purpose::FewShot(mask) => 16 + mask_index(mask),
             Purpose::Oracle(mask) => 32 + mask_index(mask),
+            Purpose::GateTrain(mask) => 48 + mask_index(mask),
+            Purpose::Gate(mask) => 64 + mask_index(mask),
         }
     }
 
@@ -57,6 +63,8 @@ impl Purpose {
         out.extend(Factor::ALL.map(Purpose::Fit));
         out.extend(Mask::EVERY.map(Purpose::FewShot));
         out.extend(Mask::EVERY.map(Purpose::Oracle));
+        out.extend(Mask::EVERY.map(Purpose::GateTrain));
+        out.extend(Mask::EVERY.map(Purpose::Gate));
         out
     }
 }
