@@ -205,13 +205,18 @@ pub struct PlantStatus {
 /// A deployed system run in closed loop: gymnasium-like reset and step.
 pub trait ClosedLoopPlant {
     type Error: std::error::Error + Send + Sync + 'static;
+    /// The plant's own form of what it perceived, which its controller reads beside the flat
+    /// `z` (a task's whole state for a scripted solver; `()` when `z` is all there is).
+    type State;
 
     /// Starts an episode; the seed picks the initial state.
     fn reset(&mut self, episode_seed: u64) -> Result<(), Self::Error>;
 
     /// The task state the controller acts on, perceived through the deployment's
-    /// observation path with `correction` applied (to the projected pixel or the images).
-    fn perceive(&mut self, correction: &ObsCorrection) -> Result<Vec<f64>, Self::Error>;
+    /// observation path with `correction` applied (to the projected pixel or the images):
+    /// flat, as `z`, which the corrections read, and in the plant's own form.
+    fn perceive(&mut self, correction: &ObsCorrection)
+    -> Result<(Vec<f64>, Self::State), Self::Error>;
 
     /// Sends one command through the deployment's action interface and dynamics.
     fn step(&mut self, command: &[f64]) -> Result<PlantStatus, Self::Error>;
@@ -229,10 +234,10 @@ pub struct EpisodeOutcome {
 /// Runs one episode of `controller` on `plant` with `correction` deployed.
 ///
 /// Each step: perceive with the observation correction, let the controller act on the
-/// (delay-led) state, correct the command, send it.
+/// perceived state and the (delay-led) `z`, correct the command, send it.
 pub fn run_episode<P: ClosedLoopPlant>(
     plant: &mut P,
-    controller: &mut dyn FnMut(&[f64]) -> Vec<f64>,
+    controller: &mut dyn FnMut(&P::State, &[f64]) -> Vec<f64>,
     correction: &Correction,
     episode_seed: u64,
     max_steps: usize,
@@ -243,11 +248,11 @@ pub fn run_episode<P: ClosedLoopPlant>(
     let mut episode = correction.start_episode();
     let mut total_correction = 0.0;
     for step in 0..max_steps {
-        let z = plant
+        let (z, perceived) = plant
             .perceive(&correction.obs)
             .map_err(|e| CsaError::probe("plant perception", e))?;
         let led = correction.lead_state(&episode, &z);
-        let command = controller(&led);
+        let command = controller(&perceived, &led);
         let corrected = correction.step(&mut episode, &z, &command);
         total_correction += corrected
             .action_correction

@@ -398,6 +398,7 @@ impl ProbeSource for ReachWorld {
 
 impl ClosedLoopPlant for ReachWorld {
     type Error = SyntheticError;
+    type State = ();
 
     fn reset(&mut self, episode_seed: u64) -> Result<(), SyntheticError> {
         let mut rng = ChaCha8Rng::seed_from_u64(episode_seed);
@@ -409,19 +410,23 @@ impl ClosedLoopPlant for ReachWorld {
         Ok(())
     }
 
-    fn perceive(&mut self, correction: &ObsCorrection) -> Result<Vec<f64>, SyntheticError> {
+    fn perceive(
+        &mut self,
+        correction: &ObsCorrection,
+    ) -> Result<(Vec<f64>, ()), SyntheticError> {
         let d = self.pixel_shift(self.plant_mask);
         let px = [
             self.z[2] * self.pixels_per_unit + d[0],
             self.z[3] * self.pixels_per_unit + d[1],
         ];
         let corrected = correction.correct_pixel(px);
-        Ok(vec![
+        let z = vec![
             self.z[0],
             self.z[1],
             corrected[0] / self.pixels_per_unit,
             corrected[1] / self.pixels_per_unit,
-        ])
+        ];
+        Ok((z, ()))
     }
 
     fn step(&mut self, command: &[f64]) -> Result<PlantStatus, SyntheticError> {

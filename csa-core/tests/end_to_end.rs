@@ -40,7 +40,7 @@ fn success_rate(world: &mut ReachWorld, mask: Mask, arm: &Arm) -> f64 {
     for episode in 0..episodes {
         let outcome = run_episode(
             world,
-            &mut |z| ReachWorld::controller(z),
+            &mut |_, z| ReachWorld::controller(z),
             &arm.correction,
             episode,
             100,

@@ -11,8 +11,6 @@ use csa_core::{Correction, CsaError, ObsCorrection, ResolvedSpec};
 use mujoco::{Model, Snapshot};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rand::{Rng, RngCore};
-use std::cell::RefCell;
-use std::rc::Rc;
 use std::sync::Arc;
 use tasks::{ControlMode, EnvOptions, ShiftedEnv, TaskError, TaskState};
 
@@ -297,27 +295,28 @@ pub struct Episode {
     pub mean_action_correction: f64,
 }
 
-/// A task deployment as csa-core's closed-loop plant. `z` is [`flatten`] of the perceived
-/// state, which is kept for the solver (it acts on the whole task state). A MuJoCo error
-/// ends the episode as a failure and is kept, rather than ending the run.
+/// A task deployment as csa-core's closed-loop plant. It perceives the whole task state,
+/// which the solver acts on, and `z`, its [`flatten`]. A MuJoCo error ends the episode as a
+/// failure and is kept, rather than ending the run.
 struct TaskPlant<'a> {
     env: &'a mut ShiftedEnv,
-    perceived: Rc<RefCell<Option<TaskState>>>,
     diverged: Option<String>,
 }
 
 impl ClosedLoopPlant for TaskPlant<'_> {
     type Error = TaskError;
+    type State = TaskState;
 
     fn reset(&mut self, episode_seed: u64) -> Result<(), TaskError> {
         self.env.reset(episode_seed).map(|_| ())
     }
 
-    fn perceive(&mut self, correction: &ObsCorrection) -> Result<Vec<f64>, TaskError> {
+    fn perceive(
+        &mut self,
+        correction: &ObsCorrection,
+    ) -> Result<(Vec<f64>, TaskState), TaskError> {
         let state = self.env.perceive(correction.pixel_offset);
-        let z = flatten(&state);
-        *self.perceived.borrow_mut() = Some(state);
-        Ok(z)
+        Ok((flatten(&state), state))
     }
 
     fn step(&mut self, command: &[f64]) -> Result<PlantStatus, TaskError> {
@@ -350,17 +349,13 @@ pub fn run_episode(
     let mut solver = env.env().solver();
     // The solver's documented budget (the task file states it), not ManiSkill's 50 steps.
     let budget = env.env().entry().solver_budget;
-    let perceived = Rc::new(RefCell::new(None));
     let mut plant = TaskPlant {
         env,
-        perceived: perceived.clone(),
         diverged: None,
     };
-    let mut controller = |led: &[f64]| {
-        let seen = perceived.borrow();
-        let seen = seen
-            .as_ref()
-            .expect("the loop perceives before it asks the controller");
+    // A led `z` (a delay lead) moves the state the solver sees; otherwise it acts on what
+    // was perceived.
+    let mut controller = |seen: &TaskState, led: &[f64]| {
         if led == flatten(seen).as_slice() {
             solver.act(seen)
         } else {
