@@ -215,8 +215,10 @@ pub trait ClosedLoopPlant {
     /// The task state the controller acts on, perceived through the deployment's
     /// observation path with `correction` applied (to the projected pixel or the images):
     /// flat, as `z`, which the corrections read, and in the plant's own form.
-    fn perceive(&mut self, correction: &ObsCorrection)
-    -> Result<(Vec<f64>, Self::State), Self::Error>;
+    fn perceive(
+        &mut self,
+        correction: &ObsCorrection,
+    ) -> Result<(Vec<f64>, Self::State), Self::Error>;
 
     /// Sends one command through the deployment's action interface and dynamics.
     fn step(&mut self, command: &[f64]) -> Result<PlantStatus, Self::Error>;
@@ -231,13 +233,17 @@ pub struct EpisodeOutcome {
     pub mean_action_correction: f64,
 }
 
+/// A controller in the closed loop: the plant's perceived state and the (delay-led) `z` in,
+/// a command out.
+pub type Controller<'a, S> = dyn FnMut(&S, &[f64]) -> Vec<f64> + 'a;
+
 /// Runs one episode of `controller` on `plant` with `correction` deployed.
 ///
 /// Each step: perceive with the observation correction, let the controller act on the
 /// perceived state and the (delay-led) `z`, correct the command, send it.
 pub fn run_episode<P: ClosedLoopPlant>(
     plant: &mut P,
-    controller: &mut dyn FnMut(&P::State, &[f64]) -> Vec<f64>,
+    controller: &mut Controller<'_, P::State>,
     correction: &Correction,
     episode_seed: u64,
     max_steps: usize,

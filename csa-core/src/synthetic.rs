@@ -410,10 +410,7 @@ impl ClosedLoopPlant for ReachWorld {
         Ok(())
     }
 
-    fn perceive(
-        &mut self,
-        correction: &ObsCorrection,
-    ) -> Result<(Vec<f64>, ()), SyntheticError> {
+    fn perceive(&mut self, correction: &ObsCorrection) -> Result<(Vec<f64>, ()), SyntheticError> {
         let d = self.pixel_shift(self.plant_mask);
         let px = [
             self.z[2] * self.pixels_per_unit + d[0],

@@ -21,7 +21,8 @@ use std::time::Instant;
 
 use mujoco::{Model, Snapshot, SolverOptions};
 use nalgebra::Vector3;
-use tasks::solver::{Phase, run_episode};
+use tasks::run_episode;
+use tasks::solver::Phase;
 use tasks::{ControlMode, Env, EnvOptions, TaskError, registry, task_entry};
 
 #[derive(Debug, Clone)]

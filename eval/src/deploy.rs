@@ -311,10 +311,7 @@ impl ClosedLoopPlant for TaskPlant<'_> {
         self.env.reset(episode_seed).map(|_| ())
     }
 
-    fn perceive(
-        &mut self,
-        correction: &ObsCorrection,
-    ) -> Result<(Vec<f64>, TaskState), TaskError> {
+    fn perceive(&mut self, correction: &ObsCorrection) -> Result<(Vec<f64>, TaskState), TaskError> {
         let state = self.env.perceive(correction.pixel_offset);
         Ok((flatten(&state), state))
     }

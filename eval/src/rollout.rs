@@ -20,7 +20,7 @@ use image::codecs::gif::{GifEncoder, Repeat};
 use image::{Delay, RgbImage, RgbaImage};
 use mujoco::{Frame, RenderOptions, Renderer};
 use serde::{Deserialize, Serialize};
-use tasks::solver::run_episode_observed;
+use tasks::run_episode_observed;
 use tasks::{ControlMode, Env, EnvOptions, TaskError, TaskState};
 
 use crate::EvalError;

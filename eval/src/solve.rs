@@ -15,7 +15,8 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use tasks::solver::{Solver, run_episode};
+use tasks::run_episode;
+use tasks::solver::Solver;
 use tasks::{ControlMode, Env, EnvOptions, TaskError, task_entry};
 
 /// What to solve: a validated configuration, with explicit seeds.

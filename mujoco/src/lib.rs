@@ -8,6 +8,8 @@
 //!   process.
 //! - [`Snapshot`] captures the full physics state; restoring it costs a few copies of small
 //!   vectors and replay after a restore is bit-identical.
+//! - [`CameraProjection`]: a camera's pinhole geometry at its pose in a `Data`, shared by
+//!   the projected-pixel perception of `tasks` and the RGB-D localization of `vision`.
 //! - [`Renderer`] (feature `render`, on by default) renders a named camera headlessly through
 //!   EGL to RGB, metric depth and per-pixel geom ids.
 //!
@@ -18,6 +20,7 @@
     reason = "the safe layer over mujoco-sys: every unsafe block says which invariant makes it sound"
 )]
 
+mod camera;
 mod data;
 mod error;
 mod ids;
@@ -27,6 +30,7 @@ mod render;
 mod runtime;
 mod snapshot;
 
+pub use camera::CameraProjection;
 pub use data::{Contact, Data};
 pub use error::{MjError, Result};
 pub use ids::{ActuatorId, BodyId, CameraId, GeomId, JointId, SensorId, SiteId};

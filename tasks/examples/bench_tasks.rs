@@ -18,7 +18,7 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use mujoco::Snapshot;
-use tasks::solver::run_episode;
+use tasks::run_episode;
 use tasks::{ControlMode, Env, EnvOptions, registry};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {

@@ -10,7 +10,7 @@
 
 use std::time::Instant;
 
-use tasks::solver::run_episode;
+use tasks::run_episode;
 use tasks::{ControlMode, Env, EnvOptions, registry};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {

@@ -11,8 +11,11 @@
 //!   contact-force grasp detection;
 //! - [`Controller`]: ManiSkill's `pd_joint_delta_pos`, `pd_joint_pos` and `pd_ee_delta_pose`
 //!   action semantics (see [`controller`] for the rotation convention);
-//! - the [`Task`] trait, one file per task, a [`registry`], and [`Env`] with gym-like
-//!   `reset(seed)` / `step(action)`; the same seed reproduces an episode bit for bit;
+//! - the plain-data task state ([`state`]), the [`Task`] trait ([`task`]), one folder per
+//!   task (the task, its scripted solver and its registry entry), the [`registry`], and
+//!   [`Env`] with gym-like `reset(seed)` / `step(action)` and the one scripted episode loop
+//!   ([`env`]); the same seed reproduces an episode bit for bit. Modules depend one way:
+//!   `state` ← `solver` ← `task` ← the task folders ← `registry` ← `env`;
 //! - scripted [`solver`]s, one per task, acting on the task state `z` only, each with a
 //!   fixed episode budget in its [`TaskEntry`] (StackCube 120, PickCube 80, PushCube 60
 //!   control steps; ManiSkill's `max_episode_steps` is 50 for all three, and the solvers'
@@ -23,50 +26,28 @@
 //! rewards) is not implemented; the sparse reward is the success flag.
 
 pub mod controller;
+pub mod env;
 mod error;
 pub mod kinematics;
 mod pick_cube;
 mod push_cube;
+pub mod registry;
 pub mod shift;
 pub mod sim;
 pub mod solver;
 mod stack_cube;
+pub mod state;
 pub mod task;
 
 pub use controller::{ControlMode, Controller, JointTargets};
+pub use env::{Env, EnvOptions, EpisodeResult, StepEvent, run_episode, run_episode_observed};
 pub use error::TaskError;
+pub use mujoco::CameraProjection;
 pub use pick_cube::PickCube;
 pub use push_cube::PushCube;
-pub use shift::{CameraProjection, ShiftedEnv};
+pub use registry::{registry, task_entry};
+pub use shift::ShiftedEnv;
 pub use sim::Sim;
 pub use stack_cube::StackCube;
-pub use task::{
-    Env, EnvOptions, Evaluation, ObjectState, StepOutcome, Task, TaskEntry, TaskState, registry,
-    task_entry,
-};
-
-use solver::{PickCubeSolver, PushCubeSolver, Solver, StackCubeSolver};
-
-pub(crate) static REGISTRY: [TaskEntry; 3] = [
-    TaskEntry {
-        name: "StackCube-v1",
-        scene: "stack_cube.xml",
-        build: StackCube::build,
-        solver: |mode, sim| Box::new(StackCubeSolver::new(mode, sim)) as Box<dyn Solver>,
-        solver_budget: 120,
-    },
-    TaskEntry {
-        name: "PickCube-v1",
-        scene: "pick_cube.xml",
-        build: PickCube::build,
-        solver: |mode, sim| Box::new(PickCubeSolver::new(mode, sim)) as Box<dyn Solver>,
-        solver_budget: 80,
-    },
-    TaskEntry {
-        name: "PushCube-v1",
-        scene: "push_cube.xml",
-        build: PushCube::build,
-        solver: |mode, sim| Box::new(PushCubeSolver::new(mode, sim)) as Box<dyn Solver>,
-        solver_budget: 60,
-    },
-];
+pub use state::{Evaluation, ObjectState, StepOutcome, TaskState};
+pub use task::{Task, TaskEntry, assets_dir};

@@ -10,54 +10,17 @@ use std::collections::VecDeque;
 use std::sync::Arc;
 
 use csa_core::ResolvedSpec;
-use mujoco::{CameraId, Model, Snapshot};
-use nalgebra::{Point3, Vector3};
+use mujoco::{CameraProjection, Model, Snapshot};
 
 use crate::TaskError;
-use crate::task::{Env, EnvOptions, StepOutcome, TaskState, task_entry};
+use crate::env::{Env, EnvOptions};
+use crate::registry::task_entry;
+use crate::state::{StepOutcome, TaskState};
 
 /// The camera whose pixels the observation shift moves (ManiSkill's sensor camera).
 pub const PERCEPTION_CAMERA: &str = "base_camera";
 /// The image size of that camera (ManiSkill's 128 × 128).
 pub const PERCEPTION_SIZE: usize = 128;
-
-/// Pinhole projection of the perception camera, from the model (pose and fovy).
-#[derive(Debug, Clone, PartialEq)]
-pub struct CameraProjection {
-    /// World position of the optical centre.
-    pub pos: Vector3<f64>,
-    /// Camera axes in world coordinates (columns x right, y up, z backwards).
-    pub axes: nalgebra::Matrix3<f64>,
-    pub focal_px: f64,
-    pub cx: f64,
-    pub cy: f64,
-}
-
-impl CameraProjection {
-    /// Pixel (column, row from the top) and depth along the optical axis of a world point.
-    pub fn project(&self, world: [f64; 3]) -> ([f64; 2], f64) {
-        let local = self.axes.transpose() * (Vector3::from(world) - self.pos);
-        let depth = -local.z;
-        (
-            [
-                self.cx + self.focal_px * local.x / depth,
-                self.cy - self.focal_px * local.y / depth,
-            ],
-            depth,
-        )
-    }
-
-    /// The world point seen at `pixel` at optical depth `depth`.
-    pub fn back_project(&self, pixel: [f64; 2], depth: f64) -> [f64; 3] {
-        let local = Vector3::new(
-            (pixel[0] - self.cx) * depth / self.focal_px,
-            -(pixel[1] - self.cy) * depth / self.focal_px,
-            -depth,
-        );
-        let p: Point3<f64> = Point3::from(self.pos + self.axes * local);
-        [p.x, p.y, p.z]
-    }
-}
 
 /// One deployment of a task under a resolved ShiftSpec.
 #[derive(Debug)]
@@ -134,7 +97,12 @@ impl ShiftedEnv {
         shift_drive(env.sim_mut().drive_mut(), spec);
         // Poses are derived quantities: an episode start computes them.
         env.reset(0)?;
-        let camera = projection(&env, model.camera_id(PERCEPTION_CAMERA)?)?;
+        let camera = CameraProjection::of(
+            env.sim().data(),
+            model.camera_id(PERCEPTION_CAMERA)?,
+            PERCEPTION_SIZE,
+            PERCEPTION_SIZE,
+        );
         let mut shifted = ShiftedEnv {
             env,
             spec: spec.clone(),
@@ -240,20 +208,4 @@ impl ShiftedEnv {
         let outcome = self.env.step(&executed)?;
         Ok((outcome, executed))
     }
-}
-
-fn projection(env: &Env, camera: CameraId) -> Result<CameraProjection, TaskError> {
-    let data = env.sim().data();
-    let model = data.model();
-    let k = model.camera_intrinsics(camera, PERCEPTION_SIZE, PERCEPTION_SIZE);
-    let m = data.cam_xmat()[camera.index()];
-    let axes = nalgebra::Matrix3::from_row_slice(&m);
-    let pos = Vector3::from(data.cam_xpos()[camera.index()]);
-    Ok(CameraProjection {
-        pos,
-        axes,
-        focal_px: k.focal_px,
-        cx: k.cx,
-        cy: k.cy,
-    })
 }

@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use mujoco::{Model, Snapshot};
 use nalgebra::Vector3;
-use tasks::solver::run_episode;
+use tasks::run_episode;
 use tasks::{ControlMode, Env, EnvOptions, registry, task_entry};
 
 fn quiet(mode: ControlMode) -> EnvOptions {

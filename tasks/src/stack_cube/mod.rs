@@ -17,7 +17,21 @@ use rand::Rng;
 
 use crate::TaskError;
 use crate::sim::{FreeBody, Sim};
-use crate::task::{EpisodeRng, Evaluation, ObjectState, RobotVariant, Task, yaw_of_quat, yaw_quat};
+use crate::state::{Evaluation, ObjectState, yaw_of_quat, yaw_quat};
+use crate::task::{EpisodeRng, RobotVariant, Task, TaskEntry};
+
+mod solver;
+
+pub use solver::StackCubeSolver;
+
+/// The registry entry.
+pub(crate) const ENTRY: TaskEntry = TaskEntry {
+    name: "StackCube-v1",
+    scene: "stack_cube.xml",
+    build: StackCube::build,
+    solver: |mode, sim| Box::new(StackCubeSolver::new(mode, sim)) as Box<dyn crate::solver::Solver>,
+    solver_budget: 120,
+};
 
 pub const CUBE_HALF_SIZE: f64 = 0.02;
 /// Tries of the placement sampler before it keeps its last draw.

@@ -4,10 +4,10 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 
-use super::{CLOSE, GraspPlan, Mover, OPEN, Phase, Solver, distance, rotation_error};
 use crate::controller::ControlMode;
 use crate::sim::Sim;
-use crate::task::TaskState;
+use crate::solver::{CLOSE, GraspPlan, Mover, OPEN, Phase, Solver, distance, rotation_error};
+use crate::state::TaskState;
 
 /// Height above the cube centre of the approach pose (ManiSkill's grasp ∘ (0, 0, −0.05)).
 const APPROACH_HEIGHT: f64 = 0.05;

@@ -4,12 +4,12 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 
-use super::{
-    CLOSE, GraspPlan, Mover, OPEN, Phase, Solver, distance, reach_rotation, rotation_error,
-};
 use crate::controller::ControlMode;
 use crate::sim::Sim;
-use crate::task::TaskState;
+use crate::solver::{
+    CLOSE, GraspPlan, Mover, OPEN, Phase, Solver, distance, reach_rotation, rotation_error,
+};
+use crate::state::TaskState;
 
 const APPROACH_HEIGHT: f64 = 0.05;
 /// Height of A's bottom above B's top face while carrying (m).
@@ -137,11 +137,13 @@ impl Solver for StackCubeSolver {
                             &[hover + offset, on_b + offset],
                         );
                         // Keep the grasp orientation if it is already tilted for A.
-                        self.carry_rot = Some(if rot.angle_to(&super::down_rotation(yaw)) < 1e-9 {
-                            grasp_rot
-                        } else {
-                            rot
-                        });
+                        self.carry_rot = Some(
+                            if rot.angle_to(&crate::kinematics::down_rotation(yaw)) < 1e-9 {
+                                grasp_rot
+                            } else {
+                                rot
+                            },
+                        );
                         self.enter(Phase::Lift);
                         continue;
                     }

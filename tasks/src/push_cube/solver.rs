@@ -5,11 +5,11 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 
-use super::{CLOSE, Mover, Phase, Solver, distance};
 use crate::controller::ControlMode;
 use crate::kinematics::down_rotation;
 use crate::sim::Sim;
-use crate::task::TaskState;
+use crate::solver::{CLOSE, Mover, Phase, Solver, distance};
+use crate::state::TaskState;
 
 const CUBE_HALF: f64 = 0.02;
 /// Half-depth of the closed fingertips along the push direction, pitch included (m).

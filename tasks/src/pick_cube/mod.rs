@@ -16,7 +16,21 @@ use rand::Rng;
 
 use crate::TaskError;
 use crate::sim::{FreeBody, Sim};
-use crate::task::{EpisodeRng, Evaluation, ObjectState, RobotVariant, Task, yaw_of_quat, yaw_quat};
+use crate::state::{Evaluation, ObjectState, yaw_of_quat, yaw_quat};
+use crate::task::{EpisodeRng, RobotVariant, Task, TaskEntry};
+
+mod solver;
+
+pub use solver::PickCubeSolver;
+
+/// The registry entry.
+pub(crate) const ENTRY: TaskEntry = TaskEntry {
+    name: "PickCube-v1",
+    scene: "pick_cube.xml",
+    build: PickCube::build,
+    solver: |mode, sim| Box::new(PickCubeSolver::new(mode, sim)) as Box<dyn crate::solver::Solver>,
+    solver_budget: 80,
+};
 
 /// Half the cube edge (m).
 pub const CUBE_HALF_SIZE: f64 = 0.02;

@@ -15,7 +15,21 @@ use rand::Rng;
 
 use crate::TaskError;
 use crate::sim::{FreeBody, Sim};
-use crate::task::{EpisodeRng, Evaluation, ObjectState, RobotVariant, Task, yaw_of_quat};
+use crate::state::{Evaluation, ObjectState, yaw_of_quat};
+use crate::task::{EpisodeRng, RobotVariant, Task, TaskEntry};
+
+mod solver;
+
+pub use solver::PushCubeSolver;
+
+/// The registry entry.
+pub(crate) const ENTRY: TaskEntry = TaskEntry {
+    name: "PushCube-v1",
+    scene: "push_cube.xml",
+    build: PushCube::build,
+    solver: |mode, sim| Box::new(PushCubeSolver::new(mode, sim)) as Box<dyn crate::solver::Solver>,
+    solver_budget: 60,
+};
 
 pub const CUBE_HALF_SIZE: f64 = 0.02;
 /// Radius of the target region (m).

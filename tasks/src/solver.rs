@@ -10,20 +10,15 @@
 //! The solvers do not plan around obstacles; the tasks need only straight moves above the
 //! table.
 
-mod pick_cube;
-mod push_cube;
-mod stack_cube;
-
-pub use pick_cube::PickCubeSolver;
-pub use push_cube::PushCubeSolver;
-pub use stack_cube::StackCubeSolver;
+pub use crate::pick_cube::PickCubeSolver;
+pub use crate::push_cube::PushCubeSolver;
+pub use crate::stack_cube::StackCubeSolver;
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
-use crate::TaskError;
 use crate::controller::{ControlMode, EE_POS_LIMIT, EE_ROT_LIMIT, JOINT_DELTA_LIMIT};
 use crate::kinematics::{ARM_DOF, ArmChain, IkConfig, down_rotation, wrap_angle};
-use crate::task::{Env, TaskState};
+use crate::state::TaskState;
 
 /// The phase a solver is in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -374,96 +369,4 @@ impl GraspPlan {
 /// The position of the TCP's error to a target, for phase tests.
 pub fn distance(a: [f64; 3], b: Vector3<f64>) -> f64 {
     (Vector3::from(a) - b).norm()
-}
-
-/// What one scripted episode achieved.
-#[derive(Debug, Clone, PartialEq)]
-pub struct EpisodeResult {
-    pub seed: u64,
-    /// Whether the task's success test passed at some step within the budget.
-    pub success: bool,
-    /// The first control step (1-based) at which it passed.
-    pub success_step: Option<usize>,
-    /// Steps run.
-    pub steps: usize,
-    /// The solver's phase at the end.
-    pub final_phase: Phase,
-}
-
-/// What [`run_episode_observed`] shows its observer: once after the reset (`step` 0, no
-/// action, no outcome), then after every control step.
-#[derive(Debug)]
-pub struct StepEvent<'a> {
-    /// Control steps run so far (1-based after a step).
-    pub step: usize,
-    /// The solver's phase when it chose `action` (after the reset: the first phase).
-    pub phase: Phase,
-    pub action: &'a [f64],
-    pub outcome: Option<&'a crate::task::StepOutcome>,
-    /// The environment after the step.
-    pub env: &'a Env,
-}
-
-/// Resets `env` with `seed` and runs `solver` until success or `budget` control steps
-/// (ManiSkill ends an episode at its first success).
-pub fn run_episode(
-    env: &mut Env,
-    solver: &mut dyn Solver,
-    seed: u64,
-    budget: usize,
-) -> Result<EpisodeResult, TaskError> {
-    run_episode_observed(env, solver, seed, budget, &mut |_| Ok(()))
-}
-
-/// [`run_episode`], calling `observe` after the reset and after every step (for recording
-/// frames and trajectories); an observer error ends the episode with that error.
-pub fn run_episode_observed(
-    env: &mut Env,
-    solver: &mut dyn Solver,
-    seed: u64,
-    budget: usize,
-    observe: &mut dyn FnMut(&StepEvent<'_>) -> Result<(), TaskError>,
-) -> Result<EpisodeResult, TaskError> {
-    if solver.mode() != env.control_mode() {
-        return Err(TaskError::ModeMismatch {
-            solver: solver.mode().name(),
-            env: env.control_mode().name(),
-        });
-    }
-    let mut state = env.reset(seed)?;
-    solver.reset();
-    observe(&StepEvent {
-        step: 0,
-        phase: solver.phase(),
-        action: &[],
-        outcome: None,
-        env,
-    })?;
-    let mut steps = 0;
-    let mut success_step = None;
-    while steps < budget {
-        let action = solver.act(&state);
-        let phase = solver.phase();
-        let outcome = env.step(&action)?;
-        steps += 1;
-        state = env.state();
-        observe(&StepEvent {
-            step: steps,
-            phase,
-            action: &action,
-            outcome: Some(&outcome),
-            env,
-        })?;
-        if outcome.evaluation.success {
-            success_step = Some(steps);
-            break;
-        }
-    }
-    Ok(EpisodeResult {
-        seed,
-        success: success_step.is_some(),
-        success_step,
-        steps,
-        final_phase: solver.phase(),
-    })
 }
