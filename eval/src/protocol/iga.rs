@@ -328,7 +328,9 @@ impl ProtocolKind for Iga {
                  remapped command moves the arm elsewhere), which the *threshold* rows show on the deployments with a\n\
                  policy remap and the *threshold_cancelled* rows do not. Every held-out mix has the dynamics factor,\n\
                  so the held-out dynamics column counts detections only, and a gate that over-flags dynamics loses\n\
-                 nothing there. The paper's gate, probes and shifts (PhysX, its own residuals) are not ours.\n\n",
+                 nothing there. In the paper, IGA failed its bar because routing by the true mask did not beat\n\
+                 strong fixed arms; the fixed arms' numbers here are in the table (`full_update` and the residual\n\
+                 baselines). The paper's gate, probes and shifts (PhysX, its own residuals) are not ours.\n\n",
                 gap = 100.0 * MAX_GAP_TO_ORACLE,
                 gain = 100.0 * MIN_GAIN_OVER_NON_COMPOSITIONAL,
                 fixed = FIXED.map(ArmKind::key).join(", "),
