@@ -227,7 +227,7 @@ impl ProtocolKind for Iga {
             }
         }
 
-        // Score both gates on fresh draws of every deployment; route on the first draw.
+        // Score every gate on fresh draws of every deployment; route on the first draw.
         let mut routes: BTreeMap<Mask, [Mask; 3]> = BTreeMap::new();
         let mut scores: BTreeMap<(usize, &str), [Confusion; 3]> = BTreeMap::new();
         for mask in Mask::EVERY {
@@ -255,9 +255,9 @@ impl ProtocolKind for Iga {
             for f in Factor::ALL {
                 let t = table[f.index()];
                 let key = |what| gate_key(GATES[*gi], f, grp, what);
-                result
-                    .extras
-                    .insert(key("accuracy"), t.accuracy().unwrap_or(f64::NAN));
+                if let Some(accuracy) = t.accuracy() {
+                    result.extras.insert(key("accuracy"), accuracy);
+                }
                 for (what, n) in [
                     ("tp", t.true_positive),
                     ("fp", t.false_positive),
