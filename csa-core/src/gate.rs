@@ -157,14 +157,12 @@ pub fn measure_residuals(
     for _ in 0..config.n_fewshot_transitions {
         let state = rng.random_range(0..n_states);
         let action = deployed.probe_action(state, rng);
-        for (command, out) in [
-            (action.clone(), &mut raw),
-            (cancel.apply(&action), &mut cancelled),
-        ] {
-            let pair = deployed.step_pair_commanded(state, &action, &command)?;
-            let predicted = source_dynamics.predict(&pair.z, &pair.action);
-            out.push(distance(&pair.z_next_shifted, &predicted));
-        }
+        // Both readings compare with the same prediction; only the deployment is stepped again.
+        let pair = deployed.step_pair_commanded(state, &action, &action)?;
+        let predicted = source_dynamics.predict(&pair.z, &pair.action);
+        raw.push(distance(&pair.z_next_shifted, &predicted));
+        let next = deployed.step_shifted(state, &cancel.apply(&action))?;
+        cancelled.push(distance(&next, &predicted));
     }
     Ok(Residuals {
         obs: mean(&obs),

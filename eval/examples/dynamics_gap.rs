@@ -15,12 +15,11 @@
 
 use std::path::Path;
 
-use csa_core::identify::identify_singles_per_stream;
 use csa_core::{Factor, Mask};
 use eval::ceiling::exact_inverse;
-use eval::deploy::{TaskProbes, flatten, source_spec};
+use eval::deploy::{flatten, source_spec};
 use eval::protocol::Protocol;
-use eval::protocol::streams::{Purpose, episode_seeds, rng};
+use eval::protocol::streams::{Purpose, episode_seeds};
 use mujoco::Snapshot;
 use tasks::ShiftedEnv;
 
@@ -37,28 +36,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .spec
         .with_value("dynamics.actuator_gain", gain)?
         .with_value("dynamics.joint_damping", damping)?;
-    let c = protocol
-        .settings
-        .residual()
-        .ok_or("not a residual-probe protocol")?;
     let scene = protocol.load_scene()?;
-    let resolved = protocol.spec.sample(&mut rng(seed, Purpose::Spec))?;
     let task = &protocol.common.task;
-    let mut probes = TaskProbes::collect(
-        task,
-        scene.clone(),
-        protocol.env_options(),
-        &resolved,
-        &episode_seeds(seed, Purpose::ProbeEpisodes, c.probe_episodes),
-        c.probe_every,
-        c.probe_noise,
-    )?;
-    let fits = identify_singles_per_stream(
-        &mut probes,
-        &c.identify,
-        &mut rng(seed, Purpose::Fit(Factor::Policy)),
-        &mut rng(seed, Purpose::Fit(Factor::Dynamics)),
-    )?;
+    let (resolved, fits) = eval::protocol::residual::seed_fits(&protocol, seed)?;
     let corrector = csa_core::arms::single(&fits, Factor::Dynamics)?
         .correction
         .dynamics

@@ -468,6 +468,15 @@ pub fn run(
     })
 }
 
+/// A cell's swept values, in field order: the first columns of its row.
+fn set_values(summary: &SweepSummary, cell: &CellSummary) -> Vec<String> {
+    summary
+        .fields
+        .iter()
+        .map(|f| format!("{}", cell.set[f]))
+        .collect()
+}
+
 /// `sweep.md`: one row per cell.
 pub fn table_markdown(sweep: &Sweep, summary: &SweepSummary) -> String {
     let mut out = format!(
@@ -494,11 +503,7 @@ pub fn table_markdown(sweep: &Sweep, summary: &SweepSummary) -> String {
             out += &row(&header);
             out += &row(&vec!["---".to_string(); header.len()]);
             for cell in &summary.cells {
-                let mut r: Vec<String> = summary
-                    .fields
-                    .iter()
-                    .map(|f| format!("{}", cell.set[f]))
-                    .collect();
+                let mut r = set_values(summary, cell);
                 for s in &singles {
                     let c = &cell.singles.as_ref().expect("singles mode")[s];
                     let met = SingleScores {
@@ -525,11 +530,7 @@ pub fn table_markdown(sweep: &Sweep, summary: &SweepSummary) -> String {
             out += &row(&header);
             out += &row(&vec!["---".to_string(); header.len()]);
             for cell in &summary.cells {
-                let mut r: Vec<String> = summary
-                    .fields
-                    .iter()
-                    .map(|f| format!("{}", cell.set[f]))
-                    .collect();
+                let mut r = set_values(summary, cell);
                 for a in &arms {
                     let c = &cell.arms.as_ref().expect("arms mode")[a];
                     r.push(format!(

@@ -271,7 +271,10 @@ impl ProtocolKind for Iga {
 
         for &mask in mixes {
             let [by_threshold, _, by_learned] = routes[&mask];
-            fitted.run_mix(protocol, seed, mask, &mut result, &mut |_, fits, score| {
+            fitted.run_mix(protocol, seed, mask, &mut result, &mut |fits, score| {
+                // A gated arm's correction depends only on the flagged mask, and the episodes
+                // are deterministic, so each distinct mask is run once.
+                let mut by_mask: BTreeMap<Mask, f64> = BTreeMap::new();
                 let mut out = Vec::new();
                 for (kind, flagged) in [
                     (ArmKind::FullUpdate, Mask::ALL),
@@ -279,8 +282,15 @@ impl ProtocolKind for Iga {
                     (ArmKind::IgaLearned, by_learned),
                     (ArmKind::IgaOracleSparse, mask),
                 ] {
-                    let arm = arms::gated(fits, flagged, kind)?;
-                    out.push((kind, score(&arm.correction)?));
+                    let success = match by_mask.get(&flagged) {
+                        Some(&s) => s,
+                        None => {
+                            let s = score(&arms::gated(fits, flagged, kind)?.correction)?;
+                            by_mask.insert(flagged, s);
+                            s
+                        }
+                    };
+                    out.push((kind, success));
                 }
                 Ok(out)
             })?;
@@ -307,7 +317,8 @@ impl ProtocolKind for Iga {
                  IGA asks *which* module changed and deploys only those modules' single corrections. A gate reads\n\
                  probe residuals of the deployment, with the few probes the few-shot arm takes: the observation\n\
                  mismatch at restored states, commanded against executed arm commands, and the deployment's next state\n\
-                 against the source model's one-step prediction, read *raw* (the same action in both, as in the paper)\n\
+                 against the source model's one-step prediction, read *raw* (the same action in both: the residual the issue and the paper's\n\
+                 source-calibrated gate name)
                  and *cancelled* (the deployment's command sent through the inverse of the remap measured on the same\n\
                  probes, as few-shot's are). Three gates: **threshold** flags a residual above a high quantile\n\
                  (`iga.quantile`) of its draws on the source, on the raw reading (the paper's source-calibrated gate);\n\

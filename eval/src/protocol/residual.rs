@@ -75,10 +75,17 @@ pub(super) struct Fitted {
     episodes: Vec<u64>,
 }
 
-/// A kind's own arms on one mix: given the probes, the singles' fits and a scorer that runs a
-/// correction on the mix's deployment and episodes, their successes.
+/// The sampled ShiftSpec and the single-factor fits of one seed of a residual-probe
+/// protocol, exactly as its runs fit them (for diagnostics such as
+/// `eval/examples/dynamics_gap.rs`).
+pub fn seed_fits(protocol: &Protocol, seed: u64) -> Result<(ResolvedSpec, SingleFits), EvalError> {
+    let fitted = Fitted::new(protocol, seed)?;
+    Ok((fitted.resolved, fitted.fits))
+}
+
+/// A kind's own arms on one mix: given the singles' fits and a scorer that runs a correction
+/// on the mix's deployment and episodes, their successes.
 pub(super) type MoreArms<'a> = dyn FnMut(
-        &mut TaskProbes,
         &SingleFits,
         &mut dyn FnMut(&Correction) -> Result<f64, EvalError>,
     ) -> Result<Vec<(ArmKind, f64)>, EvalError>
@@ -198,7 +205,7 @@ impl Fitted {
         )?;
         let oracle = arms::oracle_mixed(&oracle_fit)?;
         success.push((ArmKind::OracleMixed, score(&oracle.correction)?));
-        success.extend(more(&mut self.probes, &self.fits, &mut score)?);
+        success.extend(more(&self.fits, &mut score)?);
 
         for (arm, value) in success {
             result.record(arm, mask, value);
@@ -316,9 +323,13 @@ impl ProtocolKind for Residual {
         let mut fitted = Fitted::new(protocol, seed)?;
         let mut result = fitted.seed_result(protocol, seed)?;
         for &mask in mixes {
-            fitted.run_mix(protocol, seed, mask, &mut result, &mut |_, _, _| {
-                Ok(Vec::new())
-            })?;
+            fitted.run_mix(
+                protocol,
+                seed,
+                mask,
+                &mut result,
+                &mut |_, _| Ok(Vec::new()),
+            )?;
         }
         Ok(result)
     }
