@@ -58,14 +58,26 @@ impl ObsCorrection {
     }
 }
 
-/// Order of the two command-side operators.
+/// Order of the two command-side operators: each acts on the stream the one before it
+/// produced.
+///
+/// The deployment remaps a command, then queues it for `k` steps, then executes it; since
+/// a remap is memoryless, `k` steps later the robot executes `g(c_{t−k})` whichever way the
+/// two are stacked. The correction's dynamics block is the residual action correction and,
+/// with a delay, the lead ([`DelayLead`]), which rolls the source model through the actions
+/// it saw go by. What it sees is what the order says:
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum CommandOrder {
-    /// Dynamics correction on the intended action first, then the policy inverse maps it to
-    /// a command (the default: the corrected action is what the robot should execute).
+    /// Dynamics block first, on the controller's intended action `u`, then the policy
+    /// inverse maps the result to the command `ĝ⁻¹(a)`. The lead remembers `u`, which is
+    /// what the deployment will execute (`g(ĝ⁻¹(u)) ≈ u`): the delay-aware order, and the
+    /// default.
     DynThenPol,
-    /// Policy inverse first, then the dynamics correction on the inverted command.
+    /// Policy inverse first, `ĝ⁻¹(u)`, then the dynamics block on the inverted command. The
+    /// lead remembers the commands it sends, `ĝ⁻¹(u)`, and rolls the source model with them
+    /// as if they were executed: it places the delay after the remap is undone, which is
+    /// wrong by the remap.
     PolThenDyn,
 }
 
@@ -79,7 +91,9 @@ impl CommandOrder {
 }
 
 /// Delay compensation: act on the state predicted `steps` steps ahead by `model`, rolled
-/// with the actions still in the queue.
+/// with the actions still in flight (as the dynamics block saw them; [`CommandOrder`]). The
+/// residual action correction then acts at that predicted state, where its action will
+/// execute.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DelayLead {
     pub steps: usize,
@@ -198,15 +212,29 @@ impl Correction {
         state
     }
 
-    /// Corrects the controller's command `u` at perceived state `z`.
+    /// Corrects the controller's command `u` at perceived state `z` (with a lead, at the
+    /// state led through what is in flight, where the command will execute).
     pub fn step(&self, episode: &mut EpisodeState, z: &[f64], u: &[f64]) -> Corrected {
-        let corrected = self.command_in_order(self.order, z, u);
-        if self.delay_lead.is_some() {
-            // The lead model is the source model, so it is rolled with intended actions.
-            episode.in_flight.pop_front();
-            episode.in_flight.push_back(u.to_vec());
-        }
+        let Some(_) = &self.delay_lead else {
+            return self.command_in_order(self.order, z, u);
+        };
+        let at = self.lead_state(episode, z);
+        let corrected = self.command_in_order(self.order, &at, u);
+        // The lead model is the source model: it is rolled with what the dynamics block saw.
+        let seen = match self.order {
+            CommandOrder::DynThenPol => u.to_vec(),
+            CommandOrder::PolThenDyn => self.pol_invert(u),
+        };
+        episode.in_flight.pop_front();
+        episode.in_flight.push_back(seen);
         corrected
+    }
+
+    fn pol_invert(&self, a: &[f64]) -> Vec<f64> {
+        match &self.policy {
+            Some(inverse) => inverse.apply(a),
+            None => a.to_vec(),
+        }
     }
 
     fn command_in_order(&self, order: CommandOrder, z: &[f64], u: &[f64]) -> Corrected {
@@ -220,18 +248,12 @@ impl Correction {
                 None => (a.to_vec(), vec![0.0; a.len()]),
             }
         };
-        let pol_invert = |a: &[f64]| -> Vec<f64> {
-            match &self.policy {
-                Some(inverse) => inverse.apply(a),
-                None => a.to_vec(),
-            }
-        };
         let (command, action_correction) = match order {
             CommandOrder::DynThenPol => {
                 let (a, delta) = dyn_correct(u);
-                (pol_invert(&a), delta)
+                (self.pol_invert(&a), delta)
             }
-            CommandOrder::PolThenDyn => dyn_correct(&pol_invert(u)),
+            CommandOrder::PolThenDyn => dyn_correct(&self.pol_invert(u)),
         };
         Corrected {
             pixel_offset: self.obs.pixel_offset,
@@ -264,11 +286,16 @@ pub enum ArmKind {
     ZeroShot,
     BestSingle,
     ParamAverage,
+    /// The policy single's operator alone, whatever the mix (the delay protocols' baseline).
+    PolicyOnly,
     /// Every single's correction at once, whatever the mix (IGA's fixed baseline).
     FullUpdate,
     Compose,
     ComposeFewshot,
+    /// Composition in the delay-aware order, dyn→pol ([`CommandOrder::DynThenPol`]).
     OrderedCompose,
+    /// Composition in the other order, pol→dyn (the order ablation).
+    OrderedComposePolDyn,
     /// IGA: the singles a source-calibrated threshold gate flags.
     Iga,
     /// IGA with the learned gate.
@@ -279,14 +306,16 @@ pub enum ArmKind {
 }
 
 impl ArmKind {
-    pub const ALL: [ArmKind; 11] = [
+    pub const ALL: [ArmKind; 13] = [
         ArmKind::ZeroShot,
         ArmKind::BestSingle,
         ArmKind::ParamAverage,
+        ArmKind::PolicyOnly,
         ArmKind::FullUpdate,
         ArmKind::Compose,
         ArmKind::ComposeFewshot,
         ArmKind::OrderedCompose,
+        ArmKind::OrderedComposePolDyn,
         ArmKind::Iga,
         ArmKind::IgaLearned,
         ArmKind::IgaOracleSparse,
@@ -299,10 +328,12 @@ impl ArmKind {
             ArmKind::ZeroShot => "zero_shot",
             ArmKind::BestSingle => "best_single",
             ArmKind::ParamAverage => "param_average",
+            ArmKind::PolicyOnly => "policy_only",
             ArmKind::FullUpdate => "full_update",
             ArmKind::Compose => "compose",
             ArmKind::ComposeFewshot => "compose_fewshot",
             ArmKind::OrderedCompose => "ordered_compose",
+            ArmKind::OrderedComposePolDyn => "ordered_compose_pol_dyn",
             ArmKind::Iga => "iga",
             ArmKind::IgaLearned => "iga_learned",
             ArmKind::IgaOracleSparse => "iga_oracle_sparse",
@@ -373,6 +404,14 @@ impl SingleFits {
         )
     }
 
+    /// The lead that compensates the dynamics single's measured delay; `None` without one.
+    pub fn delay_lead(&self) -> Option<DelayLead> {
+        (self.delay.delay > 0).then(|| DelayLead {
+            steps: self.delay.delay,
+            model: self.generators.source().dynamics.clone(),
+        })
+    }
+
     fn arm(&self, kind: ArmKind, theta: Coords) -> Result<Arm> {
         Ok(Arm {
             kind,
@@ -393,10 +432,15 @@ pub fn zero_shot() -> Arm {
     }
 }
 
-/// One single-factor operator, as a best-single candidate.
+/// One single-factor operator, as a best-single candidate and as the single's own inverse:
+/// all that was identified for it. For the dynamics single that is its residual and, when
+/// it measured a delay, the delay lead too.
 pub fn single(fits: &SingleFits, factor: Factor) -> Result<Arm> {
     let mut arm = fits.arm(ArmKind::BestSingle, factor.mask().into())?;
     arm.single = Some(factor);
+    if factor == Factor::Dynamics {
+        arm.correction.delay_lead = fits.delay_lead();
+    }
     Ok(arm)
 }
 
@@ -447,32 +491,35 @@ pub fn compose_fewshot(fits: &SingleFits, theta: Coords) -> Result<Arm> {
     fits.arm(ArmKind::ComposeFewshot, theta)
 }
 
-/// Composition in a declared command order, with the dynamics single's delay handled as a
-/// lead (an ordered, non-additive operator) when the mask has dynamics.
-///
-/// A delay has no additive generator, so here the dynamics block of the composition is the
-/// source model (the residual that absorbed the delay is not used) and the delay is
-/// compensated by the lead instead.
+/// Composition in a declared command order: `Φ_θ` with the true mask (the dynamics
+/// block's residual fitted on delay-aligned probes, so it models what an executed action
+/// does), and, when the mask has dynamics and the dynamics single measured a delay, the
+/// delay handled as a lead: an ordered operator with no additive coordinate. The kind is
+/// [`ArmKind::OrderedCompose`] for dyn→pol and [`ArmKind::OrderedComposePolDyn`] for
+/// pol→dyn. Without a delay both orders deploy what [`compose`] does, up to the order of
+/// the residual and the policy inverse.
 pub fn ordered_compose(fits: &SingleFits, mask: Mask, order: CommandOrder) -> Result<Arm> {
     let theta: Coords = mask.into();
-    let delay = fits.delay.delay;
-    let source_dynamics = fits.generators.source().dynamics.clone();
-    let correction = if mask.dynamics && delay > 0 {
-        let mut c = fits.correction(Coords([theta.0[0], theta.0[1], 0.0]), order)?;
-        c.delay_lead = Some(DelayLead {
-            steps: delay,
-            model: source_dynamics,
-        });
-        c
-    } else {
-        fits.correction(theta, order)?
-    };
+    let mut correction = fits.correction(theta, order)?;
+    if mask.dynamics {
+        correction.delay_lead = fits.delay_lead();
+    }
     Ok(Arm {
-        kind: ArmKind::OrderedCompose,
+        kind: match order {
+            CommandOrder::DynThenPol => ArmKind::OrderedCompose,
+            CommandOrder::PolThenDyn => ArmKind::OrderedComposePolDyn,
+        },
         theta: Some(theta),
         single: None,
         correction,
     })
+}
+
+/// The policy single's operator alone, whatever the mix.
+pub fn policy_only(fits: &SingleFits) -> Result<Arm> {
+    let mut arm = fits.arm(ArmKind::PolicyOnly, Factor::Policy.mask().into())?;
+    arm.single = Some(Factor::Policy);
+    Ok(arm)
 }
 
 /// Inverses fitted directly on a mixed deployment ([`crate::identify::identify_oracle`]).

@@ -158,10 +158,10 @@ pub fn measure_residuals(
         let state = rng.random_range(0..n_states);
         let action = deployed.probe_action(state, rng);
         // Both readings compare with the same prediction; only the deployment is stepped again.
-        let pair = deployed.step_pair_commanded(state, &action, &action)?;
+        let pair = deployed.step_pair_commanded(state, &action, &action, 0)?;
         let predicted = source_dynamics.predict(&pair.z, &pair.action);
         raw.push(distance(&pair.z_next_shifted, &predicted));
-        let next = deployed.step_shifted(state, &cancel.apply(&action))?;
+        let next = deployed.step_shifted(state, &cancel.apply(&action), 0)?;
         cancelled.push(distance(&next, &predicted));
     }
     Ok(Residuals {

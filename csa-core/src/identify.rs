@@ -178,31 +178,34 @@ fn interface(
 
 /// `n` transition pairs spread over the probe states: a probe action `a` in the source and
 /// `to_command(a)` in the deployment (the identity, or a measured remap's inverse that
-/// cancels that remap so the pair shows the rest).
+/// cancels that remap so the pair shows the rest), aligned by the measured delay `lag`
+/// (the command is sent `lag` steps ahead, so the pair's step executes it).
 fn transitions(
     probe: &mut dyn DeployedProbe,
     n: usize,
     rng: &mut dyn RngCore,
     to_command: &dyn Fn(&[f64]) -> Vec<f64>,
+    lag: usize,
 ) -> Result<Vec<TransitionPair>> {
     let states = probe_states(probe.n_states(), n)?;
     states
         .iter()
         .map(|&s| {
             let action = probe.probe_action(s, rng);
-            probe.step_pair_commanded(s, &action, &to_command(&action))
+            probe.step_pair_commanded(s, &action, &to_command(&action), lag)
         })
         .collect()
 }
 
 /// Source and shifted models with `(ridge, mix)` selected on held-out pairs. `to_command`
 /// maps a corrected action to the command that realizes it (identity except for the
-/// oracle, whose deployment also remaps commands).
+/// oracle, whose deployment also remaps commands); `lag` is the pairs' delay alignment.
 fn dynamics(
     probe: &mut dyn DeployedProbe,
     pairs: Vec<TransitionPair>,
     config: &IdentifyConfig,
     to_command: &dyn Fn(&[f64]) -> Vec<f64>,
+    lag: usize,
 ) -> Result<(DynamicsModel, DynamicsModel, RidgeMixChoice)> {
     let n_val = ((pairs.len() as f64) * config.val_fraction).round() as usize;
     if n_val == 0 || n_val >= pairs.len() {
@@ -234,7 +237,7 @@ fn dynamics(
         &val,
         &config.ridges,
         &config.mixes,
-        &mut |pair, action| probe.step_shifted(pair.state, &to_command(action)),
+        &mut |pair, action| probe.step_shifted(pair.state, &to_command(action), lag),
     )?;
     Ok((source, shifted, choice))
 }
@@ -280,10 +283,16 @@ pub fn identify_dynamics<P: ProbeSource>(
 ) -> Result<DynamicsFit> {
     let mut deployed = Deployment::new(probe, mask.mask());
     let (_, delay) = interface(&mut deployed, config, rng)?;
-    let pairs = transitions(&mut deployed, config.n_transition_probes, rng, &|a| {
-        a.to_vec()
-    })?;
-    let (source, shifted, choice) = dynamics(&mut deployed, pairs, config, &|a| a.to_vec())?;
+    // With a delay, each transition is probed where its command executes.
+    let lag = delay.delay;
+    let pairs = transitions(
+        &mut deployed,
+        config.n_transition_probes,
+        rng,
+        &|a| a.to_vec(),
+        lag,
+    )?;
+    let (source, shifted, choice) = dynamics(&mut deployed, pairs, config, &|a| a.to_vec(), lag)?;
     Ok(DynamicsFit {
         source,
         shifted,
@@ -389,11 +398,16 @@ pub fn identify_oracle(
     let obs = observe(deployed, config, config.n_obs_probes)?;
     let (policy, delay) = interface(deployed, config, rng)?;
     let inverse = policy.inverse(config.condition_limit)?;
-    let pairs = transitions(deployed, config.n_transition_probes, rng, &|a| {
-        inverse.apply(a)
-    })?;
+    let lag = delay.delay;
+    let pairs = transitions(
+        deployed,
+        config.n_transition_probes,
+        rng,
+        &|a| inverse.apply(a),
+        lag,
+    )?;
     // Validation steps must send the command that executes the corrected action.
-    let (source, shifted, choice) = dynamics(deployed, pairs, config, &|a| inverse.apply(a))?;
+    let (source, shifted, choice) = dynamics(deployed, pairs, config, &|a| inverse.apply(a), lag)?;
     Ok(OracleFit {
         params: Params {
             obs,
@@ -484,13 +498,16 @@ pub fn estimate_coordinates(
     };
 
     let mut cancel = None;
+    // The delay the command probe measured aligns the transitions, as in the single's fit.
+    let mut lag = 0;
     let pol_rows = if config.n_fewshot_sequences > 0 {
         let few = IdentifyConfig {
             n_command_sequences: config.n_fewshot_sequences,
             ..config.clone()
         };
-        let (policy, _) = interface(deployed, &few, rng)?;
+        let (policy, delay) = interface(deployed, &few, rng)?;
         cancel = Some(policy.inverse(fits.condition_limit)?);
+        lag = delay.delay;
         block_rows(
             &Params {
                 policy,
@@ -506,11 +523,17 @@ pub fn estimate_coordinates(
         .single(Factor::Dynamics)
         .dynamics
         .generator_from(&source.dynamics)?;
-    let pairs = transitions(deployed, config.n_fewshot_transitions, rng, &|a| {
-        cancel
-            .as_ref()
-            .map_or_else(|| a.to_vec(), |inv| inv.apply(a))
-    })?;
+    let pairs = transitions(
+        deployed,
+        config.n_fewshot_transitions,
+        rng,
+        &|a| {
+            cancel
+                .as_ref()
+                .map_or_else(|| a.to_vec(), |inv| inv.apply(a))
+        },
+        lag,
+    )?;
     let mut dyn_rows = Vec::new();
     for p in &pairs {
         let x = DVector::from_iterator(

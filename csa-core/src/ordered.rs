@@ -8,8 +8,10 @@ use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
+use crate::arms::{Correction, ObsCorrection};
 use crate::ident::policy::PolicyRemap;
 use crate::mask::Factor;
+use crate::probe::Controller;
 
 /// One control step of the stream an operator acts on: the perceived pixel of the tracked
 /// point and the command.
@@ -201,4 +203,43 @@ pub fn stream_commutator(a: &StreamOp, b: &StreamOp, stream: &[Signal]) -> Strea
     let ab = OrderedComposition::new(vec![a.clone(), b.clone()]).run(stream);
     let ba = OrderedComposition::new(vec![b.clone(), a.clone()]).run(stream);
     stream_distance(&ab, &ba)
+}
+
+/// Per-step distance between two command streams (the pixel part is zero).
+pub fn command_distance(x: &[Vec<f64>], y: &[Vec<f64>]) -> StreamDistance {
+    let signals = |stream: &[Vec<f64>]| -> Vec<Signal> {
+        stream
+            .iter()
+            .map(|command| Signal {
+                pixel: [0.0, 0.0],
+                command: command.clone(),
+            })
+            .collect()
+    };
+    stream_distance(&signals(x), &signals(y))
+}
+
+/// The commands `correction` sends along a recorded trajectory, in open loop: at each of
+/// `steps` recorded steps, `perceive(t, obs)` gives what the deployment's perception shows
+/// of recorded state `t` through the correction's observation part, the controller acts on
+/// it (led through the correction's in-flight actions, as in closed loop), and the
+/// correction turns its command into the one sent. Nothing is stepped, so two corrections
+/// replayed on the same recording see the same states, and their command streams differ
+/// only by what the corrections do: the open-loop half of the commutator stress (give each
+/// replay a fresh controller).
+pub fn open_loop_commands<S, E>(
+    steps: usize,
+    perceive: &mut dyn FnMut(usize, &ObsCorrection) -> std::result::Result<(Vec<f64>, S), E>,
+    controller: &mut Controller<'_, S>,
+    correction: &Correction,
+) -> std::result::Result<Vec<Vec<f64>>, E> {
+    let mut episode = correction.start_episode();
+    (0..steps)
+        .map(|t| {
+            let (z, perceived) = perceive(t, &correction.obs)?;
+            let led = correction.lead_state(&episode, &z);
+            let command = controller(&perceived, &led);
+            Ok(correction.step(&mut episode, &z, &command).command)
+        })
+        .collect()
 }

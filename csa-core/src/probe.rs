@@ -56,7 +56,9 @@ pub trait ProbeSource {
 
     /// Sends `commands` on consecutive control steps from `state` in the simulation shifted
     /// by `mask`, and returns the arm commands the actuators executed on each step (after
-    /// the action interface and any delay queue; the queue starts with zero actions).
+    /// the action interface and any delay queue). A restored state includes what is in
+    /// flight: a delayed deployment's queue holds what it would have been sent on the steps
+    /// before `state` (a source without that history: zero actions).
     fn execute_sequence(
         &mut self,
         state: usize,
@@ -64,14 +66,21 @@ pub trait ProbeSource {
         mask: Mask,
     ) -> Result<Vec<Vec<f64>>, Self::Error>;
 
-    /// One control step from `state`: `action` in the source and `command` under `mask`.
-    /// The pair records `action`. Sending a different command lets a prober cancel a
-    /// factor it has measured (say, a fitted remap's inverse) and see the rest.
+    /// One control step: `action` in the source and `command` under `mask`. The pair
+    /// records `action`. Sending a different command lets a prober cancel a factor it has
+    /// measured (say, a fitted remap's inverse) and see the rest.
+    ///
+    /// `lag` aligns the pair with a measured delay: the deployment is restored at `state`
+    /// and first sent `command` on `lag` steps, so that with a delay of `lag` steps the
+    /// paired step executes `command`; the source is restored at the state the deployment
+    /// reached (exact reset across deployments), and the pair's `z` is that state. With
+    /// `lag = 0` both start at `state`.
     fn step_pair_commanded(
         &mut self,
         state: usize,
         action: &[f64],
         command: &[f64],
+        lag: usize,
         mask: Mask,
     ) -> Result<TransitionPair, Self::Error>;
 
@@ -82,21 +91,23 @@ pub trait ProbeSource {
         action: &[f64],
         mask: Mask,
     ) -> Result<TransitionPair, Self::Error> {
-        self.step_pair_commanded(state, action, action, mask)
+        self.step_pair_commanded(state, action, action, 0, mask)
     }
 
-    /// The next state under `mask` after `command` from `state`, without stepping the
-    /// source: what a validation step needs. Must equal the `z_next_shifted` of
+    /// The next state under `mask` after `command` (sent `lag` steps earlier too, as in
+    /// [`ProbeSource::step_pair_commanded`]) from `state`, without stepping the source: what
+    /// a validation step needs. Must equal the `z_next_shifted` of
     /// [`ProbeSource::step_pair_commanded`] bit for bit; a source can do it in half the
     /// simulation.
     fn step_shifted(
         &mut self,
         state: usize,
         command: &[f64],
+        lag: usize,
         mask: Mask,
     ) -> Result<Vec<f64>, Self::Error> {
         Ok(self
-            .step_pair_commanded(state, command, command, mask)?
+            .step_pair_commanded(state, command, command, lag, mask)?
             .z_next_shifted)
     }
 }
@@ -114,21 +125,22 @@ pub trait DeployedProbe {
     fn probe_action(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64>;
     fn observe_pair(&mut self, state: usize) -> Result<ObsPair>;
     fn execute_sequence(&mut self, state: usize, commands: &[Vec<f64>]) -> Result<Vec<Vec<f64>>>;
-    /// `action` in the source, `command` in the deployment (see
+    /// `action` in the source, `command` in the deployment, `lag` steps aligned (see
     /// [`ProbeSource::step_pair_commanded`]).
     fn step_pair_commanded(
         &mut self,
         state: usize,
         action: &[f64],
         command: &[f64],
+        lag: usize,
     ) -> Result<TransitionPair>;
     fn step_pair(&mut self, state: usize, action: &[f64]) -> Result<TransitionPair> {
-        self.step_pair_commanded(state, action, action)
+        self.step_pair_commanded(state, action, action, 0)
     }
     /// The deployment's next state only (see [`ProbeSource::step_shifted`]).
-    fn step_shifted(&mut self, state: usize, command: &[f64]) -> Result<Vec<f64>> {
+    fn step_shifted(&mut self, state: usize, command: &[f64], lag: usize) -> Result<Vec<f64>> {
         Ok(self
-            .step_pair_commanded(state, command, command)?
+            .step_pair_commanded(state, command, command, lag)?
             .z_next_shifted)
     }
 }
@@ -181,14 +193,15 @@ impl<P: ProbeSource> DeployedProbe for Deployment<'_, P> {
         state: usize,
         action: &[f64],
         command: &[f64],
+        lag: usize,
     ) -> Result<TransitionPair> {
         self.probe
-            .step_pair_commanded(state, action, command, self.mask)
+            .step_pair_commanded(state, action, command, lag, self.mask)
             .map_err(|e| CsaError::probe("transition probe", e))
     }
-    fn step_shifted(&mut self, state: usize, command: &[f64]) -> Result<Vec<f64>> {
+    fn step_shifted(&mut self, state: usize, command: &[f64], lag: usize) -> Result<Vec<f64>> {
         self.probe
-            .step_shifted(state, command, self.mask)
+            .step_shifted(state, command, lag, self.mask)
             .map_err(|e| CsaError::probe("transition probe", e))
     }
 }
@@ -328,6 +341,7 @@ mod tests {
             _: usize,
             _: &[f64],
             _: &[f64],
+            _: usize,
             _: Mask,
         ) -> Result<TransitionPair, Diverged> {
             Err(Diverged)

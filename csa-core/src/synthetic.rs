@@ -376,15 +376,23 @@ impl ProbeSource for ReachWorld {
         state: usize,
         action: &[f64],
         command: &[f64],
+        lag: usize,
         mask: Mask,
     ) -> Result<TransitionPair, SyntheticError> {
-        let z = self.probe_states[state].clone();
-        // With a delay, the restored queue holds zero actions, so this step executes zero.
-        let executed = if self.delay(mask) > 0 {
-            vec![0.0; 2]
-        } else {
-            self.remap(mask, command)
+        // The restored queue holds zero actions (probe states carry no history); `command`
+        // is sent on the `lag` steps before the paired one too.
+        let mut queue: VecDeque<Vec<f64>> =
+            std::iter::repeat_n(vec![0.0; 2], self.delay(mask)).collect();
+        let mut z = self.probe_states[state].clone();
+        let send = |queue: &mut VecDeque<Vec<f64>>| {
+            queue.push_back(self.remap(mask, command));
+            queue.pop_front().expect("queue is non-empty")
         };
+        for _ in 0..lag {
+            let executed = send(&mut queue);
+            z = self.physics(mask, &z, &executed);
+        }
+        let executed = send(&mut queue);
         let z_next_shifted = self.physics(mask, &z, &executed);
         Ok(TransitionPair {
             state,

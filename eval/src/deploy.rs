@@ -62,16 +62,35 @@ pub fn flatten(state: &TaskState) -> Vec<f64> {
     z
 }
 
-/// Writes the position and the gripper opening of a (predicted) flat state back into a
-/// task state, keeping everything else (orientation, joints, objects) from `state`.
+/// Writes a (predicted) flat state back into a task state: the TCP position, orientation,
+/// gripper opening and velocity, keeping the joints, the objects and the goal from `state`.
 ///
-/// Only the delay lead uses it. A led state therefore keeps the current TCP orientation
-/// and object positions, not predicted ones: enough for the residual protocols, which have
-/// no delay; the delay protocols will need the orientation rebuilt from `z[3..6]`.
+/// The delay lead uses it: the solver then acts on the TCP pose predicted for the step its
+/// command will execute on. The orientation is rebuilt from the current one: first turned
+/// about world z by the change of yaw, then by the shortest arc from its approach axis to
+/// the predicted one (whose vertical component keeps the current sign), so tilt and yaw
+/// match the prediction to first order. The joint positions stay current; the solvers read
+/// them only to scale a step's size, not its direction.
 pub fn unflatten(state: &TaskState, z: &[f64]) -> TaskState {
     let mut out = state.clone();
     out.tcp_pos.copy_from_slice(&z[..3]);
+    let [w, x, y, q_z] = state.tcp_quat;
+    let current = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, q_z));
+    let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), z[5] - state.tcp_yaw);
+    let turned = turn * current;
+    let axis = turned * Vector3::z();
+    let (ax, ay) = (z[3], z[4]);
+    let vertical = (1.0 - ax * ax - ay * ay).max(0.0).sqrt().copysign(axis.z);
+    let target = Vector3::new(ax, ay, vertical);
+    let tilt =
+        UnitQuaternion::rotation_between(&axis, &target).unwrap_or_else(UnitQuaternion::identity);
+    let led = tilt * turned;
+    out.tcp_quat = [led.w, led.i, led.j, led.k];
+    out.tcp_yaw = tasks::state::yaw_of_quat(out.tcp_quat);
     out.fingers = [0.5 * z[TCP_DIM], 0.5 * z[TCP_DIM]];
+    for (v, zi) in out.tcp_vel.iter_mut().zip(&z[TCP_DIM + 1..STATE_DIM]) {
+        *v = zi / tasks::sim::CONTROL_DT;
+    }
     out
 }
 
@@ -91,7 +110,14 @@ struct ProbeState {
     snapshot: Snapshot,
     elapsed_steps: usize,
     solver_action: Vec<f64>,
+    /// The solver's commands on the steps before this state, oldest first (at most
+    /// [`HISTORY`]): what a delayed deployment restored here has in flight.
+    history: Vec<Vec<f64>>,
 }
+
+/// How many of the solver's earlier commands a probe state keeps; longer than any delay
+/// a ShiftSpec may ask for with a useful step budget.
+const HISTORY: usize = 16;
 
 /// Exact-reset probes of one task under one seed's resolved ShiftSpec: the source and one
 /// deployment per mask, built on demand, all restored to the same stored states.
@@ -130,6 +156,7 @@ impl TaskProbes {
             let mut solver = source.env().solver();
             let mut state = source.reset(seed)?;
             state_dim = flatten(&state).len();
+            let mut sent: Vec<Vec<f64>> = Vec::new();
             for step in 0..source.env().entry().solver_budget {
                 let action = solver.act(&state);
                 if step % every.max(1) == 0 {
@@ -138,8 +165,10 @@ impl TaskProbes {
                         snapshot,
                         elapsed_steps: step,
                         solver_action: action.clone(),
+                        history: sent[sent.len().saturating_sub(HISTORY)..].to_vec(),
                     });
                 }
+                sent.push(action.clone());
                 let (outcome, _) = source.step(&action)?;
                 state = source.true_state();
                 if outcome.terminated {
@@ -176,13 +205,47 @@ impl TaskProbes {
         Ok(self.deployments.get_mut(&key).expect("inserted above"))
     }
 
+    /// Restores the deployment `mask` at probe state `state`, with the solver's earlier
+    /// commands in flight if it has a delay.
+    fn restore_deployment(&mut self, state: usize, mask: Mask) -> Result<(), TaskError> {
+        let probe = &self.states[state];
+        let (snapshot, elapsed, history) = (
+            probe.snapshot.clone(),
+            probe.elapsed_steps,
+            probe.history.clone(),
+        );
+        self.deployment(mask)?
+            .restore_with_history(&snapshot, elapsed, &history)
+    }
+
     fn restore_both(&mut self, state: usize, mask: Mask) -> Result<(), TaskError> {
         let (snapshot, elapsed) = (
             self.states[state].snapshot.clone(),
             self.states[state].elapsed_steps,
         );
         self.source.restore(&snapshot, elapsed)?;
-        self.deployment(mask)?.restore(&snapshot, elapsed)
+        self.restore_deployment(state, mask)
+    }
+
+    /// Restores the deployment at `state`, sends it `command` on `lag` steps, and restores
+    /// the source at the simulation state it reached (the source has no queue).
+    fn restore_lagged(
+        &mut self,
+        state: usize,
+        command: &[f64],
+        lag: usize,
+        mask: Mask,
+    ) -> Result<(), TaskError> {
+        if lag == 0 {
+            return self.restore_both(state, mask);
+        }
+        self.restore_deployment(state, mask)?;
+        let deployed = self.deployment(mask)?;
+        for _ in 0..lag {
+            deployed.step(command)?;
+        }
+        let reached = deployed.capture();
+        self.source.restore(&reached.sim, reached.elapsed_steps)
     }
 }
 
@@ -249,9 +312,10 @@ impl ProbeSource for TaskProbes {
         state: usize,
         action: &[f64],
         command: &[f64],
+        lag: usize,
         mask: Mask,
     ) -> Result<TransitionPair, TaskError> {
-        self.restore_both(state, mask)?;
+        self.restore_lagged(state, command, lag, mask)?;
         let z = flatten(&self.source.true_state());
         self.source.step(action)?;
         let z_next_source = flatten(&self.source.true_state());
@@ -271,15 +335,14 @@ impl ProbeSource for TaskProbes {
         &mut self,
         state: usize,
         command: &[f64],
+        lag: usize,
         mask: Mask,
     ) -> Result<Vec<f64>, TaskError> {
-        let (snapshot, elapsed) = (
-            self.states[state].snapshot.clone(),
-            self.states[state].elapsed_steps,
-        );
+        self.restore_deployment(state, mask)?;
         let deployed = self.deployment(mask)?;
-        deployed.restore(&snapshot, elapsed)?;
-        deployed.step(command)?;
+        for _ in 0..=lag {
+            deployed.step(command)?;
+        }
         Ok(flatten(&deployed.true_state()))
     }
 }
@@ -350,15 +413,7 @@ pub fn run_episode(
         env,
         diverged: None,
     };
-    // A led `z` (a delay lead) moves the state the solver sees; otherwise it acts on what
-    // was perceived.
-    let mut controller = |seen: &TaskState, led: &[f64]| {
-        if led == flatten(seen).as_slice() {
-            solver.act(seen)
-        } else {
-            solver.act(&unflatten(seen, led))
-        }
-    };
+    let mut controller = |seen: &TaskState, led: &[f64]| act_led(solver.as_mut(), seen, led);
     let outcome =
         csa_core::probe::run_episode(&mut plant, &mut controller, correction, seed, budget)?;
     Ok(Episode {
@@ -367,6 +422,54 @@ pub fn run_episode(
         diverged: plant.diverged,
         mean_action_correction: outcome.mean_action_correction,
     })
+}
+
+/// The solver's command at a perceived state: a led `z` (a delay lead) moves the TCP state
+/// the solver sees ([`unflatten`]); otherwise it acts on what was perceived.
+fn act_led(solver: &mut dyn tasks::solver::Solver, seen: &TaskState, led: &[f64]) -> Vec<f64> {
+    if led == flatten(seen).as_slice() {
+        solver.act(seen)
+    } else {
+        solver.act(&unflatten(seen, led))
+    }
+}
+
+/// The true states of one source solver episode from `seed`, up to its end or budget.
+pub fn record_source(env: &mut ShiftedEnv, seed: u64) -> Result<Vec<TaskState>, TaskError> {
+    let mut solver = env.env().solver();
+    let mut state = env.reset(seed)?;
+    let mut states = Vec::new();
+    for _ in 0..env.env().entry().solver_budget {
+        states.push(state.clone());
+        let (outcome, _) = env.step(&solver.act(&state))?;
+        state = env.true_state();
+        if outcome.terminated {
+            break;
+        }
+    }
+    Ok(states)
+}
+
+/// The commands `correction` sends along `recorded` states, seen through `env`'s
+/// perception (its observation shift, then the correction's), with a fresh solver in the
+/// loop and nothing stepped ([`csa_core::ordered::open_loop_commands`]).
+pub fn open_loop_commands(
+    env: &ShiftedEnv,
+    recorded: &[TaskState],
+    correction: &Correction,
+) -> Result<Vec<Vec<f64>>, CsaError> {
+    let mut solver = env.env().solver();
+    let mut controller = |seen: &TaskState, led: &[f64]| act_led(solver.as_mut(), seen, led);
+    let mut perceive = |t: usize, obs: &ObsCorrection| -> Result<(Vec<f64>, TaskState), CsaError> {
+        let seen = env.perceive_state(recorded[t].clone(), obs.pixel_offset);
+        Ok((flatten(&seen), seen))
+    };
+    csa_core::ordered::open_loop_commands(
+        recorded.len(),
+        &mut perceive,
+        &mut controller,
+        correction,
+    )
 }
 
 #[cfg(test)]
@@ -433,7 +536,7 @@ mod tests {
         for state in [3, 0, 3] {
             let pair = probes.step_pair(state, &command, Mask::DYNAMICS).unwrap();
             let alone = probes
-                .step_shifted(state, &command, Mask::DYNAMICS)
+                .step_shifted(state, &command, 0, Mask::DYNAMICS)
                 .unwrap();
             assert_eq!(alone, pair.z_next_shifted, "state {state}");
         }
@@ -446,15 +549,32 @@ mod tests {
         let state = env.reset(3).unwrap();
         let z = flatten(&state);
         assert_eq!(z.len(), STATE_DIM);
+        // A small move of every entry: position, tilt, yaw, gripper, velocity.
         let moved: Vec<f64> = z.iter().map(|x| x + 0.01).collect();
         let back = unflatten(&state, &moved);
         let again = flatten(&back);
-        for i in (0..3).chain([TCP_DIM]) {
-            assert!((again[i] - moved[i]).abs() < 1e-12, "entry {i}");
+        for i in 0..STATE_DIM {
+            // Tilt and yaw are matched to first order (the shortest arc after the yaw turn
+            // moves the yaw by a product of small angles).
+            let tolerance = if (3..TCP_DIM).contains(&i) {
+                1e-3
+            } else {
+                1e-12
+            };
+            assert!(
+                (again[i] - moved[i]).abs() < tolerance,
+                "entry {i}: {} vs {}",
+                again[i],
+                moved[i]
+            );
         }
-        // Orientation and velocity are not written back.
-        assert_eq!(&again[3..TCP_DIM], &z[3..TCP_DIM]);
-        assert_eq!(&again[TCP_DIM + 1..], &z[TCP_DIM + 1..]);
+        // Unmoved, it is the state itself.
+        let same = flatten(&unflatten(&state, &z));
+        for i in 0..STATE_DIM {
+            assert!((same[i] - z[i]).abs() < 1e-12, "entry {i}");
+        }
+        assert_eq!(back.arm_qpos, state.arm_qpos);
+        assert_eq!(back.objects, state.objects);
     }
 
     /// The velocity entries are the TCP's motion over one step at its current speed: after

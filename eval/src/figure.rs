@@ -61,9 +61,10 @@ pub fn success_bars(summary: &Summary, path: &Path) -> Result<(), EvalError> {
         .draw()
         .map_err(|e| fail(e.to_string()))?;
     let colour = |arm: &ArmKind| match arm {
-        ArmKind::Compose | ArmKind::ComposeFewshot | ArmKind::OrderedCompose => {
-            RGBColor(31, 119, 180)
-        }
+        ArmKind::Compose
+        | ArmKind::ComposeFewshot
+        | ArmKind::OrderedCompose
+        | ArmKind::OrderedComposePolDyn => RGBColor(31, 119, 180),
         ArmKind::OracleMixed => RGBColor(44, 160, 44),
         _ => RGBColor(150, 150, 150),
     };
@@ -398,4 +399,142 @@ mod tests {
         assert_eq!(&bytes[1..4], b"PNG");
         std::fs::remove_file(&path).unwrap();
     }
+}
+
+/// The delay protocols' figure (paper Fig. 3): left, the open-loop L2 distance between the
+/// command streams of the two orders, per pair (mean over seeds, with the seeds' range);
+/// right, closed-loop success on policy × delay per order, beside the Abelian ablation,
+/// policy only and the oracle.
+pub fn delay_stress(summary: &Summary, path: &Path) -> Result<(), EvalError> {
+    use crate::protocol::delay::{STRESS_PAIRS, stress_key};
+    let fail = |reason: String| EvalError::Figure {
+        path: path.to_path_buf(),
+        reason,
+    };
+    ensure_font().map_err(fail)?;
+    let root = BitMapBackend::new(path, (1000, 460)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| fail(e.to_string()))?;
+    let (left, right) = root.split_horizontally(420);
+    let blue = RGBColor(31, 119, 180);
+    let grey = RGBColor(150, 150, 150);
+
+    // Left: open-loop distance per pair.
+    let pairs: Vec<(String, f64, f64, f64)> = STRESS_PAIRS
+        .iter()
+        .map(|(pair, mask)| {
+            let seeds = summary
+                .extras_per_seed
+                .get(&stress_key(pair, "l2"))
+                .cloned()
+                .unwrap_or_default();
+            let mean = crate::stats::mean(&seeds);
+            let lo = seeds.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = seeds.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            (mask.to_string(), mean, lo.min(mean), hi.max(mean))
+        })
+        .collect();
+    let top = pairs.iter().map(|p| p.3).fold(0.0f64, f64::max).max(0.05) * 1.15;
+    let mut chart = ChartBuilder::on(&left)
+        .caption("open loop: command L2 between orders", ("sans-serif", 16))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d((0..pairs.len() - 1).into_segmented(), 0.0..top)
+        .map_err(|e| fail(e.to_string()))?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .y_desc("mean ‖Δcommand‖₂ per step")
+        .x_label_formatter(&|x| match x {
+            SegmentValue::CenterOf(i) => pairs.get(*i).map(|p| p.0.clone()).unwrap_or_default(),
+            _ => String::new(),
+        })
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(|e| fail(e.to_string()))?;
+    chart
+        .draw_series(pairs.iter().enumerate().map(|(i, p)| {
+            let mut bar = Rectangle::new(
+                [
+                    (SegmentValue::Exact(i), 0.0),
+                    (SegmentValue::Exact(i + 1), p.1),
+                ],
+                (if i == 0 { grey } else { blue }).filled(),
+            );
+            bar.set_margin(0, 0, 30, 30);
+            bar
+        }))
+        .map_err(|e| fail(e.to_string()))?;
+    chart
+        .draw_series(pairs.iter().enumerate().map(|(i, p)| {
+            ErrorBar::new_vertical(
+                SegmentValue::CenterOf(i),
+                p.2,
+                p.1,
+                p.3,
+                BLACK.stroke_width(2),
+                12,
+            )
+        }))
+        .map_err(|e| fail(e.to_string()))?;
+
+    // Right: closed-loop success on policy × delay.
+    let arms = [
+        ArmKind::OrderedCompose,
+        ArmKind::OrderedComposePolDyn,
+        ArmKind::Compose,
+        ArmKind::PolicyOnly,
+        ArmKind::OracleMixed,
+    ];
+    let labels = ["dyn→pol", "pol→dyn", "Abelian", "policy only", "oracle"];
+    let values: Vec<f64> = arms
+        .iter()
+        .map(|a| {
+            summary
+                .arms
+                .get(a)
+                .and_then(|s| s.per_mix.get(&csa_core::Mask::POLICY_DYNAMICS).copied())
+                .unwrap_or(0.0)
+        })
+        .collect();
+    let mut chart = ChartBuilder::on(&right)
+        .caption(
+            format!("closed loop on pol+dyn ({} seeds)", summary.n_seeds),
+            ("sans-serif", 16),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(50)
+        .build_cartesian_2d((0..arms.len() - 1).into_segmented(), 0.0..1.05f64)
+        .map_err(|e| fail(e.to_string()))?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .y_desc("success rate")
+        .x_label_formatter(&|x| match x {
+            SegmentValue::CenterOf(i) => labels.get(*i).map(|l| l.to_string()).unwrap_or_default(),
+            _ => String::new(),
+        })
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(|e| fail(e.to_string()))?;
+    chart
+        .draw_series(values.iter().enumerate().map(|(i, v)| {
+            let colour = match arms[i] {
+                ArmKind::OrderedCompose | ArmKind::OrderedComposePolDyn => blue,
+                ArmKind::OracleMixed => RGBColor(44, 160, 44),
+                _ => grey,
+            };
+            let mut bar = Rectangle::new(
+                [
+                    (SegmentValue::Exact(i), 0.0),
+                    (SegmentValue::Exact(i + 1), *v),
+                ],
+                colour.filled(),
+            );
+            bar.set_margin(0, 0, 14, 14);
+            bar
+        }))
+        .map_err(|e| fail(e.to_string()))?;
+    root.present().map_err(|e| fail(e.to_string()))
 }

@@ -29,6 +29,24 @@ pub const FIXED: [ArmKind; 4] = [
     ArmKind::FullUpdate,
 ];
 
+/// The delay protocols' baselines: arms that see the same singles but neither compose nor
+/// order.
+pub const NON_COMPOSITIONAL_ORDERED: [ArmKind; 4] = [
+    ArmKind::ZeroShot,
+    ArmKind::BestSingle,
+    ArmKind::ParamAverage,
+    ArmKind::PolicyOnly,
+];
+
+/// The commutator stress (DESIGN §7), stated before any delay protocol ran: a declared-
+/// commutative pair is order-insensitive when the open-loop command streams of its two
+/// orders differ by at most this mean L2 per step, 1% of `pd_ee_delta_pose`'s action bound.
+pub const MAX_COMMUTATIVE_DISTANCE: f64 = 0.01;
+
+/// The extras key of the commutative pair's open-loop distance
+/// (`eval::protocol::delay::stress_key("commutative", "l2")`).
+pub const COMMUTATIVE_DISTANCE_KEY: &str = "stress_commutative_l2";
+
 /// Tolerance on the thresholds, for means of episode counts that land on them exactly.
 const EPS: f64 = 1e-12;
 
@@ -65,9 +83,14 @@ impl SingleScores {
 /// The single-factor table of one seed, or of means over seeds, in factor order.
 pub type SinglesTable = Vec<(Factor, SingleScores)>;
 
-/// A decision rule over an arm's mean success (per seed, or over seeds).
+/// A decision rule over arms' mean success and the kind's extras (per seed, or their means
+/// over seeds).
 pub trait DecisionRule: Sync {
-    fn go(&self, mean_of: &dyn Fn(ArmKind) -> Option<f64>) -> bool;
+    fn go(
+        &self,
+        mean_of: &dyn Fn(ArmKind) -> Option<f64>,
+        extra_of: &dyn Fn(&str) -> Option<f64>,
+    ) -> bool;
 }
 
 /// DESIGN §7: compose within [`MAX_GAP_TO_ORACLE`] of the oracle and at least
@@ -76,7 +99,11 @@ pub trait DecisionRule: Sync {
 pub struct ComposeVsOracle;
 
 impl DecisionRule for ComposeVsOracle {
-    fn go(&self, mean_of: &dyn Fn(ArmKind) -> Option<f64>) -> bool {
+    fn go(
+        &self,
+        mean_of: &dyn Fn(ArmKind) -> Option<f64>,
+        _extra_of: &dyn Fn(&str) -> Option<f64>,
+    ) -> bool {
         let (Some(compose), Some(oracle)) =
             (mean_of(ArmKind::Compose), mean_of(ArmKind::OracleMixed))
         else {
@@ -100,7 +127,11 @@ pub struct GateVsOracle {
 }
 
 impl DecisionRule for GateVsOracle {
-    fn go(&self, mean_of: &dyn Fn(ArmKind) -> Option<f64>) -> bool {
+    fn go(
+        &self,
+        mean_of: &dyn Fn(ArmKind) -> Option<f64>,
+        _extra_of: &dyn Fn(&str) -> Option<f64>,
+    ) -> bool {
         let (Some(gated), Some(oracle)) = (mean_of(self.arm), mean_of(ArmKind::OracleMixed)) else {
             return false;
         };
@@ -110,6 +141,39 @@ impl DecisionRule for GateVsOracle {
             .fold(f64::NEG_INFINITY, f64::max);
         gated >= oracle - MAX_GAP_TO_ORACLE - EPS
             && gated - best_fixed >= MIN_GAIN_OVER_NON_COMPOSITIONAL - EPS
+    }
+}
+
+/// The delay protocols (DESIGN §7): `ordered_compose` within [`MAX_GAP_TO_ORACLE`] of the
+/// oracle and at least [`MIN_GAIN_OVER_NON_COMPOSITIONAL`] above the best of
+/// [`NON_COMPOSITIONAL_ORDERED`]; ordered necessity, at least that much above the Abelian
+/// `compose`; and the declared-commutative pair order-insensitive in open loop (at most
+/// [`MAX_COMMUTATIVE_DISTANCE`]).
+#[derive(Debug, Clone, Copy)]
+pub struct OrderedNecessity;
+
+impl DecisionRule for OrderedNecessity {
+    fn go(
+        &self,
+        mean_of: &dyn Fn(ArmKind) -> Option<f64>,
+        extra_of: &dyn Fn(&str) -> Option<f64>,
+    ) -> bool {
+        let (Some(ordered), Some(oracle), Some(abelian), Some(distance)) = (
+            mean_of(ArmKind::OrderedCompose),
+            mean_of(ArmKind::OracleMixed),
+            mean_of(ArmKind::Compose),
+            extra_of(COMMUTATIVE_DISTANCE_KEY),
+        ) else {
+            return false;
+        };
+        let best_non = NON_COMPOSITIONAL_ORDERED
+            .iter()
+            .filter_map(|a| mean_of(*a))
+            .fold(f64::NEG_INFINITY, f64::max);
+        ordered >= oracle - MAX_GAP_TO_ORACLE - EPS
+            && ordered - best_non >= MIN_GAIN_OVER_NON_COMPOSITIONAL - EPS
+            && ordered - abelian >= MIN_GAIN_OVER_NON_COMPOSITIONAL - EPS
+            && distance <= MAX_COMMUTATIVE_DISTANCE
     }
 }
 
@@ -153,17 +217,20 @@ mod tests {
             }
         };
         let rule = ComposeVsOracle;
-        assert!(rule.go(&means(1.0, 1.0, 0.33)));
-        assert!(!rule.go(&means(0.9, 1.0, 0.33)), "10 pp below oracle");
+        assert!(rule.go(&means(1.0, 1.0, 0.33), &|_| None));
         assert!(
-            !rule.go(&means(1.0, 1.0, 0.95)),
+            !rule.go(&means(0.9, 1.0, 0.33), &|_| None),
+            "10 pp below oracle"
+        );
+        assert!(
+            !rule.go(&means(1.0, 1.0, 0.95), &|_| None),
             "only 5 pp over the baseline"
         );
         assert!(
-            rule.go(&means(0.96, 1.0, 0.88)),
+            rule.go(&means(0.96, 1.0, 0.88), &|_| None),
             "4 pp below oracle and 8 pp above the baseline"
         );
-        assert!(!rule.go(&|_| None), "no arms, no decision");
+        assert!(!rule.go(&|_| None, &|_| None), "no arms, no decision");
     }
 
     #[test]
@@ -178,12 +245,51 @@ mod tests {
             }
         };
         let rule = GateVsOracle { arm: ArmKind::Iga };
-        assert!(rule.go(&means(0.96, 1.0, 0.5)));
-        assert!(!rule.go(&means(0.9, 1.0, 0.5)), "10 pp below oracle");
+        assert!(rule.go(&means(0.96, 1.0, 0.5), &|_| None));
         assert!(
-            !rule.go(&means(1.0, 1.0, 0.95)),
+            !rule.go(&means(0.9, 1.0, 0.5), &|_| None),
+            "10 pp below oracle"
+        );
+        assert!(
+            !rule.go(&means(1.0, 1.0, 0.95), &|_| None),
             "5 pp over the full update"
         );
-        assert!(!rule.go(&|_| None));
+        assert!(!rule.go(&|_| None, &|_| None));
+    }
+
+    #[test]
+    fn ordered_necessity_needs_the_oracle_the_baselines_the_abelian_gap_and_commuting_controls() {
+        let means = |ordered: f64, abelian: f64, policy_only: f64| {
+            move |arm: ArmKind| match arm {
+                ArmKind::OrderedCompose => Some(ordered),
+                ArmKind::OracleMixed => Some(0.9),
+                ArmKind::Compose => Some(abelian),
+                ArmKind::PolicyOnly => Some(policy_only),
+                _ => None,
+            }
+        };
+        let commuting = |key: &str| (key == COMMUTATIVE_DISTANCE_KEY).then_some(0.0);
+        let rule = OrderedNecessity;
+        assert!(rule.go(&means(0.9, 0.5, 0.6), &commuting));
+        assert!(
+            !rule.go(&means(0.8, 0.5, 0.6), &commuting),
+            "10 pp below oracle"
+        );
+        assert!(
+            !rule.go(&means(0.9, 0.85, 0.6), &commuting),
+            "5 pp over Abelian"
+        );
+        assert!(
+            !rule.go(&means(0.9, 0.5, 0.85), &commuting),
+            "5 pp over policy only"
+        );
+        assert!(
+            !rule.go(&means(0.9, 0.5, 0.6), &|_| Some(0.02)),
+            "the commutative pair is order-sensitive"
+        );
+        assert!(
+            !rule.go(&means(0.9, 0.5, 0.6), &|_| None),
+            "no stress, no decision"
+        );
     }
 }

@@ -136,14 +136,6 @@ impl Summary {
                 },
             );
         }
-        let per_seed_go: Vec<bool> = seeds.iter().map(|s| rule.go(&|a| s.arm_mean(a))).collect();
-        let go_rate = stats::mean(
-            &per_seed_go
-                .iter()
-                .map(|&g| f64::from(u8::from(g)))
-                .collect::<Vec<_>>(),
-        );
-        let go = rule.go(&|a| arms.get(&a).map(|s: &ArmSummary| s.success_mean));
         let extra_names: std::collections::BTreeSet<String> = seeds
             .iter()
             .flat_map(|s| s.extras.keys().cloned())
@@ -158,10 +150,24 @@ impl Summary {
                 (k, v)
             })
             .collect();
-        let extras_mean = extras_per_seed
+        let extras_mean: BTreeMap<String, f64> = extras_per_seed
             .iter()
             .map(|(k, v)| (k.clone(), stats::mean(v)))
             .collect();
+        let per_seed_go: Vec<bool> = seeds
+            .iter()
+            .map(|s| rule.go(&|a| s.arm_mean(a), &|k| s.extras.get(k).copied()))
+            .collect();
+        let go_rate = stats::mean(
+            &per_seed_go
+                .iter()
+                .map(|&g| f64::from(u8::from(g)))
+                .collect::<Vec<_>>(),
+        );
+        let go = rule.go(
+            &|a| arms.get(&a).map(|s: &ArmSummary| s.success_mean),
+            &|k| extras_mean.get(k).copied(),
+        );
         Summary {
             protocol: protocol.to_string(),
             n_seeds: seeds.len(),

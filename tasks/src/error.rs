@@ -43,6 +43,13 @@ pub enum TaskError {
         env: &'static str,
     },
 
+    /// A deployment snapshot whose in-flight queue does not fit the deployment it is
+    /// restored into.
+    #[error(
+        "a snapshot with {found} commands in flight restored into a deployment with delay {delay}"
+    )]
+    InFlightMismatch { found: usize, delay: usize },
+
     /// `step` was called before the first `reset`.
     #[error("step called before reset")]
     NotReset,

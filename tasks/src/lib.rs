@@ -46,7 +46,7 @@ pub use mujoco::CameraProjection;
 pub use pick_cube::PickCube;
 pub use push_cube::PushCube;
 pub use registry::{registry, task_entry};
-pub use shift::ShiftedEnv;
+pub use shift::{DeploymentSnapshot, ShiftedEnv};
 pub use sim::Sim;
 pub use stack_cube::StackCube;
 pub use state::{Evaluation, ObjectState, StepOutcome, TaskState};

@@ -28,8 +28,20 @@ pub struct ShiftedEnv {
     env: Env,
     spec: ResolvedSpec,
     camera: CameraProjection,
-    /// Executed arm commands still in flight (delay); starts with zero actions.
+    /// Remapped commands still in flight (delay), the next to execute first: part of the
+    /// deployment's state, captured and restored with the simulation
+    /// ([`ShiftedEnv::capture`]). An episode starts with zero actions in it.
     queue: VecDeque<Vec<f64>>,
+}
+
+/// The whole state of a deployment at one control step: the simulation and the commands
+/// still in flight. Restoring it and sending the same commands replays bit for bit.
+#[derive(Debug, Clone)]
+pub struct DeploymentSnapshot {
+    pub sim: Snapshot,
+    pub elapsed_steps: usize,
+    /// The delay queue, next to execute first.
+    pub in_flight: Vec<Vec<f64>>,
 }
 
 /// Multiplies the object parameters a ShiftSpec names (mass, friction) on an owned copy of
@@ -129,7 +141,8 @@ impl ShiftedEnv {
         &self.camera
     }
 
-    fn delay(&self) -> usize {
+    /// The deployment's action delay in control steps.
+    pub fn delay(&self) -> usize {
         self.spec.dynamics.as_ref().map_or(0, |d| d.delay)
     }
 
@@ -148,6 +161,49 @@ impl ShiftedEnv {
     pub fn restore(&mut self, snapshot: &Snapshot, elapsed_steps: usize) -> Result<(), TaskError> {
         self.clear_queue();
         self.env.restore(snapshot, elapsed_steps)
+    }
+
+    /// Puts the simulation back at a captured state of *another* deployment (the source's,
+    /// say) that had been sent `history` (oldest first) on the steps before it: the delay
+    /// queue then holds the last `delay` of those commands, through this deployment's
+    /// remap, as it would had this deployment been sent them. Missing ones are zero actions,
+    /// as at an episode's start.
+    pub fn restore_with_history(
+        &mut self,
+        snapshot: &Snapshot,
+        elapsed_steps: usize,
+        history: &[Vec<f64>],
+    ) -> Result<(), TaskError> {
+        self.clear_queue();
+        let k = self.delay();
+        let recent = &history[history.len().saturating_sub(k)..];
+        let remapped: Vec<Vec<f64>> = recent.iter().map(|c| self.remapped(c)).collect();
+        for (slot, command) in self.queue.iter_mut().skip(k - recent.len()).zip(remapped) {
+            *slot = command;
+        }
+        self.env.restore(snapshot, elapsed_steps)
+    }
+
+    /// The deployment's whole state: the simulation and the commands in flight.
+    pub fn capture(&self) -> DeploymentSnapshot {
+        DeploymentSnapshot {
+            sim: Snapshot::capture(self.env.sim().data()),
+            elapsed_steps: self.env.elapsed_steps(),
+            in_flight: self.queue.iter().cloned().collect(),
+        }
+    }
+
+    /// Puts the deployment back at a state [`ShiftedEnv::capture`] took, queue included.
+    pub fn restore_deployment(&mut self, snapshot: &DeploymentSnapshot) -> Result<(), TaskError> {
+        if snapshot.in_flight.len() != self.delay() {
+            return Err(TaskError::InFlightMismatch {
+                found: snapshot.in_flight.len(),
+                delay: self.delay(),
+            });
+        }
+        self.env.restore(&snapshot.sim, snapshot.elapsed_steps)?;
+        self.queue = snapshot.in_flight.iter().cloned().collect();
+        Ok(())
     }
 
     /// The true task state (privileged; for scoring and proprioception).
@@ -173,7 +229,11 @@ impl ShiftedEnv {
     /// centre is projected into the perception camera, moved by the observation shift and by
     /// `pixel_correction`, and back-projected at its true depth. Proprioception is unshifted.
     pub fn perceive(&self, pixel_correction: [f64; 2]) -> TaskState {
-        let mut state = self.env.state();
+        self.perceive_state(self.env.state(), pixel_correction)
+    }
+
+    /// [`ShiftedEnv::perceive`] of a given true state (one recorded elsewhere, say).
+    pub fn perceive_state(&self, mut state: TaskState, pixel_correction: [f64; 2]) -> TaskState {
         let shift = self.spec.observation.as_ref().map_or([0.0; 2], |o| o.pixel);
         for object in &mut state.objects {
             let (px, depth) = self.camera.project(object.pos);
@@ -189,10 +249,7 @@ impl ShiftedEnv {
     /// The command the actuators execute for controller command `command` this step: the
     /// policy remap on the arm part, then the delay queue. Returns it without stepping.
     fn executed(&mut self, command: &[f64]) -> Vec<f64> {
-        let remapped = match &self.spec.policy {
-            Some(remap) => remap.apply(command),
-            None => command.to_vec(),
-        };
+        let remapped = self.remapped(command);
         if self.delay() == 0 {
             return remapped;
         }
@@ -202,10 +259,145 @@ impl ShiftedEnv {
             .expect("the queue holds `delay` entries")
     }
 
+    /// `command` through the deployment's policy remap (on the arm part).
+    fn remapped(&self, command: &[f64]) -> Vec<f64> {
+        match &self.spec.policy {
+            Some(remap) => remap.apply(command),
+            None => command.to_vec(),
+        }
+    }
+
     /// One control step of the deployment; returns the outcome and the executed command.
     pub fn step(&mut self, command: &[f64]) -> Result<(StepOutcome, Vec<f64>), TaskError> {
         let executed = self.executed(command);
         let outcome = self.env.step(&executed)?;
         Ok((outcome, executed))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ControlMode;
+    use csa_core::spec::ResolvedDynamics;
+
+    fn delayed(delay: usize) -> ResolvedSpec {
+        ResolvedSpec {
+            observation: None,
+            policy: Some(csa_core::ident::policy::PolicyRemap {
+                a: nalgebra::DMatrix::from_row_slice(3, 3, &[0., -1., 0., 1., 0., 0., 0., 0., 1.]),
+                b: nalgebra::DVector::from_vec(vec![0.01, 0.0, 0.0]),
+            }),
+            dynamics: Some(ResolvedDynamics {
+                object_mass: 1.0,
+                object_friction: 1.0,
+                joint_damping: 1.0,
+                actuator_gain: 1.0,
+                delay,
+            }),
+        }
+    }
+
+    fn command(t: usize) -> Vec<f64> {
+        let s = t as f64;
+        vec![
+            0.3 * (0.7 * s).sin(),
+            -0.2,
+            0.1 * (0.3 * s).cos(),
+            0.0,
+            0.05,
+            0.0,
+            1.0,
+        ]
+    }
+
+    fn bits(state: &TaskState) -> Vec<u64> {
+        state
+            .tcp_pos
+            .iter()
+            .chain(&state.arm_qpos)
+            .chain(&state.arm_qvel)
+            .chain(state.objects.iter().flat_map(|o| o.pos.iter()))
+            .map(|x| x.to_bits())
+            .collect()
+    }
+
+    /// A delayed deployment's snapshot is its simulation and its queue: restored mid-episode
+    /// with commands in flight, the same commands replay the same bits, and the queue
+    /// drains the commands sent before the capture first.
+    #[test]
+    fn a_restore_with_commands_in_flight_replays_bit_for_bit() {
+        let options = EnvOptions {
+            control_mode: ControlMode::PdEeDeltaPose,
+            ..EnvOptions::default()
+        };
+        let mut env = ShiftedEnv::make("StackCube-v1", options, &delayed(2)).unwrap();
+        env.reset(4).unwrap();
+        for t in 0..5 {
+            env.step(&command(t)).unwrap();
+        }
+        let snapshot = env.capture();
+        assert_eq!(snapshot.in_flight.len(), 2);
+        assert!(
+            snapshot
+                .in_flight
+                .iter()
+                .all(|c| c.iter().any(|x| *x != 0.0)),
+            "the queue holds real commands"
+        );
+        let run = |env: &mut ShiftedEnv| -> (Vec<Vec<u64>>, Vec<Vec<f64>>) {
+            let mut states = Vec::new();
+            let mut executed = Vec::new();
+            for t in 5..12 {
+                let (_, e) = env.step(&command(t)).unwrap();
+                executed.push(e);
+                states.push(bits(&env.true_state()));
+            }
+            (states, executed)
+        };
+        let first = run(&mut env);
+        // Elsewhere, then back.
+        env.reset(9).unwrap();
+        env.step(&command(40)).unwrap();
+        env.restore_deployment(&snapshot).unwrap();
+        let second = run(&mut env);
+        assert_eq!(first.0, second.0);
+        assert_eq!(first.1, second.1);
+        assert_eq!(first.1[0], snapshot.in_flight[0]);
+        assert_eq!(first.1[2], env.remapped(&command(5)));
+        // A snapshot of another delay does not fit.
+        let mut other = ShiftedEnv::make("StackCube-v1", EnvOptions::default(), &delayed(1));
+        let other = other.as_mut().unwrap();
+        other.reset(0).unwrap();
+        assert!(matches!(
+            other.restore_deployment(&snapshot),
+            Err(TaskError::InFlightMismatch { found: 2, delay: 1 })
+        ));
+    }
+
+    /// Restored from a source state with the commands sent before it, a delayed deployment
+    /// first executes the last `delay` of them, remapped.
+    #[test]
+    fn a_restore_with_history_fills_the_queue_with_the_last_commands() {
+        let options = EnvOptions {
+            control_mode: ControlMode::PdEeDeltaPose,
+            ..EnvOptions::default()
+        };
+        let mut env = ShiftedEnv::make("StackCube-v1", options, &delayed(3)).unwrap();
+        env.reset(1).unwrap();
+        let snapshot = Snapshot::capture(env.env().sim().data());
+        let history: Vec<Vec<f64>> = (0..5).map(command).collect();
+        env.restore_with_history(&snapshot, 0, &history).unwrap();
+        let executed: Vec<Vec<f64>> = (0..4)
+            .map(|t| env.step(&command(10 + t)).unwrap().1)
+            .collect();
+        assert_eq!(executed[0], env.remapped(&history[2]));
+        assert_eq!(executed[2], env.remapped(&history[4]));
+        assert_eq!(executed[3], env.remapped(&command(10)));
+        // A short history leaves zero actions in front.
+        env.restore_with_history(&snapshot, 0, &history[..1])
+            .unwrap();
+        let first = env.step(&command(0)).unwrap().1;
+        assert!(first.iter().all(|x| *x == 0.0));
     }
 }

@@ -416,7 +416,7 @@ fn section(summary: &Summary, protocol: &Protocol) -> String {
     let learned_go = GateVsOracle {
         arm: ArmKind::IgaLearned,
     }
-    .go(&mean_of);
+    .go(&mean_of, &|k| summary.extras_mean.get(k).copied());
     let _ = writeln!(
         out,
         "\nDecision for IGA (threshold gate): **{}** (per-seed GO rate {:.2}). With the learned gate: **{}**. Diverged episodes: {}.\n\nPaper: {}.\n",

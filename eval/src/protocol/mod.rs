@@ -11,6 +11,7 @@
 //! What it does not do: no printing (the binaries report), no thread pool of its own (the
 //! caller's rayon pool runs the seeds).
 
+pub mod delay;
 pub mod iga;
 pub mod residual;
 pub mod streams;
@@ -65,6 +66,11 @@ pub trait ProtocolKind: Sync + std::fmt::Debug {
 
     /// One protocol's section of that document.
     fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String;
+
+    /// Figures beyond the success bars every kind gets, drawn into the run folder `dir`.
+    fn figures(&self, _summary: &Summary, _dir: &Path) -> Result<(), EvalError> {
+        Ok(())
+    }
 }
 
 /// A kind's frozen document: `docs/<file>`, a preamble, then one section per protocol.
@@ -75,7 +81,7 @@ pub struct KindDoc {
 }
 
 /// Every registered kind.
-pub static KINDS: [&dyn ProtocolKind; 2] = [&residual::Residual, &iga::Iga];
+pub static KINDS: [&dyn ProtocolKind; 3] = [&residual::Residual, &iga::Iga, &delay::Delay];
 
 /// The kind named `name`; the error lists the registered ones.
 pub fn kind(name: &str) -> Option<&'static dyn ProtocolKind> {
@@ -88,6 +94,7 @@ pub fn kind(name: &str) -> Option<&'static dyn ProtocolKind> {
 pub enum KindConfig {
     Residual(residual::ResidualConfig),
     Iga(iga::IgaConfig),
+    Delay(delay::DelayConfig),
 }
 
 impl KindConfig {
@@ -96,6 +103,7 @@ impl KindConfig {
         match self {
             KindConfig::Residual(c) => c.quick(),
             KindConfig::Iga(c) => c.quick(),
+            KindConfig::Delay(c) => c.quick(),
         }
     }
 
@@ -105,6 +113,7 @@ impl KindConfig {
         match self {
             KindConfig::Residual(c) => Some(c),
             KindConfig::Iga(c) => Some(&c.residual),
+            KindConfig::Delay(c) => Some(&c.residual),
         }
     }
 
@@ -113,6 +122,7 @@ impl KindConfig {
         match self {
             KindConfig::Residual(c) => Some(c),
             KindConfig::Iga(c) => Some(&mut c.residual),
+            KindConfig::Delay(c) => Some(&mut c.residual),
         }
     }
 }
@@ -361,7 +371,20 @@ impl Protocol {
         let common: CommonConfig = toml::Value::Table(table)
             .try_into()
             .map_err(syntax("(file)"))?;
-        tasks::task_entry(&common.task).map_err(|e| bad("task", e.to_string()))?;
+        let entry = tasks::task_entry(&common.task).map_err(|e| bad("task", e.to_string()))?;
+        // A delay as long as the episode would execute nothing the solver asked for.
+        if let Some(delay) = spec.dynamics.as_ref().and_then(|d| d.delay.as_ref()) {
+            let (_, longest) = delay.bounds();
+            if longest >= entry.solver_budget as i64 {
+                return Err(bad(
+                    "shift.dynamics.delay",
+                    format!(
+                        "a delay of {longest} control steps is at least {}'s whole step budget                          ({}): no command the solver sends would execute in the episode",
+                        common.task, entry.solver_budget
+                    ),
+                ));
+            }
+        }
         for (field, value) in [
             ("n_seeds", common.n_seeds),
             ("episodes_per_mix", common.episodes_per_mix),
@@ -556,6 +579,7 @@ pub fn run(
     );
     dir.write_summary(&summary)?;
     crate::figure::success_bars(&summary, &dir.path().join("success.png"))?;
+    kind.figures(&summary, dir.path())?;
     Ok(RunReport {
         resumed,
         computed: seeds.len() - resumed,

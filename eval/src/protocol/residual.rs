@@ -72,7 +72,7 @@ pub(super) struct Fitted {
     resolved: ResolvedSpec,
     pub(super) probes: TaskProbes,
     pub(super) fits: SingleFits,
-    episodes: Vec<u64>,
+    pub(super) episodes: Vec<u64>,
 }
 
 /// The sampled ShiftSpec and the single-factor fits of one seed of a residual-probe
@@ -120,7 +120,12 @@ impl Fitted {
         })
     }
 
-    fn deployment(&self, protocol: &Protocol, mask: Mask) -> Result<ShiftedEnv, EvalError> {
+    /// The seed's deployment under `mask`, on the seed's scene.
+    pub(super) fn deployment(
+        &self,
+        protocol: &Protocol,
+        mask: Mask,
+    ) -> Result<ShiftedEnv, EvalError> {
         Ok(ShiftedEnv::with_source(
             &protocol.common.task,
             self.scene.clone(),

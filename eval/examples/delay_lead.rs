@@ -1,0 +1,121 @@
+//! How well the delay lead restores the delay single, on one seed of a delay protocol config:
+//! the fitted delay and `(ridge, mix)`, then the single's closed-loop success with no
+//! correction, the lead alone, the lead with the single's residual (its own inverse), and
+//! the lead with a perfect predictor (the deployment itself, stepped ahead on a copy through
+//! the commands in flight): the ceiling of any lead. Also the lead's mean prediction error
+//! of the TCP position (mm) against that perfect prediction.
+//!
+//! `cargo run --release -p eval --example delay_lead -- CONFIG SEED`
+
+#![allow(clippy::print_stdout)] // an example reports on the terminal
+
+use std::path::Path;
+
+use csa_core::{Correction, Factor, Mask};
+use eval::deploy::{flatten, run_episode, unflatten};
+use eval::protocol::Protocol;
+use eval::protocol::streams::{Purpose, episode_seeds};
+use tasks::ShiftedEnv;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.len() < 2 {
+        return Err("usage: delay_lead CONFIG SEED".into());
+    }
+    let protocol = Protocol::load(Path::new(&args[0]))?;
+    let seed: u64 = args[1].parse()?;
+    let scene = protocol.load_scene()?;
+    let task = &protocol.common.task;
+    let (resolved, fits) = eval::protocol::residual::seed_fits(&protocol, seed)?;
+    println!(
+        "{task} seed {seed}: delay {:?}, ridge {:e}, mix {}",
+        fits.delay, fits.dynamics_choice.ridge, fits.dynamics_choice.mix
+    );
+    let mut env = ShiftedEnv::with_source(
+        task,
+        scene.clone(),
+        protocol.env_options(),
+        &resolved.masked(Mask::DYNAMICS),
+    )?;
+    let episodes = episode_seeds(seed, Purpose::Episodes, protocol.common.episodes_per_mix);
+    let own = csa_core::arms::single(&fits, Factor::Dynamics)?.correction;
+    let mut lead_only = own.clone();
+    lead_only.dynamics = None;
+    for (name, correction) in [
+        ("zero shot", Correction::identity()),
+        ("lead only", lead_only.clone()),
+        ("lead + residual", own),
+    ] {
+        let wins: usize = episodes
+            .iter()
+            .map(|&e| run_episode(&mut env, &correction, e).map(|ep| usize::from(ep.success)))
+            .sum::<Result<usize, _>>()?;
+        println!("{name:>16}: {wins} / {}", episodes.len());
+    }
+    // The perfect lead: step a copy of the deployment through what is in flight.
+    let lead = lead_only.delay_lead.clone().ok_or("no delay measured")?;
+    for full in [false, true] {
+        let mut wins = 0;
+        let (mut err, mut n) = (0.0, 0usize);
+        let (mut one_err, mut moved) = (0.0, 0.0);
+        for &e in &episodes {
+            let mut solver = env.env().solver();
+            let mut state = env.reset(e)?;
+            let mut twin = ShiftedEnv::with_source(
+                task,
+                scene.clone(),
+                protocol.env_options(),
+                &resolved.masked(Mask::DYNAMICS),
+            )?;
+            twin.reset(e)?;
+            let mut episode = lead_only.start_episode();
+            for _ in 0..env.env().entry().solver_budget {
+                let snapshot = env.capture();
+                twin.restore_deployment(&snapshot)?;
+                let first = snapshot.in_flight[0].clone();
+                twin.step(&vec![0.0; 7])?;
+                let one = flatten(&twin.true_state());
+                let z0 = flatten(&state);
+                let p1 = lead.model.predict(&z0, &first);
+                one_err += (0..3).map(|i| (p1[i] - one[i]).powi(2)).sum::<f64>().sqrt();
+                moved += (0..3).map(|i| (z0[i] - one[i]).powi(2)).sum::<f64>().sqrt();
+                for _ in 1..lead.steps {
+                    twin.step(&vec![0.0; 7])?;
+                }
+                let truth = twin.true_state();
+                let z = flatten(&state);
+                let predicted = lead_only.lead_state(&episode, &z);
+                let tz = flatten(&truth);
+                err += (0..3)
+                    .map(|i| (predicted[i] - tz[i]).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                n += 1;
+                let action = if full {
+                    solver.act(&truth)
+                } else {
+                    solver.act(&unflatten(&state, &tz))
+                };
+                let _ = lead_only.step(&mut episode, &z, &action);
+                let (outcome, _) = env.step(&action)?;
+                state = env.true_state();
+                if outcome.terminated {
+                    wins += usize::from(outcome.evaluation.success);
+                    break;
+                }
+            }
+        }
+        println!(
+            "    perfect lead ({}): {wins} / {}",
+            if full { "whole state" } else { "TCP only" },
+            episodes.len()
+        );
+        println!(
+            "source-model lead TCP error vs truth: {:.2} mm; one step: {:.2} mm of {:.2} mm moved",
+            1e3 * err / n as f64,
+            1e3 * one_err / n as f64,
+            1e3 * moved / n as f64
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,366 @@
+//! The delay kind (paper §IV-D and §V-C, DESIGN §5–§7 `stack-delay`, `push-hard`): an action
+//! delay has no additive coordinate, so it does not commute with the other factors the way
+//! additive generators do, and the composition must be deployed in an order.
+//!
+//! Per seed, on the residual protocols' probes (restored with the solver's earlier commands
+//! in flight) and fits (the delay measured from command sequences, the dynamics residual on
+//! transitions aligned by it):
+//!
+//! - on each held-out mix, the residual arms (`compose` is the Abelian ablation: additive
+//!   generators, no lead), `policy_only`, and ordered composition in both orders
+//!   (`ordered_compose` dyn→pol, `ordered_compose_pol_dyn`; `csa_core::CommandOrder` says what
+//!   each deploys);
+//! - the commutator stress, open loop: on recorded source solver episodes, the L2 distance
+//!   between the command streams the two orders send, for obs∘pol (declared commutative) and
+//!   for policy × delay ([`stress_key`]); and the additive algebra's commutator, which is 0
+//!   by construction, as a check. The closed-loop half is the two ordered arms' success.
+//!
+//! GO follows [`OrderedNecessity`].
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use csa_core::algebra::commutator;
+use csa_core::arms::{self, CommandOrder};
+use csa_core::ordered::command_distance;
+use csa_core::{ArmKind, Factor, Holdout, Mask};
+use serde::{Deserialize, Serialize};
+
+use super::residual::{Fitted, ResidualConfig, arm_table, calibration_part, validate_probes};
+use super::{KindConfig, KindDoc, Protocol, ProtocolKind};
+use crate::EvalError;
+use crate::deploy::{open_loop_commands, record_source};
+use crate::rules::{
+    DecisionRule, MAX_COMMUTATIVE_DISTANCE, MAX_GAP_TO_ORACLE, MIN_GAIN_OVER_NON_COMPOSITIONAL,
+    NON_COMPOSITIONAL_ORDERED, OrderedNecessity, SinglesTable,
+};
+use crate::summary::{SeedResult, Summary};
+
+/// The delay kind.
+#[derive(Debug, Clone, Copy)]
+pub struct Delay;
+
+/// The delay kind's settings (the config's `[delay]` table).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DelayConfig {
+    /// Source solver episodes (the seed's first evaluation episodes) the open-loop stress
+    /// replays both orders on.
+    pub stress_episodes: usize,
+    /// Probes and fits, as in a residual protocol's `[residual]` table.
+    pub residual: ResidualConfig,
+}
+
+impl DelayConfig {
+    pub(super) fn quick(&mut self) {
+        self.residual.quick();
+        self.stress_episodes = 1;
+    }
+}
+
+fn settings(protocol: &Protocol) -> &DelayConfig {
+    match &protocol.settings {
+        KindConfig::Delay(c) => c,
+        _ => unreachable!("the delay kind validated a delay config"),
+    }
+}
+
+const ARMS: [ArmKind; 9] = [
+    ArmKind::ZeroShot,
+    ArmKind::BestSingle,
+    ArmKind::ParamAverage,
+    ArmKind::PolicyOnly,
+    ArmKind::Compose,
+    ArmKind::ComposeFewshot,
+    ArmKind::OrderedCompose,
+    ArmKind::OrderedComposePolDyn,
+    ArmKind::OracleMixed,
+];
+
+/// The pairs the open-loop stress measures: the declared-commutative control and the
+/// delay pair.
+pub const STRESS_PAIRS: [(&str, Mask); 2] = [
+    ("commutative", Mask::OBS_POLICY),
+    ("delay", Mask::POLICY_DYNAMICS),
+];
+
+/// The extras key of a pair's open-loop distance: `stress_commutative_l2` (obs∘pol) and
+/// `stress_delay_l2` (policy × delay) are the mean over steps and stress episodes of
+/// `‖c_dyn→pol − c_pol→dyn‖₂`; `..._max_l2` the largest step.
+pub fn stress_key(pair: &str, what: &str) -> String {
+    format!("stress_{pair}_{what}")
+}
+
+/// The extras key of the additive algebra's largest commutator between generators.
+pub const ADDITIVE_COMMUTATOR: &str = "additive_commutator";
+
+impl ProtocolKind for Delay {
+    fn name(&self) -> &'static str {
+        "delay"
+    }
+
+    fn validate(&self, protocol: &Protocol) -> Result<(), EvalError> {
+        validate_probes(protocol, "delay.residual")?;
+        let c = settings(protocol);
+        if c.stress_episodes == 0 || c.stress_episodes > protocol.common.episodes_per_mix {
+            return Err(protocol.bad(
+                "delay.stress_episodes",
+                format!(
+                    "replays the seed's first evaluation episodes: between 1 and episodes_per_mix ({})",
+                    protocol.common.episodes_per_mix
+                ),
+            ));
+        }
+        let delay = protocol
+            .spec
+            .dynamics
+            .as_ref()
+            .and_then(|d| d.delay.as_ref())
+            .map_or(0, |d| d.bounds().0);
+        if delay < 1 {
+            return Err(protocol.bad(
+                "shift.dynamics.delay",
+                "a delay protocol needs an action delay of at least 1 control step",
+            ));
+        }
+        let longest = c.residual.identify.max_delay;
+        if delay as usize > longest {
+            return Err(protocol.bad(
+                "delay.residual.identify.max_delay",
+                format!("{longest} is shorter than the ShiftSpec's delay ({delay}), which the fit could then not find"),
+            ));
+        }
+        Ok(())
+    }
+
+    fn arms(&self) -> &'static [ArmKind] {
+        &ARMS
+    }
+
+    fn held_out(&self) -> &'static [Mask] {
+        &Holdout::HELD_OUT
+    }
+
+    fn run_seed(
+        &self,
+        protocol: &Protocol,
+        seed: u64,
+        mixes: &[Mask],
+    ) -> Result<SeedResult, EvalError> {
+        let c = settings(protocol);
+        let mut fitted = Fitted::new(protocol, seed)?;
+        let mut result = fitted.seed_result(protocol, seed)?;
+        result
+            .extras
+            .insert("delay".into(), fitted.fits.delay.delay as f64);
+
+        // The open-loop stress, on the seed's first evaluation episodes as the source solver
+        // runs them.
+        let mut source = fitted.deployment(protocol, Mask::SOURCE)?;
+        let recorded = fitted.episodes[..c.stress_episodes]
+            .iter()
+            .map(|&e| record_source(&mut source, e))
+            .collect::<Result<Vec<_>, _>>()?;
+        for (pair, mask) in STRESS_PAIRS {
+            let env = fitted.deployment(protocol, mask)?;
+            let (mut mean, mut max) = (0.0, 0.0f64);
+            for states in &recorded {
+                let [a, b] = [CommandOrder::DynThenPol, CommandOrder::PolThenDyn].map(|order| {
+                    arms::ordered_compose(&fitted.fits, mask, order)
+                        .and_then(|arm| open_loop_commands(&env, states, &arm.correction))
+                });
+                let d = command_distance(&a?, &b?);
+                mean += d.mean_command_l2 / recorded.len() as f64;
+                max = max.max(d.max_command_l2);
+            }
+            result.extras.insert(stress_key(pair, "l2"), mean);
+            result.extras.insert(stress_key(pair, "max_l2"), max);
+        }
+        let g = &fitted.fits.generators;
+        let mut additive = 0.0f64;
+        for (i, a) in Factor::ALL.iter().enumerate() {
+            for b in &Factor::ALL[i + 1..] {
+                additive = additive.max(commutator(g.generator(*a), g.generator(*b))?);
+            }
+        }
+        result.extras.insert(ADDITIVE_COMMUTATOR.into(), additive);
+
+        for &mask in mixes {
+            fitted.run_mix(protocol, seed, mask, &mut result, &mut |fits, score| {
+                let mut out = vec![(
+                    ArmKind::PolicyOnly,
+                    score(&arms::policy_only(fits)?.correction)?,
+                )];
+                for order in [CommandOrder::DynThenPol, CommandOrder::PolThenDyn] {
+                    let arm = arms::ordered_compose(fits, mask, order)?;
+                    out.push((arm.kind, score(&arm.correction)?));
+                }
+                Ok(out)
+            })?;
+        }
+        Ok(result)
+    }
+
+    fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
+        Fitted::new(protocol, seed)?.singles(protocol, &mut Vec::new())
+    }
+
+    fn decision(&self) -> &'static dyn DecisionRule {
+        &OrderedNecessity
+    }
+
+    fn doc(&self) -> KindDoc {
+        KindDoc {
+            file: "CSA_ORDERED_COMPOSE.md",
+            preamble: preamble(),
+        }
+    }
+
+    fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String {
+        section(summary, protocol)
+    }
+
+    fn figures(&self, summary: &Summary, dir: &Path) -> Result<(), EvalError> {
+        crate::figure::delay_stress(summary, &dir.join("stress.png"))
+    }
+}
+
+fn preamble() -> String {
+    format!(
+        "# Ordered composition under action delay\n\n\
+         Generated by `cargo xtask reproduce` from `results/<protocol>/main/summary.json`; do not edit.\n\
+         Every number in the *ours* columns is measured by this code on MuJoCo 2.2.2; the *paper* column is\n\
+         the paper's (ManiSkill, PhysX; §IV-D, §V-C, Fig. 3, Table V).\n\n\
+         Additive generators commute by construction. An action delay is a queue: it has no additive\n\
+         coordinate, and the correction that undoes it, a *lead*, is not a parameter offset either. The lead\n\
+         rolls the source dynamics model through the actions still in flight, so the controller acts on the\n\
+         state its command will execute in; the residual action correction then acts at that predicted state.\n\
+         The deployment remaps a command, then queues it for `k` control steps, then executes it. A remap is\n\
+         memoryless, so `k` steps later the robot executes `g(c_(t−k))` whichever way those two are stacked;\n\
+         what the order changes is what the correction's own operators see.\n\n\
+         ## What each order deploys\n\n\
+         Each operator of the correction acts on the stream the one before it produced.\n\n\
+         - **dyn→pol** (`ordered_compose`, the delay-aware order): the dynamics block first, on the\n\
+           controller's intended action `u` (lead, then the residual correction at the led state), then the\n\
+           policy inverse turns the result into the command `ĝ⁻¹(a)`. The lead remembers `u`, which is what the\n\
+           deployment will execute (`g(ĝ⁻¹(u)) ≈ u`), so its prediction rolls the source model with the actions\n\
+           that will really run. The policy inverse sits *before* the deployment's queue, as its remap does.\n\
+         - **pol→dyn** (`ordered_compose_pol_dyn`, the order ablation): the policy inverse first, `ĝ⁻¹(u)`, then\n\
+           the dynamics block on the inverted command. The lead remembers the commands it sends and rolls the\n\
+           source model with them as if they were executed: it puts the delay after the remap is undone, so its\n\
+           prediction is wrong by the remap.\n\
+         - **Abelian compose** (`compose`, kept as an arm to show where it fails): the additive generators\n\
+           with the true mask and no lead, since a delay has no coordinate to add.\n\n\
+         Both ordered arms also carry the dynamics single's residual (fitted on transitions aligned by the\n\
+         measured delay: each probe's command is sent `k` steps ahead of the paired step, so the pair shows\n\
+         what an executed action does) and the observation correction, which acts on perception and commutes\n\
+         with both. `policy_only` is the policy single's inverse alone; `best_single` takes the best of the\n\
+         three singles' operators on the mix, the dynamics one with its lead.\n\n\
+         **Identification of the delay.** A probe state is restored with what is in flight: a delayed\n\
+         deployment's queue holds the source solver's commands from the steps before that state, through the\n\
+         deployment's remap (`tasks::ShiftedEnv::restore_with_history`; a deployment's own snapshot is its\n\
+         simulation plus its queue, `capture` / `restore_deployment`, and replays bit for bit). The delay is\n\
+         the lag whose affine fit of executed on commanded arm commands has the smallest residual over open-loop\n\
+         command sequences (`csa_core::ident::delay`), and it is the lag of the single's transition probes.\n\n\
+         ## The commutator stress\n\n\
+         - **Open loop**: on the seed's first `delay.stress_episodes` evaluation episodes as the source solver runs\n\
+           them, each order's correction replays the recorded states (seen through the mix's perception; the\n\
+           solver in the loop, nothing stepped), and we report the mean over steps of `‖c_dyn→pol − c_pol→dyn‖₂`,\n\
+           in action units (`pd_ee_delta_pose` entries are bounded by 1): for obs∘pol, declared commutative, and\n\
+           for policy × delay. The additive algebra's largest commutator between generators is reported too: it\n\
+           is 0 by construction.\n\
+         - **Closed loop**: success of each order on the held-out mixes (the arm table).\n\n\
+         **Go/No-Go** (DESIGN §7, stated before running): `ordered_compose` within {gap:.0} pp of the oracle and\n\
+         ≥ {gain:.0} pp above the best non-compositional arm ({non}); ordered necessity, `ordered_compose` ≥ Abelian\n\
+         `compose` + {gain:.0} pp; and obs∘pol order-insensitive, open-loop distance ≤ {eps} (1% of the action\n\
+         bound per step).\n\n",
+        gap = 100.0 * MAX_GAP_TO_ORACLE,
+        gain = 100.0 * MIN_GAIN_OVER_NON_COMPOSITIONAL,
+        non = NON_COMPOSITIONAL_ORDERED.map(ArmKind::key).join(", "),
+        eps = MAX_COMMUTATIVE_DISTANCE,
+    )
+}
+
+fn section(summary: &Summary, protocol: &Protocol) -> String {
+    let mut out = String::new();
+    let _ = writeln!(out, "## {}\n", summary.protocol);
+    out += &calibration_part(summary, protocol);
+    let _ = writeln!(
+        out,
+        "\nThe dynamics single's own inverse is its residual with the lead (`csa_core::arms::single`)."
+    );
+    out += &arm_table(summary, protocol);
+    let extra = |k: &str| summary.extras_mean.get(k).copied();
+    let fmt = |v: Option<f64>| v.map_or("—".to_string(), |v| format!("{v:.3}"));
+    let _ = writeln!(
+        out,
+        "\n### Per mix\n\n| arm | {} |\n|---|{}",
+        summary
+            .held_out
+            .iter()
+            .map(|m| m.to_string())
+            .collect::<Vec<_>>()
+            .join(" | "),
+        "---|".repeat(summary.held_out.len())
+    );
+    for (arm, a) in &summary.arms {
+        let cells: Vec<String> = summary
+            .held_out
+            .iter()
+            .map(|m| {
+                a.per_mix
+                    .get(m)
+                    .map_or("—".to_string(), |v| format!("{v:.2}"))
+            })
+            .collect();
+        let _ = writeln!(out, "| {arm} | {} |", cells.join(" | "));
+    }
+    let _ = writeln!(
+        out,
+        "\n### Commutator stress\n\n| pair | open-loop L2 between orders, mean | largest step |\n|---|---|---|"
+    );
+    for (pair, mask) in STRESS_PAIRS {
+        let _ = writeln!(
+            out,
+            "| {mask} ({pair}) | {} | {} |",
+            fmt(extra(&stress_key(pair, "l2"))),
+            fmt(extra(&stress_key(pair, "max_l2")))
+        );
+    }
+    let mean_of = |arm: ArmKind| summary.arms.get(&arm).map(|a| a.success_mean);
+    let on = |arm: ArmKind| {
+        summary
+            .arms
+            .get(&arm)
+            .and_then(|a| a.per_mix.get(&Mask::POLICY_DYNAMICS).copied())
+    };
+    let gap = match (
+        mean_of(ArmKind::OrderedCompose),
+        mean_of(ArmKind::OrderedComposePolDyn),
+    ) {
+        (Some(a), Some(b)) => format!("{:+.0} pp", 100.0 * (a - b)),
+        _ => "—".into(),
+    };
+    let _ = writeln!(
+        out,
+        "\nAdditive algebra's largest commutator between generators: {} (0 by construction). Measured delay, mean over seeds: {}.\n\n\
+         Closed loop on policy × delay: dyn→pol {}, pol→dyn {}, Abelian {}, policy only {}, oracle {}. Over all held-out mixes, dyn→pol leads pol→dyn by {gap}.\n",
+        fmt(extra(ADDITIVE_COMMUTATOR)),
+        fmt(extra("delay")),
+        fmt(on(ArmKind::OrderedCompose)),
+        fmt(on(ArmKind::OrderedComposePolDyn)),
+        fmt(on(ArmKind::Compose)),
+        fmt(on(ArmKind::PolicyOnly)),
+        fmt(on(ArmKind::OracleMixed)),
+    );
+    let _ = writeln!(
+        out,
+        "Decision: **{}** (per-seed GO rate {:.2}). Diverged episodes: {}. Figure: `results/{}/main/stress.png`.\n\nPaper: {}.\n",
+        if summary.go { "GO" } else { "NO-GO" },
+        summary.go_rate,
+        summary.diverged_episodes,
+        summary.protocol,
+        protocol.paper.notes
+    );
+    out
+}
