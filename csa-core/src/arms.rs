@@ -383,6 +383,9 @@ pub struct SingleFits {
     pub dynamics_choice: RidgeMixChoice,
     /// Action delay found in the dynamics single.
     pub delay: DelayEstimate,
+    /// The model its lead predicts with (`crate::identify::lead_model`); `None` without a
+    /// delay.
+    pub lead_model: Option<DynamicsModel>,
     /// Leading action entries the dynamics correction may change.
     pub corrected_dim: usize,
     /// Condition-number limit for policy inverses.
@@ -406,9 +409,10 @@ impl SingleFits {
 
     /// The lead that compensates the dynamics single's measured delay; `None` without one.
     pub fn delay_lead(&self) -> Option<DelayLead> {
-        (self.delay.delay > 0).then(|| DelayLead {
+        let model = self.lead_model.clone()?;
+        (self.delay.delay > 0).then_some(DelayLead {
             steps: self.delay.delay,
-            model: self.generators.source().dynamics.clone(),
+            model,
         })
     }
 
@@ -529,6 +533,8 @@ pub struct OracleFit {
     pub source_dynamics: DynamicsModel,
     pub dynamics_choice: RidgeMixChoice,
     pub delay: DelayEstimate,
+    /// The model its lead predicts with; `None` without a delay.
+    pub lead_model: Option<DynamicsModel>,
     pub corrected_dim: usize,
     pub condition_limit: f64,
 }
@@ -548,10 +554,10 @@ pub fn oracle_mixed(fit: &OracleFit) -> Result<Arm> {
         fit.condition_limit,
         CommandOrder::DynThenPol,
     )?;
-    if fit.delay.delay > 0 {
+    if let (true, Some(model)) = (fit.delay.delay > 0, &fit.lead_model) {
         correction.delay_lead = Some(DelayLead {
             steps: fit.delay.delay,
-            model: fit.source_dynamics.clone(),
+            model: model.clone(),
         });
     }
     Ok(Arm {

@@ -265,14 +265,44 @@ pub fn identify_policy<P: ProbeSource>(
     interface(&mut Deployment::new(probe, mask.mask()), config, rng)
 }
 
-/// The dynamics single: source and shifted models, the `(ridge, mix)` choice, and the delay.
+/// The dynamics single: source and shifted models, the `(ridge, mix)` choice, the delay,
+/// and with a delay, the lead's model.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DynamicsFit {
     pub source: DynamicsModel,
     pub shifted: DynamicsModel,
     pub choice: RidgeMixChoice,
     pub delay: DelayEstimate,
+    /// The model a delay lead predicts with ([`lead_model`]); `None` without a delay.
+    pub lead_model: Option<DynamicsModel>,
 }
+
+/// The source model a delay lead predicts with: fitted on the source's response to the
+/// source controller's own action ([`ProbeSource::nominal_action`]) at every probe state.
+///
+/// A residual correction subtracts two models fitted on the same noisy probes, so their
+/// shared errors cancel; a lead predicts with one model alone, so it is fitted where it will
+/// be used, on the controller's own actions, which a delay-led controller keeps sending. (On
+/// StackCube the probe-fitted source model's one-step TCP error along source episodes is
+/// 3.8 mm of 9.0 mm moved, a model fitted on noise-free solver steps 0.4 mm:
+/// `eval/examples/delay_lead.rs`.) Its ridge is [`LEAD_RIDGE`], not the configs'
+/// `model_ridge`.
+pub fn lead_model(probe: &mut dyn DeployedProbe) -> Result<DynamicsModel> {
+    let pairs = (0..probe.n_states())
+        .map(|s| {
+            let action = probe.nominal_action(s);
+            probe.step_pair(s, &action)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    DynamicsModel::fit_source(&pairs, LEAD_RIDGE)
+}
+
+/// The lead model's ridge: only enough to keep the Gram matrix definite. The ridge is on
+/// unscaled features, and the velocity entries of `z` are millimetres per step, so a firmer
+/// one shrinks exactly the coefficients a prediction needs: on StackCube seed 4 the lead's
+/// one-step TCP error is 0.6 mm at 1e-6 and 27 mm at the residual configs' 1e-2
+/// (`eval/examples/delay_lead.rs`).
+pub const LEAD_RIDGE: f64 = 1e-6;
 
 /// Dynamics models from a training mask's probes.
 pub fn identify_dynamics<P: ProbeSource>(
@@ -293,11 +323,17 @@ pub fn identify_dynamics<P: ProbeSource>(
         lag,
     )?;
     let (source, shifted, choice) = dynamics(&mut deployed, pairs, config, &|a| a.to_vec(), lag)?;
+    let lead_model = if lag > 0 {
+        Some(lead_model(&mut deployed)?)
+    } else {
+        None
+    };
     Ok(DynamicsFit {
         source,
         shifted,
         choice,
         delay,
+        lead_model,
     })
 }
 
@@ -349,6 +385,7 @@ fn single_fits<P: ProbeSource>(
         generators,
         dynamics_choice: dynamics.choice,
         delay: dynamics.delay,
+        lead_model: dynamics.lead_model,
         corrected_dim: probe.corrected_dim(),
         condition_limit: config.condition_limit,
     })
@@ -408,6 +445,11 @@ pub fn identify_oracle(
     )?;
     // Validation steps must send the command that executes the corrected action.
     let (source, shifted, choice) = dynamics(deployed, pairs, config, &|a| inverse.apply(a), lag)?;
+    let lead_model = if lag > 0 {
+        Some(lead_model(deployed)?)
+    } else {
+        None
+    };
     Ok(OracleFit {
         params: Params {
             obs,
@@ -417,6 +459,7 @@ pub fn identify_oracle(
         source_dynamics: source,
         dynamics_choice: choice,
         delay,
+        lead_model,
         corrected_dim: deployed.corrected_dim(),
         condition_limit: config.condition_limit,
     })

@@ -51,6 +51,9 @@ pub trait ProbeSource {
     /// A random probe action at probe state `state`, e.g. the solver's action plus noise.
     fn probe_action(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64>;
 
+    /// The action the source controller took at probe state `state` (no noise).
+    fn nominal_action(&self, state: usize) -> Vec<f64>;
+
     /// The observation at `state`, in the source and under `mask`.
     fn observe_pair(&mut self, state: usize, mask: Mask) -> Result<ObsPair, Self::Error>;
 
@@ -123,6 +126,7 @@ pub trait DeployedProbe {
     fn arm_dim(&self) -> usize;
     fn corrected_dim(&self) -> usize;
     fn probe_action(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64>;
+    fn nominal_action(&self, state: usize) -> Vec<f64>;
     fn observe_pair(&mut self, state: usize) -> Result<ObsPair>;
     fn execute_sequence(&mut self, state: usize, commands: &[Vec<f64>]) -> Result<Vec<Vec<f64>>>;
     /// `action` in the source, `command` in the deployment, `lag` steps aligned (see
@@ -177,6 +181,9 @@ impl<P: ProbeSource> DeployedProbe for Deployment<'_, P> {
     }
     fn probe_action(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64> {
         self.probe.probe_action(state, rng)
+    }
+    fn nominal_action(&self, state: usize) -> Vec<f64> {
+        self.probe.nominal_action(state)
     }
     fn observe_pair(&mut self, state: usize) -> Result<ObsPair> {
         self.probe
@@ -323,6 +330,9 @@ mod tests {
             1
         }
         fn probe_action(&mut self, _: usize, _: &mut dyn RngCore) -> Vec<f64> {
+            vec![0.0]
+        }
+        fn nominal_action(&self, _: usize) -> Vec<f64> {
             vec![0.0]
         }
         fn observe_pair(&mut self, _: usize, _: Mask) -> Result<ObsPair, Diverged> {

@@ -335,6 +335,10 @@ impl ProbeSource for ReachWorld {
         vec![rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)]
     }
 
+    fn nominal_action(&self, state: usize) -> Vec<f64> {
+        Self::controller(&self.probe_states[state])
+    }
+
     fn observe_pair(&mut self, state: usize, mask: Mask) -> Result<ObsPair, SyntheticError> {
         let z = self.probe_states[state].clone();
         Ok(match self.obs_mode {

@@ -41,9 +41,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let own = csa_core::arms::single(&fits, Factor::Dynamics)?.correction;
     let mut lead_only = own.clone();
     lead_only.dynamics = None;
+    let mut residual_only = own.clone();
+    residual_only.delay_lead = None;
     for (name, correction) in [
         ("zero shot", Correction::identity()),
         ("lead only", lead_only.clone()),
+        ("residual only", residual_only),
         ("lead + residual", own),
     ] {
         let wins: usize = episodes
@@ -117,5 +120,120 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             1e3 * moved / n as f64
         );
     }
+    // The deployed own inverse, with its lead's prediction error against the deployment
+    // stepped ahead on a copy through what is really in flight.
+    let own = csa_core::arms::single(&fits, Factor::Dynamics)?.correction;
+    let (mut wins, mut err, mut n) = (0, 0.0, 0usize);
+    for &e in &episodes {
+        let mut solver = env.env().solver();
+        let mut state = env.reset(e)?;
+        let mut twin = ShiftedEnv::with_source(
+            task,
+            scene.clone(),
+            protocol.env_options(),
+            &resolved.masked(Mask::DYNAMICS),
+        )?;
+        twin.reset(e)?;
+        let mut episode = own.start_episode();
+        for _ in 0..env.env().entry().solver_budget {
+            twin.restore_deployment(&env.capture())?;
+            for _ in 0..lead.steps {
+                twin.step(&vec![0.0; 7])?;
+            }
+            let tz = flatten(&twin.true_state());
+            let z = flatten(&state);
+            let predicted = own.lead_state(&episode, &z);
+            err += (0..3)
+                .map(|i| (predicted[i] - tz[i]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            n += 1;
+            let action = solver.act(&unflatten(&state, &predicted));
+            let command = if std::env::var("TWIN").is_ok() {
+                let _ = own.step(&mut episode, &z, &action);
+                own.dynamics
+                    .as_ref()
+                    .map_or(action.clone(), |c| c.correct(&tz, &action))
+            } else {
+                own.step(&mut episode, &z, &action).command
+            };
+            let (outcome, _) = env.step(&command)?;
+            state = env.true_state();
+            if outcome.terminated {
+                wins += usize::from(outcome.evaluation.success);
+                break;
+            }
+        }
+    }
+    println!(
+        "own inverse: {wins} / {}, its lead's TCP error {:.2} mm",
+        episodes.len(),
+        1e3 * err / n as f64
+    );
+    // An affine model fitted on noise-free source solver episodes (other seeds), for comparison.
+    let mut samples: Vec<(Vec<f64>, Vec<f64>, Vec<f64>)> = Vec::new();
+    {
+        let mut source = ShiftedEnv::with_source(
+            task,
+            scene.clone(),
+            protocol.env_options(),
+            &eval::deploy::source_spec(),
+        )?;
+        for e in 1000..1008u64 {
+            let mut solver = source.env().solver();
+            let mut state = source.reset(e)?;
+            for _ in 0..source.env().entry().solver_budget {
+                let action = solver.act(&state);
+                let z = flatten(&state);
+                let (outcome, _) = source.step(&action)?;
+                state = source.true_state();
+                samples.push((z, action, flatten(&state)));
+                if outcome.terminated {
+                    break;
+                }
+            }
+        }
+    }
+    let clean = csa_core::ident::dynamics::DynamicsModel::fit_ridge(
+        samples.iter().map(|(z, a, n)| (&z[..], &a[..], &n[..])),
+        13,
+        7,
+        1e-6,
+    )?;
+    // The source model's one-step error on the source solver's own episodes.
+    let mut source = ShiftedEnv::with_source(
+        task,
+        scene.clone(),
+        protocol.env_options(),
+        &eval::deploy::source_spec(),
+    )?;
+    let (mut err, mut moved, mut n) = (0.0, 0.0, 0usize);
+    let mut clean_err = 0.0;
+    for &e in &episodes {
+        let mut solver = source.env().solver();
+        let mut state = source.reset(e)?;
+        for _ in 0..source.env().entry().solver_budget {
+            let action = solver.act(&state);
+            let z = flatten(&state);
+            let p = lead.model.predict(&z, &action);
+            let q = clean.predict(&z, &action);
+            let (outcome, _) = source.step(&action)?;
+            state = source.true_state();
+            let next = flatten(&state);
+            err += (0..3).map(|i| (p[i] - next[i]).powi(2)).sum::<f64>().sqrt();
+            clean_err += (0..3).map(|i| (q[i] - next[i]).powi(2)).sum::<f64>().sqrt();
+            moved += (0..3).map(|i| (z[i] - next[i]).powi(2)).sum::<f64>().sqrt();
+            n += 1;
+            if outcome.terminated {
+                break;
+            }
+        }
+    }
+    println!(
+        "source model on source episodes: one-step TCP error {:.2} mm (fitted on clean episodes: {:.2} mm) of {:.2} mm moved",
+        1e3 * err / n as f64,
+        1e3 * clean_err / n as f64,
+        1e3 * moved / n as f64
+    );
     Ok(())
 }

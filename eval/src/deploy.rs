@@ -63,7 +63,8 @@ pub fn flatten(state: &TaskState) -> Vec<f64> {
 }
 
 /// Writes a (predicted) flat state back into a task state: the TCP position, orientation,
-/// gripper opening and velocity, keeping the joints, the objects and the goal from `state`.
+/// gripper opening and velocity, and an object the gripper touches (holds or pushes)
+/// translated with the TCP; the joints, the other objects and the goal stay as in `state`.
 ///
 /// The delay lead uses it: the solver then acts on the TCP pose predicted for the step its
 /// command will execute on. The orientation is rebuilt from the current one: first turned
@@ -74,6 +75,12 @@ pub fn flatten(state: &TaskState) -> Vec<f64> {
 pub fn unflatten(state: &TaskState, z: &[f64]) -> TaskState {
     let mut out = state.clone();
     out.tcp_pos.copy_from_slice(&z[..3]);
+    // What the gripper touches (holds or pushes) moves with it.
+    for object in out.objects.iter_mut().filter(|o| o.touching) {
+        for i in 0..3 {
+            object.pos[i] += z[i] - state.tcp_pos[i];
+        }
+    }
     let [w, x, y, q_z] = state.tcp_quat;
     let current = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, q_z));
     let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), z[5] - state.tcp_yaw);
@@ -283,6 +290,10 @@ impl ProbeSource for TaskProbes {
             *a = (*a + rng.random_range(-half..=half)).clamp(-1.0, 1.0);
         }
         action
+    }
+
+    fn nominal_action(&self, state: usize) -> Vec<f64> {
+        self.states[state].solver_action.clone()
     }
 
     fn observe_pair(&mut self, state: usize, mask: Mask) -> Result<ObsPair, TaskError> {

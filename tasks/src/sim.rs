@@ -589,6 +589,20 @@ impl Sim {
         }
     }
 
+    /// Whether `object` touches the gripper (a finger or the hand) in the contacts of the
+    /// last step.
+    pub fn touches_gripper(&self, object: BodyId) -> bool {
+        let gripper = [
+            self.robot.hand,
+            self.robot.left_finger,
+            self.robot.right_finger,
+        ];
+        self.data.contacts().any(|c| {
+            let (b1, b2) = (self.model.geom_body(c.geom1), self.model.geom_body(c.geom2));
+            (b1 == object && gripper.contains(&b2)) || (b2 == object && gripper.contains(&b1))
+        })
+    }
+
     /// ManiSkill's `Panda.is_grasping(obj, min_force = 0.5, max_angle = 85)`.
     pub fn is_grasping(&self, object: BodyId) -> bool {
         self.finger_forces(object).is_grasping(0.5, 85.0)

@@ -15,6 +15,8 @@ pub struct ObjectState {
     pub quat: [f64; 4],
     /// Rotation about world z of the object's x axis (rad).
     pub yaw: f64,
+    /// The gripper (a finger or the hand) touches it: contact, as a touch sensor reports.
+    pub touching: bool,
 }
 
 /// `z`: the task state a controller acts on, in plain numbers (DESIGN §3).

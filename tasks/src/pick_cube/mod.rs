@@ -98,6 +98,7 @@ impl Task for PickCube {
                 pos,
                 quat,
                 yaw: yaw_of_quat(quat),
+                touching: sim.touches_gripper(self.cube.body),
             }],
             Some(self.goal),
         )

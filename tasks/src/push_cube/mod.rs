@@ -86,6 +86,7 @@ impl Task for PushCube {
                 pos,
                 quat,
                 yaw: yaw_of_quat(quat),
+                touching: sim.touches_gripper(self.cube.body),
             }],
             Some(self.goal),
         )
