@@ -278,22 +278,25 @@ pub struct DynamicsFit {
 }
 
 /// The source model a delay lead predicts with: fitted on the source's response to the
-/// source controller's own action ([`ProbeSource::nominal_action`]) at every probe state.
+/// source controller's own action ([`ProbeSource::nominal_action`]) at every probe state,
+/// together with the source halves of the single's `probed` transitions.
 ///
 /// A residual correction subtracts two models fitted on the same noisy probes, so their
-/// shared errors cancel; a lead predicts with one model alone, so it is fitted where it will
-/// be used, on the controller's own actions, which a delay-led controller keeps sending. (On
-/// StackCube the probe-fitted source model's one-step TCP error along source episodes is
-/// 3.8 mm of 9.0 mm moved, a model fitted on noise-free solver steps 0.4 mm:
-/// `eval/examples/delay_lead.rs`.) Its ridge is [`LEAD_RIDGE`], not the configs'
-/// `model_ridge`.
-pub fn lead_model(probe: &mut dyn DeployedProbe) -> Result<DynamicsModel> {
-    let pairs = (0..probe.n_states())
+/// shared errors cancel; a lead predicts with one model alone, so it is fitted mostly where
+/// it will be used, on the controller's own actions, which a delay-led controller keeps
+/// sending; the probed transitions vary the action where the controller's own would be a
+/// function of the state. Its ridge is [`LEAD_RIDGE`], not the configs' `model_ridge`.
+pub fn lead_model(
+    probe: &mut dyn DeployedProbe,
+    probed: &[TransitionPair],
+) -> Result<DynamicsModel> {
+    let mut pairs = (0..probe.n_states())
         .map(|s| {
             let action = probe.nominal_action(s);
             probe.step_pair(s, &action)
         })
         .collect::<Result<Vec<_>>>()?;
+    pairs.extend_from_slice(probed);
     DynamicsModel::fit_source(&pairs, LEAD_RIDGE)
 }
 
@@ -322,12 +325,12 @@ pub fn identify_dynamics<P: ProbeSource>(
         &|a| a.to_vec(),
         lag,
     )?;
-    let (source, shifted, choice) = dynamics(&mut deployed, pairs, config, &|a| a.to_vec(), lag)?;
     let lead_model = if lag > 0 {
-        Some(lead_model(&mut deployed)?)
+        Some(lead_model(&mut deployed, &pairs)?)
     } else {
         None
     };
+    let (source, shifted, choice) = dynamics(&mut deployed, pairs, config, &|a| a.to_vec(), lag)?;
     Ok(DynamicsFit {
         source,
         shifted,
@@ -444,12 +447,12 @@ pub fn identify_oracle(
         lag,
     )?;
     // Validation steps must send the command that executes the corrected action.
-    let (source, shifted, choice) = dynamics(deployed, pairs, config, &|a| inverse.apply(a), lag)?;
     let lead_model = if lag > 0 {
-        Some(lead_model(deployed)?)
+        Some(lead_model(deployed, &pairs)?)
     } else {
         None
     };
+    let (source, shifted, choice) = dynamics(deployed, pairs, config, &|a| inverse.apply(a), lag)?;
     Ok(OracleFit {
         params: Params {
             obs,

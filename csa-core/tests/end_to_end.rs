@@ -241,3 +241,81 @@ fn few_shot_transitions_without_a_remap_probe_are_refused() {
         "{err:?}"
     );
 }
+
+const STRESS_SPEC: &str = r#"
+[observation.pixel]
+dx = 6.0
+dy = -4.0
+
+[policy]
+matrix = [[0.0, -1.0], [1.0, 0.0]]
+bias = [0.05, 0.0]
+
+[dynamics]
+delay = 2
+"#;
+
+/// The open-loop commutator stress on the synthetic world: replayed on the same recorded
+/// source reaches, the two orders of obs∘policy send the same commands bit for bit, and the
+/// two orders of policy × delay do not (the pol→dyn lead rolls its model with inverted
+/// commands); in closed loop the delay-aware order reaches and the other does not.
+#[test]
+fn the_orders_commute_for_obs_and_policy_and_not_for_policy_and_delay() {
+    use csa_core::ClosedLoopPlant;
+    use csa_core::ordered::{command_distance, open_loop_commands};
+    let mut w = world(STRESS_SPEC, ObsMode::Pixels, 5);
+    let config = IdentifyConfig::default();
+    let fits =
+        identify::identify_singles(&mut w, &config, &mut ChaCha8Rng::seed_from_u64(5)).unwrap();
+    assert_eq!(fits.delay.delay, 2);
+    // Record source reaches.
+    w.set_plant_mask(Mask::SOURCE);
+    let mut recorded = Vec::new();
+    for episode in 0..3 {
+        w.reset(episode).unwrap();
+        for _ in 0..20 {
+            let (z, ()) = w.perceive(&csa_core::ObsCorrection::identity()).unwrap();
+            w.step(&ReachWorld::controller(&z)).unwrap();
+            recorded.push(z);
+        }
+    }
+    let shift = [6.0, -4.0];
+    let distance = |mask: Mask| {
+        let [a, b] = [CommandOrder::DynThenPol, CommandOrder::PolThenDyn].map(|order| {
+            let arm = arms::ordered_compose(&fits, mask, order).unwrap();
+            // What the mix's perception shows of a recorded state, then the correction.
+            let mut perceive = |t: usize, obs: &csa_core::ObsCorrection| {
+                let z: &Vec<f64> = &recorded[t];
+                let d = if mask.obs { shift } else { [0.0, 0.0] };
+                let px = obs.correct_pixel([100.0 * z[2] + d[0], 100.0 * z[3] + d[1]]);
+                Ok::<_, CsaError>((vec![z[0], z[1], px[0] / 100.0, px[1] / 100.0], ()))
+            };
+            open_loop_commands(
+                recorded.len(),
+                &mut perceive,
+                &mut |_, z| ReachWorld::controller(z),
+                &arm.correction,
+            )
+            .unwrap()
+        });
+        command_distance(&a, &b)
+    };
+    let commuting = distance(Mask::OBS_POLICY);
+    assert!(commuting.is_zero(), "{commuting:?}");
+    let delayed = distance(Mask::POLICY_DYNAMICS);
+    assert!(delayed.mean_command_l2 > 0.05, "{delayed:?}");
+
+    let mask = Mask::POLICY_DYNAMICS;
+    let dyn_pol = success_rate(
+        &mut w,
+        mask,
+        &arms::ordered_compose(&fits, mask, CommandOrder::DynThenPol).unwrap(),
+    );
+    let pol_dyn = success_rate(
+        &mut w,
+        mask,
+        &arms::ordered_compose(&fits, mask, CommandOrder::PolThenDyn).unwrap(),
+    );
+    assert_eq!(dyn_pol, 1.0);
+    assert!(pol_dyn < dyn_pol, "pol→dyn {pol_dyn}");
+}

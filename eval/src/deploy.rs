@@ -553,6 +553,60 @@ mod tests {
         }
     }
 
+    /// The delay is read from command sequences sent from restored probe states, whose
+    /// queues hold the solver's earlier commands; it comes out exact on the task.
+    #[test]
+    fn the_delay_is_identified_on_the_task_for_one_to_three_steps() {
+        use csa_core::identify::{IdentifyConfig, identify_dynamics};
+        use csa_core::{Factor, TrainMask};
+        use rand::SeedableRng;
+        let options = EnvOptions {
+            control_mode: ControlMode::PdEeDeltaPose,
+            ..EnvOptions::default()
+        };
+        let scene = Arc::new(
+            tasks::task_entry("StackCube-v1")
+                .unwrap()
+                .load_model()
+                .unwrap(),
+        );
+        for k in 1..=3 {
+            let spec = ResolvedSpec {
+                dynamics: Some(csa_core::spec::ResolvedDynamics {
+                    object_mass: 1.0,
+                    object_friction: 1.0,
+                    joint_damping: 1.0,
+                    actuator_gain: 1.0,
+                    delay: k,
+                }),
+                ..source_spec()
+            };
+            let mut probes = TaskProbes::collect(
+                "StackCube-v1",
+                scene.clone(),
+                options.clone(),
+                &spec,
+                &[5],
+                6,
+                0.1,
+            )
+            .unwrap();
+            let config = IdentifyConfig {
+                n_transition_probes: 16,
+                ..IdentifyConfig::default()
+            };
+            let fit = identify_dynamics(
+                &mut probes,
+                TrainMask::single(Factor::Dynamics),
+                &config,
+                &mut rand_chacha::ChaCha8Rng::seed_from_u64(k as u64),
+            )
+            .unwrap();
+            assert_eq!(fit.delay.delay, k, "{:?}", fit.delay);
+            assert!(fit.lead_model.is_some(), "a delay gets a lead model");
+        }
+    }
+
     #[test]
     fn unflatten_writes_back_what_flatten_reads() {
         let mut env =

@@ -14,11 +14,13 @@ pub const MAX_GAP_TO_ORACLE: f64 = 0.05;
 /// ...and at least this many above the best non-compositional arm.
 pub const MIN_GAIN_OVER_NON_COMPOSITIONAL: f64 = 0.08;
 
-/// Arms that see the same singles but do not compose: the baselines composition must beat.
-pub const NON_COMPOSITIONAL: [ArmKind; 3] = [
+/// Arms that see the same singles but do not compose: the baselines composition must beat
+/// (those a kind runs; `policy_only` is the delay protocols').
+pub const NON_COMPOSITIONAL: [ArmKind; 4] = [
     ArmKind::ZeroShot,
     ArmKind::BestSingle,
     ArmKind::ParamAverage,
+    ArmKind::PolicyOnly,
 ];
 
 /// Arms that deploy the same correction whatever the mix: the baselines a gate must beat.
@@ -27,15 +29,6 @@ pub const FIXED: [ArmKind; 4] = [
     ArmKind::BestSingle,
     ArmKind::ParamAverage,
     ArmKind::FullUpdate,
-];
-
-/// The delay protocols' baselines: arms that see the same singles but neither compose nor
-/// order.
-pub const NON_COMPOSITIONAL_ORDERED: [ArmKind; 4] = [
-    ArmKind::ZeroShot,
-    ArmKind::BestSingle,
-    ArmKind::ParamAverage,
-    ArmKind::PolicyOnly,
 ];
 
 /// The commutator stress (DESIGN §7), stated before any delay protocol ran: a declared-
@@ -146,7 +139,7 @@ impl DecisionRule for GateVsOracle {
 
 /// The delay protocols (DESIGN §7): `ordered_compose` within [`MAX_GAP_TO_ORACLE`] of the
 /// oracle and at least [`MIN_GAIN_OVER_NON_COMPOSITIONAL`] above the best of
-/// [`NON_COMPOSITIONAL_ORDERED`]; ordered necessity, at least that much above the Abelian
+/// [`NON_COMPOSITIONAL`]; ordered necessity, at least that much above the Abelian
 /// `compose`; and the declared-commutative pair order-insensitive in open loop (at most
 /// [`MAX_COMMUTATIVE_DISTANCE`]).
 #[derive(Debug, Clone, Copy)]
@@ -166,7 +159,7 @@ impl DecisionRule for OrderedNecessity {
         ) else {
             return false;
         };
-        let best_non = NON_COMPOSITIONAL_ORDERED
+        let best_non = NON_COMPOSITIONAL
             .iter()
             .filter_map(|a| mean_of(*a))
             .fold(f64::NEG_INFINITY, f64::max);

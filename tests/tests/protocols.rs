@@ -86,6 +86,9 @@ fn check_pipeline(p: &Protocol) -> Summary {
     ] {
         assert!(dir.join(f).is_file(), "{id}: {f} missing");
     }
+    if kind.name() == "delay" {
+        assert!(dir.join("stress.png").is_file(), "{id}: stress.png missing");
+    }
 
     // A resumed run (one seed lost) on one thread gives the same bytes, and says what it
     // resumed.
@@ -336,5 +339,36 @@ fn a_sweep_refuses_bad_fields_and_values_and_keeps_the_held_out_guard() {
         for &mask in cell.protocol.kind().held_out() {
             assert!(mask.is_held_out() && TrainMask::new(mask).is_err());
         }
+    }
+}
+
+/// The delay kind's stress on a real seed of each of its configs: the declared-commutative
+/// pair's two orders send the same commands, the policy × delay pair's do not, the additive
+/// algebra's commutator is exactly 0, and the delay is found.
+#[test]
+fn the_delay_stress_separates_the_commutative_pair_from_the_delay_pair() {
+    use eval::protocol::delay::{ADDITIVE_COMMUTATOR, stress_key};
+    let delay_configs: Vec<Protocol> = protocol::load_all(&configs_dir())
+        .unwrap()
+        .into_iter()
+        .filter(|p| p.kind().name() == "delay")
+        .collect();
+    assert!(delay_configs.len() >= 2, "stack-delay and push-hard");
+    for p in delay_configs {
+        let p = small(p);
+        let r = p
+            .kind()
+            .run_seed(&p, p.seeds()[0], &[Mask::POLICY_DYNAMICS])
+            .unwrap();
+        let x = |k: &str| r.extras[k];
+        assert_eq!(x(&stress_key("commutative", "max_l2")), 0.0, "{}", p.id());
+        assert!(
+            x(&stress_key("delay", "l2")) > 0.01,
+            "{}: {:?}",
+            p.id(),
+            r.extras
+        );
+        assert_eq!(x(ADDITIVE_COMMUTATOR), 0.0, "{}", p.id());
+        assert_eq!(x("delay"), 2.0, "{}", p.id());
     }
 }

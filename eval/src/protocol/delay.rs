@@ -26,13 +26,15 @@ use csa_core::ordered::command_distance;
 use csa_core::{ArmKind, Factor, Holdout, Mask};
 use serde::{Deserialize, Serialize};
 
-use super::residual::{Fitted, ResidualConfig, arm_table, calibration_part, validate_probes};
+use super::residual::{
+    Fitted, ResidualConfig, arm_table, calibration_part, success_rate, validate_probes,
+};
 use super::{KindConfig, KindDoc, Protocol, ProtocolKind};
 use crate::EvalError;
 use crate::deploy::{open_loop_commands, record_source};
 use crate::rules::{
     DecisionRule, MAX_COMMUTATIVE_DISTANCE, MAX_GAP_TO_ORACLE, MIN_GAIN_OVER_NON_COMPOSITIONAL,
-    NON_COMPOSITIONAL_ORDERED, OrderedNecessity, SinglesTable,
+    NON_COMPOSITIONAL, OrderedNecessity, SinglesTable,
 };
 use crate::summary::{SeedResult, Summary};
 
@@ -90,6 +92,9 @@ pub const STRESS_PAIRS: [(&str, Mask); 2] = [
 pub fn stress_key(pair: &str, what: &str) -> String {
     format!("stress_{pair}_{what}")
 }
+
+/// The extras key of the dynamics single's success with its residual alone, no lead.
+pub const RESIDUAL_ONLY: &str = "single_dyn_residual_only";
 
 /// The extras key of the additive algebra's largest commutator between generators.
 pub const ADDITIVE_COMMUTATOR: &str = "additive_commutator";
@@ -153,6 +158,17 @@ impl ProtocolKind for Delay {
         result
             .extras
             .insert("delay".into(), fitted.fits.delay.delay as f64);
+        // The dynamics single without its lead: what the delay-aligned residual alone does.
+        let mut residual_only = arms::single(&fitted.fits, Factor::Dynamics)?.correction;
+        residual_only.delay_lead = None;
+        let mut env = fitted.deployment(protocol, Mask::DYNAMICS)?;
+        let success = success_rate(
+            &mut env,
+            &residual_only,
+            &fitted.episodes,
+            &mut result.diverged,
+        )?;
+        result.extras.insert(RESIDUAL_ONLY.into(), success);
 
         // The open-loop stress, on the seed's first evaluation episodes as the source solver
         // runs them.
@@ -225,8 +241,46 @@ impl ProtocolKind for Delay {
     }
 }
 
+/// Why our numbers can differ from the paper's, and what the lead needs; every number in it
+/// was printed by the command it names.
+const DIFFERENCES: &str = "\
+## Where ours differ from the paper, and why we think so
+
+- **stack-delay: the delay-aware order is at the oracle, the Abelian ablation far below it** \
+(the paper: ordered 0.83 = oracle, Abelian 0.50, policy only 0.83). Our Abelian compose and \
+policy-only arms are lower because our delay single hurts more on its own (zero shot 0.15 over \
+the ten seeds, the paper's mixes kept more of the solver working), and our policy factor (a \
+quarter turn of every translation) leaves nothing to a controller that does not invert it. \
+The open-loop distance of policy × delay is 0.43 against the paper's 0.25: the command scale \
+and the remap differ, so only its being far from 0 carries over.
+- **The lead needs a model fitted where it predicts.** The probe-fitted source model is \
+enough for a residual (two models fitted on the same noisy probes, whose errors cancel), not \
+for a prediction: on StackCube seed 4 its one-step TCP error along source episodes is 3.8 mm \
+of 9.0 mm moved (at a ridge of 1e-6; the configs' 1e-2 is worse). The lead's model adds the source's response to the solver's own action at \
+every probe state and keeps only a definiteness ridge (`csa_core::identify::lead_model`); \
+with it the delay single's own inverse is 1.00 on every calibration seed, against 0.25 with \
+the probe-fitted model (`cargo run --release -p eval --example delay_lead -- \
+configs/stack-delay.toml SEED`). The led state also moves an object the gripper touches \
+with the TCP: without that, a lead that knew the future TCP exactly still lost one StackCube \
+episode in four on seeds 1 and 4, and with it none.
+- **push-hard: NO-GO, and the reason is the lead** (the paper: Abelian 0.44, few-shot 0.67, \
+best non-compositional 0.22). PushCube's solver does not mind the delay: with the delay alone \
+(gain ×1) its zero shot is 16 of 16 episodes on seeds 0–3, and the lead breaks it (0 of 16): \
+at the start of a push the led TCP reaches the cube before it touches it, the cube is \
+not led, and the solver reads the TCP as past the cube and retreats \
+(`delay_lead -- CONFIG SEED` on push-hard's config with `actuator_gain = 1.0`). What \
+restores push-hard is the dynamics single's residual fitted on delay-aligned transitions, \
+without a lead: 0.97 on the dynamics single (`single_dyn_residual_only`) and 0.97 for the \
+Abelian compose on the held-out mixes, 0.95 for few-shot. The ordered arms and the oracle, \
+which all carry the lead, are at 0.00; the rule's ordered necessity fails, so the protocol \
+is NO-GO, and its calibration table shows the dynamics single's own inverse (residual with \
+lead) at 0.00. We report it as measured: on PushCube composition works without an order.
+- Physics and controllers are ours on MuJoCo 2.2.2, not ManiSkill on PhysX.
+
+";
+
 fn preamble() -> String {
-    format!(
+    let mut out = format!(
         "# Ordered composition under action delay\n\n\
          Generated by `cargo xtask reproduce` from `results/<protocol>/main/summary.json`; do not edit.\n\
          Every number in the *ours* columns is measured by this code on MuJoCo 2.2.2; the *paper* column is\n\
@@ -276,9 +330,11 @@ fn preamble() -> String {
          bound per step).\n\n",
         gap = 100.0 * MAX_GAP_TO_ORACLE,
         gain = 100.0 * MIN_GAIN_OVER_NON_COMPOSITIONAL,
-        non = NON_COMPOSITIONAL_ORDERED.map(ArmKind::key).join(", "),
+        non = NON_COMPOSITIONAL.map(ArmKind::key).join(", "),
         eps = MAX_COMMUTATIVE_DISTANCE,
-    )
+    );
+    out += DIFFERENCES;
+    out
 }
 
 fn section(summary: &Summary, protocol: &Protocol) -> String {
@@ -287,7 +343,11 @@ fn section(summary: &Summary, protocol: &Protocol) -> String {
     out += &calibration_part(summary, protocol);
     let _ = writeln!(
         out,
-        "\nThe dynamics single's own inverse is its residual with the lead (`csa_core::arms::single`)."
+        "\nThe dynamics single's own inverse is its residual with the lead (`csa_core::arms::single`). Its residual alone, without the lead, restores {} (mean over seeds).",
+        summary
+            .extras_mean
+            .get(RESIDUAL_ONLY)
+            .map_or("—".to_string(), |v| format!("{v:.2}"))
     );
     out += &arm_table(summary, protocol);
     let extra = |k: &str| summary.extras_mean.get(k).copied();

@@ -647,6 +647,28 @@ mod tests {
     }
 
     #[test]
+    fn a_delay_as_long_as_the_episode_or_negative_is_refused_naming_the_field() {
+        let path = shipped("stack-delay.toml");
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(Protocol::from_toml(&text, &path).is_ok());
+        let budget = tasks::task_entry("StackCube-v1").unwrap().solver_budget;
+        for delay in [budget as i64, -1] {
+            let bad = text.replace("delay = 2", &format!("delay = {delay}"));
+            assert_ne!(bad, text);
+            let err = Protocol::from_toml(&bad, &path).unwrap_err().to_string();
+            assert!(
+                err.contains("dynamics.delay") && err.contains("stack-delay.toml"),
+                "{err}"
+            );
+        }
+        // One step short of the budget is a (useless but) valid residual ShiftSpec; the
+        // delay kind also needs its identification to reach it.
+        let long = text.replace("delay = 2", &format!("delay = {}", budget - 1));
+        let err = Protocol::from_toml(&long, &path).unwrap_err().to_string();
+        assert!(err.contains("max_delay"), "{err}");
+    }
+
+    #[test]
     fn declared_sweeps_are_read_and_a_bad_one_names_its_entry() {
         let path = shipped("stack-residual.toml");
         let text = std::fs::read_to_string(&path).unwrap();

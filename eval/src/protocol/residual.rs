@@ -285,7 +285,7 @@ pub(super) fn validate_probes(protocol: &Protocol, table: &str) -> Result<(), Ev
 
 /// Success rate of `correction` on a deployment over the seed's episodes; diverged episodes
 /// are failures and their reasons are kept.
-fn success_rate(
+pub(super) fn success_rate(
     env: &mut ShiftedEnv,
     correction: &Correction,
     seeds: &[u64],
