@@ -219,6 +219,11 @@ pub fn command_distance(x: &[Vec<f64>], y: &[Vec<f64>]) -> StreamDistance {
     stream_distance(&signals(x), &signals(y))
 }
 
+/// What a deployment's perception shows of recorded state `t` through an observation
+/// correction: the flat `z` and the plant's own form.
+pub type RecordedPerception<'a, S, E> =
+    dyn FnMut(usize, &ObsCorrection) -> std::result::Result<(Vec<f64>, S), E> + 'a;
+
 /// The commands `correction` sends along a recorded trajectory, in open loop: at each of
 /// `steps` recorded steps, `perceive(t, obs)` gives what the deployment's perception shows
 /// of recorded state `t` through the correction's observation part, the controller acts on
@@ -229,7 +234,7 @@ pub fn command_distance(x: &[Vec<f64>], y: &[Vec<f64>]) -> StreamDistance {
 /// replay a fresh controller).
 pub fn open_loop_commands<S, E>(
     steps: usize,
-    perceive: &mut dyn FnMut(usize, &ObsCorrection) -> std::result::Result<(Vec<f64>, S), E>,
+    perceive: &mut RecordedPerception<'_, S, E>,
     controller: &mut Controller<'_, S>,
     correction: &Correction,
 ) -> std::result::Result<Vec<Vec<f64>>, E> {

@@ -76,14 +76,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let snapshot = env.capture();
                 twin.restore_deployment(&snapshot)?;
                 let first = snapshot.in_flight[0].clone();
-                twin.step(&vec![0.0; 7])?;
+                twin.step(&[0.0; 7])?;
                 let one = flatten(&twin.true_state());
                 let z0 = flatten(&state);
                 let p1 = lead.model.predict(&z0, &first);
                 one_err += (0..3).map(|i| (p1[i] - one[i]).powi(2)).sum::<f64>().sqrt();
                 moved += (0..3).map(|i| (z0[i] - one[i]).powi(2)).sum::<f64>().sqrt();
                 for _ in 1..lead.steps {
-                    twin.step(&vec![0.0; 7])?;
+                    twin.step(&[0.0; 7])?;
                 }
                 let truth = twin.true_state();
                 let z = flatten(&state);
@@ -138,7 +138,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         for _ in 0..env.env().entry().solver_budget {
             twin.restore_deployment(&env.capture())?;
             for _ in 0..lead.steps {
-                twin.step(&vec![0.0; 7])?;
+                twin.step(&[0.0; 7])?;
             }
             let tz = flatten(&twin.true_state());
             let z = flatten(&state);

@@ -77,8 +77,8 @@ pub fn unflatten(state: &TaskState, z: &[f64]) -> TaskState {
     out.tcp_pos.copy_from_slice(&z[..3]);
     // What the gripper touches (holds or pushes) moves with it.
     for object in out.objects.iter_mut().filter(|o| o.touching) {
-        for i in 0..3 {
-            object.pos[i] += z[i] - state.tcp_pos[i];
+        for ((p, led), now) in object.pos.iter_mut().zip(&z[..3]).zip(&state.tcp_pos) {
+            *p += led - now;
         }
     }
     let [w, x, y, q_z] = state.tcp_quat;
@@ -517,10 +517,9 @@ mod tests {
         }
     }
 
-    /// Validation steps use `step_shifted`, which steps only the deployment; it must give
-    /// the same bits as the pair's shifted half, whatever was probed before.
-    #[test]
-    fn a_shifted_only_step_equals_the_pairs_shifted_half() {
+    /// StackCube probes along one source episode (every `every`-th state), under a
+    /// dynamics single with this gain and delay.
+    fn stack_probes(gain: f64, delay: usize, every: usize) -> TaskProbes {
         let options = EnvOptions {
             control_mode: ControlMode::PdEeDeltaPose,
             ..EnvOptions::default()
@@ -536,20 +535,31 @@ mod tests {
                 object_mass: 1.0,
                 object_friction: 1.0,
                 joint_damping: 1.0,
-                actuator_gain: 0.97,
-                delay: 0,
+                actuator_gain: gain,
+                delay,
             }),
             ..source_spec()
         };
-        let mut probes =
-            TaskProbes::collect("StackCube-v1", scene, options, &spec, &[5], 10, 0.1).unwrap();
+        TaskProbes::collect("StackCube-v1", scene, options, &spec, &[5], every, 0.1).unwrap()
+    }
+
+    /// Validation steps use `step_shifted`, which steps only the deployment; it must give
+    /// the same bits as the pair's shifted half, whatever was probed before, and with a
+    /// delay-aligned lag too.
+    #[test]
+    fn a_shifted_only_step_equals_the_pairs_shifted_half() {
         let command = [0.3, -0.2, 0.1, 0.0, 0.05, 0.0, 1.0];
-        for state in [3, 0, 3] {
-            let pair = probes.step_pair(state, &command, Mask::DYNAMICS).unwrap();
-            let alone = probes
-                .step_shifted(state, &command, 0, Mask::DYNAMICS)
-                .unwrap();
-            assert_eq!(alone, pair.z_next_shifted, "state {state}");
+        for (delay, lag) in [(0, 0), (2, 2)] {
+            let mut probes = stack_probes(0.97, delay, 10);
+            for state in [3, 0, 3] {
+                let pair = probes
+                    .step_pair_commanded(state, &command, &command, lag, Mask::DYNAMICS)
+                    .unwrap();
+                let alone = probes
+                    .step_shifted(state, &command, lag, Mask::DYNAMICS)
+                    .unwrap();
+                assert_eq!(alone, pair.z_next_shifted, "delay {delay}, state {state}");
+            }
         }
     }
 
@@ -560,37 +570,8 @@ mod tests {
         use csa_core::identify::{IdentifyConfig, identify_dynamics};
         use csa_core::{Factor, TrainMask};
         use rand::SeedableRng;
-        let options = EnvOptions {
-            control_mode: ControlMode::PdEeDeltaPose,
-            ..EnvOptions::default()
-        };
-        let scene = Arc::new(
-            tasks::task_entry("StackCube-v1")
-                .unwrap()
-                .load_model()
-                .unwrap(),
-        );
         for k in 1..=3 {
-            let spec = ResolvedSpec {
-                dynamics: Some(csa_core::spec::ResolvedDynamics {
-                    object_mass: 1.0,
-                    object_friction: 1.0,
-                    joint_damping: 1.0,
-                    actuator_gain: 1.0,
-                    delay: k,
-                }),
-                ..source_spec()
-            };
-            let mut probes = TaskProbes::collect(
-                "StackCube-v1",
-                scene.clone(),
-                options.clone(),
-                &spec,
-                &[5],
-                6,
-                0.1,
-            )
-            .unwrap();
+            let mut probes = stack_probes(1.0, k, 6);
             let config = IdentifyConfig {
                 n_transition_probes: 16,
                 ..IdentifyConfig::default()

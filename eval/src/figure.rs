@@ -362,45 +362,6 @@ fn sweep_heatmap(
     root.present().map_err(|e| e.to_string())
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::rules::ComposeVsOracle;
-    use crate::summary::{SeedResult, Summary};
-    use csa_core::Mask;
-    use std::collections::BTreeMap;
-
-    #[test]
-    fn draws_a_png_with_one_bar_per_arm() {
-        let mix = |v: f64| BTreeMap::from([(Mask::OBS_DYNAMICS, v)]);
-        let seeds: Vec<SeedResult> = (0..4)
-            .map(|s| SeedResult {
-                seed: s,
-                success: BTreeMap::from([
-                    (ArmKind::Compose, mix(0.75 + 0.05 * s as f64)),
-                    (ArmKind::OracleMixed, mix(1.0)),
-                    (ArmKind::ZeroShot, mix(0.25)),
-                ]),
-                diverged: vec![],
-                extras: BTreeMap::new(),
-            })
-            .collect();
-        let summary = Summary::from_seeds(
-            "demo",
-            &[Mask::OBS_DYNAMICS],
-            &seeds,
-            2000,
-            1,
-            &ComposeVsOracle,
-        );
-        let path = std::env::temp_dir().join(format!("csa-figure-{}.png", std::process::id()));
-        success_bars(&summary, &path).unwrap();
-        let bytes = std::fs::read(&path).unwrap();
-        assert_eq!(&bytes[1..4], b"PNG");
-        std::fs::remove_file(&path).unwrap();
-    }
-}
-
 /// The delay protocols' figure (paper Fig. 3): left, the open-loop L2 distance between the
 /// command streams of the two orders, per pair (mean over seeds, with the seeds' range);
 /// right, closed-loop success on policy × delay per order, beside the Abelian ablation,
@@ -537,4 +498,43 @@ pub fn delay_stress(summary: &Summary, path: &Path) -> Result<(), EvalError> {
         }))
         .map_err(|e| fail(e.to_string()))?;
     root.present().map_err(|e| fail(e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rules::ComposeVsOracle;
+    use crate::summary::{SeedResult, Summary};
+    use csa_core::Mask;
+    use std::collections::BTreeMap;
+
+    #[test]
+    fn draws_a_png_with_one_bar_per_arm() {
+        let mix = |v: f64| BTreeMap::from([(Mask::OBS_DYNAMICS, v)]);
+        let seeds: Vec<SeedResult> = (0..4)
+            .map(|s| SeedResult {
+                seed: s,
+                success: BTreeMap::from([
+                    (ArmKind::Compose, mix(0.75 + 0.05 * s as f64)),
+                    (ArmKind::OracleMixed, mix(1.0)),
+                    (ArmKind::ZeroShot, mix(0.25)),
+                ]),
+                diverged: vec![],
+                extras: BTreeMap::new(),
+            })
+            .collect();
+        let summary = Summary::from_seeds(
+            "demo",
+            &[Mask::OBS_DYNAMICS],
+            &seeds,
+            2000,
+            1,
+            &ComposeVsOracle,
+        );
+        let path = std::env::temp_dir().join(format!("csa-figure-{}.png", std::process::id()));
+        success_bars(&summary, &path).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG");
+        std::fs::remove_file(&path).unwrap();
+    }
 }
