@@ -511,7 +511,10 @@ penalized), 1e-6 to 1e-2: PushCube 0.04–0.08 / 0.33–0.42 / 0.88. The arm's j
 added to `z` with that ridge, the solve matching the pose and gripper rows: PushCube 0.17 / \
 0.88 / 1.00, damping 0.88 / 0.83, but StackCube 0.17 / 0.42 / 0.96, damping 0.88 / 0.62, and \
 PickCube ×0.95 0.92 → 0.88; with four times the probes, PushCube ×0.95 1.00 and StackCube ×0.95 \
-0.33. No variant raised every task, so none became revision 6. The StackCube ×0.95 episode \
+0.33. Iterated identification (one round: probe states added along the dynamics single's own \
+corrected closed loop on the probe episodes, then every fit again; an experiment not kept in \
+the code): PushCube 0.12 / 0.42 / 0.92, damping ×4 / ×6 1.00 / 0.33, but StackCube ×0.95 \
+0.71 → 0.54. No variant raised every task, so none became revision 6. The StackCube ×0.95 episode \
 that fails on seed 1 stalls until the step budget in states where the source model's one-step \
 tilt prediction is off by 46 mrad on average, against 5–10 mrad on the episodes that succeed \
 (`dynamics_gap -- configs/stack-residual.toml 1 0.95 1`); our guess is contact, which a global \
