@@ -511,7 +511,9 @@ penalized), 1e-6 to 1e-2: PushCube 0.04–0.08 / 0.33–0.42 / 0.88. The arm's j
 added to `z` with that ridge, the solve matching the pose and gripper rows: PushCube 0.17 / \
 0.88 / 1.00, damping 0.88 / 0.83, but StackCube 0.17 / 0.42 / 0.96, damping 0.88 / 0.62, and \
 PickCube ×0.95 0.92 → 0.88; with four times the probes, PushCube ×0.95 1.00 and StackCube ×0.95 \
-0.33. Iterated identification (one round: probe states added along the dynamics single's own \
+0.33. The source's response to the solver's own (noise-free) action at every probe state \
+added to the fits' training pairs, as the delay lead's model has it: PushCube 0.04 / 0.25 / \
+0.88. Iterated identification (one round: probe states added along the dynamics single's own \
 corrected closed loop on the probe episodes, then every fit again; an experiment not kept in \
 the code): PushCube 0.12 / 0.42 / 0.92, damping ×4 / ×6 1.00 / 0.33, but StackCube ×0.95 \
 0.71 → 0.54. No variant raised every task, so none became revision 6. The StackCube ×0.95 episode \
