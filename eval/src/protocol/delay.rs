@@ -263,6 +263,10 @@ the probe-fitted model (`cargo run --release -p eval --example delay_lead -- \
 configs/stack-delay.toml SEED`). The led state also moves an object the gripper touches \
 with the TCP: without that, a lead that knew the future TCP exactly still lost one StackCube \
 episode in four on seeds 1 and 4, and with it none.
+- **stack-delay holds at one delay.** Its robustness sweep (below; `csa sweep --config \
+configs/stack-delay.toml --planned`, seeds 0–5): a delay of 1 does not hurt (zero shot 1.00), \
+2 meets the rule, and at 3 and 4 the delay hurts (0.12 / 0.08) but the lead restores only \
+0.79: a prediction through more steps in flight compounds the lead model's error.
 - **push-hard: NO-GO, and the reason is the lead** (the paper: Abelian 0.44, few-shot 0.67, \
 best non-compositional 0.22). PushCube's solver does not mind the delay: with the delay alone \
 (gain ×1) its zero shot is 16 of 16 episodes on seeds 0–3, and the lead breaks it (0 of 16): \
