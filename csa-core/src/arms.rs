@@ -185,8 +185,8 @@ impl Correction {
         })
     }
 
-    /// Fresh per-episode state; the in-flight queue starts with zero actions, matching
-    /// [`crate::probe::ProbeSource::execute_sequence`]'s convention.
+    /// Fresh per-episode state; the in-flight queue starts with zero actions, as a
+    /// deployment's does at an episode's start.
     pub fn start_episode(&self) -> EpisodeState {
         let in_flight = match &self.delay_lead {
             Some(lead) => {
