@@ -212,21 +212,37 @@ impl Correction {
         state
     }
 
-    /// Corrects the controller's command `u` at perceived state `z` (with a lead, at the
-    /// state led through what is in flight, where the command will execute).
-    pub fn step(&self, episode: &mut EpisodeState, z: &[f64], u: &[f64]) -> Corrected {
-        let Some(_) = &self.delay_lead else {
-            return self.command_in_order(self.order, z, u);
-        };
-        let at = self.lead_state(episode, z);
-        let corrected = self.command_in_order(self.order, &at, u);
-        // The lead model is the source model: it is rolled with what the dynamics block saw.
-        let seen = match self.order {
-            CommandOrder::DynThenPol => u.to_vec(),
-            CommandOrder::PolThenDyn => self.pol_invert(u),
-        };
-        episode.in_flight.pop_front();
-        episode.in_flight.push_back(seen);
+    /// One control step of the correction: the controller acts on the perceived state led
+    /// through what is in flight ([`Correction::lead_state`]; `z` itself without a lead),
+    /// and its command is corrected at that state ([`Correction::step`]). The closed loop
+    /// and the open-loop replay both run this.
+    pub fn act<S>(
+        &self,
+        episode: &mut EpisodeState,
+        z: &[f64],
+        perceived: &S,
+        controller: &mut crate::probe::Controller<'_, S>,
+    ) -> Corrected {
+        let led = self.lead_state(episode, z);
+        let command = controller(perceived, &led);
+        self.step(episode, &led, &command)
+    }
+
+    /// Corrects the controller's command `u` at state `at`, the one the command will execute
+    /// in: the led state with a lead ([`Correction::lead_state`]), the perceived `z`
+    /// without one.
+    pub fn step(&self, episode: &mut EpisodeState, at: &[f64], u: &[f64]) -> Corrected {
+        let corrected = self.command_in_order(self.order, at, u);
+        if self.delay_lead.is_some() {
+            // The lead model is the source model: it is rolled with what the dynamics
+            // block saw.
+            let seen = match self.order {
+                CommandOrder::DynThenPol => u.to_vec(),
+                CommandOrder::PolThenDyn => self.pol_invert(u),
+            };
+            episode.in_flight.pop_front();
+            episode.in_flight.push_back(seen);
+        }
         corrected
     }
 
@@ -383,8 +399,8 @@ pub struct SingleFits {
     pub dynamics_choice: RidgeMixChoice,
     /// Action delay found in the dynamics single.
     pub delay: DelayEstimate,
-    /// The model its lead predicts with (`crate::identify::lead_model`); `None` without a
-    /// delay.
+    /// The model its lead predicts with (`crate::identify::lead_model`); fitted exactly when
+    /// `delay` is above 0.
     pub lead_model: Option<DynamicsModel>,
     /// Leading action entries the dynamics correction may change.
     pub corrected_dim: usize,
@@ -409,8 +425,7 @@ impl SingleFits {
 
     /// The lead that compensates the dynamics single's measured delay; `None` without one.
     pub fn delay_lead(&self) -> Option<DelayLead> {
-        let model = self.lead_model.clone()?;
-        (self.delay.delay > 0).then_some(DelayLead {
+        self.lead_model.clone().map(|model| DelayLead {
             steps: self.delay.delay,
             model,
         })
@@ -533,7 +548,7 @@ pub struct OracleFit {
     pub source_dynamics: DynamicsModel,
     pub dynamics_choice: RidgeMixChoice,
     pub delay: DelayEstimate,
-    /// The model its lead predicts with; `None` without a delay.
+    /// The model its lead predicts with; fitted exactly when `delay` is above 0.
     pub lead_model: Option<DynamicsModel>,
     pub corrected_dim: usize,
     pub condition_limit: f64,
@@ -554,7 +569,7 @@ pub fn oracle_mixed(fit: &OracleFit) -> Result<Arm> {
         fit.condition_limit,
         CommandOrder::DynThenPol,
     )?;
-    if let (true, Some(model)) = (fit.delay.delay > 0, &fit.lead_model) {
+    if let Some(model) = &fit.lead_model {
         correction.delay_lead = Some(DelayLead {
             steps: fit.delay.delay,
             model: model.clone(),

@@ -302,9 +302,10 @@ pub fn lead_model(
 
 /// The lead model's ridge: only enough to keep the Gram matrix definite. The ridge is on
 /// unscaled features, and the velocity entries of `z` are millimetres per step, so a firmer
-/// one shrinks exactly the coefficients a prediction needs: on StackCube seed 4 the lead's
-/// one-step TCP error is 0.6 mm at 1e-6 and 27 mm at the residual configs' 1e-2
-/// (`eval/examples/delay_lead.rs`).
+/// one shrinks exactly the coefficients a prediction needs: on StackCube seed 4
+/// (`eval/examples/delay_lead.rs`), the lead model's one-step TCP error along source
+/// episodes is 2.8 mm of 9.0 mm moved at 1e-6 and 5.0 mm at the residual configs' 1e-2, and
+/// the delay single's own inverse 4 / 4 against 2 / 4.
 pub const LEAD_RIDGE: f64 = 1e-6;
 
 /// Dynamics models from a training mask's probes.

@@ -242,9 +242,9 @@ pub fn open_loop_commands<S, E>(
     (0..steps)
         .map(|t| {
             let (z, perceived) = perceive(t, &correction.obs)?;
-            let led = correction.lead_state(&episode, &z);
-            let command = controller(&perceived, &led);
-            Ok(correction.step(&mut episode, &z, &command).command)
+            Ok(correction
+                .act(&mut episode, &z, &perceived, controller)
+                .command)
         })
         .collect()
 }

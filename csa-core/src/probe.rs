@@ -277,9 +277,7 @@ pub fn run_episode<P: ClosedLoopPlant>(
         let (z, perceived) = plant
             .perceive(&correction.obs)
             .map_err(|e| CsaError::probe("plant perception", e))?;
-        let led = correction.lead_state(&episode, &z);
-        let command = controller(&perceived, &led);
-        let corrected = correction.step(&mut episode, &z, &command);
+        let corrected = correction.act(&mut episode, &z, &perceived, controller);
         total_correction += corrected
             .action_correction
             .iter()

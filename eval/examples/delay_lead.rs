@@ -99,7 +99,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 } else {
                     solver.act(&unflatten(&state, &tz))
                 };
-                let _ = lead_only.step(&mut episode, &z, &action);
+                let _ = lead_only.step(&mut episode, &predicted, &action);
                 let (outcome, _) = env.step(&action)?;
                 state = env.true_state();
                 if outcome.terminated {
@@ -149,14 +149,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 .sqrt();
             n += 1;
             let action = solver.act(&unflatten(&state, &predicted));
-            let command = if std::env::var("TWIN").is_ok() {
-                let _ = own.step(&mut episode, &z, &action);
-                own.dynamics
-                    .as_ref()
-                    .map_or(action.clone(), |c| c.correct(&tz, &action))
-            } else {
-                own.step(&mut episode, &z, &action).command
-            };
+            let command = own.step(&mut episode, &predicted, &action).command;
             let (outcome, _) = env.step(&command)?;
             state = env.true_state();
             if outcome.terminated {

@@ -445,19 +445,18 @@ fn act_led(solver: &mut dyn tasks::solver::Solver, seen: &TaskState, led: &[f64]
     }
 }
 
-/// The true states of one source solver episode from `seed`, up to its end or budget.
-pub fn record_source(env: &mut ShiftedEnv, seed: u64) -> Result<Vec<TaskState>, TaskError> {
-    let mut solver = env.env().solver();
-    let mut state = env.reset(seed)?;
+/// The true states of one source solver episode from `seed` (`tasks::run_episode_observed`,
+/// the one scripted episode loop): the state before each of its steps.
+pub fn record_source(env: &mut tasks::Env, seed: u64) -> Result<Vec<TaskState>, TaskError> {
+    let mut solver = env.solver();
+    let budget = env.entry().solver_budget;
     let mut states = Vec::new();
-    for _ in 0..env.env().entry().solver_budget {
-        states.push(state.clone());
-        let (outcome, _) = env.step(&solver.act(&state))?;
-        state = env.true_state();
-        if outcome.terminated {
-            break;
-        }
-    }
+    tasks::run_episode_observed(env, solver.as_mut(), seed, budget, &mut |event| {
+        states.push(event.env.state());
+        Ok(())
+    })?;
+    // The last observation is the state after the last step, which no step starts from.
+    states.pop();
     Ok(states)
 }
 

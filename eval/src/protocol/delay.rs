@@ -175,7 +175,7 @@ impl ProtocolKind for Delay {
         let mut source = fitted.deployment(protocol, Mask::SOURCE)?;
         let recorded = fitted.episodes[..c.stress_episodes]
             .iter()
-            .map(|&e| record_source(&mut source, e))
+            .map(|&e| record_source(source.env_mut(), e))
             .collect::<Result<Vec<_>, _>>()?;
         for (pair, mask) in STRESS_PAIRS {
             let env = fitted.deployment(protocol, mask)?;
