@@ -182,8 +182,8 @@ pub struct AppearanceShift {
 
 /// Action-interface factor `g` on the arm part of the command: executed `= A u + b`.
 ///
-/// `A` is `diag(scale)` or `matrix` (not both); `b` is `bias`; missing parts are identity
-/// and zero.
+/// `A` is `diag(scale)`, `matrix`, or the rotation `rotation_z_deg` (one of them); `b` is
+/// `bias`; missing parts are identity and zero.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PolicyShift {
@@ -194,7 +194,15 @@ pub struct PolicyShift {
     /// Row-major square matrix.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub matrix: Option<Vec<Vec<Magnitude>>>,
+    /// A turn of the TCP translation by this many degrees about the world z axis
+    /// (counter-clockwise seen from above): `A = [[c, -s, 0], [s, c, 0], [0, 0, 1]]` on the
+    /// three translation entries. A convenience for sweeps over the angle.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotation_z_deg: Option<Magnitude>,
 }
+
+/// The fields of [`PolicyShift`] that each define `A`; a spec sets at most one.
+const POLICY_MATRIX_FIELDS: [&str; 3] = ["matrix", "scale", "rotation_z_deg"];
 
 /// Dynamics factor `f`: multipliers on the simulation model and a constant action delay.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
@@ -244,6 +252,7 @@ const POLICY_KEYS: &[(&str, Schema)] = &[
     ("scale", Schema::List(&Schema::Magnitude)),
     ("bias", Schema::List(&Schema::Magnitude)),
     ("matrix", Schema::List(&Schema::List(&Schema::Magnitude))),
+    ("rotation_z_deg", Schema::Magnitude),
 ];
 const DYNAMICS_KEYS: &[(&str, Schema)] = &[
     ("object_mass", Schema::Magnitude),
@@ -334,8 +343,9 @@ impl ShiftSpec {
     }
 
     /// The same spec with one scalar magnitude set, by its dotted path (e.g.
-    /// `dynamics.actuator_gain`, `observation.pixel.dx`), then validated again: what a
-    /// sweep cell deploys. A path that names no scalar magnitude is
+    /// `dynamics.actuator_gain`, `observation.pixel.dx`, `policy.rotation_z_deg`), then
+    /// validated again: what a sweep cell deploys. Setting `policy.rotation_z_deg` replaces
+    /// the spec's `policy.matrix` or `policy.scale`, which it would otherwise conflict with. A path that names no scalar magnitude is
     /// [`CsaError::UnknownField`] with the keys allowed there; a value the spec's rules
     /// refuse is the error those rules give, naming the field.
     pub fn with_value(&self, path: &str, value: f64) -> Result<ShiftSpec> {
@@ -403,7 +413,14 @@ impl ShiftSpec {
                 .as_table_mut()
                 .expect("the schema walk above checked this is a table");
         }
-        at.insert(segments[segments.len() - 1].to_string(), leaf);
+        let leaf_name = segments[segments.len() - 1];
+        // A swept rotation replaces whatever else defined the policy's matrix.
+        if segments[0] == "policy" && POLICY_MATRIX_FIELDS.contains(&leaf_name) {
+            for other in POLICY_MATRIX_FIELDS.iter().filter(|f| **f != leaf_name) {
+                at.remove(*other);
+            }
+        }
+        at.insert(leaf_name.to_string(), leaf);
         ShiftSpec::from_toml_table(table)
     }
 
@@ -569,20 +586,37 @@ fn check_opt(
 }
 
 fn validate_policy(policy: &PolicyShift) -> Result<()> {
-    if policy.scale.is_none() && policy.bias.is_none() && policy.matrix.is_none() {
+    if policy.scale.is_none()
+        && policy.bias.is_none()
+        && policy.matrix.is_none()
+        && policy.rotation_z_deg.is_none()
+    {
         return Err(empty("policy"));
     }
-    if policy.scale.is_some() && policy.matrix.is_some() {
+    let set = [
+        policy.matrix.is_some(),
+        policy.scale.is_some(),
+        policy.rotation_z_deg.is_some(),
+    ];
+    let mut given = POLICY_MATRIX_FIELDS
+        .iter()
+        .zip(set)
+        .filter_map(|(f, s)| s.then_some(*f));
+    if let (Some(first), Some(second)) = (given.next(), given.next()) {
         return Err(CsaError::ConflictingFields {
-            field: "policy.matrix".into(),
-            other: "policy.scale".into(),
+            field: format!("policy.{first}"),
+            other: format!("policy.{second}"),
         });
+    }
+    if let Some(angle) = &policy.rotation_z_deg {
+        angle.check_finite_range("policy.rotation_z_deg")?;
     }
     let dim = policy
         .matrix
         .as_ref()
         .map(Vec::len)
         .or(policy.scale.as_ref().map(Vec::len))
+        .or(policy.rotation_z_deg.map(|_| 3))
         .or(policy.bias.as_ref().map(Vec::len))
         .unwrap_or(0);
     if dim == 0 {
@@ -647,6 +681,12 @@ fn policy_matrix(policy: &PolicyShift, mut value: impl FnMut(&Magnitude) -> f64)
             }
         }
         (a, dim)
+    } else if let Some(angle) = &policy.rotation_z_deg {
+        let (s, c) = value(angle).to_radians().sin_cos();
+        (
+            DMatrix::from_row_slice(3, 3, &[c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0]),
+            3,
+        )
     } else if let Some(scale) = &policy.scale {
         let diag: Vec<f64> = scale.iter().map(&mut value).collect();
         (
@@ -669,6 +709,9 @@ fn check_invertible(remap: &PolicyRemap, policy: &PolicyShift) -> Result<()> {
         "policy.matrix"
     } else if policy.scale.is_some() {
         "policy.scale"
+    } else if policy.rotation_z_deg.is_some() {
+        // A rotation is always invertible.
+        return Ok(());
     } else {
         // Bias only: the matrix is the identity.
         return Ok(());
@@ -807,6 +850,38 @@ delay = { min = 1, max = 2 }
         assert!(added.mask().dynamics);
         let delay = spec.with_value("dynamics.delay", 3.0).unwrap();
         assert_eq!(delay.dynamics.unwrap().delay, Some(StepMagnitude::Value(3)));
+    }
+
+    #[test]
+    fn a_rotation_about_z_is_a_policy_matrix_and_a_swept_one_replaces_the_matrix() {
+        let spec = ShiftSpec::from_toml_str("[policy]\nrotation_z_deg = 90.0\n").unwrap();
+        let remap = spec
+            .sample(&mut ChaCha8Rng::seed_from_u64(0))
+            .unwrap()
+            .policy
+            .unwrap();
+        // +x turns into +y, +y into -x, z stays.
+        let expected = DMatrix::from_row_slice(3, 3, &[0., -1., 0., 1., 0., 0., 0., 0., 1.]);
+        assert!((remap.a - expected).abs().max() < 1e-15);
+        assert_eq!(remap.b, DVector::zeros(3));
+        let both = ShiftSpec::from_toml_str(
+            "[policy]\nrotation_z_deg = 90.0\nmatrix = [[1.0, 0.0], [0.0, 1.0]]\n",
+        )
+        .unwrap_err();
+        assert_eq!(both.field(), Some("policy.matrix"));
+        let bias = ShiftSpec::from_toml_str("[policy]\nrotation_z_deg = 9.0\nbias = [0.0]\n");
+        assert_eq!(bias.unwrap_err().field(), Some("policy.bias"));
+        let full = ShiftSpec::from_toml_str(FULL).unwrap();
+        assert!(full.policy.as_ref().unwrap().matrix.is_some());
+        let turned = full.with_value("policy.rotation_z_deg", 45.0).unwrap();
+        let p = turned.policy.as_ref().unwrap();
+        assert_eq!(p.rotation_z_deg, Some(Magnitude::Value(45.0)));
+        assert!(p.matrix.is_none() && p.scale.is_none());
+        assert_eq!(p.bias, full.policy.as_ref().unwrap().bias);
+        let err = full
+            .with_value("policy.rotation_z_deg", f64::NAN)
+            .unwrap_err();
+        assert_eq!(err.field(), Some("policy.rotation_z_deg"));
     }
 
     #[test]

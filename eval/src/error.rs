@@ -57,6 +57,18 @@ pub enum EvalError {
     )]
     StaleResults { path: PathBuf },
 
+    /// Units of a run failed; the others were computed and kept.
+    #[error("{} unit(s) of {dir} failed:\n  {}", failed.len(), failed.join("\n  "))]
+    UnitsFailed { dir: PathBuf, failed: Vec<String> },
+
+    /// A merge found units without seed files.
+    #[error("{dir}: {} unit(s) have no seed file yet: {}", units.len(), units.join(", "))]
+    UnitsMissing { dir: PathBuf, units: Vec<String> },
+
+    /// The Slurm backend could not submit, or jobs it submitted did not all complete.
+    #[error("slurm: {0}")]
+    Slurm(String),
+
     /// A fit or an arm in csa-core failed.
     #[error("fit failed")]
     Fit(#[from] csa_core::CsaError),

@@ -14,9 +14,11 @@ pub mod protocol;
 pub mod results;
 pub mod rollout;
 pub mod rules;
+pub mod slurm;
 pub mod solve;
 pub mod stats;
 pub mod summary;
 pub mod sweep;
+pub mod work;
 
 pub use error::EvalError;

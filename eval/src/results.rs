@@ -30,6 +30,13 @@ impl ResultsDir {
         }
     }
 
+    /// The run folder at `path` itself.
+    pub fn at(path: &Path) -> ResultsDir {
+        ResultsDir {
+            root: path.to_path_buf(),
+        }
+    }
+
     pub fn path(&self) -> &Path {
         &self.root
     }
@@ -69,6 +76,40 @@ impl ResultsDir {
             Err(err) if err.kind() == std::io::ErrorKind::NotFound => Ok(None),
             Err(err) => Err(EvalError::io(path)(err)),
         }
+    }
+
+    /// Whether a unit wrote `seeds/<seed>.json`.
+    pub fn has_seed(&self, seed: u64) -> bool {
+        self.seed_path(seed).is_file()
+    }
+
+    fn failure_path(&self, seed: u64) -> PathBuf {
+        self.root.join("failed").join(format!("{seed}.txt"))
+    }
+
+    /// Records why a seed failed (`failed/<seed>.txt`), for `csa status`.
+    pub fn write_failure(&self, seed: u64, error: &str) -> Result<(), EvalError> {
+        write_atomic(&self.failure_path(seed), format!("{error}\n").as_bytes())
+    }
+
+    /// Removes a seed's failure record, if any.
+    pub fn clear_failure(&self, seed: u64) -> Result<(), EvalError> {
+        let path = self.failure_path(seed);
+        match std::fs::remove_file(&path) {
+            Err(err) if err.kind() != std::io::ErrorKind::NotFound => Err(EvalError::io(path)(err)),
+            _ => {
+                // The folder goes once its last record does (it fails while others remain).
+                let _ = std::fs::remove_dir(self.root.join("failed"));
+                Ok(())
+            }
+        }
+    }
+
+    /// The recorded error of a failed seed.
+    pub fn failure(&self, seed: u64) -> Option<String> {
+        std::fs::read_to_string(self.failure_path(seed))
+            .ok()
+            .map(|t| t.trim_end().to_string())
     }
 
     pub fn write_seed(&self, result: &SeedResult) -> Result<(), EvalError> {

@@ -14,7 +14,6 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use csa_core::{ArmKind, Factor};
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::EvalError;
@@ -61,6 +60,14 @@ impl std::str::FromStr for Axis {
             field: field.to_string(),
             values,
         })
+    }
+}
+
+impl std::fmt::Display for Axis {
+    /// The `--set` argument it parses from; values print in Rust's shortest round-trip form.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let values: Vec<String> = self.values.iter().map(f64::to_string).collect();
+        write!(f, "{}={}", self.field, values.join(","))
     }
 }
 
@@ -285,186 +292,187 @@ pub struct SweepReport {
 /// inverse (the figure's error bars; `sweep.json` keeps only the means).
 pub type SingleBands = Vec<BTreeMap<String, [[f64; 2]; 2]>>;
 
-enum Unit {
-    Singles(SinglesSeed),
-    Arms(SeedResult),
+impl Sweep {
+    /// Writes every cell's resolved config (the marker line names what the cell measures);
+    /// `fresh` first discards the sweep's earlier results.
+    pub(crate) fn prepare(&self, results_root: &Path, fresh: bool) -> Result<(), EvalError> {
+        let dir = self.dir(results_root);
+        if fresh && dir.exists() {
+            std::fs::remove_dir_all(&dir).map_err(EvalError::io(&dir))?;
+        }
+        let marker = match self.mode {
+            SweepMode::Singles => "# sweep cell: singles\n",
+            SweepMode::Arms => "# sweep cell: held-out arms\n",
+        };
+        for cell in &self.cells {
+            let text = format!("{marker}{}", resolved_config(&cell.protocol)?);
+            self.cell_dir(results_root, cell).prepare(&text, false)?;
+        }
+        Ok(())
+    }
+
+    /// The results folder of cell `c`.
+    pub(crate) fn cell_results(&self, results_root: &Path, c: usize) -> ResultsDir {
+        self.cell_dir(results_root, &self.cells[c])
+    }
+
+    /// One (cell, seed) unit through the kind's own per-seed code, written to the cell's
+    /// `seeds/<n>.json`.
+    pub(crate) fn compute_unit(
+        &self,
+        results_root: &Path,
+        c: usize,
+        seed: u64,
+    ) -> Result<(), EvalError> {
+        let cell = &self.cells[c];
+        let out = self.cell_dir(results_root, cell);
+        let kind = cell.protocol.kind();
+        match self.mode {
+            SweepMode::Singles => {
+                let table = kind.singles(&cell.protocol, seed)?;
+                let record = SinglesSeed {
+                    seed,
+                    singles: table
+                        .into_iter()
+                        .map(|(f, s)| (f.mask().to_string(), s))
+                        .collect(),
+                };
+                out.write_seed_as(seed, &record)
+            }
+            SweepMode::Arms => {
+                let r = kind.run_seed(&cell.protocol, seed, kind.held_out())?;
+                out.write_seed(&r)
+            }
+        }
+    }
+
+    /// Reads every unit's seed file back and writes `sweep.json`, `sweep.md`, the figure
+    /// (and, in arms mode, each cell's `summary.json` and `table.md`). Every unit must be
+    /// done; what a run computed and what it resumed give the same bytes.
+    pub(crate) fn merge(&self, results_root: &Path) -> Result<SweepSummary, EvalError> {
+        let dir = self.dir(results_root);
+        let seeds = self.seeds();
+        let episodes = self.protocol.common.episodes_per_mix;
+        let resamples = self.protocol.common.bootstrap_resamples;
+        let first_seed = self.protocol.common.first_seed;
+        let mut cells = Vec::new();
+        let mut bands = Vec::new();
+        for cell in &self.cells {
+            let out = self.cell_dir(results_root, cell);
+            let set = cell.set.iter().cloned().collect();
+            match self.mode {
+                SweepMode::Singles => {
+                    let records: Vec<SinglesSeed> = seeds
+                        .iter()
+                        .map(|&s| crate::work::read_seed(&out, s))
+                        .collect::<Result<_, _>>()?;
+                    let mut singles = BTreeMap::new();
+                    let mut band = BTreeMap::new();
+                    for factor in Factor::ALL {
+                        let key = factor.mask().to_string();
+                        let scores: Vec<&SingleScores> =
+                            records.iter().filter_map(|r| r.singles.get(&key)).collect();
+                        if scores.is_empty() {
+                            continue;
+                        }
+                        let own: Vec<f64> = scores.iter().map(|s| s.own_inverse).collect();
+                        let zero: Vec<f64> = scores.iter().map(|s| s.zero_shot).collect();
+                        band.insert(
+                            key.clone(),
+                            [
+                                stats::interval(&zero, resamples, first_seed).ci95_bootstrap,
+                                stats::interval(&own, resamples, first_seed).ci95_bootstrap,
+                            ],
+                        );
+                        singles.insert(
+                            key,
+                            SingleCell {
+                                zero_shot: stats::mean(&zero),
+                                own_inverse: stats::mean(&own),
+                                n: scores.len() * episodes,
+                            },
+                        );
+                    }
+                    bands.push(band);
+                    cells.push(CellSummary {
+                        set,
+                        singles: Some(singles),
+                        arms: None,
+                    });
+                }
+                SweepMode::Arms => {
+                    let results: Vec<SeedResult> = seeds
+                        .iter()
+                        .map(|&s| crate::work::read_seed(&out, s))
+                        .collect::<Result<_, _>>()?;
+                    let kind = cell.protocol.kind();
+                    let summary = Summary::from_seeds(
+                        cell.protocol.id(),
+                        kind.held_out(),
+                        &results,
+                        cell.protocol.common.bootstrap_resamples,
+                        cell.protocol.common.first_seed,
+                        kind.decision(),
+                    );
+                    out.write_summary(&summary)?;
+                    let arms = summary
+                        .arms
+                        .iter()
+                        .map(|(&arm, a)| {
+                            (
+                                arm,
+                                ArmCell {
+                                    success_mean: a.success_mean,
+                                    ci95_bootstrap: a.ci95_bootstrap,
+                                },
+                            )
+                        })
+                        .collect();
+                    cells.push(CellSummary {
+                        set,
+                        singles: None,
+                        arms: Some(arms),
+                    });
+                }
+            }
+        }
+        let summary = SweepSummary {
+            protocol: self.protocol.id().to_string(),
+            fields: self.axes.iter().map(|a| a.field.clone()).collect(),
+            seeds,
+            cells,
+        };
+        let mut json = serde_json::to_vec_pretty(&summary).expect("sweep summaries serialize");
+        json.push(b'\n');
+        write_atomic(&dir.join("sweep.json"), &json)?;
+        write_atomic(
+            &dir.join("sweep.md"),
+            table_markdown(self, &summary).as_bytes(),
+        )?;
+        crate::figure::sweep_plot(self, &summary, &bands, &dir.join("sweep.png"))?;
+        Ok(summary)
+    }
 }
 
 /// Runs (or resumes) every (cell, seed) unit on the caller's rayon pool, then writes
-/// `sweep.json`, `sweep.md` and the figure. `progress` is called once per finished unit.
+/// `sweep.json`, `sweep.md` and the figure: [`crate::work::run_local`] on the sweep.
+/// `progress` is called once per finished unit.
 pub fn run(
     sweep: &Sweep,
     results_root: &Path,
     fresh: bool,
     progress: &(dyn Fn() + Sync),
 ) -> Result<SweepReport, EvalError> {
-    let dir = sweep.dir(results_root);
-    if fresh && dir.exists() {
-        std::fs::remove_dir_all(&dir).map_err(EvalError::io(&dir))?;
-    }
-    let marker = match sweep.mode {
-        SweepMode::Singles => "# sweep cell: singles\n",
-        SweepMode::Arms => "# sweep cell: held-out arms\n",
+    let work = crate::work::Work::Sweep(sweep.clone());
+    let report = crate::work::run_local(&work, results_root, fresh, &|_| progress())?;
+    let crate::work::Merged::Sweep(summary) = report.merged else {
+        unreachable!("a sweep merges into a sweep summary")
     };
-    for cell in &sweep.cells {
-        let text = format!("{marker}{}", resolved_config(&cell.protocol)?);
-        sweep.cell_dir(results_root, cell).prepare(&text, false)?;
-    }
-    let seeds = sweep.seeds();
-    let units: Vec<(usize, u64)> = (0..sweep.cells.len())
-        .flat_map(|c| seeds.iter().map(move |&s| (c, s)))
-        .collect();
-    let done: Vec<Result<(Unit, bool), EvalError>> = units
-        .par_iter()
-        .map(|&(c, seed)| {
-            let cell = &sweep.cells[c];
-            let out = sweep.cell_dir(results_root, cell);
-            let kind = cell.protocol.kind();
-            let unit = match sweep.mode {
-                SweepMode::Singles => match out.load_seed::<SinglesSeed>(seed)? {
-                    Some(s) => (Unit::Singles(s), true),
-                    None => {
-                        let table = kind.singles(&cell.protocol, seed)?;
-                        let record = SinglesSeed {
-                            seed,
-                            singles: table
-                                .into_iter()
-                                .map(|(f, s)| (f.mask().to_string(), s))
-                                .collect(),
-                        };
-                        out.write_seed_as(seed, &record)?;
-                        (Unit::Singles(record), false)
-                    }
-                },
-                SweepMode::Arms => match out.load_seed::<SeedResult>(seed)? {
-                    Some(r) => (Unit::Arms(r), true),
-                    None => {
-                        let r = kind.run_seed(&cell.protocol, seed, kind.held_out())?;
-                        out.write_seed(&r)?;
-                        (Unit::Arms(r), false)
-                    }
-                },
-            };
-            progress();
-            Ok(unit)
-        })
-        .collect();
-    let done: Vec<(Unit, bool)> = done.into_iter().collect::<Result<_, _>>()?;
-    let resumed = done.iter().filter(|(_, r)| *r).count();
-    let computed = done.len() - resumed;
-    let mut per_cell: Vec<Vec<Unit>> = (0..sweep.cells.len()).map(|_| Vec::new()).collect();
-    for ((c, _), (unit, _)) in units.iter().zip(done) {
-        per_cell[*c].push(unit);
-    }
-    let episodes = sweep.protocol.common.episodes_per_mix;
-    let mut cells = Vec::new();
-    let mut bands = Vec::new();
-    for (cell, units) in sweep.cells.iter().zip(per_cell) {
-        let set = cell.set.iter().cloned().collect();
-        match sweep.mode {
-            SweepMode::Singles => {
-                let records: Vec<SinglesSeed> = units
-                    .into_iter()
-                    .map(|u| match u {
-                        Unit::Singles(s) => s,
-                        Unit::Arms(_) => unreachable!("one mode per sweep"),
-                    })
-                    .collect();
-                let mut singles = BTreeMap::new();
-                let mut band = BTreeMap::new();
-                for factor in Factor::ALL {
-                    let key = factor.mask().to_string();
-                    let scores: Vec<&SingleScores> =
-                        records.iter().filter_map(|r| r.singles.get(&key)).collect();
-                    if scores.is_empty() {
-                        continue;
-                    }
-                    let own: Vec<f64> = scores.iter().map(|s| s.own_inverse).collect();
-                    let zero: Vec<f64> = scores.iter().map(|s| s.zero_shot).collect();
-                    let resamples = sweep.protocol.common.bootstrap_resamples;
-                    band.insert(
-                        key.clone(),
-                        [
-                            stats::interval(&zero, resamples, sweep.protocol.common.first_seed)
-                                .ci95_bootstrap,
-                            stats::interval(&own, resamples, sweep.protocol.common.first_seed)
-                                .ci95_bootstrap,
-                        ],
-                    );
-                    singles.insert(
-                        key,
-                        SingleCell {
-                            zero_shot: stats::mean(&zero),
-                            own_inverse: stats::mean(&own),
-                            n: scores.len() * episodes,
-                        },
-                    );
-                }
-                bands.push(band);
-                cells.push(CellSummary {
-                    set,
-                    singles: Some(singles),
-                    arms: None,
-                });
-            }
-            SweepMode::Arms => {
-                let seeds: Vec<SeedResult> = units
-                    .into_iter()
-                    .map(|u| match u {
-                        Unit::Arms(r) => r,
-                        Unit::Singles(_) => unreachable!("one mode per sweep"),
-                    })
-                    .collect();
-                let kind = cell.protocol.kind();
-                let summary = Summary::from_seeds(
-                    cell.protocol.id(),
-                    kind.held_out(),
-                    &seeds,
-                    cell.protocol.common.bootstrap_resamples,
-                    cell.protocol.common.first_seed,
-                    kind.decision(),
-                );
-                sweep.cell_dir(results_root, cell).write_summary(&summary)?;
-                let arms = summary
-                    .arms
-                    .iter()
-                    .map(|(&arm, a)| {
-                        (
-                            arm,
-                            ArmCell {
-                                success_mean: a.success_mean,
-                                ci95_bootstrap: a.ci95_bootstrap,
-                            },
-                        )
-                    })
-                    .collect();
-                cells.push(CellSummary {
-                    set,
-                    singles: None,
-                    arms: Some(arms),
-                });
-            }
-        }
-    }
-    let summary = SweepSummary {
-        protocol: sweep.protocol.id().to_string(),
-        fields: sweep.axes.iter().map(|a| a.field.clone()).collect(),
-        seeds,
-        cells,
-    };
-    let mut json = serde_json::to_vec_pretty(&summary).expect("sweep summaries serialize");
-    json.push(b'\n');
-    write_atomic(&dir.join("sweep.json"), &json)?;
-    write_atomic(
-        &dir.join("sweep.md"),
-        table_markdown(sweep, &summary).as_bytes(),
-    )?;
-    crate::figure::sweep_plot(sweep, &summary, &bands, &dir.join("sweep.png"))?;
     Ok(SweepReport {
         summary,
-        resumed,
-        computed,
-        dir,
+        resumed: report.resumed,
+        computed: report.computed,
+        dir: report.dir,
     })
 }
 

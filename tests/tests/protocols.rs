@@ -372,3 +372,100 @@ fn the_delay_stress_separates_the_commutative_pair_from_the_delay_pair() {
         assert_eq!(x("delay"), 2.0, "{}", p.id());
     }
 }
+
+/// The local backend keeps going when a unit fails: the other units' seed files are kept,
+/// the failed one leaves its error in `failed/<seed>.txt` (what `csa status` reads), the
+/// merge refuses to run without it, and the rerun computes only that unit.
+#[test]
+fn a_failed_unit_is_recorded_the_others_are_kept_and_the_rerun_computes_it_alone() {
+    use eval::work::{UnitState, status};
+    use eval::work::{Work, run_local};
+    let axes = vec!["dynamics.actuator_gain=0.97,0.99".parse().unwrap()];
+    let s = Sweep::new(small_stack(), axes, SweepMode::Singles, 3..5, None).unwrap();
+    let work = Work::Sweep(s.clone());
+    let root = scratch("failed-unit");
+    let cell = s.dir(&root).join("cells/dynamics.actuator_gain=0.99");
+    // A directory where the seed's temporary file goes: writing the seed file fails.
+    let blocker = cell.join("seeds/4.tmp");
+    std::fs::create_dir_all(&blocker).unwrap();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    let err = pool
+        .install(|| run_local(&work, &root, false, &|_| {}))
+        .unwrap_err();
+    match &err {
+        eval::EvalError::UnitsFailed { failed, .. } => {
+            assert_eq!(failed.len(), 1, "{failed:?}");
+            assert!(
+                failed[0].starts_with("cell dynamics.actuator_gain=0.99 seed 4: "),
+                "{failed:?}"
+            );
+        }
+        other => panic!("expected UnitsFailed, got {other}"),
+    }
+    let units = status(&s.dir(&root)).unwrap();
+    assert_eq!(units.len(), 4);
+    for u in &units {
+        let failed = u.dir == "cells/dynamics.actuator_gain=0.99" && u.seed == 4;
+        match &u.state {
+            UnitState::Failed(e) => assert!(failed && e.contains("4.tmp"), "{u:?}"),
+            UnitState::Done => assert!(!failed, "{u:?}"),
+            _ => panic!("{u:?}"),
+        }
+    }
+    let missing = work.merge(&root).unwrap_err().to_string();
+    assert!(
+        missing.contains("cell dynamics.actuator_gain=0.99 seed 4"),
+        "{missing}"
+    );
+    assert!(!s.dir(&root).join("sweep.json").exists());
+
+    std::fs::remove_dir(&blocker).unwrap();
+    let report = pool
+        .install(|| run_local(&work, &root, false, &|_| {}))
+        .unwrap();
+    assert_eq!((report.computed, report.resumed), (1, 3));
+    assert!(
+        !cell.join("failed").exists(),
+        "the failure record is cleared"
+    );
+    assert!(
+        status(&s.dir(&root))
+            .unwrap()
+            .iter()
+            .all(|u| u.state == UnitState::Done)
+    );
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+/// The recipe the Slurm backend hands its array tasks rebuilds the same sweep the command
+/// line built, through the `--set` text of each axis.
+#[test]
+fn a_work_spec_rebuilds_the_sweep_it_describes() {
+    use eval::work::{Work, WorkSpec};
+    let path = configs_dir().join("stack-residual.toml");
+    let protocol = Protocol::load(&path).unwrap();
+    let axes: Vec<sweep::Axis> = vec![
+        "policy.rotation_z_deg=0,22.5,90".parse().unwrap(),
+        "dynamics.actuator_gain=0.1,0.97".parse().unwrap(),
+    ];
+    let direct = Sweep::new(protocol, axes.clone(), SweepMode::Arms, 2..4, None).unwrap();
+    let spec = WorkSpec::Sweep {
+        config: path,
+        set: axes.iter().map(ToString::to_string).collect(),
+        singles: false,
+        seeds: [2, 4],
+        name: None,
+    };
+    let Work::Sweep(rebuilt) = spec.build().unwrap() else {
+        panic!("a sweep spec builds a sweep")
+    };
+    assert_eq!(rebuilt.name, direct.name);
+    assert_eq!(rebuilt.axes, axes);
+    let sets = |s: &Sweep| s.cells.iter().map(|c| c.dir_name()).collect::<Vec<_>>();
+    assert_eq!(sets(&rebuilt), sets(&direct));
+    assert_eq!(sets(&direct).len(), 6);
+    assert_eq!(rebuilt.seeds(), vec![2, 3]);
+}

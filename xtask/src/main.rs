@@ -6,6 +6,9 @@
 //! - `test`: the same setup, then the whole test suite.
 //! - `bench [--json]`: performance against the C baseline (DESIGN §9).
 //! - `deps`: only the system-package check.
+//! - `slurm-up`, `slurm-down`, `slurm-status`: a real one-node Slurm on this machine
+//!   (`xtask/slurm_local.sh`), for `--backend slurm` and its tests. `test` brings it up
+//!   around the test suite, so the Slurm backend's test runs against the real thing.
 //!
 //! It depends on no crate of ours, so it builds on a machine that lacks MuJoCo and can then
 //! install it.
@@ -63,6 +66,12 @@ enum Cmd {
     },
     /// Check the system packages the build needs (and install them as root).
     Deps,
+    /// Install (as root) and start a one-node Slurm on localhost; returns once it is idle.
+    SlurmUp,
+    /// Cancel its jobs and stop the one-node Slurm that slurm-up started.
+    SlurmDown,
+    /// Exit 0 iff the one-node Slurm is up and its node answers.
+    SlurmStatus,
 }
 
 fn main() -> Result<()> {
@@ -73,10 +82,25 @@ fn main() -> Result<()> {
         Cmd::Deps => packages::ensure(),
         Cmd::Test { cargo_args } => {
             packages::ensure()?;
+            packages::ensure_slurm()?;
+            // The Slurm backend's test needs a cluster: failing to start one fails the run,
+            // and the test itself fails (not skips) when CSA_REQUIRE_SLURM is set.
+            slurm(&root, "up").context(
+                "cannot start the one-node Slurm the backend test needs (see the lines above)",
+            )?;
             let mut args = vec!["test", "--workspace", "--no-fail-fast"];
             args.extend(cargo_args.iter().map(String::as_str));
-            cargo(&args)
+            let tested = cargo_with_env(&args, &[("CSA_REQUIRE_SLURM", "1")]);
+            let stopped = slurm(&root, "down");
+            tested?;
+            stopped
         }
+        Cmd::SlurmUp => {
+            packages::ensure_slurm()?;
+            slurm(&root, "up")
+        }
+        Cmd::SlurmDown => slurm(&root, "down"),
+        Cmd::SlurmStatus => slurm(&root, "status"),
         Cmd::Reproduce(args) => {
             packages::ensure()?;
             reproduce(&root, &args)
@@ -200,12 +224,24 @@ fn run(command: &mut Command) -> Result<()> {
     Ok(())
 }
 
+/// `xtask/slurm_local.sh ACTION`.
+fn slurm(root: &Path, action: &str) -> Result<()> {
+    run(Command::new("bash")
+        .arg(root.join("xtask/slurm_local.sh"))
+        .arg(action))
+}
+
 /// Runs cargo with the given arguments, failing if it fails.
 pub(crate) fn cargo(args: &[&str]) -> Result<()> {
+    cargo_with_env(args, &[])
+}
+
+fn cargo_with_env(args: &[&str], env: &[(&str, &str)]) -> Result<()> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     eprintln!("xtask: cargo {}", args.join(" "));
     let status = Command::new(&cargo)
         .args(args)
+        .envs(env.iter().copied())
         .status()
         .with_context(|| format!("cannot run {cargo}"))?;
     if !status.success() {

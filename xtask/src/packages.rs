@@ -38,6 +38,23 @@ const REQUIRED: &[(&str, &str)] = &[
     ),
 ];
 
+/// What `--backend slurm`'s test needs: a real one-node Slurm (`xtask/slurm_local.sh`).
+const SLURM: &[(&str, &str)] = &[
+    (
+        "slurmctld",
+        "the Slurm controller of the one-node test cluster",
+    ),
+    (
+        "slurmd",
+        "the Slurm node daemon of the one-node test cluster",
+    ),
+    (
+        "slurm-client",
+        "sbatch, squeue, scontrol for the Slurm backend",
+    ),
+    ("munge", "Slurm's authentication daemon"),
+];
+
 fn installed(package: &str) -> bool {
     Command::new("dpkg-query")
         .args(["-W", "-f=${db:Status-Status}", package])
@@ -58,7 +75,16 @@ fn is_root() -> bool {
 /// Checks every required package; installs the missing ones as root, otherwise fails with the
 /// exact command to run.
 pub fn ensure() -> Result<()> {
-    let missing: Vec<&str> = REQUIRED
+    ensure_packages(REQUIRED)
+}
+
+/// The same for the Slurm packages the test suite's cluster needs.
+pub fn ensure_slurm() -> Result<()> {
+    ensure_packages(SLURM)
+}
+
+fn ensure_packages(required: &[(&str, &str)]) -> Result<()> {
+    let missing: Vec<&str> = required
         .iter()
         .map(|(p, _)| *p)
         .filter(|p| !installed(p))
@@ -66,7 +92,7 @@ pub fn ensure() -> Result<()> {
     if missing.is_empty() {
         return Ok(());
     }
-    for (package, why) in REQUIRED.iter().filter(|(p, _)| missing.contains(p)) {
+    for (package, why) in required.iter().filter(|(p, _)| missing.contains(p)) {
         eprintln!("xtask: missing {package}: {why}");
     }
     let command = format!(

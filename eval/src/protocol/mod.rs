@@ -22,7 +22,6 @@ use std::sync::Arc;
 
 use csa_core::{ArmKind, Mask, ShiftSpec};
 use mujoco::Model;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use tasks::{ControlMode, EnvOptions};
 
@@ -225,6 +224,9 @@ pub struct Protocol {
     pub paper: PaperNumbers,
     /// The sweeps the config declares, in file order.
     pub sweeps: Vec<PlannedSweep>,
+    /// The `[slurm]` table: how the Slurm backend submits this protocol's units. Like
+    /// `[paper]`, not part of the resolved config.
+    pub slurm: crate::slurm::SlurmOptions,
     pub path: PathBuf,
     kind: &'static dyn ProtocolKind,
 }
@@ -340,6 +342,11 @@ impl Protocol {
                 seeds,
             });
         }
+        let slurm: crate::slurm::SlurmOptions = match table.remove("slurm") {
+            Some(v) => v.try_into().map_err(syntax("slurm"))?,
+            None => crate::slurm::SlurmOptions::default(),
+        };
+        slurm.validate(bad)?;
         let kind_name = match table.get("kind") {
             Some(toml::Value::String(s)) => s.clone(),
             _ => {
@@ -414,6 +421,7 @@ impl Protocol {
             spec,
             paper,
             sweeps,
+            slurm,
             path: path.to_path_buf(),
             kind,
         };
@@ -538,8 +546,8 @@ pub struct RunReport {
 }
 
 /// Runs (or resumes) a protocol: seeds in parallel on the caller's rayon pool, each written
-/// as it finishes, then the summary, table and figure. Results do not depend on the thread
-/// count or on which seeds were resumed.
+/// as it finishes, then the summary, table and figure ([`crate::work::run_local`] on the
+/// protocol). Results do not depend on the thread count or on which seeds were resumed.
 pub fn run(
     protocol: &Protocol,
     results_root: &Path,
@@ -547,28 +555,47 @@ pub fn run(
     fresh: bool,
     progress: &(dyn Fn(u64) + Sync),
 ) -> Result<RunReport, EvalError> {
-    let dir = ResultsDir::new(results_root, protocol.id(), run_name);
-    dir.prepare(&resolved_config(protocol)?, fresh)?;
+    let work = crate::work::Work::Run {
+        protocol: protocol.clone(),
+        run: run_name.to_string(),
+    };
+    let report = crate::work::run_local(&work, results_root, fresh, &|u| progress(u.seed))?;
+    let crate::work::Merged::Run(summary) = report.merged else {
+        unreachable!("a protocol run merges into a summary")
+    };
+    Ok(RunReport {
+        summary,
+        resumed: report.resumed,
+        computed: report.computed,
+        dir: report.dir,
+    })
+}
+
+/// The results folder of a protocol run: `results/<protocol>/<run>/`.
+pub(crate) fn results_dir(protocol: &Protocol, results_root: &Path, run: &str) -> ResultsDir {
+    ResultsDir::new(results_root, protocol.id(), run)
+}
+
+/// One seed of a protocol run: the kind's fits and arms, written to `seeds/<n>.json`.
+pub(crate) fn compute_seed(
+    protocol: &Protocol,
+    dir: &ResultsDir,
+    seed: u64,
+) -> Result<(), EvalError> {
     let kind = protocol.kind;
-    let results: Vec<Result<(SeedResult, bool), EvalError>> = protocol
+    let result = kind.run_seed(protocol, seed, kind.held_out())?;
+    dir.write_seed(&result)
+}
+
+/// Reads every seed file of a run back and writes `summary.json`, `table.md` and the
+/// figures. What a run computed and what it resumed give the same bytes.
+pub(crate) fn merge(protocol: &Protocol, dir: &ResultsDir) -> Result<Summary, EvalError> {
+    let kind = protocol.kind;
+    let seeds: Vec<SeedResult> = protocol
         .seeds()
-        .par_iter()
-        .map(|&seed| {
-            let result = match dir.load_seed(seed)? {
-                Some(done) => (done, true),
-                None => {
-                    let r = kind.run_seed(protocol, seed, kind.held_out())?;
-                    dir.write_seed(&r)?;
-                    (r, false)
-                }
-            };
-            progress(seed);
-            Ok(result)
-        })
-        .collect();
-    let results: Vec<(SeedResult, bool)> = results.into_iter().collect::<Result<_, _>>()?;
-    let resumed = results.iter().filter(|(_, r)| *r).count();
-    let seeds: Vec<SeedResult> = results.into_iter().map(|(s, _)| s).collect();
+        .iter()
+        .map(|&s| crate::work::read_seed(dir, s))
+        .collect::<Result<_, _>>()?;
     let summary = Summary::from_seeds(
         protocol.id(),
         kind.held_out(),
@@ -580,12 +607,7 @@ pub fn run(
     dir.write_summary(&summary)?;
     crate::figure::success_bars(&summary, &dir.path().join("success.png"))?;
     kind.figures(&summary, dir.path())?;
-    Ok(RunReport {
-        resumed,
-        computed: seeds.len() - resumed,
-        summary,
-        dir: dir.path().to_path_buf(),
-    })
+    Ok(summary)
 }
 
 #[cfg(test)]

@@ -9,6 +9,12 @@
 //! csa sweep     --config configs/stack-residual.toml --set dynamics.actuator_gain=0.95,0.98 [--set ...]
 //!               [--singles] --seeds 0..6 [--name N] [--threads N] [--json] [--fresh]
 //! csa docs      [--results results] [--configs configs] [--docs docs]
+//! csa status    RUN_DIR [--json]
+//!
+//! run and sweep take a backend: --backend local (default: this machine's threads) or
+//! --backend slurm [--submit] [--wait] [--units-per-task N] [--partition P] [--time T]
+//! [--cpus-per-task C] [--mem M] [--sbatch-extra OPT]...; the array tasks and the merge job
+//! call `csa unit --submission FILE --index I` and `csa merge --submission FILE`.
 //! csa list      [--configs configs]
 //! csa conformance [--reference tests/data/maniskill_pickcube_response.json] [--json]
 //! ```
@@ -68,6 +74,96 @@ enum Command {
     /// List the protocols (one per config, in the paper's order): id, kind, config file,
     /// and how many sweeps it declares, tab-separated.
     List(ListArgs),
+    /// Show a run folder's units (results/<protocol>/main, .../sweep-<name>): done, queued or
+    /// running on Slurm, failed (with the error), missing; whichever backend ran them.
+    Status(StatusArgs),
+    /// One Slurm array task: compute its units of a submission (what --backend slurm runs).
+    Unit(UnitArgs),
+    /// The Slurm merge job: merge a submission's run folder once every seed file is there.
+    Merge(MergeArgs),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Backend {
+    /// This machine's threads (rayon).
+    Local,
+    /// A Slurm job array, one task per unit or per --units-per-task units, and a merge job.
+    Slurm,
+}
+
+#[derive(Debug, Args)]
+struct BackendArgs {
+    /// Where the units run.
+    #[arg(long, value_enum, default_value = "local")]
+    backend: Backend,
+    /// Slurm: submit the scripts (without it they are written and the commands printed).
+    #[arg(long)]
+    submit: bool,
+    /// Slurm: submit, wait for every job, and fail naming the tasks that did not complete.
+    #[arg(long)]
+    wait: bool,
+    /// Slurm: give up waiting after this many seconds (the jobs keep running).
+    #[arg(long, value_parser = parse_positive)]
+    wait_timeout: Option<usize>,
+    /// Slurm: units per array task (default: the config's [slurm] table, else 1).
+    #[arg(long, value_parser = parse_positive)]
+    units_per_task: Option<usize>,
+    /// Slurm: partition (default: the config's [slurm] table, else the cluster's default).
+    #[arg(long)]
+    partition: Option<String>,
+    /// Slurm: time limit per array task, e.g. 00:30:00.
+    #[arg(long)]
+    time: Option<String>,
+    /// Slurm: CPUs per array task; its units run on that many threads.
+    #[arg(long, value_parser = parse_positive)]
+    cpus_per_task: Option<usize>,
+    /// Slurm: memory per array task, e.g. 2G.
+    #[arg(long)]
+    mem: Option<String>,
+    /// Slurm: a further sbatch option for both scripts, e.g. --sbatch-extra=--qos=short.
+    #[arg(long = "sbatch-extra", allow_hyphen_values = true)]
+    sbatch_extra: Vec<String>,
+}
+
+impl BackendArgs {
+    fn slurm_options(&self) -> eval::slurm::SlurmOptions {
+        eval::slurm::SlurmOptions {
+            partition: self.partition.clone(),
+            time: self.time.clone(),
+            cpus_per_task: self.cpus_per_task,
+            mem: self.mem.clone(),
+            units_per_task: self.units_per_task,
+            extra: self.sbatch_extra.clone(),
+        }
+    }
+}
+
+#[derive(Debug, Args)]
+struct StatusArgs {
+    /// A run folder, e.g. results/stack-residual/main or results/stack-residual/sweep-X.
+    run_dir: PathBuf,
+    /// Print one JSON array of units instead of the table.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Args)]
+struct UnitArgs {
+    /// The submission's submission.json.
+    #[arg(long)]
+    submission: PathBuf,
+    /// The array task index ($SLURM_ARRAY_TASK_ID).
+    #[arg(long)]
+    index: usize,
+    #[arg(long, value_parser = parse_positive)]
+    threads: Option<usize>,
+}
+
+#[derive(Debug, Args)]
+struct MergeArgs {
+    /// The submission's submission.json.
+    #[arg(long)]
+    submission: PathBuf,
 }
 
 #[derive(Debug, Args)]
@@ -110,6 +206,8 @@ struct RunArgs {
     /// Print summary.json's core as one JSON line at the end.
     #[arg(long)]
     json: bool,
+    #[command(flatten)]
+    backend: BackendArgs,
 }
 
 #[derive(Debug, Args)]
@@ -161,6 +259,8 @@ struct SweepArgs {
     /// Results root folder.
     #[arg(long, default_value = "results")]
     results: PathBuf,
+    #[command(flatten)]
+    backend: BackendArgs,
 }
 
 #[derive(Debug, Args)]
@@ -243,6 +343,9 @@ fn main() -> ExitCode {
                 }
             }),
         Command::List(args) => run_list(args),
+        Command::Status(args) => run_status(args),
+        Command::Unit(args) => run_unit(args),
+        Command::Merge(args) => run_merge(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -392,36 +495,38 @@ fn run_rollout(args: RolloutArgs) -> anyhow::Result<()> {
 }
 
 fn run_sweep(args: SweepArgs) -> anyhow::Result<()> {
-    let protocol = eval::protocol::Protocol::load(&args.config)?;
-    let mode = if args.singles {
-        eval::sweep::SweepMode::Singles
-    } else {
-        eval::sweep::SweepMode::Arms
-    };
-    let sweeps = if args.planned {
+    let specs = if args.planned {
+        let protocol = eval::protocol::Protocol::load(&args.config)?;
         if protocol.sweeps.is_empty() {
             anyhow::bail!("{} declares no [[sweeps]]", args.config.display());
         }
         protocol
             .sweeps
             .iter()
-            .map(|planned| eval::sweep::Sweep::planned(&protocol, planned))
-            .collect::<Result<Vec<_>, _>>()?
+            .map(|planned| eval::work::WorkSpec::planned(&args.config, planned))
+            .collect()
     } else {
         let seeds = args
             .seeds
             .clone()
             .expect("clap requires --seeds without --planned");
-        vec![eval::sweep::Sweep::new(
-            protocol,
-            args.set.clone(),
-            mode,
-            seeds,
-            args.name.clone(),
-        )?]
+        vec![eval::work::WorkSpec::Sweep {
+            config: args.config.clone(),
+            set: args.set.iter().map(ToString::to_string).collect(),
+            singles: args.singles,
+            seeds: [seeds.start, seeds.end],
+            name: args.name.clone(),
+        }]
     };
-    for sweep in &sweeps {
-        run_one_sweep(sweep, &args)?;
+    let how = How {
+        results: &args.results,
+        fresh: args.fresh,
+        threads: args.threads,
+        json: args.json,
+        backend: &args.backend,
+    };
+    for spec in &specs {
+        execute(spec, &how)?;
     }
     Ok(())
 }
@@ -440,81 +545,225 @@ fn on_threads<T: Send>(
     })
 }
 
-fn run_one_sweep(sweep: &eval::sweep::Sweep, args: &SweepArgs) -> anyhow::Result<()> {
-    let units = sweep.cells.len() * sweep.seeds().len();
-    let bar = progress_bar(units, "cell seeds");
-    bar.set_prefix(format!("{} sweep-{}", sweep.protocol.id(), sweep.name));
-    let run = || eval::sweep::run(sweep, &args.results, args.fresh, &|| bar.inc(1));
-    let start = std::time::Instant::now();
-    let report = on_threads(args.threads, run)?
-        .with_context(|| format!("csa sweep {}", args.config.display()))?;
-    bar.finish_and_clear();
-    eprintln!(
-        "{}: {} cells x {} seeds: {} computed, {} resumed ({:.1} s); wrote {}",
-        sweep.protocol.id(),
-        sweep.cells.len(),
-        sweep.seeds().len(),
-        report.computed,
-        report.resumed,
-        start.elapsed().as_secs_f64(),
-        report.dir.display()
-    );
-    if report.resumed > 0 {
-        eprintln!("resumed units were not recomputed; add --fresh to recompute every unit");
+fn run_protocol(args: RunArgs) -> anyhow::Result<()> {
+    let spec = eval::work::WorkSpec::Run {
+        config: args.config.clone(),
+        quick: args.quick,
+        seeds: args.seeds,
+    };
+    execute(
+        &spec,
+        &How {
+            results: &args.results,
+            fresh: args.fresh,
+            threads: args.threads,
+            json: args.json,
+            backend: &args.backend,
+        },
+    )
+}
+
+/// What `csa run` and `csa sweep` share: where results go and which backend runs the units.
+struct How<'a> {
+    results: &'a std::path::Path,
+    fresh: bool,
+    threads: Option<usize>,
+    json: bool,
+    backend: &'a BackendArgs,
+}
+
+/// `csa run` and `csa sweep`: the same work, on the chosen backend.
+fn execute(spec: &eval::work::WorkSpec, how: &How) -> anyhow::Result<()> {
+    let verb = match spec {
+        eval::work::WorkSpec::Run { .. } => "run",
+        eval::work::WorkSpec::Sweep { .. } => "sweep",
+    };
+    let context = || format!("csa {verb} {}", spec.config().display());
+    match how.backend.backend {
+        Backend::Local => {
+            if how.backend.submit || how.backend.wait {
+                anyhow::bail!("--submit and --wait need --backend slurm");
+            }
+            let work = spec.build().with_context(context)?;
+            let units = work.units().len();
+            let bar = progress_bar(units, "units");
+            bar.set_prefix(run_name(&work, how.results));
+            let start = std::time::Instant::now();
+            let run = || eval::work::run_local(&work, how.results, how.fresh, &|_| bar.inc(1));
+            let report = on_threads(how.threads, run)?.with_context(context)?;
+            bar.finish_and_clear();
+            let seconds = start.elapsed().as_secs_f64();
+            let per_unit = if report.computed > 0 {
+                format!(
+                    ", {:.1} s per computed unit",
+                    seconds / report.computed as f64
+                )
+            } else {
+                String::new()
+            };
+            eprintln!(
+                "{}: {units} units: {} computed, {} resumed ({seconds:.1} s{per_unit}); wrote {}",
+                run_name(&work, how.results),
+                report.computed,
+                report.resumed,
+                report.dir.display()
+            );
+            if report.resumed > 0 {
+                eprintln!(
+                    "resumed units were read from their seed files, not recomputed; add --fresh \
+                     to recompute every unit"
+                );
+            }
+            print_merged(&work, &report.merged, how.json)
+        }
+        Backend::Slurm => run_slurm(spec, how).with_context(context),
     }
-    print!("{}", eval::sweep::table_markdown(sweep, &report.summary));
-    if args.json {
-        println!("{}", serde_json::to_string(&report.summary)?);
+}
+
+/// `stack-residual/main`, `stack-residual/sweep-<name>`.
+fn run_name(work: &eval::work::Work, results: &std::path::Path) -> String {
+    let dir = work.dir(results);
+    dir.strip_prefix(results)
+        .unwrap_or(&dir)
+        .display()
+        .to_string()
+}
+
+fn print_merged(
+    work: &eval::work::Work,
+    merged: &eval::work::Merged,
+    json: bool,
+) -> anyhow::Result<()> {
+    use eval::work::{Merged, Work};
+    match (work, merged) {
+        (_, Merged::Run(summary)) => {
+            if json {
+                println!("{}", serde_json::to_string(summary)?);
+            } else {
+                print!("{}", summary.table_markdown());
+            }
+        }
+        (Work::Sweep(sweep), Merged::Sweep(summary)) => {
+            print!("{}", eval::sweep::table_markdown(sweep, summary));
+            if json {
+                println!("{}", serde_json::to_string(summary)?);
+            }
+        }
+        (Work::Run { .. }, Merged::Sweep(_)) => unreachable!("a run merges into a summary"),
     }
     Ok(())
 }
 
-fn run_protocol(args: RunArgs) -> anyhow::Result<()> {
-    let mut protocol = eval::protocol::Protocol::load(&args.config)?;
-    let run_name = if args.quick { "quick" } else { "main" };
-    if args.quick {
-        protocol = protocol.quick();
-    }
-    if let Some(n) = args.seeds {
-        protocol = protocol.with_seeds(n);
-    }
-    let name = protocol.id().to_string();
-    let bar = progress_bar(protocol.common.n_seeds, "seeds");
-    bar.set_prefix(name.clone());
-    let run = || {
-        eval::protocol::run(&protocol, &args.results, run_name, args.fresh, &|_| {
-            bar.inc(1)
-        })
+fn run_slurm(spec: &eval::work::WorkSpec, how: &How) -> anyhow::Result<()> {
+    let flags = how.backend.slurm_options();
+    let table = eval::protocol::Protocol::load(spec.config())?.slurm;
+    let options = table.overridden_by(&flags);
+    let csa = std::env::current_exe().context("cannot find the csa binary for the array tasks")?;
+    let (work, prepared) = eval::slurm::prepare(spec, how.results, how.fresh, &options, &csa)?;
+    let name = run_name(&work, how.results);
+    let Some(mut prepared) = prepared else {
+        eprintln!("{name}: every unit already has its seed file; merged here, nothing submitted");
+        let merged = work.merge(how.results)?;
+        return print_merged(&work, &merged, how.json);
     };
-    let start = std::time::Instant::now();
-    let report = on_threads(args.threads, run)?
-        .with_context(|| format!("csa run {}", args.config.display()))?;
-    bar.finish_and_clear();
-    // A resumed seed is read back, not recomputed: say so, and how to recompute.
-    let seconds = start.elapsed().as_secs_f64();
-    let per_seed = if report.computed > 0 {
-        format!(
-            ", {:.1} s per computed seed",
-            seconds / report.computed as f64
-        )
-    } else {
-        String::new()
-    };
+    let s = &prepared.submission;
     eprintln!(
-        "{name}: {} seeds: {} computed, {} resumed from {} ({seconds:.1} s{per_seed}); wrote {}",
-        report.summary.n_seeds,
-        report.computed,
-        report.resumed,
-        report.dir.join("seeds").display(),
-        report.dir.display()
+        "{name}: {} of {} units pending, in {} array task(s) of {} unit(s); wrote {}",
+        s.units.len(),
+        work.units().len(),
+        s.tasks(),
+        s.units_per_task,
+        prepared.dir.display()
     );
-    if report.resumed > 0 {
-        eprintln!("{name}: resumed seeds were not recomputed; add --fresh to recompute every seed");
+    if !how.backend.submit && !how.backend.wait {
+        println!(
+            "sbatch --parsable {}    # prints ARRAY_ID",
+            prepared.array_script().display()
+        );
+        println!(
+            "sbatch --dependency=afterany:ARRAY_ID {}",
+            prepared.merge_script().display()
+        );
+        eprintln!("(not submitted: add --submit, or --wait to also wait for the jobs)");
+        return Ok(());
     }
+    let tasks = prepared.submission.tasks();
+    let (array, merge) = eval::slurm::submit(&mut prepared)?;
+    println!(
+        "submitted array job {array} ({tasks} tasks) and merge job {merge} (afterany:{array})"
+    );
+    if !how.backend.wait {
+        eprintln!(
+            "follow with `csa status {}`; rerun the command to resubmit units that fail",
+            work.dir(how.results).display()
+        );
+        return Ok(());
+    }
+    let bar = progress_bar(tasks, "array tasks");
+    bar.set_prefix(format!("{name} slurm {array}"));
+    let timeout = how
+        .backend
+        .wait_timeout
+        .map(|s| Duration::from_secs(s as u64));
+    let waited = eval::slurm::wait(&prepared, Duration::from_secs(1), timeout, &|done, _| {
+        bar.set_position(done as u64)
+    });
+    bar.finish_and_clear();
+    waited?;
+    eprintln!(
+        "{name}: jobs {array} and {merge} completed; merged into {}",
+        work.dir(how.results).display()
+    );
+    let merged = work.read_merged(how.results)?;
+    print_merged(&work, &merged, how.json)
+}
+
+fn run_unit(args: UnitArgs) -> anyhow::Result<()> {
+    let units = on_threads(args.threads, || {
+        eval::slurm::run_task(&args.submission, args.index)
+    })?
+    .with_context(|| format!("csa unit {} task {}", args.submission.display(), args.index))?;
+    eprintln!("task {}: {} unit(s) done", args.index, units.len());
+    Ok(())
+}
+
+fn run_merge(args: MergeArgs) -> anyhow::Result<()> {
+    let (work, merged) = eval::slurm::merge(&args.submission)
+        .with_context(|| format!("csa merge {}", args.submission.display()))?;
+    let results = eval::slurm::Submission::read(&args.submission)?.results;
+    eprintln!("merged {}", work.dir(&results).display());
+    print_merged(&work, &merged, false)
+}
+
+fn run_status(args: StatusArgs) -> anyhow::Result<()> {
+    use eval::work::UnitState;
+    let units = eval::work::status(&args.run_dir)?;
     if args.json {
-        println!("{}", serde_json::to_string(&report.summary)?);
-    } else {
-        print!("{}", report.summary.table_markdown());
+        println!("{}", serde_json::to_string(&units)?);
+        return Ok(());
+    }
+    let count = |f: fn(&UnitState) -> bool| units.iter().filter(|u| f(&u.state)).count();
+    println!(
+        "{}: {} units: {} done, {} queued or running, {} failed, {} missing",
+        args.run_dir.display(),
+        units.len(),
+        count(|s| matches!(s, UnitState::Done)),
+        count(|s| matches!(s, UnitState::Active(_))),
+        count(|s| matches!(s, UnitState::Failed(_))),
+        count(|s| matches!(s, UnitState::Missing)),
+    );
+    for u in &units {
+        let what = if u.dir == "." {
+            format!("seed {}", u.seed)
+        } else {
+            format!("{} seed {}", u.dir, u.seed)
+        };
+        match &u.state {
+            UnitState::Done => {}
+            UnitState::Active(s) => println!("  {what}: {s}"),
+            UnitState::Failed(e) => println!("  {what}: FAILED: {e}"),
+            UnitState::Missing => println!("  {what}: missing"),
+        }
     }
     Ok(())
 }

@@ -1,0 +1,790 @@
+//! The Slurm backend (DESIGN §11): a run's pending units as one job array, and a dependent
+//! job that merges.
+//!
+//! A *submission* is a folder `<run>/slurm/<n>/` holding `submission.json` (the
+//! [`WorkSpec`], the results root, the units in array order, the options and, once
+//! submitted, the job ids), the two batch scripts and `logs/` (one file per array task and
+//! one for the merge). Array task `i` runs `csa unit --submission … --index i`, which rebuilds
+//! the [`Work`] and computes units `i·N .. i·N+N` through [`Work::compute`], the same code a
+//! local run calls; the merge job runs `csa merge --submission …`, i.e. [`Work::merge`]. So
+//! a run's outputs are byte-identical to a local run's.
+//!
+//! The merge job depends on the array with `afterany`: with `afterok` it would stay pending
+//! forever once one task failed (`../shared/facts/slurm_single_node.md` §5), and the merge
+//! itself fails, naming the units, when a seed file is missing. Waiting polls `squeue -t all`
+//! once a second, never `sbatch --wait`, which returns 0 for a job that never ran and hangs
+//! on a dependency that cannot be met (same sheet). A resubmission only carries the units
+//! whose seed files are missing.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use serde::{Deserialize, Serialize};
+
+use crate::EvalError;
+use crate::results::{ResultsDir, write_atomic};
+use crate::work::{Merged, Unit, Work, WorkSpec};
+
+/// Where and how the array tasks run: the config's `[slurm]` table, overridden by flags.
+/// Not part of the resolved config: it does not change results.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SlurmOptions {
+    /// `--partition`; default: the cluster's default partition.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub partition: Option<String>,
+    /// `--time` of each array task, e.g. `00:30:00`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time: Option<String>,
+    /// `--cpus-per-task`; each task runs its units on this many threads (default 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cpus_per_task: Option<usize>,
+    /// `--mem` of each array task, e.g. `2G`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mem: Option<String>,
+    /// Units per array task (default 1): more amortise the process start and scene load.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub units_per_task: Option<usize>,
+    /// Further sbatch options, one per entry, e.g. `--qos=short` or `--account=lab`; each
+    /// becomes an `#SBATCH` line of both scripts.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub extra: Vec<String>,
+}
+
+impl SlurmOptions {
+    /// These options with every field `flags` sets taken from `flags`.
+    pub fn overridden_by(mut self, flags: &SlurmOptions) -> SlurmOptions {
+        let SlurmOptions {
+            partition,
+            time,
+            cpus_per_task,
+            mem,
+            units_per_task,
+            extra,
+        } = flags.clone();
+        self.partition = partition.or(self.partition);
+        self.time = time.or(self.time);
+        self.cpus_per_task = cpus_per_task.or(self.cpus_per_task);
+        self.mem = mem.or(self.mem);
+        self.units_per_task = units_per_task.or(self.units_per_task);
+        self.extra.extend(extra);
+        self
+    }
+
+    /// Checks every field; `bad(field, reason)` builds the error naming it (`slurm.mem`).
+    pub fn validate(&self, bad: impl Fn(&str, String) -> EvalError) -> Result<(), EvalError> {
+        for (field, value) in [
+            ("cpus_per_task", self.cpus_per_task),
+            ("units_per_task", self.units_per_task),
+        ] {
+            if value == Some(0) {
+                return Err(bad(&format!("slurm.{field}"), "must be at least 1".into()));
+            }
+        }
+        let mut lines: Vec<(String, &String)> = Vec::new();
+        for (field, value) in [
+            ("partition", &self.partition),
+            ("time", &self.time),
+            ("mem", &self.mem),
+        ] {
+            if let Some(v) = value {
+                lines.push((format!("slurm.{field}"), v));
+            }
+        }
+        for (i, e) in self.extra.iter().enumerate() {
+            if !e.starts_with('-') {
+                return Err(bad(
+                    &format!("slurm.extra[{i}]"),
+                    format!("{e:?} is not an sbatch option; write it as e.g. \"--qos=short\""),
+                ));
+            }
+            lines.push((format!("slurm.extra[{i}]"), e));
+        }
+        for (field, value) in lines {
+            if value.trim().is_empty() || value.contains(['\n', '\r']) {
+                return Err(bad(&field, format!("{value:?} must be one non-empty line")));
+            }
+        }
+        Ok(())
+    }
+
+    fn units_per_task(&self) -> usize {
+        self.units_per_task.unwrap_or(1)
+    }
+
+    fn cpus_per_task(&self) -> usize {
+        self.cpus_per_task.unwrap_or(1)
+    }
+}
+
+/// One unit of a submission, and the folder its seed file goes to, relative to the run
+/// folder (`.` for a protocol run, `cells/<cell>` for a sweep).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SubmittedUnit {
+    pub cell: usize,
+    pub seed: u64,
+    pub dir: String,
+}
+
+/// `submission.json`: everything an array task needs to rebuild its units.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Submission {
+    pub work: WorkSpec,
+    /// The results root, absolute.
+    pub results: PathBuf,
+    /// In array order: task `i` computes `units[i·N .. i·N+N]`, `N = units_per_task`.
+    pub units: Vec<SubmittedUnit>,
+    pub units_per_task: usize,
+    pub options: SlurmOptions,
+    /// The `csa` binary the tasks run.
+    pub csa: PathBuf,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub array_job: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub merge_job: Option<String>,
+}
+
+impl Submission {
+    /// Array tasks: one per `units_per_task` units.
+    pub fn tasks(&self) -> usize {
+        self.units.len().div_ceil(self.units_per_task)
+    }
+
+    /// The units array task `index` computes.
+    pub fn task_units(&self, index: usize) -> &[SubmittedUnit] {
+        let start = (index * self.units_per_task).min(self.units.len());
+        let end = (start + self.units_per_task).min(self.units.len());
+        &self.units[start..end]
+    }
+
+    pub fn read(path: &Path) -> Result<Submission, EvalError> {
+        let bytes = std::fs::read(path).map_err(EvalError::io(path))?;
+        serde_json::from_slice(&bytes).map_err(EvalError::encode(path, "unreadable submission"))
+    }
+
+    fn write(&self, path: &Path) -> Result<(), EvalError> {
+        let mut json = serde_json::to_vec_pretty(self).expect("submissions serialize");
+        json.push(b'\n');
+        write_atomic(path, &json)
+    }
+}
+
+/// A submission folder, written but perhaps not yet submitted.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    /// `<run>/slurm/<n>/`.
+    pub dir: PathBuf,
+    pub submission: Submission,
+}
+
+impl Prepared {
+    pub fn file(&self) -> PathBuf {
+        self.dir.join("submission.json")
+    }
+
+    pub fn array_script(&self) -> PathBuf {
+        self.dir.join("array.sbatch")
+    }
+
+    pub fn merge_script(&self) -> PathBuf {
+        self.dir.join("merge.sbatch")
+    }
+
+    pub fn logs(&self) -> PathBuf {
+        self.dir.join("logs")
+    }
+
+    /// The log file of array task `index` of job `array`.
+    pub fn task_log(&self, array: &str, index: usize) -> PathBuf {
+        self.logs().join(format!("unit_{array}_{index}.log"))
+    }
+}
+
+/// Prepares the run folder and, if any unit's seed file is missing, a new submission folder
+/// for exactly those units: `submission.json` and both batch scripts. `None` when every
+/// unit is done (then only the merge is left, which [`Work::merge`] does in place).
+pub fn prepare(
+    spec: &WorkSpec,
+    results_root: &Path,
+    fresh: bool,
+    options: &SlurmOptions,
+    csa: &Path,
+) -> Result<(Work, Option<Prepared>), EvalError> {
+    let spec = spec.clone().absolute()?;
+    let work = spec.build()?;
+    options.validate(|field, reason| work.protocol().bad(field, reason))?;
+    let results = std::path::absolute(results_root).map_err(EvalError::io(results_root))?;
+    work.prepare(&results, fresh)?;
+    let pending = work.pending(&results);
+    if pending.is_empty() {
+        return Ok((work, None));
+    }
+    let run_dir = work.dir(&results);
+    let slurm_dir = run_dir.join("slurm");
+    let n = next_submission(&slurm_dir)?;
+    let dir = slurm_dir.join(n.to_string());
+    let units = pending
+        .iter()
+        .map(|&u| SubmittedUnit {
+            cell: u.cell,
+            seed: u.seed,
+            dir: relative_cell_dir(&work, &results, &run_dir, u.cell),
+        })
+        .collect();
+    let csa = std::path::absolute(csa).map_err(EvalError::io(csa))?;
+    let submission = Submission {
+        work: spec,
+        results,
+        units,
+        units_per_task: options.units_per_task(),
+        options: options.clone(),
+        csa,
+        array_job: None,
+        merge_job: None,
+    };
+    let prepared = Prepared { dir, submission };
+    // Slurm does not create the -o directory: a task whose log folder is missing fails to
+    // launch without a trace outside slurmd's log.
+    std::fs::create_dir_all(prepared.logs()).map_err(EvalError::io(prepared.logs()))?;
+    prepared.submission.write(&prepared.file())?;
+    let cwd = std::env::current_dir().map_err(EvalError::io("."))?;
+    let name = format!(
+        "csa:{}",
+        run_dir
+            .strip_prefix(&prepared.submission.results)
+            .unwrap_or(&run_dir)
+            .display()
+    );
+    write_atomic(
+        &prepared.array_script(),
+        array_script(&prepared, &name, &cwd).as_bytes(),
+    )?;
+    write_atomic(
+        &prepared.merge_script(),
+        merge_script(&prepared, &name, &cwd).as_bytes(),
+    )?;
+    Ok((work, Some(prepared)))
+}
+
+fn relative_cell_dir(work: &Work, results: &Path, run_dir: &Path, cell: usize) -> String {
+    let dir = work.cell_results(results, cell).path().to_path_buf();
+    match dir.strip_prefix(run_dir) {
+        Ok(rel) if rel.as_os_str().is_empty() => ".".to_string(),
+        Ok(rel) => rel.display().to_string(),
+        Err(_) => dir.display().to_string(),
+    }
+}
+
+/// `1` for the first submission of a run, then one more than the highest so far.
+fn next_submission(slurm_dir: &Path) -> Result<u64, EvalError> {
+    let mut highest = 0;
+    match std::fs::read_dir(slurm_dir) {
+        Ok(entries) => {
+            for entry in entries {
+                let entry = entry.map_err(EvalError::io(slurm_dir))?;
+                if let Some(n) = entry
+                    .file_name()
+                    .to_str()
+                    .and_then(|s| s.parse::<u64>().ok())
+                {
+                    highest = highest.max(n);
+                }
+            }
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(EvalError::io(slurm_dir)(e)),
+    }
+    Ok(highest + 1)
+}
+
+/// A shell word: single quotes, with embedded single quotes escaped.
+fn quote(path: &Path) -> String {
+    format!("'{}'", path.display().to_string().replace('\'', r"'\''"))
+}
+
+fn sbatch_lines(options: &SlurmOptions, cpus: usize) -> String {
+    let mut lines = format!("#SBATCH --cpus-per-task={cpus}\n");
+    for (flag, value) in [
+        ("partition", &options.partition),
+        ("time", &options.time),
+        ("mem", &options.mem),
+    ] {
+        if let Some(v) = value {
+            lines += &format!("#SBATCH --{flag}={v}\n");
+        }
+    }
+    for e in &options.extra {
+        lines += &format!("#SBATCH {e}\n");
+    }
+    lines
+}
+
+fn array_script(p: &Prepared, name: &str, cwd: &Path) -> String {
+    let s = &p.submission;
+    format!(
+        "#!/usr/bin/env bash\n\
+         # Written by csa's Slurm backend. Array task i computes units i*{per} .. i*{per}+{last}\n\
+         # of submission.json ({units} units) through `csa unit`, the code a local run calls.\n\
+         #SBATCH --job-name={name}\n\
+         #SBATCH --array=0-{max}\n\
+         #SBATCH --output={logs}/unit_%A_%a.log\n\
+         #SBATCH --chdir={cwd}\n\
+         {lines}\
+         set -euo pipefail\n\
+         exec {csa} unit --submission {file} --index \"$SLURM_ARRAY_TASK_ID\" \
+         --threads \"${{SLURM_CPUS_PER_TASK:-1}}\"\n",
+        per = s.units_per_task,
+        last = s.units_per_task - 1,
+        units = s.units.len(),
+        max = s.tasks() - 1,
+        logs = p.logs().display(),
+        cwd = cwd.display(),
+        lines = sbatch_lines(&s.options, s.options.cpus_per_task()),
+        csa = quote(&s.csa),
+        file = quote(&p.file()),
+    )
+}
+
+fn merge_script(p: &Prepared, name: &str, cwd: &Path) -> String {
+    let s = &p.submission;
+    // The merge is cheap: one CPU, whatever the tasks asked for.
+    format!(
+        "#!/usr/bin/env bash\n\
+         # Written by csa's Slurm backend: after the array (afterany), merges every seed\n\
+         # file into the run's outputs, or fails naming the units still missing.\n\
+         #SBATCH --job-name={name}:merge\n\
+         #SBATCH --output={logs}/merge_%j.log\n\
+         #SBATCH --chdir={cwd}\n\
+         {lines}\
+         set -euo pipefail\n\
+         exec {csa} merge --submission {file}\n",
+        logs = p.logs().display(),
+        cwd = cwd.display(),
+        lines = sbatch_lines(&s.options, 1),
+        csa = quote(&s.csa),
+        file = quote(&p.file()),
+    )
+}
+
+/// Runs a Slurm client command and returns its stdout; a failure names the command.
+fn slurm_command(program: &str, args: &[&str]) -> Result<String, EvalError> {
+    let out = Command::new(program).args(args).output().map_err(|e| {
+        EvalError::Slurm(format!(
+            "cannot run {program} ({e}); is slurm-client installed and on PATH?"
+        ))
+    })?;
+    if !out.status.success() {
+        return Err(EvalError::Slurm(format!(
+            "{program} {} failed ({}): {}",
+            args.join(" "),
+            out.status,
+            String::from_utf8_lossy(&out.stderr).trim()
+        )));
+    }
+    Ok(String::from_utf8_lossy(&out.stdout).trim().to_string())
+}
+
+/// Submits the array, then the merge job after it (`afterany`), and records both ids in
+/// `submission.json`. Returns `(array, merge)`.
+pub fn submit(prepared: &mut Prepared) -> Result<(String, String), EvalError> {
+    let array_script = prepared.array_script().display().to_string();
+    let array = parsable_id(&slurm_command("sbatch", &["--parsable", &array_script])?);
+    let dependency = format!("--dependency=afterany:{array}");
+    let merge_script = prepared.merge_script().display().to_string();
+    let merge = parsable_id(&slurm_command(
+        "sbatch",
+        &["--parsable", &dependency, &merge_script],
+    )?);
+    prepared.submission.array_job = Some(array.clone());
+    prepared.submission.merge_job = Some(merge.clone());
+    prepared.submission.write(&prepared.file())?;
+    Ok((array, merge))
+}
+
+/// `sbatch --parsable` prints `id` or `id;cluster`.
+fn parsable_id(out: &str) -> String {
+    out.split(';').next().unwrap_or(out).trim().to_string()
+}
+
+/// One line of `squeue -h -t all -j IDS -o '%i %T %r'`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct JobLine {
+    /// `12`, `12_3` (an array task) or `12_[4-7]` (array tasks not started yet).
+    pub id: String,
+    pub state: String,
+    pub reason: String,
+}
+
+impl JobLine {
+    /// Still queued or running: not an end state.
+    pub fn active(&self) -> bool {
+        matches!(
+            self.state.as_str(),
+            "PENDING"
+                | "RUNNING"
+                | "CONFIGURING"
+                | "COMPLETING"
+                | "SUSPENDED"
+                | "REQUEUED"
+                | "REQUEUE_HOLD"
+                | "REQUEUE_FED"
+                | "RESIZING"
+                | "SIGNALING"
+                | "STAGE_OUT"
+        )
+    }
+
+    /// The array task index of `12_3`.
+    pub fn task_index(&self) -> Option<usize> {
+        self.id.split_once('_')?.1.parse().ok()
+    }
+}
+
+/// The jobs Slurm still knows of among `ids` (finished ones for `MinJobAge` seconds). `None`
+/// when it knows none of them any more.
+pub fn query(ids: &[&str]) -> Result<Option<Vec<JobLine>>, EvalError> {
+    let joined = ids.join(",");
+    let out = Command::new("squeue")
+        .args(["-h", "-t", "all", "-j", &joined, "-o", "%i %T %r"])
+        .output()
+        .map_err(|e| {
+            EvalError::Slurm(format!(
+                "cannot run squeue ({e}); is slurm-client installed?"
+            ))
+        })?;
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    if !out.status.success() {
+        if stderr.contains("Invalid job id") {
+            return Ok(None);
+        }
+        return Err(EvalError::Slurm(format!(
+            "squeue -j {joined} failed ({}): {}",
+            out.status,
+            stderr.trim()
+        )));
+    }
+    let lines: Vec<JobLine> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| {
+            let mut parts = l.split_whitespace();
+            Some(JobLine {
+                id: parts.next()?.to_string(),
+                state: parts.next()?.to_string(),
+                reason: parts.collect::<Vec<_>>().join(" "),
+            })
+        })
+        .collect();
+    Ok((!lines.is_empty()).then_some(lines))
+}
+
+/// Waits until the array and the merge job of a submission have ended, polling `squeue`
+/// every `poll`. Succeeds only if every array task and the merge ended `COMPLETED`;
+/// otherwise the error names each job or task that did not, its units, the recorded error
+/// of each failed unit, and the log file. `progress(finished, tasks)` is called on each poll.
+pub fn wait(
+    prepared: &Prepared,
+    poll: Duration,
+    timeout: Option<Duration>,
+    progress: &dyn Fn(usize, usize),
+) -> Result<(), EvalError> {
+    let s = &prepared.submission;
+    let (Some(array), Some(merge)) = (&s.array_job, &s.merge_job) else {
+        return Err(EvalError::Slurm(format!(
+            "{} was never submitted",
+            prepared.file().display()
+        )));
+    };
+    let start = Instant::now();
+    let lines = loop {
+        let lines = query(&[array, merge])?.ok_or_else(|| {
+            EvalError::Slurm(format!(
+                "Slurm no longer knows jobs {array} and {merge}; `csa status {}` reads the seed files",
+                prepared.dir.parent().and_then(Path::parent).unwrap_or(&prepared.dir).display()
+            ))
+        })?;
+        let tasks = s.tasks();
+        let finished = lines
+            .iter()
+            .filter(|l| l.id.starts_with(&format!("{array}_")) && !l.active())
+            .count();
+        progress(finished, tasks);
+        if lines.iter().all(|l| !l.active()) {
+            break lines;
+        }
+        if let Some(limit) = timeout
+            && start.elapsed() >= limit
+        {
+            return Err(EvalError::Slurm(format!(
+                "jobs {array} (array) and {merge} (merge) still not finished after {} s; \
+                 they keep running: `squeue -j {array},{merge}`",
+                limit.as_secs()
+            )));
+        }
+        std::thread::sleep(poll);
+    };
+    let mut problems = Vec::new();
+    for line in &lines {
+        if line.state == "COMPLETED" {
+            continue;
+        }
+        if line.id == *merge {
+            problems.push(format!(
+                "merge job {merge} {} ({}); log {}",
+                line.state,
+                line.reason,
+                prepared.logs().join(format!("merge_{merge}.log")).display()
+            ));
+            continue;
+        }
+        let Some(index) = line.task_index() else {
+            problems.push(format!("job {} {} ({})", line.id, line.state, line.reason));
+            continue;
+        };
+        let run_dir = prepared.dir.parent().and_then(Path::parent);
+        let units: Vec<String> = s
+            .task_units(index)
+            .iter()
+            .map(|u| {
+                let recorded =
+                    run_dir.and_then(|d| ResultsDir::at(&d.join(&u.dir)).failure(u.seed));
+                let what = if u.dir == "." {
+                    format!("seed {}", u.seed)
+                } else {
+                    format!("{} seed {}", u.dir, u.seed)
+                };
+                match recorded {
+                    Some(e) => format!("{what} ({e})"),
+                    None => what,
+                }
+            })
+            .collect();
+        problems.push(format!(
+            "array task {} {} ({}): {}; log {}",
+            line.id,
+            line.state,
+            line.reason,
+            units.join(", "),
+            prepared.task_log(array, index).display()
+        ));
+    }
+    if problems.is_empty() {
+        Ok(())
+    } else {
+        Err(EvalError::Slurm(format!(
+            "{} of the jobs of {} did not complete:\n  {}\nrerun the same command to \
+             resubmit only the units without seed files",
+            problems.len(),
+            prepared.file().display(),
+            problems.join("\n  ")
+        )))
+    }
+}
+
+/// `csa unit`: array task `index` of a submission computes its units (on the caller's rayon
+/// pool). Any failure fails the task, after the task's other units ran.
+pub fn run_task(submission: &Path, index: usize) -> Result<Vec<Unit>, EvalError> {
+    let s = Submission::read(submission)?;
+    if index >= s.tasks() {
+        return Err(EvalError::Slurm(format!(
+            "{}: task index {index} out of range (the array has {} tasks)",
+            submission.display(),
+            s.tasks()
+        )));
+    }
+    let work = s.work.build()?;
+    let units: Vec<Unit> = s
+        .task_units(index)
+        .iter()
+        .map(|u| Unit {
+            cell: u.cell,
+            seed: u.seed,
+        })
+        .collect();
+    use rayon::prelude::*;
+    let failed: Vec<String> = units
+        .par_iter()
+        .filter_map(|&u| {
+            // A unit a resubmission or another task already finished is not recomputed.
+            if work.is_done(&s.results, u) {
+                return None;
+            }
+            work.compute(&s.results, u)
+                .err()
+                .map(|e| format!("{}: {}", work.label(u), crate::work::error_chain(&e)))
+        })
+        .collect();
+    if failed.is_empty() {
+        Ok(units)
+    } else {
+        Err(EvalError::UnitsFailed {
+            dir: work.dir(&s.results),
+            failed,
+        })
+    }
+}
+
+/// `csa merge`: the merge job.
+pub fn merge(submission: &Path) -> Result<(Work, Merged), EvalError> {
+    let s = Submission::read(submission)?;
+    let work = s.work.build()?;
+    let merged = work.merge(&s.results)?;
+    Ok((work, merged))
+}
+
+/// What Slurm says of a run folder's units (its submissions under `<run>/slurm/`, while
+/// Slurm still knows their jobs), keyed by (cell folder, seed): the queued or running ones,
+/// and those whose task ended in another state than `COMPLETED`. The latest submission that
+/// carried a unit decides.
+pub(crate) fn unit_states(run_dir: &Path) -> SlurmView {
+    let mut view = SlurmView::default();
+    let mut submissions: Vec<(u64, PathBuf)> = std::fs::read_dir(run_dir.join("slurm"))
+        .into_iter()
+        .flatten()
+        .filter_map(|e| {
+            let e = e.ok()?;
+            let n = e.file_name().to_str()?.parse::<u64>().ok()?;
+            Some((n, e.path().join("submission.json")))
+        })
+        .collect();
+    submissions.sort();
+    for (_, file) in submissions {
+        let Ok(s) = Submission::read(&file) else {
+            continue;
+        };
+        let Some(array) = &s.array_job else { continue };
+        let Some(lines) = query(&[array]).unwrap_or(None) else {
+            continue;
+        };
+        for line in lines {
+            let indices: Vec<usize> = match line.task_index() {
+                Some(i) => vec![i],
+                // `12_[0-3]`: tasks not started yet.
+                None => (0..s.tasks()).collect(),
+            };
+            for i in indices {
+                for u in s.task_units(i) {
+                    let key = (u.dir.clone(), u.seed);
+                    view.ended.remove(&key);
+                    view.active.remove(&key);
+                    if line.active() {
+                        view.active
+                            .insert(key, format!("{} ({})", line.state, line.id));
+                    } else if line.state != "COMPLETED" {
+                        view.ended.insert(
+                            key,
+                            format!("slurm task {} {} ({})", line.id, line.state, line.reason),
+                        );
+                    }
+                }
+            }
+        }
+    }
+    view
+}
+
+/// See [`unit_states`].
+#[derive(Debug, Default)]
+pub(crate) struct SlurmView {
+    pub active: BTreeMap<(String, u64), String>,
+    pub ended: BTreeMap<(String, u64), String>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn squeue_lines_read_their_task_index_and_end_state() {
+        let line = |id: &str, state: &str| JobLine {
+            id: id.into(),
+            state: state.into(),
+            reason: "None".into(),
+        };
+        assert_eq!(line("12_3", "FAILED").task_index(), Some(3));
+        assert_eq!(line("12_[4-7]", "PENDING").task_index(), None);
+        assert_eq!(line("13", "COMPLETED").task_index(), None);
+        assert!(line("12_[4-7]", "PENDING").active());
+        assert!(!line("12_3", "FAILED").active());
+        assert!(!line("12_3", "CANCELLED").active());
+        assert_eq!(parsable_id("42;cluster\n"), "42");
+    }
+
+    #[test]
+    fn options_from_flags_override_the_config_and_bad_ones_name_the_field() {
+        let table = SlurmOptions {
+            partition: Some("cpu".into()),
+            units_per_task: Some(4),
+            extra: vec!["--qos=short".into()],
+            ..SlurmOptions::default()
+        };
+        let flags = SlurmOptions {
+            partition: Some("debug".into()),
+            extra: vec!["--account=lab".into()],
+            ..SlurmOptions::default()
+        };
+        let both = table.overridden_by(&flags);
+        assert_eq!(both.partition.as_deref(), Some("debug"));
+        assert_eq!(both.units_per_task, Some(4));
+        assert_eq!(both.extra, ["--qos=short", "--account=lab"]);
+        let bad = |field: &str, reason: String| EvalError::Slurm(format!("{field}: {reason}"));
+        assert!(both.validate(bad).is_ok());
+        for (options, field) in [
+            (
+                SlurmOptions {
+                    units_per_task: Some(0),
+                    ..SlurmOptions::default()
+                },
+                "slurm.units_per_task",
+            ),
+            (
+                SlurmOptions {
+                    extra: vec!["qos=short".into()],
+                    ..SlurmOptions::default()
+                },
+                "slurm.extra[0]",
+            ),
+            (
+                SlurmOptions {
+                    time: Some("1:00\n#SBATCH --x".into()),
+                    ..SlurmOptions::default()
+                },
+                "slurm.time",
+            ),
+        ] {
+            let err = options.validate(bad).unwrap_err().to_string();
+            assert!(err.contains(field), "{err}");
+        }
+    }
+
+    #[test]
+    fn array_tasks_split_the_units_in_chunks() {
+        let s = Submission {
+            work: WorkSpec::Run {
+                config: "c.toml".into(),
+                quick: false,
+                seeds: None,
+            },
+            results: "/r".into(),
+            units: (0..5)
+                .map(|seed| SubmittedUnit {
+                    cell: 0,
+                    seed,
+                    dir: ".".into(),
+                })
+                .collect(),
+            units_per_task: 2,
+            options: SlurmOptions::default(),
+            csa: "/bin/csa".into(),
+            array_job: None,
+            merge_job: None,
+        };
+        assert_eq!(s.tasks(), 3);
+        let seeds = |i| s.task_units(i).iter().map(|u| u.seed).collect::<Vec<_>>();
+        assert_eq!(seeds(0), [0, 1]);
+        assert_eq!(seeds(2), [4]);
+        assert!(seeds(3).is_empty());
+    }
+}
