@@ -5,6 +5,7 @@ use std::sync::OnceLock;
 
 use csa_core::ArmKind;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::EvalError;
 use crate::summary::Summary;
@@ -310,38 +311,16 @@ fn sweep_heatmap(
     };
     let (nx, ny) = (fx.values.len(), fy.values.len());
     let root =
-        BitMapBackend::new(path, (140 + 90 * nx as u32, 140 + 60 * ny as u32)).into_drawing_area();
+        BitMapBackend::new(path, (170 + 100 * nx as u32, 140 + 60 * ny as u32)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| e.to_string())?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            format!(
-                "{}: {what} ({} seeds)",
-                summary.protocol,
-                summary.seeds.len()
-            ),
-            ("sans-serif", 16),
-        )
-        .margin(12)
-        .x_label_area_size(45)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0..nx, 0..ny)
-        .map_err(|e| e.to_string())?;
-    chart
-        .configure_mesh()
-        .disable_mesh()
-        .x_desc(fx.field.as_str())
-        .y_desc(fy.field.as_str())
-        .x_labels(nx + 1)
-        .y_labels(ny + 1)
-        .x_label_formatter(&|i| fx.values.get(*i).map(|v| v.to_string()).unwrap_or_default())
-        .y_label_formatter(&|j| fy.values.get(*j).map(|v| v.to_string()).unwrap_or_default())
-        .label_style(("sans-serif", 13))
-        .draw()
-        .map_err(|e| e.to_string())?;
+    let caption = format!(
+        "{}: {what} ({} seeds)",
+        summary.protocol,
+        summary.seeds.len()
+    );
     // Cells are in grid order, the later field varying faster; fixed fields have one value.
-    for (k, cell) in summary.cells.iter().enumerate() {
-        let (i, j) = (k / ny, k % ny);
-        let v = value(cell);
+    let cell = |i: usize, j: usize| {
+        let v = value(summary.cells.get(i * ny + j)?);
         let t = if v.is_finite() {
             v.clamp(0.0, 1.0)
         } else {
@@ -352,14 +331,84 @@ fn sweep_heatmap(
             (90.0 + 110.0 * t) as u8,
             (90.0 + 40.0 * t) as u8,
         );
-        chart
-            .draw_series([Rectangle::new([(i, j), (i + 1, j + 1)], colour.filled())])
-            .map_err(|e| e.to_string())?;
-        chart
-            .draw_series([Text::new(format!("{v:.2}"), (i, j), ("sans-serif", 14))])
-            .map_err(|e| e.to_string())?;
-    }
+        Some((colour, format!("{v:.2}")))
+    };
+    grid_heatmap(
+        &root,
+        &caption,
+        (&fx.field, &fx.values),
+        (&fy.field, &fy.values),
+        &cell,
+    )?;
     root.present().map_err(|e| e.to_string())
+}
+
+/// A grid of coloured cells with a centred label each; `cell(i, j)` gives the colour and
+/// label at column `i` (value `x.1[i]`) and row `j` (value `y.1[j]`).
+fn grid_heatmap<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    caption: &str,
+    x: (&str, &[f64]),
+    y: (&str, &[f64]),
+    cell: &dyn Fn(usize, usize) -> Option<(RGBColor, String)>,
+) -> Result<(), String> {
+    let (nx, ny) = (x.1.len(), y.1.len());
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 15))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        // A segmented 0..n has n + 1 segments: the last cell is at n - 1.
+        .build_cartesian_2d(
+            (0..nx.saturating_sub(1)).into_segmented(),
+            (0..ny.saturating_sub(1)).into_segmented(),
+        )
+        .map_err(|e| e.to_string())?;
+    let label = |values: &[f64], v: &SegmentValue<usize>| match v {
+        SegmentValue::CenterOf(i) => values.get(*i).map(|v| v.to_string()).unwrap_or_default(),
+        _ => String::new(),
+    };
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc(x.0)
+        .y_desc(y.0)
+        .x_labels(nx)
+        .y_labels(ny)
+        .x_label_formatter(&|v| label(x.1, v))
+        .y_label_formatter(&|v| label(y.1, v))
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    let centred = ("sans-serif", 13)
+        .into_font()
+        .into_text_style(area)
+        .pos(Pos::new(HPos::Center, VPos::Center));
+    for i in 0..nx {
+        for j in 0..ny {
+            let Some((colour, text)) = cell(i, j) else {
+                continue;
+            };
+            let corners = [
+                (SegmentValue::Exact(i), SegmentValue::Exact(j)),
+                (SegmentValue::Exact(i + 1), SegmentValue::Exact(j + 1)),
+            ];
+            chart
+                .draw_series([
+                    Rectangle::new(corners.clone(), colour.filled()),
+                    Rectangle::new(corners, RGBColor(200, 200, 200).stroke_width(1)),
+                ])
+                .map_err(|e| e.to_string())?;
+            chart
+                .draw_series([Text::new(
+                    text,
+                    (SegmentValue::CenterOf(i), SegmentValue::CenterOf(j)),
+                    centred.clone(),
+                )])
+                .map_err(|e| e.to_string())?;
+        }
+    }
+    Ok(())
 }
 
 /// The delay protocols' figure (paper Fig. 3): left, the open-loop L2 distance between the
@@ -498,6 +547,78 @@ pub fn delay_stress(summary: &Summary, path: &Path) -> Result<(), EvalError> {
         }))
         .map_err(|e| fail(e.to_string()))?;
     root.present().map_err(|e| fail(e.to_string()))
+}
+
+/// The phase diagram (`phase.png`): two heatmaps over the two swept fields, compose − the best
+/// non-compositional arm (left) and compose − oracle (right); each cell shows the mean
+/// difference over seeds and its mark (GO, NO-GO, ? for undecided).
+pub fn phase_diagram(diagram: &crate::phase::PhaseDiagram, path: &Path) -> Result<(), EvalError> {
+    let fail = |reason: String| EvalError::Figure {
+        path: path.to_path_buf(),
+        reason,
+    };
+    ensure_font().map_err(fail)?;
+    phase_panels(diagram, path).map_err(fail)
+}
+
+fn phase_panels(diagram: &crate::phase::PhaseDiagram, path: &Path) -> Result<(), String> {
+    use crate::phase::{Mark, PhaseCell};
+    let (ny, nx) = (diagram.values[0].len(), diagram.values[1].len());
+    let panel = (170 + 110 * nx as u32, 150 + 56 * ny as u32);
+    let root = BitMapBackend::new(path, (2 * panel.0, panel.1 + 36)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let (title, body) = root.split_vertically(36);
+    title
+        .draw(&Text::new(
+            format!(
+                "{}: composition phase diagram, {} seeds; GO / NO-GO / ? (undecided) from 95% bootstrap intervals",
+                diagram.protocol, diagram.seeds
+            ),
+            (12, 10),
+            ("sans-serif", 16),
+        ))
+        .map_err(|e| e.to_string())?;
+    let (left, right) = body.split_horizontally(panel.0);
+    type Quantity = fn(&PhaseCell) -> f64;
+    let gain: Quantity = |c| c.gain.mean;
+    let gap: Quantity = |c| c.gap.mean;
+    for (what, value, area) in [
+        ("compose − best non-compositional", gain, left),
+        ("compose − oracle", gap, right),
+    ] {
+        let cell = |i: usize, j: usize| {
+            let c = diagram.cell(diagram.values[0][j], diagram.values[1][i])?;
+            let v = value(c).clamp(-1.0, 1.0);
+            // Diverging: red below zero, white at zero, green above.
+            let colour = if v >= 0.0 {
+                RGBColor(
+                    (255.0 * (1.0 - 0.75 * v)) as u8,
+                    (255.0 * (1.0 - 0.25 * v)) as u8,
+                    (255.0 * (1.0 - 0.75 * v)) as u8,
+                )
+            } else {
+                RGBColor(
+                    (255.0 * (1.0 + 0.15 * v)) as u8,
+                    (255.0 * (1.0 + 0.7 * v)) as u8,
+                    (255.0 * (1.0 + 0.7 * v)) as u8,
+                )
+            };
+            let mark = match c.mark {
+                Mark::Go => "GO",
+                Mark::NoGo => "NO-GO",
+                Mark::Undecided => "?",
+            };
+            Some((colour, format!("{:+.2} {mark}", value(c))))
+        };
+        grid_heatmap(
+            &area,
+            what,
+            (&diagram.fields[1], &diagram.values[1]),
+            (&diagram.fields[0], &diagram.values[0]),
+            &cell,
+        )?;
+    }
+    root.present().map_err(|e| e.to_string())
 }
 
 #[cfg(test)]

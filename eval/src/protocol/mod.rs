@@ -202,6 +202,8 @@ pub struct PlannedSweep {
     pub axes: Vec<crate::sweep::Axis>,
     pub singles: bool,
     pub seeds: std::ops::Range<u64>,
+    /// What the document says beside the sweep's tables: how it was run, what it shows.
+    pub notes: String,
 }
 
 #[derive(Deserialize)]
@@ -212,6 +214,8 @@ struct SweepTable {
     #[serde(default)]
     singles: bool,
     seeds: String,
+    #[serde(default)]
+    notes: String,
 }
 
 /// A config read from a file and validated. The ShiftSpec is parsed once, from the file's
@@ -340,6 +344,7 @@ impl Protocol {
                 axes,
                 singles: t.singles,
                 seeds,
+                notes: t.notes,
             });
         }
         let slurm: crate::slurm::SlurmOptions = match table.remove("slurm") {

@@ -1,0 +1,247 @@
+//! The compositionality phase diagram: where, over two ShiftSpec magnitudes, composition
+//! holds.
+//!
+//! It reads an arms-mode sweep over two fields (each cell runs the protocol's held-out arms,
+//! and its `summary.json` keeps every arm's per-seed success). Per cell it takes two paired
+//! differences over seeds, each with a 95% bootstrap interval of its mean:
+//!
+//! - `gain` = compose − the best non-compositional arm ([`NON_COMPOSITIONAL`], the one with
+//!   the highest mean in that cell);
+//! - `gap` = compose − oracle.
+//!
+//! DESIGN §7's decision, read against the intervals rather than the means:
+//!
+//! - **GO** when the whole interval of `gain` is at least [`MIN_GAIN_OVER_NON_COMPOSITIONAL`]
+//!   and the whole interval of `gap` is at least −[`MAX_GAP_TO_ORACLE`];
+//! - **NO-GO** when the whole interval of either lies below its threshold;
+//! - **undecided** otherwise: the seeds do not settle it.
+
+use std::path::Path;
+
+use csa_core::ArmKind;
+use serde::Serialize;
+
+use crate::EvalError;
+use crate::rules::{MAX_GAP_TO_ORACLE, MIN_GAIN_OVER_NON_COMPOSITIONAL, NON_COMPOSITIONAL};
+use crate::stats::{self, Interval};
+use crate::summary::Summary;
+use crate::sweep::SweepSummary;
+
+/// Room for float error in the threshold comparisons (success rates are multiples of
+/// 1/episodes).
+const EPS: f64 = 1e-9;
+
+/// A cell's decision against the intervals.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Mark {
+    Go,
+    NoGo,
+    Undecided,
+}
+
+impl Mark {
+    pub fn label(self) -> &'static str {
+        match self {
+            Mark::Go => "GO",
+            Mark::NoGo => "NO-GO",
+            Mark::Undecided => "undecided",
+        }
+    }
+
+    /// From the intervals of `gain` and `gap` (module docs).
+    pub fn of(gain: [f64; 2], gap: [f64; 2]) -> Mark {
+        let min_gain = MIN_GAIN_OVER_NON_COMPOSITIONAL - EPS;
+        let min_gap = -MAX_GAP_TO_ORACLE - EPS;
+        if gain[0] >= min_gain && gap[0] >= min_gap {
+            Mark::Go
+        } else if gain[1] < min_gain || gap[1] < min_gap {
+            Mark::NoGo
+        } else {
+            Mark::Undecided
+        }
+    }
+}
+
+/// One cell of the diagram.
+#[derive(Debug, Clone, Serialize)]
+pub struct PhaseCell {
+    /// The values of the two varying fields, in their order.
+    pub at: [f64; 2],
+    pub compose: f64,
+    pub oracle: f64,
+    /// The non-compositional arm with the highest mean here.
+    pub best_non_compositional: ArmKind,
+    pub best_non_compositional_mean: f64,
+    /// compose − best non-compositional, per seed, as an interval.
+    pub gain: Interval,
+    /// compose − oracle, per seed, as an interval.
+    pub gap: Interval,
+    pub mark: Mark,
+}
+
+/// A phase diagram: the two varying fields (`fields[0]` down the rows, `fields[1]` across
+/// the columns), their values, and the cells in grid order (the later field fastest).
+#[derive(Debug, Clone, Serialize)]
+pub struct PhaseDiagram {
+    pub protocol: String,
+    pub fields: [String; 2],
+    pub values: [Vec<f64>; 2],
+    pub seeds: usize,
+    pub cells: Vec<PhaseCell>,
+}
+
+impl PhaseDiagram {
+    /// The diagram of the arms sweep in `sweep_dir`, if its grid varies exactly two fields
+    /// (`None` otherwise, or in singles mode). Reads each cell's `summary.json`.
+    pub fn read(
+        sweep_dir: &Path,
+        summary: &SweepSummary,
+        resamples: usize,
+        bootstrap_seed: u64,
+    ) -> Result<Option<PhaseDiagram>, EvalError> {
+        if summary.cells.iter().any(|c| c.arms.is_none()) {
+            return Ok(None);
+        }
+        let values_of = |field: &String| {
+            let mut v: Vec<f64> = summary.cells.iter().map(|c| c.set[field]).collect();
+            v.sort_by(f64::total_cmp);
+            v.dedup();
+            v
+        };
+        let varying: Vec<(&String, Vec<f64>)> = summary
+            .fields
+            .iter()
+            .map(|f| (f, values_of(f)))
+            .filter(|(_, v)| v.len() > 1)
+            .collect();
+        let [(fy, vy), (fx, vx)] = varying.as_slice() else {
+            return Ok(None);
+        };
+        let mut cells = Vec::new();
+        for cell in &summary.cells {
+            let name = summary
+                .fields
+                .iter()
+                .map(|f| format!("{f}={}", cell.set[f]))
+                .collect::<Vec<_>>()
+                .join(",");
+            let path = sweep_dir.join("cells").join(&name).join("summary.json");
+            let bytes = std::fs::read(&path).map_err(EvalError::io(&path))?;
+            let s: Summary = serde_json::from_slice(&bytes)
+                .map_err(EvalError::encode(&path, "unreadable cell summary"))?;
+            let arm = |a: ArmKind| s.arms.get(&a);
+            let (Some(compose), Some(oracle)) = (arm(ArmKind::Compose), arm(ArmKind::OracleMixed))
+            else {
+                return Err(EvalError::Config {
+                    file: path,
+                    field: "arms".into(),
+                    reason: "a phase diagram needs the compose and oracle_mixed arms".into(),
+                });
+            };
+            let Some((best, best_summary)) = NON_COMPOSITIONAL
+                .iter()
+                .filter_map(|&a| arm(a).map(|s| (a, s)))
+                .max_by(|a, b| a.1.success_mean.total_cmp(&b.1.success_mean))
+            else {
+                return Err(EvalError::Config {
+                    file: path,
+                    field: "arms".into(),
+                    reason: "a phase diagram needs a non-compositional arm".into(),
+                });
+            };
+            let paired = |other: &[f64]| -> Vec<f64> {
+                compose
+                    .per_seed
+                    .iter()
+                    .zip(other)
+                    .map(|(c, o)| c - o)
+                    .collect()
+            };
+            let gain = stats::interval(&paired(&best_summary.per_seed), resamples, bootstrap_seed);
+            let gap = stats::interval(&paired(&oracle.per_seed), resamples, bootstrap_seed);
+            cells.push(PhaseCell {
+                at: [cell.set[*fy], cell.set[*fx]],
+                compose: compose.success_mean,
+                oracle: oracle.success_mean,
+                best_non_compositional: best,
+                best_non_compositional_mean: best_summary.success_mean,
+                mark: Mark::of(gain.ci95_bootstrap, gap.ci95_bootstrap),
+                gain,
+                gap,
+            });
+        }
+        Ok(Some(PhaseDiagram {
+            protocol: summary.protocol.clone(),
+            fields: [fy.to_string(), fx.to_string()],
+            values: [vy.clone(), vx.clone()],
+            seeds: summary.seeds.len(),
+            cells,
+        }))
+    }
+
+    /// The cell at row value `y` and column value `x`.
+    pub fn cell(&self, y: f64, x: f64) -> Option<&PhaseCell> {
+        self.cells.iter().find(|c| c.at == [y, x])
+    }
+
+    /// How many cells carry each mark: (GO, NO-GO, undecided).
+    pub fn counts(&self) -> (usize, usize, usize) {
+        let n = |m: Mark| self.cells.iter().filter(|c| c.mark == m).count();
+        (n(Mark::Go), n(Mark::NoGo), n(Mark::Undecided))
+    }
+
+    /// A markdown grid of one quantity: rows `fields[0]`, columns `fields[1]`, each entry
+    /// `mean [lo, hi]` and, if `marks`, the cell's mark.
+    pub fn grid_markdown(&self, quantity: fn(&PhaseCell) -> &Interval, marks: bool) -> String {
+        let mut out = format!(
+            "| `{}` \\ `{}` | {} |\n",
+            self.fields[0],
+            self.fields[1],
+            self.values[1]
+                .iter()
+                .map(f64::to_string)
+                .collect::<Vec<_>>()
+                .join(" | ")
+        );
+        out += &format!("|{}\n", " --- |".repeat(self.values[1].len() + 1));
+        for &y in &self.values[0] {
+            let row: Vec<String> = self.values[1]
+                .iter()
+                .map(|&x| match self.cell(y, x) {
+                    Some(c) => {
+                        let q = quantity(c);
+                        let mark = if marks {
+                            format!(" **{}**", c.mark.label())
+                        } else {
+                            String::new()
+                        };
+                        format!(
+                            "{:+.2} [{:+.2}, {:+.2}]{mark}",
+                            q.mean, q.ci95_bootstrap[0], q.ci95_bootstrap[1]
+                        )
+                    }
+                    None => "-".into(),
+                })
+                .collect();
+            out += &format!("| {y} | {} |\n", row.join(" | "));
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cell_is_go_only_when_both_intervals_clear_their_thresholds() {
+        assert_eq!(Mark::of([0.08, 0.5], [-0.05, 0.0]), Mark::Go);
+        assert_eq!(Mark::of([0.5, 0.9], [0.0, 0.1]), Mark::Go);
+        // One interval straddles its threshold: the seeds do not decide.
+        assert_eq!(Mark::of([0.0, 0.5], [0.0, 0.0]), Mark::Undecided);
+        assert_eq!(Mark::of([0.3, 0.5], [-0.2, 0.0]), Mark::Undecided);
+        // Either interval wholly below: NO-GO, even if the other is fine.
+        assert_eq!(Mark::of([-0.1, 0.07], [0.0, 0.0]), Mark::NoGo);
+        assert_eq!(Mark::of([0.5, 0.9], [-0.4, -0.06]), Mark::NoGo);
+    }
+}
