@@ -166,6 +166,11 @@ cmd_up() {
     slurmctld -f "$CONF"
     # slurmd started before slurmctld listens registers about a second later.
     for i in $(seq 200); do scontrol ping >/dev/null 2>&1 && break; sleep 0.05; done
+    # Another cluster on the same port would answer the ping: ours must be the one alive.
+    alive "$(pid_of slurmctld)" || {
+        tail -n 20 "$DIR/log/slurmctld.log" >&2 || true
+        die "slurmctld exited (is port ${SLURM_LOCAL_CTLD_PORT:-6817} taken by another Slurm?)"
+    }
     slurmd -f "$CONF" -N "$NODE"
     local deadline st
     deadline=$(($(date +%s) + ${SLURM_LOCAL_TIMEOUT:-60}))
@@ -180,6 +185,7 @@ cmd_up() {
         fi
         sleep 0.2
     done
+    alive "$(pid_of slurmd)" || die "slurmd exited; see $DIR/log/slurmd.log"
     say "up: node $NODE $st after $(($(date +%s%3N) - t0)) ms; SLURM_CONF=$CONF"
 }
 

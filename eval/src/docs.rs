@@ -72,10 +72,11 @@ fn phase_doc(results_root: &Path, protocols: &[&Protocol]) -> Result<String, Eva
          --planned`, or on a cluster with `--backend slurm --wait`). Nothing here feeds back into \
          any ShiftSpec: the diagrams map where composition holds, they calibrate nothing.\n\n\
          Per cell, two paired differences over seeds, each with its 95% bootstrap interval \
-         (resampled over seeds):\n\n\
-         - **gain** = compose − the best non-compositional arm in that cell (the highest mean of \
-         {non});\n\
-         - **gap** = compose − oracle.\n\n\
+         (resampled over seeds), of the arm the protocol kind's decision rule judges (the \
+         *method*: `compose` for the residual kind, `ordered_compose` for the delay kind):\n\n\
+         - **gain** = method − the best of its baselines in that cell (for the residual and \
+         delay kinds the highest mean of {non});\n\
+         - **gap** = method − oracle.\n\n\
          The marks read DESIGN §7's decision against the intervals: **GO** when the whole \
          interval of the gain is at least {gain:.2} and the whole interval of the gap at least \
          −{gap:.2}; **NO-GO** when either interval lies wholly below its threshold; \
@@ -119,6 +120,7 @@ fn phase_doc(results_root: &Path, protocols: &[&Protocol]) -> Result<String, Eva
             let Some(d) = PhaseDiagram::read(
                 &dir,
                 &summary,
+                p.kind().decision(),
                 p.common.bootstrap_resamples,
                 planned.seeds.start,
             )?
@@ -134,14 +136,15 @@ fn phase_doc(results_root: &Path, protocols: &[&Protocol]) -> Result<String, Eva
                 out,
                 "**GO at {go} of {n} cells, NO-GO at {no}, undecided at {undecided}.** Rows: \
                  `{}`; columns: `{}`.\n\n\
-                 ### gain: compose − best non-compositional, with the mark\n\n{}\n\
-                 ### gap: compose − oracle\n\n{}\n\
-                 ### The arms behind them: compose / oracle / best non-compositional (which)\n",
+                 ### gain: {m} − best baseline, with the mark\n\n{}\n\
+                 ### gap: {m} − oracle\n\n{}\n\
+                 ### The arms behind them: {m} / oracle / best baseline (which)\n",
                 d.fields[0],
                 d.fields[1],
                 d.grid_markdown(|c| &c.gain, true),
                 d.grid_markdown(|c| &c.gap, false),
                 n = d.cells.len(),
+                m = d.method.key(),
             );
             let _ = writeln!(
                 out,
@@ -161,10 +164,10 @@ fn phase_doc(results_root: &Path, protocols: &[&Protocol]) -> Result<String, Eva
                     .map(|&x| match d.cell(y, x) {
                         Some(c) => format!(
                             "{:.2} / {:.2} / {:.2} ({})",
-                            c.compose,
+                            c.method,
                             c.oracle,
-                            c.best_non_compositional_mean,
-                            c.best_non_compositional.key()
+                            c.best_baseline_mean,
+                            c.best_baseline.key()
                         ),
                         None => "-".into(),
                     })

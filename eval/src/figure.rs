@@ -582,9 +582,10 @@ fn phase_panels(diagram: &crate::phase::PhaseDiagram, path: &Path) -> Result<(),
     type Quantity = fn(&PhaseCell) -> f64;
     let gain: Quantity = |c| c.gain.mean;
     let gap: Quantity = |c| c.gap.mean;
+    let method = diagram.method.key();
     for (what, value, area) in [
-        ("compose − best non-compositional", gain, left),
-        ("compose − oracle", gap, right),
+        (format!("{method} − best baseline"), gain, left),
+        (format!("{method} − oracle"), gap, right),
     ] {
         let cell = |i: usize, j: usize| {
             let c = diagram.cell(diagram.values[0][j], diagram.values[1][i])?;
@@ -612,7 +613,7 @@ fn phase_panels(diagram: &crate::phase::PhaseDiagram, path: &Path) -> Result<(),
         };
         grid_heatmap(
             &area,
-            what,
+            &what,
             (&diagram.fields[1], &diagram.values[1]),
             (&diagram.fields[0], &diagram.values[0]),
             &cell,

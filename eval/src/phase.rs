@@ -2,12 +2,14 @@
 //! holds.
 //!
 //! It reads an arms-mode sweep over two fields (each cell runs the protocol's held-out arms,
-//! and its `summary.json` keeps every arm's per-seed success). Per cell it takes two paired
-//! differences over seeds, each with a 95% bootstrap interval of its mean:
+//! and its `summary.json` keeps every arm's per-seed success). The arms compared are the
+//! kind's decision rule's ([`DecisionRule::method`]): the *method* (compose for the residual
+//! kind, ordered compose for the delay kind, the gate for IGA) and its baselines (the
+//! non-compositional arms, or IGA's fixed arms). Per cell it takes two paired differences
+//! over seeds, each with a 95% bootstrap interval of its mean:
 //!
-//! - `gain` = compose − the best non-compositional arm ([`NON_COMPOSITIONAL`], the one with
-//!   the highest mean in that cell);
-//! - `gap` = compose − oracle.
+//! - `gain` = method − the best baseline (the one with the highest mean in that cell);
+//! - `gap` = method − oracle.
 //!
 //! DESIGN §7's decision, read against the intervals rather than the means:
 //!
@@ -22,7 +24,7 @@ use csa_core::ArmKind;
 use serde::Serialize;
 
 use crate::EvalError;
-use crate::rules::{MAX_GAP_TO_ORACLE, MIN_GAIN_OVER_NON_COMPOSITIONAL, NON_COMPOSITIONAL};
+use crate::rules::{DecisionRule, MAX_GAP_TO_ORACLE, MIN_GAIN_OVER_NON_COMPOSITIONAL};
 use crate::stats::{self, Interval};
 use crate::summary::Summary;
 use crate::sweep::SweepSummary;
@@ -67,14 +69,15 @@ impl Mark {
 pub struct PhaseCell {
     /// The values of the two varying fields, in their order.
     pub at: [f64; 2],
-    pub compose: f64,
+    /// The method arm's mean success.
+    pub method: f64,
     pub oracle: f64,
-    /// The non-compositional arm with the highest mean here.
-    pub best_non_compositional: ArmKind,
-    pub best_non_compositional_mean: f64,
-    /// compose − best non-compositional, per seed, as an interval.
+    /// The baseline with the highest mean here.
+    pub best_baseline: ArmKind,
+    pub best_baseline_mean: f64,
+    /// method − best baseline, per seed, as an interval.
     pub gain: Interval,
-    /// compose − oracle, per seed, as an interval.
+    /// method − oracle, per seed, as an interval.
     pub gap: Interval,
     pub mark: Mark,
 }
@@ -84,6 +87,8 @@ pub struct PhaseCell {
 #[derive(Debug, Clone, Serialize)]
 pub struct PhaseDiagram {
     pub protocol: String,
+    /// The arm judged (compose, ordered_compose, iga).
+    pub method: ArmKind,
     pub fields: [String; 2],
     pub values: [Vec<f64>; 2],
     pub seeds: usize,
@@ -96,9 +101,11 @@ impl PhaseDiagram {
     pub fn read(
         sweep_dir: &Path,
         summary: &SweepSummary,
+        rule: &dyn DecisionRule,
         resamples: usize,
         bootstrap_seed: u64,
     ) -> Result<Option<PhaseDiagram>, EvalError> {
+        let (method_arm, baselines) = rule.method();
         if summary.cells.iter().any(|c| c.arms.is_none()) {
             return Ok(None);
         }
@@ -130,15 +137,17 @@ impl PhaseDiagram {
             let s: Summary = serde_json::from_slice(&bytes)
                 .map_err(EvalError::encode(&path, "unreadable cell summary"))?;
             let arm = |a: ArmKind| s.arms.get(&a);
-            let (Some(compose), Some(oracle)) = (arm(ArmKind::Compose), arm(ArmKind::OracleMixed))
-            else {
+            let (Some(method), Some(oracle)) = (arm(method_arm), arm(ArmKind::OracleMixed)) else {
                 return Err(EvalError::Config {
                     file: path,
                     field: "arms".into(),
-                    reason: "a phase diagram needs the compose and oracle_mixed arms".into(),
+                    reason: format!(
+                        "a phase diagram needs the {} and oracle_mixed arms",
+                        method_arm.key()
+                    ),
                 });
             };
-            let Some((best, best_summary)) = NON_COMPOSITIONAL
+            let Some((best, best_summary)) = baselines
                 .iter()
                 .filter_map(|&a| arm(a).map(|s| (a, s)))
                 .max_by(|a, b| a.1.success_mean.total_cmp(&b.1.success_mean))
@@ -146,25 +155,32 @@ impl PhaseDiagram {
                 return Err(EvalError::Config {
                     file: path,
                     field: "arms".into(),
-                    reason: "a phase diagram needs a non-compositional arm".into(),
+                    reason: "a phase diagram needs one of the rule's baseline arms".into(),
                 });
             };
-            let paired = |other: &[f64]| -> Vec<f64> {
-                compose
+            let paired = |other: &[f64]| -> Result<Vec<f64>, EvalError> {
+                if other.len() != method.per_seed.len() {
+                    return Err(EvalError::Config {
+                        file: path.clone(),
+                        field: "arms".into(),
+                        reason: "arms with different seed counts cannot be paired".into(),
+                    });
+                }
+                Ok(method
                     .per_seed
                     .iter()
                     .zip(other)
                     .map(|(c, o)| c - o)
-                    .collect()
+                    .collect())
             };
-            let gain = stats::interval(&paired(&best_summary.per_seed), resamples, bootstrap_seed);
-            let gap = stats::interval(&paired(&oracle.per_seed), resamples, bootstrap_seed);
+            let gain = stats::interval(&paired(&best_summary.per_seed)?, resamples, bootstrap_seed);
+            let gap = stats::interval(&paired(&oracle.per_seed)?, resamples, bootstrap_seed);
             cells.push(PhaseCell {
                 at: [cell.set[*fy], cell.set[*fx]],
-                compose: compose.success_mean,
+                method: method.success_mean,
                 oracle: oracle.success_mean,
-                best_non_compositional: best,
-                best_non_compositional_mean: best_summary.success_mean,
+                best_baseline: best,
+                best_baseline_mean: best_summary.success_mean,
                 mark: Mark::of(gain.ci95_bootstrap, gap.ci95_bootstrap),
                 gain,
                 gap,
@@ -172,6 +188,7 @@ impl PhaseDiagram {
         }
         Ok(Some(PhaseDiagram {
             protocol: summary.protocol.clone(),
+            method: method_arm,
             fields: [fy.to_string(), fx.to_string()],
             values: [vy.clone(), vx.clone()],
             seeds: summary.seeds.len(),

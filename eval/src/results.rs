@@ -15,12 +15,25 @@ pub struct ResultsDir {
 /// Writes through a temporary file and a rename, so that an interrupted run never leaves a
 /// half-written file that a resume would trust.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), EvalError> {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static WRITES: AtomicU64 = AtomicU64::new(0);
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).map_err(EvalError::io(dir))?;
     }
-    let tmp = path.with_extension("tmp");
+    // Unique per process and write: two writers of one file (two processes on a shared
+    // folder, or threads) never share a temporary file.
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(format!(
+        ".{}.{}.tmp",
+        std::process::id(),
+        WRITES.fetch_add(1, Ordering::Relaxed)
+    ));
+    let tmp = path.with_file_name(name);
     std::fs::write(&tmp, bytes).map_err(EvalError::io(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(EvalError::io(path))
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        EvalError::io(path)(e)
+    })
 }
 
 impl ResultsDir {
@@ -97,11 +110,7 @@ impl ResultsDir {
         let path = self.failure_path(seed);
         match std::fs::remove_file(&path) {
             Err(err) if err.kind() != std::io::ErrorKind::NotFound => Err(EvalError::io(path)(err)),
-            _ => {
-                // The folder goes once its last record does (it fails while others remain).
-                let _ = std::fs::remove_dir(self.root.join("failed"));
-                Ok(())
-            }
+            _ => Ok(()),
         }
     }
 

@@ -84,6 +84,10 @@ pub trait DecisionRule: Sync {
         mean_of: &dyn Fn(ArmKind) -> Option<f64>,
         extra_of: &dyn Fn(&str) -> Option<f64>,
     ) -> bool;
+
+    /// The arm the rule judges and the baselines it must beat (the phase diagram's
+    /// quantities: it compares that arm with the best of them and with the oracle).
+    fn method(&self) -> (ArmKind, &'static [ArmKind]);
 }
 
 /// DESIGN §7: compose within [`MAX_GAP_TO_ORACLE`] of the oracle and at least
@@ -108,6 +112,10 @@ impl DecisionRule for ComposeVsOracle {
             .fold(f64::NEG_INFINITY, f64::max);
         compose >= oracle - MAX_GAP_TO_ORACLE - EPS
             && compose - best_non >= MIN_GAIN_OVER_NON_COMPOSITIONAL - EPS
+    }
+
+    fn method(&self) -> (ArmKind, &'static [ArmKind]) {
+        (ArmKind::Compose, &NON_COMPOSITIONAL)
     }
 }
 
@@ -134,6 +142,10 @@ impl DecisionRule for GateVsOracle {
             .fold(f64::NEG_INFINITY, f64::max);
         gated >= oracle - MAX_GAP_TO_ORACLE - EPS
             && gated - best_fixed >= MIN_GAIN_OVER_NON_COMPOSITIONAL - EPS
+    }
+
+    fn method(&self) -> (ArmKind, &'static [ArmKind]) {
+        (self.arm, &FIXED)
     }
 }
 
@@ -167,6 +179,10 @@ impl DecisionRule for OrderedNecessity {
             && ordered - best_non >= MIN_GAIN_OVER_NON_COMPOSITIONAL - EPS
             && ordered - abelian >= MIN_GAIN_OVER_NON_COMPOSITIONAL - EPS
             && distance <= MAX_COMMUTATIVE_DISTANCE
+    }
+
+    fn method(&self) -> (ArmKind, &'static [ArmKind]) {
+        (ArmKind::OrderedCompose, &NON_COMPOSITIONAL)
     }
 }
 

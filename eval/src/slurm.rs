@@ -103,8 +103,12 @@ impl SlurmOptions {
             lines.push((format!("slurm.extra[{i}]"), e));
         }
         for (field, value) in lines {
-            if value.trim().is_empty() || value.contains(['\n', '\r']) {
-                return Err(bad(&field, format!("{value:?} must be one non-empty line")));
+            // An #SBATCH line is split at whitespace and cut at `#`.
+            if value.is_empty() || value.chars().any(|c| c.is_whitespace() || c == '#') {
+                return Err(bad(
+                    &field,
+                    format!("{value:?} must be one word without whitespace or #"),
+                ));
             }
         }
         Ok(())
@@ -203,26 +207,62 @@ impl Prepared {
     }
 }
 
-/// Prepares the run folder and, if any unit's seed file is missing, a new submission folder
-/// for exactly those units: `submission.json` and both batch scripts. `None` when every
-/// unit is done (then only the merge is left, which [`Work::merge`] does in place).
+/// What [`prepare`] found and wrote.
+#[derive(Debug)]
+pub struct Preparation {
+    pub work: Work,
+    /// The new submission, if any unit needs one.
+    pub prepared: Option<Prepared>,
+    /// Units without seed files that earlier submissions still have queued or running:
+    /// left to them, not submitted again.
+    pub still_active: usize,
+}
+
+/// Largest array a submission makes (Slurm's default `MaxArraySize` is 1001).
+const MAX_ARRAY_TASKS: usize = 1000;
+
+/// Prepares the run folder and, if any unit's seed file is missing (and no earlier
+/// submission still has it queued or running), a new submission folder for exactly those
+/// units: `submission.json` and both batch scripts. Without one, every unit is done (then
+/// only the merge is left, which [`Work::merge`] does in place) or still active.
 pub fn prepare(
     spec: &WorkSpec,
     results_root: &Path,
     fresh: bool,
     options: &SlurmOptions,
     csa: &Path,
-) -> Result<(Work, Option<Prepared>), EvalError> {
+) -> Result<Preparation, EvalError> {
     let spec = spec.clone().absolute()?;
     let work = spec.build()?;
     options.validate(|field, reason| work.protocol().bad(field, reason))?;
     let results = std::path::absolute(results_root).map_err(EvalError::io(results_root))?;
     work.prepare(&results, fresh)?;
-    let pending = work.pending(&results);
-    if pending.is_empty() {
-        return Ok((work, None));
-    }
     let run_dir = work.dir(&results);
+    let active = unit_states(&run_dir).active;
+    let (pending, still_active): (Vec<Unit>, Vec<Unit>) =
+        work.pending(&results).into_iter().partition(|u| {
+            let dir = relative_cell_dir(&work, &results, &run_dir, u.cell);
+            !active.contains_key(&(dir, u.seed))
+        });
+    if pending.is_empty() {
+        return Ok(Preparation {
+            work,
+            prepared: None,
+            still_active: still_active.len(),
+        });
+    }
+    let tasks = pending.len().div_ceil(options.units_per_task());
+    if tasks > MAX_ARRAY_TASKS {
+        return Err(work.protocol().bad(
+            "slurm.units_per_task",
+            format!(
+                "{} units in {tasks} array tasks is more than the {MAX_ARRAY_TASKS} a Slurm \
+                 array takes by default; raise --units-per-task to at least {}",
+                pending.len(),
+                pending.len().div_ceil(MAX_ARRAY_TASKS)
+            ),
+        ));
+    }
     let slurm_dir = run_dir.join("slurm");
     let n = next_submission(&slurm_dir)?;
     let dir = slurm_dir.join(n.to_string());
@@ -235,6 +275,10 @@ pub fn prepare(
         })
         .collect();
     let csa = std::path::absolute(csa).map_err(EvalError::io(csa))?;
+    let cwd = std::env::current_dir().map_err(EvalError::io("."))?;
+    for path in [&csa, &dir, &cwd] {
+        script_safe(path)?;
+    }
     let submission = Submission {
         work: spec,
         results,
@@ -250,7 +294,6 @@ pub fn prepare(
     // launch without a trace outside slurmd's log.
     std::fs::create_dir_all(prepared.logs()).map_err(EvalError::io(prepared.logs()))?;
     prepared.submission.write(&prepared.file())?;
-    let cwd = std::env::current_dir().map_err(EvalError::io("."))?;
     let name = format!(
         "csa:{}",
         run_dir
@@ -266,7 +309,27 @@ pub fn prepare(
         &prepared.merge_script(),
         merge_script(&prepared, &name, &cwd).as_bytes(),
     )?;
-    Ok((work, Some(prepared)))
+    Ok(Preparation {
+        work,
+        prepared: Some(prepared),
+        still_active: still_active.len(),
+    })
+}
+
+/// `#SBATCH` lines are split at whitespace, cut at `#` and expand `%`: a path the scripts
+/// name must have none of them (nor quotes).
+fn script_safe(path: &Path) -> Result<(), EvalError> {
+    let text = path.display().to_string();
+    match text
+        .chars()
+        .find(|c| c.is_whitespace() || "#%\"'\\".contains(*c))
+    {
+        Some(c) => Err(EvalError::Slurm(format!(
+            "{text}: the batch scripts cannot name a path containing {c:?}; use a results \
+             folder and checkout without whitespace, #, %, quotes or backslashes"
+        ))),
+        None => Ok(()),
+    }
 }
 
 fn relative_cell_dir(work: &Work, results: &Path, run_dir: &Path, cell: usize) -> String {
@@ -392,13 +455,26 @@ fn slurm_command(program: &str, args: &[&str]) -> Result<String, EvalError> {
 pub fn submit(prepared: &mut Prepared) -> Result<(String, String), EvalError> {
     let array_script = prepared.array_script().display().to_string();
     let array = parsable_id(&slurm_command("sbatch", &["--parsable", &array_script])?);
+    // Recorded at once, so `csa status` and a rerun see the array even if the merge's
+    // submission fails.
+    prepared.submission.array_job = Some(array.clone());
+    prepared.submission.write(&prepared.file())?;
     let dependency = format!("--dependency=afterany:{array}");
     let merge_script = prepared.merge_script().display().to_string();
-    let merge = parsable_id(&slurm_command(
-        "sbatch",
-        &["--parsable", &dependency, &merge_script],
-    )?);
-    prepared.submission.array_job = Some(array.clone());
+    let merge = match slurm_command("sbatch", &["--parsable", &dependency, &merge_script]) {
+        Ok(out) => parsable_id(&out),
+        Err(e) => {
+            let cancelled = slurm_command("scancel", &[&array]).is_ok();
+            return Err(EvalError::Slurm(format!(
+                "the merge job could not be submitted after array job {array} ({}): {e}",
+                if cancelled {
+                    "which was cancelled"
+                } else {
+                    "which could not be cancelled: `scancel` it"
+                }
+            )));
+        }
+    };
     prepared.submission.merge_job = Some(merge.clone());
     prepared.submission.write(&prepared.file())?;
     Ok((array, merge))
@@ -434,12 +510,31 @@ impl JobLine {
                 | "RESIZING"
                 | "SIGNALING"
                 | "STAGE_OUT"
+                | "STOPPED"
+                | "RESV_DEL_HOLD"
         )
     }
 
-    /// The array task index of `12_3`.
-    pub fn task_index(&self) -> Option<usize> {
-        self.id.split_once('_')?.1.parse().ok()
+    /// The array task indices a line stands for: `12_3` is task 3; `12_[4-7]` and
+    /// `12_[1,3-5%2]` (tasks not started yet, with a throttle) are several; a job that is
+    /// not an array task has none.
+    pub fn task_indices(&self) -> Vec<usize> {
+        let Some((_, tasks)) = self.id.split_once('_') else {
+            return Vec::new();
+        };
+        if let Ok(i) = tasks.parse() {
+            return vec![i];
+        }
+        let list = tasks.trim_start_matches('[').trim_end_matches(']');
+        let list = list.split('%').next().unwrap_or(list);
+        let mut out = Vec::new();
+        for part in list.split(',') {
+            let (a, b) = part.split_once('-').unwrap_or((part, part));
+            if let (Ok(a), Ok(b)) = (a.trim().parse::<usize>(), b.trim().parse::<usize>()) {
+                out.extend(a..=b);
+            }
+        }
+        out
     }
 }
 
@@ -481,15 +576,19 @@ pub fn query(ids: &[&str]) -> Result<Option<Vec<JobLine>>, EvalError> {
 }
 
 /// Waits until the array and the merge job of a submission have ended, polling `squeue`
-/// every `poll`. Succeeds only if every array task and the merge ended `COMPLETED`;
-/// otherwise the error names each job or task that did not, its units, the recorded error
-/// of each failed unit, and the log file. `progress(finished, tasks)` is called on each poll.
+/// every `poll` (a few failed polls in a row are tolerated; the controller may be busy).
+/// Succeeds only if every unit has its seed file and the merge ended `COMPLETED`; otherwise
+/// the error names each array task whose units lack seed files (with the last state Slurm
+/// showed, each unit's recorded error and the task's log) and the merge job. A job that
+/// can never start (`DependencyNeverSatisfied`) ends the wait at once.
+/// `progress(finished, tasks)` is called on each poll.
 pub fn wait(
     prepared: &Prepared,
     poll: Duration,
     timeout: Option<Duration>,
     progress: &dyn Fn(usize, usize),
 ) -> Result<(), EvalError> {
+    const MAX_FAILED_POLLS: usize = 10;
     let s = &prepared.submission;
     let (Some(array), Some(merge)) = (&s.array_job, &s.merge_job) else {
         return Err(EvalError::Slurm(format!(
@@ -497,22 +596,45 @@ pub fn wait(
             prepared.file().display()
         )));
     };
+    let tasks = s.tasks();
     let start = Instant::now();
-    let lines = loop {
-        let lines = query(&[array, merge])?.ok_or_else(|| {
-            EvalError::Slurm(format!(
-                "Slurm no longer knows jobs {array} and {merge}; `csa status {}` reads the seed files",
-                prepared.dir.parent().and_then(Path::parent).unwrap_or(&prepared.dir).display()
-            ))
-        })?;
-        let tasks = s.tasks();
-        let finished = lines
-            .iter()
-            .filter(|l| l.id.starts_with(&format!("{array}_")) && !l.active())
-            .count();
-        progress(finished, tasks);
-        if lines.iter().all(|l| !l.active()) {
-            break lines;
+    // The last line Slurm showed for each array task (by index) and for the merge job: a
+    // finished task's record can be purged while the merge still runs.
+    let mut last_task: BTreeMap<usize, JobLine> = BTreeMap::new();
+    let mut last_merge: Option<JobLine> = None;
+    let mut failed_polls = 0;
+    let mut stuck = None;
+    loop {
+        match query(&[array, merge]) {
+            Ok(Some(lines)) => {
+                failed_polls = 0;
+                for line in &lines {
+                    if line.id == *merge {
+                        last_merge = Some(line.clone());
+                    } else {
+                        for i in line.task_indices() {
+                            last_task.insert(i, line.clone());
+                        }
+                    }
+                }
+                stuck = lines
+                    .iter()
+                    .find(|l| l.reason.contains("DependencyNeverSatisfied"))
+                    .cloned();
+                let finished = last_task.values().filter(|l| !l.active()).count();
+                progress(finished, tasks);
+                if stuck.is_some() || lines.iter().all(|l| !l.active()) {
+                    break;
+                }
+            }
+            // Slurm forgot both jobs: they ended long ago; judge by the files.
+            Ok(None) => break,
+            Err(e) => {
+                failed_polls += 1;
+                if failed_polls >= MAX_FAILED_POLLS {
+                    return Err(e);
+                }
+            }
         }
         if let Some(limit) = timeout
             && start.elapsed() >= limit
@@ -524,51 +646,63 @@ pub fn wait(
             )));
         }
         std::thread::sleep(poll);
-    };
+    }
+    let run_dir = prepared.dir.parent().and_then(Path::parent);
     let mut problems = Vec::new();
-    for line in &lines {
-        if line.state == "COMPLETED" {
-            continue;
-        }
-        if line.id == *merge {
-            problems.push(format!(
-                "merge job {merge} {} ({}); log {}",
-                line.state,
-                line.reason,
-                prepared.logs().join(format!("merge_{merge}.log")).display()
-            ));
-            continue;
-        }
-        let Some(index) = line.task_index() else {
-            problems.push(format!("job {} {} ({})", line.id, line.state, line.reason));
-            continue;
-        };
-        let run_dir = prepared.dir.parent().and_then(Path::parent);
-        let units: Vec<String> = s
+    if let Some(line) = &stuck {
+        problems.push(format!(
+            "job {} can never start ({}); cancel it with `scancel {}`",
+            line.id, line.reason, line.id
+        ));
+    }
+    for index in 0..tasks {
+        let lacking: Vec<String> = s
             .task_units(index)
             .iter()
-            .map(|u| {
-                let recorded =
-                    run_dir.and_then(|d| ResultsDir::at(&d.join(&u.dir)).failure(u.seed));
+            .filter_map(|u| {
+                let dir = ResultsDir::at(&run_dir?.join(&u.dir));
+                if dir.has_seed(u.seed) {
+                    return None;
+                }
                 let what = if u.dir == "." {
                     format!("seed {}", u.seed)
                 } else {
                     format!("{} seed {}", u.dir, u.seed)
                 };
-                match recorded {
+                Some(match dir.failure(u.seed) {
                     Some(e) => format!("{what} ({e})"),
                     None => what,
-                }
+                })
             })
             .collect();
+        if lacking.is_empty() {
+            continue;
+        }
+        let state = last_task.get(&index).map_or_else(
+            || "ended without a record left in Slurm".to_string(),
+            |l| format!("{} ({})", l.state, l.reason),
+        );
         problems.push(format!(
-            "array task {} {} ({}): {}; log {}",
-            line.id,
-            line.state,
-            line.reason,
-            units.join(", "),
+            "array task {array}_{index} {state}: no seed file for {}; log {}",
+            lacking.join(", "),
             prepared.task_log(array, index).display()
         ));
+    }
+    let merge_log = prepared.logs().join(format!("merge_{merge}.log"));
+    match &last_merge {
+        Some(line) if line.state == "COMPLETED" => {}
+        Some(line) => problems.push(format!(
+            "merge job {merge} {} ({}); log {}",
+            line.state,
+            line.reason,
+            merge_log.display()
+        )),
+        None => problems.push(format!(
+            "merge job {merge}: Slurm keeps no record of it; see {} or run `csa merge \
+             --submission {}`",
+            merge_log.display(),
+            prepared.file().display()
+        )),
     }
     if problems.is_empty() {
         Ok(())
@@ -595,6 +729,8 @@ pub fn run_task(submission: &Path, index: usize) -> Result<Vec<Unit>, EvalError>
         )));
     }
     let work = s.work.build()?;
+    // The config must still be the one the folder was prepared from.
+    work.prepare(&s.results, false)?;
     let units: Vec<Unit> = s
         .task_units(index)
         .iter()
@@ -630,6 +766,7 @@ pub fn run_task(submission: &Path, index: usize) -> Result<Vec<Unit>, EvalError>
 pub fn merge(submission: &Path) -> Result<(Work, Merged), EvalError> {
     let s = Submission::read(submission)?;
     let work = s.work.build()?;
+    work.prepare(&s.results, false)?;
     let merged = work.merge(&s.results)?;
     Ok((work, merged))
 }
@@ -659,12 +796,7 @@ pub(crate) fn unit_states(run_dir: &Path) -> SlurmView {
             continue;
         };
         for line in lines {
-            let indices: Vec<usize> = match line.task_index() {
-                Some(i) => vec![i],
-                // `12_[0-3]`: tasks not started yet.
-                None => (0..s.tasks()).collect(),
-            };
-            for i in indices {
+            for i in line.task_indices() {
                 for u in s.task_units(i) {
                     let key = (u.dir.clone(), u.seed);
                     view.ended.remove(&key);
@@ -703,9 +835,10 @@ mod tests {
             state: state.into(),
             reason: "None".into(),
         };
-        assert_eq!(line("12_3", "FAILED").task_index(), Some(3));
-        assert_eq!(line("12_[4-7]", "PENDING").task_index(), None);
-        assert_eq!(line("13", "COMPLETED").task_index(), None);
+        assert_eq!(line("12_3", "FAILED").task_indices(), [3]);
+        assert_eq!(line("12_[4-7]", "PENDING").task_indices(), [4, 5, 6, 7]);
+        assert_eq!(line("12_[1,3-4%2]", "PENDING").task_indices(), [1, 3, 4]);
+        assert!(line("13", "COMPLETED").task_indices().is_empty());
         assert!(line("12_[4-7]", "PENDING").active());
         assert!(!line("12_3", "FAILED").active());
         assert!(!line("12_3", "CANCELLED").active());
@@ -752,6 +885,13 @@ mod tests {
                     ..SlurmOptions::default()
                 },
                 "slurm.time",
+            ),
+            (
+                SlurmOptions {
+                    extra: vec!["--comment=a b".into()],
+                    ..SlurmOptions::default()
+                },
+                "slurm.extra[0]",
             ),
         ] {
             let err = options.validate(bad).unwrap_err().to_string();

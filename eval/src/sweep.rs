@@ -451,9 +451,13 @@ impl Sweep {
         )?;
         crate::figure::sweep_plot(self, &summary, &bands, &dir.join("sweep.png"))?;
         // Held-out arms over two fields: also the phase diagram.
-        if let Some(diagram) =
-            crate::phase::PhaseDiagram::read(&dir, &summary, resamples, first_seed)?
-        {
+        if let Some(diagram) = crate::phase::PhaseDiagram::read(
+            &dir,
+            &summary,
+            self.protocol.kind().decision(),
+            resamples,
+            first_seed,
+        )? {
             crate::figure::phase_diagram(&diagram, &dir.join("phase.png"))?;
         }
         Ok(summary)

@@ -125,17 +125,24 @@ impl Work {
             .collect()
     }
 
-    /// Computes one unit and writes its seed file. On failure it records the error in
-    /// `failed/<seed>.txt` (and still returns it); on success it clears an old record.
+    /// Computes one unit and writes its seed file. It first clears an old failure record;
+    /// on failure it records the error in `failed/<seed>.txt` and returns it.
     pub fn compute(&self, results_root: &Path, unit: Unit) -> Result<(), EvalError> {
         let dir = self.cell_results(results_root, unit.cell);
+        // An old record would otherwise outlive an attempt killed before it could write one.
+        dir.clear_failure(unit.seed)?;
         let result = match self {
             Work::Run { protocol, .. } => protocol::compute_seed(protocol, &dir, unit.seed),
             Work::Sweep(sweep) => sweep.compute_unit(results_root, unit.cell, unit.seed),
         };
-        match &result {
-            Ok(()) => dir.clear_failure(unit.seed)?,
-            Err(e) => dir.write_failure(unit.seed, &error_chain(e))?,
+        if let Err(e) = &result
+            && let Err(record) = dir.write_failure(unit.seed, &error_chain(e))
+        {
+            // The unit's own error matters more than the record's.
+            tracing::warn!(
+                "cannot record the failure of {}: {record}",
+                self.label(unit)
+            );
         }
         result
     }

@@ -144,11 +144,12 @@ fn a_sweep_on_slurm_matches_the_local_run_and_a_failed_unit_is_named_and_resubmi
     let n_logs = std::fs::read_dir(&logs).unwrap().count();
     assert_eq!(n_logs, 3, "one log per array task and one for the merge");
 
-    // One unit cannot write its seed file: a directory sits where its temporary file goes.
+    // One unit cannot write its seed file: a directory sits where it goes.
     let failing = dir.join("failing");
     let cell = sweep_dir(&failing).join("cells/dynamics.actuator_gain=0.99");
-    let blocker = cell.join("seeds/1.tmp");
+    let blocker = cell.join("seeds/1.json");
     std::fs::create_dir_all(&blocker).unwrap();
+    std::fs::write(blocker.join("keep"), b"").unwrap();
     let out = sweep(&config, &failing, &SLURM_WAIT);
     assert!(!out.status.success(), "--wait must fail when a task failed");
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -172,7 +173,7 @@ fn a_sweep_on_slurm_matches_the_local_run_and_a_failed_unit_is_named_and_resubmi
     );
 
     // The rerun carries only the failed unit and ends with the local run's bytes.
-    std::fs::remove_dir(&blocker).unwrap();
+    std::fs::remove_dir_all(&blocker).unwrap();
     let out = sweep(&config, &failing, &SLURM_WAIT);
     assert!(out.status.success());
     let second = sweep_dir(&failing).join("slurm/2/submission.json");
@@ -185,7 +186,7 @@ fn a_sweep_on_slurm_matches_the_local_run_and_a_failed_unit_is_named_and_resubmi
     assert_eq!(outputs(&failing), expected, "resumed Slurm run differs");
     assert!(status(&sweep_dir(&failing)).contains("4 units: 4 done"));
     assert!(
-        !cell.join("failed").exists(),
+        !cell.join("failed/1.txt").exists(),
         "the failure record is cleared"
     );
 

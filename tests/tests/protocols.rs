@@ -385,9 +385,10 @@ fn a_failed_unit_is_recorded_the_others_are_kept_and_the_rerun_computes_it_alone
     let work = Work::Sweep(s.clone());
     let root = scratch("failed-unit");
     let cell = s.dir(&root).join("cells/dynamics.actuator_gain=0.99");
-    // A directory where the seed's temporary file goes: writing the seed file fails.
-    let blocker = cell.join("seeds/4.tmp");
+    // A directory where the seed file goes: the rename that writes it fails.
+    let blocker = cell.join("seeds/4.json");
     std::fs::create_dir_all(&blocker).unwrap();
+    std::fs::write(blocker.join("keep"), b"").unwrap();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(2)
         .build()
@@ -410,7 +411,7 @@ fn a_failed_unit_is_recorded_the_others_are_kept_and_the_rerun_computes_it_alone
     for u in &units {
         let failed = u.dir == "cells/dynamics.actuator_gain=0.99" && u.seed == 4;
         match &u.state {
-            UnitState::Failed(e) => assert!(failed && e.contains("4.tmp"), "{u:?}"),
+            UnitState::Failed(e) => assert!(failed && e.contains("4.json"), "{u:?}"),
             UnitState::Done => assert!(!failed, "{u:?}"),
             _ => panic!("{u:?}"),
         }
@@ -422,13 +423,18 @@ fn a_failed_unit_is_recorded_the_others_are_kept_and_the_rerun_computes_it_alone
     );
     assert!(!s.dir(&root).join("sweep.json").exists());
 
-    std::fs::remove_dir(&blocker).unwrap();
+    assert_eq!(
+        std::fs::read_dir(cell.join("seeds")).unwrap().count(),
+        2,
+        "the failed write leaves no temporary file"
+    );
+    std::fs::remove_dir_all(&blocker).unwrap();
     let report = pool
         .install(|| run_local(&work, &root, false, &|_| {}))
         .unwrap();
     assert_eq!((report.computed, report.resumed), (1, 3));
     assert!(
-        !cell.join("failed").exists(),
+        !cell.join("failed/4.txt").exists(),
         "the failure record is cleared"
     );
     assert!(

@@ -90,7 +90,13 @@ fn main() -> Result<()> {
             )?;
             let mut args = vec!["test", "--workspace", "--no-fail-fast"];
             args.extend(cargo_args.iter().map(String::as_str));
-            let tested = cargo_with_env(&args, &[("CSA_REQUIRE_SLURM", "1")]);
+            // Point every Slurm client at this cluster, even where /etc/slurm/slurm.conf
+            // belongs to another.
+            let conf = format!("{SLURM_DIR}/slurm.conf");
+            let tested = cargo_with_env(
+                &args,
+                &[("CSA_REQUIRE_SLURM", "1"), ("SLURM_CONF", conf.as_str())],
+            );
             let stopped = slurm(&root, "down");
             tested?;
             stopped
@@ -224,11 +230,15 @@ fn run(command: &mut Command) -> Result<()> {
     Ok(())
 }
 
+/// Where the one-node Slurm keeps its config, state and logs.
+const SLURM_DIR: &str = "/tmp/csa-slurm";
+
 /// `xtask/slurm_local.sh ACTION`.
 fn slurm(root: &Path, action: &str) -> Result<()> {
     run(Command::new("bash")
         .arg(root.join("xtask/slurm_local.sh"))
-        .arg(action))
+        .arg(action)
+        .env("SLURM_LOCAL_DIR", SLURM_DIR))
 }
 
 /// Runs cargo with the given arguments, failing if it fails.

@@ -581,8 +581,15 @@ fn execute(spec: &eval::work::WorkSpec, how: &How) -> anyhow::Result<()> {
     let context = || format!("csa {verb} {}", spec.config().display());
     match how.backend.backend {
         Backend::Local => {
-            if how.backend.submit || how.backend.wait {
-                anyhow::bail!("--submit and --wait need --backend slurm");
+            let b = how.backend;
+            if b.submit
+                || b.wait
+                || b.wait_timeout.is_some()
+                || b.slurm_options() != eval::slurm::SlurmOptions::default()
+            {
+                anyhow::bail!(
+                    "--submit, --wait, --wait-timeout and the Slurm options need --backend slurm"
+                );
             }
             let work = spec.build().with_context(context)?;
             let units = work.units().len();
@@ -659,9 +666,23 @@ fn run_slurm(spec: &eval::work::WorkSpec, how: &How) -> anyhow::Result<()> {
     let table = eval::protocol::Protocol::load(spec.config())?.slurm;
     let options = table.overridden_by(&flags);
     let csa = std::env::current_exe().context("cannot find the csa binary for the array tasks")?;
-    let (work, prepared) = eval::slurm::prepare(spec, how.results, how.fresh, &options, &csa)?;
+    let eval::slurm::Preparation {
+        work,
+        prepared,
+        still_active,
+    } = eval::slurm::prepare(spec, how.results, how.fresh, &options, &csa)?;
     let name = run_name(&work, how.results);
+    if still_active > 0 {
+        eprintln!(
+            "{name}: {still_active} unit(s) are still queued or running in earlier submissions; \
+             they are not submitted again (`csa status {}`)",
+            work.dir(how.results).display()
+        );
+    }
     let Some(mut prepared) = prepared else {
+        if still_active > 0 {
+            return Ok(());
+        }
         eprintln!("{name}: every unit already has its seed file; merged here, nothing submitted");
         let merged = work.merge(how.results)?;
         return print_merged(&work, &merged, how.json);
