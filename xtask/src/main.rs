@@ -6,6 +6,7 @@
 //! - `test`: the same setup, then the whole test suite.
 //! - `bench [--json]`: performance against the C baseline (DESIGN §9).
 //! - `deps`: only the system-package check.
+//! - `bench-slurm`: the Slurm backend's overhead against the local one.
 //! - `slurm-up`, `slurm-down`, `slurm-status`: a real one-node Slurm on this machine
 //!   (`xtask/slurm_local.sh`), for `--backend slurm` and its tests. `test` brings it up
 //!   around the test suite, so the Slurm backend's test runs against the real thing.
@@ -72,6 +73,9 @@ enum Cmd {
     SlurmDown,
     /// Exit 0 iff the one-node Slurm is up and its node answers.
     SlurmStatus,
+    /// The Slurm backend's overhead per unit and per task against the local backend
+    /// (xtask/bench_slurm.sh), on the one-node Slurm (started if it is down).
+    BenchSlurm,
 }
 
 fn main() -> Result<()> {
@@ -85,6 +89,8 @@ fn main() -> Result<()> {
             packages::ensure_slurm()?;
             // The Slurm backend's test needs a cluster: failing to start one fails the run,
             // and the test itself fails (not skips) when CSA_REQUIRE_SLURM is set.
+            // A cluster that was already up (`cargo xtask slurm-up`) stays up afterwards.
+            let was_up = slurm_quiet(&root, "status");
             slurm(&root, "up").context(
                 "cannot start the one-node Slurm the backend test needs (see the lines above)",
             )?;
@@ -97,7 +103,7 @@ fn main() -> Result<()> {
                 &args,
                 &[("CSA_REQUIRE_SLURM", "1"), ("SLURM_CONF", conf.as_str())],
             );
-            let stopped = slurm(&root, "down");
+            let stopped = if was_up { Ok(()) } else { slurm(&root, "down") };
             tested?;
             stopped
         }
@@ -107,6 +113,16 @@ fn main() -> Result<()> {
         }
         Cmd::SlurmDown => slurm(&root, "down"),
         Cmd::SlurmStatus => slurm(&root, "status"),
+        Cmd::BenchSlurm => {
+            packages::ensure()?;
+            packages::ensure_slurm()?;
+            slurm(&root, "up")?;
+            cargo(&["build", "--release", "-p", "eval", "--bin", "csa"])?;
+            run(Command::new("bash")
+                .arg(root.join("xtask/bench_slurm.sh"))
+                .arg(root.join("target/release/csa"))
+                .env("SLURM_CONF", format!("{SLURM_DIR}/slurm.conf")))
+        }
         Cmd::Reproduce(args) => {
             packages::ensure()?;
             reproduce(&root, &args)
@@ -239,6 +255,18 @@ fn slurm(root: &Path, action: &str) -> Result<()> {
         .arg(root.join("xtask/slurm_local.sh"))
         .arg(action)
         .env("SLURM_LOCAL_DIR", SLURM_DIR))
+}
+
+/// Whether `xtask/slurm_local.sh ACTION` succeeds, without its output.
+fn slurm_quiet(root: &Path, action: &str) -> bool {
+    Command::new("bash")
+        .arg(root.join("xtask/slurm_local.sh"))
+        .arg(action)
+        .env("SLURM_LOCAL_DIR", SLURM_DIR)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
 }
 
 /// Runs cargo with the given arguments, failing if it fails.
