@@ -249,6 +249,115 @@ impl PhaseDiagram {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::rules::ComposeVsOracle;
+    use crate::summary::SeedResult;
+    use crate::sweep::{ArmCell, CellSummary};
+    use csa_core::Mask;
+    use std::collections::BTreeMap;
+
+    /// A sweep folder of a 2 × 2 grid whose cells' summaries hold the given per-seed
+    /// successes (compose, oracle, best single, zero shot), and its `sweep.json` value.
+    fn fake_sweep(dir: &Path, cells: &[([f64; 2], [[f64; 4]; 3])]) -> SweepSummary {
+        let held = [Mask::OBS_DYNAMICS];
+        let mut summaries = Vec::new();
+        for (at, seeds) in cells {
+            let results: Vec<SeedResult> = seeds
+                .iter()
+                .enumerate()
+                .map(|(k, [c, o, b, z])| SeedResult {
+                    seed: k as u64,
+                    success: [
+                        (ArmKind::Compose, *c),
+                        (ArmKind::OracleMixed, *o),
+                        (ArmKind::BestSingle, *b),
+                        (ArmKind::ZeroShot, *z),
+                    ]
+                    .into_iter()
+                    .map(|(arm, v)| (arm, BTreeMap::from([(held[0], v)])))
+                    .collect(),
+                    diverged: vec![],
+                    extras: BTreeMap::new(),
+                })
+                .collect();
+            let s = Summary::from_seeds("p", &held, &results, 1000, 0, &ComposeVsOracle);
+            let name = format!("a={},b={}", at[0], at[1]);
+            let cell = dir.join("cells").join(name);
+            std::fs::create_dir_all(&cell).unwrap();
+            std::fs::write(cell.join("summary.json"), serde_json::to_vec(&s).unwrap()).unwrap();
+            let arms = s
+                .arms
+                .iter()
+                .map(|(&a, x)| {
+                    (
+                        a,
+                        ArmCell {
+                            success_mean: x.success_mean,
+                            ci95_bootstrap: x.ci95_bootstrap,
+                        },
+                    )
+                })
+                .collect();
+            summaries.push(CellSummary {
+                set: BTreeMap::from([("a".to_string(), at[0]), ("b".to_string(), at[1])]),
+                singles: None,
+                arms: Some(arms),
+            });
+        }
+        SweepSummary {
+            protocol: "p".into(),
+            fields: vec!["a".into(), "b".into()],
+            seeds: vec![0, 1, 2],
+            cells: summaries,
+        }
+    }
+
+    #[test]
+    fn a_diagram_pairs_seeds_picks_the_best_baseline_per_cell_and_lays_out_the_grid() {
+        let dir = std::env::temp_dir().join(format!("csa-phase-test-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        // (compose, oracle, best single, zero shot) per seed.
+        let sweep = fake_sweep(
+            &dir,
+            &[
+                // Composition needed and holding: GO.
+                ([0.0, 1.0], [[1.0, 1.0, 0.0, 0.0]; 3]),
+                // The best single already solves it: NO-GO, and zero shot is not the best.
+                ([0.0, 2.0], [[1.0, 1.0, 1.0, 0.5]; 3]),
+                // One seed's gain is 0: the interval straddles 8 pp, undecided.
+                (
+                    [5.0, 1.0],
+                    [
+                        [1.0, 1.0, 0.0, 0.0],
+                        [1.0, 1.0, 0.0, 0.0],
+                        [0.5, 0.5, 0.5, 0.0],
+                    ],
+                ),
+                // Far below the oracle: NO-GO.
+                ([5.0, 2.0], [[0.0, 1.0, 0.0, 0.0]; 3]),
+            ],
+        );
+        let d = PhaseDiagram::read(&dir, &sweep, &ComposeVsOracle, 1000, 0)
+            .unwrap()
+            .expect("two varying fields of arms");
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(d.method, ArmKind::Compose);
+        assert_eq!(d.fields, ["a".to_string(), "b".to_string()]);
+        assert_eq!(d.values, [vec![0.0, 5.0], vec![1.0, 2.0]]);
+        let cell = |a, b| d.cell(a, b).unwrap();
+        assert_eq!(cell(0.0, 1.0).mark, Mark::Go);
+        assert_eq!(cell(0.0, 1.0).gain.mean, 1.0);
+        assert_eq!(cell(0.0, 2.0).best_baseline, ArmKind::BestSingle);
+        assert_eq!(cell(0.0, 2.0).mark, Mark::NoGo);
+        let undecided = cell(5.0, 1.0);
+        assert_eq!(undecided.mark, Mark::Undecided, "{:?}", undecided.gain);
+        assert!((undecided.gain.mean - 2.0 / 3.0).abs() < 1e-12);
+        assert_eq!(cell(5.0, 2.0).gap.mean, -1.0);
+        assert_eq!(cell(5.0, 2.0).mark, Mark::NoGo);
+        assert_eq!(d.counts(), (1, 2, 1));
+        let grid = d.grid_markdown(|c| &c.gain, true);
+        assert!(grid.starts_with("| `a` \\ `b` | 1 | 2 |"), "{grid}");
+        assert!(grid.contains("| 5 | +0.67 ["), "{grid}");
+    }
 
     #[test]
     fn a_cell_is_go_only_when_both_intervals_clear_their_thresholds() {

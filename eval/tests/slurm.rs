@@ -55,7 +55,13 @@ fn small_config(dir: &Path) -> PathBuf {
 }
 
 fn sweep(config: &Path, results: &Path, extra: &[&str]) -> Output {
+    sweep_in(Path::new("."), config, results, extra)
+}
+
+/// `csa sweep` started in `cwd`, so relative config and results paths are relative to it.
+fn sweep_in(cwd: &Path, config: &Path, results: &Path, extra: &[&str]) -> Output {
     let out = Command::new(CSA)
+        .current_dir(cwd)
         .args(["sweep", "--config"])
         .arg(config)
         .args([
@@ -150,7 +156,9 @@ fn a_sweep_on_slurm_matches_the_local_run_and_a_failed_unit_is_named_and_resubmi
     let blocker = cell.join("seeds/1.json");
     std::fs::create_dir_all(&blocker).unwrap();
     std::fs::write(blocker.join("keep"), b"").unwrap();
-    let out = sweep(&config, &failing, &SLURM_WAIT);
+    // Relative paths, as a user types them: the array tasks start elsewhere.
+    let (rel_config, rel_results) = (Path::new("small-stack.toml"), Path::new("failing"));
+    let out = sweep_in(&dir, rel_config, rel_results, &SLURM_WAIT);
     assert!(!out.status.success(), "--wait must fail when a task failed");
     let stderr = String::from_utf8_lossy(&out.stderr);
     for needle in [
@@ -174,7 +182,7 @@ fn a_sweep_on_slurm_matches_the_local_run_and_a_failed_unit_is_named_and_resubmi
 
     // The rerun carries only the failed unit and ends with the local run's bytes.
     std::fs::remove_dir_all(&blocker).unwrap();
-    let out = sweep(&config, &failing, &SLURM_WAIT);
+    let out = sweep_in(&dir, rel_config, rel_results, &SLURM_WAIT);
     assert!(out.status.success());
     let second = sweep_dir(&failing).join("slurm/2/submission.json");
     let submission: serde_json::Value =
@@ -191,7 +199,7 @@ fn a_sweep_on_slurm_matches_the_local_run_and_a_failed_unit_is_named_and_resubmi
     );
 
     // Nothing left: a third run submits nothing and merges in place.
-    let out = sweep(&config, &failing, &SLURM_WAIT);
+    let out = sweep_in(&dir, rel_config, rel_results, &SLURM_WAIT);
     assert!(out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("nothing submitted"));
     assert!(!sweep_dir(&failing).join("slurm/3").exists());
