@@ -758,35 +758,60 @@ fn run_merge(args: MergeArgs) -> anyhow::Result<()> {
 
 fn run_status(args: StatusArgs) -> anyhow::Result<()> {
     use eval::work::UnitState;
+    use std::io::Write;
+    /// Units listed per state before the rest are counted (`--json` lists every one).
+    const SHOWN: usize = 10;
     let units = eval::work::status(&args.run_dir)?;
+    let mut text = String::new();
     if args.json {
-        println!("{}", serde_json::to_string(&units)?);
-        return Ok(());
-    }
-    let count = |f: fn(&UnitState) -> bool| units.iter().filter(|u| f(&u.state)).count();
-    println!(
-        "{}: {} units: {} done, {} queued or running, {} failed, {} missing",
-        args.run_dir.display(),
-        units.len(),
-        count(|s| matches!(s, UnitState::Done)),
-        count(|s| matches!(s, UnitState::Active(_))),
-        count(|s| matches!(s, UnitState::Failed(_))),
-        count(|s| matches!(s, UnitState::Missing)),
-    );
-    for u in &units {
-        let what = if u.dir == "." {
-            format!("seed {}", u.seed)
-        } else {
-            format!("{} seed {}", u.dir, u.seed)
-        };
-        match &u.state {
-            UnitState::Done => {}
-            UnitState::Active(s) => println!("  {what}: {s}"),
-            UnitState::Failed(e) => println!("  {what}: FAILED: {e}"),
-            UnitState::Missing => println!("  {what}: missing"),
+        text = serde_json::to_string(&units)? + "\n";
+    } else {
+        let count = |f: fn(&UnitState) -> bool| units.iter().filter(|u| f(&u.state)).count();
+        text += &format!(
+            "{}: {} units: {} done, {} queued or running, {} failed, {} missing\n",
+            args.run_dir.display(),
+            units.len(),
+            count(|s| matches!(s, UnitState::Done)),
+            count(|s| matches!(s, UnitState::Active(_))),
+            count(|s| matches!(s, UnitState::Failed(_))),
+            count(|s| matches!(s, UnitState::Missing)),
+        );
+        // Every failure with its reason; the first few of the queued, running and missing.
+        let mut listed = [0usize; 2];
+        for u in &units {
+            let what = if u.dir == "." {
+                format!("seed {}", u.seed)
+            } else {
+                format!("{} seed {}", u.dir, u.seed)
+            };
+            let (line, group) = match &u.state {
+                UnitState::Done => continue,
+                UnitState::Failed(e) => (format!("  {what}: FAILED: {e}\n"), None),
+                UnitState::Active(s) => (format!("  {what}: {s}\n"), Some(0)),
+                UnitState::Missing => (format!("  {what}: missing\n"), Some(1)),
+            };
+            if let Some(g) = group {
+                listed[g] += 1;
+                if listed[g] > SHOWN {
+                    continue;
+                }
+            }
+            text += &line;
+        }
+        for (g, what) in ["queued or running", "missing"].iter().enumerate() {
+            if listed[g] > SHOWN {
+                text += &format!(
+                    "  ... and {} more {what} (--json lists all)\n",
+                    listed[g] - SHOWN
+                );
+            }
         }
     }
-    Ok(())
+    // A reader that stops early (`| head`) is not an error.
+    match std::io::stdout().lock().write_all(text.as_bytes()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        other => Ok(other?),
+    }
 }
 
 fn run_calibrate(args: CalibrateArgs) -> anyhow::Result<()> {
