@@ -141,39 +141,20 @@ fn phase_doc(results_root: &Path, protocols: &[&Protocol]) -> Result<String, Eva
                  ### The arms behind them: {m} / oracle / best baseline (which)\n",
                 d.fields[0],
                 d.fields[1],
-                d.grid_markdown(|c| &c.gain, true),
-                d.grid_markdown(|c| &c.gap, false),
+                d.interval_grid(|c| &c.gain, true),
+                d.interval_grid(|c| &c.gap, false),
                 n = d.cells.len(),
                 m = d.method.key(),
             );
-            let _ = writeln!(
-                out,
-                "| `{}` \\ `{}` | {} |\n|{}",
-                d.fields[0],
-                d.fields[1],
-                d.values[1]
-                    .iter()
-                    .map(f64::to_string)
-                    .collect::<Vec<_>>()
-                    .join(" | "),
-                " --- |".repeat(d.values[1].len() + 1)
-            );
-            for &y in &d.values[0] {
-                let row: Vec<String> = d.values[1]
-                    .iter()
-                    .map(|&x| match d.cell(y, x) {
-                        Some(c) => format!(
-                            "{:.2} / {:.2} / {:.2} ({})",
-                            c.method,
-                            c.oracle,
-                            c.best_baseline_mean,
-                            c.best_baseline.key()
-                        ),
-                        None => "-".into(),
-                    })
-                    .collect();
-                let _ = writeln!(out, "| {y} | {} |", row.join(" | "));
-            }
+            out += &d.grid_markdown(|c| {
+                format!(
+                    "{:.2} / {:.2} / {:.2} ({})",
+                    c.method,
+                    c.oracle,
+                    c.best_baseline_mean,
+                    c.best_baseline.key()
+                )
+            });
             let _ = writeln!(
                 out,
                 "\n![{}](../results/{}/sweep-{}/phase.png)\n",

@@ -207,9 +207,8 @@ impl PhaseDiagram {
         (n(Mark::Go), n(Mark::NoGo), n(Mark::Undecided))
     }
 
-    /// A markdown grid of one quantity: rows `fields[0]`, columns `fields[1]`, each entry
-    /// `mean [lo, hi]` and, if `marks`, the cell's mark.
-    pub fn grid_markdown(&self, quantity: fn(&PhaseCell) -> &Interval, marks: bool) -> String {
+    /// A markdown grid: rows `fields[0]`, columns `fields[1]`, each entry `entry(cell)`.
+    pub fn grid_markdown(&self, entry: impl Fn(&PhaseCell) -> String) -> String {
         let mut out = format!(
             "| `{}` \\ `{}` | {} |\n",
             self.fields[0],
@@ -224,25 +223,28 @@ impl PhaseDiagram {
         for &y in &self.values[0] {
             let row: Vec<String> = self.values[1]
                 .iter()
-                .map(|&x| match self.cell(y, x) {
-                    Some(c) => {
-                        let q = quantity(c);
-                        let mark = if marks {
-                            format!(" **{}**", c.mark.label())
-                        } else {
-                            String::new()
-                        };
-                        format!(
-                            "{:+.2} [{:+.2}, {:+.2}]{mark}",
-                            q.mean, q.ci95_bootstrap[0], q.ci95_bootstrap[1]
-                        )
-                    }
-                    None => "-".into(),
-                })
+                .map(|&x| self.cell(y, x).map_or_else(|| "-".into(), &entry))
                 .collect();
             out += &format!("| {y} | {} |\n", row.join(" | "));
         }
         out
+    }
+
+    /// [`PhaseDiagram::grid_markdown`] of one quantity's interval, `mean [lo, hi]`, with the
+    /// cell's mark if `marks`.
+    pub fn interval_grid(&self, quantity: fn(&PhaseCell) -> &Interval, marks: bool) -> String {
+        self.grid_markdown(|c| {
+            let q = quantity(c);
+            let mark = if marks {
+                format!(" **{}**", c.mark.label())
+            } else {
+                String::new()
+            };
+            format!(
+                "{:+.2} [{:+.2}, {:+.2}]{mark}",
+                q.mean, q.ci95_bootstrap[0], q.ci95_bootstrap[1]
+            )
+        })
     }
 }
 
@@ -354,7 +356,7 @@ mod tests {
         assert_eq!(cell(5.0, 2.0).gap.mean, -1.0);
         assert_eq!(cell(5.0, 2.0).mark, Mark::NoGo);
         assert_eq!(d.counts(), (1, 2, 1));
-        let grid = d.grid_markdown(|c| &c.gain, true);
+        let grid = d.interval_grid(|c| &c.gain, true);
         assert!(grid.starts_with("| `a` \\ `b` | 1 | 2 |"), "{grid}");
         assert!(grid.contains("| 5 | +0.67 ["), "{grid}");
     }

@@ -243,7 +243,8 @@ pub fn run_local(
     work.prepare(results_root, fresh)?;
     let units = work.units();
     let pending = work.pending(results_root);
-    for u in units.iter().filter(|u| !pending.contains(u)) {
+    let todo: std::collections::BTreeSet<Unit> = pending.iter().copied().collect();
+    for u in units.iter().filter(|u| !todo.contains(u)) {
         progress(*u);
     }
     let failed: Vec<(Unit, EvalError)> = pending
