@@ -440,6 +440,34 @@ impl ShiftSpec {
         ])
     }
 
+    /// Checks that the pixel translation's magnitudes (every value a range may draw) are
+    /// smaller than a `width × height` image: a shift of the image size or more would leave
+    /// nothing of the rendered content, so a vision protocol refuses it up front.
+    pub fn check_image_size(&self, width: usize, height: usize) -> Result<()> {
+        let Some(pixel) = self.observation.as_ref().and_then(|o| o.pixel.as_ref()) else {
+            return Ok(());
+        };
+        for (field, magnitude, size) in [
+            ("observation.pixel.dx", &pixel.dx, width),
+            ("observation.pixel.dy", &pixel.dy, height),
+        ] {
+            if let Some(m) = magnitude {
+                let (lo, hi) = m.bounds();
+                let widest = lo.abs().max(hi.abs());
+                if widest >= size as f64 {
+                    return Err(CsaError::InvalidField {
+                        field: field.into(),
+                        reason: format!(
+                            "a shift of {widest} px is at least the {width}x{height} image's \
+                             size; it must be smaller than {size} px"
+                        ),
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Checks every field; [`ShiftSpec::from_toml_str`] already calls this.
     pub fn validate(&self) -> Result<()> {
         if let Some(obs) = &self.observation {
@@ -800,6 +828,23 @@ impl ResolvedSpec {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_pixel_shift_of_the_image_size_is_refused_naming_the_field() {
+        let spec = ShiftSpec::from_toml_str(
+            "[observation.pixel]\ndx = 6.0\ndy = { min = -130.0, max = 4.0 }\n",
+        )
+        .unwrap();
+        let err = spec.check_image_size(128, 128).unwrap_err();
+        assert_eq!(err.field(), Some("observation.pixel.dy"));
+        assert!(err.to_string().contains("130"), "{err}");
+        assert!(spec.check_image_size(256, 256).is_ok());
+        let dx = ShiftSpec::from_toml_str("[observation.pixel]\ndx = 128.0\n").unwrap();
+        assert_eq!(
+            dx.check_image_size(128, 128).unwrap_err().field(),
+            Some("observation.pixel.dx")
+        );
+    }
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 

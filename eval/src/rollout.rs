@@ -158,6 +158,7 @@ fn grab(
 ) -> Result<RecordedFrame, TaskError> {
     let options = RenderOptions {
         geom_groups: [true; 6],
+        rgb: true,
         segmentation: false,
     };
     renderer.render(env.sim().data(), camera, &options, frame)?;

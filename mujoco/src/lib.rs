@@ -36,6 +36,8 @@ pub use error::{MjError, Result};
 pub use ids::{ActuatorId, BodyId, CameraId, GeomId, JointId, SensorId, SiteId};
 pub use model::{CameraIntrinsics, Model, SolverOptions};
 #[cfg(feature = "render")]
-pub use render::{Frame, RenderOptions, Renderer};
+pub use render::{
+    Frame, MISSING_DEPTH, RenderOptions, Renderer, SENSOR_TESSELLATION, Tessellation,
+};
 pub use runtime::{raise_error_for_test, version};
 pub use snapshot::Snapshot;

@@ -24,6 +24,11 @@ pub struct RenderOptions {
     /// Visible geom groups. The default shows groups 0–2, like MuJoCo's viewer, so that geoms
     /// in groups 3–5 (hidden goal markers, say) stay out of sensor images.
     pub geom_groups: [bool; 6],
+    /// Whether to read colour. Without it the colour pass is skipped when the segmentation
+    /// pass runs (which then also gives the depth), so a frame costs one pass: what a
+    /// closed loop that localizes from depth and segmentation needs. `Frame::rgb` is then
+    /// zero.
+    pub rgb: bool,
     /// Whether to run the segmentation pass.
     pub segmentation: bool,
 }
@@ -32,10 +37,29 @@ impl Default for RenderOptions {
     fn default() -> Self {
         RenderOptions {
             geom_groups: [true, true, true, false, false, false],
+            rgb: true,
             segmentation: true,
         }
     }
 }
+
+/// How finely MuJoCo draws curved geoms: its `visual/quality` `numslices` and `numstacks`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Tessellation {
+    pub slices: i32,
+    pub stacks: i32,
+}
+
+/// The tessellation of [`Renderer::sensor`].
+pub const SENSOR_TESSELLATION: Tessellation = Tessellation {
+    slices: 12,
+    stacks: 6,
+};
+
+/// The depth of a pixel without a measurement: what an image shift leaves where nothing was
+/// rendered (the uncovered border). A render never produces it: rendered depth is at least
+/// the near clip plane, which is positive.
+pub const MISSING_DEPTH: f32 = 0.0;
 
 /// One rendered image set. Row 0 is the top of the image.
 #[derive(Debug, Clone, PartialEq)]
@@ -112,6 +136,24 @@ impl Renderer {
     /// multisampling, which on a software renderer is the difference between ~10 and hundreds
     /// of frames per second. The size must fit the model's offscreen buffer.
     pub fn new(model: Arc<Model>, width: usize, height: usize) -> Result<Renderer> {
+        Renderer::with_tessellation(model, width, height, None)
+    }
+
+    /// A renderer for sensor cameras: as [`Renderer::new`], with curved geoms (capsules,
+    /// cylinders, spheres) drawn from [`SENSOR_TESSELLATION`]'s coarser mesh. On Mesa's
+    /// software renderer the triangle count is what a small image costs (the StackCube
+    /// scene's base camera: `cargo xtask bench`, `render_fps_task_128`). Boxes and planes,
+    /// the cubes and the table, are drawn exactly either way.
+    pub fn sensor(model: Arc<Model>, width: usize, height: usize) -> Result<Renderer> {
+        Renderer::with_tessellation(model, width, height, Some(SENSOR_TESSELLATION))
+    }
+
+    fn with_tessellation(
+        model: Arc<Model>,
+        width: usize,
+        height: usize,
+        tessellation: Option<Tessellation>,
+    ) -> Result<Renderer> {
         ensure_init()?;
         let (offwidth, offheight) = model.offscreen_size();
         if width == 0 || height == 0 || width > offwidth || height > offheight {
@@ -155,6 +197,10 @@ impl Renderer {
         // SAFETY: mjModel is plain data; the copy is only read, while the original is alive.
         let mut settings: sys::mjModel = unsafe { std::ptr::read(renderer.model.as_ptr()) };
         settings.vis.quality.offsamples = 0;
+        if let Some(t) = tessellation {
+            settings.vis.quality.numslices = t.slices;
+            settings.vis.quality.numstacks = t.stacks;
+        }
         // SAFETY: a GL context is current on this thread; the guard traps MuJoCo's GL checks.
         let rc = unsafe {
             sys::csa_mjr_makeContext(
@@ -299,29 +345,36 @@ impl Renderer {
             height: self.height as i32,
         };
 
-        // SAFETY: context current, viewport within the offscreen buffer (checked in `new`),
-        // buffers sized 3·w·h bytes and w·h floats.
-        unsafe {
-            check(
-                "mjr_render",
-                sys::csa_mjr_render(viewport, &mut *self.scene, &*self.context),
-            )?;
-            check(
-                "mjr_readPixels",
-                sys::csa_mjr_readPixels(
-                    frame.rgb.as_mut_ptr(),
-                    frame.depth.as_mut_ptr(),
-                    viewport,
-                    &*self.context,
-                ),
-            )?;
+        // The colour pass gives colour and depth; without colour, the segmentation pass gives
+        // the depth (the same geometry, so the same depth buffer).
+        let colour_pass = options.rgb || !options.segmentation;
+        if colour_pass {
+            // SAFETY: context current, viewport within the offscreen buffer (checked in
+            // `new`), buffers sized 3·w·h bytes and w·h floats.
+            unsafe {
+                check(
+                    "mjr_render",
+                    sys::csa_mjr_render(viewport, &mut *self.scene, &*self.context),
+                )?;
+                check(
+                    "mjr_readPixels",
+                    sys::csa_mjr_readPixels(
+                        if options.rgb {
+                            frame.rgb.as_mut_ptr()
+                        } else {
+                            std::ptr::null_mut()
+                        },
+                        frame.depth.as_mut_ptr(),
+                        viewport,
+                        &*self.context,
+                    ),
+                )?;
+            }
         }
-        flip_rows(&mut frame.rgb, 3 * self.width);
-        flip_rows(&mut frame.depth, self.width);
-        let (near, far) = model.clip_planes();
-        let (near, far) = (near as f32, far as f32);
-        for z in &mut frame.depth {
-            *z = near / (1.0 - *z * (1.0 - near / far));
+        if options.rgb {
+            flip_rows(&mut frame.rgb, 3 * self.width);
+        } else {
+            frame.rgb.fill(0);
         }
 
         if options.segmentation {
@@ -338,7 +391,11 @@ impl Renderer {
                         "mjr_readPixels",
                         sys::csa_mjr_readPixels(
                             self.seg_rgb.as_mut_ptr(),
-                            std::ptr::null_mut(),
+                            if colour_pass {
+                                std::ptr::null_mut()
+                            } else {
+                                frame.depth.as_mut_ptr()
+                            },
                             viewport,
                             &*self.context,
                         ),
@@ -366,6 +423,12 @@ impl Renderer {
             }
         } else {
             frame.segmentation.fill(-1);
+        }
+        flip_rows(&mut frame.depth, self.width);
+        let (near, far) = model.clip_planes();
+        let (near, far) = (near as f32, far as f32);
+        for z in &mut frame.depth {
+            *z = near / (1.0 - *z * (1.0 - near / far));
         }
         Ok(())
     }

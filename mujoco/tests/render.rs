@@ -173,3 +173,35 @@ fn shrunken_frame_buffers_are_resized_not_overrun() {
         (3 * SIZE * SIZE, SIZE * SIZE, SIZE * SIZE)
     );
 }
+
+/// Without colour a frame is one pass (the segmentation pass gives the depth): the same
+/// depth and segmentation as the two-pass frame, and no colour. A sensor renderer's coarser
+/// curved geoms leave the box and floor pixels' depth alone.
+#[test]
+fn a_frame_without_colour_has_the_same_depth_and_segmentation() {
+    let (model, data) = probe();
+    let camera = model.camera_id("top").unwrap();
+    let mut renderer = Renderer::new(model.clone(), SIZE, SIZE).unwrap();
+    let (mut full, mut lean) = (Frame::new(SIZE, SIZE), Frame::new(SIZE, SIZE));
+    renderer
+        .render(&data, camera, &RenderOptions::default(), &mut full)
+        .unwrap();
+    let no_rgb = RenderOptions {
+        rgb: false,
+        ..RenderOptions::default()
+    };
+    renderer.render(&data, camera, &no_rgb, &mut lean).unwrap();
+    assert_eq!(full.depth, lean.depth);
+    assert_eq!(full.segmentation, lean.segmentation);
+    assert!(lean.rgb.iter().all(|&c| c == 0));
+    assert!(full.rgb.iter().any(|&c| c != 0));
+
+    let mut sensor = Renderer::sensor(model.clone(), SIZE, SIZE).unwrap();
+    let mut coarse = Frame::new(SIZE, SIZE);
+    sensor
+        .render(&data, camera, &RenderOptions::default(), &mut coarse)
+        .unwrap();
+    let (u, v, _) = project(&model, [0.0, 0.0, 0.2]);
+    assert_eq!(coarse.depth_at(u, v), full.depth_at(u, v));
+    assert_eq!(coarse.geom_at(u, v), full.geom_at(u, v));
+}

@@ -81,7 +81,10 @@
     <light name="sun1" directional="true" castshadow="true" pos="-1 -1 2" dir="1 1 -1" diffuse="0.5 0.5 0.5" specular="0.1 0.1 0.1"/>
     <light name="sun2" directional="true" castshadow="false" pos="0 0 2" dir="0 0 -1" diffuse="0.4 0.4 0.4" specular="0.1 0.1 0.1"/>
 
-    <geom name="ground" type="plane" pos="0 0 -0.9196429" size="50 50 0.1" material="ground"
+    <!-- A plane's third size is only its rendering grid spacing: MuJoCo draws a plane as a
+         grid of quads, and 0.1 m over 100 m x 100 m was 250000 quads, a third of a sensor
+         frame's cost on the software renderer. Collisions do not read it. -->
+    <geom name="ground" type="plane" pos="0 0 -0.9196429" size="50 50 5" material="ground"
           contype="1" conaffinity="1" group="0"/>
     <!-- The table's collision is the plane z = 0 (MuJoCo 2.2.2's box-box test produces bogus
          contacts over a metre deep between the 4 cm cubes and a table-sized box, which launch

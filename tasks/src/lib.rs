@@ -21,8 +21,11 @@
 //!   control steps; ManiSkill's `max_episode_steps` is 50 for all three, and the solvers'
 //!   success within 50 steps is reported by `examples/solve.rs` as well).
 //!
-//! What it does not do: fit or compose shift operators (`csa-core`), render or localize
-//! objects from images (`vision`), run protocols (`eval`). Reward shaping (ManiSkill's dense
+//! - [`sensor`]: a deployment's perception camera, rendered with the observation shift applied
+//!   to its frames (RGB, depth and segmentation together), for the vision protocols.
+//!
+//! What it does not do: fit or compose shift operators (`csa-core`), localize objects from
+//! images (`vision`), run protocols (`eval`). Reward shaping (ManiSkill's dense
 //! rewards) is not implemented; the sparse reward is the success flag.
 
 pub mod controller;
@@ -32,6 +35,7 @@ pub mod kinematics;
 mod pick_cube;
 mod push_cube;
 pub mod registry;
+pub mod sensor;
 pub mod shift;
 pub mod sim;
 pub mod solver;
