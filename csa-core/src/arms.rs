@@ -318,11 +318,14 @@ pub enum ArmKind {
     IgaLearned,
     /// IGA routed by the true mask (the gate's upper bound).
     IgaOracleSparse,
+    /// Composition with the observation inverse of the true shift instead of the fitted one
+    /// (the vision protocols' reference for the observation fit).
+    VisionOracleObs,
     OracleMixed,
 }
 
 impl ArmKind {
-    pub const ALL: [ArmKind; 13] = [
+    pub const ALL: [ArmKind; 14] = [
         ArmKind::ZeroShot,
         ArmKind::BestSingle,
         ArmKind::ParamAverage,
@@ -335,6 +338,7 @@ impl ArmKind {
         ArmKind::Iga,
         ArmKind::IgaLearned,
         ArmKind::IgaOracleSparse,
+        ArmKind::VisionOracleObs,
         ArmKind::OracleMixed,
     ];
 
@@ -353,6 +357,7 @@ impl ArmKind {
             ArmKind::Iga => "iga",
             ArmKind::IgaLearned => "iga_learned",
             ArmKind::IgaOracleSparse => "iga_oracle_sparse",
+            ArmKind::VisionOracleObs => "vision_oracle_obs",
             ArmKind::OracleMixed => "oracle_mixed",
         }
     }
@@ -492,6 +497,21 @@ pub fn param_average(fits: &SingleFits) -> Result<Arm> {
 /// `M_source + Σ m_i G_i` with the true mask.
 pub fn compose(fits: &SingleFits, mask: Mask) -> Result<Arm> {
     fits.arm(ArmKind::Compose, mask.into())
+}
+
+/// Composition on `mask` with the observation inverse of the true pixel translation
+/// `true_pixel` (what the ShiftSpec applied) in place of the fitted one: the vision
+/// protocols' reference, which separates the observation fit's error from the rest. With no
+/// observation factor in `mask` it is [`compose`].
+pub fn vision_oracle_obs(fits: &SingleFits, mask: Mask, true_pixel: [f64; 2]) -> Result<Arm> {
+    let mut arm = fits.arm(ArmKind::VisionOracleObs, mask.into())?;
+    if mask.contains(Factor::Obs) {
+        arm.correction.obs = ObsCorrection {
+            pixel_offset: [-true_pixel[0], -true_pixel[1]],
+            appearance: None,
+        };
+    }
+    Ok(arm)
 }
 
 /// The single corrections of the modules in `flagged`, deployed together (`θ = flagged`):

@@ -12,7 +12,10 @@ use mujoco::{Model, Snapshot};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rand::{Rng, RngCore};
 use std::sync::Arc;
+use tasks::sensor::SensorCamera;
 use tasks::{ControlMode, EnvOptions, ShiftedEnv, TaskError, TaskState};
+
+use crate::perception::{Perception, StatePerception};
 
 /// Length of the arm part of a `pd_ee_delta_pose` command that the policy factor remaps:
 /// the TCP translation (the rotation and gripper entries pass through).
@@ -141,6 +144,9 @@ pub struct TaskProbes {
     state_dim: usize,
     /// Standard deviation of the noise added to each entry of the solver's command.
     noise: f64,
+    /// With it, observation probes are rendered frames ([`TaskProbes::render_observations`]);
+    /// without, projected pixels.
+    camera: Option<SensorCamera>,
 }
 
 impl TaskProbes {
@@ -193,7 +199,16 @@ impl TaskProbes {
             states,
             state_dim,
             noise,
+            camera: None,
         })
+    }
+
+    /// Makes observation probes rendered: the source's and the deployment's base-camera RGB
+    /// at the restored state, the deployment's under its observation shift (the vision
+    /// protocols' identification; DESIGN §4). The renderer lives on this thread.
+    pub fn render_observations(&mut self) -> Result<(), TaskError> {
+        self.camera = Some(SensorCamera::new(self.scene.clone(), true)?);
+        Ok(())
     }
 
     fn deployment(&mut self, mask: Mask) -> Result<&mut ShiftedEnv, TaskError> {
@@ -256,6 +271,26 @@ impl TaskProbes {
     }
 }
 
+impl TaskProbes {
+    /// The source's and the deployment `mask`'s RGB at the state both were restored to.
+    fn render_pair(&mut self, camera: &mut SensorCamera, mask: Mask) -> Result<ObsPair, TaskError> {
+        let source = rgb_image(camera.capture(&self.source)?);
+        let shifted = rgb_image(camera.capture(self.deployment(mask)?)?);
+        Ok(ObsPair::Images { source, shifted })
+    }
+}
+
+/// A frame's RGB as csa-core's image, values in `[0, 1]`.
+pub fn rgb_image(frame: &mujoco::Frame) -> csa_core::Image {
+    csa_core::Image::new(
+        frame.width,
+        frame.height,
+        3,
+        frame.rgb.iter().map(|&v| f32::from(v) / 255.0).collect(),
+    )
+    .expect("a frame holds 3 · width · height bytes")
+}
+
 impl ProbeSource for TaskProbes {
     type Error = TaskError;
 
@@ -298,6 +333,11 @@ impl ProbeSource for TaskProbes {
 
     fn observe_pair(&mut self, state: usize, mask: Mask) -> Result<ObsPair, TaskError> {
         self.restore_both(state, mask)?;
+        if let Some(mut camera) = self.camera.take() {
+            let pair = self.render_pair(&mut camera, mask);
+            self.camera = Some(camera);
+            return pair;
+        }
         let source = self.source.object_pixels(&self.source.true_state());
         let deployed = self.deployment(mask)?;
         let shifted = deployed.object_pixels(&deployed.true_state());
@@ -374,6 +414,7 @@ pub struct Episode {
 /// failure and is kept, rather than ending the run.
 struct TaskPlant<'a> {
     env: &'a mut ShiftedEnv,
+    perception: &'a mut dyn Perception,
     diverged: Option<String>,
 }
 
@@ -382,11 +423,12 @@ impl ClosedLoopPlant for TaskPlant<'_> {
     type State = TaskState;
 
     fn reset(&mut self, episode_seed: u64) -> Result<(), TaskError> {
+        self.perception.start_episode();
         self.env.reset(episode_seed).map(|_| ())
     }
 
     fn perceive(&mut self, correction: &ObsCorrection) -> Result<(Vec<f64>, TaskState), TaskError> {
-        let state = self.env.perceive(correction.pixel_offset);
+        let state = self.perception.perceive(self.env, correction)?;
         Ok((flatten(&state), state))
     }
 
@@ -417,11 +459,23 @@ pub fn run_episode(
     correction: &Correction,
     seed: u64,
 ) -> Result<Episode, CsaError> {
+    run_episode_with(env, &mut StatePerception, correction, seed)
+}
+
+/// [`run_episode`] with the controller perceiving through `perception` (rendered frames in
+/// the vision protocols).
+pub fn run_episode_with(
+    env: &mut ShiftedEnv,
+    perception: &mut dyn Perception,
+    correction: &Correction,
+    seed: u64,
+) -> Result<Episode, CsaError> {
     let mut solver = env.env().solver();
     // The solver's documented budget (the task file states it), not ManiSkill's 50 steps.
     let budget = env.env().entry().solver_budget;
     let mut plant = TaskPlant {
         env,
+        perception,
         diverged: None,
     };
     let mut controller = |seen: &TaskState, led: &[f64]| act_led(solver.as_mut(), seen, led);

@@ -10,6 +10,7 @@ pub mod deploy;
 pub mod docs;
 mod error;
 pub mod figure;
+pub mod perception;
 pub mod phase;
 pub mod protocol;
 pub mod results;

@@ -23,14 +23,15 @@ pub enum VisionError {
         cut: usize,
         pixels: usize,
     },
-    /// The object's pixels carry no usable depth (missing, or at the far plane).
+    /// Too few of the object's pixels carry usable depth (not missing, nearer than the far
+    /// plane) to fit it.
     #[error(
-        "{what}: {missing} of its {pixels} pixels have no depth (missing or at the far plane \
-         {far} m); need at least {needed} with depth"
+        "{what}: only {with_depth} of its {pixels} pixels have depth (not missing, nearer than \
+         the far plane at {far} m); need at least {needed}"
     )]
     NoDepth {
         what: String,
-        missing: usize,
+        with_depth: usize,
         pixels: usize,
         far: f64,
         needed: usize,

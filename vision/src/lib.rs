@@ -18,5 +18,5 @@ mod mask;
 
 pub use camera::Camera;
 pub use error::{Result, VisionError};
-pub use localize::{BoxEstimate, MIN_DEPTH_PIXELS, localize_box};
+pub use localize::{BoxEstimate, MIN_DEPTH_PIXELS, OCCLUSION_MARGIN, localize_box};
 pub use mask::ObjectMask;

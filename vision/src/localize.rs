@@ -25,6 +25,10 @@ pub const MIN_DEPTH_PIXELS: usize = 3;
 /// it (a point off the surface by 1 mm costs as much as the centre 2 cm off the pull).
 const PRIOR_WEIGHT: f64 = 0.05;
 
+/// How much nearer (m) than the fitted box a pixel next to the box's outline must be to count
+/// as hiding part of it.
+pub const OCCLUSION_MARGIN: f32 = 0.005;
+
 /// Yaws the fit starts from, per period of the box's plan-view symmetry.
 const YAW_STARTS: usize = 6;
 
@@ -44,6 +48,12 @@ pub struct BoxEstimate {
     pub points: usize,
     /// Root-mean-square distance (m) of the points to the fitted box's surface.
     pub rms: f64,
+    /// Pixels just outside the box's outline whose ray meets the fitted box but that see
+    /// something nearer than it (by [`OCCLUSION_MARGIN`]): something in front hides part of
+    /// the box there (a finger over a held cube, the gripper over a cube it approaches), so
+    /// the fit saw only what is left, and a tracker may prefer an earlier unoccluded estimate.
+    /// The table beside a cube does not count: its rays miss the box.
+    pub occluded_pixels: usize,
 }
 
 /// Localizes the upright box with half sizes `half_size` made of `geoms` in `frame`, seen by
@@ -90,7 +100,7 @@ pub fn localize_box(
     if points.len() < MIN_DEPTH_PIXELS {
         return Err(VisionError::NoDepth {
             what: what.to_string(),
-            missing: mask.len() - points.len(),
+            with_depth: points.len(),
             pixels: mask.len(),
             far: camera.far,
             needed: MIN_DEPTH_PIXELS,
@@ -103,7 +113,60 @@ pub fn localize_box(
         pixels: mask.len(),
         points: points.len(),
         rms: fit.rms,
+        occluded_pixels: occluded(frame, camera, &mask, &fit, half_size),
     })
+}
+
+/// [`BoxEstimate::occluded_pixels`] of a fit.
+fn occluded(
+    frame: &Frame,
+    camera: &Camera,
+    mask: &ObjectMask,
+    fit: &Fit,
+    half_size: [f64; 3],
+) -> usize {
+    let eye = Vector3::from(camera.position());
+    let h = Vector3::from(half_size);
+    mask.outline()
+        .into_iter()
+        .filter(|&j| {
+            let (x, y) = (j % frame.width, j / frame.width);
+            let Some(point) = camera.point(frame, x, y) else {
+                return false;
+            };
+            let ray = Vector3::from(camera.ray(x, y));
+            let seen = (Vector3::from(point) - eye).norm();
+            ray_box_distance(&eye, &ray, &fit.centre, fit.yaw, &h)
+                .is_some_and(|hit| seen < hit - f64::from(OCCLUSION_MARGIN))
+        })
+        .count()
+}
+
+/// Distance along the unit ray `eye + t·ray` to where it enters the upright box at `centre`
+/// turned by `yaw`, if it meets it in front of the eye (slab test in the box's frame).
+fn ray_box_distance(
+    eye: &Vector3<f64>,
+    ray: &Vector3<f64>,
+    centre: &Vector3<f64>,
+    yaw: f64,
+    h: &Vector3<f64>,
+) -> Option<f64> {
+    let origin = to_local(eye, centre, yaw);
+    let (s, c) = yaw.sin_cos();
+    let dir = Vector3::new(c * ray.x + s * ray.y, -s * ray.x + c * ray.y, ray.z);
+    let (mut near, mut far) = (f64::NEG_INFINITY, f64::INFINITY);
+    for i in 0..3 {
+        if dir[i].abs() < 1e-12 {
+            if origin[i].abs() > h[i] {
+                return None;
+            }
+            continue;
+        }
+        let (a, b) = ((-h[i] - origin[i]) / dir[i], (h[i] - origin[i]) / dir[i]);
+        near = near.max(a.min(b));
+        far = far.min(a.max(b));
+    }
+    (near <= far && near > 0.0).then_some(near)
 }
 
 struct Fit {

@@ -44,6 +44,29 @@ impl ObjectMask {
             .map(|&i| (i % self.width, i / self.width))
     }
 
+    /// The pixels outside the mask that are 4-neighbours of it (its outline's outside), in
+    /// row order.
+    pub fn outline(&self) -> Vec<usize> {
+        let (w, h) = (self.width, self.height);
+        let inside = |i: usize| self.pixels.binary_search(&i).is_ok();
+        let mut out: Vec<usize> = self
+            .coords()
+            .flat_map(|(x, y)| {
+                [
+                    (x > 0).then(|| y * w + x - 1),
+                    (x + 1 < w).then(|| y * w + x + 1),
+                    (y > 0).then(|| (y - 1) * w + x),
+                    (y + 1 < h).then(|| (y + 1) * w + x),
+                ]
+            })
+            .flatten()
+            .filter(|&j| !inside(j))
+            .collect();
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
+
     /// How many of the mask's pixels lie on the image's outermost rows or columns, or next
     /// (4-neighbour) to a pixel without a measurement ([`MISSING_DEPTH`], the border an image
     /// shift uncovers): where the object may continue outside what the image shows.

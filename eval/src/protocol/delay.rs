@@ -164,6 +164,7 @@ impl ProtocolKind for Delay {
         let mut env = fitted.deployment(protocol, Mask::DYNAMICS)?;
         let success = success_rate(
             &mut env,
+            fitted.perception.as_mut(),
             &residual_only,
             &fitted.episodes,
             &mut result.diverged,

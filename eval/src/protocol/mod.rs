@@ -15,6 +15,7 @@ pub mod delay;
 pub mod iga;
 pub mod residual;
 pub mod streams;
+pub mod vision;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -80,7 +81,12 @@ pub struct KindDoc {
 }
 
 /// Every registered kind.
-pub static KINDS: [&dyn ProtocolKind; 3] = [&residual::Residual, &iga::Iga, &delay::Delay];
+pub static KINDS: [&dyn ProtocolKind; 4] = [
+    &residual::Residual,
+    &iga::Iga,
+    &delay::Delay,
+    &vision::Vision,
+];
 
 /// The kind named `name`; the error lists the registered ones.
 pub fn kind(name: &str) -> Option<&'static dyn ProtocolKind> {
@@ -94,6 +100,7 @@ pub enum KindConfig {
     Residual(residual::ResidualConfig),
     Iga(iga::IgaConfig),
     Delay(delay::DelayConfig),
+    Vision(vision::VisionConfig),
 }
 
 impl KindConfig {
@@ -103,6 +110,7 @@ impl KindConfig {
             KindConfig::Residual(c) => c.quick(),
             KindConfig::Iga(c) => c.quick(),
             KindConfig::Delay(c) => c.quick(),
+            KindConfig::Vision(c) => c.quick(),
         }
     }
 
@@ -113,6 +121,7 @@ impl KindConfig {
             KindConfig::Residual(c) => Some(c),
             KindConfig::Iga(c) => Some(&c.residual),
             KindConfig::Delay(c) => Some(&c.residual),
+            KindConfig::Vision(c) => Some(&c.residual),
         }
     }
 
@@ -122,6 +131,7 @@ impl KindConfig {
             KindConfig::Residual(c) => Some(c),
             KindConfig::Iga(c) => Some(&mut c.residual),
             KindConfig::Delay(c) => Some(&mut c.residual),
+            KindConfig::Vision(c) => Some(&mut c.residual),
         }
     }
 }

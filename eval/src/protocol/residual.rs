@@ -2,6 +2,7 @@
 //! ShiftSpec, collect exact-reset probes along source solver trajectories, fit the
 //! single-factor operators, and run every arm in closed loop on each held-out mix.
 
+use std::cell::RefCell;
 use std::fmt::Write as _;
 use std::sync::Arc;
 
@@ -17,7 +18,8 @@ use tasks::{ControlMode, ShiftedEnv};
 use super::streams::{Purpose, episode_seeds, rng};
 use super::{KindDoc, Protocol, ProtocolKind};
 use crate::EvalError;
-use crate::deploy::{TaskProbes, run_episode};
+use crate::deploy::{TaskProbes, run_episode_with};
+use crate::perception::{Perception, PerceptionStats, StatePerception, VisionPerception};
 use crate::rules::{
     self, CALIBRATION_MAX_ZERO_SHOT, CALIBRATION_MIN_OWN_INVERSE, ComposeVsOracle, DecisionRule,
     MAX_GAP_TO_ORACLE, MIN_GAIN_OVER_NON_COMPOSITIONAL, SingleScores, SinglesTable,
@@ -69,7 +71,9 @@ const ARMS: [ArmKind; 6] = [
 /// singles' fits. Kinds built on the residual protocols' probes (IGA) share it.
 pub(super) struct Fitted {
     scene: Arc<Model>,
-    resolved: ResolvedSpec,
+    pub(super) resolved: ResolvedSpec,
+    /// How the controller perceives the objects in every closed loop of the seed.
+    pub(super) perception: Box<dyn Perception>,
     pub(super) probes: TaskProbes,
     pub(super) fits: SingleFits,
     pub(super) episodes: Vec<u64>,
@@ -91,8 +95,27 @@ pub(super) type MoreArms<'a> = dyn FnMut(
     ) -> Result<Vec<(ArmKind, f64)>, EvalError>
     + 'a;
 
+/// The perception a seed's closed loops use, and the matching observation probes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Sensing {
+    /// Projected pixels (the state protocols).
+    State,
+    /// Rendered frames, localized (the vision protocols).
+    Vision,
+}
+
 impl Fitted {
     pub(super) fn new(protocol: &Protocol, seed: u64) -> Result<Fitted, EvalError> {
+        Fitted::sensing(protocol, seed, Sensing::State)
+    }
+
+    /// [`Fitted::new`] with the given perception: with [`Sensing::Vision`] the observation
+    /// single is fitted on rendered frames and every closed loop localizes from renders.
+    pub(super) fn sensing(
+        protocol: &Protocol,
+        seed: u64,
+        sensing: Sensing,
+    ) -> Result<Fitted, EvalError> {
         let c = settings(protocol);
         let scene = protocol.load_scene()?;
         let resolved = protocol.spec.sample(&mut rng(seed, Purpose::Spec))?;
@@ -105,6 +128,20 @@ impl Fitted {
             c.probe_every,
             c.probe_noise,
         )?;
+        let perception: Box<dyn Perception> = match sensing {
+            Sensing::State => Box::new(StatePerception),
+            Sensing::Vision => {
+                probes.render_observations()?;
+                let source = ShiftedEnv::with_source(
+                    &protocol.common.task,
+                    scene.clone(),
+                    protocol.env_options(),
+                    &crate::deploy::source_spec(),
+                )?;
+                let objects = VisionPerception::task_objects(&source)?;
+                Box::new(VisionPerception::new(scene.clone(), objects)?)
+            }
+        };
         let fits = identify_singles_per_stream(
             &mut probes,
             &c.identify,
@@ -114,6 +151,7 @@ impl Fitted {
         Ok(Fitted {
             scene,
             resolved,
+            perception,
             probes,
             fits,
             episodes: episode_seeds(seed, Purpose::Episodes, protocol.common.episodes_per_mix),
@@ -137,7 +175,7 @@ impl Fitted {
     /// A seed's result with the seed-level extras every residual-probe kind reports: the
     /// dynamics choice, the improvement ratio and the single-factor table.
     pub(super) fn seed_result(
-        &self,
+        &mut self,
         protocol: &Protocol,
         seed: u64,
     ) -> Result<SeedResult, EvalError> {
@@ -177,21 +215,55 @@ impl Fitted {
         let mut env = self.deployment(protocol, mask)?;
         let episodes = self.episodes.clone();
         let diverged = &mut result.diverged;
-        let mut score =
-            |correction: &Correction| success_rate(&mut env, correction, &episodes, diverged);
+        // Every scoring's success and what the perception measured in it, in order.
+        let log: RefCell<Vec<(f64, PerceptionStats)>> = RefCell::new(Vec::new());
+        let perception = &mut self.perception;
+        let mut score = |correction: &Correction| -> Result<f64, EvalError> {
+            let success = success_rate(
+                &mut env,
+                perception.as_mut(),
+                correction,
+                &episodes,
+                diverged,
+            )?;
+            log.borrow_mut().push((success, perception.take_stats()));
+            Ok(success)
+        };
+        // Each arm's perception: the best of the scorings since the last arm (best single
+        // scores every candidate and keeps the best; the others score once).
+        let mut seen = 0;
+        let mut sensed = |log: &RefCell<Vec<(f64, PerceptionStats)>>| -> PerceptionStats {
+            let log = log.borrow();
+            let best = log[seen..]
+                .iter()
+                .fold(None::<&(f64, PerceptionStats)>, |best, e| match best {
+                    Some(b) if b.0 >= e.0 => Some(b),
+                    _ => Some(e),
+                })
+                .map(|e| e.1)
+                .unwrap_or_default();
+            seen = log.len();
+            best
+        };
         let mut success = Vec::new();
-        success.push((ArmKind::ZeroShot, score(&Correction::identity())?));
+        success.push((
+            ArmKind::ZeroShot,
+            score(&Correction::identity())?,
+            sensed(&log),
+        ));
         let (_, scores) = arms::best_single(&self.fits, &mut |candidate: &Arm| {
             score(&candidate.correction)
         })?;
-        success.push((
-            ArmKind::BestSingle,
-            scores.iter().copied().fold(0.0, f64::max),
-        ));
+        let best = scores.iter().copied().fold(0.0, f64::max);
+        success.push((ArmKind::BestSingle, best, sensed(&log)));
         let average = arms::param_average(&self.fits)?;
-        success.push((ArmKind::ParamAverage, score(&average.correction)?));
+        success.push((
+            ArmKind::ParamAverage,
+            score(&average.correction)?,
+            sensed(&log),
+        ));
         let composed = arms::compose(&self.fits, mask)?;
-        success.push((ArmKind::Compose, score(&composed.correction)?));
+        success.push((ArmKind::Compose, score(&composed.correction)?, sensed(&log)));
 
         // The few-shot estimate and the oracle probe the deployed mix itself, each with its
         // own stream for this mix.
@@ -202,18 +274,41 @@ impl Fitted {
             &mut rng(seed, Purpose::FewShot(mask)),
         )?;
         let fewshot = arms::compose_fewshot(&self.fits, estimate.theta)?;
-        success.push((ArmKind::ComposeFewshot, score(&fewshot.correction)?));
+        success.push((
+            ArmKind::ComposeFewshot,
+            score(&fewshot.correction)?,
+            sensed(&log),
+        ));
         let oracle_fit = identify_oracle(
             &mut Deployment::new(&mut self.probes, mask),
             &c.identify,
             &mut rng(seed, Purpose::Oracle(mask)),
         )?;
         let oracle = arms::oracle_mixed(&oracle_fit)?;
-        success.push((ArmKind::OracleMixed, score(&oracle.correction)?));
-        success.extend(more(&self.fits, &mut score)?);
+        success.push((
+            ArmKind::OracleMixed,
+            score(&oracle.correction)?,
+            sensed(&log),
+        ));
+        let own = more(&self.fits, &mut score)?;
+        // The kind's own arms score once each, in order.
+        let rest: Vec<PerceptionStats> = log.borrow()[seen..].iter().map(|e| e.1).collect();
+        for (k, (arm, value)) in own.into_iter().enumerate() {
+            success.push((arm, value, rest.get(k).copied().unwrap_or_default()));
+        }
 
-        for (arm, value) in success {
+        for (arm, value, stats) in success {
             result.record(arm, mask, value);
+            // Only a perception that estimates (vision) has anything to report.
+            if let Some(error) = stats.mean_error() {
+                result
+                    .extras
+                    .insert(localization_key(arm, mask), 100.0 * error);
+                result.extras.insert(
+                    localization_kept_key(arm, mask),
+                    stats.kept as f64 / stats.estimates as f64,
+                );
+            }
         }
         for factor in Factor::ALL {
             result.extras.insert(
@@ -229,17 +324,30 @@ impl Fitted {
 
     /// Zero shot and the single's own inverse on each single-factor deployment.
     pub(super) fn singles(
-        &self,
+        &mut self,
         protocol: &Protocol,
         diverged: &mut Vec<String>,
     ) -> Result<SinglesTable, EvalError> {
         let mut table = Vec::new();
         for factor in Factor::ALL {
             let mut env = self.deployment(protocol, factor.mask())?;
-            let zero_shot =
-                success_rate(&mut env, &Correction::identity(), &self.episodes, diverged)?;
+            let perception = self.perception.as_mut();
+            let zero_shot = success_rate(
+                &mut env,
+                perception,
+                &Correction::identity(),
+                &self.episodes,
+                diverged,
+            )?;
             let own = arms::single(&self.fits, factor)?;
-            let own_inverse = success_rate(&mut env, &own.correction, &self.episodes, diverged)?;
+            let own_inverse = success_rate(
+                &mut env,
+                perception,
+                &own.correction,
+                &self.episodes,
+                diverged,
+            )?;
+            perception.take_stats();
             table.push((
                 factor,
                 SingleScores {
@@ -250,6 +358,17 @@ impl Fitted {
         }
         Ok(table)
     }
+}
+
+/// The extras key of an arm's mean localization error (cm) on a mix.
+pub fn localization_key(arm: ArmKind, mask: Mask) -> String {
+    format!("localization_error_cm_{arm}_{mask}")
+}
+
+/// The extras key of the share of an arm's object estimates on a mix where the perception
+/// kept its belief ([`PerceptionStats::kept`]).
+pub fn localization_kept_key(arm: ArmKind, mask: Mask) -> String {
+    format!("localization_kept_{arm}_{mask}")
 }
 
 /// The rules of every kind built on the residual probes: all three factors shifted, the
@@ -287,13 +406,14 @@ pub(super) fn validate_probes(protocol: &Protocol, table: &str) -> Result<(), Ev
 /// are failures and their reasons are kept.
 pub(super) fn success_rate(
     env: &mut ShiftedEnv,
+    perception: &mut dyn Perception,
     correction: &Correction,
     seeds: &[u64],
     diverged: &mut Vec<String>,
 ) -> Result<f64, EvalError> {
     let mut wins = 0;
     for &s in seeds {
-        let episode = run_episode(env, correction, s)?;
+        let episode = run_episode_with(env, perception, correction, s)?;
         if let Some(reason) = episode.diverged {
             diverged.push(format!("episode {s}: {reason}"));
         }

@@ -1,0 +1,254 @@
+//! The vision kind (DESIGN §6 `stack-vision`): the residual protocol with perception from
+//! rendered frames. Per seed, the observation single is fitted on rendered RGB pairs at the
+//! exact-reset probe states (phase correlation, never read from the ShiftSpec), and every
+//! closed loop renders the deployment's base camera each step, shifts the frames by the
+//! deployment's observation shift, shifts them back by the arm's correction, and localizes
+//! the cubes from depth and segmentation ([`crate::perception::VisionPerception`]). The
+//! policy and dynamics operators are the residual kind's. Arms: the residual set plus
+//! `vision_oracle_obs`, composition with the true shift's observation inverse.
+
+use std::fmt::Write as _;
+
+use csa_core::{ArmKind, Correction, Factor, Mask, arms};
+use serde::{Deserialize, Serialize};
+
+use super::residual::{
+    Fitted, ResidualConfig, Sensing, arm_table, calibration_part, localization_kept_key,
+    localization_key, success_rate, validate_probes,
+};
+use super::{KindDoc, Protocol, ProtocolKind};
+use crate::EvalError;
+use crate::rules::{ComposeVsOracle, DecisionRule, SinglesTable};
+use crate::stats;
+use crate::summary::{SeedResult, Summary};
+
+/// The vision kind.
+#[derive(Debug, Clone, Copy)]
+pub struct Vision;
+
+/// The vision kind's settings (the config's `[vision]` table).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VisionConfig {
+    /// Probes and fits, as in a residual protocol's `[residual]` table.
+    pub residual: ResidualConfig,
+}
+
+impl VisionConfig {
+    pub(super) fn quick(&mut self) {
+        self.residual.quick();
+    }
+}
+
+const ARMS: [ArmKind; 7] = [
+    ArmKind::ZeroShot,
+    ArmKind::BestSingle,
+    ArmKind::ParamAverage,
+    ArmKind::Compose,
+    ArmKind::ComposeFewshot,
+    ArmKind::VisionOracleObs,
+    ArmKind::OracleMixed,
+];
+
+/// The mixes with the observation factor: obs∘dyn and the triple.
+const HELD_OUT: [Mask; 2] = [Mask::OBS_DYNAMICS, Mask::ALL];
+
+/// Extras: the observation fit's distance from the true pixel shift (px), and the source
+/// deployment's localization (the solver under no shift, perceiving from renders).
+pub const OBS_FIT_ERROR: &str = "obs_fit_error_px";
+pub const SOURCE_LOCALIZATION: &str = "localization_error_cm_source";
+pub const SOURCE_SUCCESS: &str = "source_success";
+
+impl ProtocolKind for Vision {
+    fn name(&self) -> &'static str {
+        "vision"
+    }
+
+    fn validate(&self, protocol: &Protocol) -> Result<(), EvalError> {
+        validate_probes(protocol, "vision.residual")?;
+        let size = tasks::shift::PERCEPTION_SIZE;
+        protocol
+            .spec
+            .check_image_size(size, size)
+            .map_err(|e| protocol.bad(&format!("shift.{}", e.field().unwrap_or("")), e.to_string()))
+    }
+
+    fn arms(&self) -> &'static [ArmKind] {
+        &ARMS
+    }
+
+    fn held_out(&self) -> &'static [Mask] {
+        &HELD_OUT
+    }
+
+    fn run_seed(
+        &self,
+        protocol: &Protocol,
+        seed: u64,
+        mixes: &[Mask],
+    ) -> Result<SeedResult, EvalError> {
+        let mut fitted = Fitted::sensing(protocol, seed, Sensing::Vision)?;
+        let mut result = fitted.seed_result(protocol, seed)?;
+        let truth = fitted
+            .resolved
+            .observation
+            .as_ref()
+            .map_or([0.0; 2], |o| o.pixel);
+        // The fitted translation is what the observation single's inverse undoes.
+        let fitted_offset = arms::single(&fitted.fits, Factor::Obs)?
+            .correction
+            .obs
+            .pixel_offset;
+        let error =
+            ((fitted_offset[0] + truth[0]).powi(2) + (fitted_offset[1] + truth[1]).powi(2)).sqrt();
+        result.extras.insert(OBS_FIT_ERROR.into(), error);
+
+        let mut source = fitted.deployment(protocol, Mask::SOURCE)?;
+        let success = success_rate(
+            &mut source,
+            fitted.perception.as_mut(),
+            &Correction::identity(),
+            &fitted.episodes,
+            &mut result.diverged,
+        )?;
+        let sensed = fitted.perception.take_stats();
+        result.extras.insert(SOURCE_SUCCESS.into(), success);
+        if let Some(e) = sensed.mean_error() {
+            result.extras.insert(SOURCE_LOCALIZATION.into(), 100.0 * e);
+        }
+
+        for &mask in mixes {
+            fitted.run_mix(protocol, seed, mask, &mut result, &mut |fits, score| {
+                let arm = arms::vision_oracle_obs(fits, mask, truth)?;
+                Ok(vec![(arm.kind, score(&arm.correction)?)])
+            })?;
+        }
+        Ok(result)
+    }
+
+    fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
+        Fitted::sensing(protocol, seed, Sensing::Vision)?.singles(protocol, &mut Vec::new())
+    }
+
+    fn decision(&self) -> &'static dyn DecisionRule {
+        &ComposeVsOracle
+    }
+
+    fn doc(&self) -> KindDoc {
+        KindDoc {
+            file: "CSA_VISION.md",
+            preamble: PREAMBLE.to_string(),
+        }
+    }
+
+    fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String {
+        section(summary, protocol)
+    }
+}
+
+const PREAMBLE: &str = "\
+# Vision CSA: StackCube from rendered RGB-D + segmentation
+
+Generated by `cargo xtask reproduce` from `results/<protocol>/main/summary.json`; do not edit. \
+Every number in the *ours* columns is measured by this code on MuJoCo 2.2.2 (Mesa's software \
+renderer); the *paper* column is the paper's (ManiSkill, SAPIEN). Arms, statistics and the \
+Go/No-Go rule are the residual protocols' (`docs/CSA_RESIDUAL.md`).
+
+What differs from the residual protocols is `E`. Every control step renders the deployed \
+simulation's base camera at 128 × 128 (depth and segmentation, one render pass), applies the \
+deployment's observation shift to the frames (the pixel translation moves depth and \
+segmentation together; nearest-pixel resampling, the uncovered border marked missing), then the \
+arm's observation correction (the inverse translation), and localizes each cube as a box fitted \
+to the world points of its segmented pixels (`vision::localize_box`: the visible points lie on \
+the faces towards the camera, so the fit puts them on the surface of a 4 cm cube rather than \
+taking their centroid). The solver gets the cubes' centres and yaws from vision and the TCP \
+from proprioception; the simulator's state is read for scoring only. What the controller \
+believes of a cube is a small tracker: a fresh localization replaces the belief, unless the \
+cube is partly hidden by something in front of it (the arm or the gripper, seen where a ray \
+that meets the fitted cube stops short of it) and a belief exists; then, and when \
+localization fails outright (no pixel, cut by the border, no depth), the belief is kept, moving \
+with the hand while the gripper touches the cube. From the base camera the arm hides the cubes \
+for much of an episode, so *kept* is large even on the source.
+
+The observation single is fitted from rendered RGB pairs at the exact-reset probe states \
+(source and shifted deployment at the same state), by phase correlation with sub-pixel \
+refinement; it never reads the ShiftSpec. `vision_oracle_obs` is composition with the true \
+shift's inverse in place of that fit.
+
+The localization error is the distance between a cube's estimated and true centre, averaged \
+over every cube and step of an arm's episodes on a mix, then over seeds (95% bootstrap CI over \
+seed means). The pose-error ratio is compose's localization error over zero shot's on the \
+same mix.
+
+";
+
+fn interval_text(summary: &Summary, key: &str) -> Option<(f64, String)> {
+    let per_seed = summary.extras_per_seed.get(key)?;
+    if per_seed.is_empty() {
+        return None;
+    }
+    let i = stats::interval(per_seed, summary.bootstrap_resamples, 0);
+    Some((
+        i.mean,
+        format!(
+            "{:.2} [{:.2}, {:.2}]",
+            i.mean, i.ci95_bootstrap[0], i.ci95_bootstrap[1]
+        ),
+    ))
+}
+
+fn section(summary: &Summary, protocol: &Protocol) -> String {
+    let mut out = String::new();
+    let _ = writeln!(out, "## {}\n", summary.protocol);
+    out += &calibration_part(summary, protocol);
+    out += &arm_table(summary, protocol);
+    let _ = writeln!(
+        out,
+        "\n### Localization (cm; mean over seeds, 95% bootstrap CI; kept: share of cube estimates where the belief was kept, the cube being hidden or partly hidden)\n"
+    );
+    let _ = writeln!(out, "| arm | mix | error (cm) | kept |\n|---|---|---|---|");
+    for &mask in &HELD_OUT {
+        for arm in ARMS {
+            let Some((_, text)) = interval_text(summary, &localization_key(arm, mask)) else {
+                continue;
+            };
+            let kept = summary
+                .extras_mean
+                .get(&localization_kept_key(arm, mask))
+                .map_or("—".to_string(), |f| format!("{f:.3}"));
+            let _ = writeln!(out, "| {arm} | {mask} | {text} | {kept} |");
+        }
+    }
+    let mean = |k: &str| summary.extras_mean.get(k).copied();
+    let mut ratios = Vec::new();
+    for &mask in &HELD_OUT {
+        if let (Some(c), Some(z)) = (
+            mean(&localization_key(ArmKind::Compose, mask)),
+            mean(&localization_key(ArmKind::ZeroShot, mask)),
+        ) && z > 0.0
+        {
+            ratios.push(format!("{mask} {:.2}", c / z));
+        }
+    }
+    let source = interval_text(summary, SOURCE_LOCALIZATION).map_or("—".into(), |(_, t)| t);
+    let fit = interval_text(summary, OBS_FIT_ERROR).map_or("—".into(), |(_, t)| t);
+    let source_success = mean(SOURCE_SUCCESS).map_or("—".into(), |v| format!("{v:.2}"));
+    let _ = writeln!(
+        out,
+        "\nPose-error ratio (compose / zero shot): {} (paper 0.33). Source localization error: {source} cm, source success from vision {source_success} (paper: about 2.0 cm). Observation fit's distance from the true shift: {fit} px.\n",
+        if ratios.is_empty() {
+            "—".to_string()
+        } else {
+            ratios.join(", ")
+        }
+    );
+    let _ = writeln!(
+        out,
+        "Decision: **{}** (per-seed GO rate {:.2}; paper 0.6). Diverged episodes: {}.\n\nPaper: {}.\n",
+        if summary.go { "GO" } else { "NO-GO" },
+        summary.go_rate,
+        summary.diverged_episodes,
+        protocol.paper.notes
+    );
+    out
+}
