@@ -40,7 +40,7 @@ impl PerceptionStats {
 }
 
 /// A controller's perception of a deployment.
-pub trait Perception {
+pub trait Perception: std::fmt::Debug {
     /// An episode starts: nothing seen yet.
     fn start_episode(&mut self) {}
 

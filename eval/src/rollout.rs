@@ -10,6 +10,11 @@
 //! The render shows every geom group, group 5 ([`tasks::task::HIDDEN_MARKER_GROUP`])
 //! included, so goal markers hidden from sensor images are visible, as in ManiSkill's human
 //! render. The renderer is made on the calling thread, which must be the one that renders.
+//!
+//! [`deployed_rollout`] records a protocol's deployed episode instead: one seed, one
+//! held-out mix, one episode per arm, each arm's correction fitted as the protocol fits it,
+//! and writes the arms side by side ([`DeployedRecording::write`]), so that one sees why an
+//! arm fails where another succeeds.
 
 use std::fs::File;
 use std::io::BufWriter;
@@ -24,6 +29,7 @@ use tasks::run_episode_observed;
 use tasks::{ControlMode, Env, EnvOptions, TaskError, TaskState};
 
 use crate::EvalError;
+use crate::perception::Perception;
 
 /// Control period of the tasks (20 Hz), one GIF frame per step at K = 1.
 const STEP_DELAY_MS: u32 = 50;
@@ -327,6 +333,332 @@ impl Recording {
             image::imageops::replace(&mut strip, &self.frames[i].image, x, 0);
         }
         strip.save(path).map_err(EvalError::encode(path, "PNG"))
+    }
+}
+
+/// Size of each view in a deployed rollout's frames: the base camera's 128 px shown at 2×,
+/// and the workspace camera rendered at this size.
+const VIEW: u32 = 256;
+
+/// One arm's episode in a deployed rollout.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ArmEpisode {
+    pub arm: String,
+    pub success: bool,
+    pub steps: usize,
+    pub diverged: Option<String>,
+    /// Per control step, the distance (cm) between each object's perceived and true centre,
+    /// in the task's object order.
+    pub perception_error_cm: Vec<Vec<f64>>,
+}
+
+/// What `csa rollout --config` records: one deployed episode per arm, same seed, same mix.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DeployedEpisode {
+    pub protocol: String,
+    pub seed: u64,
+    pub mix: String,
+    pub episode_seed: u64,
+    pub arms: Vec<ArmEpisode>,
+    /// How to read the frames.
+    pub legend: String,
+}
+
+/// A deployed rollout: the record and, per arm, one composite frame per control step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DeployedRecording {
+    pub episode: DeployedEpisode,
+    /// Per arm, per step: the controller's corrected base-camera view (2×) above the
+    /// workspace view.
+    pub frames: Vec<Vec<RgbImage>>,
+}
+
+/// Wraps a protocol's perception and records, at every step, the base-camera frame as the
+/// controller saw it (the deployment's shift, then the correction) with the perceived (yellow
+/// cross) and true (cyan dot) object centres marked, beside the workspace camera.
+#[derive(Debug)]
+struct Recorder<'a> {
+    inner: &'a mut dyn Perception,
+    sensor: tasks::sensor::SensorCamera,
+    workspace: Renderer,
+    workspace_camera: mujoco::CameraId,
+    workspace_frame: Frame,
+    corrected: Frame,
+    frames: Vec<RgbImage>,
+    errors: Vec<Vec<f64>>,
+}
+
+fn mark(image: &mut RgbImage, at: [f64; 2], colour: [u8; 3], cross: bool) {
+    let (w, h) = image.dimensions();
+    let (cx, cy) = (at[0].round() as i64, at[1].round() as i64);
+    for d in -5i64..=5 {
+        let points: Vec<(i64, i64)> = if cross {
+            vec![(cx + d, cy), (cx, cy + d)]
+        } else if d.abs() <= 2 {
+            (-2..=2).map(|e| (cx + d, cy + e)).collect()
+        } else {
+            Vec::new()
+        };
+        for (x, y) in points {
+            if x >= 0 && y >= 0 && (x as u32) < w && (y as u32) < h {
+                image.put_pixel(x as u32, y as u32, image::Rgb(colour));
+            }
+        }
+    }
+}
+
+impl Recorder<'_> {
+    fn record(
+        &mut self,
+        env: &tasks::ShiftedEnv,
+        correction: &csa_core::ObsCorrection,
+        seen: &TaskState,
+    ) -> Result<(), TaskError> {
+        let shifted = self.sensor.capture(env)?;
+        tasks::sensor::translate(shifted, correction.pixel_offset, &mut self.corrected);
+        let sensor = RgbImage::from_raw(
+            self.corrected.width as u32,
+            self.corrected.height as u32,
+            self.corrected.rgb.clone(),
+        )
+        .expect("a frame holds 3 · width · height bytes");
+        let scale = VIEW / sensor.width();
+        let mut view =
+            image::imageops::resize(&sensor, VIEW, VIEW, image::imageops::FilterType::Nearest);
+        let truth = env.true_state();
+        let camera = env.camera();
+        let mut errors = Vec::new();
+        for (s, t) in seen.objects.iter().zip(&truth.objects) {
+            // Where the controller's image shows the true centre: its projection moved by the
+            // deployment's shift and the correction.
+            let shift = env
+                .spec()
+                .observation
+                .as_ref()
+                .map_or([0.0; 2], |o| o.pixel);
+            let (true_px, _) = camera.project(t.pos);
+            let shown = [
+                (true_px[0] + shift[0] + correction.pixel_offset[0]) * f64::from(scale),
+                (true_px[1] + shift[1] + correction.pixel_offset[1]) * f64::from(scale),
+            ];
+            let (seen_px, _) = camera.project(s.pos);
+            let seen_px = [seen_px[0] * f64::from(scale), seen_px[1] * f64::from(scale)];
+            mark(&mut view, shown, [0, 220, 255], false);
+            mark(&mut view, seen_px, [255, 230, 0], true);
+            errors.push(
+                100.0
+                    * (0..3)
+                        .map(|i| (s.pos[i] - t.pos[i]).powi(2))
+                        .sum::<f64>()
+                        .sqrt(),
+            );
+        }
+        self.errors.push(errors);
+        let options = RenderOptions {
+            geom_groups: [true; 6],
+            rgb: true,
+            segmentation: false,
+        };
+        self.workspace.render(
+            env.env().sim().data(),
+            self.workspace_camera,
+            &options,
+            &mut self.workspace_frame,
+        )?;
+        let workspace = RgbImage::from_raw(VIEW, VIEW, self.workspace_frame.rgb.clone())
+            .expect("a frame holds 3 · width · height bytes");
+        let mut both = RgbImage::new(VIEW, 2 * VIEW);
+        image::imageops::replace(&mut both, &view, 0, 0);
+        image::imageops::replace(&mut both, &workspace, 0, i64::from(VIEW));
+        self.frames.push(both);
+        Ok(())
+    }
+}
+
+impl Perception for Recorder<'_> {
+    fn start_episode(&mut self) {
+        self.inner.start_episode();
+    }
+
+    fn perceive(
+        &mut self,
+        env: &tasks::ShiftedEnv,
+        correction: &csa_core::ObsCorrection,
+    ) -> Result<TaskState, TaskError> {
+        let seen = self.inner.perceive(env, correction)?;
+        self.record(env, correction, &seen)?;
+        Ok(seen)
+    }
+
+    fn take_stats(&mut self) -> crate::perception::PerceptionStats {
+        self.inner.take_stats()
+    }
+}
+
+/// Records episode `episode` (an index into the seed's evaluation episodes) of seed `seed`
+/// of `protocol` on the held-out mix `mask`, once per arm in `arms`, each with the arm's
+/// correction fitted as the protocol's runs fit it and the protocol's own perception.
+/// `on_arm` is called as each arm's episode starts.
+pub fn deployed_rollout(
+    protocol: &crate::protocol::Protocol,
+    seed: u64,
+    episode: usize,
+    mask: csa_core::Mask,
+    arms: &[csa_core::ArmKind],
+    on_arm: &mut dyn FnMut(csa_core::ArmKind),
+) -> Result<DeployedRecording, EvalError> {
+    let mut deployed = crate::protocol::residual::deployed_arms(protocol, seed, mask, arms)?;
+    let episode_seed = *deployed.episodes.get(episode).ok_or_else(|| {
+        protocol.bad(
+            "episode",
+            format!(
+                "episode {episode} does not exist; the seed has {} (0 to {})",
+                deployed.episodes.len(),
+                deployed.episodes.len().saturating_sub(1)
+            ),
+        )
+    })?;
+    let model = deployed.env.env().sim().data().model().clone();
+    let mut record = DeployedEpisode {
+        protocol: protocol.id().to_string(),
+        seed,
+        mix: mask.to_string(),
+        episode_seed,
+        arms: Vec::new(),
+        legend: "Each arm is a column: above, the base camera as the controller saw it (the \
+                 deployment's observation shift, then the arm's correction), with the perceived \
+                 object centres (yellow crosses) and where the image shows the true ones (cyan \
+                 dots); below, the workspace camera."
+            .into(),
+    };
+    let mut frames = Vec::new();
+    for (arm, correction) in &deployed.corrections {
+        on_arm(*arm);
+        let mut recorder = Recorder {
+            inner: deployed.perception.as_mut(),
+            sensor: tasks::sensor::SensorCamera::new(model.clone(), true)?,
+            workspace: Renderer::new(model.clone(), VIEW as usize, VIEW as usize)
+                .map_err(TaskError::from)?,
+            workspace_camera: model.camera_id("render_camera").map_err(TaskError::from)?,
+            workspace_frame: Frame::new(VIEW as usize, VIEW as usize),
+            corrected: Frame::new(1, 1),
+            frames: Vec::new(),
+            errors: Vec::new(),
+        };
+        let outcome = crate::deploy::run_episode_with(
+            &mut deployed.env,
+            &mut recorder,
+            correction,
+            episode_seed,
+        )?;
+        record.arms.push(ArmEpisode {
+            arm: arm.to_string(),
+            success: outcome.success,
+            steps: outcome.steps,
+            diverged: outcome.diverged,
+            perception_error_cm: std::mem::take(&mut recorder.errors),
+        });
+        frames.push(std::mem::take(&mut recorder.frames));
+    }
+    Ok(DeployedRecording {
+        episode: record,
+        frames,
+    })
+}
+
+/// The files [`DeployedRecording::write`] wrote.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DeployedFiles {
+    pub gif: PathBuf,
+    pub strips: Vec<PathBuf>,
+    pub episode: PathBuf,
+}
+
+impl DeployedRecording {
+    /// Writes `deployed.gif` (the arms side by side, one frame per control step, an arm
+    /// that finished early holding its last frame), `<arm>.png` (a strip of 8 of its frames)
+    /// and `episode.json` into `dir`.
+    pub fn write(&self, dir: &Path) -> Result<DeployedFiles, EvalError> {
+        std::fs::create_dir_all(dir).map_err(EvalError::io(dir))?;
+        let gif = dir.join("deployed.gif");
+        let longest = self.frames.iter().map(Vec::len).max().unwrap_or(0);
+        let file = File::create(&gif).map_err(EvalError::io(&gif))?;
+        let mut encoder = GifEncoder::new_with_speed(BufWriter::new(file), 10);
+        encoder
+            .set_repeat(Repeat::Infinite)
+            .map_err(EvalError::encode(&gif, "GIF"))?;
+        let columns = self.frames.len() as u32;
+        for t in 0..longest {
+            let mut canvas = RgbImage::from_pixel(
+                columns * VIEW + STRIP_GAP * columns.saturating_sub(1),
+                2 * VIEW,
+                image::Rgb([255, 255, 255]),
+            );
+            for (k, arm) in self.frames.iter().enumerate() {
+                if let Some(f) = arm.get(t).or(arm.last()) {
+                    let x = i64::from((VIEW + STRIP_GAP) * k as u32);
+                    image::imageops::replace(&mut canvas, f, x, 0);
+                }
+            }
+            let ms = if t + 1 == longest {
+                FINAL_HOLD_MS
+            } else {
+                STEP_DELAY_MS
+            };
+            let rgba: RgbaImage = image::DynamicImage::ImageRgb8(canvas).into();
+            encoder
+                .encode_frame(image::Frame::from_parts(
+                    rgba,
+                    0,
+                    0,
+                    Delay::from_numer_denom_ms(ms, 1),
+                ))
+                .map_err(EvalError::encode(&gif, "GIF"))?;
+        }
+        drop(encoder);
+        let mut strips = Vec::new();
+        for (arm, frames) in self.episode.arms.iter().zip(&self.frames) {
+            let recording = Recording {
+                trajectory: Trajectory {
+                    task: String::new(),
+                    controller: String::new(),
+                    seed: self.episode.seed,
+                    camera: String::new(),
+                    every: 1,
+                    budget: frames.len(),
+                    success: arm.success,
+                    success_step: None,
+                    final_phase: String::new(),
+                    initial: StateRecord {
+                        tcp_pos: [0.0; 3],
+                        objects: Vec::new(),
+                        goal: None,
+                    },
+                    steps: Vec::new(),
+                },
+                frames: frames
+                    .iter()
+                    .enumerate()
+                    .map(|(step, image)| RecordedFrame {
+                        step,
+                        image: image.clone(),
+                    })
+                    .collect(),
+                strip_frames: 8,
+            };
+            let path = dir.join(format!("{}.png", arm.arm));
+            recording.write_strip(&path)?;
+            strips.push(path);
+        }
+        let episode = dir.join("episode.json");
+        let json = serde_json::to_vec_pretty(&self.episode)
+            .map_err(EvalError::encode(&episode, "episode JSON"))?;
+        std::fs::write(&episode, json).map_err(EvalError::io(&episode))?;
+        Ok(DeployedFiles {
+            gif,
+            strips,
+            episode,
+        })
     }
 }
 

@@ -112,6 +112,48 @@ fn bench_tasks(root: &Path) -> Result<Value> {
     Ok(Value::Object(out))
 }
 
+/// The vision stack on StackCube's base camera (`eval/examples/bench_vision.rs`): render
+/// rates, localization, and control steps per second perceiving from renders against the
+/// projected-pixel perception, medians over the rounds.
+fn bench_vision(root: &Path) -> Result<Value> {
+    let binary = root.join("target/release/examples/bench_vision");
+    let mut runs = Vec::new();
+    for _ in 0..ROUNDS {
+        let out = Command::new(&binary)
+            .stderr(Stdio::inherit())
+            .output()
+            .with_context(|| format!("cannot run {}", binary.display()))?;
+        if !out.status.success() {
+            bail!("bench_vision failed ({})", out.status);
+        }
+        let text = String::from_utf8_lossy(&out.stdout);
+        let last = text
+            .lines()
+            .last()
+            .context("bench_vision printed nothing")?;
+        let v: Value =
+            serde_json::from_str(last).with_context(|| format!("bench_vision printed {last:?}"))?;
+        runs.push(v);
+    }
+    let mut out = serde_json::Map::new();
+    for key in runs[0]
+        .as_object()
+        .context("bench_vision JSON is not an object")?
+        .keys()
+    {
+        let values = runs
+            .iter()
+            .map(|r| {
+                r[key]
+                    .as_f64()
+                    .with_context(|| format!("bench_vision lacks {key}"))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        out.insert(key.clone(), json!(median(values)));
+    }
+    Ok(Value::Object(out))
+}
+
 fn median(mut xs: Vec<f64>) -> f64 {
     xs.sort_by(f64::total_cmp);
     xs[xs.len() / 2]
@@ -135,6 +177,15 @@ pub fn run(root: &Path, json_out: bool) -> Result<()> {
         "tasks",
         "--example",
         "bench_tasks",
+    ])?;
+    crate::cargo(&[
+        "build",
+        "--release",
+        "--quiet",
+        "-p",
+        "eval",
+        "--example",
+        "bench_vision",
     ])?;
     let scene = root.join(SCENE);
     let (mut c, mut rust, mut restore, mut copy, mut fps) =
@@ -177,6 +228,10 @@ pub fn run(root: &Path, json_out: bool) -> Result<()> {
     for (key, per) in per_task.as_object().expect("built as an object") {
         result[key] = per.clone();
     }
+    let vision = bench_vision(root)?;
+    for (key, value) in vision.as_object().expect("built as an object") {
+        result[key] = value.clone();
+    }
     if !json_out {
         #[allow(
             clippy::print_stdout,
@@ -194,6 +249,16 @@ pub fn run(root: &Path, json_out: bool) -> Result<()> {
             println!(
                 "render 128x128 {:>10.1} frames/s (RGB + depth + segmentation, {gl})",
                 result["render_fps_128"]
+            );
+            println!(
+                "vision         {:>10.1} frames/s StackCube base camera RGB + depth + seg, {:.1} depth + seg (one pass); {:.0} cube fits/s; {:.1} vision steps/s vs {:.1} state steps/s",
+                result["render_fps_task_128"].as_f64().unwrap_or(f64::NAN),
+                result["render_fps_task_128_depth_seg"]
+                    .as_f64()
+                    .unwrap_or(f64::NAN),
+                result["localize_per_s"].as_f64().unwrap_or(f64::NAN),
+                result["vision_steps_per_s"].as_f64().unwrap_or(f64::NAN),
+                result["state_steps_per_s"].as_f64().unwrap_or(f64::NAN),
             );
             println!();
             println!(

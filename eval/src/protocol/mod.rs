@@ -67,6 +67,12 @@ pub trait ProtocolKind: Sync + std::fmt::Debug {
     /// One protocol's section of that document.
     fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String;
 
+    /// Whether the kind's controllers perceive from rendered frames (the vision kinds) rather
+    /// than through the projected-pixel shortcut.
+    fn renders(&self) -> bool {
+        false
+    }
+
     /// Figures beyond the success bars every kind gets, drawn into the run folder `dir`.
     fn figures(&self, _summary: &Summary, _dir: &Path) -> Result<(), EvalError> {
         Ok(())

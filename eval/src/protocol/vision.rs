@@ -73,6 +73,10 @@ impl ProtocolKind for Vision {
             .map_err(|e| protocol.bad(&format!("shift.{}", e.field().unwrap_or("")), e.to_string()))
     }
 
+    fn renders(&self) -> bool {
+        true
+    }
+
     fn arms(&self) -> &'static [ArmKind] {
         &ARMS
     }

@@ -82,6 +82,17 @@ pub fn parse_positive(text: &str) -> Result<usize, String> {
     }
 }
 
+/// A mix by its name, e.g. `obs+dyn` (the error says what is accepted).
+pub fn parse_mask(text: &str) -> Result<csa_core::Mask, String> {
+    text.parse::<csa_core::Mask>()
+        .map_err(|e| format!("{e}; write factors joined by +, e.g. obs+dyn or obs+pol+dyn"))
+}
+
+/// An arm by its results key, e.g. `compose` (the error lists the arms).
+pub fn parse_arm(text: &str) -> Result<csa_core::ArmKind, String> {
+    text.parse::<csa_core::ArmKind>().map_err(|e| e.to_string())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

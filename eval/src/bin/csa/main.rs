@@ -29,7 +29,7 @@
 mod args;
 
 use std::io::IsTerminal;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -41,7 +41,11 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use tasks::ControlMode;
 use tracing_subscriber::EnvFilter;
 
-use args::{SeedList, parse_controller, parse_positive, parse_seed_range, parse_seeds, parse_task};
+use args::{
+    SeedList, parse_arm, parse_controller, parse_mask, parse_positive, parse_seed_range,
+    parse_seeds, parse_task,
+};
+use csa_core::{ArmKind, Mask};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -295,12 +299,25 @@ struct SolveArgs {
 
 #[derive(Debug, Args)]
 struct RolloutArgs {
-    /// Registered task, e.g. StackCube-v1, PickCube-v1, PushCube-v1.
-    #[arg(long, value_parser = parse_task)]
-    task: &'static str,
-    /// Episode seed.
-    #[arg(long)]
-    seed: u64,
+    /// Registered task, e.g. StackCube-v1, PickCube-v1, PushCube-v1: record a source solver
+    /// episode.
+    #[arg(long, value_parser = parse_task, required_unless_present = "config", conflicts_with = "config")]
+    task: Option<&'static str>,
+    /// A protocol config: record a deployed episode of each `--arm` under `--mix` instead.
+    #[arg(long, requires = "mix")]
+    config: Option<PathBuf>,
+    /// With --config: the held-out mix, e.g. obs+dyn.
+    #[arg(long, value_parser = parse_mask)]
+    mix: Option<Mask>,
+    /// With --config: arms, comma-separated, side by side in deployed.gif.
+    #[arg(long, value_delimiter = ',', default_value = "zero_shot,compose", value_parser = parse_arm)]
+    arm: Vec<ArmKind>,
+    /// With --config: which of the seed's evaluation episodes.
+    #[arg(long, default_value = "0")]
+    episode: usize,
+    /// Episode seed (with --task), or protocol seed (with --config; default its first).
+    #[arg(long, required_unless_present = "config")]
+    seed: Option<u64>,
     /// Output folder (created if missing).
     #[arg(long)]
     out: PathBuf,
@@ -453,10 +470,16 @@ fn print_solve_table(r: &SolveReport) {
 }
 
 fn run_rollout(args: RolloutArgs) -> anyhow::Result<()> {
+    if let Some(path) = &args.config {
+        return run_deployed_rollout(&args, path);
+    }
     let config = RolloutConfig {
-        task: args.task.to_string(),
+        task: args
+            .task
+            .expect("clap requires --task without --config")
+            .to_string(),
         mode: args.controller,
-        seed: args.seed,
+        seed: args.seed.expect("clap requires --seed without --config"),
         camera: args.camera,
         every: args.every,
         size: args.size,
@@ -489,6 +512,45 @@ fn run_rollout(args: RolloutArgs) -> anyhow::Result<()> {
         ),
     }
     for path in [&files.gif, &files.strip, &files.trajectory] {
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+fn run_deployed_rollout(args: &RolloutArgs, path: &Path) -> anyhow::Result<()> {
+    let protocol = eval::protocol::Protocol::load(path)?;
+    let mix = args.mix.expect("clap requires --mix with --config");
+    let seed = args.seed.unwrap_or(protocol.common.first_seed);
+    eprintln!(
+        "fitting {} seed {seed}, then {} episode(s) on {mix}",
+        protocol.id(),
+        args.arm.len()
+    );
+    let recording = eval::rollout::deployed_rollout(
+        &protocol,
+        seed,
+        args.episode,
+        mix,
+        &args.arm,
+        &mut |arm| {
+            eprintln!("recording {arm}");
+        },
+    )
+    .with_context(|| format!("csa rollout --config {}", path.display()))?;
+    let files = recording.write(&args.out)?;
+    for arm in &recording.episode.arms {
+        println!(
+            "{} on {mix}, seed {seed}, episode {}: {} after {} steps",
+            arm.arm,
+            recording.episode.episode_seed,
+            if arm.success { "success" } else { "failure" },
+            arm.steps
+        );
+    }
+    for path in std::iter::once(&files.gif)
+        .chain(&files.strips)
+        .chain(std::iter::once(&files.episode))
+    {
         println!("wrote {}", path.display());
     }
     Ok(())
