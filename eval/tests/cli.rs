@@ -154,3 +154,70 @@ fn solve_results_do_not_depend_on_the_thread_count() {
     );
     assert_eq!(one, run("2"));
 }
+
+/// `rollout --config` fits a protocol's seed as its runs do and records one evaluation
+/// episode per arm: where the committed seed result is all-or-nothing on the mix, the
+/// recorded episode must agree with it; the GIF has one frame per step of the longest
+/// episode. A mix the protocol does not hold out is refused, naming it.
+#[test]
+fn a_deployed_rollout_records_each_arm_as_the_protocol_runs_it() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let config = root.join("configs/stack-residual.toml");
+    let out_dir = std::env::temp_dir().join(format!("csa-deployed-{}", std::process::id()));
+    let out = csa(&[
+        "rollout",
+        "--config",
+        config.to_str().unwrap(),
+        "--mix",
+        "obs+dyn",
+        "--arm",
+        "zero_shot,compose",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let episode: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out_dir.join("episode.json")).unwrap()).unwrap();
+    let seed: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(root.join("results/stack-residual/main/seeds/0.json")).unwrap(),
+    )
+    .unwrap();
+    let arms = episode["arms"].as_array().unwrap();
+    assert_eq!(arms.len(), 2);
+    let mut longest = 0;
+    for arm in arms {
+        let name = arm["arm"].as_str().unwrap();
+        let mean = seed["success"][name]["obs+dyn"].as_f64().unwrap();
+        if mean == 0.0 || mean == 1.0 {
+            assert_eq!(arm["success"].as_bool(), Some(mean == 1.0), "{name}");
+        }
+        let steps = arm["steps"].as_u64().unwrap() as usize;
+        assert_eq!(
+            arm["perception_error_cm"].as_array().unwrap().len(),
+            steps,
+            "{name}"
+        );
+        longest = longest.max(steps);
+        assert!(out_dir.join(format!("{name}.png")).is_file());
+    }
+    let file = std::fs::File::open(out_dir.join("deployed.gif")).unwrap();
+    let frames = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(file))
+        .unwrap()
+        .into_frames()
+        .count();
+    assert_eq!(frames, longest);
+    std::fs::remove_dir_all(&out_dir).unwrap();
+
+    let bad = csa(&[
+        "rollout",
+        "--config",
+        config.to_str().unwrap(),
+        "--mix",
+        "obs+pol",
+        "--out",
+        "/tmp/unused",
+    ]);
+    assert!(!bad.status.success());
+    let err = text(&bad.stderr);
+    assert!(err.contains("obs+pol") && err.contains("held-out"), "{err}");
+}

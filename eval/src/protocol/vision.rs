@@ -184,6 +184,26 @@ over every cube and step of an arm's episodes on a mix, then over seeds (95% boo
 seed means). The pose-error ratio is compose's localization error over zero shot's on the \
 same mix.
 
+## Where ours differ from the paper, and why we think so
+
+- **Localization is far more accurate than the paper's** (see the source localization error \
+below against its 2 cm). Our depth is the renderer's exact depth buffer with no sensor noise, \
+and the fit knows the cube's size and that it stands upright; what is left is the pixel grid \
+and what the arm hides. The paper's pipeline (ManiSkill's cameras, its own estimator) is not \
+described in enough detail to say which of its parts cost the rest.
+- **Compose is higher, and equals the vision stack's own ceiling.** The source solver \
+perceiving from renders (*source success from vision* below) loses the episodes where the arm \
+hides a cube at the wrong moment; compose, the vision oracle and the mixed oracle lose the \
+same ones, so on these mixes the operators leave nothing to recover beyond that. With a less \
+accurate localizer, compose would inherit its error too, as the paper's 0.72 suggests.
+- **The observation fit is near exact** because the ShiftSpec's shift is a whole number of \
+pixels, which phase correlation recovers to a few thousandths of a pixel on the task's renders \
+(sub-pixel shifts: about a tenth of a pixel, `eval/tests/vision.rs`). The paper does not \
+report its fit's error.
+- **No non-compositional arm succeeds** (the paper's are at most 0.33 on the other tasks and \
+0.00 here too: its +72 pp is over zero). Every single hurts by itself under our calibration \
+rule, so a mix holds two breaking factors.
+
 ";
 
 fn interval_text(summary: &Summary, key: &str) -> Option<(f64, String)> {
