@@ -33,41 +33,36 @@ fn testspeed_steps_per_s(scene: &Path) -> Result<f64> {
         .with_context(|| format!("cannot parse {value:?} from mujoco-testspeed"))
 }
 
-fn bench_core(root: &Path, scene: &Path) -> Result<Value> {
-    let binary = root.join("target/release/examples/bench_core");
+/// Runs the release example `name` with `args` and parses the JSON object it prints last.
+fn example_json(root: &Path, name: &str, args: &[&str]) -> Result<Value> {
+    let binary = root.join("target/release/examples").join(name);
     let out = Command::new(&binary)
-        .arg(scene)
-        .arg(NSTEP.to_string())
+        .args(args)
         .stderr(Stdio::inherit())
         .output()
         .with_context(|| format!("cannot run {}", binary.display()))?;
     if !out.status.success() {
-        bail!("bench_core failed ({})", out.status);
+        bail!("{name} failed ({})", out.status);
     }
     let text = String::from_utf8_lossy(&out.stdout);
-    let last = text.lines().last().context("bench_core printed nothing")?;
-    serde_json::from_str(last).with_context(|| format!("bench_core printed {last:?}"))
+    let last = text
+        .lines()
+        .last()
+        .with_context(|| format!("{name} printed nothing"))?;
+    serde_json::from_str(last).with_context(|| format!("{name} printed {last:?}"))
+}
+
+fn bench_core(root: &Path, scene: &Path) -> Result<Value> {
+    let scene = scene.to_string_lossy();
+    example_json(root, "bench_core", &[&scene, &NSTEP.to_string()])
 }
 
 /// Per task: solver episodes through the env against bare `mj_step` on their recorded inputs
 /// (`tasks/examples/bench_tasks.rs`), and `mujoco-testspeed` on the task's scene file.
 fn bench_tasks(root: &Path) -> Result<Value> {
-    let binary = root.join("target/release/examples/bench_tasks");
     let mut runs = Vec::new();
     for _ in 0..ROUNDS {
-        let out = Command::new(&binary)
-            .arg("20")
-            .stderr(Stdio::inherit())
-            .output()
-            .with_context(|| format!("cannot run {}", binary.display()))?;
-        if !out.status.success() {
-            bail!("bench_tasks failed ({})", out.status);
-        }
-        let text = String::from_utf8_lossy(&out.stdout);
-        let last = text.lines().last().context("bench_tasks printed nothing")?;
-        let v: Value =
-            serde_json::from_str(last).with_context(|| format!("bench_tasks printed {last:?}"))?;
-        runs.push(v);
+        runs.push(example_json(root, "bench_tasks", &["20"])?);
     }
     let tasks: Vec<String> = runs[0]
         .as_object()
@@ -116,24 +111,9 @@ fn bench_tasks(root: &Path) -> Result<Value> {
 /// rates, localization, and control steps per second perceiving from renders against the
 /// projected-pixel perception, medians over the rounds.
 fn bench_vision(root: &Path) -> Result<Value> {
-    let binary = root.join("target/release/examples/bench_vision");
     let mut runs = Vec::new();
     for _ in 0..ROUNDS {
-        let out = Command::new(&binary)
-            .stderr(Stdio::inherit())
-            .output()
-            .with_context(|| format!("cannot run {}", binary.display()))?;
-        if !out.status.success() {
-            bail!("bench_vision failed ({})", out.status);
-        }
-        let text = String::from_utf8_lossy(&out.stdout);
-        let last = text
-            .lines()
-            .last()
-            .context("bench_vision printed nothing")?;
-        let v: Value =
-            serde_json::from_str(last).with_context(|| format!("bench_vision printed {last:?}"))?;
-        runs.push(v);
+        runs.push(example_json(root, "bench_vision", &[])?);
     }
     let mut out = serde_json::Map::new();
     for key in runs[0]
