@@ -97,9 +97,9 @@ pub struct VisionObject {
 ///   belief, the belief is kept, and it moves with the TCP while the gripper touches the
 ///   object (a touch sensor's contact, proprioception): a held or pushed object goes where
 ///   the hand goes. Each such step is counted ([`PerceptionStats::kept`]);
-/// - with no belief yet, a partly hidden estimate is used as it is, and with no estimate at
-///   all the guess is the point of the table (at the object's half height) on the camera's
-///   optical axis.
+/// - with no measured belief yet, a partly hidden estimate is used as it is; with no
+///   estimate at all the guess is the point of the table (at the object's half height) on
+///   the camera's optical axis, which the first localization of any kind replaces.
 #[derive(Debug)]
 pub struct VisionPerception {
     sensor: SensorCamera,
@@ -107,6 +107,9 @@ pub struct VisionPerception {
     objects: Vec<VisionObject>,
     corrected: Frame,
     last: Vec<Option<([f64; 3], f64)>>,
+    /// Whether an object's belief is the fallback guess (never measured), which any
+    /// localization replaces.
+    guessed: Vec<bool>,
     /// The TCP position and yaw at the previous step, which a touched object's belief
     /// follows.
     tcp: Option<([f64; 3], f64)>,
@@ -126,6 +129,7 @@ impl VisionPerception {
             objects,
             corrected: Frame::new(PERCEPTION_SIZE, PERCEPTION_SIZE),
             last: vec![None; n],
+            guessed: vec![false; n],
             tcp: None,
             failed: vec![None; n],
             stats: PerceptionStats::default(),
@@ -177,6 +181,7 @@ impl VisionPerception {
 impl Perception for VisionPerception {
     fn start_episode(&mut self) {
         self.last.iter_mut().for_each(|l| *l = None);
+        self.guessed.iter_mut().for_each(|g| *g = false);
         self.tcp = None;
     }
 
@@ -215,15 +220,21 @@ impl Perception for VisionPerception {
                 object.name,
             );
             self.failed[k] = found.as_ref().err().cloned();
-            let fresh = match (&found, &self.last[k]) {
-                (Ok(e), None) => Some((e.centre, e.yaw)),
-                (Ok(e), Some(_)) if e.occluded_pixels == 0 => Some((e.centre, e.yaw)),
+            let measured = self.last[k].is_some() && !self.guessed[k];
+            let fresh = match &found {
+                Ok(e) if !measured || e.occluded_pixels == 0 => Some((e.centre, e.yaw)),
                 _ => None,
             };
             let (centre, yaw) = match fresh {
-                Some(belief) => belief,
+                Some(belief) => {
+                    self.guessed[k] = false;
+                    belief
+                }
                 None => {
                     self.stats.kept += 1;
+                    if self.last[k].is_none() {
+                        self.guessed[k] = true;
+                    }
                     let belief = self.last[k]
                         .get_or_insert((Self::fallback(&camera, object.half_size[2]), 0.0));
                     if seen.touching {

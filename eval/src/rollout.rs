@@ -347,8 +347,8 @@ pub struct ArmEpisode {
     pub success: bool,
     pub steps: usize,
     pub diverged: Option<String>,
-    /// Per control step, the distance (cm) between each object's perceived and true centre,
-    /// in the task's object order.
+    /// Per control step, and once more at the end, the distance (cm) between each object's
+    /// perceived and true centre, in the task's object order.
     pub perception_error_cm: Vec<Vec<f64>>,
 }
 
@@ -551,6 +551,8 @@ pub fn deployed_rollout(
             correction,
             episode_seed,
         )?;
+        // Each frame was taken before its step; one more shows where the episode ended.
+        recorder.perceive(&deployed.env, &correction.obs)?;
         record.arms.push(ArmEpisode {
             arm: arm.to_string(),
             success: outcome.success,
@@ -575,7 +577,8 @@ pub struct DeployedFiles {
 }
 
 impl DeployedRecording {
-    /// Writes `deployed.gif` (the arms side by side, one frame per control step, an arm
+    /// Writes `deployed.gif` (the arms side by side, one frame per control step and one for
+    /// the final state, an arm
     /// that finished early holding its last frame), `<arm>.png` (a strip of 8 of its frames)
     /// and `episode.json` into `dir`.
     pub fn write(&self, dir: &Path) -> Result<DeployedFiles, EvalError> {

@@ -158,7 +158,7 @@ fn solve_results_do_not_depend_on_the_thread_count() {
 /// `rollout --config` fits a protocol's seed as its runs do and records one evaluation
 /// episode per arm: where the committed seed result is all-or-nothing on the mix, the
 /// recorded episode must agree with it; the GIF has one frame per step of the longest
-/// episode. A mix the protocol does not hold out is refused, naming it.
+/// episode, and one for its end. A mix the protocol does not hold out is refused, naming it.
 #[test]
 fn a_deployed_rollout_records_each_arm_as_the_protocol_runs_it() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
@@ -192,12 +192,10 @@ fn a_deployed_rollout_records_each_arm_as_the_protocol_runs_it() {
             assert_eq!(arm["success"].as_bool(), Some(mean == 1.0), "{name}");
         }
         let steps = arm["steps"].as_u64().unwrap() as usize;
-        assert_eq!(
-            arm["perception_error_cm"].as_array().unwrap().len(),
-            steps,
-            "{name}"
-        );
-        longest = longest.max(steps);
+        // One entry per step and one for the final state.
+        let frames = arm["perception_error_cm"].as_array().unwrap().len();
+        assert_eq!(frames, steps + 1, "{name}");
+        longest = longest.max(frames);
         assert!(out_dir.join(format!("{name}.png")).is_file());
     }
     let file = std::fs::File::open(out_dir.join("deployed.gif")).unwrap();

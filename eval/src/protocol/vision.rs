@@ -184,6 +184,18 @@ over every cube and step of an arm's episodes on a mix, then over seeds (95% boo
 seed means). The pose-error ratio is compose's localization error over zero shot's on the \
 same mix.
 
+## Revisions
+
+- **Revision 1** (2026-12-16, the first full run; its held-out results had been seen: compose \
+0.94, vision oracle-obs 0.94, oracle 0.93, GO). A code review found that the tracker stored its \
+fallback guess (the table point on the camera's axis, used when a cube has never been seen) as \
+if it were a measurement, so a later, partly hidden localization did not replace it, against \
+the rule the tracker states. Fixed: any localization replaces the guess. The ShiftSpec, seeds, \
+episode counts and fit settings are unchanged, and the protocol was rerun; the tables below are \
+the rerun's. The change was made for the stated rule, not for the numbers, and it moved episode \
+outcomes both ways (seed 6: the mixed oracle rose from 0.8 to 1.0, compose fell from 0.8 to \
+0.6).
+
 ## Where ours differ from the paper, and why we think so
 
 - **Localization is far more accurate than the paper's** (see the source localization error \
@@ -191,11 +203,12 @@ below against its 2 cm). Our depth is the renderer's exact depth buffer with no 
 and the fit knows the cube's size and that it stands upright; what is left is the pixel grid \
 and what the arm hides. The paper's pipeline (ManiSkill's cameras, its own estimator) is not \
 described in enough detail to say which of its parts cost the rest.
-- **Compose is higher, and equals the vision stack's own ceiling.** The source solver \
-perceiving from renders (*source success from vision* below) loses the episodes where the arm \
-hides a cube at the wrong moment; compose, the vision oracle and the mixed oracle lose the \
-same ones, so on these mixes the operators leave nothing to recover beyond that. With a less \
-accurate localizer, compose would inherit its error too, as the paper's 0.72 suggests.
+- **Compose is higher, and close to the vision stack's own ceiling.** The source solver \
+perceiving from renders (*source success from vision* below) loses episodes where the arm \
+hides a cube at the wrong moment; compose, the vision oracle and the mixed oracle are within a \
+few points of it and of one another, so on these mixes the operators leave little beyond that \
+to recover. With a less accurate localizer, compose would inherit its error too, as the \
+paper's 0.72 suggests.
 - **The observation fit is near exact** because the ShiftSpec's shift is a whole number of \
 pixels, which phase correlation recovers to a few thousandths of a pixel on the task's renders \
 (sub-pixel shifts: about a tenth of a pixel, `eval/tests/vision.rs`). The paper does not \
