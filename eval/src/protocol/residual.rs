@@ -6,9 +6,10 @@ use std::cell::RefCell;
 use std::fmt::Write as _;
 use std::sync::Arc;
 
-use csa_core::arms::{self, Arm};
+use csa_core::arms::{self, Arm, OracleFit};
 use csa_core::identify::{
-    IdentifyConfig, estimate_coordinates, identify_oracle, identify_singles_per_stream,
+    FewShotEstimate, IdentifyConfig, estimate_coordinates, identify_oracle,
+    identify_singles_per_stream,
 };
 use csa_core::{ArmKind, Correction, Deployment, Factor, Holdout, Mask, ResolvedSpec, SingleFits};
 use mujoco::Model;
@@ -158,6 +159,15 @@ impl Fitted {
         })
     }
 
+    /// The pixel translation the seed's ShiftSpec applies (read for references and scoring,
+    /// never for a fit).
+    pub(super) fn true_pixel(&self) -> [f64; 2] {
+        self.resolved
+            .observation
+            .as_ref()
+            .map_or([0.0; 2], |o| o.pixel)
+    }
+
     /// The seed's deployment under `mask`, on the seed's scene.
     pub(super) fn deployment(
         &self,
@@ -211,7 +221,6 @@ impl Fitted {
         result: &mut SeedResult,
         more: &mut MoreArms<'_>,
     ) -> Result<(), EvalError> {
-        let c = settings(protocol);
         let mut env = self.deployment(protocol, mask)?;
         let episodes = self.episodes.clone();
         let diverged = &mut result.diverged;
@@ -267,23 +276,14 @@ impl Fitted {
 
         // The few-shot estimate and the oracle probe the deployed mix itself, each with its
         // own stream for this mix.
-        let estimate = estimate_coordinates(
-            &mut Deployment::new(&mut self.probes, mask),
-            &self.fits,
-            &c.identify,
-            &mut rng(seed, Purpose::FewShot(mask)),
-        )?;
+        let estimate = fewshot_estimate(&mut self.probes, &self.fits, protocol, seed, mask)?;
         let fewshot = arms::compose_fewshot(&self.fits, estimate.theta)?;
         success.push((
             ArmKind::ComposeFewshot,
             score(&fewshot.correction)?,
             sensed(&log),
         ));
-        let oracle_fit = identify_oracle(
-            &mut Deployment::new(&mut self.probes, mask),
-            &c.identify,
-            &mut rng(seed, Purpose::Oracle(mask)),
-        )?;
+        let oracle_fit = oracle_fit(&mut self.probes, protocol, seed, mask)?;
         let oracle = arms::oracle_mixed(&oracle_fit)?;
         success.push((
             ArmKind::OracleMixed,
@@ -426,12 +426,7 @@ pub fn deployed_arms(
         Sensing::State
     };
     let mut fitted = Fitted::sensing(protocol, seed, sensing)?;
-    let c = settings(protocol);
-    let truth = fitted
-        .resolved
-        .observation
-        .as_ref()
-        .map_or([0.0; 2], |o| o.pixel);
+    let truth = fitted.true_pixel();
     let mut corrections = Vec::new();
     for &arm in arms_wanted {
         let correction = match arm {
@@ -439,23 +434,15 @@ pub fn deployed_arms(
             ArmKind::ParamAverage => arms::param_average(&fitted.fits)?.correction,
             ArmKind::Compose => arms::compose(&fitted.fits, mask)?.correction,
             ArmKind::ComposeFewshot => {
-                let estimate = estimate_coordinates(
-                    &mut Deployment::new(&mut fitted.probes, mask),
-                    &fitted.fits,
-                    &c.identify,
-                    &mut rng(seed, Purpose::FewShot(mask)),
-                )?;
+                let estimate =
+                    fewshot_estimate(&mut fitted.probes, &fitted.fits, protocol, seed, mask)?;
                 arms::compose_fewshot(&fitted.fits, estimate.theta)?.correction
             }
             ArmKind::VisionOracleObs => {
                 arms::vision_oracle_obs(&fitted.fits, mask, truth)?.correction
             }
             ArmKind::OracleMixed => {
-                let oracle = identify_oracle(
-                    &mut Deployment::new(&mut fitted.probes, mask),
-                    &c.identify,
-                    &mut rng(seed, Purpose::Oracle(mask)),
-                )?;
+                let oracle = oracle_fit(&mut fitted.probes, protocol, seed, mask)?;
                 arms::oracle_mixed(&oracle)?.correction
             }
             _ => unreachable!("checked against DEPLOYABLE"),
@@ -468,6 +455,36 @@ pub fn deployed_arms(
         episodes: fitted.episodes.clone(),
         perception: fitted.perception,
     })
+}
+
+/// The few-shot coordinates on the mix `mask`, probed from its own stream.
+fn fewshot_estimate(
+    probes: &mut TaskProbes,
+    fits: &SingleFits,
+    protocol: &Protocol,
+    seed: u64,
+    mask: Mask,
+) -> Result<FewShotEstimate, EvalError> {
+    Ok(estimate_coordinates(
+        &mut Deployment::new(probes, mask),
+        fits,
+        &settings(protocol).identify,
+        &mut rng(seed, Purpose::FewShot(mask)),
+    )?)
+}
+
+/// The oracle's fit on the mix `mask`, probed from its own stream.
+fn oracle_fit(
+    probes: &mut TaskProbes,
+    protocol: &Protocol,
+    seed: u64,
+    mask: Mask,
+) -> Result<OracleFit, EvalError> {
+    Ok(identify_oracle(
+        &mut Deployment::new(probes, mask),
+        &settings(protocol).identify,
+        &mut rng(seed, Purpose::Oracle(mask)),
+    )?)
 }
 
 /// The extras key of an arm's mean localization error (cm) on a mix.

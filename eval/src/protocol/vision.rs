@@ -93,11 +93,7 @@ impl ProtocolKind for Vision {
     ) -> Result<SeedResult, EvalError> {
         let mut fitted = Fitted::sensing(protocol, seed, Sensing::Vision)?;
         let mut result = fitted.seed_result(protocol, seed)?;
-        let truth = fitted
-            .resolved
-            .observation
-            .as_ref()
-            .map_or([0.0; 2], |o| o.pixel);
+        let truth = fitted.true_pixel();
         // The fitted translation is what the observation single's inverse undoes.
         let fitted_offset = arms::single(&fitted.fits, Factor::Obs)?
             .correction
