@@ -143,6 +143,7 @@ pub fn replay(record: &Record, scene: Arc<Model>) -> Result<RecordResult, EvalEr
             control_mode: mode,
             robot_init_qpos_noise: 0.0,
             max_episode_steps: Some(record.actions.len() + 1),
+            robot: None,
         },
     )
     .map_err(sim_err)?;

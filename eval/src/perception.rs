@@ -1,20 +1,27 @@
 //! How a deployment's objects reach the controller (DESIGN §3's `E`): from the simulator
 //! through the projected-pixel shortcut ([`StatePerception`], the state protocols), or from
-//! rendered frames ([`VisionPerception`], the vision protocols). Either way the robot's own
-//! entries are proprioception, read unshifted.
+//! rendered frames ([`VisionPerception`], the vision protocols: the objects from one or more
+//! sensor cameras, the goal marker from cameras too or from the simulator, and whether the
+//! gripper holds an object from contact or from the gripper's geometry, as [`Sensing`]
+//! says). Either way the robot's own entries are proprioception, read unshifted.
 
 use std::sync::Arc;
 
 use csa_core::ObsCorrection;
-use mujoco::{CameraId, Frame, GeomId, Model};
+use mujoco::{Frame, GeomId, Model};
+use nalgebra::{UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
 use tasks::sensor::{SensorCamera, translate};
 use tasks::shift::{PERCEPTION_CAMERA, PERCEPTION_SIZE};
 use tasks::{ShiftedEnv, TaskError, TaskState};
-use vision::{Camera, localize_box};
+use vision::{Camera, localize_box, localize_sphere};
+
+/// The most sensor cameras one perception uses.
+pub const MAX_CAMERAS: usize = 3;
 
 /// What a perception measured over the steps since it was last asked: how often it kept a
 /// belief rather than a fresh localization, and how far what the controller got was from the
-/// true object centres (read from the simulator for scoring only).
+/// true object centres and goal (read from the simulator for scoring only).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct PerceptionStats {
     /// Object estimates made (objects × steps).
@@ -24,6 +31,22 @@ pub struct PerceptionStats {
     pub kept: usize,
     /// Sum over estimates of the distance (m) from the true centre.
     pub error_sum: f64,
+    /// Object estimates freshly localized by each of the perception's cameras (in
+    /// [`VisionPerception::cameras`] order).
+    pub by_camera: [usize; MAX_CAMERAS],
+    /// Goal estimates made (steps), when the goal is localized.
+    pub goal_estimates: usize,
+    /// Sum over goal estimates of the distance (m) from the true goal.
+    pub goal_error_sum: f64,
+    /// Goal estimates where no camera saw the marker whole, so the belief was kept.
+    pub goal_kept: usize,
+    /// Goal estimates freshly localized by each camera.
+    pub goal_by_camera: [usize; MAX_CAMERAS],
+    /// Episodes whose goal was localized (episodes started since the last count).
+    pub goal_episodes: usize,
+    /// Of those, the ones in which no camera ever saw the marker whole: the goal
+    /// localization failed.
+    pub goal_failed_episodes: usize,
 }
 
 impl PerceptionStats {
@@ -32,10 +55,30 @@ impl PerceptionStats {
         (self.estimates > 0).then(|| self.error_sum / self.estimates as f64)
     }
 
+    /// Mean distance (m) of the goal estimates from the true goal, if any were made.
+    pub fn goal_mean_error(&self) -> Option<f64> {
+        (self.goal_estimates > 0).then(|| self.goal_error_sum / self.goal_estimates as f64)
+    }
+
+    /// The share of episodes whose goal localization failed, if the goal was localized.
+    pub fn goal_failure_rate(&self) -> Option<f64> {
+        (self.goal_episodes > 0)
+            .then(|| self.goal_failed_episodes as f64 / self.goal_episodes as f64)
+    }
+
     pub fn add(&mut self, other: &PerceptionStats) {
         self.estimates += other.estimates;
         self.kept += other.kept;
         self.error_sum += other.error_sum;
+        self.goal_estimates += other.goal_estimates;
+        self.goal_error_sum += other.goal_error_sum;
+        self.goal_kept += other.goal_kept;
+        self.goal_episodes += other.goal_episodes;
+        self.goal_failed_episodes += other.goal_failed_episodes;
+        for k in 0..MAX_CAMERAS {
+            self.by_camera[k] += other.by_camera[k];
+            self.goal_by_camera[k] += other.goal_by_camera[k];
+        }
     }
 }
 
@@ -74,6 +117,128 @@ impl Perception for StatePerception {
     }
 }
 
+/// How a grasp is decided when a held object's belief should follow the hand.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GraspSense {
+    /// Contact: the simulator's contacts between gripper and object (a touch sensor's).
+    #[default]
+    Contact,
+    /// Gripper geometry ([`grasped_by_geometry`]): the finger opening and the believed
+    /// object centre between the fingers, in the TCP frame. No contact is read.
+    Geometry,
+}
+
+/// Which sensor cameras a vision perception reads, and what it reads from the simulator
+/// instead (the config's `sensing` table). The default is the base camera for the objects,
+/// the goal from the simulator, and grasps from contact.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sensing {
+    /// Cameras the task's objects are localized in, in order of preference: each step the
+    /// first camera that sees an object whole gives its estimate (the next camera is rendered
+    /// only when the earlier ones do not).
+    #[serde(default = "base_camera_only")]
+    pub object_cameras: Vec<String>,
+    /// Cameras the goal marker is localized in, in the same fallback order. Empty: the goal
+    /// comes from the simulator (privileged).
+    #[serde(default)]
+    pub goal_cameras: Vec<String>,
+    #[serde(default)]
+    pub grasp: GraspSense,
+}
+
+fn base_camera_only() -> Vec<String> {
+    vec![PERCEPTION_CAMERA.to_string()]
+}
+
+impl Default for Sensing {
+    fn default() -> Self {
+        Sensing {
+            object_cameras: base_camera_only(),
+            goal_cameras: Vec::new(),
+            grasp: GraspSense::Contact,
+        }
+    }
+}
+
+impl Sensing {
+    /// Every camera named, objects' first, each once.
+    pub fn cameras(&self) -> Vec<&str> {
+        let mut all: Vec<&str> = Vec::new();
+        for c in self.object_cameras.iter().chain(&self.goal_cameras) {
+            if !all.contains(&c.as_str()) {
+                all.push(c);
+            }
+        }
+        all
+    }
+
+    /// Checks the camera lists against `scene`: at least one object camera, at most
+    /// [`MAX_CAMERAS`] cameras, every one in the scene. The error names the list and camera.
+    pub fn check(&self, scene: &Model) -> Result<(), String> {
+        if self.object_cameras.is_empty() {
+            return Err("object_cameras: name at least one camera".into());
+        }
+        if self.cameras().len() > MAX_CAMERAS {
+            return Err(format!(
+                "at most {MAX_CAMERAS} cameras in all, got {:?}",
+                self.cameras()
+            ));
+        }
+        for (list, names) in [
+            ("object_cameras", &self.object_cameras),
+            ("goal_cameras", &self.goal_cameras),
+        ] {
+            for name in names {
+                if scene.camera_id(name).is_err() {
+                    return Err(format!(
+                        "{list}: the scene `{}` has no camera `{name}`",
+                        scene.origin().display()
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Half-widths (m) of the region between the fingers, beyond the object's half size, in which
+/// a believed object centre counts as held: across the finger pads (TCP x) and along the
+/// approach (TCP z). Measured in `eval/tests/perception.rs` against the contact check.
+const GRASP_SLACK_XZ: f64 = 0.01;
+/// How far (m) the believed centre may sit off the fingers' midplane (TCP y, the closing
+/// axis).
+const GRASP_SLACK_Y: f64 = 0.008;
+/// The finger opening (m) below which the fingers have closed on nothing: a 4 cm cube held
+/// keeps it above 0.013 (the drive squeezes the soft contact to that on closing, then it
+/// settles near 0.033; `eval/tests/perception.rs` traces it with `GRASP_TRACE=1`).
+const GRASP_MIN_OPENING: f64 = 0.008;
+/// How far (m) below the object's width the opening must be: fingers that stop short of
+/// closing because the object is between them press it; at the object's width they only
+/// touch it.
+const GRASP_SQUEEZE: f64 = 0.0005;
+
+/// Whether the gripper holds an upright box of half sizes `half_size` believed at `centre`,
+/// from geometry alone: the fingers have closed past the box's width but not on nothing
+/// (opening between `GRASP_MIN_OPENING` and the width less `GRASP_SQUEEZE`), and the centre
+/// lies between the fingers in the TCP frame (the closing axis is TCP y). The TCP pose and
+/// fingers are proprioception.
+pub fn grasped_by_geometry(state: &TaskState, centre: [f64; 3], half_size: [f64; 3]) -> bool {
+    let opening = state.gripper_opening();
+    let width = 2.0 * half_size[0].min(half_size[1]);
+    if !(GRASP_MIN_OPENING..=width - GRASP_SQUEEZE).contains(&opening) {
+        return false;
+    }
+    let [w, x, y, z] = state.tcp_quat;
+    let rotation = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+    let local = rotation.inverse() * (Vector3::from(centre) - Vector3::from(state.tcp_pos));
+    let reach = half_size[0].max(half_size[1]);
+    local.x.abs() <= reach + GRASP_SLACK_XZ
+        && local.y.abs() <= GRASP_SLACK_Y
+        && local.z.abs() <= half_size[2] + GRASP_SLACK_XZ
+}
+
 /// One object a vision perception localizes: the geoms that show it and its half sizes.
 #[derive(Debug, Clone, PartialEq)]
 pub struct VisionObject {
@@ -82,54 +247,123 @@ pub struct VisionObject {
     pub half_size: [f64; 3],
 }
 
-/// The vision protocols' `E`: every step renders the deployment's base camera (depth and
-/// segmentation; one pass), applies the deployment's observation shift to the frames
-/// ([`tasks::sensor`]), then the correction's inverse shift, and localizes each task object
-/// as a box ([`vision::localize_box`]). The solver gets those centres and yaws; the TCP,
-/// gripper and contact flags are proprioception.
+/// The goal marker a vision perception localizes: its geoms and the sphere's radius.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VisionGoal {
+    pub geoms: Vec<GeomId>,
+    pub radius: f64,
+}
+
+/// The geom name of a task's goal marker (PickCube's green sphere).
+pub const GOAL_GEOM: &str = "goal";
+
+/// A belief and what it rests on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Belief {
+    centre: [f64; 3],
+    yaw: f64,
+    /// Never measured: the fallback guess, which any localization replaces.
+    guessed: bool,
+}
+
+/// The vision protocols' `E`: every step renders the deployment's sensor cameras (depth and
+/// segmentation; one pass each), applies the deployment's observation shift to the frames
+/// ([`tasks::sensor`]; it moves every camera's frames alike), then the correction's inverse
+/// shift, and localizes each task object as a box ([`vision::localize_box`]) and, when
+/// [`Sensing::goal_cameras`] names cameras, the goal marker as a sphere
+/// ([`vision::localize_sphere`]). The solver gets those centres and yaws; the TCP and
+/// gripper are proprioception.
 ///
-/// What the controller believes of each object is a small tracker, as a real controller's
-/// would be:
+/// Cameras are asked in [`Sensing`]'s order: the first whose localization is unoccluded gives
+/// the estimate, and a later camera is rendered only if the earlier ones gave none. What the
+/// controller believes of each object, and of the goal, is a small tracker, as a real
+/// controller's would be:
 /// - an unoccluded localization replaces the belief;
-/// - when localization fails (hidden, cut by the border, no depth), or the object is
-///   partly hidden by something in front ([`vision::BoxEstimate::occluded_pixels`]: the
-///   gripper over a cube it approaches, the fingers round a held cube) and there is a
-///   belief, the belief is kept, and it moves with the TCP while the gripper touches the
-///   object (a touch sensor's contact, proprioception): a held or pushed object goes where
-///   the hand goes. Each such step is counted ([`PerceptionStats::kept`]);
-/// - with no measured belief yet, a partly hidden estimate is used as it is; with no
-///   estimate at all the guess is the point of the table (at the object's half height) on
-///   the camera's optical axis, which the first localization of any kind replaces.
+/// - when localization fails in every camera (hidden, cut by the border, no depth), or the
+///   object is partly hidden by something in front ([`vision::BoxEstimate::occluded_pixels`]:
+///   the gripper over a cube it approaches, the fingers round a held cube) and there is a
+///   belief, the belief is kept, and an object's moves with the TCP while the gripper holds
+///   it ([`GraspSense`]: a touch sensor's contact, or the gripper's geometry): a held or
+///   pushed object goes where the hand goes. The goal marker does not move. Each such step is
+///   counted ([`PerceptionStats::kept`], [`PerceptionStats::goal_kept`]);
+/// - with no measured belief yet, a partly hidden estimate is used as it is (the first
+///   camera's); with no estimate at all the guess is the point of the table (at the object's
+///   half height, or the marker's radius) on the first camera's optical axis, which the first
+///   localization of any kind replaces.
 #[derive(Debug)]
 pub struct VisionPerception {
-    sensor: SensorCamera,
-    camera: CameraId,
+    sensors: Vec<SensorCamera>,
+    /// Each sensor's corrected frame, and whether it is this step's.
+    corrected: Vec<(Frame, bool)>,
+    object_cameras: Vec<usize>,
+    goal_cameras: Vec<usize>,
     objects: Vec<VisionObject>,
-    corrected: Frame,
-    last: Vec<Option<([f64; 3], f64)>>,
-    /// Whether an object's belief is the fallback guess (never measured), which any
-    /// localization replaces.
-    guessed: Vec<bool>,
-    /// The TCP position and yaw at the previous step, which a touched object's belief
-    /// follows.
+    goal: Option<VisionGoal>,
+    grasp: GraspSense,
+    last: Vec<Option<Belief>>,
+    goal_belief: Option<Belief>,
+    /// Whether a camera has seen the goal whole in this episode, once one step was perceived.
+    goal_seen: Option<bool>,
+    /// The TCP position and yaw at the previous step, which a held object's belief follows.
     tcp: Option<([f64; 3], f64)>,
-    /// Why each object's localization failed in the last step, if it did.
+    /// Why each object's localization failed in the last step, if it did (the last camera's
+    /// error).
     failed: Vec<Option<vision::VisionError>>,
     stats: PerceptionStats,
 }
 
 impl VisionPerception {
-    /// A perception for deployments of `scene` localizing `objects`.
+    /// A perception for deployments of `scene` localizing `objects` in the base camera, the
+    /// goal from the simulator and grasps from contact ([`Sensing::default`]).
     pub fn new(scene: Arc<Model>, objects: Vec<VisionObject>) -> Result<Self, TaskError> {
-        let camera = scene.camera_id(PERCEPTION_CAMERA)?;
+        VisionPerception::with_sensing(scene, objects, &Sensing::default())
+    }
+
+    /// A perception for deployments of `scene` localizing `objects`, and the scene's goal
+    /// marker (geom [`GOAL_GEOM`]) if `sensing` names goal cameras; the marker, hidden from
+    /// sensor images in ManiSkill, is then rendered by every sensor camera.
+    pub fn with_sensing(
+        scene: Arc<Model>,
+        objects: Vec<VisionObject>,
+        sensing: &Sensing,
+    ) -> Result<Self, TaskError> {
+        sensing.check(&scene).map_err(|reason| TaskError::BadScene {
+            file: scene.origin().to_path_buf(),
+            reason: format!("sensing: {reason}"),
+        })?;
+        let goal = if sensing.goal_cameras.is_empty() {
+            None
+        } else {
+            let g = scene.geom_id(GOAL_GEOM)?;
+            Some(VisionGoal {
+                geoms: vec![g],
+                radius: scene.geom_size()[g.index()][0],
+            })
+        };
+        let names = sensing.cameras();
+        let sensors = names
+            .iter()
+            .map(|name| SensorCamera::named(scene.clone(), name, false, goal.is_some()))
+            .collect::<Result<Vec<_>, _>>()?;
+        let index = |list: &[String]| -> Vec<usize> {
+            list.iter()
+                .map(|c| names.iter().position(|n| n == c).expect("listed"))
+                .collect()
+        };
         let n = objects.len();
         Ok(VisionPerception {
-            sensor: SensorCamera::new(scene, false)?,
-            camera,
+            corrected: (0..sensors.len())
+                .map(|_| (Frame::new(PERCEPTION_SIZE, PERCEPTION_SIZE), false))
+                .collect(),
+            sensors,
+            object_cameras: index(&sensing.object_cameras),
+            goal_cameras: index(&sensing.goal_cameras),
             objects,
-            corrected: Frame::new(PERCEPTION_SIZE, PERCEPTION_SIZE),
+            goal,
+            grasp: sensing.grasp,
             last: vec![None; n],
-            guessed: vec![false; n],
+            goal_belief: None,
+            goal_seen: None,
             tcp: None,
             failed: vec![None; n],
             stats: PerceptionStats::default(),
@@ -165,9 +399,16 @@ impl VisionPerception {
         &self.failed
     }
 
-    /// The last frame the controller localized on (shifted, then corrected).
+    /// The last frame the controller localized on in its first camera (shifted, then
+    /// corrected).
     pub fn corrected_frame(&self) -> &Frame {
-        &self.corrected
+        &self.corrected[0].0
+    }
+
+    /// How many sensor cameras it reads (objects' first; [`PerceptionStats::by_camera`]
+    /// counts in this order).
+    pub fn n_cameras(&self) -> usize {
+        self.sensors.len()
     }
 
     fn fallback(camera: &Camera, half_height: f64) -> [f64; 3] {
@@ -176,12 +417,53 @@ impl VisionPerception {
         let t = (half_height - c[2]) / axis.z;
         [c[0] + t * axis.x, c[1] + t * axis.y, half_height]
     }
+
+    /// Camera `k`'s frame this step, shifted and corrected, and its camera model; rendered on
+    /// the first ask of the step.
+    fn view(
+        &mut self,
+        k: usize,
+        env: &ShiftedEnv,
+        offset: [f64; 2],
+    ) -> Result<(&Frame, Camera), TaskError> {
+        let (frame, fresh) = &mut self.corrected[k];
+        if !*fresh {
+            let shifted = self.sensors[k].capture(env)?;
+            if offset == [0.0, 0.0] {
+                frame.clone_from(shifted);
+            } else {
+                translate(shifted, offset, frame);
+            }
+            *fresh = true;
+        }
+        let data = env.env().sim().data();
+        let camera = Camera::of(
+            data,
+            self.sensors[k].camera(),
+            PERCEPTION_SIZE,
+            PERCEPTION_SIZE,
+        );
+        Ok((&self.corrected[k].0, camera))
+    }
+}
+
+/// The outcome of asking a perception's cameras in order for one object.
+struct Asked {
+    /// The first unoccluded estimate and the camera that gave it.
+    whole: Option<(([f64; 3], f64), usize)>,
+    /// The first partly hidden estimate.
+    partial: Option<([f64; 3], f64)>,
+    /// The last failure, if no camera gave any estimate.
+    failure: Option<vision::VisionError>,
+    /// The first camera's model (for the fallback guess).
+    first: Camera,
 }
 
 impl Perception for VisionPerception {
     fn start_episode(&mut self) {
         self.last.iter_mut().for_each(|l| *l = None);
-        self.guessed.iter_mut().for_each(|g| *g = false);
+        self.goal_belief = None;
+        self.goal_seen = None;
         self.tcp = None;
     }
 
@@ -190,15 +472,8 @@ impl Perception for VisionPerception {
         env: &ShiftedEnv,
         correction: &ObsCorrection,
     ) -> Result<TaskState, TaskError> {
-        let shifted = self.sensor.capture(env)?;
         let offset = correction.pixel_offset;
-        if offset == [0.0, 0.0] {
-            self.corrected.clone_from(shifted);
-        } else {
-            translate(shifted, offset, &mut self.corrected);
-        }
-        let data = env.env().sim().data();
-        let camera = Camera::of(data, self.camera, PERCEPTION_SIZE, PERCEPTION_SIZE);
+        self.corrected.iter_mut().for_each(|(_, fresh)| *fresh = false);
         let mut state = env.true_state();
         let tcp = (state.tcp_pos, state.tcp_yaw);
         let moved = self.tcp.map_or(([0.0; 3], 0.0), |(p, y)| {
@@ -208,58 +483,178 @@ impl Perception for VisionPerception {
             )
         });
         self.tcp = Some(tcp);
-        for (k, object) in self.objects.iter().enumerate() {
-            let Some(seen) = state.objects.iter_mut().find(|o| o.name == object.name) else {
+        for k in 0..self.objects.len() {
+            let object = self.objects[k].clone();
+            let Some(index) = state.objects.iter().position(|o| o.name == object.name) else {
                 continue;
             };
-            let found = localize_box(
-                &self.corrected,
-                &camera,
-                &object.geoms,
-                object.half_size,
-                object.name,
-            );
-            self.failed[k] = found.as_ref().err().cloned();
-            let measured = self.last[k].is_some() && !self.guessed[k];
-            let fresh = match &found {
-                Ok(e) if !measured || e.occluded_pixels == 0 => Some((e.centre, e.yaw)),
+            let asked = self.ask(env, offset, &self.object_cameras.clone(), |frame, camera| {
+                localize_box(frame, camera, &object.geoms, object.half_size, object.name)
+                    .map(|e| ((e.centre, e.yaw), e.occluded_pixels))
+            })?;
+            self.failed[k] = asked.failure.clone();
+            let held = match self.grasp {
+                GraspSense::Contact => state.objects[index].touching,
+                // The previous belief carried with the hand since the last step: held if
+                // that puts it between fingers closed to the object's width.
+                GraspSense::Geometry => self.last[k].is_some_and(|b| {
+                    let carried = std::array::from_fn(|i| b.centre[i] + moved.0[i]);
+                    grasped_by_geometry(&state, carried, object.half_size)
+                }),
+            };
+            let measured = self.last[k].is_some_and(|b| !b.guessed);
+            let fresh = match (asked.whole, asked.partial) {
+                (Some((pose, camera)), _) => {
+                    self.stats.by_camera[camera] += 1;
+                    Some(pose)
+                }
+                (None, Some(pose)) if !measured => Some(pose),
                 _ => None,
             };
-            let (centre, yaw) = match fresh {
-                Some(belief) => {
-                    self.guessed[k] = false;
-                    belief
-                }
+            let belief = match fresh {
+                Some((centre, yaw)) => Belief {
+                    centre,
+                    yaw,
+                    guessed: false,
+                },
                 None => {
                     self.stats.kept += 1;
-                    if self.last[k].is_none() {
-                        self.guessed[k] = true;
-                    }
-                    let belief = self.last[k]
-                        .get_or_insert((Self::fallback(&camera, object.half_size[2]), 0.0));
-                    if seen.touching {
-                        for (b, d) in belief.0.iter_mut().zip(moved.0) {
+                    let belief = self.last[k].get_or_insert(Belief {
+                        centre: Self::fallback(&asked.first, object.half_size[2]),
+                        yaw: 0.0,
+                        guessed: true,
+                    });
+                    if held {
+                        for (b, d) in belief.centre.iter_mut().zip(moved.0) {
                             *b += d;
                         }
-                        belief.1 += moved.1;
+                        belief.yaw += moved.1;
                     }
                     *belief
                 }
             };
-            self.last[k] = Some((centre, yaw));
+            self.last[k] = Some(belief);
+            let holds = grasped_by_geometry(&state, belief.centre, object.half_size);
+            let seen = &mut state.objects[index];
             self.stats.estimates += 1;
             self.stats.error_sum += (0..3)
-                .map(|i| (centre[i] - seen.pos[i]).powi(2))
+                .map(|i| (belief.centre[i] - seen.pos[i]).powi(2))
                 .sum::<f64>()
                 .sqrt();
-            seen.pos = centre;
-            seen.yaw = yaw;
-            seen.quat = tasks::state::yaw_quat(yaw);
+            seen.pos = belief.centre;
+            seen.yaw = belief.yaw;
+            seen.quat = tasks::state::yaw_quat(belief.yaw);
+            if self.grasp == GraspSense::Geometry {
+                seen.touching = holds;
+            }
+        }
+        if let Some(goal) = self.goal.clone() {
+            self.perceive_goal(env, offset, &goal, &mut state)?;
         }
         Ok(state)
     }
 
     fn take_stats(&mut self) -> PerceptionStats {
         std::mem::take(&mut self.stats)
+    }
+}
+
+impl VisionPerception {
+    /// Asks `cameras` in order with `localize` (an estimate and its occluded pixels) until
+    /// one gives an unoccluded estimate.
+    fn ask(
+        &mut self,
+        env: &ShiftedEnv,
+        offset: [f64; 2],
+        cameras: &[usize],
+        localize: impl Fn(&Frame, &Camera) -> vision::Result<(([f64; 3], f64), usize)>,
+    ) -> Result<Asked, TaskError> {
+        let mut asked: Option<Asked> = None;
+        for &c in cameras {
+            let (frame, camera) = self.view(c, env, offset)?;
+            let found = localize(frame, &camera);
+            let a = asked.get_or_insert(Asked {
+                whole: None,
+                partial: None,
+                failure: None,
+                first: camera,
+            });
+            match found {
+                Ok((pose, 0)) => {
+                    a.whole = Some((pose, c));
+                    a.failure = None;
+                    break;
+                }
+                Ok((pose, _)) => {
+                    a.partial.get_or_insert(pose);
+                    a.failure = None;
+                }
+                Err(e) => {
+                    if a.partial.is_none() {
+                        a.failure = Some(e);
+                    }
+                }
+            }
+        }
+        Ok(asked.expect("at least one camera (Sensing::check)"))
+    }
+
+    /// The goal belief this step, into `state.goal`, by the tracker's rule (the marker never
+    /// moves), with its statistics.
+    fn perceive_goal(
+        &mut self,
+        env: &ShiftedEnv,
+        offset: [f64; 2],
+        goal: &VisionGoal,
+        state: &mut TaskState,
+    ) -> Result<(), TaskError> {
+        let truth = state.goal;
+        let asked = self.ask(env, offset, &self.goal_cameras.clone(), |frame, camera| {
+            localize_sphere(frame, camera, &goal.geoms, goal.radius, "goal")
+                .map(|e| ((e.centre, 0.0), e.occluded_pixels))
+        })?;
+        if self.goal_seen.is_none() {
+            self.stats.goal_episodes += 1;
+            self.stats.goal_failed_episodes += 1;
+            self.goal_seen = Some(false);
+        }
+        let measured = self.goal_belief.is_some_and(|b| !b.guessed);
+        let fresh = match (asked.whole, asked.partial) {
+            (Some(((centre, _), camera)), _) => {
+                self.stats.goal_by_camera[camera] += 1;
+                if self.goal_seen == Some(false) {
+                    self.stats.goal_failed_episodes -= 1;
+                    self.goal_seen = Some(true);
+                }
+                Some(centre)
+            }
+            (None, Some((centre, _))) if !measured => Some(centre),
+            _ => None,
+        };
+        let belief = match fresh {
+            Some(centre) => Belief {
+                centre,
+                yaw: 0.0,
+                guessed: false,
+            },
+            None => {
+                self.stats.goal_kept += 1;
+                *self.goal_belief.get_or_insert(Belief {
+                    centre: Self::fallback(&asked.first, goal.radius),
+                    yaw: 0.0,
+                    guessed: true,
+                })
+            }
+        };
+        self.goal_belief = Some(belief);
+        self.stats.goal_estimates += 1;
+        if let Some(t) = truth {
+            self.stats.goal_error_sum += (0..3)
+                .map(|i| (belief.centre[i] - t[i]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+        }
+        state.goal = Some(belief.centre);
+        Ok(())
     }
 }

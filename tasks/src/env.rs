@@ -13,7 +13,7 @@ use crate::registry::task_entry;
 use crate::sim::Sim;
 use crate::solver::{Phase, Solver};
 use crate::state::{Evaluation, StepOutcome, TaskState};
-use crate::task::{EpisodeRng, Task, TaskEntry};
+use crate::task::{EpisodeRng, RobotVariant, Task, TaskEntry};
 
 /// Options for [`Env::make`].
 #[derive(Debug, Clone, PartialEq)]
@@ -24,6 +24,9 @@ pub struct EnvOptions {
     pub robot_init_qpos_noise: f64,
     /// Overrides the task's `max_episode_steps`.
     pub max_episode_steps: Option<usize>,
+    /// Overrides the task's robot (ManiSkill's `robot_uids`); the scene must be loaded as the
+    /// same variant ([`TaskEntry::load_model_as`]).
+    pub robot: Option<RobotVariant>,
 }
 
 impl Default for EnvOptions {
@@ -32,6 +35,7 @@ impl Default for EnvOptions {
             control_mode: ControlMode::PdJointDeltaPos,
             robot_init_qpos_noise: 0.02,
             max_episode_steps: None,
+            robot: None,
         }
     }
 }
@@ -61,7 +65,7 @@ impl Env {
     /// Loads the named task's scene.
     pub fn make(name: &str, options: EnvOptions) -> Result<Env, TaskError> {
         let entry = task_entry(name)?;
-        Env::with_model(name, Arc::new(entry.load_model()?), options)
+        Env::with_model(name, Arc::new(entry.load_model_as(options.robot)?), options)
     }
 
     /// A task on an already loaded (possibly edited) copy of its scene.
@@ -119,6 +123,13 @@ impl Env {
         self.options.control_mode = mode;
     }
 
+    /// The robot this environment runs: the options' override, else the task's default.
+    pub fn robot_variant(&self) -> RobotVariant {
+        self.options
+            .robot
+            .unwrap_or_else(|| self.task.robot_variant())
+    }
+
     pub fn max_episode_steps(&self) -> usize {
         self.options
             .max_episode_steps
@@ -143,7 +154,7 @@ impl Env {
     pub fn reset(&mut self, seed: u64) -> Result<TaskState, TaskError> {
         let mut rng = EpisodeRng::seed_from_u64(seed);
         self.sim.data_mut().reset()?;
-        let mut q = self.task.robot_variant().rest_qpos();
+        let mut q = self.robot_variant().rest_qpos();
         for v in q.iter_mut() {
             *v += self.options.robot_init_qpos_noise * standard_normal(&mut rng);
         }

@@ -14,6 +14,10 @@ pub enum TaskError {
     #[error("no task named {name:?}; registered: {known}")]
     UnknownTask { name: String, known: String },
 
+    /// A robot uid that no [`crate::RobotVariant`] has.
+    #[error("no robot named {name:?}; known: {known}")]
+    UnknownRobot { name: String, known: String },
+
     /// A control-mode name that the controllers do not know.
     #[error(
         "no control mode named {name:?}; known: pd_joint_delta_pos, pd_joint_pos, pd_ee_delta_pose"

@@ -54,4 +54,4 @@ pub use shift::{DeploymentSnapshot, ShiftedEnv};
 pub use sim::Sim;
 pub use stack_cube::StackCube;
 pub use state::{Evaluation, ObjectState, StepOutcome, TaskState};
-pub use task::{Task, TaskEntry, assets_dir};
+pub use task::{RobotVariant, Task, TaskEntry, assets_dir};

@@ -20,6 +20,7 @@ use mujoco::{CameraId, Frame, MISSING_DEPTH, Model, RenderOptions, Renderer};
 
 use crate::TaskError;
 use crate::shift::{PERCEPTION_CAMERA, PERCEPTION_SIZE, ShiftedEnv};
+use crate::task::HIDDEN_MARKER_GROUP;
 
 /// The colour of uncovered pixels.
 pub const FILL_RGB: [u8; 3] = [0, 0, 0];
@@ -93,9 +94,10 @@ pub fn shift_frame(raw: &Frame, observation: Option<&ResolvedObservation>, out: 
     }
 }
 
-/// A deployment's perception camera ([`PERCEPTION_CAMERA`] at [`PERCEPTION_SIZE`]): renders
-/// it and applies the deployment's observation shift. It owns a sensor renderer (its own
-/// GL context), so it lives on the thread that made it.
+/// A deployment's sensor camera at [`PERCEPTION_SIZE`] (the base camera,
+/// [`PERCEPTION_CAMERA`], unless named otherwise): renders it and applies the deployment's
+/// observation shift, which moves every sensor camera's frames alike. It owns a sensor
+/// renderer (its own GL context), so it lives on the thread that made it.
 #[derive(Debug)]
 pub struct SensorCamera {
     renderer: Renderer,
@@ -109,15 +111,30 @@ impl SensorCamera {
     /// A camera for deployments of `scene` (or of edited copies of it). With `rgb` false a
     /// frame is one render pass, depth and segmentation only (what localization reads).
     pub fn new(scene: Arc<Model>, rgb: bool) -> Result<SensorCamera, TaskError> {
-        let camera = scene.camera_id(PERCEPTION_CAMERA)?;
+        SensorCamera::named(scene, PERCEPTION_CAMERA, rgb, false)
+    }
+
+    /// The scene's camera `camera` (the base camera, the workspace `render_camera` or the
+    /// wrist's `hand_camera`) as a sensor camera. With `show_markers` the goal markers that
+    /// ManiSkill hides from sensor images ([`HIDDEN_MARKER_GROUP`]) are rendered, as a
+    /// protocol that makes the goal visible needs.
+    pub fn named(
+        scene: Arc<Model>,
+        camera: &str,
+        rgb: bool,
+        show_markers: bool,
+    ) -> Result<SensorCamera, TaskError> {
+        let camera = scene.camera_id(camera)?;
         let renderer = Renderer::sensor(scene, PERCEPTION_SIZE, PERCEPTION_SIZE)?;
+        let mut options = RenderOptions {
+            rgb,
+            ..RenderOptions::default()
+        };
+        options.geom_groups[HIDDEN_MARKER_GROUP] = show_markers;
         Ok(SensorCamera {
             renderer,
             camera,
-            options: RenderOptions {
-                rgb,
-                ..RenderOptions::default()
-            },
+            options,
             raw: Frame::new(PERCEPTION_SIZE, PERCEPTION_SIZE),
             shifted: Frame::new(PERCEPTION_SIZE, PERCEPTION_SIZE),
         })
@@ -137,6 +154,11 @@ impl SensorCamera {
             &mut self.shifted,
         );
         Ok(&self.shifted)
+    }
+
+    /// The scene camera it renders.
+    pub fn camera(&self) -> CameraId {
+        self.camera
     }
 
     /// The last render before the observation shift (what the source would have seen).

@@ -31,6 +31,28 @@ pub enum RobotVariant {
 }
 
 impl RobotVariant {
+    /// Every variant, for error messages.
+    pub const ALL: [RobotVariant; 2] = [RobotVariant::Panda, RobotVariant::PandaWristcam];
+
+    /// ManiSkill's robot uid.
+    pub fn name(self) -> &'static str {
+        match self {
+            RobotVariant::Panda => "panda",
+            RobotVariant::PandaWristcam => "panda_wristcam",
+        }
+    }
+
+    /// The variant with ManiSkill's robot uid `name`.
+    pub fn from_name(name: &str) -> Result<RobotVariant, TaskError> {
+        RobotVariant::ALL
+            .into_iter()
+            .find(|v| v.name() == name)
+            .ok_or_else(|| TaskError::UnknownRobot {
+                name: name.to_string(),
+                known: RobotVariant::ALL.map(RobotVariant::name).join(", "),
+            })
+    }
+
     /// ManiSkill's noise-free rest configuration (7 arm joints + 2 fingers).
     pub fn rest_qpos(self) -> [f64; ARM_DOF + 2] {
         use std::f64::consts::PI;
@@ -110,8 +132,18 @@ impl TaskEntry {
     /// use) the wrist camera mount's 0.564 kg and collision box are removed on the loaded
     /// model (see `assets/panda.xml`).
     pub fn load_model(&self) -> Result<Model, TaskError> {
+        self.load_model_as(None)
+    }
+
+    /// Loads the task's scene with robot `robot` (ManiSkill's `robot_uids`), or the task's
+    /// default robot for `None`.
+    pub fn load_model_as(&self, robot: Option<RobotVariant>) -> Result<Model, TaskError> {
         let mut model = Model::from_xml_file(assets_dir().join(self.scene))?;
-        if (self.build)(&model)?.robot_variant() == RobotVariant::Panda {
+        let robot = match robot {
+            Some(r) => r,
+            None => (self.build)(&model)?.robot_variant(),
+        };
+        if robot == RobotVariant::Panda {
             strip_wrist_camera(&mut model)?;
         }
         Ok(model)

@@ -9,14 +9,17 @@
 //! - [`ObjectMask`]: the pixels whose segmentation names one of an object's geoms;
 //! - [`localize_box`]: a box's centre and yaw from the world points of its visible pixels,
 //!   fitted to the box's surface (the points lie on the faces towards the camera, so their
-//!   centroid is not the centre).
+//!   centroid is not the centre);
+//! - [`localize_sphere`]: a sphere's centre (a goal marker), fitted the same way to its cap.
 
 mod camera;
 mod error;
 mod localize;
 mod mask;
+mod sphere;
 
 pub use camera::Camera;
 pub use error::{Result, VisionError};
 pub use localize::{BoxEstimate, MIN_DEPTH_PIXELS, OCCLUSION_MARGIN, localize_box};
 pub use mask::ObjectMask;
+pub use sphere::{SphereEstimate, localize_sphere};

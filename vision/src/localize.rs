@@ -76,6 +76,29 @@ pub fn localize_box(
             reason: format!("must be positive and finite, got {half_size:?}"),
         });
     }
+    let (mask, points) = mask_points(frame, camera, geoms, what)?;
+    let fit = fit_box(&points, Vector3::from(camera.position()), half_size);
+    Ok(BoxEstimate {
+        centre: [fit.centre.x, fit.centre.y, fit.centre.z],
+        yaw: fit.yaw,
+        pixels: mask.len(),
+        points: points.len(),
+        rms: fit.rms,
+        occluded_pixels: occluded_outline(frame, camera, &mask, |eye, ray| {
+            ray_box_distance(eye, ray, &fit.centre, fit.yaw, &Vector3::from(half_size))
+        }),
+    })
+}
+
+/// The mask of `geoms` in `frame` and the world points of its pixels with depth, or the
+/// named error: not visible, cut by the border, too few points with depth.
+pub(crate) fn mask_points(
+    frame: &Frame,
+    camera: &Camera,
+    geoms: &[GeomId],
+    what: &str,
+) -> Result<(ObjectMask, Vec<Vector3<f64>>)> {
+    camera.check(frame)?;
     let mask = ObjectMask::of(frame, geoms);
     if mask.is_empty() {
         return Err(VisionError::NotVisible {
@@ -106,27 +129,19 @@ pub fn localize_box(
             needed: MIN_DEPTH_PIXELS,
         });
     }
-    let fit = fit_box(&points, Vector3::from(camera.position()), half_size);
-    Ok(BoxEstimate {
-        centre: [fit.centre.x, fit.centre.y, fit.centre.z],
-        yaw: fit.yaw,
-        pixels: mask.len(),
-        points: points.len(),
-        rms: fit.rms,
-        occluded_pixels: occluded(frame, camera, &mask, &fit, half_size),
-    })
+    Ok((mask, points))
 }
 
-/// [`BoxEstimate::occluded_pixels`] of a fit.
-fn occluded(
+/// The outline pixels of `mask` whose ray enters the fitted object (`hit`: the distance along
+/// a unit ray from the eye where it does) but that see something nearer than that by
+/// [`OCCLUSION_MARGIN`]: what hides part of the object.
+pub(crate) fn occluded_outline(
     frame: &Frame,
     camera: &Camera,
     mask: &ObjectMask,
-    fit: &Fit,
-    half_size: [f64; 3],
+    hit: impl Fn(&Vector3<f64>, &Vector3<f64>) -> Option<f64>,
 ) -> usize {
     let eye = Vector3::from(camera.position());
-    let h = Vector3::from(half_size);
     mask.outline()
         .into_iter()
         .filter(|&j| {
@@ -136,8 +151,7 @@ fn occluded(
             };
             let ray = Vector3::from(camera.ray(x, y));
             let seen = (Vector3::from(point) - eye).norm();
-            ray_box_distance(&eye, &ray, &fit.centre, fit.yaw, &h)
-                .is_some_and(|hit| seen < hit - f64::from(OCCLUSION_MARGIN))
+            hit(&eye, &ray).is_some_and(|at| seen < at - f64::from(OCCLUSION_MARGIN))
         })
         .count()
 }

@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use mujoco::{Data, Frame, MISSING_DEPTH, Model, RenderOptions, Renderer};
-use vision::{Camera, VisionError, localize_box};
+use vision::{Camera, VisionError, localize_box, localize_sphere};
 
 const SIZE: usize = 128;
 const HALF: f64 = 0.02;
@@ -114,4 +114,52 @@ fn a_hidden_cut_or_depthless_cube_is_a_named_error() {
     let small = Frame::new(64, 64);
     let err = localize_box(&small, &camera, &geoms, [HALF; 3], "cubeA").unwrap_err();
     assert!(matches!(err, VisionError::FrameSize { .. }), "{err}");
+}
+
+/// Over a grid of marker positions across PickCube's goal region (xy in ±0.1 m, heights from
+/// just above the table to 0.3 m), the fitted sphere centre is within 3 mm of the true one
+/// (measured: mean 1.20 mm, worst 1.38 mm over these 80 positions,
+/// `cargo test -p vision --test localize -- --nocapture`: the coarse sensor tessellation draws
+/// the sphere inside its true surface, so the fit sits about a millimetre behind it; the bound
+/// leaves room for other positions).
+#[test]
+fn spheres_are_localized_within_a_few_millimetres_on_real_renders() {
+    let model = scene();
+    let mut renderer = Renderer::sensor(model.clone(), SIZE, SIZE).unwrap();
+    let camera_id = model.camera_id("base_camera").unwrap();
+    let geoms = [model.geom_id("ball").unwrap()];
+    let (mut worst, mut total, mut n) = (0.0f64, 0.0, 0);
+    for i in 0..5 {
+        for j in 0..4 {
+            for (k, z) in [0.03, 0.1, 0.2, 0.3].into_iter().enumerate() {
+                let truth = [-0.1 + 0.05 * i as f64, -0.1 + 0.2 / 3.0 * j as f64, z];
+                let mut data = Data::new(model.clone()).unwrap();
+                // Both cubes out of the way.
+                data.qpos_mut()[..3].copy_from_slice(&[5.0, 5.0, HALF]);
+                data.qpos_mut()[7..10].copy_from_slice(&[5.0, -5.0, HALF]);
+                data.mocap_pos_mut()[0] = truth;
+                data.forward().unwrap();
+                let mut frame = Frame::new(SIZE, SIZE);
+                renderer
+                    .render(&data, camera_id, &RenderOptions::default(), &mut frame)
+                    .unwrap();
+                let camera = Camera::of(&data, camera_id, SIZE, SIZE);
+                let est = localize_sphere(&frame, &camera, &geoms, 0.025, "ball")
+                    .unwrap_or_else(|e| panic!("{truth:?} ({k}): {e}"));
+                let err = (0..3)
+                    .map(|d| (est.centre[d] - truth[d]).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                worst = worst.max(err);
+                total += err;
+                n += 1;
+            }
+        }
+    }
+    eprintln!(
+        "{n} positions: sphere centre error mean {:.2} mm, worst {:.2} mm",
+        1e3 * total / n as f64,
+        1e3 * worst
+    );
+    assert!(worst < 0.003, "worst centre error {worst} m");
 }
