@@ -27,15 +27,27 @@ pub fn write_docs(
         let kind = protocols[0].kind();
         let doc = kind.doc();
         let mut text = doc.preamble;
+        let mut summaries = Vec::new();
         for p in protocols {
             let path = results_root.join(p.id()).join("main").join("summary.json");
-            let Ok(bytes) = std::fs::read(&path) else {
+            let summary: Option<Summary> = match std::fs::read(&path) {
+                Ok(bytes) => Some(
+                    serde_json::from_slice(&bytes)
+                        .map_err(EvalError::encode(&path, "unreadable summary"))?,
+                ),
+                Err(_) => None,
+            };
+            summaries.push(summary);
+        }
+        let pairs: Vec<(&Protocol, Option<&Summary>)> =
+            protocols.iter().zip(summaries.iter().map(Option::as_ref)).collect();
+        text += &kind.doc_overview(results_root, &pairs)?;
+        for (p, summary) in pairs {
+            let Some(summary) = summary else {
                 let _ = writeln!(text, "## {}\n\nNot run yet.\n", p.id());
                 continue;
             };
-            let summary: Summary = serde_json::from_slice(&bytes)
-                .map_err(EvalError::encode(&path, "unreadable summary"))?;
-            text += &kind.doc_section(&summary, p);
+            text += &kind.doc_section(summary, p);
             text += &sweeps_section(results_root, p)?;
         }
         let out = docs_dir.join(doc.file);

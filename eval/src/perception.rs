@@ -44,8 +44,8 @@ pub struct PerceptionStats {
     pub goal_by_camera: [usize; MAX_CAMERAS],
     /// Episodes whose goal was localized (episodes started since the last count).
     pub goal_episodes: usize,
-    /// Of those, the ones in which no camera ever saw the marker whole: the goal
-    /// localization failed.
+    /// Of those, the ones in which no camera ever localized the marker (whole or partly
+    /// hidden), so the controller only had the fallback guess: the goal localization failed.
     pub goal_failed_episodes: usize,
 }
 
@@ -302,7 +302,7 @@ pub struct VisionPerception {
     grasp: GraspSense,
     last: Vec<Option<Belief>>,
     goal_belief: Option<Belief>,
-    /// Whether a camera has seen the goal whole in this episode, once one step was perceived.
+    /// Whether a camera has localized the goal in this episode, once one step was perceived.
     goal_seen: Option<bool>,
     /// The TCP position and yaw at the previous step, which a held object's belief follows.
     tcp: Option<([f64; 3], f64)>,
@@ -619,13 +619,13 @@ impl VisionPerception {
             self.goal_seen = Some(false);
         }
         let measured = self.goal_belief.is_some_and(|b| !b.guessed);
+        if (asked.whole.is_some() || asked.partial.is_some()) && self.goal_seen == Some(false) {
+            self.stats.goal_failed_episodes -= 1;
+            self.goal_seen = Some(true);
+        }
         let fresh = match (asked.whole, asked.partial) {
             (Some(((centre, _), camera)), _) => {
                 self.stats.goal_by_camera[camera] += 1;
-                if self.goal_seen == Some(false) {
-                    self.stats.goal_failed_episodes -= 1;
-                    self.goal_seen = Some(true);
-                }
                 Some(centre)
             }
             (None, Some((centre, _))) if !measured => Some(centre),

@@ -12,6 +12,7 @@
 //! caller's rayon pool runs the seeds).
 
 pub mod delay;
+pub mod l1;
 pub mod iga;
 pub mod residual;
 pub mod streams;
@@ -24,7 +25,7 @@ use std::sync::Arc;
 use csa_core::{ArmKind, Mask, ShiftSpec};
 use mujoco::Model;
 use serde::{Deserialize, Serialize};
-use tasks::{ControlMode, EnvOptions};
+use tasks::{ControlMode, EnvOptions, RobotVariant};
 
 use crate::EvalError;
 use crate::results::ResultsDir;
@@ -67,10 +68,22 @@ pub trait ProtocolKind: Sync + std::fmt::Debug {
     /// One protocol's section of that document.
     fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String;
 
-    /// Whether the kind's controllers perceive from rendered frames (the vision kinds) rather
-    /// than through the projected-pixel shortcut.
-    fn renders(&self) -> bool {
-        false
+    /// What the document shows across the kind's protocols, after the preamble (their
+    /// summaries where they have run, in the paper's order); `results_root` for rows read from
+    /// other protocols.
+    fn doc_overview(
+        &self,
+        _results_root: &Path,
+        _protocols: &[(&Protocol, Option<&Summary>)],
+    ) -> Result<String, EvalError> {
+        Ok(String::new())
+    }
+
+    /// How the kind's controllers perceive from rendered frames (the vision kinds: which
+    /// cameras, and what comes from the simulator instead), or `None` for the projected-pixel
+    /// shortcut of the state kinds.
+    fn sensing(&self, _protocol: &Protocol) -> Option<crate::perception::Sensing> {
+        None
     }
 
     /// Figures beyond the success bars every kind gets, drawn into the run folder `dir`.
@@ -87,11 +100,12 @@ pub struct KindDoc {
 }
 
 /// Every registered kind.
-pub static KINDS: [&dyn ProtocolKind; 4] = [
+pub static KINDS: [&dyn ProtocolKind; 5] = [
     &residual::Residual,
     &iga::Iga,
     &delay::Delay,
     &vision::Vision,
+    &l1::L1,
 ];
 
 /// The kind named `name`; the error lists the registered ones.
@@ -107,6 +121,7 @@ pub enum KindConfig {
     Iga(iga::IgaConfig),
     Delay(delay::DelayConfig),
     Vision(vision::VisionConfig),
+    L1(l1::L1Config),
 }
 
 impl KindConfig {
@@ -117,6 +132,7 @@ impl KindConfig {
             KindConfig::Iga(c) => c.quick(),
             KindConfig::Delay(c) => c.quick(),
             KindConfig::Vision(c) => c.quick(),
+            KindConfig::L1(c) => c.quick(),
         }
     }
 
@@ -128,6 +144,7 @@ impl KindConfig {
             KindConfig::Iga(c) => Some(&c.residual),
             KindConfig::Delay(c) => Some(&c.residual),
             KindConfig::Vision(c) => Some(&c.residual),
+            KindConfig::L1(c) => Some(&c.residual),
         }
     }
 
@@ -138,6 +155,7 @@ impl KindConfig {
             KindConfig::Iga(c) => Some(&mut c.residual),
             KindConfig::Delay(c) => Some(&mut c.residual),
             KindConfig::Vision(c) => Some(&mut c.residual),
+            KindConfig::L1(c) => Some(&mut c.residual),
         }
     }
 }
@@ -154,6 +172,14 @@ pub struct CommonConfig {
     /// The solver's action space (ManiSkill's name, e.g. `pd_ee_delta_pose`).
     #[serde(with = "control_mode_name")]
     pub controller: ControlMode,
+    /// The robot (ManiSkill's `robot_uids`, `panda` or `panda_wristcam`), if not the task's
+    /// default.
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        with = "robot_name"
+    )]
+    pub robot: Option<RobotVariant>,
     pub n_seeds: usize,
     /// Seeds are `first_seed .. first_seed + n_seeds`.
     #[serde(default)]
@@ -170,6 +196,25 @@ pub struct CommonConfig {
 
 fn default_resamples() -> usize {
     MIN_BOOTSTRAP_RESAMPLES
+}
+
+mod robot_name {
+    use serde::{Deserialize, Deserializer, Serializer};
+    use tasks::RobotVariant;
+
+    pub fn serialize<S: Serializer>(robot: &Option<RobotVariant>, s: S) -> Result<S::Ok, S::Error> {
+        match robot {
+            Some(r) => s.serialize_str(r.name()),
+            None => s.serialize_none(),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<RobotVariant>, D::Error> {
+        let name = String::deserialize(d)?;
+        RobotVariant::from_name(&name)
+            .map(Some)
+            .map_err(serde::de::Error::custom)
+    }
 }
 
 mod control_mode_name {
@@ -485,6 +530,7 @@ impl Protocol {
     pub fn env_options(&self) -> EnvOptions {
         EnvOptions {
             control_mode: self.common.controller,
+            robot: self.common.robot,
             ..EnvOptions::default()
         }
     }
@@ -493,7 +539,7 @@ impl Protocol {
     /// copies.
     pub fn load_scene(&self) -> Result<Arc<Model>, EvalError> {
         let entry = tasks::task_entry(&self.common.task)?;
-        Ok(Arc::new(entry.load_model()?))
+        Ok(Arc::new(entry.load_model_as(self.common.robot)?))
     }
 }
 

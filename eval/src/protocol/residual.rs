@@ -20,7 +20,9 @@ use super::streams::{Purpose, episode_seeds, rng};
 use super::{KindDoc, Protocol, ProtocolKind};
 use crate::EvalError;
 use crate::deploy::{TaskProbes, run_episode_with};
-use crate::perception::{Perception, PerceptionStats, StatePerception, VisionPerception};
+use crate::perception::{
+    Perception, PerceptionStats, Sensing, StatePerception, VisionPerception,
+};
 use crate::rules::{
     self, CALIBRATION_MAX_ZERO_SHOT, CALIBRATION_MIN_OWN_INVERSE, ComposeVsOracle, DecisionRule,
     MAX_GAP_TO_ORACLE, MIN_GAIN_OVER_NON_COMPOSITIONAL, SingleScores, SinglesTable,
@@ -75,6 +77,9 @@ pub(super) struct Fitted {
     pub(super) resolved: ResolvedSpec,
     /// How the controller perceives the objects in every closed loop of the seed.
     pub(super) perception: Box<dyn Perception>,
+    /// The sensor cameras it reads, in [`PerceptionStats::by_camera`] order (none for the
+    /// state perception).
+    pub(super) cameras: Vec<String>,
     pub(super) probes: TaskProbes,
     pub(super) fits: SingleFits,
     pub(super) episodes: Vec<u64>,
@@ -97,25 +102,25 @@ pub(super) type MoreArms<'a> = dyn FnMut(
     + 'a;
 
 /// The perception a seed's closed loops use, and the matching observation probes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) enum Sensing {
+#[derive(Debug, Clone, PartialEq)]
+pub(super) enum Perceive {
     /// Projected pixels (the state protocols).
     State,
-    /// Rendered frames, localized (the vision protocols).
-    Vision,
+    /// Rendered frames, localized (the vision protocols), with these cameras.
+    Vision(Sensing),
 }
 
 impl Fitted {
     pub(super) fn new(protocol: &Protocol, seed: u64) -> Result<Fitted, EvalError> {
-        Fitted::sensing(protocol, seed, Sensing::State)
+        Fitted::sensing(protocol, seed, Perceive::State)
     }
 
-    /// [`Fitted::new`] with the given perception: with [`Sensing::Vision`] the observation
+    /// [`Fitted::new`] with the given perception: with [`Perceive::Vision`] the observation
     /// single is fitted on rendered frames and every closed loop localizes from renders.
     pub(super) fn sensing(
         protocol: &Protocol,
         seed: u64,
-        sensing: Sensing,
+        perceive: Perceive,
     ) -> Result<Fitted, EvalError> {
         let c = settings(protocol);
         let scene = protocol.load_scene()?;
@@ -129,9 +134,13 @@ impl Fitted {
             c.probe_every,
             c.probe_noise,
         )?;
-        let perception: Box<dyn Perception> = match sensing {
-            Sensing::State => Box::new(StatePerception),
-            Sensing::Vision => {
+        let cameras = match &perceive {
+            Perceive::State => Vec::new(),
+            Perceive::Vision(sensing) => sensing.cameras().into_iter().map(String::from).collect(),
+        };
+        let perception: Box<dyn Perception> = match perceive {
+            Perceive::State => Box::new(StatePerception),
+            Perceive::Vision(sensing) => {
                 probes.render_observations()?;
                 let source = ShiftedEnv::with_source(
                     &protocol.common.task,
@@ -140,7 +149,11 @@ impl Fitted {
                     &crate::deploy::source_spec(),
                 )?;
                 let objects = VisionPerception::task_objects(&source)?;
-                Box::new(VisionPerception::new(scene.clone(), objects)?)
+                Box::new(VisionPerception::with_sensing(
+                    scene.clone(),
+                    objects,
+                    &sensing,
+                )?)
             }
         };
         let fits = identify_singles_per_stream(
@@ -153,6 +166,7 @@ impl Fitted {
             scene,
             resolved,
             perception,
+            cameras,
             probes,
             fits,
             episodes: episode_seeds(seed, Purpose::Episodes, protocol.common.episodes_per_mix),
@@ -309,6 +323,11 @@ impl Fitted {
                     stats.kept as f64 / stats.estimates as f64,
                 );
             }
+            result.extras.extend(perception_extras(
+                &stats,
+                &self.cameras,
+                &format!("{arm}_{mask}"),
+            ));
         }
         for factor in Factor::ALL {
             result.extras.insert(
@@ -420,12 +439,8 @@ pub fn deployed_arms(
             ));
         }
     }
-    let sensing = if kind.renders() {
-        Sensing::Vision
-    } else {
-        Sensing::State
-    };
-    let mut fitted = Fitted::sensing(protocol, seed, sensing)?;
+    let perceive = kind.sensing(protocol).map_or(Perceive::State, Perceive::Vision);
+    let mut fitted = Fitted::sensing(protocol, seed, perceive)?;
     let truth = fitted.true_pixel();
     let mut corrections = Vec::new();
     for &arm in arms_wanted {
@@ -496,6 +511,54 @@ pub fn localization_key(arm: ArmKind, mask: Mask) -> String {
 /// kept its belief ([`PerceptionStats::kept`]).
 pub fn localization_kept_key(arm: ArmKind, mask: Mask) -> String {
     format!("localization_kept_{arm}_{mask}")
+}
+
+/// The extras key of a goal statistic (`what`: `error_cm`, `kept`, `failure`, or
+/// `from_<camera>`) of an arm on a mix, or of the source (`who` = `source`).
+pub fn goal_key(what: &str, who: &str) -> String {
+    format!("goal_{what}_{who}")
+}
+
+/// The extras key of the share of object estimates that camera `camera` localized, of an arm
+/// on a mix or of the source.
+pub fn localized_from_key(camera: &str, who: &str) -> String {
+    format!("localization_from_{camera}_{who}")
+}
+
+/// The perception statistics beyond the object error and kept share, as extras suffixed
+/// `who` (`<arm>_<mask>` or `source`): with several cameras, the share of object estimates
+/// each gave; with a localized goal, its error (cm), kept share, failure rate (episodes in
+/// which no camera localized the marker) and the share each camera gave. Nothing for one
+/// camera and no goal (stack-vision's perception).
+pub(super) fn perception_extras(
+    stats: &PerceptionStats,
+    cameras: &[String],
+    who: &str,
+) -> Vec<(String, f64)> {
+    let mut out = Vec::new();
+    if cameras.len() > 1 && stats.estimates > 0 {
+        for (k, camera) in cameras.iter().enumerate() {
+            out.push((
+                localized_from_key(camera, who),
+                stats.by_camera[k] as f64 / stats.estimates as f64,
+            ));
+        }
+    }
+    if let Some(error) = stats.goal_mean_error() {
+        let n = stats.goal_estimates as f64;
+        out.push((goal_key("error_cm", who), 100.0 * error));
+        out.push((goal_key("kept", who), stats.goal_kept as f64 / n));
+        if let Some(rate) = stats.goal_failure_rate() {
+            out.push((goal_key("failure", who), rate));
+        }
+        for (k, camera) in cameras.iter().enumerate() {
+            out.push((
+                goal_key(&format!("from_{camera}"), who),
+                stats.goal_by_camera[k] as f64 / n,
+            ));
+        }
+    }
+    out
 }
 
 /// The rules of every kind built on the residual probes: all three factors shifted, the

@@ -13,11 +13,13 @@ use csa_core::{ArmKind, Correction, Factor, Mask, arms};
 use serde::{Deserialize, Serialize};
 
 use super::residual::{
-    Fitted, ResidualConfig, Sensing, arm_table, calibration_part, localization_kept_key,
+    Fitted, Perceive, ResidualConfig, arm_table, calibration_part, localization_kept_key,
+    perception_extras,
     localization_key, success_rate, validate_probes,
 };
 use super::{KindDoc, Protocol, ProtocolKind};
 use crate::EvalError;
+use crate::perception::Sensing;
 use crate::rules::{ComposeVsOracle, DecisionRule, SinglesTable};
 use crate::stats;
 use crate::summary::{SeedResult, Summary};
@@ -40,7 +42,7 @@ impl VisionConfig {
     }
 }
 
-const ARMS: [ArmKind; 7] = [
+pub(super) const ARMS: [ArmKind; 7] = [
     ArmKind::ZeroShot,
     ArmKind::BestSingle,
     ArmKind::ParamAverage,
@@ -73,8 +75,8 @@ impl ProtocolKind for Vision {
             .map_err(|e| protocol.bad(&format!("shift.{}", e.field().unwrap_or("")), e.to_string()))
     }
 
-    fn renders(&self) -> bool {
-        true
+    fn sensing(&self, _protocol: &Protocol) -> Option<Sensing> {
+        Some(Sensing::default())
     }
 
     fn arms(&self) -> &'static [ArmKind] {
@@ -91,43 +93,12 @@ impl ProtocolKind for Vision {
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
-        let mut fitted = Fitted::sensing(protocol, seed, Sensing::Vision)?;
-        let mut result = fitted.seed_result(protocol, seed)?;
-        let truth = fitted.true_pixel();
-        // The fitted translation is what the observation single's inverse undoes.
-        let fitted_offset = arms::single(&fitted.fits, Factor::Obs)?
-            .correction
-            .obs
-            .pixel_offset;
-        let error =
-            ((fitted_offset[0] + truth[0]).powi(2) + (fitted_offset[1] + truth[1]).powi(2)).sqrt();
-        result.extras.insert(OBS_FIT_ERROR.into(), error);
-
-        let mut source = fitted.deployment(protocol, Mask::SOURCE)?;
-        let success = success_rate(
-            &mut source,
-            fitted.perception.as_mut(),
-            &Correction::identity(),
-            &fitted.episodes,
-            &mut result.diverged,
-        )?;
-        let sensed = fitted.perception.take_stats();
-        result.extras.insert(SOURCE_SUCCESS.into(), success);
-        if let Some(e) = sensed.mean_error() {
-            result.extras.insert(SOURCE_LOCALIZATION.into(), 100.0 * e);
-        }
-
-        for &mask in mixes {
-            fitted.run_mix(protocol, seed, mask, &mut result, &mut |fits, score| {
-                let arm = arms::vision_oracle_obs(fits, mask, truth)?;
-                Ok(vec![(arm.kind, score(&arm.correction)?)])
-            })?;
-        }
-        Ok(result)
+        run_seed_sensing(protocol, seed, mixes, Sensing::default())
     }
 
     fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
-        Fitted::sensing(protocol, seed, Sensing::Vision)?.singles(protocol, &mut Vec::new())
+        Fitted::sensing(protocol, seed, Perceive::Vision(Sensing::default()))?
+            .singles(protocol, &mut Vec::new())
     }
 
     fn decision(&self) -> &'static dyn DecisionRule {
@@ -144,6 +115,54 @@ impl ProtocolKind for Vision {
     fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String {
         section(summary, protocol)
     }
+}
+
+/// One seed of a vision protocol whose perception reads `sensing`'s cameras (the vision and
+/// L1 kinds): the residual fits with the observation single fitted on renders, the source's
+/// success and localization from vision, then every residual arm and `vision_oracle_obs` on
+/// each mix of `mixes`.
+pub(super) fn run_seed_sensing(
+    protocol: &Protocol,
+    seed: u64,
+    mixes: &[Mask],
+    sensing: Sensing,
+) -> Result<SeedResult, EvalError> {
+    let mut fitted = Fitted::sensing(protocol, seed, Perceive::Vision(sensing))?;
+    let mut result = fitted.seed_result(protocol, seed)?;
+    let truth = fitted.true_pixel();
+    // The fitted translation is what the observation single's inverse undoes.
+    let fitted_offset = arms::single(&fitted.fits, Factor::Obs)?
+        .correction
+        .obs
+        .pixel_offset;
+    let error =
+        ((fitted_offset[0] + truth[0]).powi(2) + (fitted_offset[1] + truth[1]).powi(2)).sqrt();
+    result.extras.insert(OBS_FIT_ERROR.into(), error);
+
+    let mut source = fitted.deployment(protocol, Mask::SOURCE)?;
+    let success = success_rate(
+        &mut source,
+        fitted.perception.as_mut(),
+        &Correction::identity(),
+        &fitted.episodes,
+        &mut result.diverged,
+    )?;
+    let sensed = fitted.perception.take_stats();
+    result.extras.insert(SOURCE_SUCCESS.into(), success);
+    if let Some(e) = sensed.mean_error() {
+        result.extras.insert(SOURCE_LOCALIZATION.into(), 100.0 * e);
+    }
+    result
+        .extras
+        .extend(perception_extras(&sensed, &fitted.cameras, "source"));
+
+    for &mask in mixes {
+        fitted.run_mix(protocol, seed, mask, &mut result, &mut |fits, score| {
+            let arm = arms::vision_oracle_obs(fits, mask, truth)?;
+            Ok(vec![(arm.kind, score(&arm.correction)?)])
+        })?;
+    }
+    Ok(result)
 }
 
 const PREAMBLE: &str = "\
