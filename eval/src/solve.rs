@@ -17,7 +17,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use tasks::run_episode;
 use tasks::solver::Solver;
-use tasks::{ControlMode, Env, EnvOptions, TaskError, task_entry};
+use tasks::{ControlMode, Env, EnvOptions, RobotVariant, TaskError, task_entry};
 
 /// What to solve: a validated configuration, with explicit seeds.
 #[derive(Debug, Clone, PartialEq)]
@@ -25,6 +25,8 @@ pub struct SolveConfig {
     /// A registered task name, e.g. `"StackCube-v1"`.
     pub task: String,
     pub mode: ControlMode,
+    /// The robot, if not the task's default (ManiSkill's `robot_uids`).
+    pub robot: Option<RobotVariant>,
     /// The seeds, one episode each, in report order. Duplicates are allowed but counted
     /// twice.
     pub seeds: Vec<u64>,
@@ -93,9 +95,15 @@ impl SolveReport {
 /// A worker's environment and solver, reused across the seeds it runs.
 type Worker = Result<(Env, Box<dyn Solver>), String>;
 
-fn make_worker(task: &str, model: &Arc<mujoco::Model>, mode: ControlMode) -> Worker {
+fn make_worker(
+    task: &str,
+    model: &Arc<mujoco::Model>,
+    mode: ControlMode,
+    robot: Option<RobotVariant>,
+) -> Worker {
     let options = EnvOptions {
         control_mode: mode,
+        robot,
         ..EnvOptions::default()
     };
     let env = Env::with_model(task, model.clone(), options).map_err(|e| e.to_string())?;
@@ -157,13 +165,14 @@ pub fn solve(
 ) -> Result<SolveReport, TaskError> {
     let _span = tracing::info_span!("solve", task = %config.task, mode = %config.mode).entered();
     let entry = task_entry(&config.task)?;
-    let model = Arc::new(entry.load_model()?);
+    let model = Arc::new(entry.load_model_as(config.robot)?);
     // One env up front, so a task that cannot be built fails the run rather than every seed.
     let probe = Env::with_model(
         entry.name,
         model.clone(),
         EnvOptions {
             control_mode: config.mode,
+            robot: config.robot,
             ..EnvOptions::default()
         },
     )?;
@@ -176,7 +185,7 @@ pub fn solve(
             .seeds
             .par_iter()
             .map_init(
-                || make_worker(entry.name, &model, config.mode),
+                || make_worker(entry.name, &model, config.mode, config.robot),
                 |worker, &seed| {
                     let summary = run_seed(worker, seed, budget);
                     on_episode(&summary);

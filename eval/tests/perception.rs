@@ -76,9 +76,9 @@ fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
 /// Along PickCube source solver episodes, with the goal marker made visible, every goal and
 /// cube localization that nothing hides is within 3 mm of the truth, in the agent camera and
 /// in the workspace camera at sensor size. Measured over these 4 episodes (146 states,
-/// `cargo test --release -p eval --test perception -- --nocapture`): goal, base camera 41
-/// whole (mean 1.16 mm, worst 1.26 mm), render camera 60 (mean 1.38 mm, worst 1.46 mm); cube,
-/// base camera worst 0.01 mm, render camera worst 1.46 mm. The goal sits about a millimetre
+/// `cargo test --release -p eval --test perception -- --nocapture`): goal, base camera 36
+/// whole (mean 1.17 mm, worst 1.26 mm), render camera 56 (mean 1.37 mm, worst 1.46 mm); cube,
+/// 27 and 56 whole, worst 0.01 mm in both. The goal sits about a millimetre
 /// behind the truth because the sensor tessellation draws the sphere inside its surface
 /// (vision's own sphere test: 1.38 mm worst); the bound is twice the worst.
 #[test]

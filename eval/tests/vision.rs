@@ -28,7 +28,7 @@ fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
 
 /// Along StackCube source solver episodes, every cube localized without occlusion is within
 /// 1 mm of its true centre. Measured over these 4 episodes (`cargo test --release -p eval
-/// --test vision -- --nocapture`): 193 states, 120 unoccluded estimates (the arm hides the
+/// --test vision -- --nocapture`): 193 states, 109 unoccluded estimates (the arm hides the
 /// cubes from the base camera for much of an episode), mean 0.01 mm, worst 0.19 mm. The fit
 /// is exact on exact depth up to the pixel grid; the bound is five times the worst, for
 /// poses these episodes do not visit (vision's own test over 48 poses reaches 2.8 mm on

@@ -513,7 +513,22 @@ impl Model {
 
     /// Recomputes the constants MuJoCo derives from the parameters (subtree masses, inverse
     /// weights, ...) after an edit such as a mass change.
+    ///
+    /// `mj_setConst` also recomputes the model's statistics from its geometry, and the
+    /// extent scales the render clip planes ([`Model::clip_planes`]): the scene's own extent
+    /// and centre (what its `<statistic>` set) are kept, so that an edited copy renders as
+    /// the original does. The mean inertia, which the solver reads, is recomputed.
     pub fn recompute_constants(&mut self) -> Result<()> {
+        let (extent, center) = (self.raw().stat.extent, self.raw().stat.center);
+        self.set_constants()?;
+        // SAFETY: `&mut self` is the only reference to the model.
+        let stat = unsafe { &mut (*self.as_mut_ptr()).stat };
+        stat.extent = extent;
+        stat.center = center;
+        Ok(())
+    }
+
+    fn set_constants(&mut self) -> Result<()> {
         let mut data: *mut sys::mjData = std::ptr::null_mut();
         // SAFETY: valid model; the guard traps allocation errors.
         check("mj_makeData", unsafe {

@@ -74,3 +74,23 @@ fn model_is_sync_and_data_is_send() {
     send_sync::<Model>();
     send::<Data>();
 }
+
+/// Regression: `mj_setConst` recomputes the model statistics, and the extent scales the
+/// render clip planes; an edited copy (PickCube's plain Panda, a dynamics shift) rendered
+/// with a near plane of 0.1 m instead of the scene's 0.01 m, which cut a cube in front of the
+/// wrist camera. Recomputing the constants keeps the scene's clip planes.
+#[test]
+fn recomputing_constants_keeps_the_render_clip_planes() {
+    let xml = r#"<mujoco><visual><map znear="0.01" zfar="100"/></visual>
+        <statistic extent="1" center="0 0 0.2"/>
+        <worldbody><geom type="plane" size="50 50 1"/>
+        <body><freejoint/><geom type="box" size="0.02 0.02 0.02"/></body></worldbody></mujoco>"#;
+    let path = std::env::temp_dir().join(format!("clip-{}.xml", std::process::id()));
+    std::fs::write(&path, xml).unwrap();
+    let mut model = Model::from_xml_file(&path).unwrap();
+    let before = model.clip_planes();
+    model.body_mass_mut()[1] *= 2.0;
+    model.recompute_constants().unwrap();
+    assert_eq!(model.clip_planes(), before);
+    assert!((before.0 - 0.01).abs() < 1e-9, "{before:?}");
+}

@@ -86,7 +86,7 @@ impl ShiftedEnv {
         spec: &ResolvedSpec,
     ) -> Result<ShiftedEnv, TaskError> {
         let entry = task_entry(name)?;
-        let source = Arc::new(entry.load_model()?);
+        let source = Arc::new(entry.load_model_as(options.robot)?);
         ShiftedEnv::with_source(name, source, options, spec)
     }
 

@@ -115,7 +115,20 @@ fn every_protocol_passes_the_shared_pipeline_checks() {
             kind.name()
         );
     }
+    // A config that only varies another of the same kind, task and robot (an ablation, a
+    // camera variant) runs the same pipeline: it is validated by loading, and the first of
+    // each such family runs.
+    let mut families = std::collections::BTreeSet::new();
     for p in protocols {
+        let family = (
+            p.kind().name(),
+            p.common.task.clone(),
+            p.common.robot.map(tasks::RobotVariant::name),
+        );
+        if !families.insert(family) {
+            eprintln!("{}: same pipeline as an earlier config, validated only", p.id());
+            continue;
+        }
         let summary = check_pipeline(&small(p));
         eprintln!("{}", summary.table_markdown());
     }

@@ -20,6 +20,6 @@ mod sphere;
 
 pub use camera::Camera;
 pub use error::{Result, VisionError};
-pub use localize::{BoxEstimate, MIN_DEPTH_PIXELS, OCCLUSION_MARGIN, localize_box};
+pub use localize::{BoxEstimate, FRONT_MARGIN, MIN_DEPTH_PIXELS, OCCLUSION_MARGIN, localize_box};
 pub use mask::ObjectMask;
 pub use sphere::{SphereEstimate, localize_sphere};

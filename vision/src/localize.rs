@@ -48,11 +48,13 @@ pub struct BoxEstimate {
     pub points: usize,
     /// Root-mean-square distance (m) of the points to the fitted box's surface.
     pub rms: f64,
-    /// Pixels just outside the box's outline whose ray meets the fitted box but that see
-    /// something nearer than it (by [`OCCLUSION_MARGIN`]): something in front hides part of
-    /// the box there (a finger over a held cube, the gripper over a cube it approaches), so
-    /// the fit saw only what is left, and a tracker may prefer an earlier unoccluded estimate.
-    /// The table beside a cube does not count: its rays miss the box.
+    /// Pixels just outside the box's outline where something in front hides part of the box
+    /// (a finger over a held cube, the gripper over a cube it approaches): they see something
+    /// nearer than the box pixel beside them by [`FRONT_MARGIN`], or their ray meets the
+    /// fitted box and they see something nearer than it by [`OCCLUSION_MARGIN`]. The fit then
+    /// saw only what is left, and a tracker may prefer an earlier unoccluded estimate. The
+    /// table beside a cube does not count: its rays miss the box, and where it meets the
+    /// cube's lower edge it is not centimetres nearer.
     pub occluded_pixels: usize,
 }
 
@@ -132,9 +134,16 @@ pub(crate) fn mask_points(
     Ok((mask, points))
 }
 
-/// The outline pixels of `mask` whose ray enters the fitted object (`hit`: the distance along
-/// a unit ray from the eye where it does) but that see something nearer than that by
-/// [`OCCLUSION_MARGIN`]: what hides part of the object.
+/// How much nearer (m) than the object pixel beside it an outline pixel must see something to
+/// count as hiding the object whatever the fit: a finger or the arm in front is centimetres
+/// nearer, while the table meeting a cube's lower edge is at most a pixel's footprint nearer.
+pub const FRONT_MARGIN: f32 = 0.02;
+
+/// The outline pixels of `mask` where something in front hides part of the object: the pixel
+/// sees something nearer than the object pixel next to it by [`FRONT_MARGIN`], or its ray
+/// enters the fitted object (`hit`: the distance along a unit ray from the eye where it does)
+/// and it sees something nearer than that by [`OCCLUSION_MARGIN`]. The first test does not
+/// depend on the fit, so a fit pulled off by what it cannot see still counts as hidden.
 pub(crate) fn occluded_outline(
     frame: &Frame,
     camera: &Camera,
@@ -142,13 +151,30 @@ pub(crate) fn occluded_outline(
     hit: impl Fn(&Vector3<f64>, &Vector3<f64>) -> Option<f64>,
 ) -> usize {
     let eye = Vector3::from(camera.position());
+    let w = frame.width;
+    let inside = |i: usize| mask.pixels.binary_search(&i).is_ok();
     mask.outline()
         .into_iter()
         .filter(|&j| {
-            let (x, y) = (j % frame.width, j / frame.width);
+            let (x, y) = (j % w, j / w);
             let Some(point) = camera.point(frame, x, y) else {
                 return false;
             };
+            let depth = frame.depth[j];
+            let neighbours = [
+                (x > 0).then(|| j - 1),
+                (x + 1 < w).then(|| j + 1),
+                (y > 0).then(|| j - w),
+                (y + 1 < frame.height).then(|| j + w),
+            ];
+            let in_front = neighbours
+                .into_iter()
+                .flatten()
+                .filter(|&i| inside(i) && camera.has_depth(frame.depth[i]))
+                .any(|i| depth < frame.depth[i] - FRONT_MARGIN);
+            if in_front {
+                return true;
+            }
             let ray = Vector3::from(camera.ray(x, y));
             let seen = (Vector3::from(point) - eye).norm();
             hit(&eye, &ray).is_some_and(|at| seen < at - f64::from(OCCLUSION_MARGIN))

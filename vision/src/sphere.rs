@@ -26,9 +26,8 @@ pub struct SphereEstimate {
     pub points: usize,
     /// Root-mean-square distance (m) of the points to the fitted sphere.
     pub rms: f64,
-    /// Pixels just outside the sphere's outline whose ray meets the fitted sphere but that see
-    /// something nearer than it (by [`crate::OCCLUSION_MARGIN`]): something in front hides part of
-    /// it (the gripper, a held cube).
+    /// Pixels just outside the sphere's outline where something in front hides part of it (the
+    /// gripper, a held cube), by [`crate::BoxEstimate::occluded_pixels`]' two tests.
     pub occluded_pixels: usize,
 }
 

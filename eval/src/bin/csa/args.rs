@@ -3,7 +3,7 @@
 
 use std::collections::BTreeSet;
 
-use tasks::ControlMode;
+use tasks::{ControlMode, RobotVariant};
 
 /// The seeds of a `--seeds` flag, in the order given.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -72,6 +72,11 @@ pub fn parse_task(text: &str) -> Result<&'static str, String> {
 /// A controller (control mode) by its ManiSkill name (the error lists the known ones).
 pub fn parse_controller(text: &str) -> Result<ControlMode, String> {
     ControlMode::from_name(text).map_err(|e| e.to_string())
+}
+
+/// A robot by ManiSkill's uid (`panda`, `panda_wristcam`).
+pub fn parse_robot(text: &str) -> Result<RobotVariant, String> {
+    RobotVariant::from_name(text).map_err(|e| e.to_string())
 }
 
 /// An integer of at least 1.

@@ -38,12 +38,12 @@ use clap::{Args, Parser, Subcommand};
 use eval::rollout::{RolloutConfig, rollout};
 use eval::solve::{SolveConfig, SolveReport, solve};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use tasks::ControlMode;
+use tasks::{ControlMode, RobotVariant};
 use tracing_subscriber::EnvFilter;
 
 use args::{
-    SeedList, parse_arm, parse_controller, parse_mask, parse_positive, parse_seed_range,
-    parse_seeds, parse_task,
+    SeedList, parse_arm, parse_controller, parse_mask, parse_positive, parse_robot,
+    parse_seed_range, parse_seeds, parse_task,
 };
 use csa_core::{ArmKind, Mask};
 
@@ -286,6 +286,9 @@ struct SolveArgs {
     /// Controller (action space): pd_ee_delta_pose, pd_joint_delta_pos or pd_joint_pos.
     #[arg(long, default_value = "pd_ee_delta_pose", value_parser = parse_controller)]
     controller: ControlMode,
+    /// Robot (ManiSkill's robot uid, panda or panda_wristcam), if not the task's default.
+    #[arg(long, value_parser = parse_robot)]
+    robot: Option<RobotVariant>,
     /// Seeds: a half-open range A..B or a comma list.
     #[arg(long, default_value = "0..100", value_parser = parse_seeds)]
     seeds: SeedList,
@@ -409,6 +412,7 @@ fn run_solve(args: SolveArgs) -> anyhow::Result<()> {
     let config = SolveConfig {
         task: args.task.to_string(),
         mode: args.controller,
+        robot: args.robot,
         seeds: args.seeds.0,
         threads: args.threads,
     };
