@@ -17,7 +17,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let task = args.first().map_or("StackCube-v1", String::as_str);
     let n: u64 = args.get(1).map_or(20, |v| v.parse().unwrap());
-    let robot = args.get(2).map(|r| RobotVariant::from_name(r)).transpose()?;
+    let robot = args
+        .get(2)
+        .map(|r| RobotVariant::from_name(r))
+        .transpose()?;
     let list = |k: usize, default: &[&str]| -> Vec<String> {
         match args.get(k).map(String::as_str) {
             Some("-") => Vec::new(),
@@ -108,19 +111,33 @@ fn trace(
                     for x in 0..frame.width {
                         let i = y * frame.width + x;
                         let mut px = full.rgb_at(x, y);
-                        if objects[0].geoms.iter().any(|g| g.index() as i32 == frame.segmentation[i]) {
+                        if objects[0]
+                            .geoms
+                            .iter()
+                            .any(|g| g.index() as i32 == frame.segmentation[i])
+                        {
                             px = [255, 255, 0];
                         }
                         img.put_pixel(x as u32, y as u32, image::Rgb(px));
                     }
                 }
                 img.save(format!("/tmp/trace_{name}_{step}.png"))?;
-                let cam = vision::Camera::of(env.env().sim().data(), sensor.camera(), frame.width, frame.height);
+                let cam = vision::Camera::of(
+                    env.env().sim().data(),
+                    sensor.camera(),
+                    frame.width,
+                    frame.height,
+                );
                 let (px, _) = cam.project(truth.objects[0].pos);
                 let x = px[0] as usize;
                 for y in (0..frame.height).step_by(4) {
                     let i = y * frame.width + x;
-                    eprintln!("  ({x},{y}) seg {} depth {:.3} rgb {:?}", frame.segmentation[i], frame.depth[i], full.rgb_at(x, y));
+                    eprintln!(
+                        "  ({x},{y}) seg {} depth {:.3} rgb {:?}",
+                        frame.segmentation[i],
+                        frame.depth[i],
+                        full.rgb_at(x, y)
+                    );
                 }
             }
             let camera = vision::Camera::of(
@@ -131,14 +148,22 @@ fn trace(
             );
             let o = &objects[0];
             let (px, depth) = camera.project(truth.objects[0].pos);
-            line += &format!(" [{name} sees the centre at ({:.0}, {:.0}), depth {:.3}]", px[0], px[1], depth);
+            line += &format!(
+                " [{name} sees the centre at ({:.0}, {:.0}), depth {:.3}]",
+                px[0], px[1], depth
+            );
             line += &match vision::localize_box(&frame, &camera, &o.geoms, o.half_size, o.name) {
                 Ok(e) => {
                     let d = (0..3)
                         .map(|i| (e.centre[i] - truth.objects[0].pos[i]).powi(2))
                         .sum::<f64>()
                         .sqrt();
-                    format!(" {name}: {:.1} mm {}px occ {}", 1e3 * d, e.pixels, e.occluded_pixels)
+                    format!(
+                        " {name}: {:.1} mm {}px occ {}",
+                        1e3 * d,
+                        e.pixels,
+                        e.occluded_pixels
+                    )
                 }
                 Err(e) => format!(" {name}: {}", e.to_string().split(':').next().unwrap_or("")),
             };
@@ -160,7 +185,9 @@ fn trace(
             );
         }
         if let (Some(g), Some(t)) = (seen.goal, truth.goal) {
-            let d: Vec<String> = (0..3).map(|i| format!("{:+5.1}", 1e3 * (g[i] - t[i]))).collect();
+            let d: Vec<String> = (0..3)
+                .map(|i| format!("{:+5.1}", 1e3 * (g[i] - t[i])))
+                .collect();
             let stats = vision.take_stats();
             line += &format!(
                 "  goal [{}] mm{} | opening {:.3} held {}",

@@ -39,8 +39,10 @@ pub fn write_docs(
             };
             summaries.push(summary);
         }
-        let pairs: Vec<(&Protocol, Option<&Summary>)> =
-            protocols.iter().zip(summaries.iter().map(Option::as_ref)).collect();
+        let pairs: Vec<(&Protocol, Option<&Summary>)> = protocols
+            .iter()
+            .zip(summaries.iter().map(Option::as_ref))
+            .collect();
         text += &kind.doc_overview(results_root, &pairs)?;
         for (p, summary) in pairs {
             let Some(summary) = summary else {

@@ -44,9 +44,10 @@ pub struct PerceptionStats {
     pub goal_by_camera: [usize; MAX_CAMERAS],
     /// Episodes whose goal was localized (episodes started since the last count).
     pub goal_episodes: usize,
-    /// Of those, the ones in which no camera ever localized the marker (whole or partly
-    /// hidden), so the controller only had the fallback guess: the goal localization failed.
-    pub goal_failed_episodes: usize,
+    /// Of those, the ones in which a camera localized the marker (whole or partly hidden);
+    /// in the others the controller only had the fallback guess: the goal localization
+    /// failed.
+    pub goal_localized_episodes: usize,
 }
 
 impl PerceptionStats {
@@ -63,7 +64,7 @@ impl PerceptionStats {
     /// The share of episodes whose goal localization failed, if the goal was localized.
     pub fn goal_failure_rate(&self) -> Option<f64> {
         (self.goal_episodes > 0)
-            .then(|| self.goal_failed_episodes as f64 / self.goal_episodes as f64)
+            .then(|| 1.0 - self.goal_localized_episodes as f64 / self.goal_episodes as f64)
     }
 
     pub fn add(&mut self, other: &PerceptionStats) {
@@ -74,7 +75,7 @@ impl PerceptionStats {
         self.goal_error_sum += other.goal_error_sum;
         self.goal_kept += other.goal_kept;
         self.goal_episodes += other.goal_episodes;
-        self.goal_failed_episodes += other.goal_failed_episodes;
+        self.goal_localized_episodes += other.goal_localized_episodes;
         for k in 0..MAX_CAMERAS {
             self.by_camera[k] += other.by_camera[k];
             self.goal_by_camera[k] += other.goal_by_camera[k];
@@ -327,10 +328,12 @@ impl VisionPerception {
         objects: Vec<VisionObject>,
         sensing: &Sensing,
     ) -> Result<Self, TaskError> {
-        sensing.check(&scene).map_err(|reason| TaskError::BadScene {
-            file: scene.origin().to_path_buf(),
-            reason: format!("sensing: {reason}"),
-        })?;
+        sensing
+            .check(&scene)
+            .map_err(|reason| TaskError::BadScene {
+                file: scene.origin().to_path_buf(),
+                reason: format!("sensing: {reason}"),
+            })?;
         let goal = if sensing.goal_cameras.is_empty() {
             None
         } else {
@@ -473,7 +476,9 @@ impl Perception for VisionPerception {
         correction: &ObsCorrection,
     ) -> Result<TaskState, TaskError> {
         let offset = correction.pixel_offset;
-        self.corrected.iter_mut().for_each(|(_, fresh)| *fresh = false);
+        self.corrected
+            .iter_mut()
+            .for_each(|(_, fresh)| *fresh = false);
         let mut state = env.true_state();
         let tcp = (state.tcp_pos, state.tcp_yaw);
         let moved = self.tcp.map_or(([0.0; 3], 0.0), |(p, y)| {
@@ -488,10 +493,15 @@ impl Perception for VisionPerception {
             let Some(index) = state.objects.iter().position(|o| o.name == object.name) else {
                 continue;
             };
-            let asked = self.ask(env, offset, &self.object_cameras.clone(), |frame, camera| {
-                localize_box(frame, camera, &object.geoms, object.half_size, object.name)
-                    .map(|e| ((e.centre, e.yaw), e.occluded_pixels))
-            })?;
+            let asked = self.ask(
+                env,
+                offset,
+                &self.object_cameras.clone(),
+                |frame, camera| {
+                    localize_box(frame, camera, &object.geoms, object.half_size, object.name)
+                        .map(|e| ((e.centre, e.yaw), e.occluded_pixels))
+                },
+            )?;
             self.failed[k] = asked.failure.clone();
             let held = match self.grasp {
                 GraspSense::Contact => state.objects[index].touching,
@@ -615,12 +625,11 @@ impl VisionPerception {
         })?;
         if self.goal_seen.is_none() {
             self.stats.goal_episodes += 1;
-            self.stats.goal_failed_episodes += 1;
             self.goal_seen = Some(false);
         }
         let measured = self.goal_belief.is_some_and(|b| !b.guessed);
         if (asked.whole.is_some() || asked.partial.is_some()) && self.goal_seen == Some(false) {
-            self.stats.goal_failed_episodes -= 1;
+            self.stats.goal_localized_episodes += 1;
             self.goal_seen = Some(true);
         }
         let fresh = match (asked.whole, asked.partial) {

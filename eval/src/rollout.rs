@@ -350,6 +350,11 @@ pub struct ArmEpisode {
     /// Per control step, and once more at the end, the distance (cm) between each object's
     /// perceived and true centre, in the task's object order.
     pub perception_error_cm: Vec<Vec<f64>>,
+    /// Per step, where the controller's goal came from, when it localizes the goal: the
+    /// camera that saw the marker whole, `kept` (no camera did; the belief was kept) or
+    /// `guess` (no camera has localized it yet in the episode). Empty otherwise.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub goal_from: Vec<String>,
 }
 
 /// What `csa rollout --config` records: one deployed episode per arm, same seed, same mix.
@@ -386,6 +391,13 @@ struct Recorder<'a> {
     corrected: Frame,
     frames: Vec<RgbImage>,
     errors: Vec<Vec<f64>>,
+    /// The perception's cameras, in its statistics' order.
+    cameras: Vec<String>,
+    goal_from: Vec<String>,
+    /// Whether the goal has been localized in this episode.
+    goal_seen: bool,
+    /// What the inner perception measured, handed on by `take_stats`.
+    stats: crate::perception::PerceptionStats,
 }
 
 fn mark(image: &mut RgbImage, at: [f64; 2], colour: [u8; 3], cross: bool) {
@@ -478,6 +490,7 @@ impl Recorder<'_> {
 impl Perception for Recorder<'_> {
     fn start_episode(&mut self) {
         self.inner.start_episode();
+        self.goal_seen = false;
     }
 
     fn perceive(
@@ -486,12 +499,23 @@ impl Perception for Recorder<'_> {
         correction: &csa_core::ObsCorrection,
     ) -> Result<TaskState, TaskError> {
         let seen = self.inner.perceive(env, correction)?;
+        let step = self.inner.take_stats();
+        if step.goal_estimates > 0 {
+            self.goal_seen |= step.goal_localized_episodes > 0;
+            let from = match step.goal_by_camera.iter().position(|&n| n > 0) {
+                Some(k) => self.cameras.get(k).cloned().unwrap_or_default(),
+                None if !self.goal_seen => "guess".into(),
+                None => "kept".into(),
+            };
+            self.goal_from.push(from);
+        }
+        self.stats.add(&step);
         self.record(env, correction, &seen)?;
         Ok(seen)
     }
 
     fn take_stats(&mut self) -> crate::perception::PerceptionStats {
-        self.inner.take_stats()
+        std::mem::take(&mut self.stats)
     }
 }
 
@@ -531,6 +555,11 @@ pub fn deployed_rollout(
                  dots); below, the workspace camera."
             .into(),
     };
+    let cameras: Vec<String> = protocol
+        .kind()
+        .sensing(protocol)
+        .map(|s| s.cameras().into_iter().map(String::from).collect())
+        .unwrap_or_default();
     let mut frames = Vec::new();
     for (arm, correction) in &deployed.corrections {
         on_arm(*arm);
@@ -544,6 +573,10 @@ pub fn deployed_rollout(
             corrected: Frame::new(1, 1),
             frames: Vec::new(),
             errors: Vec::new(),
+            cameras: cameras.clone(),
+            goal_from: Vec::new(),
+            goal_seen: false,
+            stats: Default::default(),
         };
         let outcome = crate::deploy::run_episode_with(
             &mut deployed.env,
@@ -559,6 +592,7 @@ pub fn deployed_rollout(
             steps: outcome.steps,
             diverged: outcome.diverged,
             perception_error_cm: std::mem::take(&mut recorder.errors),
+            goal_from: std::mem::take(&mut recorder.goal_from),
         });
         frames.push(std::mem::take(&mut recorder.frames));
     }

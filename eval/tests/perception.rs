@@ -2,8 +2,8 @@
 //! geometry against the contact check, the goal marker localized from renders, and the
 //! fallback to the workspace camera where the agent camera cannot see the goal.
 
-use eval::deploy::source_spec;
 use csa_core::ObsCorrection;
+use eval::deploy::source_spec;
 use eval::perception::{
     GOAL_GEOM, GraspSense, Perception, Sensing, VisionPerception, grasped_by_geometry,
 };
@@ -60,8 +60,13 @@ fn the_geometric_grasp_check_agrees_with_the_contact_check() {
         .unwrap();
     }
     let rate = agree as f64 / steps as f64;
-    eprintln!("geometric grasp agrees with contact on {agree} of {steps} steps ({rate:.3}); contact grasped on {grasped}");
-    assert!(grasped > steps / 5, "the episodes grasp: {grasped} of {steps}");
+    eprintln!(
+        "geometric grasp agrees with contact on {agree} of {steps} steps ({rate:.3}); contact grasped on {grasped}"
+    );
+    assert!(
+        grasped > steps / 5,
+        "the episodes grasp: {grasped} of {steps}"
+    );
     assert!(rate >= 0.95, "agreement {rate}");
 }
 
@@ -133,7 +138,10 @@ fn goal_and_cube_are_localized_on_source_renders() {
             1e3 * gworst,
             1e3 * cworst
         );
-        assert!(gn >= 20 && cn >= 20, "{camera_name}: too few whole views ({gn}, {cn})");
+        assert!(
+            gn >= 20 && cn >= 20,
+            "{camera_name}: too few whole views ({gn}, {cn})"
+        );
         assert!(gworst < 0.003, "{camera_name}: worst goal error {gworst} m");
         assert!(cworst < 0.003, "{camera_name}: worst cube error {cworst} m");
     }
@@ -185,10 +193,20 @@ fn the_goal_falls_back_to_the_workspace_camera_where_the_agent_camera_cannot_see
         let alone = agent_only.take_stats();
         if !seen && whole {
             hidden += 1;
-            assert_eq!(stats.goal_by_camera[..2], [0, 1], "the workspace camera gave it");
+            assert_eq!(
+                stats.goal_by_camera[..2],
+                [0, 1],
+                "the workspace camera gave it"
+            );
             let error = distance(perceived.goal.unwrap(), state.goal.unwrap());
-            assert!(error < 0.003, "goal error {error} m from the workspace camera");
-            assert_eq!(alone.goal_kept, 1, "alone, the agent camera keeps its belief");
+            assert!(
+                error < 0.003,
+                "goal error {error} m from the workspace camera"
+            );
+            assert_eq!(
+                alone.goal_kept, 1,
+                "alone, the agent camera keeps its belief"
+            );
         }
         let (outcome, _) = env.step(&solver.act(&state)).unwrap();
         state = env.true_state();
@@ -196,7 +214,10 @@ fn the_goal_falls_back_to_the_workspace_camera_where_the_agent_camera_cannot_see
             break;
         }
     }
-    assert!(hidden >= 5, "the episode hides the goal from the agent camera ({hidden} steps)");
+    assert!(
+        hidden >= 5,
+        "the episode hides the goal from the agent camera ({hidden} steps)"
+    );
 }
 
 /// The ShiftSpec moves every sensor camera's frames by the same pixels, so the observation
@@ -232,7 +253,10 @@ fn every_sensor_camera_sees_the_same_shift() {
             let source = rgb_image(sensor.unshifted());
             let t = estimate_translation(&source, &shifted, &PhaseCorrelation::default()).unwrap();
             let error = ((t.dx - 6.0).powi(2) + (t.dy + 4.0).powi(2)).sqrt();
-            eprintln!("{camera} seed {seed}: fitted ({:.3}, {:.3}), error {error:.4} px", t.dx, t.dy);
+            eprintln!(
+                "{camera} seed {seed}: fitted ({:.3}, {:.3}), error {error:.4} px",
+                t.dx, t.dy
+            );
             worst = worst.max(error);
         }
     }

@@ -126,7 +126,10 @@ fn every_protocol_passes_the_shared_pipeline_checks() {
             p.common.robot.map(tasks::RobotVariant::name),
         );
         if !families.insert(family) {
-            eprintln!("{}: same pipeline as an earlier config, validated only", p.id());
+            eprintln!(
+                "{}: same pipeline as an earlier config, validated only",
+                p.id()
+            );
             continue;
         }
         let summary = check_pipeline(&small(p));

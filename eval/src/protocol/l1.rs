@@ -18,8 +18,8 @@ use csa_core::{ArmKind, Holdout, Mask};
 use serde::{Deserialize, Serialize};
 
 use super::residual::{
-    Fitted, Perceive, ResidualConfig, arm_table, calibration_part, goal_key, localization_key,
-    localization_kept_key, localized_from_key, validate_probes,
+    Fitted, Perceive, ResidualConfig, arm_table, calibration_part, goal_key, localization_kept_key,
+    localization_key, localized_from_key, validate_probes,
 };
 use super::vision::{ARMS, OBS_FIT_ERROR, SOURCE_LOCALIZATION, SOURCE_SUCCESS, run_seed_sensing};
 use super::{KindDoc, Protocol, ProtocolKind};
@@ -67,12 +67,9 @@ impl ProtocolKind for L1 {
     fn validate(&self, protocol: &Protocol) -> Result<(), EvalError> {
         validate_probes(protocol, "l1.residual")?;
         let size = tasks::shift::PERCEPTION_SIZE;
-        protocol
-            .spec
-            .check_image_size(size, size)
-            .map_err(|e| {
-                protocol.bad(&format!("shift.{}", e.field().unwrap_or("")), e.to_string())
-            })?;
+        protocol.spec.check_image_size(size, size).map_err(|e| {
+            protocol.bad(&format!("shift.{}", e.field().unwrap_or("")), e.to_string())
+        })?;
         let scene = protocol.load_scene()?;
         sensing(protocol)
             .check(&scene)
@@ -268,17 +265,12 @@ fn ladder(
     }
     for (p, summary) in protocols {
         let sensing = sensing(p);
-        let robot = p
-            .common
-            .robot
-            .map_or("panda", tasks::RobotVariant::name);
+        let robot = p.common.robot.map_or("panda", tasks::RobotVariant::name);
         let paper = |arm: ArmKind| fmt(p.paper.arms.get(&arm).copied());
-        let paper_best = fmt(
-            NON_COMPOSITIONAL
-                .iter()
-                .filter_map(|a| p.paper.arms.get(a).copied())
-                .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v)))),
-        );
+        let paper_best = fmt(NON_COMPOSITIONAL
+            .iter()
+            .filter_map(|a| p.paper.arms.get(a).copied())
+            .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v)))));
         let Some(s) = summary else {
             let _ = writeln!(
                 out,
@@ -308,10 +300,10 @@ fn ladder(
             fmt(s.arms.get(&ArmKind::OracleMixed).map(|a| a.success_mean)),
             fmt(s.extras_mean.get(SOURCE_LOCALIZATION).copied()),
             fmt(source_goal),
-            fmt(over_mixes(s, |m| goal_key("failure", &format!(
-                "{}_{m}",
-                ArmKind::Compose
-            )))),
+            fmt(over_mixes(s, |m| goal_key(
+                "failure",
+                &format!("{}_{m}", ArmKind::Compose)
+            ))),
             paper(ArmKind::Compose),
         );
     }

@@ -12,8 +12,8 @@
 //! caller's rayon pool runs the seeds).
 
 pub mod delay;
-pub mod l1;
 pub mod iga;
+pub mod l1;
 pub mod residual;
 pub mod streams;
 pub mod vision;
@@ -174,11 +174,7 @@ pub struct CommonConfig {
     pub controller: ControlMode,
     /// The robot (ManiSkill's `robot_uids`, `panda` or `panda_wristcam`), if not the task's
     /// default.
-    #[serde(
-        default,
-        skip_serializing_if = "Option::is_none",
-        with = "robot_name"
-    )]
+    #[serde(default, skip_serializing_if = "Option::is_none", with = "robot_name")]
     pub robot: Option<RobotVariant>,
     pub n_seeds: usize,
     /// Seeds are `first_seed .. first_seed + n_seeds`.

@@ -20,9 +20,7 @@ use super::streams::{Purpose, episode_seeds, rng};
 use super::{KindDoc, Protocol, ProtocolKind};
 use crate::EvalError;
 use crate::deploy::{TaskProbes, run_episode_with};
-use crate::perception::{
-    Perception, PerceptionStats, Sensing, StatePerception, VisionPerception,
-};
+use crate::perception::{Perception, PerceptionStats, Sensing, StatePerception, VisionPerception};
 use crate::rules::{
     self, CALIBRATION_MAX_ZERO_SHOT, CALIBRATION_MIN_OWN_INVERSE, ComposeVsOracle, DecisionRule,
     MAX_GAP_TO_ORACLE, MIN_GAIN_OVER_NON_COMPOSITIONAL, SingleScores, SinglesTable,
@@ -439,7 +437,9 @@ pub fn deployed_arms(
             ));
         }
     }
-    let perceive = kind.sensing(protocol).map_or(Perceive::State, Perceive::Vision);
+    let perceive = kind
+        .sensing(protocol)
+        .map_or(Perceive::State, Perceive::Vision);
     let mut fitted = Fitted::sensing(protocol, seed, perceive)?;
     let truth = fitted.true_pixel();
     let mut corrections = Vec::new();

@@ -14,8 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use super::residual::{
     Fitted, Perceive, ResidualConfig, arm_table, calibration_part, localization_kept_key,
-    perception_extras,
-    localization_key, success_rate, validate_probes,
+    localization_key, perception_extras, success_rate, validate_probes,
 };
 use super::{KindDoc, Protocol, ProtocolKind};
 use crate::EvalError;
