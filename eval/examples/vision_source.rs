@@ -35,6 +35,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             Some("geometry") => GraspSense::Geometry,
             _ => GraspSense::Contact,
         },
+        show_goal_marker: true,
     };
     let options = EnvOptions {
         control_mode: tasks::ControlMode::PdEeDeltaPose,

@@ -26,13 +26,13 @@ pub const MAX_CAMERAS: usize = 3;
 pub struct PerceptionStats {
     /// Object estimates made (objects × steps).
     pub estimates: usize,
-    /// Of those, the ones where the belief was kept (moved with the hand if touched) because
-    /// localization failed or the object was partly hidden.
+    /// Of those, the ones where the belief was kept (moved with the hand if held, as
+    /// [`GraspSense`] decides) because localization failed or the object was partly hidden.
     pub kept: usize,
     /// Sum over estimates of the distance (m) from the true centre.
     pub error_sum: f64,
     /// Object estimates freshly localized by each of the perception's cameras (in
-    /// [`VisionPerception::cameras`] order).
+    /// [`Sensing::cameras`] order).
     pub by_camera: [usize; MAX_CAMERAS],
     /// Goal estimates made (steps), when the goal is localized.
     pub goal_estimates: usize,
@@ -147,6 +147,11 @@ pub struct Sensing {
     pub goal_cameras: Vec<String>,
     #[serde(default)]
     pub grasp: GraspSense,
+    /// Whether the sensor cameras render the goal marker that ManiSkill hides from them
+    /// (set by the kind, not the config: the L1 kind makes it visible whether or not the goal
+    /// is localized, so that its ablations differ only in where the goal comes from).
+    #[serde(skip)]
+    pub show_goal_marker: bool,
 }
 
 fn base_camera_only() -> Vec<String> {
@@ -159,6 +164,7 @@ impl Default for Sensing {
             object_cameras: base_camera_only(),
             goal_cameras: Vec::new(),
             grasp: GraspSense::Contact,
+            show_goal_marker: false,
         }
     }
 }
@@ -287,8 +293,8 @@ struct Belief {
 ///   it ([`GraspSense`]: a touch sensor's contact, or the gripper's geometry): a held or
 ///   pushed object goes where the hand goes. The goal marker does not move. Each such step is
 ///   counted ([`PerceptionStats::kept`], [`PerceptionStats::goal_kept`]);
-/// - with no measured belief yet, a partly hidden estimate is used as it is (the first
-///   camera's); with no estimate at all the guess is the point of the table (at the object's
+/// - with no measured belief yet, a partly hidden estimate is used as it is (that of the
+///   first camera that gave one); with no estimate at all the guess is the point of the table (at the object's
 ///   half height, or the marker's radius) on the first camera's optical axis, which the first
 ///   localization of any kind replaces.
 #[derive(Debug)]
@@ -322,7 +328,8 @@ impl VisionPerception {
 
     /// A perception for deployments of `scene` localizing `objects`, and the scene's goal
     /// marker (geom [`GOAL_GEOM`]) if `sensing` names goal cameras; the marker, hidden from
-    /// sensor images in ManiSkill, is then rendered by every sensor camera.
+    /// sensor images in ManiSkill, is rendered by every sensor camera when it is localized or
+    /// [`Sensing::show_goal_marker`] says so.
     pub fn with_sensing(
         scene: Arc<Model>,
         objects: Vec<VisionObject>,
@@ -346,7 +353,14 @@ impl VisionPerception {
         let names = sensing.cameras();
         let sensors = names
             .iter()
-            .map(|name| SensorCamera::named(scene.clone(), name, false, goal.is_some()))
+            .map(|name| {
+                SensorCamera::named(
+                    scene.clone(),
+                    name,
+                    false,
+                    goal.is_some() || sensing.show_goal_marker,
+                )
+            })
             .collect::<Result<Vec<_>, _>>()?;
         let index = |list: &[String]| -> Vec<usize> {
             list.iter()
@@ -414,9 +428,15 @@ impl VisionPerception {
         self.sensors.len()
     }
 
+    /// The guess for an object never localized: where the camera's optical axis meets the
+    /// plane at `half_height` above the table, or below the camera if the axis does not look
+    /// down.
     fn fallback(camera: &Camera, half_height: f64) -> [f64; 3] {
         let c = camera.position();
         let axis = -camera.projection.axes.column(2);
+        if axis.z > -0.1 || c[2] <= half_height {
+            return [c[0], c[1], half_height];
+        }
         let t = (half_height - c[2]) / axis.z;
         [c[0] + t * axis.x, c[1] + t * axis.y, half_height]
     }
@@ -656,8 +676,8 @@ impl VisionPerception {
             }
         };
         self.goal_belief = Some(belief);
-        self.stats.goal_estimates += 1;
         if let Some(t) = truth {
+            self.stats.goal_estimates += 1;
             self.stats.goal_error_sum += (0..3)
                 .map(|i| (belief.centre[i] - t[i]).powi(2))
                 .sum::<f64>()

@@ -161,6 +161,7 @@ fn the_goal_falls_back_to_the_workspace_camera_where_the_agent_camera_cannot_see
         object_cameras: vec!["base_camera".into()],
         goal_cameras: goal_cameras.iter().map(|c| c.to_string()).collect(),
         grasp: GraspSense::Geometry,
+        show_goal_marker: true,
     };
     let objects = VisionPerception::task_objects(&env).unwrap();
     let mut fallback = VisionPerception::with_sensing(

@@ -6,6 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use csa_core::{Holdout, Mask, TrainMask};
+use eval::perception::GraspSense;
 use eval::protocol::{self, KINDS, Protocol};
 use eval::summary::{SeedResult, Summary};
 use eval::sweep::{self, Sweep, SweepMode};
@@ -116,14 +117,20 @@ fn every_protocol_passes_the_shared_pipeline_checks() {
         );
     }
     // A config that only varies another of the same kind, task and robot (an ablation, a
-    // camera variant) runs the same pipeline: it is validated by loading, and the first of
-    // each such family runs.
+    // camera variant) in what does not change the code path runs the same pipeline: it is
+    // validated by loading, and the first of each such family runs.
     let mut families = std::collections::BTreeSet::new();
     for p in protocols {
+        // What changes the code path: the kind, task and robot, and for a vision kind whether
+        // the goal is localized and how grasps are decided.
+        let sensing = p.kind().sensing(&p);
         let family = (
             p.kind().name(),
             p.common.task.clone(),
             p.common.robot.map(tasks::RobotVariant::name),
+            sensing
+                .as_ref()
+                .map(|s| (s.goal_cameras.is_empty(), s.grasp == GraspSense::Geometry)),
         );
         if !families.insert(family) {
             eprintln!(

@@ -56,6 +56,14 @@ fn sensing(protocol: &Protocol) -> &Sensing {
     }
 }
 
+/// The config's sensing with the goal marker shown, whether or not it is localized.
+fn l1_sensing(protocol: &Protocol) -> Sensing {
+    Sensing {
+        show_goal_marker: true,
+        ..sensing(protocol).clone()
+    }
+}
+
 /// The protocol that the ladder's first row (residual CSA on the state stack) reads.
 const RESIDUAL_PROTOCOL: &str = "pick-residual";
 
@@ -90,7 +98,7 @@ impl ProtocolKind for L1 {
     }
 
     fn sensing(&self, protocol: &Protocol) -> Option<Sensing> {
-        Some(sensing(protocol).clone())
+        Some(l1_sensing(protocol))
     }
 
     fn arms(&self) -> &'static [ArmKind] {
@@ -107,11 +115,11 @@ impl ProtocolKind for L1 {
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
-        run_seed_sensing(protocol, seed, mixes, sensing(protocol).clone())
+        run_seed_sensing(protocol, seed, mixes, l1_sensing(protocol))
     }
 
     fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
-        Fitted::sensing(protocol, seed, Perceive::Vision(sensing(protocol).clone()))?
+        Fitted::sensing(protocol, seed, Perceive::Vision(l1_sensing(protocol)))?
             .singles(protocol, &mut Vec::new())
     }
 
@@ -165,18 +173,28 @@ the fingers have closed past the cube's width but not on nothing, and the believ
 lies between them in the TCP frame. No contact force is read. A held cube's belief moves with \
 the hand while it is hidden.
 - **Tracker** (as in the vision protocols): a localization that nothing hides replaces the \
-belief; a partly hidden or failed one keeps it. The goal does not move. A goal localization \
+belief; a partly hidden or failed one keeps it (until something has been localized, a partly \
+hidden estimate is used as it is). The goal does not move. A goal localization \
 *fails* for an episode when no goal camera localized the marker in it at all (whole or partly \
 hidden), so the controller only had its fallback guess; the *loc-fail* columns are the share of \
 such episodes.
+- **P1, hand-to-base fusion** (`pick-p1*`): the robot is ManiSkill's `panda_wristcam` (its \
+RealSense mount on the hand, 0.564 kg, included), and there is no workspace camera. The cube \
+and the goal are localized in the agent camera and in the wrist's `hand_camera`, whose pose is \
+the hand's, from the measured joint angles through forward kinematics (proprioception); the \
+fusion rule is the fallback order above, agent camera first: the wrist camera's estimate is \
+used when the agent camera does not see the object whole (the arm hides the cube from it \
+during the approach, and the goal once the cube is carried there), and when neither sees it \
+whole the tracker keeps its belief. The variants read one camera only.
 - The end effector is proprioception, the FSM is the scripted solver, and the simulator's \
 state scores episodes only.
 
 The observation single is fitted from rendered RGB pairs of the agent camera at the probe \
 states, and its inverse shifts every camera's frames: the ShiftSpec moves every sensor camera \
 by the same pixels, so the operator has one translation. The issue asks for a fit per camera; \
-we fit one and check it on the others (the fit's distance from the true shift is the same \
-sub-pixel error on every camera, `eval/tests/perception.rs`).
+we fit one, on the agent camera. Phase correlation on each camera's own rendered pairs \
+recovers the same translation to a few thousandths of a pixel (agent, workspace and wrist \
+cameras, `eval/tests/perception.rs`), so fits per camera would differ by that much.
 
 ";
 
@@ -333,26 +351,27 @@ fn section(summary: &Summary, protocol: &Protocol) -> String {
     );
     out += &calibration_part(summary, protocol);
     out += &arm_table(summary, protocol);
-    let cameras = sensing.cameras();
+    let objects = &sensing.object_cameras;
+    let goals = &sensing.goal_cameras;
     let _ = writeln!(
         out,
         "\n### Localization per arm (means over the held-out mixes and seeds)\n\n\
          Cube and goal errors in cm; *kept*: share of estimates where the belief was kept (hidden \
-         or partly hidden); *from*: share of estimates each camera gave; *loc-fail*: share of \
-         episodes in which no goal camera localized the marker at all.\n"
+         or partly hidden); *from*: share of estimates each camera gave whole; *loc-fail*: share \
+         of episodes in which no goal camera localized the marker at all.\n"
     );
     let mut header = String::from("| arm | cube error | cube kept |");
     let mut rule = String::from("|---|---|---|");
-    if cameras.len() > 1 {
-        for c in &cameras {
+    if objects.len() > 1 {
+        for c in objects {
             let _ = write!(header, " cube from `{c}` |");
             rule.push_str("---|");
         }
     }
-    if !sensing.goal_cameras.is_empty() {
+    if !goals.is_empty() {
         header.push_str(" goal error | goal kept | goal loc-fail |");
         rule.push_str("---|---|---|");
-        for c in &cameras {
+        for c in goals {
             let _ = write!(header, " goal from `{c}` |");
             rule.push_str("---|");
         }
@@ -368,8 +387,8 @@ fn section(summary: &Summary, protocol: &Protocol) -> String {
             "| {arm} | {cube:.2} | {} |",
             fmt(over_mixes(summary, |m| localization_kept_key(arm, m)))
         );
-        if cameras.len() > 1 {
-            for c in &cameras {
+        if objects.len() > 1 {
+            for c in objects {
                 let _ = write!(
                     row,
                     " {} |",
@@ -377,7 +396,7 @@ fn section(summary: &Summary, protocol: &Protocol) -> String {
                 );
             }
         }
-        if !sensing.goal_cameras.is_empty() {
+        if !goals.is_empty() {
             let _ = write!(
                 row,
                 " {} | {} | {} |",
@@ -385,7 +404,7 @@ fn section(summary: &Summary, protocol: &Protocol) -> String {
                 fmt(over_mixes(summary, |m| goal_key("kept", &who(m)))),
                 fmt(over_mixes(summary, |m| goal_key("failure", &who(m)))),
             );
-            for c in &cameras {
+            for c in goals {
                 let _ = write!(
                     row,
                     " {} |",

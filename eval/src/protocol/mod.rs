@@ -567,6 +567,12 @@ pub fn load_all(configs_dir: &Path) -> Result<Vec<Protocol>, EvalError> {
 /// run never mixes seeds computed by two methods.
 pub const METHOD_REVISION: u32 = 5;
 
+/// The revision of the vision stack (rendering, localization, the tracker) behind the numbers
+/// of the kinds that perceive from renders ([`ProtocolKind::sensing`]), recorded beside
+/// [`METHOD_REVISION`] in their `config.toml` (`docs/CSA_VISION.md` § Revisions). Raise it
+/// with every change that moves their results and not the state protocols'.
+pub const VISION_REVISION: u32 = 2;
+
 #[derive(Serialize)]
 struct Resolved<'a> {
     #[serde(flatten)]
@@ -579,7 +585,8 @@ struct Resolved<'a> {
 /// The config as a run records it in `config.toml`; a resumed run must produce the same
 /// text. It names the file but not its directory, so the same config matches wherever the
 /// checkout lives and a fresh clone can resume the committed results, and it names the
-/// [`METHOD_REVISION`]. The paper's numbers are not part of it: they do not change results.
+/// [`METHOD_REVISION`] (and for the vision kinds the [`VISION_REVISION`]). The paper's numbers
+/// are not part of it: they do not change results.
 pub fn resolved_config(protocol: &Protocol) -> Result<String, EvalError> {
     let name = protocol.path.file_name().map_or_else(
         || protocol.path.display().to_string(),
@@ -591,8 +598,13 @@ pub fn resolved_config(protocol: &Protocol) -> Result<String, EvalError> {
         shift: &protocol.spec,
     })
     .map_err(|e| protocol.bad("(file)", e.to_string()))?;
+    let vision = if protocol.kind().sensing(protocol).is_some() {
+        format!(", vision revision {VISION_REVISION}")
+    } else {
+        String::new()
+    };
     Ok(format!(
-        "# resolved from {name} by eval {}, method revision {METHOD_REVISION}\n{body}",
+        "# resolved from {name} by eval {}, method revision {METHOD_REVISION}{vision}\n{body}",
         env!("CARGO_PKG_VERSION")
     ))
 }
@@ -827,14 +839,18 @@ mod tests {
                 eprintln!("{}: no committed results", protocol.id());
                 continue;
             };
-            let revision: u32 = text
-                .lines()
-                .next()
-                .and_then(|l| l.rsplit_once("method revision "))
-                .and_then(|(_, r)| r.trim().parse().ok())
-                .expect("the first line names the method revision");
+            let first = text.lines().next().unwrap_or("");
+            let number = |label: &str| -> Option<u32> {
+                let (_, rest) = first.split_once(label)?;
+                rest.split(',').next()?.trim().parse().ok()
+            };
+            let revision =
+                number("method revision ").expect("the first line names the method revision");
+            let vision = number("vision revision ").unwrap_or(1);
             assert!(revision <= METHOD_REVISION, "{}", committed.display());
-            if revision == METHOD_REVISION {
+            let current_vision =
+                protocol.kind().sensing(&protocol).is_none() || vision == VISION_REVISION;
+            if revision == METHOD_REVISION && current_vision {
                 assert_eq!(
                     text,
                     resolved_config(&protocol).unwrap(),
@@ -845,8 +861,9 @@ mod tests {
                 );
             } else {
                 eprintln!(
-                    "{}: committed results are method revision {revision}, this code is \
-                     {METHOD_REVISION}; rerun `cargo xtask reproduce --fresh`",
+                    "{}: committed results are method revision {revision} (vision {vision}), \
+                     this code is {METHOD_REVISION} (vision {VISION_REVISION}); rerun `cargo \
+                     xtask reproduce --fresh`",
                     protocol.id()
                 );
             }

@@ -75,9 +75,8 @@ pub(super) struct Fitted {
     pub(super) resolved: ResolvedSpec,
     /// How the controller perceives the objects in every closed loop of the seed.
     pub(super) perception: Box<dyn Perception>,
-    /// The sensor cameras it reads, in [`PerceptionStats::by_camera`] order (none for the
-    /// state perception).
-    pub(super) cameras: Vec<String>,
+    /// The sensor cameras it reads and what for (none for the state perception).
+    pub(super) sensing: Option<Sensing>,
     pub(super) probes: TaskProbes,
     pub(super) fits: SingleFits,
     pub(super) episodes: Vec<u64>,
@@ -132,9 +131,9 @@ impl Fitted {
             c.probe_every,
             c.probe_noise,
         )?;
-        let cameras = match &perceive {
-            Perceive::State => Vec::new(),
-            Perceive::Vision(sensing) => sensing.cameras().into_iter().map(String::from).collect(),
+        let kept_sensing = match &perceive {
+            Perceive::State => None,
+            Perceive::Vision(sensing) => Some(sensing.clone()),
         };
         let perception: Box<dyn Perception> = match perceive {
             Perceive::State => Box::new(StatePerception),
@@ -164,7 +163,7 @@ impl Fitted {
             scene,
             resolved,
             perception,
-            cameras,
+            sensing: kept_sensing,
             probes,
             fits,
             episodes: episode_seeds(seed, Purpose::Episodes, protocol.common.episodes_per_mix),
@@ -321,11 +320,11 @@ impl Fitted {
                     stats.kept as f64 / stats.estimates as f64,
                 );
             }
-            result.extras.extend(perception_extras(
-                &stats,
-                &self.cameras,
-                &format!("{arm}_{mask}"),
-            ));
+            if let Some(sensing) = &self.sensing {
+                result
+                    .extras
+                    .extend(perception_extras(&stats, sensing, &format!("{arm}_{mask}")));
+            }
         }
         for factor in Factor::ALL {
             result.extras.insert(
@@ -526,21 +525,23 @@ pub fn localized_from_key(camera: &str, who: &str) -> String {
 }
 
 /// The perception statistics beyond the object error and kept share, as extras suffixed
-/// `who` (`<arm>_<mask>` or `source`): with several cameras, the share of object estimates
-/// each gave; with a localized goal, its error (cm), kept share, failure rate (episodes in
-/// which no camera localized the marker) and the share each camera gave. Nothing for one
-/// camera and no goal (stack-vision's perception).
+/// `who` (`<arm>_<mask>` or `source`): with several object cameras, the share of object
+/// estimates each gave; with a localized goal, its error (cm), kept share, failure rate
+/// (episodes in which no camera localized the marker) and the share each goal camera gave.
+/// Nothing for one camera and no goal (stack-vision's perception).
 pub(super) fn perception_extras(
     stats: &PerceptionStats,
-    cameras: &[String],
+    sensing: &Sensing,
     who: &str,
 ) -> Vec<(String, f64)> {
+    let all = sensing.cameras();
+    let index = |c: &String| all.iter().position(|a| a == c).expect("listed");
     let mut out = Vec::new();
-    if cameras.len() > 1 && stats.estimates > 0 {
-        for (k, camera) in cameras.iter().enumerate() {
+    if sensing.object_cameras.len() > 1 && stats.estimates > 0 {
+        for camera in &sensing.object_cameras {
             out.push((
                 localized_from_key(camera, who),
-                stats.by_camera[k] as f64 / stats.estimates as f64,
+                stats.by_camera[index(camera)] as f64 / stats.estimates as f64,
             ));
         }
     }
@@ -551,10 +552,10 @@ pub(super) fn perception_extras(
         if let Some(rate) = stats.goal_failure_rate() {
             out.push((goal_key("failure", who), rate));
         }
-        for (k, camera) in cameras.iter().enumerate() {
+        for camera in &sensing.goal_cameras {
             out.push((
                 goal_key(&format!("from_{camera}"), who),
-                stats.goal_by_camera[k] as f64 / n,
+                stats.goal_by_camera[index(camera)] as f64 / n,
             ));
         }
     }

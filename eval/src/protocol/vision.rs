@@ -151,9 +151,11 @@ pub(super) fn run_seed_sensing(
     if let Some(e) = sensed.mean_error() {
         result.extras.insert(SOURCE_LOCALIZATION.into(), 100.0 * e);
     }
-    result
-        .extras
-        .extend(perception_extras(&sensed, &fitted.cameras, "source"));
+    if let Some(sensing) = &fitted.sensing {
+        result
+            .extras
+            .extend(perception_extras(&sensed, sensing, "source"));
+    }
 
     for &mask in mixes {
         fitted.run_mix(protocol, seed, mask, &mut result, &mut |fits, score| {
