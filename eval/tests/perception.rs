@@ -263,3 +263,52 @@ fn every_sensor_camera_sees_the_same_shift() {
     }
     assert!(worst < 0.2, "worst fit error {worst} px");
 }
+
+/// The L1 tracker with grasps from geometry, on source episodes: while the cube is held
+/// (the contact check, read here for scoring only) and hidden, its belief is carried with the
+/// hand and stays near the truth; the perception never read a contact. Measured over these 6
+/// episodes (`cargo test --release -p eval --test perception -- --nocapture`): 102 grasped
+/// steps, the belief kept on all of them (the fingers hide the cube from the base camera),
+/// worst error 2.35 mm. The bound, 5 mm, is a fifth of the success radius: twice the worst,
+/// and well below what would lose an episode.
+#[test]
+fn a_held_cube_is_carried_with_the_hand_while_hidden() {
+    let mut env = pick();
+    let model = env.env().sim().data().model().clone();
+    let sensing = Sensing {
+        object_cameras: vec!["base_camera".into()],
+        goal_cameras: vec!["base_camera".into(), "render_camera".into()],
+        grasp: GraspSense::Geometry,
+        show_goal_marker: true,
+    };
+    let objects = VisionPerception::task_objects(&env).unwrap();
+    let mut perception = VisionPerception::with_sensing(model, objects, &sensing).unwrap();
+    let identity = ObsCorrection::identity();
+    let (mut held, mut kept_held, mut worst) = (0, 0, 0.0f64);
+    for seed in 0..6 {
+        let mut solver = env.env().solver();
+        env.reset(seed).unwrap();
+        perception.start_episode();
+        for _ in 0..env.env().entry().solver_budget {
+            let seen = perception.perceive(&env, &identity).unwrap();
+            let stats = perception.take_stats();
+            if env.env().evaluate().is_grasped {
+                held += 1;
+                kept_held += stats.kept;
+                let error = distance(seen.objects[0].pos, env.true_state().objects[0].pos);
+                worst = worst.max(error);
+                assert!(seen.objects[0].touching, "held by geometry while grasped");
+            }
+            let (outcome, _) = env.step(&solver.act(&seen)).unwrap();
+            if outcome.terminated {
+                break;
+            }
+        }
+    }
+    eprintln!(
+        "{held} grasped steps, {kept_held} of them with the belief kept; worst error {:.2} mm",
+        1e3 * worst
+    );
+    assert!(kept_held >= held / 4, "the hand hides the held cube ({kept_held} of {held})");
+    assert!(worst < 0.005, "worst error of a held cube's belief {worst} m");
+}
