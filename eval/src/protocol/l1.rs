@@ -433,6 +433,15 @@ fn section(summary: &Summary, protocol: &Protocol) -> String {
             .map_or("—".into(), |v| format!("{v:.2}")),
         source(OBS_FIT_ERROR),
     );
+    if let Some(mix) = summary.extras_per_seed.get("mix") {
+        let zero = mix.iter().filter(|m| **m == 0.0).count();
+        let _ = writeln!(
+            out,
+            "Closed-loop dynamics mix (the residual blend the fit selects): mean {:.2}, 0 on {zero} of {} seeds (paper: 0 on every seed).\n",
+            mix.iter().sum::<f64>() / mix.len().max(1) as f64,
+            mix.len()
+        );
+    }
     let best = best_non_compositional(summary);
     let _ = writeln!(
         out,

@@ -184,7 +184,8 @@ the faces towards the camera, so the fit puts them on the surface of a 4 cm cube
 taking their centroid). The solver gets the cubes' centres and yaws from vision and the TCP \
 from proprioception; the simulator's state is read for scoring only. What the controller \
 believes of a cube is a small tracker: a fresh localization replaces the belief, unless the \
-cube is partly hidden by something in front of it (the arm or the gripper, seen where a ray \
+cube is partly hidden by something in front of it (the arm or the gripper, seen where a pixel \
+next to the cube's outline is at least 2 cm nearer than the cube beside it, or where a ray \
 that meets the fitted cube stops short of it) and a belief exists; then, and when \
 localization fails outright (no pixel, cut by the border, no depth), the belief is kept, moving \
 with the hand while the gripper touches the cube. From the base camera the arm hides the cubes \
@@ -211,6 +212,18 @@ episode counts and fit settings are unchanged, and the protocol was rerun; the t
 the rerun's. The change was made for the stated rule, not for the numbers, and it moved episode \
 outcomes both ways (seed 6: the mixed oracle rose from 0.8 to 1.0, compose fell from 0.8 to \
 0.6).
+- **Revision 2** (2026-12-16, vision revision 2 in `config.toml`; revision 1's held-out \
+results had been seen: compose 0.92, vision oracle-obs 0.92, oracle 0.93, GO). Two faults \
+found while building the PickCube L1 protocols, fixed for what they are, not for the numbers: \
+(1) recomputing a model's constants after an edit (every dynamics deployment's model copy) \
+also recomputed its statistics, so those deployments rendered with a near plane of 0.1 m and a \
+far plane of 1000 m instead of the scene's 0.01 m and 100 m (it cut a cube from the wrist \
+camera; from the base camera it only coarsened depth); (2) the occlusion test judged a pixel \
+next to a cube against the fitted cube only, so a fit pulled off by what it could not see \
+(a finger over most of a cube) passed as unoccluded; a pixel next to the outline that is at \
+least 2 cm nearer than the cube beside it now counts too. The ShiftSpec, seeds, episode counts \
+and fit settings are unchanged; every seed was rerun (`csa run --fresh`) and the tables below \
+are the rerun's: REV2_NUMBERS.
 
 ## Where ours differ from the paper, and why we think so
 
