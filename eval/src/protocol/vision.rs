@@ -223,7 +223,9 @@ next to a cube against the fitted cube only, so a fit pulled off by what it coul
 (a finger over most of a cube) passed as unoccluded; a pixel next to the outline that is at \
 least 2 cm nearer than the cube beside it now counts too. The ShiftSpec, seeds, episode counts \
 and fit settings are unchanged; every seed was rerun (`csa run --fresh`) and the tables below \
-are the rerun's: REV2_NUMBERS.
+are the rerun's: compose 0.94 [0.86, 1.00], vision oracle-obs 0.94, oracle 0.95, \
+non-compositional 0.00, GO (per-seed 0.90); the calibration seeds still meet the rule (own \
+inverse 0.97 / 0.97 / 1.00, zero shot 0.00).
 
 ## Where ours differ from the paper, and why we think so
 
