@@ -196,6 +196,30 @@ we fit one, on the agent camera. Phase correlation on each camera's own rendered
 recovers the same translation to a few thousandths of a pixel (agent, workspace and wrist \
 cameras, `eval/tests/perception.rs`), so fits per camera would differ by that much.
 
+## Where ours differ from the paper, and why we think so
+
+- **Localization is about twenty times more accurate** (source: about 0.1 cm for the cube and \
+0.4 cm for the goal, against the paper's 2.4 / 2.2 cm). Our depth is the renderer's exact depth \
+buffer, and the fits know the cube's size and the marker's radius; the goal error is mostly the \
+steps where only a partly hidden marker had been seen, and the coarse sensor tessellation of the \
+sphere (about a millimetre). The paper's estimator is not described in enough detail to say \
+where its centimetres come from.
+- **Compose reaches the vision stack's ceiling** (the source solver perceiving the same way \
+succeeds on every pick-l1 episode), so L1 costs nothing here where the paper loses 5 points.
+- **The closed-loop dynamics mix is 1, not 0.** Our dynamics single is a drive gain error \
+(×0.97) that the action residual corrects, and the fit selects the full correction on every \
+seed; the paper's PickCube win came from the observation and policy operators alone. Here the \
+dynamics operator is part of the win, as on StackCube.
+- **The agent-only goal ablation loses nothing** (the paper: −67 pp, loc-fail 0.67). Our \
+controller keeps its goal belief when the marker is hidden (the goal does not move), and the \
+agent camera sees the marker, whole or partly, early in every episode; the arm hides it later, \
+when the cube is carried there, which is when a controller without that memory loses it. We \
+think the paper's L1 localized the goal afresh every step. The workspace camera then only \
+shortens the steps on a kept belief.
+- **The wrist camera alone is weak for a different reason than occlusion**: looking along the \
+approach direction from the hand, it often never sees a goal above the hand, and a cube near \
+the image edge at the start is cut by the border; the fusion's agent camera supplies both.
+
 ";
 
 fn mean_text(summary: &Summary, key: &str) -> Option<(f64, String)> {
