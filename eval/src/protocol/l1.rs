@@ -219,9 +219,9 @@ shortens the steps on a kept belief.
 - **P1: fusion beats both single cameras, as in the paper, but the single cameras rank the \
 other way.** Fusion 0.97 against the paper's 1.00; the agent camera alone 0.88 (paper 0.33), the \
 wrist camera alone 0.17 (paper 0.67). Looking along the approach direction from the hand, the \
-wrist camera rarely sees a goal above the hand (goal loc-fail 0.82 on compose), and a cube near \
-the image edge at the start is cut by the border, so even the source solver succeeds on 0.15 of \
-its episodes with it. The agent camera alone does worse on this robot than on the plain Panda \
+wrist camera rarely sees a goal above the hand (goal loc-fail 0.82 on compose; its cube error \
+is small, 0.2 cm on the source), so even the source solver succeeds on 0.15 of its episodes \
+with it. The agent camera alone does worse on this robot than on the plain Panda \
 (source success 0.85 against 1.00, cube error 1.6 cm against 0.1 cm): the hand and its camera \
 mount hide the cube from it for longer during the grasp. We do not know how the paper's wrist \
 view saw its goals; its shoulder-only 0.33 suggests a base camera that saw far less than ours.
