@@ -309,6 +309,12 @@ fn a_held_cube_is_carried_with_the_hand_while_hidden() {
         "{held} grasped steps, {kept_held} of them with the belief kept; worst error {:.2} mm",
         1e3 * worst
     );
-    assert!(kept_held >= held / 4, "the hand hides the held cube ({kept_held} of {held})");
-    assert!(worst < 0.005, "worst error of a held cube's belief {worst} m");
+    assert!(
+        kept_held >= held / 4,
+        "the hand hides the held cube ({kept_held} of {held})"
+    );
+    assert!(
+        worst < 0.005,
+        "worst error of a held cube's belief {worst} m"
+    );
 }
