@@ -21,12 +21,13 @@ use super::residual::{
     Fitted, Perceive, ResidualConfig, arm_table, calibration_part, goal_key, localization_kept_key,
     localization_key, localized_from_key, validate_probes,
 };
-use super::vision::{ARMS, OBS_FIT_ERROR, SOURCE_LOCALIZATION, SOURCE_SUCCESS, run_seed_sensing};
+use super::vision::{
+    ARMS, OBS_FIT_ERROR, SOURCE_LOCALIZATION, SOURCE_SUCCESS, interval_text, run_seed_sensing,
+};
 use super::{KindDoc, Protocol, ProtocolKind};
 use crate::EvalError;
 use crate::perception::{GraspSense, Sensing};
 use crate::rules::{ComposeVsOracle, DecisionRule, NON_COMPOSITIONAL, SinglesTable};
-use crate::stats;
 use crate::summary::{SeedResult, Summary};
 
 /// The L1 kind.
@@ -227,21 +228,6 @@ mount hide the cube from it for longer during the grasp. We do not know how the 
 view saw its goals; its shoulder-only 0.33 suggests a base camera that saw far less than ours.
 
 ";
-
-fn mean_text(summary: &Summary, key: &str) -> Option<(f64, String)> {
-    let per_seed = summary.extras_per_seed.get(key)?;
-    if per_seed.is_empty() {
-        return None;
-    }
-    let i = stats::interval(per_seed, summary.bootstrap_resamples, 0);
-    Some((
-        i.mean,
-        format!(
-            "{:.2} [{:.2}, {:.2}]",
-            i.mean, i.ci95_bootstrap[0], i.ci95_bootstrap[1]
-        ),
-    ))
-}
 
 /// The best non-compositional arm's mean success, and which arm.
 fn best_non_compositional(summary: &Summary) -> Option<(ArmKind, f64)> {
@@ -447,7 +433,7 @@ fn section(summary: &Summary, protocol: &Protocol) -> String {
         }
         let _ = writeln!(out, "{row}");
     }
-    let source = |key: &str| mean_text(summary, key).map_or("—".into(), |(_, t)| t);
+    let source = |key: &str| interval_text(summary, key).map_or("—".into(), |(_, t)| t);
     let _ = writeln!(
         out,
         "\nSource (no shift, perceiving the same way): success {}, cube error {} cm, goal error {} cm, goal loc-fail {}. Observation fit's distance from the true shift: {} px.\n",

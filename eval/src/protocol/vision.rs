@@ -250,7 +250,8 @@ rule, so a mix holds two breaking factors.
 
 ";
 
-fn interval_text(summary: &Summary, key: &str) -> Option<(f64, String)> {
+/// A per-seed extra's mean and its text with the 95% bootstrap interval.
+pub(super) fn interval_text(summary: &Summary, key: &str) -> Option<(f64, String)> {
     let per_seed = summary.extras_per_seed.get(key)?;
     if per_seed.is_empty() {
         return None;
