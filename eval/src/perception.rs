@@ -299,9 +299,8 @@ struct Belief {
 ///   localization of any kind replaces.
 #[derive(Debug)]
 pub struct VisionPerception {
-    sensors: Vec<SensorCamera>,
-    /// Each sensor's corrected frame, and whether it is this step's.
-    corrected: Vec<(Frame, bool)>,
+    /// The sensor cameras and this step's corrected frames.
+    views: Views,
     object_cameras: Vec<usize>,
     goal_cameras: Vec<usize>,
     objects: Vec<VisionObject>,
@@ -369,10 +368,12 @@ impl VisionPerception {
         };
         let n = objects.len();
         Ok(VisionPerception {
-            corrected: (0..sensors.len())
-                .map(|_| (Frame::new(PERCEPTION_SIZE, PERCEPTION_SIZE), false))
-                .collect(),
-            sensors,
+            views: Views {
+                corrected: (0..sensors.len())
+                    .map(|_| (Frame::new(PERCEPTION_SIZE, PERCEPTION_SIZE), false))
+                    .collect(),
+                sensors,
+            },
             object_cameras: index(&sensing.object_cameras),
             goal_cameras: index(&sensing.goal_cameras),
             objects,
@@ -419,13 +420,13 @@ impl VisionPerception {
     /// The last frame the controller localized on in its first camera (shifted, then
     /// corrected).
     pub fn corrected_frame(&self) -> &Frame {
-        &self.corrected[0].0
+        &self.views.corrected[0].0
     }
 
     /// How many sensor cameras it reads (objects' first; [`PerceptionStats::by_camera`]
     /// counts in this order).
     pub fn n_cameras(&self) -> usize {
-        self.sensors.len()
+        self.views.sensors.len()
     }
 
     /// The guess for an object never localized: where the camera's optical axis meets the
@@ -439,6 +440,24 @@ impl VisionPerception {
         }
         let t = (half_height - c[2]) / axis.z;
         [c[0] + t * axis.x, c[1] + t * axis.y, half_height]
+    }
+}
+
+/// A perception's sensor cameras and their frames of the current step: each camera is
+/// rendered, shifted and corrected at most once a step, on the first ask.
+#[derive(Debug)]
+struct Views {
+    sensors: Vec<SensorCamera>,
+    /// Each sensor's corrected frame, and whether it is this step's.
+    corrected: Vec<(Frame, bool)>,
+}
+
+impl Views {
+    /// A new step: every frame is stale.
+    fn next_step(&mut self) {
+        self.corrected
+            .iter_mut()
+            .for_each(|(_, fresh)| *fresh = false);
     }
 
     /// Camera `k`'s frame this step, shifted and corrected, and its camera model; rendered on
@@ -468,128 +487,7 @@ impl VisionPerception {
         );
         Ok((&self.corrected[k].0, camera))
     }
-}
 
-/// The outcome of asking a perception's cameras in order for one object.
-struct Asked {
-    /// The first unoccluded estimate and the camera that gave it.
-    whole: Option<(([f64; 3], f64), usize)>,
-    /// The first partly hidden estimate.
-    partial: Option<([f64; 3], f64)>,
-    /// The last failure, if no camera gave any estimate.
-    failure: Option<vision::VisionError>,
-    /// The first camera's model (for the fallback guess).
-    first: Camera,
-}
-
-impl Perception for VisionPerception {
-    fn start_episode(&mut self) {
-        self.last.iter_mut().for_each(|l| *l = None);
-        self.goal_belief = None;
-        self.goal_seen = None;
-        self.tcp = None;
-    }
-
-    fn perceive(
-        &mut self,
-        env: &ShiftedEnv,
-        correction: &ObsCorrection,
-    ) -> Result<TaskState, TaskError> {
-        let offset = correction.pixel_offset;
-        self.corrected
-            .iter_mut()
-            .for_each(|(_, fresh)| *fresh = false);
-        let mut state = env.true_state();
-        let tcp = (state.tcp_pos, state.tcp_yaw);
-        let moved = self.tcp.map_or(([0.0; 3], 0.0), |(p, y)| {
-            (
-                [tcp.0[0] - p[0], tcp.0[1] - p[1], tcp.0[2] - p[2]],
-                tcp.1 - y,
-            )
-        });
-        self.tcp = Some(tcp);
-        for k in 0..self.objects.len() {
-            let object = self.objects[k].clone();
-            let Some(index) = state.objects.iter().position(|o| o.name == object.name) else {
-                continue;
-            };
-            let asked = self.ask(
-                env,
-                offset,
-                &self.object_cameras.clone(),
-                |frame, camera| {
-                    localize_box(frame, camera, &object.geoms, object.half_size, object.name)
-                        .map(|e| ((e.centre, e.yaw), e.occluded_pixels))
-                },
-            )?;
-            self.failed[k] = asked.failure.clone();
-            let held = match self.grasp {
-                GraspSense::Contact => state.objects[index].touching,
-                // The previous belief carried with the hand since the last step: held if
-                // that puts it between fingers closed to the object's width.
-                GraspSense::Geometry => self.last[k].is_some_and(|b| {
-                    let carried = std::array::from_fn(|i| b.centre[i] + moved.0[i]);
-                    grasped_by_geometry(&state, carried, object.half_size)
-                }),
-            };
-            let measured = self.last[k].is_some_and(|b| !b.guessed);
-            let fresh = match (asked.whole, asked.partial) {
-                (Some((pose, camera)), _) => {
-                    self.stats.by_camera[camera] += 1;
-                    Some(pose)
-                }
-                (None, Some(pose)) if !measured => Some(pose),
-                _ => None,
-            };
-            let belief = match fresh {
-                Some((centre, yaw)) => Belief {
-                    centre,
-                    yaw,
-                    guessed: false,
-                },
-                None => {
-                    self.stats.kept += 1;
-                    let belief = self.last[k].get_or_insert(Belief {
-                        centre: Self::fallback(&asked.first, object.half_size[2]),
-                        yaw: 0.0,
-                        guessed: true,
-                    });
-                    if held {
-                        for (b, d) in belief.centre.iter_mut().zip(moved.0) {
-                            *b += d;
-                        }
-                        belief.yaw += moved.1;
-                    }
-                    *belief
-                }
-            };
-            self.last[k] = Some(belief);
-            let holds = grasped_by_geometry(&state, belief.centre, object.half_size);
-            let seen = &mut state.objects[index];
-            self.stats.estimates += 1;
-            self.stats.error_sum += (0..3)
-                .map(|i| (belief.centre[i] - seen.pos[i]).powi(2))
-                .sum::<f64>()
-                .sqrt();
-            seen.pos = belief.centre;
-            seen.yaw = belief.yaw;
-            seen.quat = tasks::state::yaw_quat(belief.yaw);
-            if self.grasp == GraspSense::Geometry {
-                seen.touching = holds;
-            }
-        }
-        if let Some(goal) = self.goal.clone() {
-            self.perceive_goal(env, offset, &goal, &mut state)?;
-        }
-        Ok(state)
-    }
-
-    fn take_stats(&mut self) -> PerceptionStats {
-        std::mem::take(&mut self.stats)
-    }
-}
-
-impl VisionPerception {
     /// Asks `cameras` in order with `localize` (an estimate and its occluded pixels) until
     /// one gives an unoccluded estimate.
     fn ask(
@@ -628,21 +526,142 @@ impl VisionPerception {
         }
         Ok(asked.expect("at least one camera (Sensing::check)"))
     }
+}
 
+/// The outcome of asking a perception's cameras in order for one object.
+struct Asked {
+    /// The first unoccluded estimate and the camera that gave it.
+    whole: Option<(([f64; 3], f64), usize)>,
+    /// The first partly hidden estimate.
+    partial: Option<([f64; 3], f64)>,
+    /// The last failure, if no camera gave any estimate.
+    failure: Option<vision::VisionError>,
+    /// The first camera's model (for the fallback guess).
+    first: Camera,
+}
+
+impl Perception for VisionPerception {
+    fn start_episode(&mut self) {
+        self.last.iter_mut().for_each(|l| *l = None);
+        self.goal_belief = None;
+        self.goal_seen = None;
+        self.tcp = None;
+    }
+
+    fn perceive(
+        &mut self,
+        env: &ShiftedEnv,
+        correction: &ObsCorrection,
+    ) -> Result<TaskState, TaskError> {
+        let offset = correction.pixel_offset;
+        self.views.next_step();
+        let mut state = env.true_state();
+        let tcp = (state.tcp_pos, state.tcp_yaw);
+        let moved = self.tcp.map_or(([0.0; 3], 0.0), |(p, y)| {
+            (
+                [tcp.0[0] - p[0], tcp.0[1] - p[1], tcp.0[2] - p[2]],
+                tcp.1 - y,
+            )
+        });
+        self.tcp = Some(tcp);
+        for k in 0..self.objects.len() {
+            let object = &self.objects[k];
+            let Some(index) = state.objects.iter().position(|o| o.name == object.name) else {
+                continue;
+            };
+            let asked = self
+                .views
+                .ask(env, offset, &self.object_cameras, |frame, camera| {
+                    localize_box(frame, camera, &object.geoms, object.half_size, object.name)
+                        .map(|e| ((e.centre, e.yaw), e.occluded_pixels))
+                })?;
+            let half_size = object.half_size;
+            self.failed[k] = asked.failure.clone();
+            let held = match self.grasp {
+                GraspSense::Contact => state.objects[index].touching,
+                // The previous belief carried with the hand since the last step: held if
+                // that puts it between fingers closed to the object's width.
+                GraspSense::Geometry => self.last[k].is_some_and(|b| {
+                    let carried = std::array::from_fn(|i| b.centre[i] + moved.0[i]);
+                    grasped_by_geometry(&state, carried, half_size)
+                }),
+            };
+            let measured = self.last[k].is_some_and(|b| !b.guessed);
+            let fresh = match (asked.whole, asked.partial) {
+                (Some((pose, camera)), _) => {
+                    self.stats.by_camera[camera] += 1;
+                    Some(pose)
+                }
+                (None, Some(pose)) if !measured => Some(pose),
+                _ => None,
+            };
+            let belief = match fresh {
+                Some((centre, yaw)) => Belief {
+                    centre,
+                    yaw,
+                    guessed: false,
+                },
+                None => {
+                    self.stats.kept += 1;
+                    let belief = self.last[k].get_or_insert(Belief {
+                        centre: Self::fallback(&asked.first, half_size[2]),
+                        yaw: 0.0,
+                        guessed: true,
+                    });
+                    if held {
+                        for (b, d) in belief.centre.iter_mut().zip(moved.0) {
+                            *b += d;
+                        }
+                        belief.yaw += moved.1;
+                    }
+                    *belief
+                }
+            };
+            self.last[k] = Some(belief);
+            let holds = self.grasp == GraspSense::Geometry
+                && grasped_by_geometry(&state, belief.centre, half_size);
+            let seen = &mut state.objects[index];
+            self.stats.estimates += 1;
+            self.stats.error_sum += (0..3)
+                .map(|i| (belief.centre[i] - seen.pos[i]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            seen.pos = belief.centre;
+            seen.yaw = belief.yaw;
+            seen.quat = tasks::state::yaw_quat(belief.yaw);
+            if self.grasp == GraspSense::Geometry {
+                seen.touching = holds;
+            }
+        }
+        self.perceive_goal(env, offset, &mut state)?;
+        Ok(state)
+    }
+
+    fn take_stats(&mut self) -> PerceptionStats {
+        std::mem::take(&mut self.stats)
+    }
+}
+
+impl VisionPerception {
     /// The goal belief this step, into `state.goal`, by the tracker's rule (the marker never
     /// moves), with its statistics.
     fn perceive_goal(
         &mut self,
         env: &ShiftedEnv,
         offset: [f64; 2],
-        goal: &VisionGoal,
         state: &mut TaskState,
     ) -> Result<(), TaskError> {
+        let Some(goal) = &self.goal else {
+            return Ok(());
+        };
+        let radius = goal.radius;
         let truth = state.goal;
-        let asked = self.ask(env, offset, &self.goal_cameras.clone(), |frame, camera| {
-            localize_sphere(frame, camera, &goal.geoms, goal.radius, "goal")
-                .map(|e| ((e.centre, 0.0), e.occluded_pixels))
-        })?;
+        let asked = self
+            .views
+            .ask(env, offset, &self.goal_cameras, |frame, camera| {
+                localize_sphere(frame, camera, &goal.geoms, radius, "goal")
+                    .map(|e| ((e.centre, 0.0), e.occluded_pixels))
+            })?;
         if self.goal_seen.is_none() {
             self.stats.goal_episodes += 1;
             self.goal_seen = Some(false);
@@ -669,7 +688,7 @@ impl VisionPerception {
             None => {
                 self.stats.goal_kept += 1;
                 *self.goal_belief.get_or_insert(Belief {
-                    centre: Self::fallback(&asked.first, goal.radius),
+                    centre: Self::fallback(&asked.first, radius),
                     yaw: 0.0,
                     guessed: true,
                 })
