@@ -18,11 +18,12 @@ use csa_core::{ArmKind, Holdout, Mask};
 use serde::{Deserialize, Serialize};
 
 use super::residual::{
-    Fitted, Perceive, ResidualConfig, arm_table, calibration_part, goal_key, localization_kept_key,
-    localization_key, localized_from_key, validate_probes,
+    ResidualConfig, arm_table, calibration_part, goal_key, localization_kept_key, localization_key,
+    localized_from_key,
 };
 use super::vision::{
     ARMS, OBS_FIT_ERROR, SOURCE_LOCALIZATION, SOURCE_SUCCESS, interval_text, run_seed_sensing,
+    singles_sensing, validate_rendered,
 };
 use super::{KindDoc, Protocol, ProtocolKind};
 use crate::EvalError;
@@ -74,11 +75,7 @@ impl ProtocolKind for L1 {
     }
 
     fn validate(&self, protocol: &Protocol) -> Result<(), EvalError> {
-        validate_probes(protocol, "l1.residual")?;
-        let size = tasks::shift::PERCEPTION_SIZE;
-        protocol.spec.check_image_size(size, size).map_err(|e| {
-            protocol.bad(&format!("shift.{}", e.field().unwrap_or("")), e.to_string())
-        })?;
+        validate_rendered(protocol, "l1.residual")?;
         let scene = protocol.load_scene()?;
         sensing(protocol)
             .check(&scene)
@@ -120,8 +117,7 @@ impl ProtocolKind for L1 {
     }
 
     fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
-        Fitted::sensing(protocol, seed, Perceive::Vision(l1_sensing(protocol)))?
-            .singles(protocol, &mut Vec::new())
+        singles_sensing(protocol, seed, l1_sensing(protocol))
     }
 
     fn decision(&self) -> &'static dyn DecisionRule {

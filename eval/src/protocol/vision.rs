@@ -66,12 +66,7 @@ impl ProtocolKind for Vision {
     }
 
     fn validate(&self, protocol: &Protocol) -> Result<(), EvalError> {
-        validate_probes(protocol, "vision.residual")?;
-        let size = tasks::shift::PERCEPTION_SIZE;
-        protocol
-            .spec
-            .check_image_size(size, size)
-            .map_err(|e| protocol.bad(&format!("shift.{}", e.field().unwrap_or("")), e.to_string()))
+        validate_rendered(protocol, "vision.residual")
     }
 
     fn sensing(&self, _protocol: &Protocol) -> Option<Sensing> {
@@ -96,8 +91,7 @@ impl ProtocolKind for Vision {
     }
 
     fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
-        Fitted::sensing(protocol, seed, Perceive::Vision(Sensing::default()))?
-            .singles(protocol, &mut Vec::new())
+        singles_sensing(protocol, seed, Sensing::default())
     }
 
     fn decision(&self) -> &'static dyn DecisionRule {
@@ -114,6 +108,26 @@ impl ProtocolKind for Vision {
     fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String {
         section(summary, protocol)
     }
+}
+
+/// The rules of a kind that perceives from renders: the residual probes' (their table is
+/// `table`), and an observation shift smaller than the sensor image.
+pub(super) fn validate_rendered(protocol: &Protocol, table: &str) -> Result<(), EvalError> {
+    validate_probes(protocol, table)?;
+    let size = tasks::shift::PERCEPTION_SIZE;
+    protocol
+        .spec
+        .check_image_size(size, size)
+        .map_err(|e| protocol.bad(&format!("shift.{}", e.field().unwrap_or("")), e.to_string()))
+}
+
+/// Zero shot and own inverse of each single, perceiving through `sensing`.
+pub(super) fn singles_sensing(
+    protocol: &Protocol,
+    seed: u64,
+    sensing: Sensing,
+) -> Result<SinglesTable, EvalError> {
+    Fitted::sensing(protocol, seed, Perceive::Vision(sensing))?.singles(protocol, &mut Vec::new())
 }
 
 /// One seed of a vision protocol whose perception reads `sensing`'s cameras (the vision and
