@@ -195,8 +195,8 @@ cameras, `eval/tests/perception.rs`), so fits per camera would differ by that mu
 
 ## Where ours differ from the paper, and why we think so
 
-- **Localization is about twenty times more accurate** (source: about 0.1 cm for the cube and \
-0.4 cm for the goal, against the paper's 2.4 / 2.2 cm). Our depth is the renderer's exact depth \
+- **Localization is far more accurate** (source: about 0.1 cm for the cube and 0.4 cm for \
+the goal, against the paper's 2.4 / 2.2 cm: twenty and five times). Our depth is the renderer's exact depth \
 buffer, and the fits know the cube's size and the marker's radius; the goal error is mostly the \
 steps where only a partly hidden marker had been seen, and the coarse sensor tessellation of the \
 sphere (about a millimetre). The paper's estimator is not described in enough detail to say \
