@@ -10,4 +10,13 @@ pub enum ModelError {
     /// Training data that cannot fit the model, and why.
     #[error("cannot train {model}: {reason}")]
     BadTrainingData { model: &'static str, reason: String },
+    /// A training or architecture setting out of range.
+    #[error("bad setting `{field}`: {reason}")]
+    BadSetting { field: &'static str, reason: String },
+    /// The tensor library failed.
+    #[error("{context}: {reason}")]
+    Backend { context: &'static str, reason: String },
+    /// A policy file that cannot be read or written.
+    #[error("{path}: {reason}")]
+    File { path: String, reason: String },
 }

@@ -4,9 +4,12 @@
 //!
 //! - [`logistic`]: L2-regularized logistic regression by Newton's method.
 //! - [`gate`]: IGA's learned gate, one regression per module on log probe residuals.
+//! - [`policy`]: behaviour-cloning MLP policies (candle): training, finetuning, safetensors.
 
 mod error;
 pub mod gate;
 pub mod logistic;
+pub mod policy;
 
 pub use error::ModelError;
+pub use policy::{Architecture, Dataset, Policy, PolicyMeta, TrainConfig, TrainReport};
