@@ -416,6 +416,10 @@ struct TaskPlant<'a> {
     env: &'a mut ShiftedEnv,
     perception: &'a mut dyn Perception,
     diverged: Option<String>,
+    /// When recording: each executed step's uncorrected perception and command.
+    record: Option<Vec<(TaskState, Vec<f64>)>>,
+    /// This step's uncorrected perception, until the step's command arrives.
+    raw: Option<TaskState>,
 }
 
 impl ClosedLoopPlant for TaskPlant<'_> {
@@ -429,10 +433,21 @@ impl ClosedLoopPlant for TaskPlant<'_> {
 
     fn perceive(&mut self, correction: &ObsCorrection) -> Result<(Vec<f64>, TaskState), TaskError> {
         let state = self.perception.perceive(self.env, correction)?;
+        if self.record.is_some() {
+            self.raw = Some(if *correction == ObsCorrection::identity() {
+                state.clone()
+            } else {
+                self.env
+                    .perceive_state(self.env.env().state(), [0.0, 0.0])
+            });
+        }
         Ok((flatten(&state), state))
     }
 
     fn step(&mut self, command: &[f64]) -> Result<PlantStatus, TaskError> {
+        if let (Some(record), Some(raw)) = (self.record.as_mut(), self.raw.take()) {
+            record.push((raw, command.to_vec()));
+        }
         match self.env.step(command) {
             Ok((outcome, _)) => Ok(PlantStatus {
                 done: outcome.terminated,
@@ -447,6 +462,24 @@ impl ClosedLoopPlant for TaskPlant<'_> {
             }
             Err(err) => Err(err),
         }
+    }
+}
+
+/// What acts in a closed loop: a controller made fresh for each episode, from the task's
+/// environment (its control mode and arm). The scripted solver ([`Scripted`]) or a learned
+/// policy (`eval::bc`) behind the same [`Solver`](tasks::solver::Solver) interface, so every
+/// arm deploys its corrections around either.
+pub trait MakeController: Send + Sync + std::fmt::Debug {
+    fn make(&self, env: &tasks::Env) -> Box<dyn tasks::solver::Solver>;
+}
+
+/// The task's scripted solver.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Scripted;
+
+impl MakeController for Scripted {
+    fn make(&self, env: &tasks::Env) -> Box<dyn tasks::solver::Solver> {
+        env.solver()
     }
 }
 
@@ -470,17 +503,73 @@ pub fn run_episode_with(
     correction: &Correction,
     seed: u64,
 ) -> Result<Episode, CsaError> {
-    let mut solver = env.env().solver();
+    run_episode_by(env, perception, &Scripted, correction, seed)
+}
+
+/// [`run_episode_with`] with the controller `controller` makes instead of the scripted
+/// solver.
+pub fn run_episode_by(
+    env: &mut ShiftedEnv,
+    perception: &mut dyn Perception,
+    controller: &dyn MakeController,
+    correction: &Correction,
+    seed: u64,
+) -> Result<Episode, CsaError> {
+    record_episode(env, perception, controller, correction, seed, None)
+}
+
+/// One step of a recorded episode: what the controller would have perceived with no
+/// observation correction (the deployment's own observation space), the controller's phase
+/// after acting, and the command the deployment executed (after every correction).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordedStep {
+    pub seen: TaskState,
+    pub phase: tasks::solver::Phase,
+    pub command: Vec<f64>,
+}
+
+/// [`run_episode_by`], keeping every step in `record` when given.
+pub fn record_episode(
+    env: &mut ShiftedEnv,
+    perception: &mut dyn Perception,
+    controller: &dyn MakeController,
+    correction: &Correction,
+    seed: u64,
+    record: Option<&mut Vec<RecordedStep>>,
+) -> Result<Episode, CsaError> {
+    let mut solver = controller.make(env.env());
     // The solver's documented budget (the task file states it), not ManiSkill's 50 steps.
     let budget = env.env().entry().solver_budget;
+    let recording = record.is_some();
     let mut plant = TaskPlant {
         env,
         perception,
         diverged: None,
+        record: recording.then(Vec::new),
+        raw: None,
     };
-    let mut controller = |seen: &TaskState, led: &[f64]| act_led(solver.as_mut(), seen, led);
+    let phases = std::cell::RefCell::new(Vec::new());
+    let mut controller = |seen: &TaskState, led: &[f64]| {
+        let command = act_led(solver.as_mut(), seen, led);
+        if recording {
+            phases.borrow_mut().push(solver.phase());
+        }
+        command
+    };
     let outcome =
         csa_core::probe::run_episode(&mut plant, &mut controller, correction, seed, budget)?;
+    if let (Some(out), Some(steps)) = (record, plant.record.take()) {
+        out.extend(
+            steps
+                .into_iter()
+                .zip(phases.into_inner())
+                .map(|((seen, command), phase)| RecordedStep {
+                    seen,
+                    phase,
+                    command,
+                }),
+        );
+    }
     Ok(Episode {
         success: outcome.success,
         steps: outcome.steps,

@@ -82,6 +82,9 @@ pub enum EvalError {
     Model(#[from] models::ModelError),
 
     /// A figure could not be drawn.
+    /// A behaviour-cloning policy that does not fit its controller or data.
+    #[error("behaviour cloning: {0}")]
+    Bc(String),
     #[error("figure {path}: {reason}")]
     Figure { path: PathBuf, reason: String },
 }

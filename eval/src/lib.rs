@@ -4,6 +4,7 @@
 //! The statistics and results modules are plain data and files; they know nothing of MuJoCo,
 //! so the decision rules are tested on their own.
 
+pub mod bc;
 pub mod ceiling;
 pub mod conformance;
 pub mod deploy;

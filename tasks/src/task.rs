@@ -10,8 +10,8 @@ use crate::TaskError;
 use crate::controller::ControlMode;
 use crate::kinematics::ARM_DOF;
 use crate::sim::Sim;
-use crate::solver::Solver;
-use crate::state::{Evaluation, ObjectState};
+use crate::solver::{Phase, Solver};
+use crate::state::{Evaluation, ObjectState, TaskState};
 
 /// Geom group of goal markers that ManiSkill hides from sensor images (PickCube's goal
 /// sphere). `mujoco::RenderOptions::default()` leaves it off; turn it on to show the marker
@@ -124,6 +124,9 @@ pub struct TaskEntry {
     /// Control steps the scripted solver is given per episode (its documented budget; the
     /// task's own `max_episode_steps` is ManiSkill's and may be shorter).
     pub solver_budget: usize,
+    /// The solver's phase read from the task state alone, for controllers that have no
+    /// phase of their own (a learned policy's phase input); `None` where no rule is written.
+    pub phase_rule: Option<fn(&TaskState) -> Phase>,
 }
 
 impl TaskEntry {

@@ -19,7 +19,7 @@ use tasks::{ControlMode, ShiftedEnv};
 use super::streams::{Purpose, episode_seeds, rng};
 use super::{KindDoc, Protocol, ProtocolKind};
 use crate::EvalError;
-use crate::deploy::{TaskProbes, run_episode_with};
+use crate::deploy::{MakeController, Scripted, TaskProbes, run_episode_by};
 use crate::perception::{Perception, PerceptionStats, Sensing, StatePerception, VisionPerception};
 use crate::rules::{
     self, CALIBRATION_MAX_ZERO_SHOT, CALIBRATION_MIN_OWN_INVERSE, ComposeVsOracle, DecisionRule,
@@ -80,6 +80,9 @@ pub(super) struct Fitted {
     pub(super) probes: TaskProbes,
     pub(super) fits: SingleFits,
     pub(super) episodes: Vec<u64>,
+    /// What acts in every closed loop of the seed: the scripted solver, or a learned policy
+    /// (the BC kinds). The probes and fits always run the scripted solver.
+    pub(super) controller: Arc<dyn MakeController>,
 }
 
 /// The sampled ShiftSpec and the single-factor fits of one seed of a residual-probe
@@ -167,6 +170,7 @@ impl Fitted {
             probes,
             fits,
             episodes: episode_seeds(seed, Purpose::Episodes, protocol.common.episodes_per_mix),
+            controller: Arc::new(Scripted),
         })
     }
 
@@ -238,10 +242,12 @@ impl Fitted {
         // Every scoring's success and what the perception measured in it, in order.
         let log: RefCell<Vec<(f64, PerceptionStats)>> = RefCell::new(Vec::new());
         let perception = &mut self.perception;
+        let controller = self.controller.clone();
         let mut score = |correction: &Correction| -> Result<f64, EvalError> {
             let success = success_rate(
                 &mut env,
                 perception.as_mut(),
+                controller.as_ref(),
                 correction,
                 &episodes,
                 diverged,
@@ -348,9 +354,11 @@ impl Fitted {
         for factor in Factor::ALL {
             let mut env = self.deployment(protocol, factor.mask())?;
             let perception = self.perception.as_mut();
+            let controller = self.controller.as_ref();
             let zero_shot = success_rate(
                 &mut env,
                 perception,
+                controller,
                 &Correction::identity(),
                 &self.episodes,
                 diverged,
@@ -359,6 +367,7 @@ impl Fitted {
             let own_inverse = success_rate(
                 &mut env,
                 perception,
+                controller,
                 &own.correction,
                 &self.episodes,
                 diverged,
@@ -598,13 +607,14 @@ pub(super) fn validate_probes(protocol: &Protocol, table: &str) -> Result<(), Ev
 pub(super) fn success_rate(
     env: &mut ShiftedEnv,
     perception: &mut dyn Perception,
+    controller: &dyn MakeController,
     correction: &Correction,
     seeds: &[u64],
     diverged: &mut Vec<String>,
 ) -> Result<f64, EvalError> {
     let mut wins = 0;
     for &s in seeds {
-        let episode = run_episode_with(env, perception, correction, s)?;
+        let episode = run_episode_by(env, perception, controller, correction, s)?;
         if let Some(reason) = episode.diverged {
             diverged.push(format!("episode {s}: {reason}"));
         }

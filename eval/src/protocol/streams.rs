@@ -27,6 +27,13 @@ pub enum Purpose {
     GateTrain(Mask),
     /// The gate's residuals on one deployment, which it is scored and routed on (IGA).
     Gate(Mask),
+    /// The source solver episodes a behaviour-cloning policy is trained on (seeded by the
+    /// training seed, not a protocol seed: one policy serves every seed).
+    BcDemos,
+    /// The source episodes a trained policy's own success is measured on.
+    BcSourceEval,
+    /// The scripted episodes one deployment's adaptation demonstrations come from (BC adapt).
+    BcAdaptDemos(Mask),
 }
 
 fn mask_index(mask: Mask) -> u64 {
@@ -54,6 +61,9 @@ impl Purpose {
             Purpose::Oracle(mask) => 32 + mask_index(mask),
             Purpose::GateTrain(mask) => 48 + mask_index(mask),
             Purpose::Gate(mask) => 64 + mask_index(mask),
+            Purpose::BcDemos => 80,
+            Purpose::BcSourceEval => 81,
+            Purpose::BcAdaptDemos(mask) => 96 + mask_index(mask),
         }
     }
 
@@ -65,6 +75,8 @@ impl Purpose {
         out.extend(Mask::EVERY.map(Purpose::Oracle));
         out.extend(Mask::EVERY.map(Purpose::GateTrain));
         out.extend(Mask::EVERY.map(Purpose::Gate));
+        out.extend([Purpose::BcDemos, Purpose::BcSourceEval]);
+        out.extend(Mask::EVERY.map(Purpose::BcAdaptDemos));
         out
     }
 }

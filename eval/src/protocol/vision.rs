@@ -156,6 +156,7 @@ pub(super) fn run_seed_sensing(
     let success = success_rate(
         &mut source,
         fitted.perception.as_mut(),
+        fitted.controller.as_ref(),
         &Correction::identity(),
         &fitted.episodes,
         &mut result.diverged,

@@ -30,6 +30,7 @@ pub(crate) const ENTRY: TaskEntry = TaskEntry {
     build: PickCube::build,
     solver: |mode, sim| Box::new(PickCubeSolver::new(mode, sim)) as Box<dyn crate::solver::Solver>,
     solver_budget: 80,
+    phase_rule: Some(solver::phase_rule),
 };
 
 /// Half the cube edge (m).

@@ -7,6 +7,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 use crate::controller::ControlMode;
 use crate::sim::Sim;
 use crate::solver::{CLOSE, GraspPlan, Mover, OPEN, Phase, Solver, distance, rotation_error};
+use crate::pick_cube::CUBE_HALF_SIZE;
 use crate::state::TaskState;
 
 /// Height above the cube centre of the approach pose (ManiSkill's grasp ∘ (0, 0, −0.05)).
@@ -15,6 +16,61 @@ const APPROACH_HEIGHT: f64 = 0.05;
 const LIFT_HEIGHT: f64 = 0.06;
 /// Control steps the gripper is given to close.
 const CLOSE_STEPS: usize = 4;
+
+/// The phase read from the state alone (a learned controller's phase input): the FSM's own
+/// transition tests, without its step counters.
+///
+/// - The cube counts as held when the fingers are closed past the open width and the TCP is
+///   within 2 cm of the cube's centre.
+/// - Held: below the lift height it is [`Phase::Grasp`] while the fingers are still wider
+///   than the cube (closing) and [`Phase::Lift`] after; at or above it, [`Phase::Hold`]
+///   once the cube is within 5 mm of the goal, else [`Phase::Move`].
+/// - Not held: [`Phase::Grasp`] within 7 mm of the cube's centre (where the FSM closes),
+///   [`Phase::Descend`] within 1.5 cm of the cube's vertical and below the approach pose's
+///   height plus 1.5 cm, else [`Phase::Approach`].
+///
+/// It ignores the FSM's orientation tests and its 20-step descend timeout, so it can
+/// disagree with the FSM near a transition; `eval/tests/bc.rs` measures how often.
+pub fn phase_rule(state: &TaskState) -> Phase {
+    let Some(cube) = state.object("cube") else {
+        return Phase::Approach;
+    };
+    let cube_pos = Vector3::from(cube.pos);
+    let tcp = Vector3::from(state.tcp_pos);
+    let opening = state.gripper_opening();
+    let held = opening < HELD_OPENING && (tcp - cube_pos).norm() < HELD_DISTANCE;
+    if held {
+        if tcp.z < LIFT_HEIGHT - 0.01 {
+            return if opening > 2.0 * CUBE_HALF_SIZE + CLOSING_MARGIN {
+                Phase::Grasp
+            } else {
+                Phase::Lift
+            };
+        }
+        let goal = state.goal.map_or(cube_pos, Vector3::from);
+        return if (cube_pos - goal).norm() < 0.005 {
+            Phase::Hold
+        } else {
+            Phase::Move
+        };
+    }
+    if (tcp - cube_pos).norm() < 0.007 {
+        return Phase::Grasp;
+    }
+    let horizontal = ((tcp.x - cube_pos.x).powi(2) + (tcp.y - cube_pos.y).powi(2)).sqrt();
+    if horizontal < 0.015 && tcp.z < cube_pos.z + APPROACH_HEIGHT + 0.015 {
+        Phase::Descend
+    } else {
+        Phase::Approach
+    }
+}
+
+/// Finger opening (m) below which the gripper counts as closing or closed (open is 0.08).
+const HELD_OPENING: f64 = 0.07;
+/// Largest TCP-to-cube distance (m) at which a closed gripper holds the cube.
+const HELD_DISTANCE: f64 = 0.02;
+/// Fingers wider than the cube by more than this (m) are still closing.
+const CLOSING_MARGIN: f64 = 0.004;
 
 /// The PickCube state machine.
 #[derive(Debug, Clone)]

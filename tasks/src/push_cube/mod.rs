@@ -29,6 +29,7 @@ pub(crate) const ENTRY: TaskEntry = TaskEntry {
     build: PushCube::build,
     solver: |mode, sim| Box::new(PushCubeSolver::new(mode, sim)) as Box<dyn crate::solver::Solver>,
     solver_budget: 60,
+    phase_rule: None,
 };
 
 pub const CUBE_HALF_SIZE: f64 = 0.02;

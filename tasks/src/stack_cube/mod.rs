@@ -31,6 +31,7 @@ pub(crate) const ENTRY: TaskEntry = TaskEntry {
     build: StackCube::build,
     solver: |mode, sim| Box::new(StackCubeSolver::new(mode, sim)) as Box<dyn crate::solver::Solver>,
     solver_budget: 120,
+    phase_rule: None,
 };
 
 pub const CUBE_HALF_SIZE: f64 = 0.02;
