@@ -321,11 +321,20 @@ pub enum ArmKind {
     /// Composition with the observation inverse of the true shift instead of the fitted one
     /// (the vision protocols' reference for the observation fit).
     VisionOracleObs,
+    /// Behaviour cloning on demonstrations pooled from the three single-factor deployments,
+    /// deployed with no correction (a fair non-algebraic adaptation).
+    BcPooledSingles,
+    /// One BC head per single-factor deployment, their commands averaged, no correction (a
+    /// fair non-algebraic adaptation).
+    BcHeadAverage,
+    /// The source BC policy finetuned on demonstrations from the held-out mix itself: it uses
+    /// held-out labels, so it is a disclosed upper bound, never a baseline of a decision.
+    BcTargetFinetune,
     OracleMixed,
 }
 
 impl ArmKind {
-    pub const ALL: [ArmKind; 14] = [
+    pub const ALL: [ArmKind; 17] = [
         ArmKind::ZeroShot,
         ArmKind::BestSingle,
         ArmKind::ParamAverage,
@@ -339,6 +348,9 @@ impl ArmKind {
         ArmKind::IgaLearned,
         ArmKind::IgaOracleSparse,
         ArmKind::VisionOracleObs,
+        ArmKind::BcPooledSingles,
+        ArmKind::BcHeadAverage,
+        ArmKind::BcTargetFinetune,
         ArmKind::OracleMixed,
     ];
 
@@ -358,6 +370,9 @@ impl ArmKind {
             ArmKind::IgaLearned => "iga_learned",
             ArmKind::IgaOracleSparse => "iga_oracle_sparse",
             ArmKind::VisionOracleObs => "vision_oracle_obs",
+            ArmKind::BcPooledSingles => "bc_pooled_singles",
+            ArmKind::BcHeadAverage => "bc_head_average",
+            ArmKind::BcTargetFinetune => "bc_target_finetune",
             ArmKind::OracleMixed => "oracle_mixed",
         }
     }

@@ -30,7 +30,8 @@ use tasks::solver::{Phase, Solver};
 use tasks::{ControlMode, ShiftedEnv, TaskState};
 
 use crate::EvalError;
-use crate::deploy::{MakeController, RecordedStep, Scripted, record_episode};
+use crate::deploy::{MakeController, RecordedStep, Recording, Scripted, record_episode};
+use rand::SeedableRng;
 use crate::perception::{Perception, StatePerception};
 
 /// Numbers [`features`] gives.
@@ -211,11 +212,14 @@ impl Demos {
 
 /// Runs `controller` (the scripted solver, for demonstrations) with `correction` on `env`
 /// over `episodes`, keeping the successful episodes' steps. The projected-pixel perception.
+/// `noise` is [`Recording::noise`], drawn from a stream seeded by `noise_seed`.
 pub fn collect(
     env: &mut ShiftedEnv,
     controller: &dyn MakeController,
     correction: &Correction,
     episodes: &[u64],
+    noise: f64,
+    noise_seed: u64,
 ) -> Result<Demos, EvalError> {
     let mut demos = Demos {
         steps: Vec::new(),
@@ -223,16 +227,23 @@ pub fn collect(
         kept: 0,
     };
     let mut perception = StatePerception;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(noise_seed);
     for &seed in episodes {
         let mut steps = Vec::new();
+        let mut recording = Recording {
+            steps: &mut steps,
+            noise,
+            rng: rng.clone(),
+        };
         let episode = record_episode(
             env,
             &mut perception as &mut dyn Perception,
             controller,
             correction,
             seed,
-            Some(&mut steps),
+            Some(&mut recording),
         )?;
+        rng = recording.rng;
         if episode.success {
             demos.kept += 1;
             demos.steps.extend(steps);
@@ -241,13 +252,13 @@ pub fn collect(
     Ok(demos)
 }
 
-/// [`collect`] with the scripted solver.
+/// [`collect`] with the scripted solver and no noise.
 pub fn collect_scripted(
     env: &mut ShiftedEnv,
     correction: &Correction,
     episodes: &[u64],
 ) -> Result<Demos, EvalError> {
-    collect(env, &Scripted, correction, episodes)
+    collect(env, &Scripted, correction, episodes, 0.0, 0)
 }
 
 /// Success of `controller` on `env` with no correction over `episodes`.

@@ -420,6 +420,9 @@ struct TaskPlant<'a> {
     record: Option<Vec<(TaskState, Vec<f64>)>>,
     /// This step's uncorrected perception, until the step's command arrives.
     raw: Option<TaskState>,
+    /// Execution noise ([`Recording::noise`]) and its stream.
+    noise: f64,
+    noise_rng: Option<rand_chacha::ChaCha8Rng>,
 }
 
 impl ClosedLoopPlant for TaskPlant<'_> {
@@ -448,6 +451,18 @@ impl ClosedLoopPlant for TaskPlant<'_> {
         if let (Some(record), Some(raw)) = (self.record.as_mut(), self.raw.take()) {
             record.push((raw, command.to_vec()));
         }
+        let mut noisy;
+        let command = match self.noise_rng.as_mut() {
+            Some(rng) if self.noise > 0.0 => {
+                noisy = command.to_vec();
+                let half = self.noise * 3f64.sqrt();
+                for a in noisy.iter_mut().take(CORRECTED_DIM) {
+                    *a = (*a + rng.random_range(-half..=half)).clamp(-1.0, 1.0);
+                }
+                &noisy[..]
+            }
+            _ => command,
+        };
         match self.env.step(command) {
             Ok((outcome, _)) => Ok(PlantStatus {
                 done: outcome.terminated,
@@ -518,6 +533,18 @@ pub fn run_episode_by(
     record_episode(env, perception, controller, correction, seed, None)
 }
 
+/// What a recorded episode keeps, and the execution noise it runs under.
+#[derive(Debug)]
+pub struct Recording<'a> {
+    pub steps: &'a mut Vec<RecordedStep>,
+    /// Uniform noise of this standard deviation is added to each motion entry (the first
+    /// [`CORRECTED_DIM`]) of the command the deployment executes, while the step records the
+    /// command without it: demonstrations that visit states off the solver's own path, each
+    /// labelled with what the solver asked for there (DART's noise injection). 0 for none.
+    pub noise: f64,
+    pub rng: rand_chacha::ChaCha8Rng,
+}
+
 /// One step of a recorded episode: what the controller would have perceived with no
 /// observation correction (the deployment's own observation space), the controller's phase
 /// after acting, and the command the deployment executed (after every correction).
@@ -535,18 +562,22 @@ pub fn record_episode(
     controller: &dyn MakeController,
     correction: &Correction,
     seed: u64,
-    record: Option<&mut Vec<RecordedStep>>,
+    record: Option<&mut Recording<'_>>,
 ) -> Result<Episode, CsaError> {
     let mut solver = controller.make(env.env());
     // The solver's documented budget (the task file states it), not ManiSkill's 50 steps.
     let budget = env.env().entry().solver_budget;
     let recording = record.is_some();
+    let noise = record.as_ref().map_or(0.0, |r| r.noise);
+    let noise_rng = record.as_ref().map(|r| r.rng.clone());
     let mut plant = TaskPlant {
         env,
         perception,
         diverged: None,
         record: recording.then(Vec::new),
         raw: None,
+        noise,
+        noise_rng,
     };
     let phases = std::cell::RefCell::new(Vec::new());
     let mut controller = |seen: &TaskState, led: &[f64]| {
@@ -559,7 +590,10 @@ pub fn record_episode(
     let outcome =
         csa_core::probe::run_episode(&mut plant, &mut controller, correction, seed, budget)?;
     if let (Some(out), Some(steps)) = (record, plant.record.take()) {
-        out.extend(
+        if let Some(rng) = plant.noise_rng.take() {
+            out.rng = rng;
+        }
+        out.steps.extend(
             steps
                 .into_iter()
                 .zip(phases.into_inner())

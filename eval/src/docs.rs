@@ -18,9 +18,11 @@ pub fn write_docs(
     configs_dir: &Path,
     docs_dir: &Path,
 ) -> Result<Vec<PathBuf>, EvalError> {
+    // Kinds may share a document (the BC kinds): protocols are grouped by the file, and the
+    // first protocol's kind writes the preamble and the overview.
     let mut by_kind: BTreeMap<&'static str, Vec<Protocol>> = BTreeMap::new();
     for p in protocol::load_all(configs_dir)? {
-        by_kind.entry(p.kind().name()).or_default().push(p);
+        by_kind.entry(p.kind().doc().file).or_default().push(p);
     }
     let mut written = Vec::new();
     for protocols in by_kind.values() {
@@ -49,7 +51,7 @@ pub fn write_docs(
                 let _ = writeln!(text, "## {}\n\nNot run yet.\n", p.id());
                 continue;
             };
-            text += &kind.doc_section(summary, p);
+            text += &p.kind().doc_section(summary, p);
             text += &sweeps_section(results_root, p)?;
         }
         let out = docs_dir.join(doc.file);

@@ -15,12 +15,15 @@ pub const MAX_GAP_TO_ORACLE: f64 = 0.05;
 pub const MIN_GAIN_OVER_NON_COMPOSITIONAL: f64 = 0.08;
 
 /// Arms that see the same singles but do not compose: the baselines composition must beat
-/// (those a kind runs; `policy_only` is the delay protocols').
-pub const NON_COMPOSITIONAL: [ArmKind; 4] = [
+/// (those a kind runs; `policy_only` is the delay protocols', the two BC adaptations the
+/// `bc_adapt` kind's). `bc_target_finetune` is not among them: it uses held-out labels.
+pub const NON_COMPOSITIONAL: [ArmKind; 6] = [
     ArmKind::ZeroShot,
     ArmKind::BestSingle,
     ArmKind::ParamAverage,
     ArmKind::PolicyOnly,
+    ArmKind::BcPooledSingles,
+    ArmKind::BcHeadAverage,
 ];
 
 /// Arms that deploy the same correction whatever the mix: the baselines a gate must beat.

@@ -238,7 +238,7 @@ impl ProtocolKind for Delay {
         section(summary, protocol)
     }
 
-    fn figures(&self, summary: &Summary, dir: &Path) -> Result<(), EvalError> {
+    fn outputs(&self, _: &Protocol, summary: &Summary, dir: &Path) -> Result<(), EvalError> {
         crate::figure::delay_stress(summary, &dir.join("stress.png"))
     }
 }

@@ -11,6 +11,8 @@
 //! What it does not do: no printing (the binaries report), no thread pool of its own (the
 //! caller's rayon pool runs the seeds).
 
+pub mod bc;
+pub mod bc_adapt;
 pub mod delay;
 pub mod iga;
 pub mod l1;
@@ -86,8 +88,15 @@ pub trait ProtocolKind: Sync + std::fmt::Debug {
         None
     }
 
-    /// Figures beyond the success bars every kind gets, drawn into the run folder `dir`.
-    fn figures(&self, _summary: &Summary, _dir: &Path) -> Result<(), EvalError> {
+    /// Outputs beyond the summary, table and success bars every kind gets, written into the
+    /// run folder `dir` at the merge: figures (the delay kind's stress panels), files (the BC
+    /// kinds' policy).
+    fn outputs(
+        &self,
+        _protocol: &Protocol,
+        _summary: &Summary,
+        _dir: &Path,
+    ) -> Result<(), EvalError> {
         Ok(())
     }
 }
@@ -100,12 +109,14 @@ pub struct KindDoc {
 }
 
 /// Every registered kind.
-pub static KINDS: [&dyn ProtocolKind; 5] = [
+pub static KINDS: [&dyn ProtocolKind; 7] = [
     &residual::Residual,
     &iga::Iga,
     &delay::Delay,
     &vision::Vision,
     &l1::L1,
+    &bc::Bc,
+    &bc_adapt::BcAdapt,
 ];
 
 /// The kind named `name`; the error lists the registered ones.
@@ -122,6 +133,8 @@ pub enum KindConfig {
     Delay(delay::DelayConfig),
     Vision(vision::VisionConfig),
     L1(l1::L1Config),
+    Bc(bc::BcConfig),
+    BcAdapt(bc_adapt::BcAdaptConfig),
 }
 
 impl KindConfig {
@@ -133,6 +146,8 @@ impl KindConfig {
             KindConfig::Delay(c) => c.quick(),
             KindConfig::Vision(c) => c.quick(),
             KindConfig::L1(c) => c.quick(),
+            KindConfig::Bc(c) => c.quick(),
+            KindConfig::BcAdapt(c) => c.quick(),
         }
     }
 
@@ -145,6 +160,8 @@ impl KindConfig {
             KindConfig::Delay(c) => Some(&c.residual),
             KindConfig::Vision(c) => Some(&c.residual),
             KindConfig::L1(c) => Some(&c.residual),
+            KindConfig::Bc(c) => Some(&c.residual),
+            KindConfig::BcAdapt(c) => Some(&c.residual),
         }
     }
 
@@ -156,6 +173,8 @@ impl KindConfig {
             KindConfig::Delay(c) => Some(&mut c.residual),
             KindConfig::Vision(c) => Some(&mut c.residual),
             KindConfig::L1(c) => Some(&mut c.residual),
+            KindConfig::Bc(c) => Some(&mut c.residual),
+            KindConfig::BcAdapt(c) => Some(&mut c.residual),
         }
     }
 }
@@ -681,7 +700,7 @@ pub(crate) fn merge(protocol: &Protocol, dir: &ResultsDir) -> Result<Summary, Ev
     );
     dir.write_summary(&summary)?;
     crate::figure::success_bars(&summary, &dir.path().join("success.png"))?;
-    kind.figures(&summary, dir.path())?;
+    kind.outputs(protocol, &summary, dir.path())?;
     Ok(summary)
 }
 

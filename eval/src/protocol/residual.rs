@@ -497,7 +497,7 @@ fn fewshot_estimate(
 }
 
 /// The oracle's fit on the mix `mask`, probed from its own stream.
-fn oracle_fit(
+pub(super) fn oracle_fit(
     probes: &mut TaskProbes,
     protocol: &Protocol,
     seed: u64,

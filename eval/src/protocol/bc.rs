@@ -1,0 +1,459 @@
+//! The BC kind (DESIGN §6 `bc-thin`, `bc-nophase`, `bc-deep`, `bc-vision`; paper §V-E, P3):
+//! a behaviour-cloning policy trained on source demonstrations only replaces the scripted
+//! solver in every closed loop, under *frozen* CSA. The single-factor operators are fitted
+//! exactly as in `pick-residual` (probes along the scripted solver's trajectories), and
+//! nothing is refitted for the policy; every residual arm then deploys its corrections around
+//! the policy. The policy is trained once per protocol ([`source_policy`]: one training seed,
+//! its own demonstration episodes) and shared by every seed.
+//!
+//! With a `[bc.sensing]` table (`bc-vision`, P3-d) the cube and goal come from RGB-D +
+//! segmentation on observation-corrected frames, as in `pick-l1`; the policy was trained on
+//! the simulator's state.
+
+use std::fmt::Write as _;
+use std::path::Path;
+use std::sync::Arc;
+
+use csa_core::{ArmKind, Correction, Holdout, Mask};
+use models::{Architecture, Policy, TrainConfig};
+use serde::{Deserialize, Serialize};
+
+use super::residual::{
+    Fitted, Perceive, ResidualConfig, arm_table, calibration_part, validate_probes,
+};
+use super::streams::{Purpose, episode_seeds};
+use super::vision::validate_rendered;
+use super::{KindDoc, Protocol, ProtocolKind};
+use crate::EvalError;
+use crate::bc::{self, BcController, PhaseRule};
+use crate::perception::Sensing;
+use crate::rules::{ComposeVsOracle, DecisionRule, SinglesTable};
+use crate::summary::{SeedResult, Summary};
+
+/// The BC kind.
+#[derive(Debug, Clone, Copy)]
+pub struct Bc;
+
+/// The BC kind's settings (the config's `[bc]` table).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BcConfig {
+    /// Probes and fits, as in a residual protocol's `[residual]` table.
+    pub residual: ResidualConfig,
+    /// The policy and how it is trained.
+    pub policy: BcPolicyConfig,
+    /// Cube and goal from cameras, as an L1 protocol's `[l1.sensing]` (`bc-vision`); without
+    /// it, the projected-pixel state.
+    #[serde(default)]
+    pub sensing: Option<Sensing>,
+}
+
+/// A source-trained policy: its shape, its input and its training.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BcPolicyConfig {
+    pub architecture: Architecture,
+    /// The phase one-hot (from the task's phase rule) in the input.
+    pub phase_scaffold: bool,
+    /// Scripted source episodes recorded; the successful ones are kept.
+    pub demo_episodes: usize,
+    /// Execution noise on the demonstrations' motion entries, in action units (uniform, this
+    /// standard deviation; each step is labelled with the solver's noise-free command):
+    /// `eval::deploy::Recording::noise`. 0 for plain demonstrations.
+    #[serde(default)]
+    pub demo_noise: f64,
+    /// Source episodes the trained policy's own success is measured on.
+    pub source_eval_episodes: usize,
+    pub training: TrainConfig,
+}
+
+impl BcPolicyConfig {
+    pub(super) fn quick(&mut self) {
+        self.demo_episodes = self.demo_episodes.min(24);
+        self.source_eval_episodes = self.source_eval_episodes.min(4);
+        self.training.max_epochs = self.training.max_epochs.min(20);
+    }
+
+    /// Checks the settings against the task; `table` names them in errors.
+    pub(super) fn validate(&self, protocol: &Protocol, table: &str) -> Result<(), EvalError> {
+        if protocol.common.controller != tasks::ControlMode::PdEeDeltaPose {
+            return Err(protocol.bad(
+                "controller",
+                "the BC policies emit pd_ee_delta_pose commands".to_string(),
+            ));
+        }
+        let entry = tasks::task_entry(&protocol.common.task)
+            .map_err(|e| protocol.bad("task", e.to_string()))?;
+        if self.phase_scaffold && entry.phase_rule.is_none() {
+            return Err(protocol.bad(
+                &format!("{table}.phase_scaffold"),
+                format!(
+                    "{} has no phase rule (tasks' `TaskEntry::phase_rule`); set it false",
+                    protocol.common.task
+                ),
+            ));
+        }
+        if !(self.demo_noise >= 0.0 && self.demo_noise <= 1.0) {
+            return Err(protocol.bad(
+                &format!("{table}.demo_noise"),
+                format!("must be in [0, 1] (action units), got {}", self.demo_noise),
+            ));
+        }
+        for (field, value) in [
+            ("demo_episodes", self.demo_episodes),
+            ("source_eval_episodes", self.source_eval_episodes),
+        ] {
+            if value == 0 {
+                return Err(protocol.bad(&format!("{table}.{field}"), "must be at least 1"));
+            }
+        }
+        self.training.check().map_err(|e| match e {
+            models::ModelError::BadSetting { field, reason } => {
+                protocol.bad(&format!("{table}.training.{field}"), reason)
+            }
+            other => protocol.bad(&format!("{table}.training"), other.to_string()),
+        })
+    }
+
+    /// The phase rule the policy's input uses, if it has the scaffold.
+    pub(super) fn rule(&self, protocol: &Protocol) -> Option<PhaseRule> {
+        if !self.phase_scaffold {
+            return None;
+        }
+        tasks::task_entry(&protocol.common.task)
+            .ok()
+            .and_then(|e| e.phase_rule)
+    }
+}
+
+impl BcConfig {
+    pub(super) fn quick(&mut self) {
+        self.residual.quick();
+        self.policy.quick();
+    }
+}
+
+fn settings(protocol: &Protocol) -> &BcConfig {
+    match &protocol.settings {
+        super::KindConfig::Bc(c) => c,
+        _ => unreachable!("a bc protocol has bc settings"),
+    }
+}
+
+/// The residual arms, each around the policy.
+const ARMS: [ArmKind; 6] = [
+    ArmKind::ZeroShot,
+    ArmKind::BestSingle,
+    ArmKind::ParamAverage,
+    ArmKind::Compose,
+    ArmKind::ComposeFewshot,
+    ArmKind::OracleMixed,
+];
+
+/// A policy trained on source demonstrations, with what its training saw and did.
+#[derive(Debug)]
+pub struct SourcePolicy {
+    pub policy: Policy,
+    pub controller: BcController,
+    pub demo_episodes: usize,
+    pub demos_kept: usize,
+    pub demo_steps: usize,
+    /// Share of demonstration steps on which the phase rule gives the solver's phase.
+    pub phase_agreement: f64,
+    /// The policy alone on the source deployment, over `source_eval_episodes`.
+    pub source_success: f64,
+}
+
+/// The policy `config` describes for `protocol`'s task, trained once per process and
+/// settings ([`bc::memoized`]): demonstrations of the scripted solver on the source
+/// deployment (episodes from the training seed's own stream), the successful ones kept.
+pub fn source_policy(
+    protocol: &Protocol,
+    config: &BcPolicyConfig,
+) -> Result<Arc<SourcePolicy>, EvalError> {
+    let key = serde_json::to_string(&(
+        &protocol.common.task,
+        protocol.common.robot.map(tasks::RobotVariant::name),
+        protocol.common.controller.name(),
+        config,
+    ))
+    .map_err(|e| EvalError::Bc(e.to_string()))?;
+    bc::memoized(&key, || {
+        let scene = protocol.load_scene()?;
+        let mut env = tasks::ShiftedEnv::with_source(
+            &protocol.common.task,
+            scene,
+            protocol.env_options(),
+            &crate::deploy::source_spec(),
+        )?;
+        let seed = config.training.seed;
+        let demos = bc::collect(
+            &mut env,
+            &crate::deploy::Scripted,
+            &Correction::identity(),
+            &episode_seeds(seed, Purpose::BcDemos, config.demo_episodes),
+            config.demo_noise,
+            super::streams::stream_seed(seed, Purpose::BcDemos),
+        )?;
+        let rule = config.rule(protocol);
+        let data = demos.dataset(rule)?;
+        let notes = format!(
+            "{} source demonstrations ({} of {} episodes kept); inputs: eval::bc::input, \
+             phase scaffold {}",
+            protocol.common.task, demos.kept, demos.episodes, config.phase_scaffold
+        );
+        let (policy, _) = Policy::train(&data, &config.architecture, &config.training, &notes)?;
+        let controller = BcController::new(vec![policy.clone()], rule)?;
+        let source_success = bc::success(
+            &mut env,
+            &controller,
+            &episode_seeds(seed, Purpose::BcSourceEval, config.source_eval_episodes),
+        )?;
+        let phase_agreement = tasks::task_entry(&protocol.common.task)
+            .ok()
+            .and_then(|e| e.phase_rule)
+            .map_or(f64::NAN, |r| demos.phase_agreement(r));
+        Ok(SourcePolicy {
+            policy,
+            controller,
+            demo_episodes: demos.episodes,
+            demos_kept: demos.kept,
+            demo_steps: demos.steps.len(),
+            phase_agreement,
+            source_success,
+        })
+    })
+}
+
+/// Extras every seed of a BC protocol carries about its source policy (the same on every
+/// seed).
+pub const SOURCE_SUCCESS: &str = "bc_source_success";
+pub const PHASE_AGREEMENT: &str = "bc_phase_agreement";
+pub const DEMOS_KEPT: &str = "bc_demos_kept";
+pub const DEMO_EPISODES: &str = "bc_demo_episodes";
+pub const DEMO_STEPS: &str = "bc_demo_steps";
+pub const PARAMETERS: &str = "bc_parameters";
+pub const BEST_EPOCH: &str = "bc_best_epoch";
+pub const VALIDATION_LOSS: &str = "bc_validation_loss";
+
+pub(super) fn record_policy(result: &mut SeedResult, source: &SourcePolicy) {
+    let meta = source.policy.meta();
+    for (key, value) in [
+        (SOURCE_SUCCESS, source.source_success),
+        (PHASE_AGREEMENT, source.phase_agreement),
+        (DEMOS_KEPT, source.demos_kept as f64),
+        (DEMO_EPISODES, source.demo_episodes as f64),
+        (DEMO_STEPS, source.demo_steps as f64),
+        (PARAMETERS, meta.parameters as f64),
+        (BEST_EPOCH, meta.report.best_epoch as f64),
+        (VALIDATION_LOSS, meta.report.validation_loss),
+    ] {
+        result.extras.insert(key.into(), value);
+    }
+}
+
+/// Writes the policy (`policy.safetensors`) and what it says of itself and its data
+/// (`policy.json`: sizes, normalization, training settings and report, the dataset's hash,
+/// the demonstrations' counts) into `dir/policy/`.
+pub(super) fn write_policy(dir: &Path, source: &SourcePolicy) -> Result<(), EvalError> {
+    let folder = dir.join("policy");
+    std::fs::create_dir_all(&folder).map_err(EvalError::io(&folder))?;
+    source.policy.save(&folder.join("policy.safetensors"))?;
+    let json = serde_json::json!({
+        "meta": source.policy.meta(),
+        "demonstrations": {
+            "episodes": source.demo_episodes,
+            "kept": source.demos_kept,
+            "steps": source.demo_steps,
+            "phase_rule_agreement": source.phase_agreement,
+        },
+        "source_success": source.source_success,
+    });
+    let path = folder.join("policy.json");
+    let text = serde_json::to_string_pretty(&json).map_err(EvalError::encode(&path, "policy"))?;
+    crate::results::write_atomic(&path, format!("{text}\n").as_bytes())
+}
+
+fn perceive(protocol: &Protocol) -> Perceive {
+    match &settings(protocol).sensing {
+        Some(s) => Perceive::Vision(Sensing {
+            show_goal_marker: true,
+            ..s.clone()
+        }),
+        None => Perceive::State,
+    }
+}
+
+/// One seed's fits (the scripted solver's probes) with the source policy in every closed
+/// loop.
+fn fitted(protocol: &Protocol, seed: u64) -> Result<(Fitted, Arc<SourcePolicy>), EvalError> {
+    let c = settings(protocol);
+    let source = source_policy(protocol, &c.policy)?;
+    let mut fitted = Fitted::sensing(protocol, seed, perceive(protocol))?;
+    fitted.controller = Arc::new(source.controller.clone());
+    Ok((fitted, source))
+}
+
+impl ProtocolKind for Bc {
+    fn name(&self) -> &'static str {
+        "bc"
+    }
+
+    fn validate(&self, protocol: &Protocol) -> Result<(), EvalError> {
+        let c = settings(protocol);
+        match &c.sensing {
+            Some(sensing) => {
+                validate_rendered(protocol, "bc.residual")?;
+                let scene = protocol.load_scene()?;
+                sensing
+                    .check(&scene)
+                    .map_err(|reason| protocol.bad("bc.sensing", reason))?;
+            }
+            None => validate_probes(protocol, "bc.residual")?,
+        }
+        c.policy.validate(protocol, "bc.policy")
+    }
+
+    fn sensing(&self, protocol: &Protocol) -> Option<Sensing> {
+        match perceive(protocol) {
+            Perceive::Vision(s) => Some(s),
+            Perceive::State => None,
+        }
+    }
+
+    fn arms(&self) -> &'static [ArmKind] {
+        &ARMS
+    }
+
+    fn held_out(&self) -> &'static [Mask] {
+        &Holdout::HELD_OUT
+    }
+
+    fn run_seed(
+        &self,
+        protocol: &Protocol,
+        seed: u64,
+        mixes: &[Mask],
+    ) -> Result<SeedResult, EvalError> {
+        let (mut fitted, source) = fitted(protocol, seed)?;
+        let mut result = fitted.seed_result(protocol, seed)?;
+        record_policy(&mut result, &source);
+        for &mask in mixes {
+            fitted.run_mix(
+                protocol,
+                seed,
+                mask,
+                &mut result,
+                &mut |_, _| Ok(Vec::new()),
+            )?;
+        }
+        Ok(result)
+    }
+
+    fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
+        let (mut fitted, _) = fitted(protocol, seed)?;
+        fitted.singles(protocol, &mut Vec::new())
+    }
+
+    fn decision(&self) -> &'static dyn DecisionRule {
+        &ComposeVsOracle
+    }
+
+    fn doc(&self) -> KindDoc {
+        KindDoc {
+            file: MAINTRACK_DOC,
+            preamble: PREAMBLE.to_string(),
+        }
+    }
+
+    fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String {
+        let mut out = format!("## {}\n\n", summary.protocol);
+        out += &policy_text(summary, &settings(protocol).policy, protocol);
+        if let Some(s) = &settings(protocol).sensing {
+            let _ = writeln!(
+                out,
+                "Perception: cube from {:?}, goal from {:?}, grasp from {:?} \
+                 (`[bc.sensing]`, as in `pick-l1`); the policy was trained on the simulator's \
+                 state.\n",
+                s.object_cameras, s.goal_cameras, s.grasp
+            );
+        }
+        out += &calibration_part(summary, protocol);
+        out += &arm_table(summary, protocol);
+        out
+    }
+
+    fn outputs(&self, protocol: &Protocol, _summary: &Summary, dir: &Path) -> Result<(), EvalError> {
+        write_policy(dir, source_policy(protocol, &settings(protocol).policy)?.as_ref())
+    }
+}
+
+/// The document the BC kinds (and the other main-track upgrades) report in.
+pub(super) const MAINTRACK_DOC: &str = "CSA_MAINTRACK_UPGRADE.md";
+
+/// One policy's description, from the config and the summary's extras.
+pub(super) fn policy_text(summary: &Summary, config: &BcPolicyConfig, protocol: &Protocol) -> String {
+    let x = |k: &str| summary.extras_mean.get(k).copied().unwrap_or(f64::NAN);
+    let a = &config.architecture;
+    format!(
+        "Policy: MLP, hidden {:?}{}, {} parameters; input `eval::bc::input` ({} numbers{}); \
+         trained on {} of {} scripted source episodes ({} steps), Adam lr {}, batch {}, best \
+         epoch {} of at most {} (validation loss {:.4}, standardized). Source success \
+         (the policy alone, {} episodes): **{:.2}**. Phase rule agreement with the FSM on the \
+         demonstrations: {:.2}. Policy file: `results/{}/main/policy/`.\n\n",
+        a.hidden,
+        if a.layer_norm { " with layer norm" } else { "" },
+        x(PARAMETERS),
+        bc::FEATURES + if config.phase_scaffold { bc::PHASES.len() } else { 0 },
+        if config.phase_scaffold { ", phase scaffold" } else { ", no phase" },
+        x(DEMOS_KEPT),
+        x(DEMO_EPISODES),
+        x(DEMO_STEPS),
+        config.training.learning_rate,
+        config.training.batch_size,
+        x(BEST_EPOCH),
+        config.training.max_epochs,
+        x(VALIDATION_LOSS),
+        config.source_eval_episodes,
+        x(SOURCE_SUCCESS),
+        x(PHASE_AGREEMENT),
+        protocol.id(),
+    )
+}
+
+pub(super) const PREAMBLE: &str = "\
+# Main-track upgrades: learned controllers under frozen CSA
+
+Generated by `cargo xtask reproduce` from `results/<protocol>/main/summary.json`; do not edit. \
+Every number in the *ours* columns is measured by this code on MuJoCo 2.2.2; the *paper* column \
+is the paper's (ManiSkill, PhysX; §V-E, Table V). Arms, statistics and the Go/No-Go rule are the \
+residual protocols' (`docs/CSA_RESIDUAL.md`).
+
+**The claim** (P3): a behaviour-cloning policy trained on source demonstrations only still needs \
+composed CSA corrections under held-out mixes, and fair non-algebraic adaptations do not close \
+the gap.
+
+- **Policy** (`models::Policy`, candle on the CPU): an MLP from `eval::bc::input` to the \
+`pd_ee_delta_pose` command, clipped to [−1, 1]. The input is the perceived TCP position and \
+orientation (two rotation-matrix columns), the gripper opening, the cube's centre and its offset \
+from the TCP, the cube's yaw relative to the TCP's folded into a quarter turn, the goal and the \
+cube's offset to it (23 numbers); with the *phase scaffold* a one-hot of the phase follows (6 \
+numbers). Inputs and targets are standardized on the training split; weights start from a \
+seeded uniform draw; Adam on the mean squared error with a seeded shuffle; early stopping on a \
+10% validation split keeps the best epoch. Training is bit-identical at 1 and 2 threads \
+(`models/tests/policy.rs`).
+- **Phase rule**: the policy cannot read the FSM's internal state, so its phase input comes from \
+PickCube's `phase_rule` (tasks), the FSM's own transition tests on the perceived state without \
+its step counters: held (fingers closed past the open width, TCP within 2 cm of the cube) → \
+grasp while still closing below the lift height, lift after it, move above it (hold within 5 mm \
+of the goal); not held → grasp within 7 mm of the cube's centre, descend within 1.5 cm of its \
+vertical below the approach height plus 1.5 cm, else approach. Training and deployment both use \
+the rule.
+- **Demonstrations**: the scripted solver on the source deployment, episodes from their own \
+stream, the successful ones kept; each step's perceived state and the command executed.
+- **Frozen CSA**: the single-factor operators are fitted exactly as in `pick-residual`, on \
+probes along the scripted solver's trajectories, and not refitted for the policy; every arm \
+deploys its corrections around the policy in place of the FSM. The single-factor table is the \
+policy's under those operators.
+
+";

@@ -1,0 +1,288 @@
+//! The BC-adapt kind (DESIGN §6 `bc-adapt`; paper §V-E, "P3 adapt"): the fair non-algebraic
+//! adaptations of a learned controller, each an arm beside composition under frozen CSA.
+//!
+//! Per seed, on top of the BC kind's arms (the source policy `bc-thin` trains, with every
+//! residual correction around it):
+//!
+//! - **`bc_pooled_singles`**: one policy trained on demonstrations pooled from the three
+//!   single-factor deployments. Each single's demonstrations are the scripted solver with that
+//!   single's own inverse deployed, recorded in the deployment's own observation and command
+//!   spaces (the perceived state before any correction, the command the deployment executed),
+//!   so the policy learns to act in the shifted spaces directly. Deployed with no correction.
+//! - **`bc_head_average`**: one policy (head) per single-factor deployment on the same
+//!   demonstrations, their commands averaged. No correction.
+//! - **`bc_target_finetune`**: the source policy finetuned on demonstrations from the
+//!   held-out mix itself (the scripted solver with the mix's oracle inverse). It uses
+//!   held-out labels, so it is a disclosed upper bound: reported, not deployable under the
+//!   claim, and not among the baselines of the Go/No-Go rule
+//!   ([`crate::rules::NON_COMPOSITIONAL`] leaves it out).
+//!
+//! The adaptation policies have the source policy's architecture, input and training
+//! settings; their demonstrations come from streams of their own per deployment.
+
+use std::sync::Arc;
+
+use csa_core::{ArmKind, Correction, Factor, Holdout, Mask, arms};
+use models::{Dataset, Policy, TrainConfig};
+use serde::{Deserialize, Serialize};
+
+use super::bc::{BcPolicyConfig, MAINTRACK_DOC, policy_text, record_policy, source_policy, write_policy};
+use super::residual::{
+    Fitted, ResidualConfig, arm_table, calibration_part, oracle_fit, success_rate,
+    validate_probes,
+};
+use super::streams::{Purpose, episode_seeds};
+use super::{KindDoc, Protocol, ProtocolKind};
+use crate::EvalError;
+use crate::bc::{self, BcController, COMMAND, FEATURES, PHASES};
+use crate::perception::StatePerception;
+use crate::rules::{ComposeVsOracle, DecisionRule, SinglesTable};
+use crate::summary::{SeedResult, Summary};
+
+/// The BC-adapt kind.
+#[derive(Debug, Clone, Copy)]
+pub struct BcAdapt;
+
+/// The kind's settings (the config's `[bc_adapt]` table).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BcAdaptConfig {
+    /// Probes and fits, as in a residual protocol's `[residual]` table.
+    pub residual: ResidualConfig,
+    /// The source policy, as a BC protocol's `[bc.policy]`.
+    pub policy: BcPolicyConfig,
+    /// The adaptation baselines' data and finetuning.
+    pub adapt: AdaptConfig,
+}
+
+/// How the adaptation baselines get their data.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AdaptConfig {
+    /// Scripted episodes recorded per deployment (each single, and each held-out mix for the
+    /// finetune); the successful ones are kept.
+    pub demo_episodes: usize,
+    /// The target-mix finetune's training, from the source policy's weights.
+    pub finetune: TrainConfig,
+}
+
+impl BcAdaptConfig {
+    pub(super) fn quick(&mut self) {
+        self.residual.quick();
+        self.policy.quick();
+        self.adapt.demo_episodes = self.adapt.demo_episodes.min(6);
+        self.adapt.finetune.max_epochs = self.adapt.finetune.max_epochs.min(10);
+    }
+}
+
+fn settings(protocol: &Protocol) -> &BcAdaptConfig {
+    match &protocol.settings {
+        super::KindConfig::BcAdapt(c) => c,
+        _ => unreachable!("a bc_adapt protocol has bc_adapt settings"),
+    }
+}
+
+const ARMS: [ArmKind; 9] = [
+    ArmKind::ZeroShot,
+    ArmKind::BestSingle,
+    ArmKind::ParamAverage,
+    ArmKind::Compose,
+    ArmKind::ComposeFewshot,
+    ArmKind::BcPooledSingles,
+    ArmKind::BcHeadAverage,
+    ArmKind::BcTargetFinetune,
+    ArmKind::OracleMixed,
+];
+
+/// The extras key of the demonstrations kept on one deployment.
+pub fn demos_kept_key(mask: Mask) -> String {
+    format!("bc_adapt_demos_kept_{mask}")
+}
+
+/// Scripted episodes on `mask`'s deployment with `correction`, as a dataset of the source
+/// policy's input and the executed commands.
+fn demos(
+    fitted: &Fitted,
+    protocol: &Protocol,
+    seed: u64,
+    mask: Mask,
+    correction: &Correction,
+    result: &mut SeedResult,
+) -> Result<Dataset, EvalError> {
+    let c = settings(protocol);
+    let mut env = fitted.deployment(protocol, mask)?;
+    let demos = bc::collect_scripted(
+        &mut env,
+        correction,
+        &episode_seeds(seed, Purpose::BcAdaptDemos(mask), c.adapt.demo_episodes),
+    )?;
+    result
+        .extras
+        .insert(demos_kept_key(mask), demos.kept as f64 / demos.episodes as f64);
+    demos.dataset(c.policy.rule(protocol))
+}
+
+impl ProtocolKind for BcAdapt {
+    fn name(&self) -> &'static str {
+        "bc_adapt"
+    }
+
+    fn validate(&self, protocol: &Protocol) -> Result<(), EvalError> {
+        validate_probes(protocol, "bc_adapt.residual")?;
+        let c = settings(protocol);
+        c.policy.validate(protocol, "bc_adapt.policy")?;
+        if c.adapt.demo_episodes == 0 {
+            return Err(protocol.bad("bc_adapt.adapt.demo_episodes", "must be at least 1"));
+        }
+        c.adapt.finetune.check().map_err(|e| protocol.bad("bc_adapt.adapt.finetune", e.to_string()))
+    }
+
+    fn arms(&self) -> &'static [ArmKind] {
+        &ARMS
+    }
+
+    fn held_out(&self) -> &'static [Mask] {
+        &Holdout::HELD_OUT
+    }
+
+    fn run_seed(
+        &self,
+        protocol: &Protocol,
+        seed: u64,
+        mixes: &[Mask],
+    ) -> Result<SeedResult, EvalError> {
+        let c = settings(protocol);
+        let rule = c.policy.rule(protocol);
+        let source = source_policy(protocol, &c.policy)?;
+        let mut fitted = Fitted::new(protocol, seed)?;
+        fitted.controller = Arc::new(source.controller.clone());
+        let mut result = fitted.seed_result(protocol, seed)?;
+        record_policy(&mut result, &source);
+
+        // The fair adaptations: demonstrations on each single with its own inverse.
+        let width = FEATURES + rule.map_or(0, |_| PHASES.len());
+        let mut pooled = Dataset::new(width, COMMAND);
+        let mut heads = Vec::new();
+        for factor in Factor::ALL {
+            let own = arms::single(&fitted.fits, factor)?.correction;
+            let data = demos(&fitted, protocol, seed, factor.mask(), &own, &mut result)?;
+            pooled.extend(&data)?;
+            let (head, _) = Policy::train(
+                &data,
+                &c.policy.architecture,
+                &c.policy.training,
+                &format!("head on the {factor} single"),
+            )?;
+            heads.push(head);
+        }
+        let (pooled, _) = Policy::train(
+            &pooled,
+            &c.policy.architecture,
+            &c.policy.training,
+            "pooled train singles",
+        )?;
+        let pooled = BcController::new(vec![pooled], rule)?;
+        let heads = BcController::new(heads, rule)?;
+
+        for &mask in mixes {
+            // The disclosed upper bound: demonstrations on the held-out mix itself.
+            let oracle = oracle_fit(&mut fitted.probes, protocol, seed, mask)?;
+            let oracle = arms::oracle_mixed(&oracle)?.correction;
+            let data = demos(&fitted, protocol, seed, mask, &oracle, &mut result)?;
+            let tuned = if data.len() >= 2 {
+                let (tuned, _) = source.policy.finetune(&data, &c.adapt.finetune)?;
+                BcController::new(vec![tuned], rule)?
+            } else {
+                // No successful demonstration to finetune on: the source policy as it is.
+                source.controller.clone()
+            };
+            let mut env = fitted.deployment(protocol, mask)?;
+            let episodes = fitted.episodes.clone();
+            let mut diverged = Vec::new();
+            fitted.run_mix(protocol, seed, mask, &mut result, &mut |_, _| {
+                let mut out = Vec::new();
+                for (arm, controller) in [
+                    (ArmKind::BcPooledSingles, &pooled),
+                    (ArmKind::BcHeadAverage, &heads),
+                    (ArmKind::BcTargetFinetune, &tuned),
+                ] {
+                    let success = success_rate(
+                        &mut env,
+                        &mut StatePerception,
+                        controller,
+                        &Correction::identity(),
+                        &episodes,
+                        &mut diverged,
+                    )?;
+                    out.push((arm, success));
+                }
+                Ok(out)
+            })?;
+            result.diverged.extend(diverged);
+        }
+        Ok(result)
+    }
+
+    fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
+        let source = source_policy(protocol, &settings(protocol).policy)?;
+        let mut fitted = Fitted::new(protocol, seed)?;
+        fitted.controller = Arc::new(source.controller.clone());
+        fitted.singles(protocol, &mut Vec::new())
+    }
+
+    fn decision(&self) -> &'static dyn DecisionRule {
+        &ComposeVsOracle
+    }
+
+    fn doc(&self) -> KindDoc {
+        KindDoc {
+            file: MAINTRACK_DOC,
+            preamble: super::bc::PREAMBLE.to_string(),
+        }
+    }
+
+    fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String {
+        let c = settings(protocol);
+        let mut out = format!("## {}\n\n", summary.protocol);
+        out += &policy_text(summary, &c.policy, protocol);
+        let kept = |m: Mask| {
+            summary
+                .extras_mean
+                .get(&demos_kept_key(m))
+                .map_or("—".to_string(), |v| format!("{v:.2}"))
+        };
+        out += &format!(
+            "Adaptations (module `eval::protocol::bc_adapt`): `bc_pooled_singles` is one policy \
+             trained on demonstrations pooled from the three single-factor deployments (the \
+             scripted solver with that single's own inverse, recorded in the deployment's own \
+             observation and command spaces), `bc_head_average` one head per single with their \
+             commands averaged; both are deployed with no correction and are baselines of the \
+             decision. `bc_target_finetune` finetunes the source policy on demonstrations from \
+             the held-out mix itself (the scripted solver with the mix's oracle inverse): it \
+             uses held-out labels, so it is **a disclosed upper bound, not deployable, and \
+             excluded from Go/No-Go**. {} scripted episodes per deployment; share kept: obs \
+             {}, pol {}, dyn {}; mixes {}, {}, {}. Finetune: lr {}, at most {} epochs.\n\n",
+            c.adapt.demo_episodes,
+            kept(Mask::OBS),
+            kept(Mask::POLICY),
+            kept(Mask::DYNAMICS),
+            kept(Mask::OBS_DYNAMICS),
+            kept(Mask::POLICY_DYNAMICS),
+            kept(Mask::ALL),
+            c.adapt.finetune.learning_rate,
+            c.adapt.finetune.max_epochs,
+        );
+        out += &calibration_part(summary, protocol);
+        out += &arm_table(summary, protocol);
+        out
+    }
+
+    fn outputs(
+        &self,
+        protocol: &Protocol,
+        _summary: &Summary,
+        dir: &std::path::Path,
+    ) -> Result<(), EvalError> {
+        write_policy(dir, source_policy(protocol, &settings(protocol).policy)?.as_ref())
+    }
+}
