@@ -31,8 +31,8 @@ use tasks::{ControlMode, ShiftedEnv, TaskState};
 
 use crate::EvalError;
 use crate::deploy::{MakeController, RecordedStep, Recording, Scripted, record_episode};
-use rand::SeedableRng;
 use crate::perception::{Perception, StatePerception};
+use rand::SeedableRng;
 
 /// Numbers [`features`] gives.
 pub const FEATURES: usize = 23;
@@ -111,7 +111,9 @@ impl BcController {
     pub fn new(heads: Vec<Policy>, rule: Option<PhaseRule>) -> Result<BcController, EvalError> {
         let width = FEATURES + rule.map_or(0, |_| PHASES.len());
         if heads.is_empty() {
-            return Err(EvalError::Bc("a BC controller needs at least one policy".into()));
+            return Err(EvalError::Bc(
+                "a BC controller needs at least one policy".into(),
+            ));
         }
         for head in &heads {
             let meta = head.meta();

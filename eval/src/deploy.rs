@@ -440,8 +440,7 @@ impl ClosedLoopPlant for TaskPlant<'_> {
             self.raw = Some(if *correction == ObsCorrection::identity() {
                 state.clone()
             } else {
-                self.env
-                    .perceive_state(self.env.env().state(), [0.0, 0.0])
+                self.env.perceive_state(self.env.env().state(), [0.0, 0.0])
             });
         }
         Ok((flatten(&state), state))
@@ -593,16 +592,17 @@ pub fn record_episode(
         if let Some(rng) = plant.noise_rng.take() {
             out.rng = rng;
         }
-        out.steps.extend(
-            steps
-                .into_iter()
-                .zip(phases.into_inner())
-                .map(|((seen, command), phase)| RecordedStep {
-                    seen,
-                    phase,
-                    command,
-                }),
-        );
+        out.steps
+            .extend(
+                steps
+                    .into_iter()
+                    .zip(phases.into_inner())
+                    .map(|((seen, command), phase)| RecordedStep {
+                        seen,
+                        phase,
+                        command,
+                    }),
+            );
     }
     Ok(Episode {
         success: outcome.success,

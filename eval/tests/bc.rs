@@ -32,10 +32,17 @@ fn source() -> ShiftedEnv {
 #[test]
 fn the_phase_rule_matches_the_fsm_on_source_episodes() {
     let mut env = source();
-    let rule = env.env().entry().phase_rule.expect("PickCube has a phase rule");
+    let rule = env
+        .env()
+        .entry()
+        .phase_rule
+        .expect("PickCube has a phase rule");
     let seeds: Vec<u64> = (0..30).collect();
     let demos = bc::collect_scripted(&mut env, &Correction::identity(), &seeds).unwrap();
-    assert_eq!(demos.kept, demos.episodes, "the FSM solves the source episodes");
+    assert_eq!(
+        demos.kept, demos.episodes,
+        "the FSM solves the source episodes"
+    );
     let mut confusion: BTreeMap<(&str, &str), usize> = BTreeMap::new();
     for s in &demos.steps {
         *confusion
@@ -47,9 +54,18 @@ fn the_phase_rule_matches_the_fsm_on_source_episodes() {
     eprintln!("agreement {agreement:.3} over {} steps", demos.steps.len());
     assert!(agreement >= 0.70, "agreement {agreement}");
     // Every phase the FSM goes through is also given by the rule somewhere.
-    for phase in [Phase::Approach, Phase::Descend, Phase::Grasp, Phase::Lift, Phase::Move] {
+    for phase in [
+        Phase::Approach,
+        Phase::Descend,
+        Phase::Grasp,
+        Phase::Lift,
+        Phase::Move,
+    ] {
         assert!(
-            demos.steps.iter().any(|s| s.phase == phase && rule(&s.seen) == phase),
+            demos
+                .steps
+                .iter()
+                .any(|s| s.phase == phase && rule(&s.seen) == phase),
             "the rule never gives {}",
             phase.name()
         );
@@ -95,23 +111,21 @@ fn noisy_demonstrations_are_labelled_with_the_solvers_own_commands() {
     assert!(moved, "noise of 0.2 left the trajectory unchanged");
 }
 
-/// A thin policy trained on 60 source demonstrations drives PickCube: it solves at least
-/// 8 of 10 held-apart source episodes (measured 0.98 over 50 with 200 demonstrations,
-/// `cargo run --release -p eval --example bc_source`; with 60, 10/10 here). The bound fails a
-/// controller whose input, output or phase wiring is wrong, which solves none.
+/// A thin policy trained as the BC protocols train it (noisy demonstrations, here 150 of
+/// them) drives PickCube: it solves at least 8 of 10 held-apart source episodes (measured
+/// MEASURED; the protocols' 200-demonstration policy solves 1.00 of 100, `results/bc-thin`). The
+/// bound fails a controller whose input, output or phase wiring is wrong, which solves none
+/// (60 noise-free demonstrations and 150 epochs solved 0.10: too little data is caught too).
 #[test]
 fn a_policy_trained_on_source_demonstrations_solves_source_episodes() {
     let mut env = source();
     let rule = env.env().entry().phase_rule;
-    let seeds: Vec<u64> = (1000..1060).collect();
-    let demos = bc::collect_scripted(&mut env, &Correction::identity(), &seeds).unwrap();
+    let seeds: Vec<u64> = (1000..1150).collect();
+    let demos = bc::collect(&mut env, &Scripted, &Correction::identity(), &seeds, 0.1, 7).unwrap();
     let data = demos.dataset(rule).unwrap();
     assert_eq!(data.input_dim, FEATURES + PHASES.len());
     assert_eq!(data.target_dim, COMMAND);
-    let config = TrainConfig {
-        max_epochs: 150,
-        ..TrainConfig::default()
-    };
+    let config = TrainConfig::default();
     let (policy, report) = Policy::train(&data, &Architecture::thin(), &config, "").unwrap();
     eprintln!("{report:?}");
     let controller = BcController::new(vec![policy.clone()], rule).unwrap();
@@ -143,7 +157,10 @@ fn the_target_mix_finetune_is_kept_out_of_the_decision() {
     };
     let no_extra = |_: &str| None;
     let rule = ComposeVsOracle;
-    assert!(rule.go(&means(1.0, 0.1), &no_extra), "a perfect finetune must not block GO");
+    assert!(
+        rule.go(&means(1.0, 0.1), &no_extra),
+        "a perfect finetune must not block GO"
+    );
     assert!(
         !rule.go(&means(0.0, 0.95), &no_extra),
         "a fair adaptation as good as compose must block GO"

@@ -15,7 +15,10 @@ pub enum ModelError {
     BadSetting { field: &'static str, reason: String },
     /// The tensor library failed.
     #[error("{context}: {reason}")]
-    Backend { context: &'static str, reason: String },
+    Backend {
+        context: &'static str,
+        reason: String,
+    },
     /// A policy file that cannot be read or written.
     #[error("{path}: {reason}")]
     File { path: String, reason: String },

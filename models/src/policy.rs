@@ -251,7 +251,11 @@ impl Standardizer {
         mean.iter_mut().for_each(|m| *m /= n);
         let mut var = vec![0.0; dim];
         for &r in rows {
-            for ((s, v), m) in var.iter_mut().zip(&values[r * dim..(r + 1) * dim]).zip(&mean) {
+            for ((s, v), m) in var
+                .iter_mut()
+                .zip(&values[r * dim..(r + 1) * dim])
+                .zip(&mean)
+            {
                 *s += (v - m).powi(2);
             }
         }
@@ -645,14 +649,12 @@ impl Policy {
         let tensors = self.tensors();
         let mut named: Vec<(&String, &Tensor)> = tensors.iter().collect();
         named.sort_by(|a, b| a.0.cmp(b.0));
-        safetensors::serialize(
-            named,
-            Some(HashMap::from([(META_KEY.to_string(), meta)])),
+        safetensors::serialize(named, Some(HashMap::from([(META_KEY.to_string(), meta)]))).map_err(
+            |e| ModelError::Backend {
+                context: "writing safetensors",
+                reason: e.to_string(),
+            },
         )
-        .map_err(|e| ModelError::Backend {
-            context: "writing safetensors",
-            reason: e.to_string(),
-        })
     }
 
     /// Writes the policy to `path` (the parent folder must exist), atomically.
@@ -800,14 +802,23 @@ fn init_layers(
     }
     let mut layers = Vec::new();
     let mut fan_in = inputs;
-    let widths: Vec<usize> = architecture.hidden.iter().copied().chain([outputs]).collect();
+    let widths: Vec<usize> = architecture
+        .hidden
+        .iter()
+        .copied()
+        .chain([outputs])
+        .collect();
     let mut run = |rng: &mut ChaCha8Rng, layers: &mut Vec<Layer>| -> candle_core::Result<()> {
         for (i, &w) in widths.iter().enumerate() {
             let bound = 1.0 / (fan_in as f32).sqrt();
             let mut draw = |n: usize| -> Vec<f32> {
                 (0..n).map(|_| rng.random_range(-bound..bound)).collect()
             };
-            let weight = Var::from_tensor(&Tensor::from_vec(draw(w * fan_in), (w, fan_in), &Device::Cpu)?)?;
+            let weight = Var::from_tensor(&Tensor::from_vec(
+                draw(w * fan_in),
+                (w, fan_in),
+                &Device::Cpu,
+            )?)?;
             let bias = Var::from_tensor(&Tensor::from_vec(draw(w), w, &Device::Cpu)?)?;
             let hidden = i + 1 < widths.len();
             let norm = if hidden && architecture.layer_norm {

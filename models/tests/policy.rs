@@ -79,7 +79,10 @@ fn training_is_bit_identical_at_1_and_2_threads() {
             .output()
             .unwrap();
         let stderr = String::from_utf8_lossy(&out.stderr).to_string();
-        assert!(out.status.success(), "helper at {threads} threads: {stderr}");
+        assert!(
+            out.status.success(),
+            "helper at {threads} threads: {stderr}"
+        );
         stderr
             .lines()
             .find_map(|l| l.strip_prefix("WEIGHT_HASH=").map(str::to_string))
@@ -115,10 +118,15 @@ fn a_policy_overfits_a_tiny_dataset() {
     assert!(report.train_loss < 0.02, "train loss {}", report.train_loss);
     // The fit is on the training rows: predictions reproduce their targets in raw units.
     for row in 0..12 {
-        let y = policy.predict(&data.inputs[row * 5..(row + 1) * 5]).unwrap();
+        let y = policy
+            .predict(&data.inputs[row * 5..(row + 1) * 5])
+            .unwrap();
         let target = &data.targets[row * 3..(row + 1) * 3];
         for (a, b) in y.iter().zip(target) {
-            assert!((a - b).abs() < 0.1, "row {row}: predicted {y:?}, target {target:?}");
+            assert!(
+                (a - b).abs() < 0.1,
+                "row {row}: predicted {y:?}, target {target:?}"
+            );
         }
     }
 }

@@ -121,8 +121,8 @@ fn every_protocol_passes_the_shared_pipeline_checks() {
     // validated by loading, and the first of each such family runs.
     let mut families = std::collections::BTreeSet::new();
     for p in protocols {
-        // What changes the code path: the kind, task and robot, and for a vision kind whether
-        // the goal is localized and how grasps are decided.
+        // What changes the code path: the kind, task and robot, for a vision kind whether the
+        // goal is localized and how grasps are decided, and for a BC kind the policy's shape.
         let sensing = p.kind().sensing(&p);
         let family = (
             p.kind().name(),
@@ -131,6 +131,13 @@ fn every_protocol_passes_the_shared_pipeline_checks() {
             sensing
                 .as_ref()
                 .map(|s| (s.goal_cameras.is_empty(), s.grasp == GraspSense::Geometry)),
+            // For a BC kind, the policy's input (phase scaffold or not) and layers.
+            match &p.settings {
+                protocol::KindConfig::Bc(c) => {
+                    Some((c.policy.phase_scaffold, c.policy.architecture.layer_norm))
+                }
+                _ => None,
+            },
         );
         if !families.insert(family) {
             eprintln!(

@@ -252,6 +252,26 @@ pub(super) fn record_policy(result: &mut SeedResult, source: &SourcePolicy) {
     }
 }
 
+/// [`write_policy`] for the policy `config` describes, unless `dir/policy/` already holds
+/// one trained with the same architecture and settings (a resumed run: the seeds' files were
+/// read back, and retraining would give the same bytes).
+pub(super) fn write_policy_for(
+    dir: &Path,
+    protocol: &Protocol,
+    config: &BcPolicyConfig,
+) -> Result<(), EvalError> {
+    let folder = dir.join("policy");
+    if folder.join("policy.json").is_file()
+        && let Ok(saved) = Policy::load(&folder.join("policy.safetensors"))
+        && saved.meta().architecture == config.architecture
+        && saved.meta().training == config.training
+        && saved.meta().notes.starts_with(&protocol.common.task)
+    {
+        return Ok(());
+    }
+    write_policy(dir, source_policy(protocol, config)?.as_ref())
+}
+
 /// Writes the policy (`policy.safetensors`) and what it says of itself and its data
 /// (`policy.json`: sizes, normalization, training settings and report, the dataset's hash,
 /// the demonstrations' counts) into `dir/policy/`.
@@ -366,6 +386,14 @@ impl ProtocolKind for Bc {
         }
     }
 
+    fn doc_overview(
+        &self,
+        _results_root: &Path,
+        protocols: &[(&Protocol, Option<&Summary>)],
+    ) -> Result<String, EvalError> {
+        Ok(overview(protocols))
+    }
+
     fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String {
         let mut out = format!("## {}\n\n", summary.protocol);
         out += &policy_text(summary, &settings(protocol).policy, protocol);
@@ -383,16 +411,77 @@ impl ProtocolKind for Bc {
         out
     }
 
-    fn outputs(&self, protocol: &Protocol, _summary: &Summary, dir: &Path) -> Result<(), EvalError> {
-        write_policy(dir, source_policy(protocol, &settings(protocol).policy)?.as_ref())
+    fn outputs(
+        &self,
+        protocol: &Protocol,
+        _summary: &Summary,
+        dir: &Path,
+    ) -> Result<(), EvalError> {
+        write_policy_for(dir, protocol, &settings(protocol).policy)
     }
+}
+
+/// Table V's rows, ours beside the paper's: compose and the best non-compositional arm on
+/// the held-out mixes, the oracle, and the policy's own source success.
+fn overview(protocols: &[(&Protocol, Option<&Summary>)]) -> String {
+    let mut out = String::from(
+        "## Table V, ours beside the paper (held-out mixes, means over seeds)\n\n\
+         | protocol | compose (ours) | best non-comp (ours) | Δ | oracle (ours) | \
+         target-mix finetune (ours, not deployable) | policy source success | paper compose | \
+         paper best non-comp | GO (ours) |\n|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    let fmt = |v: Option<f64>| v.map_or("—".to_string(), |v| format!("{v:.2}"));
+    for (p, summary) in protocols {
+        let paper_best = crate::rules::NON_COMPOSITIONAL
+            .iter()
+            .filter_map(|a| p.paper.arms.get(a).copied())
+            .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))));
+        let paper_compose = fmt(p.paper.arms.get(&ArmKind::Compose).copied());
+        let Some(s) = summary else {
+            let _ = writeln!(
+                out,
+                "| {} | not run | | | | | | {paper_compose} | {} | |",
+                p.id(),
+                fmt(paper_best)
+            );
+            continue;
+        };
+        let mean = |arm: ArmKind| s.arms.get(&arm).map(|a| a.success_mean);
+        let compose = s.arms.get(&ArmKind::Compose);
+        let best = super::l1::best_non_compositional(s);
+        let _ = writeln!(
+            out,
+            "| {} | {} | {} | {} | {} | {} | {} | {paper_compose} | {} | {} |",
+            p.id(),
+            compose.map_or("—".into(), |a| format!(
+                "{:.2} [{:.2}, {:.2}]",
+                a.success_mean, a.ci95_bootstrap[0], a.ci95_bootstrap[1]
+            )),
+            best.map_or("—".into(), |(arm, v)| format!("{v:.2} ({arm})")),
+            match (compose, best) {
+                (Some(c), Some((_, b))) => format!("{:+.0} pp", 100.0 * (c.success_mean - b)),
+                _ => "—".into(),
+            },
+            fmt(mean(ArmKind::OracleMixed)),
+            fmt(mean(ArmKind::BcTargetFinetune)),
+            fmt(s.extras_mean.get(SOURCE_SUCCESS).copied()),
+            fmt(paper_best),
+            if s.go { "GO" } else { "NO-GO" },
+        );
+    }
+    out.push('\n');
+    out
 }
 
 /// The document the BC kinds (and the other main-track upgrades) report in.
 pub(super) const MAINTRACK_DOC: &str = "CSA_MAINTRACK_UPGRADE.md";
 
 /// One policy's description, from the config and the summary's extras.
-pub(super) fn policy_text(summary: &Summary, config: &BcPolicyConfig, protocol: &Protocol) -> String {
+pub(super) fn policy_text(
+    summary: &Summary,
+    config: &BcPolicyConfig,
+    protocol: &Protocol,
+) -> String {
     let x = |k: &str| summary.extras_mean.get(k).copied().unwrap_or(f64::NAN);
     let a = &config.architecture;
     format!(
@@ -404,8 +493,17 @@ pub(super) fn policy_text(summary: &Summary, config: &BcPolicyConfig, protocol: 
         a.hidden,
         if a.layer_norm { " with layer norm" } else { "" },
         x(PARAMETERS),
-        bc::FEATURES + if config.phase_scaffold { bc::PHASES.len() } else { 0 },
-        if config.phase_scaffold { ", phase scaffold" } else { ", no phase" },
+        bc::FEATURES
+            + if config.phase_scaffold {
+                bc::PHASES.len()
+            } else {
+                0
+            },
+        if config.phase_scaffold {
+            ", phase scaffold"
+        } else {
+            ", no phase"
+        },
         x(DEMOS_KEPT),
         x(DEMO_EPISODES),
         x(DEMO_STEPS),

@@ -26,10 +26,11 @@ use csa_core::{ArmKind, Correction, Factor, Holdout, Mask, arms};
 use models::{Dataset, Policy, TrainConfig};
 use serde::{Deserialize, Serialize};
 
-use super::bc::{BcPolicyConfig, MAINTRACK_DOC, policy_text, record_policy, source_policy, write_policy};
+use super::bc::{
+    BcPolicyConfig, MAINTRACK_DOC, policy_text, record_policy, source_policy, write_policy_for,
+};
 use super::residual::{
-    Fitted, ResidualConfig, arm_table, calibration_part, oracle_fit, success_rate,
-    validate_probes,
+    Fitted, ResidualConfig, arm_table, calibration_part, oracle_fit, success_rate, validate_probes,
 };
 use super::streams::{Purpose, episode_seeds};
 use super::{KindDoc, Protocol, ProtocolKind};
@@ -116,9 +117,10 @@ fn demos(
         correction,
         &episode_seeds(seed, Purpose::BcAdaptDemos(mask), c.adapt.demo_episodes),
     )?;
-    result
-        .extras
-        .insert(demos_kept_key(mask), demos.kept as f64 / demos.episodes as f64);
+    result.extras.insert(
+        demos_kept_key(mask),
+        demos.kept as f64 / demos.episodes as f64,
+    );
     demos.dataset(c.policy.rule(protocol))
 }
 
@@ -134,7 +136,10 @@ impl ProtocolKind for BcAdapt {
         if c.adapt.demo_episodes == 0 {
             return Err(protocol.bad("bc_adapt.adapt.demo_episodes", "must be at least 1"));
         }
-        c.adapt.finetune.check().map_err(|e| protocol.bad("bc_adapt.adapt.finetune", e.to_string()))
+        c.adapt
+            .finetune
+            .check()
+            .map_err(|e| protocol.bad("bc_adapt.adapt.finetune", e.to_string()))
     }
 
     fn arms(&self) -> &'static [ArmKind] {
@@ -283,6 +288,6 @@ impl ProtocolKind for BcAdapt {
         _summary: &Summary,
         dir: &std::path::Path,
     ) -> Result<(), EvalError> {
-        write_policy(dir, source_policy(protocol, &settings(protocol).policy)?.as_ref())
+        write_policy_for(dir, protocol, &settings(protocol).policy)
     }
 }

@@ -165,7 +165,7 @@ impl ProtocolKind for Delay {
         let success = success_rate(
             &mut env,
             fitted.perception.as_mut(),
-        fitted.controller.as_ref(),
+            fitted.controller.as_ref(),
             &residual_only,
             &fitted.episodes,
             &mut result.diverged,

@@ -226,7 +226,7 @@ view saw its goals; its shoulder-only 0.33 suggests a base camera that saw far l
 ";
 
 /// The best non-compositional arm's mean success, and which arm.
-fn best_non_compositional(summary: &Summary) -> Option<(ArmKind, f64)> {
+pub(super) fn best_non_compositional(summary: &Summary) -> Option<(ArmKind, f64)> {
     NON_COMPOSITIONAL
         .iter()
         .filter_map(|a| summary.arms.get(a).map(|s| (*a, s.success_mean)))

@@ -5,9 +5,9 @@
 use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::controller::ControlMode;
+use crate::pick_cube::CUBE_HALF_SIZE;
 use crate::sim::Sim;
 use crate::solver::{CLOSE, GraspPlan, Mover, OPEN, Phase, Solver, distance, rotation_error};
-use crate::pick_cube::CUBE_HALF_SIZE;
 use crate::state::TaskState;
 
 /// Height above the cube centre of the approach pose (ManiSkill's grasp ∘ (0, 0, −0.05)).
