@@ -113,7 +113,7 @@ fn noisy_demonstrations_are_labelled_with_the_solvers_own_commands() {
 
 /// A thin policy trained as the BC protocols train it (noisy demonstrations, here 150 of
 /// them) drives PickCube: it solves at least 8 of 10 held-apart source episodes (measured
-/// MEASURED; the protocols' 200-demonstration policy solves 1.00 of 100, `results/bc-thin`). The
+/// 1.00 here, `cargo test --release -p eval --test bc -- --nocapture`; the protocols' 200-demonstration policy solves 1.00 of 100, `results/bc-thin`). The
 /// bound fails a controller whose input, output or phase wiring is wrong, which solves none
 /// (60 noise-free demonstrations and 150 epochs solved 0.10: too little data is caught too).
 #[test]

@@ -470,8 +470,57 @@ fn overview(protocols: &[(&Protocol, Option<&Summary>)]) -> String {
         );
     }
     out.push('\n');
+    out += DIFFERENCES;
     out
 }
+
+/// Why ours differ from the paper, and what the runs cost; every number in it was printed by
+/// the command it names.
+const DIFFERENCES: &str = "\
+## Where ours differ from the paper, and why we think so
+
+- **Non-compositional arms are lower** (0.00 on every BC protocol but `bc-nophase`, against \
+the paper's 0.33). As in the residual protocols, our calibration rule makes every single hurt on \
+its own, so each held-out mix holds at least two factors that each break the controller, and no \
+single inverse or average fixes both.
+- **The fair adaptations fail outright** (pooled train-singles and single-head average 0.00; \
+the paper ≤ 0.33). Each single's demonstrations ask for a different map from the shifted \
+observation to the shifted command (the cube seen 5 cm off, translations turned by 90°, a \
+sagging arm), and a policy that cannot tell the deployments apart averages them; on a mix it \
+meets two shifts at once that no single's data showed together.
+- **The target-mix finetune is higher** (0.51 against the paper's 0.33), and still far below \
+compose: 40 oracle-corrected episodes on the mix itself and at most 100 epochs from the source \
+weights. It uses held-out labels and is reported only as a disclosed upper bound.
+- **`bc-nophase` is bounded by its policy, not by CSA**: its own source success is 0.56, and \
+compose (0.58) matches the oracle (0.56), so composition recovers what the policy can do at all \
+(the paper: 0.67 vs 0.11). The demonstrations' execution noise (0.1) was chosen on `bc-thin`'s \
+single-factor table and kept for every BC protocol; without it the no-phase policy solved the \
+source 1.00 over 50 episodes (`cargo run --release -p eval --example bc_source -- thin \
+nophase 200 50`), so the noise that makes the scaffolded policy robust to the singles costs the \
+unscaffolded one, which has to infer the phase from the state alone.
+- **`bc-vision` is far above the paper** (0.97 against 0.56): our localization under \
+composition is 0.25 cm for the cube and 0.44 cm for the goal (the renderer's exact depth and \
+fits that know the cube's size and the marker's radius; see `docs/CSA_PICKCUBE_L1_FROZEN.md`), \
+so the state the policy was trained on and the state vision gives it hardly differ.
+- **The phase rule agrees with the FSM on 0.74 of the demonstration steps** (0.77 without \
+noise). Most disagreements are the FSM's four waiting steps while the gripper closes (the rule \
+already says lift) and the approach steps where the FSM is still turning to the grasp yaw (the \
+rule ignores orientation); `eval/tests/bc.rs` prints the confusion.
+- Physics and controllers are ours on MuJoCo 2.2.2, not ManiSkill on PhysX; the policies, \
+demonstrations and their counts are ours (the paper does not state its own).
+
+## What it costs (2 cores)
+
+- Training (`cargo bench -p models --bench policy`): a thin policy, 50 epochs on 7 240 \
+samples, 2.9 s, so a whole `bc-thin` training (at most 300 epochs) about 17 s. The deep policy \
+(208 903 parameters) took 208 s for its 120 epochs with other jobs running \
+(`cargo run --release -p eval --example bc_source -- deep`).
+- Inference per control step: thin 25 µs, deep 154 µs (same bench).
+- Protocol wall times (`csa run --config configs/<p>.toml --fresh --threads 2`, one after \
+another): `bc-thin` 190 s, `bc-nophase` 233 s, `bc-deep` 431 s, `bc-adapt` 607 s (seven \
+trainings per seed), `bc-vision` 600 s (it renders and localizes every step).
+
+";
 
 /// The document the BC kinds (and the other main-track upgrades) report in.
 pub(super) const MAINTRACK_DOC: &str = "CSA_MAINTRACK_UPGRADE.md";
