@@ -14,8 +14,9 @@
 //!   controller clips it.
 //! - **Demonstrations** ([`collect`]): scripted episodes on a deployment, each step's
 //!   perceived state (before any observation correction: the deployment's own observation
-//!   space), the solver's phase and the command the deployment executed (after any
-//!   correction: its command space). Only successful episodes are kept.
+//!   space), the solver's phase and the command sent to the deployment (after any correction:
+//!   its command space; before the optional execution noise, so the label is what the solver
+//!   asked for). Only successful episodes are kept.
 //!
 //! [`TaskEntry::phase_rule`]: tasks::TaskEntry
 
@@ -115,13 +116,16 @@ impl BcController {
                 "a BC controller needs at least one policy".into(),
             ));
         }
-        for head in &heads {
+        for (k, head) in heads.iter().enumerate() {
             let meta = head.meta();
             if meta.input_dim != width || meta.output_dim != COMMAND {
                 return Err(EvalError::Bc(format!(
-                    "a policy of {} inputs and {} outputs, the controller gives {width} and \
-                     takes {COMMAND}",
-                    meta.input_dim, meta.output_dim
+                    "policy {k} takes {} inputs and gives {} outputs; a controller {} the phase \
+                     scaffold gives {width} inputs and takes {COMMAND} outputs (train and deploy \
+                     with the same `phase_scaffold`)",
+                    meta.input_dim,
+                    meta.output_dim,
+                    if rule.is_some() { "with" } else { "without" }
                 )));
             }
         }
@@ -135,8 +139,10 @@ impl BcController {
     pub fn command(&self, state: &TaskState) -> (Phase, Vec<f64>) {
         let phase = self.rule.map_or(Phase::Approach, |rule| rule(state));
         let x = input(state, self.rule.map(|_| phase));
-        // The widths were checked when the controller was built.
-        let mut out = Policy::predict_mean(&self.heads, &x).expect("policy input width checked");
+        // The widths were checked when the controller was built, and a loaded policy's
+        // normalization when it was read, so inference cannot fail on them.
+        let mut out = Policy::predict_mean(&self.heads, &x)
+            .expect("policy widths checked when the controller was built");
         out.iter_mut().for_each(|v| *v = v.clamp(-1.0, 1.0));
         (phase, out)
     }

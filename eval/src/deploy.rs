@@ -437,11 +437,8 @@ impl ClosedLoopPlant for TaskPlant<'_> {
     fn perceive(&mut self, correction: &ObsCorrection) -> Result<(Vec<f64>, TaskState), TaskError> {
         let state = self.perception.perceive(self.env, correction)?;
         if self.record.is_some() {
-            self.raw = Some(if *correction == ObsCorrection::identity() {
-                state.clone()
-            } else {
-                self.env.perceive_state(self.env.env().state(), [0.0, 0.0])
-            });
+            // The deployment's own observation, whatever perception the loop uses.
+            self.raw = Some(self.env.perceive_state(self.env.env().state(), [0.0, 0.0]));
         }
         Ok((flatten(&state), state))
     }
@@ -545,8 +542,10 @@ pub struct Recording<'a> {
 }
 
 /// One step of a recorded episode: what the controller would have perceived with no
-/// observation correction (the deployment's own observation space), the controller's phase
-/// after acting, and the command the deployment executed (after every correction).
+/// observation correction (the deployment's own observation space, through the
+/// projected-pixel perception whatever the loop perceives through), the controller's phase
+/// after acting, and the command sent to the deployment after every correction (before any
+/// execution noise, [`Recording::noise`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RecordedStep {
     pub seen: TaskState,
@@ -589,20 +588,23 @@ pub fn record_episode(
     let outcome =
         csa_core::probe::run_episode(&mut plant, &mut controller, correction, seed, budget)?;
     if let (Some(out), Some(steps)) = (record, plant.record.take()) {
+        let phases = phases.into_inner();
+        // One phase per controller call and one step per executed command: every step the
+        // loop takes calls the controller once, then steps once.
+        debug_assert_eq!(steps.len(), phases.len());
         if let Some(rng) = plant.noise_rng.take() {
             out.rng = rng;
         }
-        out.steps
-            .extend(
-                steps
-                    .into_iter()
-                    .zip(phases.into_inner())
-                    .map(|((seen, command), phase)| RecordedStep {
-                        seen,
-                        phase,
-                        command,
-                    }),
-            );
+        out.steps.extend(
+            steps
+                .into_iter()
+                .zip(phases)
+                .map(|((seen, command), phase)| RecordedStep {
+                    seen,
+                    phase,
+                    command,
+                }),
+        );
     }
     Ok(Episode {
         success: outcome.success,

@@ -1,6 +1,6 @@
 //! The frozen results documents (`docs/CSA_*.md`), generated from each protocol's
-//! `summary.json`: one document per protocol kind, its preamble, then one section per
-//! protocol in the paper's order, with the paper's number (from the config's `[paper]`
+//! `summary.json`: one document per file the kinds name (the BC kinds share one), its
+//! preamble, then one section per protocol in the paper's order, with the paper's number (from the config's `[paper]`
 //! table) beside ours on every row.
 
 use std::collections::BTreeMap;
@@ -11,7 +11,7 @@ use crate::EvalError;
 use crate::protocol::{self, Protocol};
 use crate::summary::Summary;
 
-/// Writes one document per kind that has a config in `configs_dir` into `docs_dir`, and
+/// Writes one document per file named by a kind that has a config in `configs_dir` into `docs_dir`, and
 /// returns their paths. Protocols without a `summary.json` yet are listed as not run.
 pub fn write_docs(
     results_root: &Path,

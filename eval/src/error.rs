@@ -81,10 +81,10 @@ pub enum EvalError {
     #[error("model")]
     Model(#[from] models::ModelError),
 
-    /// A figure could not be drawn.
     /// A behaviour-cloning policy that does not fit its controller or data.
     #[error("behaviour cloning: {0}")]
     Bc(String),
+    /// A figure could not be drawn.
     #[error("figure {path}: {reason}")]
     Figure { path: PathBuf, reason: String },
 }

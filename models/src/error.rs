@@ -13,6 +13,9 @@ pub enum ModelError {
     /// A training or architecture setting out of range.
     #[error("bad setting `{field}`: {reason}")]
     BadSetting { field: &'static str, reason: String },
+    /// An input the policy cannot take (its width, or nothing to average).
+    #[error("policy input: {reason}")]
+    BadInput { reason: String },
     /// The tensor library failed.
     #[error("{context}: {reason}")]
     Backend {

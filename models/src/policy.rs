@@ -12,10 +12,12 @@
 //! - [`Policy::save`] / [`Policy::load`]: safetensors, with a JSON metadata header
 //!   ([`PolicyMeta`]: sizes, training settings and report, the dataset's hash).
 //!
-//! Determinism: the same data, architecture and settings give bit-identical weights at any
-//! thread count. candle's CPU matrix product splits only the output's rows and columns over
-//! threads, and every other operation used here runs on one thread, so no sum changes order
-//! (tested at 1 and 2 threads, `models/tests/policy.rs`).
+//! Determinism: on one machine, the same data, architecture and settings give bit-identical
+//! weights whatever the thread count. candle's CPU matrix product splits only the output's
+//! rows and columns over threads, and every other operation used here runs on one thread, so
+//! no sum changes order (tested at 1 and 2 threads, `models/tests/policy.rs`). The matrix
+//! product picks its SIMD kernels for the CPU at run time, so another CPU model may round
+//! differently.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -283,7 +285,8 @@ impl Standardizer {
 pub struct TrainReport {
     pub train_samples: usize,
     pub validation_samples: usize,
-    /// Epochs run, and the one whose weights were kept (1-based).
+    /// Epochs run, and the one whose weights were kept (1-based; 0 when no epoch improved on
+    /// the starting weights, which are then kept).
     pub epochs: usize,
     pub best_epoch: usize,
     /// Mean squared error in standardized target units at the kept weights.
@@ -320,6 +323,9 @@ struct Layer {
 }
 
 /// A trained MLP policy.
+///
+/// Cloning shares the weights' storage (candle's `Var` is a handle); training and finetuning
+/// always build fresh weights, so no clone is changed by another's training.
 #[derive(Debug, Clone)]
 pub struct Policy {
     layers: Vec<Layer>,
@@ -510,7 +516,8 @@ impl Policy {
                 },
             )?;
             let mut order = train_rows.to_vec();
-            let mut best = (f64::INFINITY, 0usize, self.snapshot()?);
+            // The starting weights are epoch 0: a finetune that only hurts keeps them.
+            let mut best = (self.loss_on(data, val_rows)?, 0usize, self.snapshot()?);
             let mut epochs = 0;
             let bar = if config.show_progress {
                 ProgressBar::new(config.max_epochs as u64)
@@ -551,6 +558,16 @@ impl Policy {
             })
         };
         let report = run().map_err(cerr("training"))?;
+        if !(report.train_loss.is_finite() && report.validation_loss.is_finite()) {
+            return Err(ModelError::BadTrainingData {
+                model: "policy",
+                reason: format!(
+                    "training diverged (train loss {}, validation loss {}); lower the \
+                     learning rate or check the data for non-finite values",
+                    report.train_loss, report.validation_loss
+                ),
+            });
+        }
         self.meta.report = report.clone();
         Ok(report)
     }
@@ -569,8 +586,7 @@ impl Policy {
     /// The command for one input.
     pub fn predict(&self, input: &[f64]) -> Result<Vec<f64>, ModelError> {
         if input.len() != self.meta.input_dim {
-            return Err(ModelError::BadTrainingData {
-                model: "policy input",
+            return Err(ModelError::BadInput {
                 reason: format!(
                     "{} values for a policy of {} inputs",
                     input.len(),
@@ -604,8 +620,7 @@ impl Policy {
                 Some(s) => s.iter_mut().zip(out).for_each(|(a, b)| *a += b),
             }
         }
-        let mut mean = sum.ok_or(ModelError::BadTrainingData {
-            model: "policy average",
+        let mut mean = sum.ok_or(ModelError::BadInput {
             reason: "no policies to average".into(),
         })?;
         let n = policies.len() as f64;
@@ -737,10 +752,17 @@ impl Policy {
             });
             fan_in = w;
         }
-        if meta.input_norm.mean.len() != meta.input_dim
-            || meta.output_norm.mean.len() != meta.output_dim
-        {
-            return Err("normalization widths do not match the policy's".into());
+        for (what, norm, dim) in [
+            ("input", &meta.input_norm, meta.input_dim),
+            ("output", &meta.output_norm, meta.output_dim),
+        ] {
+            if norm.mean.len() != dim || norm.std.len() != dim {
+                return Err(format!(
+                    "{what} normalization has {} means and {} deviations for {dim} {what}s",
+                    norm.mean.len(),
+                    norm.std.len()
+                ));
+            }
         }
         Policy::assemble(layers, meta).map_err(|e| e.to_string())
     }
@@ -769,7 +791,13 @@ fn split(data: &Dataset, config: &TrainConfig) -> Result<(Vec<usize>, Vec<usize>
     if data.targets.len() != n * data.target_dim {
         return Err(ModelError::BadTrainingData {
             model: "policy",
-            reason: "inputs and targets hold different numbers of samples".into(),
+            reason: format!(
+                "{n} input rows of {} but {} target values ({} rows of {})",
+                data.input_dim,
+                data.targets.len(),
+                data.targets.len() as f64 / data.target_dim as f64,
+                data.target_dim
+            ),
         });
     }
     let mut rows: Vec<usize> = (0..n).collect();

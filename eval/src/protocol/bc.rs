@@ -84,11 +84,14 @@ impl BcPolicyConfig {
         }
         let entry = tasks::task_entry(&protocol.common.task)
             .map_err(|e| protocol.bad("task", e.to_string()))?;
-        if self.phase_scaffold && entry.phase_rule.is_none() {
+        // The policy input (`eval::bc::input`: a cube, a goal) and its phase one-hot are
+        // PickCube's; a task gets a phase rule when its input is written.
+        if entry.phase_rule.is_none() {
             return Err(protocol.bad(
-                &format!("{table}.phase_scaffold"),
+                "task",
                 format!(
-                    "{} has no phase rule (tasks' `TaskEntry::phase_rule`); set it false",
+                    "{} has no phase rule (tasks' `TaskEntry::phase_rule`) and no BC input; \
+                     the BC protocols run on PickCube-v1",
                     protocol.common.task
                 ),
             ));
@@ -423,7 +426,7 @@ impl ProtocolKind for Bc {
 
 /// Table V's rows, ours beside the paper's: compose and the best non-compositional arm on
 /// the held-out mixes, the oracle, and the policy's own source success.
-fn overview(protocols: &[(&Protocol, Option<&Summary>)]) -> String {
+pub(super) fn overview(protocols: &[(&Protocol, Option<&Summary>)]) -> String {
     let mut out = String::from(
         "## Table V, ours beside the paper (held-out mixes, means over seeds)\n\n\
          | protocol | compose (ours) | best non-comp (ours) | Δ | oracle (ours) | \
@@ -597,7 +600,12 @@ of the goal); not held → grasp within 7 mm of the cube's centre, descend withi
 vertical below the approach height plus 1.5 cm, else approach. Training and deployment both use \
 the rule.
 - **Demonstrations**: the scripted solver on the source deployment, episodes from their own \
-stream, the successful ones kept; each step's perceived state and the command executed.
+stream, the successful ones kept; each step's perceived state and the solver's command. With \
+`demo_noise` (0.1 in every BC protocol, chosen on `bc-thin`'s single-factor table) uniform \
+noise of that standard deviation is added to the motion entries the deployment executes, \
+while each step keeps the solver's noise-free command as its label (DART-style noise \
+injection: the demonstrations visit states a little off the solver's own path, which the \
+corrected closed loops reach).
 - **Frozen CSA**: the single-factor operators are fitted exactly as in `pick-residual`, on \
 probes along the scripted solver's trajectories, and not refitted for the policy; every arm \
 deploys its corrections around the policy in place of the FSM. The single-factor table is the \

@@ -17,8 +17,10 @@
 //!   claim, and not among the baselines of the Go/No-Go rule
 //!   ([`crate::rules::NON_COMPOSITIONAL`] leaves it out).
 //!
-//! The adaptation policies have the source policy's architecture, input and training
-//! settings; their demonstrations come from streams of their own per deployment.
+//! The adaptation policies have the source policy's architecture, input, training settings
+//! and demonstration recipe (its execution noise; `[bc_adapt.adapt]` sets how many episodes
+//! per deployment); their demonstrations and noise come from streams of their own per
+//! deployment.
 
 use std::sync::Arc;
 
@@ -112,10 +114,13 @@ fn demos(
 ) -> Result<Dataset, EvalError> {
     let c = settings(protocol);
     let mut env = fitted.deployment(protocol, mask)?;
-    let demos = bc::collect_scripted(
+    let demos = bc::collect(
         &mut env,
+        &crate::deploy::Scripted,
         correction,
         &episode_seeds(seed, Purpose::BcAdaptDemos(mask), c.adapt.demo_episodes),
+        c.policy.demo_noise,
+        super::streams::stream_seed(seed, Purpose::BcAdaptDemos(mask)),
     )?;
     result.extras.insert(
         demos_kept_key(mask),
@@ -246,6 +251,14 @@ impl ProtocolKind for BcAdapt {
         }
     }
 
+    fn doc_overview(
+        &self,
+        _results_root: &std::path::Path,
+        protocols: &[(&Protocol, Option<&Summary>)],
+    ) -> Result<String, EvalError> {
+        Ok(super::bc::overview(protocols))
+    }
+
     fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String {
         let c = settings(protocol);
         let mut out = format!("## {}\n\n", summary.protocol);
@@ -265,7 +278,8 @@ impl ProtocolKind for BcAdapt {
              decision. `bc_target_finetune` finetunes the source policy on demonstrations from \
              the held-out mix itself (the scripted solver with the mix's oracle inverse): it \
              uses held-out labels, so it is **a disclosed upper bound, not deployable, and \
-             excluded from Go/No-Go**. {} scripted episodes per deployment; share kept: obs \
+             excluded from Go/No-Go**. {} scripted episodes per deployment, with the source \
+             policy's execution noise; share kept: obs \
              {}, pol {}, dyn {}; mixes {}, {}, {}. Finetune: lr {}, at most {} epochs.\n\n",
             c.adapt.demo_episodes,
             kept(Mask::OBS),
