@@ -486,14 +486,17 @@ const DIFFERENCES: &str = "\
 the paper's 0.33). As in the residual protocols, our calibration rule makes every single hurt on \
 its own, so each held-out mix holds at least two factors that each break the controller, and no \
 single inverse or average fixes both.
-- **The fair adaptations fail outright** (pooled train-singles and single-head average 0.00; \
-the paper ≤ 0.33). Each single's demonstrations ask for a different map from the shifted \
+- **The fair adaptations fail outright** (pooled train-singles 0.02, single-head average 0.00; \
+the paper ≤ 0.33), with the source policy's own recipe (200 episodes per single, the same \
+execution noise). Each single's demonstrations ask for a different map from the shifted \
 observation to the shifted command (the cube seen 5 cm off, translations turned by 90°, a \
 sagging arm), and a policy that cannot tell the deployments apart averages them; on a mix it \
 meets two shifts at once that no single's data showed together.
-- **The target-mix finetune is higher** (0.51 against the paper's 0.33), and still far below \
-compose: 40 oracle-corrected episodes on the mix itself and at most 100 epochs from the source \
-weights. It uses held-out labels and is reported only as a disclosed upper bound.
+- **The target-mix finetune is far higher** (0.93 against the paper's 0.33), near compose and \
+the oracle: 200 oracle-corrected episodes on the mix itself and at most 100 epochs from the \
+source weights teach the policy the mix directly. That is what an upper bound that uses \
+held-out labels should do; it is not deployable under the claim and is not a baseline of the \
+decision. (Its first run, with 40 noise-free episodes per deployment, gave 0.51.)
 - **`bc-nophase` is bounded by its policy, not by CSA**: its own source success is 0.56, and \
 compose (0.58) matches the oracle (0.56), so composition recovers what the policy can do at all \
 (the paper: 0.67 vs 0.11). The demonstrations' execution noise (0.1) was chosen on `bc-thin`'s \
@@ -520,8 +523,10 @@ samples, 2.9 s, so a whole `bc-thin` training (at most 300 epochs) about 17 s. T
 (`cargo run --release -p eval --example bc_source -- deep`).
 - Inference per control step: thin 25 µs, deep 154 µs (same bench).
 - Protocol wall times (`csa run --config configs/<p>.toml --fresh --threads 2`, one after \
-another): `bc-thin` 190 s, `bc-nophase` 233 s, `bc-deep` 431 s, `bc-adapt` 607 s (seven \
-trainings per seed), `bc-vision` 600 s (it renders and localizes every step).
+another): `bc-thin` 190 s, `bc-nophase` 233 s, `bc-deep` 431 s, `bc-vision` 600 s (it renders and \
+localizes every step); `bc-adapt` 2032 s with the test suite running beside it (seven \
+trainings and six deployments' demonstrations per seed; 607 s alone with 40 episodes per \
+deployment).
 
 ";
 
