@@ -310,9 +310,24 @@ fn perceive(protocol: &Protocol) -> Perceive {
 /// One seed's fits (the scripted solver's probes) with the source policy in every closed
 /// loop.
 fn fitted(protocol: &Protocol, seed: u64) -> Result<(Fitted, Arc<SourcePolicy>), EvalError> {
-    let c = settings(protocol);
-    let source = source_policy(protocol, &c.policy)?;
-    let mut fitted = Fitted::sensing(protocol, seed, perceive(protocol))?;
+    fitted_with(
+        protocol,
+        seed,
+        &settings(protocol).policy,
+        perceive(protocol),
+    )
+}
+
+/// One seed's fits, perceiving through `perceive`, with the source policy `config` describes
+/// in every closed loop (the BC kinds' shared start).
+pub(super) fn fitted_with(
+    protocol: &Protocol,
+    seed: u64,
+    config: &BcPolicyConfig,
+    perceive: Perceive,
+) -> Result<(Fitted, Arc<SourcePolicy>), EvalError> {
+    let source = source_policy(protocol, config)?;
+    let mut fitted = Fitted::sensing(protocol, seed, perceive)?;
     fitted.controller = Arc::new(source.controller.clone());
     Ok((fitted, source))
 }

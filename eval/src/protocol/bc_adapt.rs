@@ -22,17 +22,16 @@
 //! per deployment); their demonstrations and noise come from streams of their own per
 //! deployment.
 
-use std::sync::Arc;
-
 use csa_core::{ArmKind, Correction, Factor, Holdout, Mask, arms};
 use models::{Dataset, Policy, TrainConfig};
 use serde::{Deserialize, Serialize};
 
 use super::bc::{
-    BcPolicyConfig, MAINTRACK_DOC, policy_text, record_policy, source_policy, write_policy_for,
+    BcPolicyConfig, MAINTRACK_DOC, fitted_with, policy_text, record_policy, write_policy_for,
 };
 use super::residual::{
-    Fitted, ResidualConfig, arm_table, calibration_part, oracle_fit, success_rate, validate_probes,
+    Fitted, Perceive, ResidualConfig, arm_table, calibration_part, oracle_fit, success_rate,
+    validate_probes,
 };
 use super::streams::{Purpose, episode_seeds};
 use super::{KindDoc, Protocol, ProtocolKind};
@@ -163,9 +162,7 @@ impl ProtocolKind for BcAdapt {
     ) -> Result<SeedResult, EvalError> {
         let c = settings(protocol);
         let rule = c.policy.rule(protocol);
-        let source = source_policy(protocol, &c.policy)?;
-        let mut fitted = Fitted::new(protocol, seed)?;
-        fitted.controller = Arc::new(source.controller.clone());
+        let (mut fitted, source) = fitted_with(protocol, seed, &c.policy, Perceive::State)?;
         let mut result = fitted.seed_result(protocol, seed)?;
         record_policy(&mut result, &source);
 
@@ -234,9 +231,8 @@ impl ProtocolKind for BcAdapt {
     }
 
     fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
-        let source = source_policy(protocol, &settings(protocol).policy)?;
-        let mut fitted = Fitted::new(protocol, seed)?;
-        fitted.controller = Arc::new(source.controller.clone());
+        let (mut fitted, _) =
+            fitted_with(protocol, seed, &settings(protocol).policy, Perceive::State)?;
         fitted.singles(protocol, &mut Vec::new())
     }
 
