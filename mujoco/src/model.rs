@@ -556,6 +556,11 @@ impl Model {
         geom_friction, geom_friction_mut: geom_friction, ngeom, [f64; 3];
         /// Geom sizes, one per geom.
         geom_size, geom_size_mut: geom_size, ngeom, [f64; 3];
+        /// Geom positions in their body's frame, one per geom.
+        geom_pos, geom_pos_mut: geom_pos, ngeom, [f64; 3];
+        /// Radius of each geom's bounding sphere, which the broad phase tests: the compiler
+        /// sets it from the size, so a size edit must set it too.
+        geom_rbound, geom_rbound_mut: geom_rbound, ngeom, f64;
         /// Geom colours, one per geom.
         geom_rgba, geom_rgba_mut: geom_rgba, ngeom, [f32; 4];
         /// Damping per degree of freedom.
@@ -597,6 +602,8 @@ impl Model {
     model_arrays_ro! {
         /// Body that owns each geom.
         geom_bodyid: geom_bodyid, ngeom, i32;
+        /// Each body's mocap index, −1 for a body that is not a mocap body.
+        body_mocapid: body_mocapid, nbody, i32;
         /// First `qpos` index of each joint.
         jnt_qposadr: jnt_qposadr, njnt, i32;
         /// First `qvel` index of each joint.

@@ -25,7 +25,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .transpose()?;
     let first_seed: u64 = args.get(5).map(|s| s.parse()).transpose()?.unwrap_or(0);
     println!(
-        "task | mode | seeds | budget | success | within 50 | mean steps to success | max | wall s"
+        "task | mode | seeds | budget | success | within max_episode_steps | mean steps to success | max | wall s"
     );
     for entry in registry() {
         if only_task.as_deref().is_some_and(|t| t != entry.name) {
@@ -61,7 +61,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     ok += 1;
                     steps += s;
                     max_steps = max_steps.max(s);
-                    if s <= 50 {
+                    if s <= env.max_episode_steps() {
                         ok50 += 1;
                     }
                 } else {

@@ -153,6 +153,7 @@ impl Env {
     /// Starts an episode. The same seed gives the same initial state, bit for bit.
     pub fn reset(&mut self, seed: u64) -> Result<TaskState, TaskError> {
         let mut rng = EpisodeRng::seed_from_u64(seed);
+        self.configure(seed)?;
         self.sim.data_mut().reset()?;
         let mut q = self.robot_variant().rest_qpos();
         for v in q.iter_mut() {
@@ -171,6 +172,13 @@ impl Env {
         self.elapsed_steps = 0;
         self.seed = Some(seed);
         Ok(self.state())
+    }
+
+    /// Gives the scene episode `seed`'s parameters (the task's [`Task::configure`], e.g.
+    /// PegInsertionSide's sizes) without starting the episode: what a restore of a state
+    /// captured in that episode needs first. A no-op for tasks whose scene never changes.
+    pub fn configure(&mut self, seed: u64) -> Result<(), TaskError> {
+        self.task.configure(&mut self.sim, seed)
     }
 
     /// Applies one action for one control period and evaluates.
@@ -240,6 +248,10 @@ impl Env {
         for (i, object) in objects.iter().enumerate() {
             let model = self.sim.model().clone();
             let body = model.body_id(object.name)?;
+            if model.body_mocapid()[body.index()] >= 0 {
+                // A kinematic object (PegInsertionSide's box) stays where the task put it.
+                continue;
+            }
             let joint = (0..model.njnt())
                 .find(|&j| model.jnt_bodyid()[j] as usize == body.index())
                 .ok_or_else(|| TaskError::BadScene {

@@ -3,10 +3,11 @@
 use crate::TaskError;
 use crate::task::TaskEntry;
 
-static REGISTRY: [TaskEntry; 3] = [
+static REGISTRY: [TaskEntry; 4] = [
     crate::stack_cube::ENTRY,
     crate::pick_cube::ENTRY,
     crate::push_cube::ENTRY,
+    crate::peg_insertion_side::ENTRY,
 ];
 
 /// Every registered task.

@@ -319,6 +319,28 @@ impl Sim {
         &self.data
     }
 
+    /// Edits the scene's parameters (sizes, masses, ...) for a task whose scene changes
+    /// between episodes (ManiSkill's reconfiguration): `edit` gets an owned copy of the
+    /// model (the shared one, which other deployments may hold, is never touched), the
+    /// model's constants are recomputed, and the simulation moves onto the copy with its
+    /// state carried over exactly. The model's structure (bodies, joints, geoms) must not
+    /// change; only parameter arrays are reachable through `Model`'s editors anyway.
+    pub fn edit_model(
+        &mut self,
+        edit: impl FnOnce(&mut Model) -> Result<(), TaskError>,
+    ) -> Result<(), TaskError> {
+        let mut copy = self.model.try_clone()?;
+        edit(&mut copy)?;
+        copy.recompute_constants()?;
+        let model = Arc::new(copy);
+        let snapshot = mujoco::Snapshot::capture(&self.data);
+        let mut data = Data::new(model.clone())?;
+        snapshot.restore(&mut data)?;
+        self.model = model;
+        self.data = data;
+        Ok(())
+    }
+
     /// Direct access to the MuJoCo state, for tasks placing objects and for exact resets.
     pub fn data_mut(&mut self) -> &mut Data {
         &mut self.data

@@ -10,6 +10,9 @@
 //! The solvers do not plan around obstacles; the tasks need only straight moves above the
 //! table.
 
+pub use crate::peg_insertion_side::{
+    Limits, PegSolver, Plan, Segment, TrajectoryError, plan_joint_segment, plan_segment,
+};
 pub use crate::pick_cube::PickCubeSolver;
 pub use crate::push_cube::PushCubeSolver;
 pub use crate::stack_cube::StackCubeSolver;
@@ -37,6 +40,10 @@ pub enum Phase {
     Place,
     /// Push the object along the table.
     Push,
+    /// Line the held object up in front of its destination (and correct what slipped).
+    Align,
+    /// Slide the held object into its destination.
+    Insert,
     /// Open the gripper.
     Release,
     /// Move the open gripper away.
@@ -56,6 +63,8 @@ impl Phase {
             Phase::Move => "move",
             Phase::Place => "place",
             Phase::Push => "push",
+            Phase::Align => "align",
+            Phase::Insert => "insert",
             Phase::Release => "release",
             Phase::Retreat => "retreat",
             Phase::Hold => "hold",

@@ -15,6 +15,10 @@ pub struct ObjectState {
     pub quat: [f64; 4],
     /// Rotation about world z of the object's x axis (rad).
     pub yaw: f64,
+    /// Half extents of the object's box along its own axes (m), ManiSkill's `half_size`
+    /// state entries: 0.02 for the cubes; for PegInsertionSide's box, whose pose is the
+    /// hole's frame, the hole's (half depth L, half-width r + 0.003 twice).
+    pub half_size: [f64; 3],
     /// The gripper (a finger or the hand) touches it: contact, as a touch sensor reports.
     pub touching: bool,
 }

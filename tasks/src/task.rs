@@ -85,6 +85,18 @@ pub trait Task: Send + std::fmt::Debug {
     /// The robot configuration family the task starts from.
     fn robot_variant(&self) -> RobotVariant;
 
+    /// ManiSkill's reconfiguration: scene parameters that change between episodes (sizes),
+    /// drawn from the episode `seed` alone (ManiSkill's batched episode rng, apart from the
+    /// pose randomness) and written into the simulation's model copy with
+    /// [`Sim::edit_model`], before the robot and objects are placed. Called at every reset;
+    /// a state captured in one episode is restored into another environment only after
+    /// configuring it for that episode ([`crate::Env::configure`]). Most tasks have nothing
+    /// to change.
+    fn configure(&mut self, sim: &mut Sim, seed: u64) -> Result<(), TaskError> {
+        let _ = (sim, seed);
+        Ok(())
+    }
+
     /// Places objects and goals for a new episode. The robot has already been put at its
     /// (noisy) rest pose; the data is forwarded afterwards by the caller.
     fn initialize_episode(&mut self, sim: &mut Sim, rng: &mut EpisodeRng) -> Result<(), TaskError>;
@@ -98,6 +110,13 @@ pub trait Task: Send + std::fmt::Debug {
 
 /// Checks that a scene has exactly one mocap body (`what`, the task's goal) and a `goal` site.
 pub(crate) fn require_goal(model: &Model, task: &str, what: &str) -> Result<(), TaskError> {
+    require_mocap(model, task, what)?;
+    model.site_id("goal")?;
+    Ok(())
+}
+
+/// Checks that a scene has exactly one mocap body (`what`), which the task moves.
+pub(crate) fn require_mocap(model: &Model, task: &str, what: &str) -> Result<(), TaskError> {
     if model.nmocap() != 1 {
         return Err(TaskError::BadScene {
             file: model.origin().to_path_buf(),
@@ -107,7 +126,6 @@ pub(crate) fn require_goal(model: &Model, task: &str, what: &str) -> Result<(), 
             ),
         });
     }
-    model.site_id("goal")?;
     Ok(())
 }
 

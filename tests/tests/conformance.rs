@@ -170,14 +170,15 @@ fn reset_is_deterministic_bit_for_bit() {
     }
 }
 
-/// 15 solver steps of StackCube from a snapshot taken 10 steps in, then the same actions
+/// 15 solver steps of `task` from a snapshot taken 10 steps in, then the same actions
 /// again after `restore`; returns both runs' final qpos bits.
 fn replay_from_snapshot(
+    task: &str,
     mode: ControlMode,
     restore: &dyn Fn(&mut Env, &Snapshot),
 ) -> (Vec<u64>, Vec<u64>) {
     let mut env = Env::make(
-        "StackCube-v1",
+        task,
         EnvOptions {
             control_mode: mode,
             ..EnvOptions::default()
@@ -218,11 +219,13 @@ fn replay_from_snapshot(
 
 #[test]
 fn snapshot_restore_replays_an_episode_exactly() {
-    for mode in [ControlMode::PdJointDeltaPos, ControlMode::PdEeDeltaPose] {
-        let (first, second) = replay_from_snapshot(mode, &|env, snapshot| {
-            snapshot.restore(env.sim_mut().data_mut()).unwrap();
-        });
-        assert_eq!(first, second, "{mode}");
+    for entry in registry() {
+        for mode in [ControlMode::PdJointDeltaPos, ControlMode::PdEeDeltaPose] {
+            let (first, second) = replay_from_snapshot(entry.name, mode, &|env, snapshot| {
+                snapshot.restore(env.sim_mut().data_mut()).unwrap();
+            });
+            assert_eq!(first, second, "{} {mode}", entry.name);
+        }
     }
 }
 
@@ -230,11 +233,13 @@ fn snapshot_restore_replays_an_episode_exactly() {
 fn env_restore_recomputes_poses_without_changing_the_replay() {
     // Env::restore also runs mj_forward (so the restored state can be observed); the probes
     // use it, so it must replay bit for bit too.
-    for mode in [ControlMode::PdJointDeltaPos, ControlMode::PdEeDeltaPose] {
-        let (first, second) = replay_from_snapshot(mode, &|env, snapshot| {
-            env.restore(snapshot, 10).unwrap();
-        });
-        assert_eq!(first, second, "{mode}");
+    for entry in registry() {
+        for mode in [ControlMode::PdJointDeltaPos, ControlMode::PdEeDeltaPose] {
+            let (first, second) = replay_from_snapshot(entry.name, mode, &|env, snapshot| {
+                env.restore(snapshot, 10).unwrap();
+            });
+            assert_eq!(first, second, "{} {mode}", entry.name);
+        }
     }
 }
 
@@ -342,7 +347,13 @@ fn grasp_is_detected_from_finger_contact_forces() {
 #[test]
 fn scripted_solvers_succeed_on_20_seeds() {
     for entry in registry() {
-        for mode in [ControlMode::PdEeDeltaPose, ControlMode::PdJointDeltaPos] {
+        // PegInsertionSide's protocols replay its plan in joint positions.
+        let second = if entry.name == "PegInsertionSide-v1" {
+            ControlMode::PdJointPos
+        } else {
+            ControlMode::PdJointDeltaPos
+        };
+        for mode in [ControlMode::PdEeDeltaPose, second] {
             let mut env = Env::make(
                 entry.name,
                 EnvOptions {
@@ -406,6 +417,7 @@ fn robot_variants_carry_the_wrist_camera_only_where_maniskill_does() {
     assert!((camera_mass("StackCube-v1") - 0.564).abs() < 1e-12);
     assert_eq!(camera_mass("PickCube-v1"), 0.0);
     assert_eq!(camera_mass("PushCube-v1"), 0.0);
+    assert!((camera_mass("PegInsertionSide-v1") - 0.564).abs() < 1e-12);
 }
 
 #[test]

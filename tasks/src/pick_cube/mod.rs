@@ -99,6 +99,7 @@ impl Task for PickCube {
                 pos,
                 quat,
                 yaw: yaw_of_quat(quat),
+                half_size: [CUBE_HALF_SIZE; 3],
                 touching: sim.touches_gripper(self.cube.body),
             }],
             Some(self.goal),

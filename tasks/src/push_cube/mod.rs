@@ -87,6 +87,7 @@ impl Task for PushCube {
                 pos,
                 quat,
                 yaw: yaw_of_quat(quat),
+                half_size: [CUBE_HALF_SIZE; 3],
                 touching: sim.touches_gripper(self.cube.body),
             }],
             Some(self.goal),

@@ -111,6 +111,7 @@ impl Task for StackCube {
                     pos: pa,
                     quat: qa,
                     yaw: yaw_of_quat(qa),
+                    half_size: [CUBE_HALF_SIZE; 3],
                     touching: sim.touches_gripper(self.cube_a.body),
                 },
                 ObjectState {
@@ -118,6 +119,7 @@ impl Task for StackCube {
                     pos: pb,
                     quat: qb,
                     yaw: yaw_of_quat(qb),
+                    half_size: [CUBE_HALF_SIZE; 3],
                     touching: sim.touches_gripper(self.cube_b.body),
                 },
             ],
