@@ -117,6 +117,9 @@ pub fn source_spec() -> ResolvedSpec {
 /// solver did there.
 #[derive(Debug, Clone)]
 struct ProbeState {
+    /// The episode the state was captured in: a task whose scene changes between episodes
+    /// (PegInsertionSide's sizes) is configured for it before the state is restored.
+    episode: u64,
     snapshot: Snapshot,
     elapsed_steps: usize,
     solver_action: Vec<f64>,
@@ -175,6 +178,7 @@ impl TaskProbes {
                 if step % every.max(1) == 0 {
                     let snapshot = Snapshot::capture(source.env().sim().data());
                     states.push(ProbeState {
+                        episode: seed,
                         snapshot,
                         elapsed_steps: step,
                         solver_action: action.clone(),
@@ -229,15 +233,20 @@ impl TaskProbes {
 
     /// Restores the deployment `mask` at probe state `state`, with the solver's earlier
     /// commands in flight if it has a delay.
+    /// Also gives the source the scene of the state's episode, so that a restore of the
+    /// source (`restore_both`, `restore_lagged`) finds it configured.
     fn restore_deployment(&mut self, state: usize, mask: Mask) -> Result<(), TaskError> {
         let probe = &self.states[state];
-        let (snapshot, elapsed, history) = (
+        let (episode, snapshot, elapsed, history) = (
+            probe.episode,
             probe.snapshot.clone(),
             probe.elapsed_steps,
             probe.history.clone(),
         );
-        self.deployment(mask)?
-            .restore_with_history(&snapshot, elapsed, &history)
+        self.source.env_mut().configure(episode)?;
+        let deployed = self.deployment(mask)?;
+        deployed.env_mut().configure(episode)?;
+        deployed.restore_with_history(&snapshot, elapsed, &history)
     }
 
     fn restore_both(&mut self, state: usize, mask: Mask) -> Result<(), TaskError> {
@@ -245,8 +254,8 @@ impl TaskProbes {
             self.states[state].snapshot.clone(),
             self.states[state].elapsed_steps,
         );
-        self.source.restore(&snapshot, elapsed)?;
-        self.restore_deployment(state, mask)
+        self.restore_deployment(state, mask)?;
+        self.source.restore(&snapshot, elapsed)
     }
 
     /// Restores the deployment at `state`, sends it `command` on `lag` steps, and restores

@@ -91,6 +91,7 @@ fn a_state_restored_into_an_environment_configured_for_its_episode_replays_exact
         z = a.state();
     }
     let snapshot = Snapshot::capture(a.sim().data());
+    let captured = a.state();
     let actions: Vec<Vec<f64>> = (0..40)
         .map(|_| {
             let action = solver.act(&z);
@@ -103,6 +104,10 @@ fn a_state_restored_into_an_environment_configured_for_its_episode_replays_exact
     b.reset(3).unwrap();
     b.configure(7).unwrap();
     b.restore(&snapshot, 30).unwrap();
+    // Everything the state reports comes back: the peg, and the box, which lives in the
+    // mocap state rather than in the task.
+    assert_eq!(b.state().objects, captured.objects);
+    assert_eq!(b.state().goal, captured.goal);
     for action in &actions {
         b.step(action).unwrap();
     }

@@ -16,6 +16,7 @@ pub mod bc_adapt;
 pub mod delay;
 pub mod iga;
 pub mod l1;
+pub mod peg;
 pub mod residual;
 pub mod streams;
 pub mod vision;
@@ -109,7 +110,7 @@ pub struct KindDoc {
 }
 
 /// Every registered kind.
-pub static KINDS: [&dyn ProtocolKind; 7] = [
+pub static KINDS: [&dyn ProtocolKind; 8] = [
     &residual::Residual,
     &iga::Iga,
     &delay::Delay,
@@ -117,6 +118,7 @@ pub static KINDS: [&dyn ProtocolKind; 7] = [
     &l1::L1,
     &bc::Bc,
     &bc_adapt::BcAdapt,
+    &peg::Peg,
 ];
 
 /// The kind named `name`; the error lists the registered ones.
@@ -135,6 +137,7 @@ pub enum KindConfig {
     L1(l1::L1Config),
     Bc(bc::BcConfig),
     BcAdapt(bc_adapt::BcAdaptConfig),
+    Peg(peg::PegConfig),
 }
 
 impl KindConfig {
@@ -148,6 +151,7 @@ impl KindConfig {
             KindConfig::L1(c) => c.quick(),
             KindConfig::Bc(c) => c.quick(),
             KindConfig::BcAdapt(c) => c.quick(),
+            KindConfig::Peg(c) => c.quick(),
         }
     }
 
@@ -162,6 +166,7 @@ impl KindConfig {
             KindConfig::L1(c) => Some(&c.residual),
             KindConfig::Bc(c) => Some(&c.residual),
             KindConfig::BcAdapt(c) => Some(&c.residual),
+            KindConfig::Peg(c) => Some(&c.residual),
         }
     }
 
@@ -175,6 +180,7 @@ impl KindConfig {
             KindConfig::L1(c) => Some(&mut c.residual),
             KindConfig::Bc(c) => Some(&mut c.residual),
             KindConfig::BcAdapt(c) => Some(&mut c.residual),
+            KindConfig::Peg(c) => Some(&mut c.residual),
         }
     }
 }

@@ -59,7 +59,7 @@ fn settings(protocol: &Protocol) -> &ResidualConfig {
         .expect("a kind built on the residual probes has residual settings")
 }
 
-const ARMS: [ArmKind; 6] = [
+pub(super) const ARMS: [ArmKind; 6] = [
     ArmKind::ZeroShot,
     ArmKind::BestSingle,
     ArmKind::ParamAverage,
@@ -938,7 +938,7 @@ fn shift_text(protocol: &Protocol) -> String {
 
 /// One protocol's section: the single-factor calibration table, the arm table with the
 /// paper's numbers, and the decision.
-fn section(summary: &Summary, protocol: &Protocol) -> String {
+pub(super) fn section(summary: &Summary, protocol: &Protocol) -> String {
     let paper = &protocol.paper;
     let mut out = String::new();
     let _ = writeln!(out, "## {}\n", summary.protocol);

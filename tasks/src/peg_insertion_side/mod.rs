@@ -117,10 +117,9 @@ pub struct PegInsertionSide {
     /// The loaded model's peg density (kg/m³): its mass over its volume, so that an object
     /// mass shift on the model copy carries over to every episode's size.
     density: f64,
+    /// The sizes the model copy has now (set by [`Task::configure`]). The box's pose is
+    /// not kept here but read from the mocap body, so that a restored snapshot brings it.
     sizes: PegSizes,
-    /// The box's centre (world) and hole pose of the current episode.
-    box_center: [f64; 3],
-    hole: Isometry3<f64>,
 }
 
 impl PegInsertionSide {
@@ -156,8 +155,6 @@ impl PegInsertionSide {
                 half_width: size[1],
                 hole_offset: [0.0, 0.0],
             },
-            box_center: [0.0, 0.3, l],
-            hole: Isometry3::translation(0.0, 0.3, l),
         }))
     }
 
@@ -166,19 +163,15 @@ impl PegInsertionSide {
         self.sizes
     }
 
-    /// The hole's pose (world) in the current episode.
-    pub fn hole_pose(&self) -> Isometry3<f64> {
-        self.hole
+    /// The hole's pose (world): the box's mocap body, whose frame is the hole's.
+    pub fn hole_pose(&self, sim: &Sim) -> Isometry3<f64> {
+        let data = sim.data();
+        isometry(data.mocap_pos()[0], data.mocap_quat()[0])
     }
 
     /// The goal pose of the peg's centre: hole ∘ (−L, 0, 0).
-    pub fn goal_pose(&self) -> Isometry3<f64> {
-        self.hole * Translation3::new(-self.sizes.half_length, 0.0, 0.0)
-    }
-
-    /// The box's centre (world).
-    pub fn box_center(&self) -> [f64; 3] {
-        self.box_center
+    pub fn goal_pose(&self, sim: &Sim) -> Isometry3<f64> {
+        self.hole_pose(sim) * Translation3::new(-self.sizes.half_length, 0.0, 0.0)
     }
 
     fn peg_pose(&self, sim: &Sim) -> Isometry3<f64> {
@@ -186,10 +179,14 @@ impl PegInsertionSide {
         isometry(p, q)
     }
 
-    /// The success test for a peg at `peg` (world pose) against the current hole.
-    pub fn evaluate_pose(&self, peg: &Isometry3<f64>) -> (bool, Vector3<f64>) {
+    /// The success test for a peg at `peg` (world pose) against the hole at `hole`.
+    pub fn evaluate_pose(
+        &self,
+        peg: &Isometry3<f64>,
+        hole: &Isometry3<f64>,
+    ) -> (bool, Vector3<f64>) {
         let head = peg * nalgebra::Point3::new(self.sizes.half_length, 0.0, 0.0);
-        let p = self.hole.inverse() * head;
+        let p = hole.inverse() * head;
         let h = self.sizes.hole_half_width();
         let inside = p.x.abs() <= INSERT_DEPTH_TOLERANCE && p.y.abs() <= h && p.z.abs() <= h;
         (inside, p.coords)
@@ -275,12 +272,11 @@ impl Task for PegInsertionSide {
         let bx = rng.random_range(-0.05..0.05);
         let by = rng.random_range(0.2..0.4);
         let box_yaw = rng.random_range(FRAC_PI_2 - FRAC_PI_2 / 4.0..FRAC_PI_2 + FRAC_PI_2 / 4.0);
-        self.box_center = [bx, by, l];
-        let box_pose = isometry(self.box_center, yaw_quat(box_yaw));
-        self.hole = box_pose * Translation3::new(0.0, cy, cz);
+        let box_pose = isometry([bx, by, l], yaw_quat(box_yaw));
+        let hole = box_pose * Translation3::new(0.0, cy, cz);
         let data = sim.data_mut();
-        data.mocap_pos_mut()[0] = self.hole.translation.vector.into();
-        data.mocap_quat_mut()[0] = wxyz(&self.hole.rotation);
+        data.mocap_pos_mut()[0] = hole.translation.vector.into();
+        data.mocap_quat_mut()[0] = wxyz(&hole.rotation);
         Ok(())
     }
 
@@ -291,8 +287,9 @@ impl Task for PegInsertionSide {
             self.sizes.half_width,
             self.sizes.hole_half_width(),
         );
-        let hole_quat = wxyz(&self.hole.rotation);
-        let goal = self.goal_pose().translation.vector.into();
+        let hole = self.hole_pose(sim);
+        let hole_quat = wxyz(&hole.rotation);
+        let goal = self.goal_pose(sim).translation.vector.into();
         (
             vec![
                 ObjectState {
@@ -305,7 +302,7 @@ impl Task for PegInsertionSide {
                 },
                 ObjectState {
                     name: "box_with_hole",
-                    pos: self.hole.translation.vector.into(),
+                    pos: hole.translation.vector.into(),
                     quat: hole_quat,
                     yaw: yaw_of_quat(hole_quat),
                     half_size: [l, h, h],
@@ -317,7 +314,7 @@ impl Task for PegInsertionSide {
     }
 
     fn evaluate(&self, sim: &Sim) -> Evaluation {
-        let (success, p) = self.evaluate_pose(&self.peg_pose(sim));
+        let (success, p) = self.evaluate_pose(&self.peg_pose(sim), &self.hole_pose(sim));
         Evaluation {
             success,
             is_grasped: sim.is_grasping(self.peg.body),
