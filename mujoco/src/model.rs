@@ -552,6 +552,10 @@ impl Model {
         body_mass, body_mass_mut: body_mass, nbody, f64;
         /// Diagonal inertia in the body's inertial frame, one per body.
         body_inertia, body_inertia_mut: body_inertia, nbody, [f64; 3];
+        /// Orientation (wxyz) of each body's inertial frame in the body frame: the compiler
+        /// puts the principal axes there, sorted by moment, so an edit of `body_inertia`
+        /// must say which axes it means.
+        body_iquat, body_iquat_mut: body_iquat, nbody, [f64; 4];
         /// Sliding, torsional and rolling friction, one per geom.
         geom_friction, geom_friction_mut: geom_friction, ngeom, [f64; 3];
         /// Geom sizes, one per geom.

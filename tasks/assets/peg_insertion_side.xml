@@ -14,16 +14,15 @@
   The peg's contacts are softer than the scene's: solref 0.02 on the peg, which MuJoCo
   mixes with the fingers' and the table's 0.01 to 0.015 s. At the scene's 0.01 (the
   stiffest the 5 ms step allows) a grip on a body this heavy (0.15-0.63 kg; the cubes
-  weigh 0.064 kg) chatters: the fingers' summed position swings between 16 and 42 mm from
-  one control step to the next, and the peg turns in the grip by about 6 degrees a second
-  under its own weight (held 6 cm off its centre), 20 degrees by the time it reaches the
-  box. At 0.015 the grip is steady (the fingers within 0.1 mm, the peg's pitch under
-  0.3 degrees over the whole transport). Measured on seed 1 with
+  weigh 0.064 kg) chatters: the fingers' summed position swings between 18 and 42 mm from
+  one control step to the next, and the peg turns in the grip under its own weight (held
+  6 cm off its centre), 17 degrees by the time it reaches the box. At 0.015 the grip is
+  steady (the fingers within 0.1 mm, the peg's pitch under 0.3 degrees over the whole
+  transport). Measured on seed 1 with
   `PEG_VERBOSE=1 PEG_EVERY=1 cargo run --release -p tasks --example peg_plan -- pd_joint_pos 1 1`;
-  the same check with the cubes at this mass shows the same chatter, so it is the mass,
-  not the peg's shape. Mixed time constants of 0.01 / 0.015 / 0.02 s gave the solver
-  13 / 48 / 35 successes of 50 seeds (joint8, with the planner's first limits of 0.75 rad/s
-  and 0.75 rad/s^2); 0.015 is kept.
+  a cube of this mass in PickCube chatters the same way, so it is the mass, not the peg's
+  shape. Mixed time constants of 0.01 / 0.015 / 0.02 s give the solver 82 / 100 / 81
+  successes on seeds 0-99 (joint8; 0.02 is solmix 1000 on the peg); 0.015 is kept.
 
   Box with hole: ManiSkill's kinematic actor, here a mocap body (the task moves it with
   mocap_pos / mocap_quat; mocap bodies collide with the peg and the robot, not with the

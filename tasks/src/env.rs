@@ -238,8 +238,9 @@ impl Env {
         Ok(())
     }
 
-    /// Moves every object of the task to rest on the table out of the arm's reach (y ≥ 0.8 m),
-    /// for replays that must not touch them.
+    /// Moves every free object of the task to rest on the table out of the arm's reach
+    /// (y ≥ 0.8 m), for replays that must not touch them. Kinematic (mocap) objects stay
+    /// where the task put them: PegInsertionSide's box is then within reach.
     pub fn park_objects(&mut self) -> Result<(), TaskError> {
         if self.seed.is_none() {
             return Err(TaskError::NotReset);

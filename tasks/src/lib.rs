@@ -2,7 +2,7 @@
 //!
 //! What it has:
 //! - MJCF scenes in `assets/` (the Panda with its wrist camera, the table, the objects) for
-//!   StackCube-v1, PickCube-v1 and PushCube-v1; see `assets/table_scene.xml` for the physics
+//!   StackCube-v1, PickCube-v1, PushCube-v1 and PegInsertionSide-v1; see `assets/table_scene.xml` for the physics
 //!   settings and why; [`TaskEntry::load_model`] loads a scene as the task's robot variant
 //!   (`panda_wristcam` or the camera-less `panda`, as in ManiSkill);
 //! - [`Sim`]: one scene in simulation, with ManiSkill's PhysX joint drive computed in code
@@ -17,9 +17,12 @@
 //!   ([`env`]); the same seed reproduces an episode bit for bit. Modules depend one way:
 //!   `state` ← `solver` ← `task` ← the task folders ← `registry` ← `env`;
 //! - scripted [`solver`]s, one per task, acting on the task state `z` only, each with a
-//!   fixed episode budget in its [`TaskEntry`] (StackCube 120, PickCube 80, PushCube 60
-//!   control steps; ManiSkill's `max_episode_steps` is 50 for all three, and the solvers'
-//!   success within 50 steps is reported by `examples/solve.rs` as well).
+//!   fixed episode budget in its [`TaskEntry`] (StackCube 120, PickCube 80, PushCube 60,
+//!   PegInsertionSide 200 control steps; ManiSkill's `max_episode_steps` is 50 for the cube
+//!   tasks and 100 for the peg, and the solvers' success within it is reported by
+//!   `examples/solve.rs` as well); PegInsertionSide's solver plans its own motions
+//!   (`peg_insertion_side::planner`: straight TCP paths through the arm's IK, timed under
+//!   joint velocity and acceleration limits) and replays them in any controller.
 //!
 //! - [`sensor`]: a deployment's perception camera, rendered with the observation shift applied
 //!   to its frames (RGB, depth and segmentation together), for the vision protocols.

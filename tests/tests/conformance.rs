@@ -347,7 +347,8 @@ fn grasp_is_detected_from_finger_contact_forces() {
 #[test]
 fn scripted_solvers_succeed_on_20_seeds() {
     for entry in registry() {
-        // PegInsertionSide's protocols replay its plan in joint positions.
+        // PegInsertionSide's second mode is the one its planner's joint plan replays in
+        // directly (ManiSkill's motion-planning solutions run in pd_joint_pos).
         let second = if entry.name == "PegInsertionSide-v1" {
             ControlMode::PdJointPos
         } else {

@@ -55,6 +55,14 @@ fn every_episode_gets_its_sizes_in_the_model_and_poses_in_the_documented_ranges(
         let body = model.body_id("peg").unwrap().index();
         let mass = 1000.0 * 8.0 * l * r * r;
         assert!((model.body_mass()[body] - mass).abs() < 1e-12 * mass.max(1.0));
+        // Inertia about the body's own axes (x along the peg): the long axis has the small
+        // moment, the closing axis (y) and z the large ones.
+        assert_eq!(model.body_iquat()[body], [1.0, 0.0, 0.0, 0.0]);
+        let inertia = model.body_inertia()[body];
+        let (small, large) = (mass * 2.0 * r * r / 3.0, mass * (l * l + r * r) / 3.0);
+        for (got, want) in inertia.iter().zip([small, large, large]) {
+            assert!((got - want).abs() < 1e-12, "seed {seed}: {inertia:?}");
+        }
         // Poses: the peg lies on the table, the box stands on it, both yawed as documented.
         assert!(peg.pos[0].abs() <= 0.1 && (-0.3..=0.0).contains(&peg.pos[1]));
         assert_eq!(peg.pos[2], r);

@@ -237,6 +237,34 @@ fn a_config_with_a_bad_field_names_file_and_field() {
     assert!(chain.contains("episodes_per_mixx"), "{chain}");
 }
 
+#[test]
+fn a_peg_config_on_another_task_or_in_joint_positions_is_refused_by_name() {
+    let text = std::fs::read_to_string(configs_dir().join("peg-pose7.toml")).unwrap();
+    let chain = |toml: &str| {
+        let err = Protocol::from_toml(toml, Path::new("configs/bad.toml")).unwrap_err();
+        let mut s = err.to_string();
+        let mut source = std::error::Error::source(&err);
+        while let Some(e) = source {
+            s += &format!(": {e}");
+            source = e.source();
+        }
+        s
+    };
+    let other = chain(&text.replace("task = \"PegInsertionSide-v1\"", "task = \"PickCube-v1\""));
+    assert!(
+        other.contains("configs/bad.toml") && other.contains("task"),
+        "{other}"
+    );
+    let joint = chain(&text.replace(
+        "controller = \"pd_ee_delta_pose\"",
+        "controller = \"pd_joint_pos\"",
+    ));
+    assert!(
+        joint.contains("controller") && joint.contains("peg-joint8"),
+        "{joint}"
+    );
+}
+
 fn sweep_with_threads(sweep: &Sweep, root: &Path, threads: usize) -> sweep::SweepReport {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)

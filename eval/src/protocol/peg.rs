@@ -124,8 +124,9 @@ The controller is PegInsertionSide's own planner (`tasks`' `PegSolver`: ManiSkil
 straight TCP paths through our damped-least-squares IK, trapezoidal timing at 1 rad/s and \
 3 rad/s², three refinements of the pre-insert pose on the perceived peg), replayed in \
 `pd_ee_delta_pose` by converting each step's planned joints to a TCP delta. Its source success \
-is 1.00 on seeds 0–99 and 0–299 (`csa solve --task PegInsertionSide-v1 --controller \
-pd_ee_delta_pose --seeds 0..100`). The planner replans each segment from the state it perceives, \
+is 1.00 on seeds 0–99 and 0–299 within the solver's budget of 200 control steps, which every \
+arm's episodes get; within ManiSkill's `max_episode_steps` of 100 it is 0.60 (`csa solve --task \
+PegInsertionSide-v1 --controller pd_ee_delta_pose --seeds 0..100`). The planner replans each segment from the state it perceives, \
 so every CSA hook reaches it: the observation inverse moves the perceived peg and hole, the \
 policy inverse and the dynamics correction act on each converted command.
 ";

@@ -210,7 +210,10 @@ impl PegInsertionSide {
         let mass = self.density * 8.0 * l * r * r;
         let body = self.peg.body.index();
         model.body_mass_mut()[body] = mass;
-        // A solid box of half extents (a, b, c): I_x = m (b² + c²) / 3, and so on.
+        // A solid box of half extents (a, b, c): I_x = m (b² + c²) / 3, and so on, about
+        // the body's own axes: the inertial frame is set to the body frame first (the
+        // compiler had put it on the principal axes sorted by moment, the long axis last).
+        model.body_iquat_mut()[body] = [1.0, 0.0, 0.0, 0.0];
         model.body_inertia_mut()[body] = [
             mass * (r * r + r * r) / 3.0,
             mass * (l * l + r * r) / 3.0,

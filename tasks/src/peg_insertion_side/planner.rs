@@ -26,8 +26,8 @@ pub struct Limits {
 impl Default for Limits {
     /// 1 rad/s and 3 rad/s² on every joint, well inside the Panda's own (2.2–2.6 rad/s,
     /// 10–20 rad/s²). ManiSkill's peg solution plans with 0.75 and 0.75; with those our
-    /// solver's episodes take 163 control steps on average and 2 of 50 seeds run out of
-    /// budget, with these 103 and none (`PEG_LIMITS=v,a cargo run --release -p tasks
+    /// solver's episodes take 155 control steps on average and 2 of 50 seeds run out of
+    /// budget, with these 95 and none (`PEG_LIMITS=v,a cargo run --release -p tasks
     /// --example peg_plan -- pd_joint_pos 50`).
     fn default() -> Self {
         Limits {

@@ -43,10 +43,8 @@ const INSERT_END: f64 = 0.0;
 const PRE_INSERT_GAP: f64 = 0.01;
 /// Refinements of the pre-insert pose on the measured peg (ManiSkill's 3).
 const REFINEMENTS: usize = 3;
-/// Steps the gripper is closed for before the lift (ManiSkill's `close_gripper` takes 6:
-/// with 6, 2 of seeds 0–299 jam in the hole, the grip still building as the lift starts;
-/// with 10 none do, `cargo run --release -p tasks --example peg_plan -- pd_joint_pos 300`).
-const CLOSE_STEPS: usize = 10;
+/// Steps the gripper is closed for before the lift (ManiSkill's `close_gripper`: 6).
+const CLOSE_STEPS: usize = 6;
 /// A settling hold ends when every arm joint is slower than this (rad/s) ...
 const STILL_QVEL: f64 = 0.02;
 /// ... or after this many steps.
@@ -428,10 +426,13 @@ impl Solver for PegSolver {
             ControlMode::PdEeDeltaPose => {
                 // Online joint→EE conversion: the planned configuration's TCP pose, as a
                 // delta from the measured one.
+                // The controller reads both in the robot root frame's axes.
                 let target = self.chain.fk(&q);
                 let now = self.chain.fk(&state.arm_qpos);
-                let dp = (target.translation.vector - now.translation.vector) / EE_POS_LIMIT;
-                let dr = (target.rotation * now.rotation.inverse()).scaled_axis() / EE_ROT_LIMIT;
+                let root = self.chain.base.rotation.inverse();
+                let dp = root * (target.translation.vector - now.translation.vector) / EE_POS_LIMIT;
+                let dr =
+                    root * (target.rotation * now.rotation.inverse()).scaled_axis() / EE_ROT_LIMIT;
                 vec![dp.x, dp.y, dp.z, dr.x, dr.y, dr.z, self.gripper]
             }
             ControlMode::PdJointDeltaPos => {
