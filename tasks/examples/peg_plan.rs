@@ -51,15 +51,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             planning += t.elapsed().as_secs_f64();
             if verbose && std::env::var_os("PEG_EVERY").is_some() {
                 let peg = state.object("peg").expect("peg");
-                let q = peg.quat;
-                let r = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-                    q[0], q[1], q[2], q[3],
-                ));
-                let x = r * nalgebra::Vector3::x();
                 println!(
                     "    {step} {} pitch {:.2} z {:.1} fingers {:.4}",
                     solver.phase().name(),
-                    x.z.asin().to_degrees(),
+                    pitch_deg(peg),
                     peg.pos[2] * 1e3,
                     state.gripper_opening()
                 );
@@ -68,15 +63,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 phases.push(solver.phase());
                 if verbose {
                     let peg = state.object("peg").expect("peg");
-                    let q = peg.quat;
-                    let r = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-                        q[0], q[1], q[2], q[3],
-                    ));
-                    let x = r * nalgebra::Vector3::x();
                     println!(
                         "  step {step} {}: peg pitch {:.1} deg, z {:.1} mm, touching {}",
                         solver.phase().name(),
-                        x.z.asin().to_degrees(),
+                        pitch_deg(peg),
                         peg.pos[2] * 1000.0,
                         peg.touching
                     );
@@ -138,4 +128,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         1000.0 * planning / n as f64
     );
     Ok(())
+}
+
+/// The peg's long axis above the horizontal (degrees; negative: the head down).
+fn pitch_deg(peg: &tasks::ObjectState) -> f64 {
+    let q = peg.quat;
+    let r = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+        q[0], q[1], q[2], q[3],
+    ));
+    (r * nalgebra::Vector3::x()).z.asin().to_degrees()
 }

@@ -331,16 +331,8 @@ mod tests {
     }
 
     fn rest() -> [f64; ARM_DOF] {
-        use std::f64::consts::PI;
-        [
-            0.0,
-            PI / 8.0,
-            0.0,
-            -5.0 * PI / 8.0,
-            0.0,
-            3.0 * PI / 4.0,
-            -PI / 4.0,
-        ]
+        let q = crate::task::RobotVariant::PandaWristcam.rest_qpos();
+        std::array::from_fn(|i| q[i])
     }
 
     #[test]

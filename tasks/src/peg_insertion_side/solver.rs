@@ -30,6 +30,7 @@ use crate::kinematics::{ARM_DOF, ArmChain, IkConfig, down_rotation, wrap_angle};
 use crate::sim::Sim;
 use crate::solver::{CLOSE, OPEN, Phase, Solver, reach_tilt};
 use crate::state::TaskState;
+use crate::task::RobotVariant;
 
 /// Height of the reach pose above the grasp (m).
 const REACH_HEIGHT: f64 = 0.05;
@@ -52,16 +53,11 @@ const MAX_SETTLE_STEPS: usize = 10;
 /// Lowest grasp height of the TCP (m): below it the fingertips would press on the table.
 const MIN_GRASP_HEIGHT: f64 = 0.017;
 
-/// The `panda_wristcam` rest configuration, a last IK seed for free-space moves.
-const REST: [f64; ARM_DOF] = [
-    0.0,
-    std::f64::consts::FRAC_PI_8,
-    0.0,
-    -5.0 * std::f64::consts::FRAC_PI_8,
-    0.0,
-    3.0 * std::f64::consts::FRAC_PI_4,
-    -std::f64::consts::FRAC_PI_4,
-];
+/// The `panda_wristcam` rest configuration's arm joints, a last IK seed for free-space moves.
+fn rest() -> [f64; ARM_DOF] {
+    let q = RobotVariant::PandaWristcam.rest_qpos();
+    std::array::from_fn(|i| q[i])
+}
 
 /// Where the script is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -280,7 +276,7 @@ impl PegSolver {
                     max_iterations: 500,
                     ..IkConfig::default()
                 };
-                let reachable = [from, state.arm_qpos, REST]
+                let reachable = [from, state.arm_qpos, rest()]
                     .iter()
                     .any(|seed| self.chain.ik(&standoff, seed, &ik).is_some());
                 Some(if reachable { standoff } else { pre })
@@ -308,7 +304,7 @@ impl PegSolver {
                     &self.chain,
                     &from,
                     &target,
-                    &[state.arm_qpos, REST],
+                    &[state.arm_qpos, rest()],
                     self.limits,
                 )?,
                 Err(e) => return Err(e),
