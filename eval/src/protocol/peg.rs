@@ -18,7 +18,7 @@ use std::path::Path;
 use csa_core::{ArmKind, Holdout, Mask};
 use serde::{Deserialize, Serialize};
 
-use super::residual::{Fitted, ResidualConfig, validate_probes};
+use super::residual::{ResidualConfig, validate_probes};
 use super::{KindDoc, Protocol, ProtocolKind};
 use crate::EvalError;
 use crate::rules::{ComposeVsOracle, DecisionRule, SinglesTable};
@@ -89,7 +89,7 @@ impl ProtocolKind for Peg {
     }
 
     fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
-        Fitted::new(protocol, seed)?.singles(protocol, &mut Vec::new())
+        super::residual::Residual.singles(protocol, seed)
     }
 
     fn decision(&self) -> &'static dyn DecisionRule {

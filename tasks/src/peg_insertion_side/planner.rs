@@ -96,13 +96,6 @@ pub struct Plan {
     pub segments: Vec<(Phase, Segment)>,
 }
 
-impl Plan {
-    /// Control steps of motion in the plan (holds and gripper steps excluded).
-    pub fn motion_steps(&self) -> usize {
-        self.segments.iter().map(|(_, s)| s.steps()).sum()
-    }
-}
-
 /// Plans the straight TCP path from the configuration `q0` to `target`, timed under `limits`.
 pub fn plan_segment(
     chain: &ArmChain,
