@@ -201,6 +201,21 @@ pub struct PolicyShift {
     pub rotation_z_deg: Option<Magnitude>,
 }
 
+impl PolicyShift {
+    /// How many leading command entries the remap covers: the size of whichever field
+    /// defines `A` (a z rotation covers the three translation entries), else the bias's;
+    /// 0 for an empty shift, which validation refuses.
+    pub fn dim(&self) -> usize {
+        self.matrix
+            .as_ref()
+            .map(Vec::len)
+            .or(self.scale.as_ref().map(Vec::len))
+            .or(self.rotation_z_deg.map(|_| 3))
+            .or(self.bias.as_ref().map(Vec::len))
+            .unwrap_or(0)
+    }
+}
+
 /// The fields of [`PolicyShift`] that each define `A`; a spec sets at most one.
 const POLICY_MATRIX_FIELDS: [&str; 3] = ["matrix", "scale", "rotation_z_deg"];
 
@@ -639,14 +654,7 @@ fn validate_policy(policy: &PolicyShift) -> Result<()> {
     if let Some(angle) = &policy.rotation_z_deg {
         angle.check_finite_range("policy.rotation_z_deg")?;
     }
-    let dim = policy
-        .matrix
-        .as_ref()
-        .map(Vec::len)
-        .or(policy.scale.as_ref().map(Vec::len))
-        .or(policy.rotation_z_deg.map(|_| 3))
-        .or(policy.bias.as_ref().map(Vec::len))
-        .unwrap_or(0);
+    let dim = policy.dim();
     if dim == 0 {
         return Err(CsaError::InvalidField {
             field: "policy".into(),

@@ -12,6 +12,7 @@ use mujoco::{Model, Snapshot};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rand::{Rng, RngCore};
 use std::sync::Arc;
+use tasks::kinematics::ARM_DOF;
 use tasks::sensor::SensorCamera;
 use tasks::{ControlMode, EnvOptions, ShiftedEnv, TaskError, TaskState};
 
@@ -25,6 +26,82 @@ pub const ARM_DIM: usize = 3;
 /// translation and rotation. The gripper entry is the solver's open/close choice and passes
 /// through.
 pub const CORRECTED_DIM: usize = 6;
+
+/// Length of the joint-space `z` ([`flatten_joints`]): the arm's joint positions, the
+/// gripper opening, the joints' motion over one control step.
+pub const JOINT_STATE_DIM: usize = 2 * ARM_DOF + 1;
+
+/// The space the operators of a state protocol work in, chosen by the controller: what `z`
+/// is, which leading command entries the policy remap covers, and which the dynamics
+/// correction may change. The operators and their fits are the same in both; only the
+/// coordinates differ.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandSpace {
+    /// `pd_ee_delta_pose` (every cube protocol, `peg-pose7`): `z` is [`flatten`]'s TCP state;
+    /// the remap covers the TCP translation ([`ARM_DIM`]), the correction the translation
+    /// and rotation ([`CORRECTED_DIM`]).
+    Tcp,
+    /// `pd_joint_pos` and `pd_joint_delta_pos` (`peg-joint8`): `z` is [`flatten_joints`]'s
+    /// joint state; the remap and the correction cover the seven arm joint entries (the
+    /// gripper entry passes through both).
+    Joint,
+}
+
+impl CommandSpace {
+    /// The space of a controller's commands.
+    pub fn of(mode: ControlMode) -> CommandSpace {
+        match mode {
+            ControlMode::PdEeDeltaPose => CommandSpace::Tcp,
+            ControlMode::PdJointPos | ControlMode::PdJointDeltaPos => CommandSpace::Joint,
+        }
+    }
+
+    /// `z` of a task state in this space.
+    pub fn flatten(self, state: &TaskState) -> Vec<f64> {
+        match self {
+            CommandSpace::Tcp => flatten(state),
+            CommandSpace::Joint => flatten_joints(state),
+        }
+    }
+
+    /// Length of `z`.
+    pub fn state_dim(self) -> usize {
+        match self {
+            CommandSpace::Tcp => STATE_DIM,
+            CommandSpace::Joint => JOINT_STATE_DIM,
+        }
+    }
+
+    /// Leading command entries the policy remap covers.
+    pub fn arm_dim(self) -> usize {
+        match self {
+            CommandSpace::Tcp => ARM_DIM,
+            CommandSpace::Joint => ARM_DOF,
+        }
+    }
+
+    /// Leading command entries the dynamics correction may change.
+    pub fn corrected_dim(self) -> usize {
+        match self {
+            CommandSpace::Tcp => CORRECTED_DIM,
+            CommandSpace::Joint => ARM_DOF,
+        }
+    }
+}
+
+/// The joint-space `z` (`peg-joint8`): the arm's seven joint positions, the gripper
+/// opening, and the joints' velocities times the control step (rad), the motion over one
+/// step at the current speed, on the scale of the positions. It is the state a joint
+/// position drive acts on: each joint's next position depends on its target, its position
+/// and, because the drive lags, its velocity. A drive-gain error is exactly a change of the
+/// target's coefficient in that response, which an affine model of `z` carries.
+pub fn flatten_joints(state: &TaskState) -> Vec<f64> {
+    let mut z = Vec::with_capacity(JOINT_STATE_DIM);
+    z.extend_from_slice(&state.arm_qpos);
+    z.push(state.gripper_opening());
+    z.extend(state.arm_qvel.iter().map(|v| v * tasks::sim::CONTROL_DT));
+    z
+}
 
 /// Entries of `z` before the gripper opening: TCP position, then its orientation.
 const TCP_DIM: usize = 6;
@@ -144,7 +221,8 @@ pub struct TaskProbes {
     source: ShiftedEnv,
     deployments: BTreeMap<String, ShiftedEnv>,
     states: Vec<ProbeState>,
-    state_dim: usize,
+    /// The space of `z` and of the commands the operators act on (the controller's).
+    space: CommandSpace,
     /// Standard deviation of the noise added to each entry of the solver's command.
     noise: f64,
     /// With it, observation probes are rendered frames ([`TaskProbes::render_observations`]);
@@ -167,11 +245,9 @@ impl TaskProbes {
         let mut source =
             ShiftedEnv::with_source(task, scene.clone(), options.clone(), &source_spec())?;
         let mut states = Vec::new();
-        let mut state_dim = 0;
         for &seed in episode_seeds {
             let mut solver = source.env().solver();
             let mut state = source.reset(seed)?;
-            state_dim = flatten(&state).len();
             let mut sent: Vec<Vec<f64>> = Vec::new();
             for step in 0..source.env().entry().solver_budget {
                 let action = solver.act(&state);
@@ -193,6 +269,7 @@ impl TaskProbes {
                 }
             }
         }
+        let space = CommandSpace::of(options.control_mode);
         Ok(TaskProbes {
             task: task.to_string(),
             scene,
@@ -201,7 +278,7 @@ impl TaskProbes {
             source,
             deployments: BTreeMap::new(),
             states,
-            state_dim,
+            space,
             noise,
             camera: None,
         })
@@ -308,19 +385,19 @@ impl ProbeSource for TaskProbes {
     }
 
     fn state_dim(&self) -> usize {
-        self.state_dim
+        self.space.state_dim()
     }
 
     fn action_dim(&self) -> usize {
-        ControlMode::PdEeDeltaPose.action_dim()
+        self.options.control_mode.action_dim()
     }
 
     fn arm_dim(&self) -> usize {
-        ARM_DIM
+        self.space.arm_dim()
     }
 
     fn corrected_dim(&self) -> usize {
-        CORRECTED_DIM
+        self.space.corrected_dim()
     }
 
     fn probe_action(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64> {
@@ -331,8 +408,9 @@ impl ProbeSource for TaskProbes {
         for a in action.iter_mut() {
             // Uniform noise with the configured standard deviation (half-width σ√3).
             let half = self.noise * 3f64.sqrt();
-            *a = (*a + rng.random_range(-half..=half)).clamp(-1.0, 1.0);
+            *a += rng.random_range(-half..=half);
         }
+        bound_command(self.options.control_mode, self.source.env(), &mut action);
         action
     }
 
@@ -376,12 +454,13 @@ impl ProbeSource for TaskProbes {
         mask: Mask,
     ) -> Result<TransitionPair, TaskError> {
         self.restore_lagged(state, command, lag, mask)?;
-        let z = flatten(&self.source.true_state());
+        let space = self.space;
+        let z = space.flatten(&self.source.true_state());
         self.source.step(action)?;
-        let z_next_source = flatten(&self.source.true_state());
+        let z_next_source = space.flatten(&self.source.true_state());
         let deployed = self.deployment(mask)?;
         deployed.step(command)?;
-        let z_next_shifted = flatten(&deployed.true_state());
+        let z_next_shifted = space.flatten(&deployed.true_state());
         Ok(TransitionPair {
             state,
             z,
@@ -399,11 +478,31 @@ impl ProbeSource for TaskProbes {
         mask: Mask,
     ) -> Result<Vec<f64>, TaskError> {
         self.restore_deployment(state, mask)?;
+        let space = self.space;
         let deployed = self.deployment(mask)?;
         for _ in 0..=lag {
             deployed.step(command)?;
         }
-        Ok(flatten(&deployed.true_state()))
+        Ok(space.flatten(&deployed.true_state()))
+    }
+}
+
+/// Keeps a (noisy) command inside what `env`'s controller executes as given, so a probe's
+/// fit sees what the drive was sent: `pd_joint_pos` joint targets within the arm's joint
+/// limits (the controller clamps them there), every other entry within [-1, 1].
+fn bound_command(mode: ControlMode, env: &tasks::Env, command: &mut [f64]) {
+    if mode == ControlMode::PdJointPos {
+        let mut arm = [0.0; ARM_DOF];
+        arm.copy_from_slice(&command[..ARM_DOF]);
+        env.controller().chain().clamp(&mut arm);
+        command[..ARM_DOF].copy_from_slice(&arm);
+        for a in &mut command[ARM_DOF..] {
+            *a = a.clamp(-1.0, 1.0);
+        }
+    } else {
+        for a in command.iter_mut() {
+            *a = a.clamp(-1.0, 1.0);
+        }
     }
 }
 
@@ -423,6 +522,8 @@ pub struct Episode {
 /// failure and is kept, rather than ending the run.
 struct TaskPlant<'a> {
     env: &'a mut ShiftedEnv,
+    /// The space of `z` (the controller's).
+    space: CommandSpace,
     perception: &'a mut dyn Perception,
     diverged: Option<String>,
     /// When recording: each executed step's uncorrected perception and command.
@@ -449,7 +550,7 @@ impl ClosedLoopPlant for TaskPlant<'_> {
             // The deployment's own observation, whatever perception the loop uses.
             self.raw = Some(self.env.perceive_state(self.env.env().state(), [0.0, 0.0]));
         }
-        Ok((flatten(&state), state))
+        Ok((self.space.flatten(&state), state))
     }
 
     fn step(&mut self, command: &[f64]) -> Result<PlantStatus, TaskError> {
@@ -461,9 +562,14 @@ impl ClosedLoopPlant for TaskPlant<'_> {
             Some(rng) if self.noise > 0.0 => {
                 noisy = command.to_vec();
                 let half = self.noise * 3f64.sqrt();
-                for a in noisy.iter_mut().take(CORRECTED_DIM) {
-                    *a = (*a + rng.random_range(-half..=half)).clamp(-1.0, 1.0);
+                let moved = self.space.corrected_dim();
+                for a in noisy.iter_mut().take(moved) {
+                    *a += rng.random_range(-half..=half);
                 }
+                let mut bounded = noisy.clone();
+                bound_command(self.env.env().control_mode(), self.env.env(), &mut bounded);
+                // Only the entries the noise moved are bounded; the rest go as commanded.
+                noisy[..moved].copy_from_slice(&bounded[..moved]);
                 &noisy[..]
             }
             _ => command,
@@ -543,7 +649,7 @@ pub fn run_episode_by(
 pub struct Recording<'a> {
     pub steps: &'a mut Vec<RecordedStep>,
     /// Uniform noise of this standard deviation is added to each motion entry (the first
-    /// [`CORRECTED_DIM`]) of the command the deployment executes, while the step records the
+    /// [`CommandSpace::corrected_dim`]) of the command the deployment executes, while the step records the
     /// command without it: demonstrations that visit states off the solver's own path, each
     /// labelled with what the solver asked for there (DART's noise injection). 0 for none.
     pub noise: f64,
@@ -577,8 +683,10 @@ pub fn record_episode(
     let recording = record.is_some();
     let noise = record.as_ref().map_or(0.0, |r| r.noise);
     let noise_rng = record.as_ref().map(|r| r.rng.clone());
+    let space = CommandSpace::of(env.env().control_mode());
     let mut plant = TaskPlant {
         env,
+        space,
         perception,
         diverged: None,
         record: recording.then(Vec::new),
@@ -588,7 +696,7 @@ pub fn record_episode(
     };
     let phases = std::cell::RefCell::new(Vec::new());
     let mut controller = |seen: &TaskState, led: &[f64]| {
-        let command = act_led(solver.as_mut(), seen, led);
+        let command = act_led(solver.as_mut(), space, seen, led);
         if recording {
             phases.borrow_mut().push(solver.phase());
         }
@@ -625,12 +733,24 @@ pub fn record_episode(
 
 /// The solver's command at a perceived state: a led `z` (a delay lead) moves the TCP state
 /// the solver sees ([`unflatten`]); otherwise it acts on what was perceived.
-fn act_led(solver: &mut dyn tasks::solver::Solver, seen: &TaskState, led: &[f64]) -> Vec<f64> {
-    if led == flatten(seen).as_slice() {
-        solver.act(seen)
-    } else {
-        solver.act(&unflatten(seen, led))
+///
+/// Only the TCP space has a lead: the protocols in joint space refuse a delay
+/// (`protocol::residual::validate_probes_in`), so no lead model is ever fitted there.
+fn act_led(
+    solver: &mut dyn tasks::solver::Solver,
+    space: CommandSpace,
+    seen: &TaskState,
+    led: &[f64],
+) -> Vec<f64> {
+    if led == space.flatten(seen).as_slice() {
+        return solver.act(seen);
     }
+    assert_eq!(
+        space,
+        CommandSpace::Tcp,
+        "a delay lead in joint space: validation refuses a delay there"
+    );
+    solver.act(&unflatten(seen, led))
 }
 
 /// The true states of one source solver episode from `seed` (`tasks::run_episode_observed`,
@@ -657,10 +777,11 @@ pub fn open_loop_commands(
     correction: &Correction,
 ) -> Result<Vec<Vec<f64>>, CsaError> {
     let mut solver = env.env().solver();
-    let mut controller = |seen: &TaskState, led: &[f64]| act_led(solver.as_mut(), seen, led);
+    let space = CommandSpace::of(env.env().control_mode());
+    let mut controller = |seen: &TaskState, led: &[f64]| act_led(solver.as_mut(), space, seen, led);
     let mut perceive = |t: usize, obs: &ObsCorrection| -> Result<(Vec<f64>, TaskState), CsaError> {
         let seen = env.perceive_state(recorded[t].clone(), obs.pixel_offset);
-        Ok((flatten(&seen), seen))
+        Ok((space.flatten(&seen), seen))
     };
     csa_core::ordered::open_loop_commands(
         recorded.len(),
@@ -773,6 +894,113 @@ mod tests {
             assert_eq!(fit.delay.delay, k, "{:?}", fit.delay);
             assert!(fit.lead_model.is_some(), "a delay gets a lead model");
         }
+    }
+
+    /// PegInsertionSide probes in `pd_joint_pos` (joint space) along one source episode,
+    /// under a spec with `policy` and `gain`.
+    fn peg_joint_probes(
+        policy: Option<csa_core::ident::policy::PolicyRemap>,
+        gain: f64,
+    ) -> TaskProbes {
+        let options = EnvOptions {
+            control_mode: ControlMode::PdJointPos,
+            ..EnvOptions::default()
+        };
+        let task = "PegInsertionSide-v1";
+        let scene = Arc::new(tasks::task_entry(task).unwrap().load_model().unwrap());
+        let spec = ResolvedSpec {
+            policy,
+            dynamics: Some(csa_core::spec::ResolvedDynamics {
+                object_mass: 1.0,
+                object_friction: 1.0,
+                joint_damping: 1.0,
+                actuator_gain: gain,
+                delay: 0,
+            }),
+            ..source_spec()
+        };
+        TaskProbes::collect(task, scene, options, &spec, &[2], 3, 0.05).unwrap()
+    }
+
+    /// In `pd_joint_pos` the probes work in joint space: `z` is the joint state, and the
+    /// policy fit recovers a remap of the seven joint targets exactly (it is noise-free).
+    #[test]
+    fn joint_space_probes_recover_a_joint_target_remap() {
+        use csa_core::identify::{IdentifyConfig, identify_policy};
+        use csa_core::{Factor, TrainMask};
+        use rand::SeedableRng;
+        let mut a = nalgebra::DMatrix::<f64>::identity(ARM_DOF, ARM_DOF);
+        a[(0, 0)] = -1.0;
+        a[(3, 1)] = 0.2;
+        let b = nalgebra::DVector::from_vec(vec![0.0, 0.1, 0.0, -0.1, 0.0, 0.1, 0.0]);
+        let truth = csa_core::ident::policy::PolicyRemap { a, b };
+        let mut probes = peg_joint_probes(Some(truth.clone()), 1.0);
+        assert_eq!(probes.state_dim(), JOINT_STATE_DIM);
+        assert_eq!((probes.arm_dim(), probes.corrected_dim()), (7, 7));
+        assert_eq!(probes.action_dim(), 8);
+        let (fit, delay) = identify_policy(
+            &mut probes,
+            TrainMask::single(Factor::Policy),
+            &IdentifyConfig::default(),
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(1),
+        )
+        .unwrap();
+        assert_eq!(delay.delay, 0);
+        assert_eq!(fit.dim(), ARM_DOF);
+        let worst = (&fit.a - &truth.a)
+            .abs()
+            .max()
+            .max((&fit.b - &truth.b).abs().max());
+        assert!(worst < 1e-9, "remap recovered to {worst:e}");
+    }
+
+    /// A drive-gain error in joint space: the exact inverse sends each joint target over
+    /// the gain (`eval::ceiling`'s argument with the IK left out). The fitted dynamics
+    /// single's correction of the solver's own commands at the probe states lands much
+    /// nearer to it than the uncorrected command.
+    #[test]
+    fn a_joint_space_gain_error_is_corrected_toward_the_exact_inverse() {
+        use csa_core::ident::dynamics::ActionCorrector;
+        use csa_core::identify::{IdentifyConfig, identify_dynamics};
+        use csa_core::{Factor, TrainMask};
+        use rand::SeedableRng;
+        let gain = 0.9875;
+        let mut probes = peg_joint_probes(None, gain);
+        let fit = identify_dynamics(
+            &mut probes,
+            TrainMask::single(Factor::Dynamics),
+            &IdentifyConfig {
+                n_transition_probes: 128,
+                ..IdentifyConfig::default()
+            },
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(2),
+        )
+        .unwrap();
+        let corrector =
+            ActionCorrector::with_free(fit.source, fit.shifted, fit.choice.ridge, 1.0, ARM_DOF)
+                .unwrap();
+        let (mut need, mut gap) = (0.0, 0.0);
+        for s in 0..probes.n_states() {
+            let a = probes.nominal_action(s);
+            let z = flatten_joints(&{
+                probes.restore_both(s, Mask::DYNAMICS).unwrap();
+                probes.source.true_state()
+            });
+            let ours = corrector.correct(&z, &a);
+            for i in 0..ARM_DOF {
+                need += (a[i] / gain - a[i]).abs();
+                gap += (a[i] / gain - ours[i]).abs();
+            }
+            assert_eq!(
+                ours[ARM_DOF], a[ARM_DOF],
+                "the gripper entry passes through"
+            );
+        }
+        eprintln!("|exact - a| {need:.4}, |exact - ours| {gap:.4} (summed over states, joints)");
+        // Measured: gap 0.128 against need 2.287, a ratio of 0.056 (`cargo test --release -p
+        // eval --lib a_joint_space_gain -- --nocapture`). The bound is 0.2: a fit that
+        // removed less than 80% of the needed correction would not pass the singles.
+        assert!(gap < 0.2 * need, "gap {gap} against need {need}");
     }
 
     #[test]

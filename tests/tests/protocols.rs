@@ -238,8 +238,9 @@ fn a_config_with_a_bad_field_names_file_and_field() {
 }
 
 #[test]
-fn a_peg_config_on_another_task_or_in_joint_positions_is_refused_by_name() {
-    let text = std::fs::read_to_string(configs_dir().join("peg-pose7.toml")).unwrap();
+fn a_peg_config_on_another_task_or_with_a_remap_of_the_wrong_space_is_refused_by_name() {
+    let pose = std::fs::read_to_string(configs_dir().join("peg-pose7.toml")).unwrap();
+    let joint = std::fs::read_to_string(configs_dir().join("peg-joint8.toml")).unwrap();
     let chain = |toml: &str| {
         let err = Protocol::from_toml(toml, Path::new("configs/bad.toml")).unwrap_err();
         let mut s = err.to_string();
@@ -250,18 +251,53 @@ fn a_peg_config_on_another_task_or_in_joint_positions_is_refused_by_name() {
         }
         s
     };
-    let other = chain(&text.replace("task = \"PegInsertionSide-v1\"", "task = \"PickCube-v1\""));
+    let other = chain(&pose.replace("task = \"PegInsertionSide-v1\"", "task = \"PickCube-v1\""));
     assert!(
         other.contains("configs/bad.toml") && other.contains("task"),
         "{other}"
     );
-    let joint = chain(&text.replace(
+    // pose7's 3-entry TCP remap on joint commands, and joint8's 7-entry one on TCP commands.
+    let tcp_remap_on_joints = chain(&pose.replace(
         "controller = \"pd_ee_delta_pose\"",
         "controller = \"pd_joint_pos\"",
     ));
     assert!(
-        joint.contains("controller") && joint.contains("peg-joint8"),
-        "{joint}"
+        tcp_remap_on_joints.contains("shift.policy")
+            && tcp_remap_on_joints.contains("covers 3 command entries")
+            && tcp_remap_on_joints.contains("7 joint entries"),
+        "{tcp_remap_on_joints}"
+    );
+    let joint_remap_on_tcp = chain(&joint.replace(
+        "controller = \"pd_joint_pos\"",
+        "controller = \"pd_ee_delta_pose\"",
+    ));
+    assert!(
+        joint_remap_on_tcp.contains("shift.policy")
+            && joint_remap_on_tcp.contains("covers 7 command entries"),
+        "{joint_remap_on_tcp}"
+    );
+    let delta = chain(&joint.replace(
+        "controller = \"pd_joint_pos\"",
+        "controller = \"pd_joint_delta_pos\"",
+    ));
+    assert!(
+        delta.contains("controller") && delta.contains("pd_joint_delta_pos"),
+        "{delta}"
+    );
+    let delayed = chain(&joint.replace("actuator_gain = ", "delay = 1\nactuator_gain = "));
+    assert!(
+        delayed.contains("shift.dynamics.delay") && delayed.contains("joint-space"),
+        "{delayed}"
+    );
+    // The cube kinds stay in TCP space.
+    let stack = std::fs::read_to_string(configs_dir().join("stack-residual.toml")).unwrap();
+    let stack_joint = chain(&stack.replace(
+        "controller = \"pd_ee_delta_pose\"",
+        "controller = \"pd_joint_pos\"",
+    ));
+    assert!(
+        stack_joint.contains("controller") && stack_joint.contains("pd_ee_delta_pose"),
+        "{stack_joint}"
     );
 }
 

@@ -1,16 +1,18 @@
-//! The Peg kind (DESIGN §6 `peg-pose7`; paper §V-E, Table V): PegInsertionSide's planner-based
-//! solver (`tasks`' `PegSolver`: its plan replayed through `pd_ee_delta_pose`, each step's
-//! planned joints converted online to a TCP delta by forward kinematics) under the residual
-//! protocols' operators. The probes, fits, arms and decision are the residual kind's
-//! (`residual::Fitted`); the CSA hooks act on the replayed commands: the observation inverse
-//! on the perceived peg and hole, the policy inverse on the TCP translation the conversion
-//! emits, the dynamics correction on the whole TCP command. The task changes its scene's
-//! sizes every episode; the probes configure each deployment for the episode of the state
-//! they restore (`tasks::Env::configure`).
+//! The Peg kind (DESIGN §6 `peg-joint8`, `peg-pose7`; paper §V-E, Table V): PegInsertionSide's
+//! planner-based solver (`tasks`' `PegSolver`) under the residual protocols' operators. The
+//! probes, fits, arms and decision are the residual kind's (`residual::Fitted`); the CSA hooks
+//! act on the replayed commands, in the space the controller commands
+//! (`deploy::CommandSpace`):
 //!
-//! `peg-joint8`, the same plan replayed in `pd_joint_pos` with the hooks on joint commands, is
-//! not built: the residual operators' state and corrections are in TCP space, and a
-//! joint-space dynamics operator is its own piece of work.
+//! - `pd_joint_pos` (**joint8**): the planned joint trajectory replayed; `z` is the arm's joint
+//!   state, the policy inverse and the dynamics correction act on the seven joint targets;
+//! - `pd_ee_delta_pose` (**pose7**): each step's planned joints converted online to a TCP
+//!   delta by forward kinematics; `z` is the TCP state, the policy inverse acts on the TCP
+//!   translation and the dynamics correction on the whole TCP motion.
+//!
+//! In both the observation inverse moves the perceived peg and hole. The task changes its
+//! scene's sizes every episode; the probes configure each deployment for the episode of the
+//! state they restore (`tasks::Env::configure`).
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -18,9 +20,10 @@ use std::path::Path;
 use csa_core::{ArmKind, Holdout, Mask};
 use serde::{Deserialize, Serialize};
 
-use super::residual::{ResidualConfig, validate_probes};
+use super::residual::{ResidualConfig, validate_probes_in};
 use super::{KindDoc, Protocol, ProtocolKind};
 use crate::EvalError;
+use crate::deploy::CommandSpace;
 use crate::rules::{ComposeVsOracle, DecisionRule, SinglesTable};
 use crate::summary::{SeedResult, Summary};
 
@@ -60,15 +63,14 @@ impl ProtocolKind for Peg {
                 ),
             ));
         }
-        if protocol.common.controller == tasks::ControlMode::PdJointPos {
+        if protocol.common.controller == tasks::ControlMode::PdJointDeltaPos {
             return Err(protocol.bad(
                 "controller",
-                "peg-joint8 (pd_joint_pos with the hooks on joint commands) is not built yet: \
-                 the residual operators act on pd_ee_delta_pose commands; use \
-                 pd_ee_delta_pose (peg-pose7)",
+                "the peg planner replays joint positions (pd_joint_pos, peg-joint8) or TCP \
+                 deltas (pd_ee_delta_pose, peg-pose7), not pd_joint_delta_pos",
             ));
         }
-        validate_probes(protocol, "peg.residual")
+        validate_probes_in(protocol, "peg.residual")
     }
 
     fn arms(&self) -> &'static [ArmKind] {
@@ -113,20 +115,41 @@ impl ProtocolKind for Peg {
 
     fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String {
         let mut out = super::residual::section(summary, protocol);
-        let _ = writeln!(out, "{PEG_NOTES}");
+        let controller = protocol.common.controller;
+        let replay = match CommandSpace::of(controller) {
+            CommandSpace::Joint => JOINT_REPLAY,
+            CommandSpace::Tcp => TCP_REPLAY,
+        };
+        let _ = writeln!(
+            out,
+            "{PEG_PLANNER} {replay} Its source success is 1.00 on seeds 0–99 and 0–299 within the \
+             solver's budget of 200 control steps, which every arm's episodes get; within \
+             ManiSkill's `max_episode_steps` of 100 it is about 0.6 (`csa solve --task \
+             PegInsertionSide-v1 --controller {controller} --seeds 0..100`). {PEG_HOOKS}\n"
+        );
         out
     }
 }
 
-/// What a Peg section says beyond the residual tables.
-const PEG_NOTES: &str = "\
+/// What a Peg section says about the controller, whatever it replays in.
+const PEG_PLANNER: &str = "\
 The controller is PegInsertionSide's own planner (`tasks`' `PegSolver`: ManiSkill's waypoints, \
 straight TCP paths through our damped-least-squares IK, trapezoidal timing at 1 rad/s and \
-3 rad/s², three refinements of the pre-insert pose on the perceived peg), replayed in \
-`pd_ee_delta_pose` by converting each step's planned joints to a TCP delta. Its source success \
-is 1.00 on seeds 0–99 and 0–299 within the solver's budget of 200 control steps, which every \
-arm's episodes get; within ManiSkill's `max_episode_steps` of 100 it is 0.60 (`csa solve --task \
-PegInsertionSide-v1 --controller pd_ee_delta_pose --seeds 0..100`). The planner replans each segment from the state it perceives, \
-so every CSA hook reaches it: the observation inverse moves the perceived peg and hole, the \
-policy inverse and the dynamics correction act on each converted command.
-";
+3 rad/s², three refinements of the pre-insert pose on the perceived peg).";
+
+/// How joint8 replays the plan.
+const JOINT_REPLAY: &str = "\
+It is replayed in `pd_joint_pos`: each step sends the planned joint targets and the gripper. The \
+operators work in joint space: `z` is the arm's joint positions, the gripper opening and the \
+joint velocities times the control step; the policy remap and the dynamics correction act on \
+the seven joint targets.";
+
+/// How pose7 replays the plan.
+const TCP_REPLAY: &str = "\
+It is replayed in `pd_ee_delta_pose` by converting each step's planned joints to a TCP delta.";
+
+/// Where the hooks reach the planner.
+const PEG_HOOKS: &str = "\
+The planner replans each segment from the state it perceives, so every CSA hook reaches it: the \
+observation inverse moves the perceived peg and hole, the policy inverse and the dynamics \
+correction act on each replayed command.";

@@ -19,7 +19,7 @@ use tasks::{ControlMode, ShiftedEnv};
 use super::streams::{Purpose, episode_seeds, rng};
 use super::{KindDoc, Protocol, ProtocolKind};
 use crate::EvalError;
-use crate::deploy::{MakeController, Scripted, TaskProbes, run_episode_by};
+use crate::deploy::{CommandSpace, MakeController, Scripted, TaskProbes, run_episode_by};
 use crate::perception::{Perception, PerceptionStats, Sensing, StatePerception, VisionPerception};
 use crate::rules::{
     self, CALIBRATION_MAX_ZERO_SHOT, CALIBRATION_MIN_OWN_INVERSE, ComposeVsOracle, DecisionRule,
@@ -575,7 +575,51 @@ pub(super) fn perception_extras(
 /// `pd_ee_delta_pose` controller, and probe settings (in the config's `table`) that give
 /// probe states.
 pub(super) fn validate_probes(protocol: &Protocol, table: &str) -> Result<(), EvalError> {
+    if protocol.common.controller != ControlMode::PdEeDeltaPose {
+        return Err(protocol.bad(
+            "controller",
+            "the state protocols remap TCP translations, so they need pd_ee_delta_pose",
+        ));
+    }
+    validate_probes_in(protocol, table)
+}
+
+/// [`validate_probes`] for a kind whose operators work in whichever space its controller
+/// commands ([`CommandSpace::of`]; the peg kind): the policy remap must cover that space's
+/// arm entries, and the joint space has no delay (its `z` has no lead model, which a delay
+/// needs).
+pub(super) fn validate_probes_in(protocol: &Protocol, table: &str) -> Result<(), EvalError> {
     let c = settings(protocol);
+    let space = CommandSpace::of(protocol.common.controller);
+    if let Some(policy) = &protocol.spec.policy {
+        let dim = policy.dim();
+        if dim != space.arm_dim() {
+            let what = match space {
+                CommandSpace::Tcp => "the TCP translation's 3 entries",
+                CommandSpace::Joint => "the arm's 7 joint entries",
+            };
+            return Err(protocol.bad(
+                "shift.policy",
+                format!(
+                    "the remap covers {dim} command entries, but {} commands remap {what}",
+                    protocol.common.controller
+                ),
+            ));
+        }
+    }
+    if space == CommandSpace::Joint
+        && protocol
+            .spec
+            .dynamics
+            .as_ref()
+            .and_then(|d| d.delay.as_ref())
+            .is_some_and(|delay| delay.bounds().1 > 0)
+    {
+        return Err(protocol.bad(
+            "shift.dynamics.delay",
+            "a delay needs a lead model of the TCP state, and joint-space commands have none",
+        ));
+    }
     if protocol.spec.mask() != Mask::ALL {
         return Err(protocol.bad(
             "shift",
@@ -583,12 +627,6 @@ pub(super) fn validate_probes(protocol: &Protocol, table: &str) -> Result<(), Ev
                 "a residual protocol shifts all three factors, this one only {}",
                 protocol.spec.mask()
             ),
-        ));
-    }
-    if protocol.common.controller != ControlMode::PdEeDeltaPose {
-        return Err(protocol.bad(
-            "controller",
-            "the state protocols remap TCP translations, so they need pd_ee_delta_pose",
         ));
     }
     for (field, value) in [
