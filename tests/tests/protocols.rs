@@ -121,12 +121,14 @@ fn every_protocol_passes_the_shared_pipeline_checks() {
     // validated by loading, and the first of each such family runs.
     let mut families = std::collections::BTreeSet::new();
     for p in protocols {
-        // What changes the code path: the kind, task and robot, for a vision kind whether the
-        // goal is localized and how grasps are decided, and for a BC kind the policy's shape.
+        // What changes the code path: the kind, task, controller (its command space) and
+        // robot, for a vision kind whether the goal is localized and how grasps are decided,
+        // and for a BC kind the policy's shape.
         let sensing = p.kind().sensing(&p);
         let family = (
             p.kind().name(),
             p.common.task.clone(),
+            p.common.controller,
             p.common.robot.map(tasks::RobotVariant::name),
             sensing
                 .as_ref()

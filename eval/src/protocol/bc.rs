@@ -529,15 +529,25 @@ already says lift) and the approach steps where the FSM is still turning to the 
 rule ignores orientation); `eval/tests/bc.rs` prints the confusion.
 - Physics and controllers are ours on MuJoCo 2.2.2, not ManiSkill on PhysX; the policies, \
 demonstrations and their counts are ours (the paper does not state its own).
-- **`peg-pose7`: the selected mix is 1, not 0.** The dynamics fit chose mix 1 on every seed \
-(mean ridge 7.8e-5; residual improvement ratio 0.92): our dynamics single is a drive-gain error, which \
-the one-step residual corrects, so the replayed plan needs it. The paper forced mix = 0 for \
-replay and credits its Peg gain to the observation and policy operators. Its non-compositional \
-arms are 0.00 against the paper's 0.33, for the reason given for the BC rows.
-- **`peg-pose7`'s dynamics magnitude is smaller**: ×0.9875, against ×0.97–×0.98 in the \
-residual protocols. It was chosen on Peg's own singles: the rule holds from ×0.985 to ×0.99, and \
-at ×0.98 the own inverse is 0.83. A 3 mm clearance asks more of the correction than a cube \
-grasp does.
+- **The Peg rows: the selected mix is 1, not 0.** The dynamics fit chose mix 1 on every seed \
+of both (`peg-pose7`: mean ridge 7.8e-5, residual improvement ratio 0.92; `peg-joint8`: ridge \
+1e-4 to 1e-2, ratio 0.96–1.00): our dynamics single is a drive-gain error, which the one-step \
+residual corrects, so the replayed plan needs it. The paper forced mix = 0 for replay and \
+credits its Peg gain to the observation and policy operators. Their non-compositional arms are \
+0.00 against the paper's 0.33, for the reason given for the BC rows.
+- **The Peg rows' dynamics magnitude is smaller**: ×0.9875, against ×0.97–×0.98 in the \
+residual protocols. It was chosen on Peg's own singles, for each controller: in both the rule \
+holds from ×0.985 to ×0.99, and at ×0.98 the own inverse is 0.83 (pose7) and 0.71 (joint8). A \
+3 mm clearance asks more of the correction than a cube grasp does.
+- **`peg-joint8` works in joint space, with its own policy shift and probe noise.** The paper \
+says its Peg runs are joint-space residual CSA and gives no more. Ours: `z` is the arm's joint \
+positions, the gripper opening and the joint velocities times the control step; the policy \
+remap and the dynamics correction act on the seven joint targets (`eval::deploy::CommandSpace`). \
+A TCP rotation has no meaning on joint targets, so the policy shift is a miswiring instead: \
+joint 1 reversed and zero offsets of 0.1, −0.1, 0.1 rad on joints 2, 4, 6. The probe noise is \
+0.05 rad rather than 0.1: it was chosen on the dynamics single (own inverse 0.50 at 0.1 on \
+seeds 0–1, 1.00 at 0.05 and 0.96 at 0.02 on seeds 0–5), since 0.1 rad moves the TCP by 6 cm and \
+the global affine model's source error then drowns the gain's 1.25% signal.
 - **Our Peg planner succeeds on every source seed**: 1.00 over seeds 0–99 and 0–299 in both \
 `pd_joint_pos` and `pd_ee_delta_pose`, within its budget of 200 control steps (0.62 / 0.60 \
 within ManiSkill's 100); ManiSkill's solution succeeds on about 0.75 \
@@ -561,7 +571,7 @@ another): `bc-thin` 190 s, `bc-nophase` 233 s, `bc-deep` 431 s, `bc-vision` 600 
 localizes every step); `bc-adapt` 2032 s with the test suite running beside it (seven \
 trainings and six deployments' demonstrations per seed; 607 s alone with 40 episodes per \
 deployment).
-- `peg-pose7`: 220 s (`csa run --fresh --threads 2`). A Peg episode takes about 0.18 s on one \
+- `peg-pose7`: 220 s, `peg-joint8`: 292 s (`csa run --fresh --threads 2`). A Peg episode takes about 0.18 s on one \
 thread, for about 97 control steps, which is about 550 steps/s. ManiSkill's `env.step` runs \
 at 135 steps/s on these cores. The planner takes 0.4–0.5 ms per episode for its nine \
 segments (`cargo run --release -p tasks --example peg_plan -- pd_joint_pos 100`).
@@ -624,7 +634,7 @@ residual protocols' (`docs/CSA_RESIDUAL.md`).
 
 **The claim** (P3): a behaviour-cloning policy trained on source demonstrations only still needs \
 composed CSA corrections under held-out mixes, and fair non-algebraic adaptations do not close \
-the gap. The Peg rows (`peg-pose7`) put the residual operators around a planner on the \
+the gap. The Peg rows (`peg-joint8`, `peg-pose7`) put the residual operators around a planner on the \
 orientation-heavy task instead: PegInsertionSide, with 3 mm of clearance; their sections say \
 how (the BC bullets below are about the BC protocols only).
 

@@ -971,7 +971,15 @@ fn shift_text(protocol: &Protocol) -> String {
             out.push('\n');
         }
     }
-    out
+    // Comments after the last shift table introduce the table that follows it.
+    let mut lines: Vec<&str> = out.lines().collect();
+    while lines
+        .last()
+        .is_some_and(|l| l.trim().is_empty() || l.trim_start().starts_with('#'))
+    {
+        lines.pop();
+    }
+    lines.iter().map(|l| format!("{l}\n")).collect()
 }
 
 /// One protocol's section: the single-factor calibration table, the arm table with the
