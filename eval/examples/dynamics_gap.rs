@@ -29,6 +29,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         return Err("usage: dynamics_gap CONFIG SEED GAIN DAMPING [exact]".into());
     }
     let mut protocol = Protocol::load(Path::new(&args[0]))?;
+    if eval::deploy::CommandSpace::of(protocol.common.controller) != eval::deploy::CommandSpace::Tcp
+    {
+        return Err(format!(
+            "{}: controller {} is in joint space; use the dynamics_gap_joints example",
+            args[0], protocol.common.controller
+        )
+        .into());
+    }
     let seed: u64 = args[1].parse()?;
     let (gain, damping): (f64, f64) = (args[2].parse()?, args[3].parse()?);
     let deploy_exact = args.get(4).is_some_and(|m| m == "exact");

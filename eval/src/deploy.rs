@@ -41,9 +41,9 @@ pub enum CommandSpace {
     /// the remap covers the TCP translation ([`ARM_DIM`]), the correction the translation
     /// and rotation ([`CORRECTED_DIM`]).
     Tcp,
-    /// `pd_joint_pos` and `pd_joint_delta_pos` (`peg-joint8`): `z` is [`flatten_joints`]'s
-    /// joint state; the remap and the correction cover the seven arm joint entries (the
-    /// gripper entry passes through both).
+    /// `pd_joint_pos` (`peg-joint8`) and `pd_joint_delta_pos` (no protocol uses it): `z` is
+    /// [`flatten_joints`]'s joint state; the remap and the correction cover the seven arm
+    /// joint entries (the gripper entry passes through both).
     Joint,
 }
 
@@ -971,14 +971,21 @@ mod tests {
             TrainMask::single(Factor::Dynamics),
             &IdentifyConfig {
                 n_transition_probes: 128,
+                // As the joint-space protocols must (no delay is estimated there).
+                max_delay: 0,
                 ..IdentifyConfig::default()
             },
             &mut rand_chacha::ChaCha8Rng::seed_from_u64(2),
         )
         .unwrap();
-        let corrector =
-            ActionCorrector::with_free(fit.source, fit.shifted, fit.choice.ridge, 1.0, ARM_DOF)
-                .unwrap();
+        let corrector = ActionCorrector::with_free(
+            fit.source,
+            fit.shifted,
+            fit.choice.ridge,
+            fit.choice.mix,
+            ARM_DOF,
+        )
+        .unwrap();
         let (mut need, mut gap) = (0.0, 0.0);
         for s in 0..probes.n_states() {
             let a = probes.nominal_action(s);
@@ -1001,6 +1008,19 @@ mod tests {
         // eval --lib a_joint_space_gain -- --nocapture`). The bound is 0.2: a fit that
         // removed less than 80% of the needed correction would not pass the singles.
         assert!(gap < 0.2 * need, "gap {gap} against need {need}");
+
+        // In closed loop, through the plant's own `z`: the shift alone fails an episode
+        // the correction inserts (episode 2, the probes' own, is one the source solves).
+        let correction = Correction {
+            dynamics: Some(corrector),
+            ..Correction::identity()
+        };
+        let deployed = probes.deployment(Mask::DYNAMICS).unwrap();
+        let zero = run_episode(deployed, &Correction::identity(), 2).unwrap();
+        let ours = run_episode(deployed, &correction, 2).unwrap();
+        assert!(!zero.success, "the gain error alone fails: {zero:?}");
+        assert!(ours.success, "the correction inserts the peg: {ours:?}");
+        assert!(ours.mean_action_correction > 0.0);
     }
 
     #[test]

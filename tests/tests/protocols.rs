@@ -291,6 +291,18 @@ fn a_peg_config_on_another_task_or_with_a_remap_of_the_wrong_space_is_refused_by
         delayed.contains("shift.dynamics.delay") && delayed.contains("joint-space"),
         "{delayed}"
     );
+    // No delay is estimated in joint space either, and a sequence must fit the 7-entry
+    // remap at every lag tried.
+    let estimated = chain(&joint.replace("max_delay = 0", "max_delay = 2"));
+    assert!(
+        estimated.contains("peg.residual.identify.max_delay") && estimated.contains("must be 0"),
+        "{estimated}"
+    );
+    let short = chain(&joint.replace("max_delay = 0", "max_delay = 0\nsequence_len = 7"));
+    assert!(
+        short.contains("peg.residual.identify.sequence_len") && short.contains("at least 8"),
+        "{short}"
+    );
     // The cube kinds stay in TCP space.
     let stack = std::fs::read_to_string(configs_dir().join("stack-residual.toml")).unwrap();
     let stack_joint = chain(&stack.replace(

@@ -545,9 +545,11 @@ positions, the gripper opening and the joint velocities times the control step; 
 remap and the dynamics correction act on the seven joint targets (`eval::deploy::CommandSpace`). \
 A TCP rotation has no meaning on joint targets, so the policy shift is a miswiring instead: \
 joint 1 reversed and zero offsets of 0.1, −0.1, 0.1 rad on joints 2, 4, 6. The probe noise is \
-0.05 rad rather than 0.1: it was chosen on the dynamics single (own inverse 0.50 at 0.1 on \
-seeds 0–1, 1.00 at 0.05 and 0.96 at 0.02 on seeds 0–5), since 0.1 rad moves the TCP by 6 cm and \
-the global affine model's source error then drowns the gain's 1.25% signal.
+0.05 rad rather than 0.1: it was chosen on the dynamics single at ×0.9875, before the gain \
+sweep (own inverse 0.71 / 1.00 / 0.96 at 0.1 / 0.05 / 0.02 rad on seeds 0–5; \
+`results/peg-joint8/calibration/probe_noise.md`), since 0.1 rad moves the TCP by 6 cm and the \
+global affine model's source error (8–60 mrad per entry of `z`) then drowns the gain's 1.25% \
+signal.
 - **Our Peg planner succeeds on every source seed**: 1.00 over seeds 0–99 and 0–299 in both \
 `pd_joint_pos` and `pd_ee_delta_pose`, within its budget of 200 control steps (0.62 / 0.60 \
 within ManiSkill's 100); ManiSkill's solution succeeds on about 0.75 \

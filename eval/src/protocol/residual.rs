@@ -586,8 +586,9 @@ pub(super) fn validate_probes(protocol: &Protocol, table: &str) -> Result<(), Ev
 
 /// [`validate_probes`] for a kind whose operators work in whichever space its controller
 /// commands ([`CommandSpace::of`]; the peg kind): the policy remap must cover that space's
-/// arm entries, and the joint space has no delay (its `z` has no lead model, which a delay
-/// needs).
+/// arm entries; the joint space has no delay, configured or estimated (its `z` has no lead
+/// model, which a delay needs); and each command sequence is long enough to fit the remap
+/// at every lag the delay estimate tries.
 pub(super) fn validate_probes_in(protocol: &Protocol, table: &str) -> Result<(), EvalError> {
     let c = settings(protocol);
     let space = CommandSpace::of(protocol.common.controller);
@@ -618,6 +619,33 @@ pub(super) fn validate_probes_in(protocol: &Protocol, table: &str) -> Result<(),
         return Err(protocol.bad(
             "shift.dynamics.delay",
             "a delay needs a lead model of the TCP state, and joint-space commands have none",
+        ));
+    }
+    let identify = &c.identify;
+    if space == CommandSpace::Joint && identify.max_delay != 0 {
+        // A delay estimated where none is configured would fit a lead model, which the
+        // joint space has no state to apply to; and 7 remap entries leave few sequence steps
+        // per candidate lag for the estimate to tell them apart.
+        return Err(protocol.bad(
+            &format!("{table}.identify.max_delay"),
+            format!(
+                "must be 0 for {} commands: the joint space has no delay lead, so no delay \
+                 may be estimated either (it is {})",
+                protocol.common.controller, identify.max_delay
+            ),
+        ));
+    }
+    let needed = identify.max_delay + space.arm_dim() + 1;
+    if identify.sequence_len < needed {
+        return Err(protocol.bad(
+            &format!("{table}.identify.sequence_len"),
+            format!(
+                "is {}, but fitting a {}-entry remap at every lag up to max_delay {} needs at \
+                 least {needed} steps",
+                identify.sequence_len,
+                space.arm_dim(),
+                identify.max_delay
+            ),
         ));
     }
     if protocol.spec.mask() != Mask::ALL {
