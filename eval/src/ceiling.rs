@@ -8,25 +8,31 @@
 //! one-step action correction could do, and how often it has to be clipped says where a
 //! magnitude is beyond any action.
 //!
-//! For a gain it is exact (up to the IK). For damping it is first order: the offset cancels
+//! In `pd_joint_pos` the action is the target itself, so the exact inverse is that target.
+//!
+//! For a gain it is exact (up to the IK in `pd_ee_delta_pose`). For damping it is first order: the offset cancels
 //! the extra damping torque at the step's initial velocity, and the velocity changes within
 //! the 50 ms step, so it removes about half of the one-step error (tested below); its
 //! success is a floor under the ceiling, not the ceiling.
 //! `docs/CSA_RESIDUAL.md` reports it beside the robustness sweeps, and
 //! `eval/examples/dynamics_gap.rs` compares the fitted correction with it step by step.
 
+use tasks::ControlMode;
 use tasks::controller::{EE_POS_LIMIT, EE_ROT_LIMIT};
-use tasks::kinematics::pose_error;
+use tasks::kinematics::{ARM_DOF, pose_error};
 use tasks::sim::{ARM_DAMPING, ARM_STIFFNESS};
 use tasks::{ShiftedEnv, TaskError, TaskState};
 
 /// The exact inverse of one step's action.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ExactInverse {
-    /// The `pd_ee_delta_pose` action, unclipped (the gripper entry is the nominal one).
+    /// The action in the controller's space, unclipped (the gripper entry is the nominal
+    /// one): a `pd_ee_delta_pose` TCP delta, or `pd_joint_pos` joint targets.
     pub action: Vec<f64>,
-    /// Its size against the bound: the largest position entry or the rotation's norm, in
-    /// units of the bound. Above 1, no action undoes the shift on this step.
+    /// Its size against the bound, in units of the bound: for a TCP delta the largest
+    /// position entry or the rotation's norm; for joint targets the largest distance from a
+    /// joint's mid-range over its half-range. Above 1, no action undoes the shift on this
+    /// step.
     pub bound_ratio: f64,
 }
 
@@ -41,12 +47,31 @@ pub fn exact_inverse(
 ) -> Result<ExactInverse, TaskError> {
     let q = &state.arm_qpos;
     let mut controller = env.env().controller().clone();
-    let clipped: Vec<f64> = action.iter().map(|x| x.clamp(-1.0, 1.0)).collect();
+    let joint_targets = env.env().control_mode() == ControlMode::PdJointPos;
+    // What the controller executes: joint targets within the joint limits (`targets`
+    // clamps them), a TCP delta within [-1, 1].
+    let clipped: Vec<f64> = if joint_targets {
+        action.to_vec()
+    } else {
+        action.iter().map(|x| x.clamp(-1.0, 1.0)).collect()
+    };
     let mut target = controller.targets(&clipped, q)?.arm;
     for (t, qd) in target.iter_mut().zip(&state.arm_qvel) {
         *t = (*t + (damping - 1.0) * ARM_DAMPING * qd / ARM_STIFFNESS) / gain;
     }
     let chain = controller.chain();
+    if joint_targets {
+        let mut out = clipped;
+        out[..ARM_DOF].copy_from_slice(&target);
+        let bound_ratio = (0..ARM_DOF).fold(0.0f64, |m, i| {
+            let (lo, hi) = (chain.lower[i], chain.upper[i]);
+            m.max((target[i] - 0.5 * (lo + hi)).abs() / (0.5 * (hi - lo)))
+        });
+        return Ok(ExactInverse {
+            action: out,
+            bound_ratio,
+        });
+    }
     let e = pose_error(&chain.fk(&target), &chain.fk(q));
     let mut out = clipped;
     for i in 0..3 {
@@ -68,7 +93,7 @@ mod tests {
     use csa_core::ResolvedSpec;
     use csa_core::spec::ResolvedDynamics;
     use mujoco::Snapshot;
-    use tasks::{ControlMode, EnvOptions};
+    use tasks::EnvOptions;
 
     fn dynamics(gain: f64, damping: f64) -> ResolvedSpec {
         ResolvedSpec {
@@ -81,6 +106,25 @@ mod tests {
             }),
             ..source_spec()
         }
+    }
+
+    /// In `pd_joint_pos` the action is the target: the exact inverse of a gain is each
+    /// joint target over the gain, the gripper entry unchanged.
+    #[test]
+    fn in_joint_positions_the_exact_inverse_is_the_target_over_the_gain() {
+        let options = EnvOptions {
+            control_mode: ControlMode::PdJointPos,
+            ..EnvOptions::default()
+        };
+        let mut shifted = ShiftedEnv::make("StackCube-v1", options, &dynamics(0.95, 1.0)).unwrap();
+        let state = shifted.reset(1).unwrap();
+        let action: Vec<f64> = state.arm_qpos.iter().copied().chain([1.0]).collect();
+        let exact = exact_inverse(&shifted, &state, &action, 0.95, 1.0).unwrap();
+        for (i, (e, a)) in exact.action.iter().zip(&action).take(ARM_DOF).enumerate() {
+            assert!((e - a / 0.95).abs() < 1e-12, "joint {i}");
+        }
+        assert_eq!(exact.action[ARM_DOF], 1.0);
+        assert!(exact.bound_ratio > 0.0 && exact.bound_ratio < 1.0);
     }
 
     /// Along a source solver episode, wherever it is within the bound, the exact inverse

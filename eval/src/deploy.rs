@@ -221,8 +221,6 @@ pub struct TaskProbes {
     source: ShiftedEnv,
     deployments: BTreeMap<String, ShiftedEnv>,
     states: Vec<ProbeState>,
-    /// The space of `z` and of the commands the operators act on (the controller's).
-    space: CommandSpace,
     /// Standard deviation of the noise added to each entry of the solver's command.
     noise: f64,
     /// With it, observation probes are rendered frames ([`TaskProbes::render_observations`]);
@@ -269,7 +267,6 @@ impl TaskProbes {
                 }
             }
         }
-        let space = CommandSpace::of(options.control_mode);
         Ok(TaskProbes {
             task: task.to_string(),
             scene,
@@ -278,7 +275,6 @@ impl TaskProbes {
             source,
             deployments: BTreeMap::new(),
             states,
-            space,
             noise,
             camera: None,
         })
@@ -290,6 +286,11 @@ impl TaskProbes {
     pub fn render_observations(&mut self) -> Result<(), TaskError> {
         self.camera = Some(SensorCamera::new(self.scene.clone(), true)?);
         Ok(())
+    }
+
+    /// The space of `z` and of the commands the operators act on: the controller's.
+    fn space(&self) -> CommandSpace {
+        CommandSpace::of(self.options.control_mode)
     }
 
     fn deployment(&mut self, mask: Mask) -> Result<&mut ShiftedEnv, TaskError> {
@@ -385,7 +386,7 @@ impl ProbeSource for TaskProbes {
     }
 
     fn state_dim(&self) -> usize {
-        self.space.state_dim()
+        self.space().state_dim()
     }
 
     fn action_dim(&self) -> usize {
@@ -393,11 +394,11 @@ impl ProbeSource for TaskProbes {
     }
 
     fn arm_dim(&self) -> usize {
-        self.space.arm_dim()
+        self.space().arm_dim()
     }
 
     fn corrected_dim(&self) -> usize {
-        self.space.corrected_dim()
+        self.space().corrected_dim()
     }
 
     fn probe_action(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64> {
@@ -410,7 +411,8 @@ impl ProbeSource for TaskProbes {
             let half = self.noise * 3f64.sqrt();
             *a += rng.random_range(-half..=half);
         }
-        bound_command(self.options.control_mode, self.source.env(), &mut action);
+        let entries = action.len();
+        bound_command(self.source.env(), &mut action, entries);
         action
     }
 
@@ -454,7 +456,7 @@ impl ProbeSource for TaskProbes {
         mask: Mask,
     ) -> Result<TransitionPair, TaskError> {
         self.restore_lagged(state, command, lag, mask)?;
-        let space = self.space;
+        let space = self.space();
         let z = space.flatten(&self.source.true_state());
         self.source.step(action)?;
         let z_next_source = space.flatten(&self.source.true_state());
@@ -478,7 +480,7 @@ impl ProbeSource for TaskProbes {
         mask: Mask,
     ) -> Result<Vec<f64>, TaskError> {
         self.restore_deployment(state, mask)?;
-        let space = self.space;
+        let space = self.space();
         let deployed = self.deployment(mask)?;
         for _ in 0..=lag {
             deployed.step(command)?;
@@ -487,22 +489,20 @@ impl ProbeSource for TaskProbes {
     }
 }
 
-/// Keeps a (noisy) command inside what `env`'s controller executes as given, so a probe's
-/// fit sees what the drive was sent: `pd_joint_pos` joint targets within the arm's joint
-/// limits (the controller clamps them there), every other entry within [-1, 1].
-fn bound_command(mode: ControlMode, env: &tasks::Env, command: &mut [f64]) {
-    if mode == ControlMode::PdJointPos {
-        let mut arm = [0.0; ARM_DOF];
-        arm.copy_from_slice(&command[..ARM_DOF]);
-        env.controller().chain().clamp(&mut arm);
-        command[..ARM_DOF].copy_from_slice(&arm);
-        for a in &mut command[ARM_DOF..] {
-            *a = a.clamp(-1.0, 1.0);
-        }
-    } else {
-        for a in command.iter_mut() {
-            *a = a.clamp(-1.0, 1.0);
-        }
+/// Keeps the first `entries` entries of a (noisy) command inside what `env`'s controller
+/// executes as given, so a probe's fit sees what the drive was sent: `pd_joint_pos` joint
+/// targets within the arm's joint limits (the controller clamps them there), every other
+/// entry within [-1, 1].
+fn bound_command(env: &tasks::Env, command: &mut [f64], entries: usize) {
+    let chain = env.controller().chain();
+    let joint_targets = env.control_mode() == ControlMode::PdJointPos;
+    for (i, a) in command.iter_mut().enumerate().take(entries) {
+        let (lo, hi) = if joint_targets && i < ARM_DOF {
+            (chain.lower[i], chain.upper[i])
+        } else {
+            (-1.0, 1.0)
+        };
+        *a = a.clamp(lo, hi);
     }
 }
 
@@ -522,8 +522,6 @@ pub struct Episode {
 /// failure and is kept, rather than ending the run.
 struct TaskPlant<'a> {
     env: &'a mut ShiftedEnv,
-    /// The space of `z` (the controller's).
-    space: CommandSpace,
     perception: &'a mut dyn Perception,
     diverged: Option<String>,
     /// When recording: each executed step's uncorrected perception and command.
@@ -550,7 +548,8 @@ impl ClosedLoopPlant for TaskPlant<'_> {
             // The deployment's own observation, whatever perception the loop uses.
             self.raw = Some(self.env.perceive_state(self.env.env().state(), [0.0, 0.0]));
         }
-        Ok((self.space.flatten(&state), state))
+        let space = CommandSpace::of(self.env.env().control_mode());
+        Ok((space.flatten(&state), state))
     }
 
     fn step(&mut self, command: &[f64]) -> Result<PlantStatus, TaskError> {
@@ -562,14 +561,12 @@ impl ClosedLoopPlant for TaskPlant<'_> {
             Some(rng) if self.noise > 0.0 => {
                 noisy = command.to_vec();
                 let half = self.noise * 3f64.sqrt();
-                let moved = self.space.corrected_dim();
+                let moved = CommandSpace::of(self.env.env().control_mode()).corrected_dim();
                 for a in noisy.iter_mut().take(moved) {
                     *a += rng.random_range(-half..=half);
                 }
-                let mut bounded = noisy.clone();
-                bound_command(self.env.env().control_mode(), self.env.env(), &mut bounded);
                 // Only the entries the noise moved are bounded; the rest go as commanded.
-                noisy[..moved].copy_from_slice(&bounded[..moved]);
+                bound_command(self.env.env(), &mut noisy, moved);
                 &noisy[..]
             }
             _ => command,
@@ -686,7 +683,6 @@ pub fn record_episode(
     let space = CommandSpace::of(env.env().control_mode());
     let mut plant = TaskPlant {
         env,
-        space,
         perception,
         diverged: None,
         record: recording.then(Vec::new),

@@ -547,7 +547,7 @@ A TCP rotation has no meaning on joint targets, so the policy shift is a miswiri
 joint 1 reversed and zero offsets of 0.1, −0.1, 0.1 rad on joints 2, 4, 6. The probe noise is \
 0.05 rad rather than 0.1: it was chosen on the dynamics single at ×0.9875, before the gain \
 sweep (own inverse 0.71 / 1.00 / 0.96 at 0.1 / 0.05 / 0.02 rad on seeds 0–5; \
-`results/peg-joint8/calibration/probe_noise.md`), since 0.1 rad moves the TCP by 6 cm and the \
+`results/peg-joint8/calibration/probe_noise.md`), since 0.1 rad on every joint moves the commanded TCP by 12 cm and the \
 global affine model's source error (8–60 mrad per entry of `z`) then drowns the gain's 1.25% \
 signal.
 - **Our Peg planner succeeds on every source seed**: 1.00 over seeds 0–99 and 0–299 in both \

@@ -608,32 +608,33 @@ pub(super) fn validate_probes_in(protocol: &Protocol, table: &str) -> Result<(),
             ));
         }
     }
-    if space == CommandSpace::Joint
-        && protocol
+    let identify = &c.identify;
+    if space == CommandSpace::Joint {
+        let delayed = protocol
             .spec
             .dynamics
             .as_ref()
             .and_then(|d| d.delay.as_ref())
-            .is_some_and(|delay| delay.bounds().1 > 0)
-    {
-        return Err(protocol.bad(
-            "shift.dynamics.delay",
-            "a delay needs a lead model of the TCP state, and joint-space commands have none",
-        ));
-    }
-    let identify = &c.identify;
-    if space == CommandSpace::Joint && identify.max_delay != 0 {
-        // A delay estimated where none is configured would fit a lead model, which the
-        // joint space has no state to apply to; and 7 remap entries leave few sequence steps
-        // per candidate lag for the estimate to tell them apart.
-        return Err(protocol.bad(
-            &format!("{table}.identify.max_delay"),
-            format!(
-                "must be 0 for {} commands: the joint space has no delay lead, so no delay \
-                 may be estimated either (it is {})",
-                protocol.common.controller, identify.max_delay
-            ),
-        ));
+            .is_some_and(|delay| delay.bounds().1 > 0);
+        if delayed {
+            return Err(protocol.bad(
+                "shift.dynamics.delay",
+                "a delay needs a lead model of the TCP state, and joint-space commands have none",
+            ));
+        }
+        // A delay estimated where none is configured would fit a lead model too; and 7
+        // remap entries leave few sequence steps per candidate lag for the estimate to
+        // tell them apart.
+        if identify.max_delay != 0 {
+            return Err(protocol.bad(
+                &format!("{table}.identify.max_delay"),
+                format!(
+                    "must be 0 for {} commands: the joint space has no delay lead, so no delay \
+                     may be estimated either (it is {})",
+                    protocol.common.controller, identify.max_delay
+                ),
+            ));
+        }
     }
     let needed = identify.max_delay + space.arm_dim() + 1;
     if identify.sequence_len < needed {
@@ -987,7 +988,7 @@ fn shift_text(protocol: &Protocol) -> String {
     let Ok(text) = std::fs::read_to_string(&protocol.path) else {
         return protocol.spec.to_toml_string().unwrap_or_default();
     };
-    let mut out = String::new();
+    let mut lines = Vec::new();
     let mut inside = false;
     for line in text.lines() {
         let trimmed = line.trim_start();
@@ -995,12 +996,10 @@ fn shift_text(protocol: &Protocol) -> String {
             inside = trimmed.starts_with("[shift]") || trimmed.starts_with("[shift.");
         }
         if inside {
-            out += line;
-            out.push('\n');
+            lines.push(line);
         }
     }
     // Comments after the last shift table introduce the table that follows it.
-    let mut lines: Vec<&str> = out.lines().collect();
     while lines
         .last()
         .is_some_and(|l| l.trim().is_empty() || l.trim_start().starts_with('#'))
