@@ -18,6 +18,7 @@ use crate::ident::dynamics::{ActionCorrector, DynamicsModel, RidgeMixChoice};
 use crate::ident::policy::{PolicyInverse, PolicyRemap};
 use crate::image::Image;
 use crate::mask::{Factor, Mask};
+use crate::probe::{DynamicsChart, DynamicsCoords};
 
 /// The perception side of a correction.
 #[derive(Debug, Clone, PartialEq)]
@@ -111,6 +112,9 @@ pub struct Correction {
     /// Delay compensation; `None` for no lead.
     pub delay_lead: Option<DelayLead>,
     pub order: CommandOrder,
+    /// The coordinates `dynamics` was fitted in; the plant perceives `z` in them and maps
+    /// its actions to commands ([`crate::probe::DynamicsChart`]).
+    pub coords: DynamicsCoords,
 }
 
 /// Per-episode state of a correction: the intended actions still in flight.
@@ -139,13 +143,16 @@ impl Correction {
             dynamics: None,
             delay_lead: None,
             order: CommandOrder::DynThenPol,
+            coords: DynamicsCoords::Command,
         }
     }
 
     /// Builds the correction that inverts the deployment described by `params`.
     ///
     /// `source_dynamics` is the source model whose behaviour the action correction restores;
-    /// no dynamics correction is built when `params.dynamics` equals it.
+    /// no dynamics correction is built when `params.dynamics` equals it. Both models live in
+    /// `coords`.
+    #[allow(clippy::too_many_arguments)]
     pub fn from_params(
         params: &Params,
         source_dynamics: &DynamicsModel,
@@ -154,6 +161,7 @@ impl Correction {
         corrected_dim: usize,
         condition_limit: f64,
         order: CommandOrder,
+        coords: DynamicsCoords,
     ) -> Result<Correction> {
         let appearance = &params.obs.appearance;
         let identity_appearance = Appearance::identity(appearance.channels());
@@ -182,6 +190,7 @@ impl Correction {
             dynamics,
             delay_lead: None,
             order,
+            coords,
         })
     }
 
@@ -222,17 +231,25 @@ impl Correction {
         z: &[f64],
         perceived: &S,
         controller: &mut crate::probe::Controller<'_, S>,
+        chart: &dyn DynamicsChart,
     ) -> Corrected {
         let led = self.lead_state(episode, z);
         let command = controller(perceived, &led);
-        self.step(episode, &led, &command)
+        self.step(episode, &led, &command, chart)
     }
 
     /// Corrects the controller's command `u` at state `at`, the one the command will execute
     /// in: the led state with a lead ([`Correction::lead_state`]), the perceived `z`
-    /// without one.
-    pub fn step(&self, episode: &mut EpisodeState, at: &[f64], u: &[f64]) -> Corrected {
-        let corrected = self.command_in_order(self.order, at, u);
+    /// without one. `chart` maps commands to the dynamics operator's actions and back, in
+    /// [`Correction::coords`].
+    pub fn step(
+        &self,
+        episode: &mut EpisodeState,
+        at: &[f64],
+        u: &[f64],
+        chart: &dyn DynamicsChart,
+    ) -> Corrected {
+        let corrected = self.command_in_order(self.order, at, u, chart);
         if self.delay_lead.is_some() {
             // The lead model is the source model: it is rolled with what the dynamics
             // block saw.
@@ -253,11 +270,24 @@ impl Correction {
         }
     }
 
-    fn command_in_order(&self, order: CommandOrder, z: &[f64], u: &[f64]) -> Corrected {
+    fn command_in_order(
+        &self,
+        order: CommandOrder,
+        z: &[f64],
+        u: &[f64],
+        chart: &dyn DynamicsChart,
+    ) -> Corrected {
         let dyn_correct = |a: &[f64]| -> (Vec<f64>, Vec<f64>) {
             match &self.dynamics {
                 Some(corrector) => {
-                    let corrected = corrector.correct(z, a);
+                    let action = chart.dynamics_action(z, a);
+                    let solved = corrector.correct(z, &action);
+                    // An unchanged action leaves the command as it was sent.
+                    let corrected = if solved == action {
+                        a.to_vec()
+                    } else {
+                        chart.command_of(z, &solved)
+                    };
                     let delta = corrected.iter().zip(a).map(|(c, x)| c - x).collect();
                     (corrected, delta)
                 }
@@ -280,12 +310,12 @@ impl Correction {
 
     /// `‖command(dyn→pol) − command(pol→dyn)‖₂` at one state: the measured commutator of
     /// this correction's command-side operators.
-    pub fn order_commutator(&self, z: &[f64], u: &[f64]) -> f64 {
+    pub fn order_commutator(&self, z: &[f64], u: &[f64], chart: &dyn DynamicsChart) -> f64 {
         let a = self
-            .command_in_order(CommandOrder::DynThenPol, z, u)
+            .command_in_order(CommandOrder::DynThenPol, z, u, chart)
             .command;
         let b = self
-            .command_in_order(CommandOrder::PolThenDyn, z, u)
+            .command_in_order(CommandOrder::PolThenDyn, z, u, chart)
             .command;
         a.iter()
             .zip(&b)
@@ -426,6 +456,8 @@ pub struct SingleFits {
     pub corrected_dim: usize,
     /// Condition-number limit for policy inverses.
     pub condition_limit: f64,
+    /// The coordinates of the dynamics models.
+    pub coords: DynamicsCoords,
 }
 
 impl SingleFits {
@@ -440,6 +472,7 @@ impl SingleFits {
             self.corrected_dim,
             self.condition_limit,
             order,
+            self.coords,
         )
     }
 
@@ -587,6 +620,7 @@ pub struct OracleFit {
     pub lead_model: Option<DynamicsModel>,
     pub corrected_dim: usize,
     pub condition_limit: f64,
+    pub coords: DynamicsCoords,
 }
 
 /// The upper bound: inverses fitted on the mixed deployment itself. Not deployable under
@@ -603,6 +637,7 @@ pub fn oracle_mixed(fit: &OracleFit) -> Result<Arm> {
         fit.corrected_dim,
         fit.condition_limit,
         CommandOrder::DynThenPol,
+        fit.coords,
     )?;
     if let Some(model) = &fit.lead_model {
         correction.delay_lead = Some(DelayLead {

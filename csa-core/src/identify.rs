@@ -237,7 +237,12 @@ fn dynamics(
         &val,
         &config.ridges,
         &config.mixes,
-        &mut |pair, action| probe.step_shifted(pair.state, &to_command(action), lag),
+        &mut |pair, action| {
+            // The corrected action is in the pairs' coordinates; the deployment is sent the
+            // command that realizes it.
+            let command = probe.chart().command_of(&pair.z, action);
+            probe.step_shifted(pair.state, &to_command(&command), lag)
+        },
     )?;
     Ok((source, shifted, choice))
 }
@@ -392,6 +397,7 @@ fn single_fits<P: ProbeSource>(
         lead_model: dynamics.lead_model,
         corrected_dim: probe.corrected_dim(),
         condition_limit: config.condition_limit,
+        coords: probe.dynamics_coords(),
     })
 }
 
@@ -466,6 +472,7 @@ pub fn identify_oracle(
         lead_model,
         corrected_dim: deployed.corrected_dim(),
         condition_limit: config.condition_limit,
+        coords: deployed.dynamics_coords(),
     })
 }
 

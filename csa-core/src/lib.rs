@@ -78,5 +78,8 @@ pub use arms::{Arm, ArmKind, CommandOrder, Corrected, Correction, ObsCorrection,
 pub use error::{CsaError, Result};
 pub use image::Image;
 pub use mask::{Factor, Holdout, Mask, TrainMask};
-pub use probe::{ClosedLoopPlant, DeployedProbe, Deployment, ObsPair, ProbeSource};
+pub use probe::{
+    ClosedLoopPlant, CommandChart, DeployedProbe, Deployment, DynamicsChart, DynamicsCoords,
+    ObsPair, ProbeSource,
+};
 pub use spec::{ResolvedSpec, ShiftSpec};

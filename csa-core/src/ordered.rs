@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::arms::{Correction, ObsCorrection};
 use crate::ident::policy::PolicyRemap;
 use crate::mask::Factor;
-use crate::probe::Controller;
+use crate::probe::{Controller, DynamicsChart};
 
 /// One control step of the stream an operator acts on: the perceived pixel of the tracked
 /// point and the command.
@@ -237,13 +237,14 @@ pub fn open_loop_commands<S, E>(
     perceive: &mut RecordedPerception<'_, S, E>,
     controller: &mut Controller<'_, S>,
     correction: &Correction,
+    chart: &dyn DynamicsChart,
 ) -> std::result::Result<Vec<Vec<f64>>, E> {
     let mut episode = correction.start_episode();
     (0..steps)
         .map(|t| {
             let (z, perceived) = perceive(t, &correction.obs)?;
             Ok(correction
-                .act(&mut episode, &z, &perceived, controller)
+                .act(&mut episode, &z, &perceived, controller, chart)
                 .command)
         })
         .collect()

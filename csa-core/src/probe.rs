@@ -5,6 +5,7 @@
 //! systems for tests. csa-core never sees a simulator, only these calls.
 
 use rand::RngCore;
+use serde::{Deserialize, Serialize};
 
 use crate::arms::Correction;
 use crate::arms::ObsCorrection;
@@ -26,6 +27,45 @@ pub enum ObsPair {
     },
 }
 
+/// The coordinates a dynamics operator is fitted and solved in, which a probe source
+/// declares and a correction carries to its plant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DynamicsCoords {
+    /// The commands themselves, with `z` the source's state (every protocol through method
+    /// revision 5).
+    #[default]
+    Command,
+    /// The drive's: the setpoints the plant turns a command into (a robot arm's joint
+    /// targets, from a TCP command by its controller's inverse kinematics), with `z` the
+    /// drive's own state. A drive shift acts on those setpoints directly, so an affine model
+    /// there carries it where one in command coordinates bends. The plant maps commands to
+    /// setpoints and back ([`DynamicsChart`]).
+    Drive,
+}
+
+/// How a deployment maps its commands to the actions its dynamics operator acts on, and
+/// back, at a state `z` in the operator's coordinates. The identity unless the coordinates
+/// are [`DynamicsCoords::Drive`] and the drive's setpoints are not the commands.
+pub trait DynamicsChart {
+    /// The dynamics action of `command` at `z`.
+    fn dynamics_action(&self, z: &[f64], command: &[f64]) -> Vec<f64> {
+        let _ = z;
+        command.to_vec()
+    }
+    /// The command that realizes the dynamics action `action` at `z`.
+    fn command_of(&self, z: &[f64], action: &[f64]) -> Vec<f64> {
+        let _ = z;
+        action.to_vec()
+    }
+}
+
+/// The identity chart: the dynamics operator acts on the commands.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct CommandChart;
+
+impl DynamicsChart for CommandChart {}
+
 /// Exact-reset probes: restore probe state `state` into the source and into a simulation
 /// shifted by `mask`, apply the same input, return both results.
 ///
@@ -46,6 +86,16 @@ pub trait ProbeSource {
     /// open/close choice, say) pass through. All of them unless a source says otherwise.
     fn corrected_dim(&self) -> usize {
         self.action_dim()
+    }
+
+    /// The coordinates of the transition pairs' `z` and `action`.
+    fn dynamics_coords(&self) -> DynamicsCoords {
+        DynamicsCoords::Command
+    }
+
+    /// How commands map to the pairs' actions and back ([`DynamicsChart`]).
+    fn chart(&self) -> &dyn DynamicsChart {
+        &CommandChart
     }
 
     /// A random probe action at probe state `state`, e.g. the solver's action plus noise.
@@ -70,7 +120,8 @@ pub trait ProbeSource {
     ) -> Result<Vec<Vec<f64>>, Self::Error>;
 
     /// One control step: `action` in the source and `command` under `mask`. The pair
-    /// records `action`. Sending a different command lets a prober cancel a factor it has
+    /// records `action`, and its states, in the source's [`ProbeSource::dynamics_coords`]
+    /// (the chart's [`DynamicsChart::dynamics_action`] of `action` at `z`). Sending a different command lets a prober cancel a factor it has
     /// measured (say, a fitted remap's inverse) and see the rest.
     ///
     /// `lag` aligns the pair with a measured delay: the deployment is restored at `state`
@@ -125,6 +176,8 @@ pub trait DeployedProbe {
     fn action_dim(&self) -> usize;
     fn arm_dim(&self) -> usize;
     fn corrected_dim(&self) -> usize;
+    fn dynamics_coords(&self) -> DynamicsCoords;
+    fn chart(&self) -> &dyn DynamicsChart;
     fn probe_action(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64>;
     fn nominal_action(&self, state: usize) -> Vec<f64>;
     fn observe_pair(&mut self, state: usize) -> Result<ObsPair>;
@@ -178,6 +231,12 @@ impl<P: ProbeSource> DeployedProbe for Deployment<'_, P> {
     }
     fn corrected_dim(&self) -> usize {
         self.probe.corrected_dim()
+    }
+    fn dynamics_coords(&self) -> DynamicsCoords {
+        self.probe.dynamics_coords()
+    }
+    fn chart(&self) -> &dyn DynamicsChart {
+        self.probe.chart()
     }
     fn probe_action(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64> {
         self.probe.probe_action(state, rng)
@@ -234,7 +293,8 @@ pub trait ClosedLoopPlant {
 
     /// The task state the controller acts on, perceived through the deployment's
     /// observation path with `correction` applied (to the projected pixel or the images):
-    /// flat, as `z`, which the corrections read, and in the plant's own form.
+    /// flat, as `z`, which the corrections read (in the coordinates of the correction the
+    /// plant deploys), and in the plant's own form.
     fn perceive(
         &mut self,
         correction: &ObsCorrection,
@@ -242,6 +302,11 @@ pub trait ClosedLoopPlant {
 
     /// Sends one command through the deployment's action interface and dynamics.
     fn step(&mut self, command: &[f64]) -> Result<PlantStatus, Self::Error>;
+
+    /// How the deployed correction's dynamics actions map to commands ([`DynamicsChart`]).
+    fn chart(&self) -> &dyn DynamicsChart {
+        &CommandChart
+    }
 }
 
 /// Result of [`run_episode`].
@@ -277,7 +342,7 @@ pub fn run_episode<P: ClosedLoopPlant>(
         let (z, perceived) = plant
             .perceive(&correction.obs)
             .map_err(|e| CsaError::probe("plant perception", e))?;
-        let corrected = correction.act(&mut episode, &z, &perceived, controller);
+        let corrected = correction.act(&mut episode, &z, &perceived, controller, plant.chart());
         total_correction += corrected
             .action_correction
             .iter()

@@ -295,6 +295,7 @@ fn the_orders_commute_for_obs_and_policy_and_not_for_policy_and_delay() {
                 &mut perceive,
                 &mut |_, z| ReachWorld::controller(z),
                 &arm.correction,
+                &csa_core::CommandChart,
             )
             .unwrap()
         });

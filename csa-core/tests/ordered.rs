@@ -1,5 +1,6 @@
 //! Ordered composition against Abelian composition, and measured commutators.
 
+use csa_core::CommandChart;
 use csa_core::arms::{CommandOrder, Correction};
 use csa_core::ident::dynamics::ActionCorrector;
 use csa_core::ident::policy::PolicyRemap;
@@ -122,17 +123,17 @@ fn correction_order_matters_only_when_policy_and_dynamics_are_both_active() {
     let mut both = Correction::identity();
     both.policy = Some(inverse.clone());
     both.dynamics = Some(corrector.clone());
-    assert!(both.order_commutator(&z, &u) > 1e-3);
+    assert!(both.order_commutator(&z, &u, &CommandChart) > 1e-3);
     let mut episode = both.start_episode();
-    let a = both.step(&mut episode, &z, &u).command;
+    let a = both.step(&mut episode, &z, &u, &CommandChart).command;
     both.order = CommandOrder::PolThenDyn;
-    let b = both.step(&mut episode, &z, &u).command;
+    let b = both.step(&mut episode, &z, &u, &CommandChart).command;
     assert_ne!(a, b);
 
     let mut policy_only = Correction::identity();
     policy_only.policy = Some(inverse);
-    assert_eq!(policy_only.order_commutator(&z, &u), 0.0);
+    assert_eq!(policy_only.order_commutator(&z, &u, &CommandChart), 0.0);
     let mut dynamics_only = Correction::identity();
     dynamics_only.dynamics = Some(corrector);
-    assert_eq!(dynamics_only.order_commutator(&z, &u), 0.0);
+    assert_eq!(dynamics_only.order_commutator(&z, &u, &CommandChart), 0.0);
 }

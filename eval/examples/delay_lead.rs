@@ -99,7 +99,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 } else {
                     solver.act(&unflatten(&state, &tz))
                 };
-                let _ = lead_only.step(&mut episode, &predicted, &action);
+                let _ = lead_only.step(&mut episode, &predicted, &action, &csa_core::CommandChart);
                 let (outcome, _) = env.step(&action)?;
                 state = env.true_state();
                 if outcome.terminated {
@@ -149,7 +149,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 .sqrt();
             n += 1;
             let action = solver.act(&unflatten(&state, &predicted));
-            let command = own.step(&mut episode, &predicted, &action).command;
+            let command = own
+                .step(&mut episode, &predicted, &action, &csa_core::CommandChart)
+                .command;
             let (outcome, _) = env.step(&command)?;
             state = env.true_state();
             if outcome.terminated {

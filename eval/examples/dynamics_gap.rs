@@ -51,7 +51,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         corrector.mix()
     );
     let options = protocol.env_options();
-    let space = CommandSpace::of(options.control_mode);
+    let space = CommandSpace::of(options.control_mode, fits.coords);
+    if space == CommandSpace::TcpDrive {
+        return Err(
+            "dynamics_gap compares corrections in command coordinates; this config's \
+                    dynamics_coords is drive"
+                .into(),
+        );
+    }
     let mut shifted = ShiftedEnv::with_source(
         task,
         scene.clone(),
@@ -64,7 +71,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // are.
     let bounded = |v: &[f64]| match space {
         CommandSpace::Joint => v.to_vec(),
-        CommandSpace::Tcp => {
+        CommandSpace::Tcp | CommandSpace::TcpDrive => {
             let (dp, dr) = tasks::controller::ee_delta(v);
             let mut out = v.to_vec();
             for i in 0..3 {

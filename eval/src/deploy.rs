@@ -6,13 +6,16 @@ use std::collections::BTreeMap;
 
 use csa_core::ident::dynamics::TransitionPair;
 use csa_core::mask::Mask;
-use csa_core::probe::{ClosedLoopPlant, ObsPair, PlantStatus, ProbeSource};
+use csa_core::probe::{
+    ClosedLoopPlant, DynamicsChart, DynamicsCoords, ObsPair, PlantStatus, ProbeSource,
+};
 use csa_core::{Correction, CsaError, ObsCorrection, ResolvedSpec};
 use mujoco::{Model, Snapshot};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rand::{Rng, RngCore};
 use std::sync::Arc;
-use tasks::kinematics::ARM_DOF;
+use tasks::controller::{Controller, EE_POS_LIMIT, EE_ROT_LIMIT};
+use tasks::kinematics::{ARM_DOF, pose_error};
 use tasks::sensor::SensorCamera;
 use tasks::{ControlMode, EnvOptions, ShiftedEnv, TaskError, TaskState};
 
@@ -31,16 +34,26 @@ pub const CORRECTED_DIM: usize = 6;
 /// gripper opening, the joints' motion over one control step.
 pub const JOINT_STATE_DIM: usize = 2 * ARM_DOF + 1;
 
-/// The space the operators of a state protocol work in, chosen by the controller: what `z`
-/// is, which leading command entries the policy remap covers, and which the dynamics
-/// correction may change. The operators and their fits are the same in both; only the
-/// coordinates differ.
+/// The space the operators of a state protocol work in, chosen by the controller and the
+/// dynamics operator's coordinates ([`DynamicsCoords`]): what `z` is, which leading command
+/// entries the policy remap covers, what the dynamics operator's actions are and which of
+/// their entries the correction may change. The operators and their fits are the same in
+/// every space; only the coordinates differ.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum CommandSpace {
     /// `pd_ee_delta_pose` (every cube protocol, `peg-pose7`): `z` is [`flatten`]'s TCP state;
     /// the remap covers the TCP translation ([`ARM_DIM`]), the correction the translation
     /// and rotation ([`CORRECTED_DIM`]).
     Tcp,
+    /// `pd_ee_delta_pose` commands with the dynamics operator in the drive's coordinates
+    /// ([`DynamicsCoords::Drive`]): `z` is [`flatten_joints`]'s joint state, and the
+    /// operator's action is the joint targets the controller's IK makes of the command at
+    /// `z`, then the gripper entry. The remap covers the TCP translation, as in `Tcp`; the
+    /// correction covers the seven joint targets, and a corrected target goes back to a TCP
+    /// delta through forward kinematics ([`CommandSpace::command_of`]). A drive-gain error is
+    /// exactly a change of the targets' coefficient here, as in `Joint`, where in `Tcp` it is
+    /// a configuration-dependent pull that an affine model of the TCP state bends.
+    TcpDrive,
     /// `pd_joint_pos` (`peg-joint8`) and `pd_joint_delta_pos` (no protocol uses it): `z` is
     /// [`flatten_joints`]'s joint state; the remap and the correction cover the seven arm
     /// joint entries (the gripper entry passes through both).
@@ -48,11 +61,14 @@ pub enum CommandSpace {
 }
 
 impl CommandSpace {
-    /// The space of a controller's commands.
-    pub fn of(mode: ControlMode) -> CommandSpace {
-        match mode {
-            ControlMode::PdEeDeltaPose => CommandSpace::Tcp,
-            ControlMode::PdJointPos | ControlMode::PdJointDeltaPos => CommandSpace::Joint,
+    /// The space of a controller's commands, with the dynamics operator in `coords`. In
+    /// joint space the commands are the drive's setpoints already, so both coordinates are
+    /// the same there.
+    pub fn of(mode: ControlMode, coords: DynamicsCoords) -> CommandSpace {
+        match (mode, coords) {
+            (ControlMode::PdEeDeltaPose, DynamicsCoords::Command) => CommandSpace::Tcp,
+            (ControlMode::PdEeDeltaPose, DynamicsCoords::Drive) => CommandSpace::TcpDrive,
+            (ControlMode::PdJointPos | ControlMode::PdJointDeltaPos, _) => CommandSpace::Joint,
         }
     }
 
@@ -60,7 +76,7 @@ impl CommandSpace {
     pub fn flatten(self, state: &TaskState) -> Vec<f64> {
         match self {
             CommandSpace::Tcp => flatten(state),
-            CommandSpace::Joint => flatten_joints(state),
+            CommandSpace::TcpDrive | CommandSpace::Joint => flatten_joints(state),
         }
     }
 
@@ -68,25 +84,79 @@ impl CommandSpace {
     pub fn state_dim(self) -> usize {
         match self {
             CommandSpace::Tcp => STATE_DIM,
-            CommandSpace::Joint => JOINT_STATE_DIM,
+            CommandSpace::TcpDrive | CommandSpace::Joint => JOINT_STATE_DIM,
         }
     }
 
     /// Leading command entries the policy remap covers.
     pub fn arm_dim(self) -> usize {
         match self {
-            CommandSpace::Tcp => ARM_DIM,
+            CommandSpace::Tcp | CommandSpace::TcpDrive => ARM_DIM,
             CommandSpace::Joint => ARM_DOF,
         }
     }
 
-    /// Leading command entries the dynamics correction may change.
+    /// Leading entries of the dynamics operator's action the correction may change.
     pub fn corrected_dim(self) -> usize {
         match self {
             CommandSpace::Tcp => CORRECTED_DIM,
+            CommandSpace::TcpDrive | CommandSpace::Joint => ARM_DOF,
+        }
+    }
+
+    /// Leading command entries that move the arm (the rest is the gripper's).
+    pub fn arm_command_dim(self) -> usize {
+        match self {
+            CommandSpace::Tcp | CommandSpace::TcpDrive => CORRECTED_DIM,
             CommandSpace::Joint => ARM_DOF,
         }
     }
+
+    /// The dynamics operator's action for `command` at `z` (this space's): the command
+    /// itself, except in `TcpDrive`, where it is the joint targets `controller` makes of
+    /// the command (clipped as the controller clips it) from the joints in `z`, then the
+    /// gripper entry.
+    pub fn dynamics_action(self, controller: &Controller, z: &[f64], command: &[f64]) -> Vec<f64> {
+        if self != CommandSpace::TcpDrive {
+            return command.to_vec();
+        }
+        let q = joints_of(z);
+        let clipped: Vec<f64> = command.iter().map(|a| a.clamp(-1.0, 1.0)).collect();
+        // A command the controller refuses (a non-finite entry) moves nothing; the step
+        // that sends it reports the error.
+        let targets = controller
+            .clone()
+            .targets(&clipped, &q)
+            .map_or(q, |t| t.arm);
+        let mut action = targets.to_vec();
+        action.push(clipped[CORRECTED_DIM]);
+        action
+    }
+
+    /// The command that realizes the dynamics action `action` at `z`: the action itself,
+    /// except in `TcpDrive`, where it is the TCP delta from the pose of the joints in `z` to
+    /// the pose of the joint targets in `action` (forward kinematics, in units of the
+    /// controller's bounds, which clip it), then the gripper entry.
+    pub fn command_of(self, controller: &Controller, z: &[f64], action: &[f64]) -> Vec<f64> {
+        if self != CommandSpace::TcpDrive {
+            return action.to_vec();
+        }
+        let chain = controller.chain();
+        let target = joints_of(action);
+        let error = pose_error(&chain.fk(&target), &chain.fk(&joints_of(z)));
+        let mut command = Vec::with_capacity(CORRECTED_DIM + 1);
+        command.extend((0..3).map(|i| error[i] / EE_POS_LIMIT));
+        command.extend((3..6).map(|i| error[i] / EE_ROT_LIMIT));
+        command.push(action[ARM_DOF]);
+        command
+    }
+}
+
+/// The leading seven entries of `v` (the joints of a joint-space `z`, or joint targets).
+fn joints_of(v: &[f64]) -> [f64; ARM_DOF] {
+    let mut q = [0.0; ARM_DOF];
+    q.copy_from_slice(&v[..ARM_DOF]);
+    q
 }
 
 /// The joint-space `z` (`peg-joint8`): the arm's seven joint positions, the gripper
@@ -226,6 +296,8 @@ pub struct TaskProbes {
     /// With it, observation probes are rendered frames ([`TaskProbes::render_observations`]);
     /// without, projected pixels.
     camera: Option<SensorCamera>,
+    /// The coordinates of the transition pairs ([`TaskProbes::in_coords`]).
+    coords: DynamicsCoords,
 }
 
 impl TaskProbes {
@@ -277,7 +349,14 @@ impl TaskProbes {
             states,
             noise,
             camera: None,
+            coords: DynamicsCoords::Command,
         })
+    }
+
+    /// Makes the transition pairs' `z` and actions those of `coords` ([`CommandSpace::of`]).
+    pub fn in_coords(mut self, coords: DynamicsCoords) -> TaskProbes {
+        self.coords = coords;
+        self
     }
 
     /// Makes observation probes rendered: the source's and the deployment's base-camera RGB
@@ -288,9 +367,10 @@ impl TaskProbes {
         Ok(())
     }
 
-    /// The space of `z` and of the commands the operators act on: the controller's.
+    /// The space of `z` and of the commands the operators act on: the controller's, with
+    /// the dynamics in the configured coordinates.
     fn space(&self) -> CommandSpace {
-        CommandSpace::of(self.options.control_mode)
+        CommandSpace::of(self.options.control_mode, self.coords)
     }
 
     fn deployment(&mut self, mask: Mask) -> Result<&mut ShiftedEnv, TaskError> {
@@ -401,6 +481,14 @@ impl ProbeSource for TaskProbes {
         self.space().corrected_dim()
     }
 
+    fn dynamics_coords(&self) -> DynamicsCoords {
+        self.coords
+    }
+
+    fn chart(&self) -> &dyn DynamicsChart {
+        self
+    }
+
     fn probe_action(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64> {
         let mut action = self.states[state].solver_action.clone();
         // Every entry is excited, rotation and gripper included: an entry the probes never
@@ -458,6 +546,7 @@ impl ProbeSource for TaskProbes {
         self.restore_lagged(state, command, lag, mask)?;
         let space = self.space();
         let z = space.flatten(&self.source.true_state());
+        let recorded = space.dynamics_action(self.source.env().controller(), &z, action);
         self.source.step(action)?;
         let z_next_source = space.flatten(&self.source.true_state());
         let deployed = self.deployment(mask)?;
@@ -466,7 +555,7 @@ impl ProbeSource for TaskProbes {
         Ok(TransitionPair {
             state,
             z,
-            action: action.to_vec(),
+            action: recorded,
             z_next_source,
             z_next_shifted,
         })
@@ -486,6 +575,18 @@ impl ProbeSource for TaskProbes {
             deployed.step(command)?;
         }
         Ok(space.flatten(&deployed.true_state()))
+    }
+}
+
+impl DynamicsChart for TaskProbes {
+    fn dynamics_action(&self, z: &[f64], command: &[f64]) -> Vec<f64> {
+        self.space()
+            .dynamics_action(self.source.env().controller(), z, command)
+    }
+
+    fn command_of(&self, z: &[f64], action: &[f64]) -> Vec<f64> {
+        self.space()
+            .command_of(self.source.env().controller(), z, action)
     }
 }
 
@@ -522,6 +623,8 @@ pub struct Episode {
 /// failure and is kept, rather than ending the run.
 struct TaskPlant<'a> {
     env: &'a mut ShiftedEnv,
+    /// The space of the deployed correction: its `z` and its dynamics chart.
+    space: CommandSpace,
     perception: &'a mut dyn Perception,
     diverged: Option<String>,
     /// When recording: each executed step's uncorrected perception and command.
@@ -548,8 +651,7 @@ impl ClosedLoopPlant for TaskPlant<'_> {
             // The deployment's own observation, whatever perception the loop uses.
             self.raw = Some(self.env.perceive_state(self.env.env().state(), [0.0, 0.0]));
         }
-        let space = CommandSpace::of(self.env.env().control_mode());
-        Ok((space.flatten(&state), state))
+        Ok((self.space.flatten(&state), state))
     }
 
     fn step(&mut self, command: &[f64]) -> Result<PlantStatus, TaskError> {
@@ -561,7 +663,7 @@ impl ClosedLoopPlant for TaskPlant<'_> {
             Some(rng) if self.noise > 0.0 => {
                 noisy = command.to_vec();
                 let half = self.noise * 3f64.sqrt();
-                let moved = CommandSpace::of(self.env.env().control_mode()).corrected_dim();
+                let moved = self.space.arm_command_dim();
                 for a in noisy.iter_mut().take(moved) {
                     *a += rng.random_range(-half..=half);
                 }
@@ -585,6 +687,38 @@ impl ClosedLoopPlant for TaskPlant<'_> {
             }
             Err(err) => Err(err),
         }
+    }
+
+    fn chart(&self) -> &dyn DynamicsChart {
+        self
+    }
+}
+
+impl DynamicsChart for TaskPlant<'_> {
+    fn dynamics_action(&self, z: &[f64], command: &[f64]) -> Vec<f64> {
+        self.space
+            .dynamics_action(self.env.env().controller(), z, command)
+    }
+
+    fn command_of(&self, z: &[f64], action: &[f64]) -> Vec<f64> {
+        self.space
+            .command_of(self.env.env().controller(), z, action)
+    }
+}
+
+/// The chart of a space at a controller, for loops that have no plant.
+struct SpaceChart<'a> {
+    space: CommandSpace,
+    controller: &'a Controller,
+}
+
+impl DynamicsChart for SpaceChart<'_> {
+    fn dynamics_action(&self, z: &[f64], command: &[f64]) -> Vec<f64> {
+        self.space.dynamics_action(self.controller, z, command)
+    }
+
+    fn command_of(&self, z: &[f64], action: &[f64]) -> Vec<f64> {
+        self.space.command_of(self.controller, z, action)
     }
 }
 
@@ -680,9 +814,10 @@ pub fn record_episode(
     let recording = record.is_some();
     let noise = record.as_ref().map_or(0.0, |r| r.noise);
     let noise_rng = record.as_ref().map(|r| r.rng.clone());
-    let space = CommandSpace::of(env.env().control_mode());
+    let space = CommandSpace::of(env.env().control_mode(), correction.coords);
     let mut plant = TaskPlant {
         env,
+        space,
         perception,
         diverged: None,
         record: recording.then(Vec::new),
@@ -773,7 +908,7 @@ pub fn open_loop_commands(
     correction: &Correction,
 ) -> Result<Vec<Vec<f64>>, CsaError> {
     let mut solver = env.env().solver();
-    let space = CommandSpace::of(env.env().control_mode());
+    let space = CommandSpace::of(env.env().control_mode(), correction.coords);
     let mut controller = |seen: &TaskState, led: &[f64]| act_led(solver.as_mut(), space, seen, led);
     let mut perceive = |t: usize, obs: &ObsCorrection| -> Result<(Vec<f64>, TaskState), CsaError> {
         let seen = env.perceive_state(recorded[t].clone(), obs.pixel_offset);
@@ -784,6 +919,10 @@ pub fn open_loop_commands(
         &mut perceive,
         &mut controller,
         correction,
+        &SpaceChart {
+            space,
+            controller: env.env().controller(),
+        },
     )
 }
 
@@ -1016,6 +1155,129 @@ mod tests {
         let ours = run_episode(deployed, &correction, 2).unwrap();
         assert!(!zero.success, "the gain error alone fails: {zero:?}");
         assert!(ours.success, "the correction inserts the peg: {ours:?}");
+        assert!(ours.mean_action_correction > 0.0);
+    }
+
+    /// PushCube probes with a drive-gain error, in the drive's coordinates.
+    fn push_drive_probes(gain: f64) -> TaskProbes {
+        let options = EnvOptions {
+            control_mode: ControlMode::PdEeDeltaPose,
+            ..EnvOptions::default()
+        };
+        let task = "PushCube-v1";
+        let scene = Arc::new(tasks::task_entry(task).unwrap().load_model().unwrap());
+        let spec = ResolvedSpec {
+            dynamics: Some(csa_core::spec::ResolvedDynamics {
+                object_mass: 1.0,
+                object_friction: 1.0,
+                joint_damping: 1.0,
+                actuator_gain: gain,
+                delay: 0,
+            }),
+            ..source_spec()
+        };
+        TaskProbes::collect(task, scene, options, &spec, &[1, 2], 3, 0.1)
+            .unwrap()
+            .in_coords(DynamicsCoords::Drive)
+    }
+
+    /// In the drive's coordinates a TCP command becomes the joint targets the controller's
+    /// IK makes of it, and a joint target goes back to the TCP delta that asks for it: the
+    /// round trip returns the command (as the controller clips it), the gripper entry
+    /// untouched, and the probes' `z` is the joint state.
+    #[test]
+    fn the_drive_chart_maps_a_tcp_command_to_joint_targets_and_back() {
+        use rand::SeedableRng;
+        let mut probes = push_drive_probes(1.0);
+        assert_eq!(probes.state_dim(), JOINT_STATE_DIM);
+        assert_eq!(
+            (probes.arm_dim(), probes.corrected_dim()),
+            (ARM_DIM, ARM_DOF)
+        );
+        assert_eq!(probes.dynamics_coords(), DynamicsCoords::Drive);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let (mut worst_p, mut worst_r) = (0.0f64, 0.0f64);
+        for s in (0..probes.n_states()).step_by(4) {
+            probes.restore_both(s, Mask::DYNAMICS).unwrap();
+            let z = flatten_joints(&probes.source.true_state());
+            let command: Vec<f64> = (0..7).map(|_| rng.random_range(-1.2..1.2)).collect();
+            let action = probes.dynamics_action(&z, &command);
+            assert_eq!(action.len(), ARM_DOF + 1);
+            assert_eq!(action[ARM_DOF], command[6].clamp(-1.0, 1.0));
+            let back = probes.command_of(&z, &action);
+            let (dp, dr) = tasks::controller::ee_delta(&command);
+            for i in 0..3 {
+                worst_p = worst_p.max((back[i] - dp[i] / EE_POS_LIMIT).abs());
+                worst_r = worst_r.max((back[i + 3] - dr[i] / EE_ROT_LIMIT).abs());
+            }
+            assert_eq!(back[6], action[ARM_DOF]);
+        }
+        eprintln!(
+            "worst round-trip error {worst_p:e} position, {worst_r:e} rotation (in units of the bound)"
+        );
+        // Measured: 1.4e-4 in position and 2.2e-2 in rotation, i.e. 0.014 mm and 2.2 mrad
+        // (`cargo test --release -p eval --lib the_drive_chart -- --nocapture`), on commands
+        // up to the bound and past it. The IK stops within 0.1 mm and about a milliradian of
+        // its target, so the round trip cannot be tighter; the bounds, 1e-3 and 5e-2, are
+        // that tolerance with room, and far below the centimetres a gain correction moves.
+        assert!(worst_p < 1e-3, "position round trip off by {worst_p}");
+        assert!(worst_r < 5e-2, "rotation round trip off by {worst_r}");
+    }
+
+    /// A drive-gain error on PushCube at ×0.95, where revision 5's TCP-state model corrects
+    /// a third of the episodes (`docs/CSA_RESIDUAL.md`): fitted in the drive's coordinates,
+    /// the dynamics single's command lands much nearer the exact inverse (`eval::ceiling`)
+    /// than the uncorrected command, and in closed loop it pushes the cube where the shift
+    /// alone fails.
+    #[test]
+    fn in_drive_coordinates_a_tcp_gain_error_is_corrected_toward_the_exact_inverse() {
+        use csa_core::identify::{IdentifyConfig, identify_singles};
+        use rand::SeedableRng;
+        let gain = 0.95;
+        let mut probes = push_drive_probes(gain);
+        let fits = identify_singles(
+            &mut probes,
+            &IdentifyConfig {
+                max_delay: 0,
+                ..IdentifyConfig::default()
+            },
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(2),
+        )
+        .unwrap();
+        let correction = csa_core::arms::single(&fits, csa_core::Factor::Dynamics)
+            .unwrap()
+            .correction;
+        assert_eq!(correction.coords, DynamicsCoords::Drive);
+        let (mut need, mut gap) = (0.0, 0.0);
+        for s in 0..probes.n_states() {
+            let a = probes.nominal_action(s);
+            probes.restore_both(s, Mask::DYNAMICS).unwrap();
+            let state = probes.source.true_state();
+            let z = flatten_joints(&state);
+            let deployed = probes.deployment(Mask::DYNAMICS).unwrap();
+            let exact = crate::ceiling::exact_inverse(deployed, &state, &a, gain, 1.0).unwrap();
+            let ours = correction
+                .step(&mut correction.start_episode(), &z, &a, &probes)
+                .command;
+            for i in 0..CORRECTED_DIM {
+                need += (exact.action[i] - a[i].clamp(-1.0, 1.0)).abs();
+                gap += (exact.action[i] - ours[i]).abs();
+            }
+            assert_eq!(ours[6], a[6], "the gripper entry passes through");
+        }
+        eprintln!("|exact - a| {need:.4}, |exact - ours| {gap:.4} (summed over states, entries)");
+        // Measured: gap 2.15 against need 32.2, a ratio of 0.067 (`cargo test --release -p
+        // eval --lib in_drive_coordinates -- --nocapture`). The bound is 0.2, as in joint
+        // space: a fit that removed less than 80% of the needed correction would not pass
+        // the singles.
+        assert!(gap < 0.2 * need, "gap {gap} against need {need}");
+
+        let deployed = probes.deployment(Mask::DYNAMICS).unwrap();
+        let episode = 2;
+        let zero = run_episode(deployed, &Correction::identity(), episode).unwrap();
+        let ours = run_episode(deployed, &correction, episode).unwrap();
+        assert!(!zero.success, "the gain error alone fails: {zero:?}");
+        assert!(ours.success, "the correction pushes the cube: {ours:?}");
         assert!(ours.mean_action_correction > 0.0);
     }
 

@@ -315,6 +315,56 @@ fn a_peg_config_on_another_task_or_with_a_remap_of_the_wrong_space_is_refused_by
     );
 }
 
+/// The drive's coordinates (`dynamics_coords = "drive"`) have a joint-state `z`, so, as in
+/// joint space, a delay, configured or estimated, is refused by name; a value that is not a
+/// coordinate system is refused with the field.
+#[test]
+fn drive_coordinates_with_a_delay_are_refused_by_name() {
+    let stack = std::fs::read_to_string(configs_dir().join("stack-residual.toml")).unwrap();
+    let delay = std::fs::read_to_string(configs_dir().join("stack-delay.toml")).unwrap();
+    let chain = |toml: &str| {
+        let err = Protocol::from_toml(toml, Path::new("configs/bad.toml")).unwrap_err();
+        let mut s = err.to_string();
+        let mut source = std::error::Error::source(&err);
+        while let Some(e) = source {
+            s += &format!(": {e}");
+            source = e.source();
+        }
+        s
+    };
+    let drive = |toml: &str| {
+        toml.replace(
+            "probe_noise = 0.1",
+            "probe_noise = 0.1\ndynamics_coords = \"drive\"",
+        )
+    };
+    let estimated = chain(&drive(&stack));
+    assert!(
+        estimated.contains("residual.identify.max_delay")
+            && estimated.contains("dynamics_coords = \"drive\""),
+        "{estimated}"
+    );
+    let delayed = chain(&drive(&delay));
+    assert!(
+        delayed.contains("shift.dynamics.delay") && delayed.contains("dynamics_coords"),
+        "{delayed}"
+    );
+    let unknown = chain(&stack.replace(
+        "probe_noise = 0.1",
+        "probe_noise = 0.1\ndynamics_coords = \"joints\"",
+    ));
+    assert!(
+        unknown.contains("dynamics_coords") && unknown.contains("drive"),
+        "{unknown}"
+    );
+    // With no delay estimated either, the config is accepted.
+    let accepted = drive(&stack).replace(
+        "n_transition_probes = 256",
+        "n_transition_probes = 256\nmax_delay = 0",
+    );
+    Protocol::from_toml(&accepted, Path::new("configs/ok.toml")).unwrap();
+}
+
 fn sweep_with_threads(sweep: &Sweep, root: &Path, threads: usize) -> sweep::SweepReport {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)

@@ -17,7 +17,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use csa_core::{ArmKind, Holdout, Mask};
+use csa_core::{ArmKind, DynamicsCoords, Holdout, Mask};
 use serde::{Deserialize, Serialize};
 
 use super::residual::{ResidualConfig, validate_probes_in};
@@ -116,9 +116,9 @@ impl ProtocolKind for Peg {
     fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String {
         let mut out = super::residual::section(summary, protocol);
         let controller = protocol.common.controller;
-        let replay = match CommandSpace::of(controller) {
+        let replay = match CommandSpace::of(controller, DynamicsCoords::Command) {
             CommandSpace::Joint => JOINT_REPLAY,
-            CommandSpace::Tcp => TCP_REPLAY,
+            CommandSpace::Tcp | CommandSpace::TcpDrive => TCP_REPLAY,
         };
         let _ = writeln!(
             out,

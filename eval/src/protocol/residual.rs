@@ -11,7 +11,10 @@ use csa_core::identify::{
     FewShotEstimate, IdentifyConfig, estimate_coordinates, identify_oracle,
     identify_singles_per_stream,
 };
-use csa_core::{ArmKind, Correction, Deployment, Factor, Holdout, Mask, ResolvedSpec, SingleFits};
+use csa_core::{
+    ArmKind, Correction, Deployment, DynamicsCoords, Factor, Holdout, Mask, ResolvedSpec,
+    SingleFits,
+};
 use mujoco::Model;
 use serde::{Deserialize, Serialize};
 use tasks::{ControlMode, ShiftedEnv};
@@ -41,8 +44,17 @@ pub struct ResidualConfig {
     pub probe_every: usize,
     /// Standard deviation of the noise on the solver's command in probes.
     pub probe_noise: f64,
+    /// The coordinates the dynamics operator is fitted and solved in: `command` (the TCP
+    /// commands and state; the default) or `drive` (the arm's joint targets and joint
+    /// state, [`CommandSpace::TcpDrive`]). `drive` takes no delay.
+    #[serde(default, skip_serializing_if = "is_command")]
+    pub dynamics_coords: DynamicsCoords,
     #[serde(default)]
     pub identify: IdentifyConfig,
+}
+
+fn is_command(coords: &DynamicsCoords) -> bool {
+    *coords == DynamicsCoords::Command
 }
 
 impl ResidualConfig {
@@ -133,7 +145,8 @@ impl Fitted {
             &episode_seeds(seed, Purpose::ProbeEpisodes, c.probe_episodes),
             c.probe_every,
             c.probe_noise,
-        )?;
+        )?
+        .in_coords(c.dynamics_coords);
         let kept_sensing = match &perceive {
             Perceive::State => None,
             Perceive::Vision(sensing) => Some(sensing.clone()),
@@ -584,6 +597,14 @@ pub(super) fn validate_probes(protocol: &Protocol, table: &str) -> Result<(), Ev
     validate_probes_in(protocol, table)
 }
 
+/// Why a protocol's dynamics `z` is the joint state, for the errors that follow from it.
+fn joint_state_reason(protocol: &Protocol, table: &str) -> String {
+    match CommandSpace::of(protocol.common.controller, DynamicsCoords::Command) {
+        CommandSpace::Joint => format!("{} (joint-space commands)", protocol.common.controller),
+        _ => format!("{table}.dynamics_coords = \"drive\" (the joint state)"),
+    }
+}
+
 /// [`validate_probes`] for a kind whose operators work in whichever space its controller
 /// commands ([`CommandSpace::of`]; the peg kind): the policy remap must cover that space's
 /// arm entries; the joint space has no delay, configured or estimated (its `z` has no lead
@@ -591,12 +612,12 @@ pub(super) fn validate_probes(protocol: &Protocol, table: &str) -> Result<(), Ev
 /// at every lag the delay estimate tries.
 pub(super) fn validate_probes_in(protocol: &Protocol, table: &str) -> Result<(), EvalError> {
     let c = settings(protocol);
-    let space = CommandSpace::of(protocol.common.controller);
+    let space = CommandSpace::of(protocol.common.controller, c.dynamics_coords);
     if let Some(policy) = &protocol.spec.policy {
         let dim = policy.dim();
         if dim != space.arm_dim() {
             let what = match space {
-                CommandSpace::Tcp => "the TCP translation's 3 entries",
+                CommandSpace::Tcp | CommandSpace::TcpDrive => "the TCP translation's 3 entries",
                 CommandSpace::Joint => "the arm's 7 joint entries",
             };
             return Err(protocol.bad(
@@ -609,7 +630,7 @@ pub(super) fn validate_probes_in(protocol: &Protocol, table: &str) -> Result<(),
         }
     }
     let identify = &c.identify;
-    if space == CommandSpace::Joint {
+    if space != CommandSpace::Tcp {
         let delayed = protocol
             .spec
             .dynamics
@@ -619,7 +640,10 @@ pub(super) fn validate_probes_in(protocol: &Protocol, table: &str) -> Result<(),
         if delayed {
             return Err(protocol.bad(
                 "shift.dynamics.delay",
-                "a delay needs a lead model of the TCP state, and joint-space commands have none",
+                format!(
+                    "a delay needs a lead model of the TCP state, and {} has none",
+                    joint_state_reason(protocol, table)
+                ),
             ));
         }
         // A delay estimated where none is configured would fit a lead model too; and 7
@@ -629,9 +653,10 @@ pub(super) fn validate_probes_in(protocol: &Protocol, table: &str) -> Result<(),
             return Err(protocol.bad(
                 &format!("{table}.identify.max_delay"),
                 format!(
-                    "must be 0 for {} commands: the joint space has no delay lead, so no delay \
-                     may be estimated either (it is {})",
-                    protocol.common.controller, identify.max_delay
+                    "must be 0 because {} has no delay lead, so no delay may be estimated \
+                     either (it is {})",
+                    joint_state_reason(protocol, table),
+                    identify.max_delay
                 ),
             ));
         }
