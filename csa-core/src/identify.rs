@@ -20,7 +20,7 @@ use crate::ident::pixel::{PhaseCorrelation, estimate_point_translation, estimate
 use crate::ident::policy::{DEFAULT_CONDITION_LIMIT, PolicyRemap};
 use crate::image::Image;
 use crate::mask::{Factor, Mask, TrainMask};
-use crate::probe::{DeployedProbe, Deployment, ObsPair, ProbeSource};
+use crate::probe::{DeployedProbe, Deployment, DynamicsCoords, ObsPair, ProbeSource};
 
 /// Probe counts and fit settings, one value per protocol config (serde, so it can live in
 /// a protocol's TOML; missing keys take the defaults).
@@ -313,6 +313,22 @@ pub fn lead_model(
 /// the delay single's own inverse 4 / 4 against 2 / 4.
 pub const LEAD_RIDGE: f64 = 1e-6;
 
+/// A delay lead rolls the perceived `z` forward through the commands in flight with a source
+/// model of commands; in the drive's coordinates the pairs' actions are the drive's, so no
+/// lead model can be fitted from them.
+fn no_lead_in_drive_coordinates(probe: &dyn DeployedProbe, lag: usize) -> Result<()> {
+    if lag > 0 && probe.dynamics_coords() == DynamicsCoords::Drive {
+        return Err(CsaError::InvalidArgument {
+            name: "delay".into(),
+            reason: format!(
+                "a delay of {lag} steps was measured, and a delay lead needs the dynamics in \
+                 command coordinates, not the drive's"
+            ),
+        });
+    }
+    Ok(())
+}
+
 /// Dynamics models from a training mask's probes.
 pub fn identify_dynamics<P: ProbeSource>(
     probe: &mut P,
@@ -324,6 +340,7 @@ pub fn identify_dynamics<P: ProbeSource>(
     let (_, delay) = interface(&mut deployed, config, rng)?;
     // With a delay, each transition is probed where its command executes.
     let lag = delay.delay;
+    no_lead_in_drive_coordinates(&deployed, lag)?;
     let pairs = transitions(
         &mut deployed,
         config.n_transition_probes,
@@ -446,6 +463,7 @@ pub fn identify_oracle(
     let (policy, delay) = interface(deployed, config, rng)?;
     let inverse = policy.inverse(config.condition_limit)?;
     let lag = delay.delay;
+    no_lead_in_drive_coordinates(deployed, lag)?;
     let pairs = transitions(
         deployed,
         config.n_transition_probes,

@@ -78,12 +78,14 @@ pub trait ProbeSource {
     fn n_states(&self) -> usize;
     /// Length of the task state `z`.
     fn state_dim(&self) -> usize;
-    /// Length of the action / command vector.
+    /// Length of the command vector (in [`DynamicsCoords::Drive`] the pairs' actions are the
+    /// chart's and may be longer).
     fn action_dim(&self) -> usize;
     /// Leading command entries that the policy factor remaps (the arm part).
     fn arm_dim(&self) -> usize;
-    /// Leading action entries a dynamics correction may change; the rest (a gripper's
-    /// open/close choice, say) pass through. All of them unless a source says otherwise.
+    /// Leading entries of the pairs' actions a dynamics correction may change; the rest (a
+    /// gripper's open/close choice, say) pass through. All of them unless a source says
+    /// otherwise (a source in [`DynamicsCoords::Drive`] must say).
     fn corrected_dim(&self) -> usize {
         self.action_dim()
     }
@@ -307,6 +309,12 @@ pub trait ClosedLoopPlant {
     fn chart(&self) -> &dyn DynamicsChart {
         &CommandChart
     }
+
+    /// The coordinates of the `z` this plant perceives and of its [`ClosedLoopPlant::chart`];
+    /// [`run_episode`] refuses a dynamics correction fitted in others.
+    fn dynamics_coords(&self) -> DynamicsCoords {
+        DynamicsCoords::Command
+    }
 }
 
 /// Result of [`run_episode`].
@@ -333,6 +341,16 @@ pub fn run_episode<P: ClosedLoopPlant>(
     episode_seed: u64,
     max_steps: usize,
 ) -> Result<EpisodeOutcome> {
+    if correction.dynamics.is_some() && correction.coords != plant.dynamics_coords() {
+        return Err(CsaError::InvalidArgument {
+            name: "correction coordinates".into(),
+            reason: format!(
+                "the dynamics correction was fitted in {:?} coordinates, the plant works in {:?}",
+                correction.coords,
+                plant.dynamics_coords()
+            ),
+        });
+    }
     plant
         .reset(episode_seed)
         .map_err(|e| CsaError::probe("plant reset", e))?;

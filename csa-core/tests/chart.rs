@@ -145,3 +145,45 @@ fn a_zero_mix_sends_the_command_unchanged_through_any_chart() {
         .command;
     assert_eq!(sent, u.to_vec());
 }
+
+/// A plant runs only corrections fitted in its own coordinates: a dynamics correction in
+/// the drive's, deployed on a plant that perceives in the commands', is refused before the
+/// episode starts.
+#[test]
+fn a_correction_in_other_coordinates_than_the_plants_is_refused() {
+    use csa_core::probe::run_episode;
+    use csa_core::synthetic::{ObsMode, ReachWorld};
+    let spec = csa_core::ShiftSpec::from_toml_str("[dynamics]\nactuator_gain = 0.6\n").unwrap();
+    let resolved = spec.sample(&mut ChaCha8Rng::seed_from_u64(0)).unwrap();
+    let mut world = ReachWorld::new(resolved, ObsMode::Pixels, 0);
+    let system = csa_core::synthetic::LinearSystem::example();
+    let correction = Correction {
+        dynamics: Some(
+            ActionCorrector::new(system.source.clone(), system.shifted.clone(), 0.0, 1.0).unwrap(),
+        ),
+        coords: csa_core::DynamicsCoords::Drive,
+        ..Correction::identity()
+    };
+    let err = run_episode(
+        &mut world,
+        &mut |_, z| ReachWorld::controller(z),
+        &correction,
+        0,
+        10,
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("coordinates"), "{err}");
+    // The same correction in the plant's own coordinates runs.
+    let own = Correction {
+        coords: csa_core::DynamicsCoords::Command,
+        ..correction
+    };
+    run_episode(
+        &mut world,
+        &mut |_, z| ReachWorld::controller(z),
+        &own,
+        0,
+        10,
+    )
+    .unwrap();
+}

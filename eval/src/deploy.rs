@@ -52,7 +52,11 @@ pub enum CommandSpace {
     /// correction covers the seven joint targets, and a corrected target goes back to a TCP
     /// delta through forward kinematics ([`CommandSpace::command_of`]). A drive-gain error is
     /// exactly a change of the targets' coefficient here, as in `Joint`, where in `Tcp` it is
-    /// a configuration-dependent pull that an affine model of the TCP state bends.
+    /// a configuration-dependent pull that an affine model of the TCP state bends. The solve
+    /// is free in seven targets and a TCP delta has six entries, so the part of a correction
+    /// along the arm's null space is lost on the way back (the controller's IK picks its
+    /// own); the validation probes step the command actually sent, so the `(ridge, mix)`
+    /// choice sees that loss.
     TcpDrive,
     /// `pd_joint_pos` (`peg-joint8`) and `pd_joint_delta_pos` (no protocol uses it): `z` is
     /// [`flatten_joints`]'s joint state; the remap and the correction cover the seven arm
@@ -114,22 +118,20 @@ impl CommandSpace {
 
     /// The dynamics operator's action for `command` at `z` (this space's): the command
     /// itself, except in `TcpDrive`, where it is the joint targets `controller` makes of
-    /// the command (clipped as the controller clips it) from the joints in `z`, then the
-    /// gripper entry.
+    /// the command from the joints in `z` (the controller clips the translation per entry
+    /// and the rotation by its norm), then the gripper entry, clipped as the controller
+    /// clips it.
     pub fn dynamics_action(self, controller: &Controller, z: &[f64], command: &[f64]) -> Vec<f64> {
         if self != CommandSpace::TcpDrive {
             return command.to_vec();
         }
-        let q = joints_of(z);
-        let clipped: Vec<f64> = command.iter().map(|a| a.clamp(-1.0, 1.0)).collect();
-        // A command the controller refuses (a non-finite entry) moves nothing; the step
-        // that sends it reports the error.
-        let targets = controller
-            .clone()
-            .targets(&clipped, &q)
-            .map_or(q, |t| t.arm);
-        let mut action = targets.to_vec();
-        action.push(clipped[CORRECTED_DIM]);
+        // A command the controller refuses (a non-finite entry) stays unusable, so the
+        // corrected command is too and the step that sends it reports the error.
+        let Ok(targets) = controller.clone().targets(command, &joints_of(z)) else {
+            return vec![f64::NAN; ARM_DOF + 1];
+        };
+        let mut action = targets.arm.to_vec();
+        action.push(command[CORRECTED_DIM].clamp(-1.0, 1.0));
         action
     }
 
@@ -144,9 +146,13 @@ impl CommandSpace {
         let chain = controller.chain();
         let target = joints_of(action);
         let error = pose_error(&chain.fk(&target), &chain.fk(&joints_of(z)));
+        // The controller moves along the robot root's axes; the error is in the world's.
+        let to_root = chain.base.rotation.inverse();
+        let translation = to_root * error.fixed_rows::<3>(0).into_owned();
+        let rotation = to_root * error.fixed_rows::<3>(3).into_owned();
         let mut command = Vec::with_capacity(CORRECTED_DIM + 1);
-        command.extend((0..3).map(|i| error[i] / EE_POS_LIMIT));
-        command.extend((3..6).map(|i| error[i] / EE_ROT_LIMIT));
+        command.extend(translation.iter().map(|v| v / EE_POS_LIMIT));
+        command.extend(rotation.iter().map(|v| v / EE_ROT_LIMIT));
         command.push(action[ARM_DOF]);
         command
     }
@@ -619,12 +625,15 @@ pub struct Episode {
 }
 
 /// A task deployment as csa-core's closed-loop plant. It perceives the whole task state,
-/// which the solver acts on, and `z`, its [`flatten`]. A MuJoCo error ends the episode as a
+/// which the solver acts on, and `z`, its space's flatten ([`CommandSpace::flatten`], in the
+/// deployed correction's coordinates). A MuJoCo error ends the episode as a
 /// failure and is kept, rather than ending the run.
 struct TaskPlant<'a> {
     env: &'a mut ShiftedEnv,
     /// The space of the deployed correction: its `z` and its dynamics chart.
     space: CommandSpace,
+    /// The deployed correction's coordinates, which `space` is made for.
+    coords: DynamicsCoords,
     perception: &'a mut dyn Perception,
     diverged: Option<String>,
     /// When recording: each executed step's uncorrected perception and command.
@@ -691,6 +700,10 @@ impl ClosedLoopPlant for TaskPlant<'_> {
 
     fn chart(&self) -> &dyn DynamicsChart {
         self
+    }
+
+    fn dynamics_coords(&self) -> DynamicsCoords {
+        self.coords
     }
 }
 
@@ -780,7 +793,7 @@ pub fn run_episode_by(
 pub struct Recording<'a> {
     pub steps: &'a mut Vec<RecordedStep>,
     /// Uniform noise of this standard deviation is added to each motion entry (the first
-    /// [`CommandSpace::corrected_dim`]) of the command the deployment executes, while the step records the
+    /// [`CommandSpace::arm_command_dim`]) of the command the deployment executes, while the step records the
     /// command without it: demonstrations that visit states off the solver's own path, each
     /// labelled with what the solver asked for there (DART's noise injection). 0 for none.
     pub noise: f64,
@@ -818,6 +831,7 @@ pub fn record_episode(
     let mut plant = TaskPlant {
         env,
         space,
+        coords: correction.coords,
         perception,
         diverged: None,
         record: recording.then(Vec::new),
@@ -865,8 +879,9 @@ pub fn record_episode(
 /// The solver's command at a perceived state: a led `z` (a delay lead) moves the TCP state
 /// the solver sees ([`unflatten`]); otherwise it acts on what was perceived.
 ///
-/// Only the TCP space has a lead: the protocols in joint space refuse a delay
-/// (`protocol::residual::validate_probes_in`), so no lead model is ever fitted there.
+/// Only the TCP space has a lead: the protocols in joint space and in the drive's
+/// coordinates refuse a delay (`protocol::residual::validate_probes_in`, and csa-core's
+/// identification), so no lead model is ever fitted there.
 fn act_led(
     solver: &mut dyn tasks::solver::Solver,
     space: CommandSpace,
@@ -879,7 +894,7 @@ fn act_led(
     assert_eq!(
         space,
         CommandSpace::Tcp,
-        "a delay lead in joint space: validation refuses a delay there"
+        "a delay lead on a joint-state z: validation refuses a delay there"
     );
     solver.act(&unflatten(seen, led))
 }
@@ -1215,13 +1230,13 @@ mod tests {
         eprintln!(
             "worst round-trip error {worst_p:e} position, {worst_r:e} rotation (in units of the bound)"
         );
-        // Measured: 1.4e-4 in position and 2.2e-2 in rotation, i.e. 0.014 mm and 2.2 mrad
+        // Measured: 1.4e-4 in position and 6.1e-4 in rotation, i.e. 0.014 mm and 0.06 mrad
         // (`cargo test --release -p eval --lib the_drive_chart -- --nocapture`), on commands
-        // up to the bound and past it. The IK stops within 0.1 mm and about a milliradian of
-        // its target, so the round trip cannot be tighter; the bounds, 1e-3 and 5e-2, are
-        // that tolerance with room, and far below the centimetres a gain correction moves.
+        // up to the bound and past it, clipped as the controller clips them. The IK stops
+        // within 0.1 mm and 1 mrad of its target (1e-3 and 1e-2 in these units), so those
+        // are the bounds: far below the centimetres a gain correction moves.
         assert!(worst_p < 1e-3, "position round trip off by {worst_p}");
-        assert!(worst_r < 5e-2, "rotation round trip off by {worst_r}");
+        assert!(worst_r < 1e-2, "rotation round trip off by {worst_r}");
     }
 
     /// A drive-gain error on PushCube at ×0.95, where revision 5's TCP-state model corrects

@@ -357,6 +357,17 @@ fn drive_coordinates_with_a_delay_are_refused_by_name() {
         unknown.contains("dynamics_coords") && unknown.contains("drive"),
         "{unknown}"
     );
+    // Joint-position commands are the drive's setpoints already.
+    let joint = std::fs::read_to_string(configs_dir().join("peg-joint8.toml")).unwrap();
+    let joint_drive = chain(&joint.replace(
+        "probe_noise = 0.05",
+        "probe_noise = 0.05\ndynamics_coords = \"drive\"",
+    ));
+    assert!(
+        joint_drive.contains("peg.residual.dynamics_coords")
+            && joint_drive.contains("pd_joint_pos"),
+        "{joint_drive}"
+    );
     // With no delay estimated either, the config is accepted.
     let accepted = drive(&stack).replace(
         "n_transition_probes = 256",
