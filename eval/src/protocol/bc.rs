@@ -663,8 +663,9 @@ noise of that standard deviation is added to the motion entries the deployment e
 while each step keeps the solver's noise-free command as its label (DART-style noise \
 injection: the demonstrations visit states a little off the solver's own path, which the \
 corrected closed loops reach).
-- **Frozen CSA**: the single-factor operators are fitted exactly as in `pick-residual`, on \
-probes along the scripted solver's trajectories, and not refitted for the policy; every arm \
+- **Frozen CSA**: the single-factor operators are fitted as in `pick-residual` before its \
+revision 6 (the dynamics in the command's coordinates, model ridge 1e-2; `docs/CSA_RESIDUAL.md`), \
+on probes along the scripted solver's trajectories, and not refitted for the policy; every arm \
 deploys its corrections around the policy in place of the FSM. The single-factor table is the \
 policy's under those operators.
 
