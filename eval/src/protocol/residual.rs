@@ -898,7 +898,11 @@ gain was re-chosen as the measured value nearest the middle of its new band (×0
 keep ×0.97): its config also declares two phase diagrams over the dynamics gain (about 110 \
 minutes on 2 cores), which move with it and were not rerun in this revision's session, so its \
 section below is revision 5's. The other protocols built on these probes keep revision 5's \
-coordinates until each is rerun. The code's `METHOD_REVISION` stays 5: the coordinates are a \
+coordinates until each is calibrated in these and rerun. peg-pose7's gain single was tried here \
+and gained nothing (own inverse 0.75 / 0.83 / 0.92 / 0.96 at ×0.975 / ×0.98 / ×0.985 / ×0.99, \
+against 0.62 / 0.83 / 0.96 / 1.00; `results/peg-pose7/calibration/drive-coordinates.md`), so it \
+keeps the command's: peg-joint8, natively in joint coordinates, has the same band (×0.985–×0.99), \
+so the peg's 3 mm clearance, not the coordinates, ends it. The code's `METHOD_REVISION` stays 5: the coordinates are a \
 config setting, and a config without it computes the same bytes as before (checked on \
 stack-residual's seed 0).
 
