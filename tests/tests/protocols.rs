@@ -332,26 +332,26 @@ fn drive_coordinates_with_a_delay_are_refused_by_name() {
         }
         s
     };
-    let drive = |toml: &str| {
-        toml.replace(
-            "probe_noise = 0.1",
-            "probe_noise = 0.1\ndynamics_coords = \"drive\"",
-        )
-    };
-    let estimated = chain(&drive(&stack));
+    // stack-residual is in the drive's coordinates with no delay estimated (revision 6).
+    assert!(stack.contains("dynamics_coords = \"drive\"") && stack.contains("max_delay = 0\n"));
+    Protocol::from_toml(&stack, Path::new("configs/ok.toml")).unwrap();
+    let estimated = chain(&stack.replace("max_delay = 0\n", ""));
     assert!(
         estimated.contains("residual.identify.max_delay")
             && estimated.contains("dynamics_coords = \"drive\""),
         "{estimated}"
     );
-    let delayed = chain(&drive(&delay));
+    let delayed = chain(&delay.replace(
+        "probe_noise = 0.1",
+        "probe_noise = 0.1\ndynamics_coords = \"drive\"",
+    ));
     assert!(
         delayed.contains("shift.dynamics.delay") && delayed.contains("dynamics_coords"),
         "{delayed}"
     );
     let unknown = chain(&stack.replace(
-        "probe_noise = 0.1",
-        "probe_noise = 0.1\ndynamics_coords = \"joints\"",
+        "dynamics_coords = \"drive\"",
+        "dynamics_coords = \"joints\"",
     ));
     assert!(
         unknown.contains("dynamics_coords") && unknown.contains("drive"),
@@ -368,12 +368,6 @@ fn drive_coordinates_with_a_delay_are_refused_by_name() {
             && joint_drive.contains("pd_joint_pos"),
         "{joint_drive}"
     );
-    // With no delay estimated either, the config is accepted.
-    let accepted = drive(&stack).replace(
-        "n_transition_probes = 256",
-        "n_transition_probes = 256\nmax_delay = 0",
-    );
-    Protocol::from_toml(&accepted, Path::new("configs/ok.toml")).unwrap();
 }
 
 fn sweep_with_threads(sweep: &Sweep, root: &Path, threads: usize) -> sweep::SweepReport {

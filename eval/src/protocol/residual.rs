@@ -869,9 +869,9 @@ feature sets). \
 the middle of its band where the rule holds: StackCube ×0.97 (band ×0.96–×0.98), PickCube \
 ×0.97 (band ×0.95–×0.98, middle ×0.965), PushCube ×0.98 (band ×0.975–×0.985). Seeds, episode \
 counts, probe settings and the other factors are unchanged.
-- **Revision 6** (2026-12-17: the dynamics operator in the drive's coordinates; decided on \
-single-factor results only, the sweeps in `results/<protocol>/calibration/drive-coordinates.md`; \
-PickCube and PushCube rerun, StackCube not yet). \
+- **Revision 6** (2026-12-17 and 18: the dynamics operator in the drive's coordinates; decided \
+on single-factor results only, the sweeps in `results/<protocol>/calibration/drive-coordinates.md`, \
+then the three protocols were rerun with their robustness sweeps). \
 (1) *Coordinates* (`residual.dynamics_coords = \"drive\"`). The dynamics operator is fitted and \
 solved in the drive's coordinates: `z` is the joint state (the joint positions, the gripper \
 opening and the joint velocities times the control step) and its action the joint targets the \
@@ -893,12 +893,12 @@ in these coordinates is refused by name. \
 0.54 / 0.75 → 0.75 / 0.88, damping ×4 0.88 → 0.96; PushCube ×0.92 / ×0.95 / ×0.97 0.04 / 0.33 / \
 0.88 → 0.92 / 1.00 / 1.00, damping ×4 / ×6 / ×8 0.79 / 0.08 / 0.00 → 1.00 / 1.00 / 0.96. PushCube's \
 gain was re-chosen as the measured value nearest the middle of its new band (×0.92–×0.985): \
-×0.95. PickCube's band is unchanged (×0.95–×0.98) and keeps ×0.97. \
-(5) *Not yet applied to StackCube*, whose band in these coordinates is ×0.95–×0.98 (it would \
-keep ×0.97): its config also declares two phase diagrams over the dynamics gain (about 110 \
-minutes on 2 cores), which move with it and were not rerun in this revision's session, so its \
-section below is revision 5's. The other protocols built on these probes keep revision 5's \
-coordinates until each is calibrated in these and rerun. peg-pose7's gain single was tried here \
+×0.95. PickCube's band is unchanged (×0.95–×0.98) and keeps ×0.97. StackCube's band widens from \
+×0.96–×0.98 to ×0.95–×0.98, whose middle lies between ×0.96 and ×0.97, so it keeps ×0.97; it was \
+rerun a day after the other two (2026-12-18), with its two phase diagrams. \
+(5) *The other protocols* built on these probes (vision, PickCube L1 and P1, BC, IGA, and the \
+delay protocols, whose delay lead needs the TCP state) keep revision 5's command coordinates \
+until each is calibrated in these on its singles and rerun. peg-pose7's gain single was tried here \
 and gained nothing (own inverse 0.75 / 0.83 / 0.92 / 0.96 at ×0.975 / ×0.98 / ×0.985 / ×0.99, \
 against 0.62 / 0.83 / 0.96 / 1.00; `results/peg-pose7/calibration/drive-coordinates.md`), so it \
 keeps the command's: peg-joint8, natively in joint coordinates, has the same band (×0.985–×0.99), \
@@ -942,6 +942,7 @@ about half the one-step error at ×4, so its damping rows are a floor under the 
 | damping ×6 | 0.79 (70%) | 0.62 (72%) | 1.00 (67%) |
 | damping ×8 | 0.58 (80%) | 0.50 (84%) | 0.75 (84%) |
 | damping ×12 | 0.33 (90%) | 0.12 (90%) | 0.12 (87%) |
+| damping ×18 | 0.04 (94%) | — | — |
 
 **The drive's coordinates (revision 6).** Own inverse of the dynamics single in revision 5's \
 command coordinates → revision 6's drive coordinates (seeds 0–5; zero shot, which does not \
@@ -962,18 +963,18 @@ and both ridges):
 | damping ×6 | 0.00 | 0.58 → 0.75 | 0.04 | 0.50 → 0.62 | 0.00 | 0.08 → 1.00 |
 | damping ×8 | 0.00 | 0.33 → 0.62 | 0.00 | 0.21 → 0.54 | 0.00 | 0.00 → 0.96 |
 | damping ×12 | 0.00 | 0.00 → 0.38 | 0.00 | 0.04 → 0.12 | 0.00 | 0.00 → 0.29 |
+| damping ×18 | 0.00 | 0.00 → 0.00 | — | — | — | — |
 
-Wherever the rule now fails, the drive's operator does as well as the clipped exact inverse \
-above, or better: StackCube 0.79 / 0.58 / 0.12 at ×0.94 / ×0.92 / ×0.90 against 0.79 / 0.58 / \
+Wherever the rule now fails, the drive's operator is within one episode in 24 of the clipped \
+exact inverse above, or better: StackCube 0.79 / 0.58 / 0.12 at ×0.94 / ×0.92 / ×0.90 against 0.79 / 0.58 / \
 0.17, PickCube 0.88 / 0.75 / 0.42 against 0.88 / 0.75 / 0.46, PushCube 0.58 at ×0.90 against \
 0.38; damping StackCube 0.75 / 0.62 / 0.38 at ×6 / ×8 / ×12 against the first-order inverse's \
 0.79 / 0.58 / 0.33, PickCube 0.62 / 0.54 / 0.12 against 0.62 / 0.50 / 0.12, PushCube 0.29 at ×12 \
 against 0.12. (The clipped exact inverse is one action per step within the bound, not the best \
 sequence of them, so an operator can pass it where the bound binds, as on PushCube at ×0.90.)
 
-**Where the bands end, and why.** The sections below show each protocol's sweeps in its own \
-coordinates: the drive's for PickCube and PushCube, revision 5's command coordinates for \
-StackCube (its revision-6 numbers are the table above).
+**Where the bands end, and why.** The sections below show each protocol's sweeps in the \
+drive's coordinates (revision 6); revision 5's are the left-hand numbers of the table above.
 
 - *Actuator gain.* Above ×0.98 (×0.99) the single does not hurt enough (zero shot 0.79–1.00). \
 Below, StackCube's and PickCube's bands end where the ceiling does: under ×0.95 no action within \
@@ -985,14 +986,16 @@ to ×0.92, and so does its band in the drive's coordinates (×0.92–×0.985; 0.
 ×0.975–×0.985 and StackCube's ended at ×0.96: an affine model of the TCP state does not carry \
 the gain's configuration-dependent pull.
 - *Joint damping* hurts (zero shot ≤ 0.30) from ×6 on StackCube, ×4 on PickCube and ×3 on \
-PushCube. In the drive's coordinates the rule holds on PickCube at ×4 (0.96) and on PushCube from \
-×3 to ×8 (1.00 to ×6, 0.96 at ×8). Beyond, and on StackCube wherever damping hurts, the operator \
-is at the first-order inverse (see the paragraph above), whose damping torque of a moving arm \
-needs more setpoint than the bound allows on 44–90% of steps. That inverse is first order, so \
-whether a longer-horizon correction could do better there is open.
+PushCube; the sweeps reach three times that (×18 on StackCube, ×12 on the others). In the \
+drive's coordinates the rule holds on PickCube at ×4 (0.96) and on PushCube from ×3 to ×8 (1.00 \
+to ×6, 0.96 at ×8). Beyond, and on StackCube wherever damping hurts, the operator is at the \
+first-order inverse (see the paragraph above; within one episode in 24 at StackCube ×18, 0.00 \
+against 0.04), whose damping torque of a moving arm needs more setpoint than the bound allows on \
+44–94% of steps. That inverse is first order, so whether a longer-horizon correction could do \
+better there is open.
 - *Object mass and friction* hurt nowhere in the range swept (mass ×0.25–×10, friction \
-×0.2–×2) except mass ×10 on StackCube and PickCube (zero shot 0.50 / 0.67 in revision 5), which \
-is not enough to hurt by the rule, and which the dynamics correction does not help: `z` holds \
+×0.2–×2) except mass ×10 on StackCube and PickCube (zero shot 0.50 / 0.67, own inverse 0.58 / \
+0.67), which is not enough to hurt by the rule, and which the dynamics correction does not help: `z` holds \
 the robot, not the objects. The drive carries a cube of any of these masses.
 
 **Tried on the singles and not adopted** (revision 5's command coordinates; own inverse, seeds \
