@@ -17,9 +17,9 @@
 //! `docs/CSA_RESIDUAL.md` reports it beside the robustness sweeps, and
 //! `eval/examples/dynamics_gap.rs` compares the fitted correction with it step by step.
 
+use crate::deploy::{CORRECTED_DIM, tcp_delta_between};
 use tasks::ControlMode;
-use tasks::controller::{EE_POS_LIMIT, EE_ROT_LIMIT};
-use tasks::kinematics::{ARM_DOF, pose_error};
+use tasks::kinematics::ARM_DOF;
 use tasks::sim::{ARM_DAMPING, ARM_STIFFNESS};
 use tasks::{ShiftedEnv, TaskError, TaskState};
 
@@ -72,12 +72,8 @@ pub fn exact_inverse(
             bound_ratio,
         });
     }
-    let e = pose_error(&chain.fk(&target), &chain.fk(q));
     let mut out = clipped;
-    for i in 0..3 {
-        out[i] = e[i] / EE_POS_LIMIT;
-        out[i + 3] = e[i + 3] / EE_ROT_LIMIT;
-    }
+    out[..CORRECTED_DIM].copy_from_slice(&tcp_delta_between(chain, &target, q));
     let position = (0..3).fold(0.0f64, |m, i| m.max(out[i].abs()));
     let rotation = (3..6).map(|i| out[i].powi(2)).sum::<f64>().sqrt();
     Ok(ExactInverse {

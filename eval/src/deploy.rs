@@ -15,7 +15,7 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rand::{Rng, RngCore};
 use std::sync::Arc;
 use tasks::controller::{Controller, EE_POS_LIMIT, EE_ROT_LIMIT};
-use tasks::kinematics::{ARM_DOF, pose_error};
+use tasks::kinematics::{ARM_DOF, ArmChain, pose_error};
 use tasks::sensor::SensorCamera;
 use tasks::{ControlMode, EnvOptions, ShiftedEnv, TaskError, TaskState};
 
@@ -143,19 +143,32 @@ impl CommandSpace {
         if self != CommandSpace::TcpDrive {
             return action.to_vec();
         }
-        let chain = controller.chain();
-        let target = joints_of(action);
-        let error = pose_error(&chain.fk(&target), &chain.fk(&joints_of(z)));
-        // The controller moves along the robot root's axes; the error is in the world's.
-        let to_root = chain.base.rotation.inverse();
-        let translation = to_root * error.fixed_rows::<3>(0).into_owned();
-        let rotation = to_root * error.fixed_rows::<3>(3).into_owned();
-        let mut command = Vec::with_capacity(CORRECTED_DIM + 1);
-        command.extend(translation.iter().map(|v| v / EE_POS_LIMIT));
-        command.extend(rotation.iter().map(|v| v / EE_ROT_LIMIT));
+        let mut command =
+            tcp_delta_between(controller.chain(), &joints_of(action), &joints_of(z)).to_vec();
         command.push(action[ARM_DOF]);
         command
     }
+}
+
+/// The `pd_ee_delta_pose` TCP delta, in units of the controller's bounds and unclipped, that
+/// moves the TCP from the pose of joints `current` to that of joints `target`: the
+/// forward-kinematics pose error turned from the world's axes into the robot root's, which
+/// the controller moves along. The drive's coordinates and the exact inverse both use it.
+pub fn tcp_delta_between(
+    chain: &ArmChain,
+    target: &[f64; ARM_DOF],
+    current: &[f64; ARM_DOF],
+) -> [f64; CORRECTED_DIM] {
+    let error = pose_error(&chain.fk(target), &chain.fk(current));
+    let to_root = chain.base.rotation.inverse();
+    let translation = to_root * error.fixed_rows::<3>(0).into_owned();
+    let rotation = to_root * error.fixed_rows::<3>(3).into_owned();
+    let mut delta = [0.0; CORRECTED_DIM];
+    for i in 0..3 {
+        delta[i] = translation[i] / EE_POS_LIMIT;
+        delta[i + 3] = rotation[i] / EE_ROT_LIMIT;
+    }
+    delta
 }
 
 /// The leading seven entries of `v` (the joints of a joint-space `z`, or joint targets).
@@ -1237,6 +1250,41 @@ mod tests {
         // are the bounds: far below the centimetres a gain correction moves.
         assert!(worst_p < 1e-3, "position round trip off by {worst_p}");
         assert!(worst_r < 1e-2, "rotation round trip off by {worst_r}");
+    }
+
+    /// The TCP delta between two joint configurations is along the robot root's axes, as the
+    /// controller reads its command: with the base turned 90° about z, the joint targets the
+    /// controller makes of a command give that command back, where the world-axis pose
+    /// error would swap and flip its x and y entries.
+    #[test]
+    fn the_tcp_delta_between_joint_configurations_is_in_the_roots_axes() {
+        use nalgebra::{Isometry3, Vector3};
+        use tasks::controller::Controller;
+        let base = Isometry3::new(Vector3::new(-0.615, 0.2, 0.0), Vector3::z() * (PI / 2.0));
+        let chain = tasks::kinematics::ArmChain::panda(base);
+        let mut controller = Controller::new(ControlMode::PdEeDeltaPose, chain.clone());
+        let q = [
+            0.0,
+            PI / 8.0,
+            0.0,
+            -5.0 * PI / 8.0,
+            0.0,
+            3.0 * PI / 4.0,
+            PI / 4.0,
+        ];
+        let command = [0.6, -0.3, 0.4, 0.2, -0.1, 0.3, 1.0];
+        let target = controller.targets(&command, &q).unwrap().arm;
+        let delta = tcp_delta_between(&chain, &target, &q);
+        for i in 0..6 {
+            // The IK's tolerance in these units (see the round trip above): 1e-3 and 1e-2.
+            let tolerance = if i < 3 { 1e-3 } else { 1e-2 };
+            assert!(
+                (delta[i] - command[i]).abs() < tolerance,
+                "entry {i}: {} against {}",
+                delta[i],
+                command[i]
+            );
+        }
     }
 
     /// A drive-gain error on PushCube at ×0.95, where revision 5's TCP-state model corrects
