@@ -143,8 +143,9 @@ impl CommandSpace {
         if self != CommandSpace::TcpDrive {
             return action.to_vec();
         }
-        let mut command =
-            tcp_delta_between(controller.chain(), &joints_of(action), &joints_of(z)).to_vec();
+        let delta = tcp_delta_between(controller.chain(), &joints_of(action), &joints_of(z));
+        let mut command = Vec::with_capacity(CORRECTED_DIM + 1);
+        command.extend_from_slice(&delta);
         command.push(action[ARM_DOF]);
         command
     }
@@ -1263,15 +1264,7 @@ mod tests {
         let base = Isometry3::new(Vector3::new(-0.615, 0.2, 0.0), Vector3::z() * (PI / 2.0));
         let chain = tasks::kinematics::ArmChain::panda(base);
         let mut controller = Controller::new(ControlMode::PdEeDeltaPose, chain.clone());
-        let q = [
-            0.0,
-            PI / 8.0,
-            0.0,
-            -5.0 * PI / 8.0,
-            0.0,
-            3.0 * PI / 4.0,
-            PI / 4.0,
-        ];
+        let q = joints_of(&tasks::RobotVariant::Panda.rest_qpos());
         let command = [0.6, -0.3, 0.4, 0.2, -0.1, 0.3, 1.0];
         let target = controller.targets(&command, &q).unwrap().arm;
         let delta = tcp_delta_between(&chain, &target, &q);

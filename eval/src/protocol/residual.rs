@@ -987,9 +987,8 @@ to ×0.92, and so does its band in the drive's coordinates (×0.92–×0.985; 0.
 the gain's configuration-dependent pull.
 - *Joint damping* hurts (zero shot ≤ 0.30) from ×6 on StackCube, ×4 on PickCube and ×3 on \
 PushCube; the sweeps reach at least three times that (×18 on StackCube, ×12 on PickCube and \
-PushCube). In the \
-drive's coordinates the rule holds on PickCube at ×4 (0.96) and on PushCube from ×3 to ×8 (1.00 \
-to ×6, 0.96 at ×8). Beyond, and on StackCube wherever damping hurts, the operator is at the \
+PushCube). In the drive's coordinates the rule holds on PickCube at ×4 (0.96) and on PushCube \
+from ×3 to ×8 (1.00 to ×6, 0.96 at ×8). Beyond, and on StackCube wherever damping hurts, the operator is at the \
 first-order inverse (see the paragraph above; within one episode in 24 at StackCube ×18, 0.00 \
 against 0.04), whose damping torque of a moving arm needs more setpoint than the bound allows on \
 70–94% of steps. That inverse is first order, so whether a longer-horizon correction could do \
@@ -997,8 +996,7 @@ better there is open.
 - *Object mass and friction* hurt nowhere in the range swept (mass ×0.25–×10, friction \
 ×0.2–×2) except mass ×10 on StackCube and PickCube (zero shot 0.50 / 0.67, own inverse 0.58 / \
 0.67), which is not enough to hurt by the rule, and which the dynamics correction hardly moves \
-(two episodes in 24 on StackCube, none on PickCube): `z` holds \
-the robot, not the objects. The drive carries a cube of any of these masses.
+(two episodes in 24 on StackCube, none on PickCube): `z` holds the robot, not the objects. The drive carries a cube of any of these masses.
 
 **Tried on the singles and not adopted** (revision 5's command coordinates; own inverse, seeds \
 0–5; revision 5's is StackCube \
