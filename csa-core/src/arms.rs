@@ -11,6 +11,7 @@ use std::str::FromStr;
 use serde::{Deserialize, Serialize};
 
 use crate::algebra::{Coords, Generators, Params};
+use crate::coords::{DynamicsChart, DynamicsCoords};
 use crate::error::{CsaError, Result};
 use crate::ident::appearance::Appearance;
 use crate::ident::delay::DelayEstimate;
@@ -18,7 +19,10 @@ use crate::ident::dynamics::{ActionCorrector, DynamicsModel, RidgeMixChoice};
 use crate::ident::policy::{PolicyInverse, PolicyRemap};
 use crate::image::Image;
 use crate::mask::{Factor, Mask};
-use crate::probe::{DynamicsChart, DynamicsCoords};
+
+/// A controller in the closed loop: the plant's perceived state and the (delay-led) `z` in,
+/// a command out.
+pub type Controller<'a, S> = dyn FnMut(&S, &[f64]) -> Vec<f64> + 'a;
 
 /// The perception side of a correction.
 #[derive(Debug, Clone, PartialEq)]
@@ -113,7 +117,7 @@ pub struct Correction {
     pub delay_lead: Option<DelayLead>,
     pub order: CommandOrder,
     /// The coordinates `dynamics` was fitted in; the plant perceives `z` in them and maps
-    /// its actions to commands ([`crate::probe::DynamicsChart`]).
+    /// its actions to commands ([`crate::coords::DynamicsChart`]).
     pub coords: DynamicsCoords,
 }
 
@@ -230,7 +234,7 @@ impl Correction {
         episode: &mut EpisodeState,
         z: &[f64],
         perceived: &S,
-        controller: &mut crate::probe::Controller<'_, S>,
+        controller: &mut Controller<'_, S>,
         chart: &dyn DynamicsChart,
     ) -> Corrected {
         let led = self.lead_state(episode, z);

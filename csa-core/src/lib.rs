@@ -62,6 +62,7 @@
 
 pub mod algebra;
 pub mod arms;
+pub mod coords;
 mod error;
 pub mod gate;
 pub mod ident;

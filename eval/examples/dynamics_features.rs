@@ -160,10 +160,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let seed: u64 = args[1].parse()?;
     let n_pairs: usize = args.get(2).map_or(256, |n| n.parse().unwrap());
     let mode = args.get(3).map_or("", String::as_str);
-    let c = protocol
-        .settings
-        .residual()
-        .ok_or("not a residual-probe protocol")?;
+    let c = protocol.settings().residual();
     let scene = protocol.load_scene()?;
     let resolved = protocol.spec.sample(&mut rng(seed, Purpose::Spec))?;
     let task = protocol.common.task.clone();

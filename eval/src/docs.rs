@@ -21,7 +21,7 @@ pub fn write_docs(
     // Kinds may share a document (the BC kinds): protocols are grouped by the file, and the
     // first protocol's kind writes the preamble and the overview.
     let mut by_kind: BTreeMap<&'static str, Vec<Protocol>> = BTreeMap::new();
-    for p in protocol::load_all(configs_dir)? {
+    for p in protocol::registry::load_all(configs_dir)? {
         by_kind.entry(p.kind().doc().file).or_default().push(p);
     }
     let mut written = Vec::new();

@@ -107,3 +107,14 @@ impl EvalError {
         }
     }
 }
+
+/// An error and its sources on one line, as the binaries print them.
+pub fn error_chain(error: &dyn std::error::Error) -> String {
+    let mut text = error.to_string();
+    let mut source = error.source();
+    while let Some(s) = source {
+        text += &format!(": {s}");
+        source = s.source();
+    }
+    text
+}

@@ -102,7 +102,8 @@ pub fn success_bars(summary: &Summary, path: &Path) -> Result<(), EvalError> {
 /// intervals; for two fields, a heatmap of the dynamics single's own inverse (singles) or
 /// of compose (arms), each cell labelled. More fields draw nothing (`sweep.md` has them).
 pub fn sweep_plot(
-    sweep: &crate::sweep::Sweep,
+    axes: &[crate::sweep::Axis],
+    mode: crate::sweep::SweepMode,
     summary: &crate::sweep::SweepSummary,
     bands: &crate::sweep::SingleBands,
     path: &Path,
@@ -113,12 +114,11 @@ pub fn sweep_plot(
     };
     ensure_font().map_err(fail)?;
     // A field given one value is fixed, not plotted.
-    let varying: Vec<&crate::sweep::Axis> =
-        sweep.axes.iter().filter(|a| a.values.len() > 1).collect();
+    let varying: Vec<&crate::sweep::Axis> = axes.iter().filter(|a| a.values.len() > 1).collect();
     match varying.as_slice() {
-        [] => sweep_lines(&sweep.axes[0], sweep.mode, summary, bands, path).map_err(fail),
-        [x] => sweep_lines(x, sweep.mode, summary, bands, path).map_err(fail),
-        [x, y] => sweep_heatmap(x, y, sweep.mode, summary, path).map_err(fail),
+        [] => sweep_lines(&axes[0], mode, summary, bands, path).map_err(fail),
+        [x] => sweep_lines(x, mode, summary, bands, path).map_err(fail),
+        [x, y] => sweep_heatmap(x, y, mode, summary, path).map_err(fail),
         _ => Ok(()),
     }
 }
@@ -415,8 +415,14 @@ fn grid_heatmap<DB: DrawingBackend>(
 /// command streams of the two orders, per pair (mean over seeds, with the seeds' range);
 /// right, closed-loop success on policy × delay per order, beside the Abelian ablation,
 /// policy only and the oracle.
-pub fn delay_stress(summary: &Summary, path: &Path) -> Result<(), EvalError> {
-    use crate::protocol::delay::{STRESS_PAIRS, stress_key};
+///
+/// `open_loop` is the left panel's bars: per pair, its label and the mean over seeds with
+/// the seeds' range (`(label, mean, lo, hi)`).
+pub fn delay_stress(
+    summary: &Summary,
+    open_loop: &[(String, f64, f64, f64)],
+    path: &Path,
+) -> Result<(), EvalError> {
     let fail = |reason: String| EvalError::Figure {
         path: path.to_path_buf(),
         reason,
@@ -429,20 +435,7 @@ pub fn delay_stress(summary: &Summary, path: &Path) -> Result<(), EvalError> {
     let grey = RGBColor(150, 150, 150);
 
     // Left: open-loop distance per pair.
-    let pairs: Vec<(String, f64, f64, f64)> = STRESS_PAIRS
-        .iter()
-        .map(|(pair, mask)| {
-            let seeds = summary
-                .extras_per_seed
-                .get(&stress_key(pair, "l2"))
-                .cloned()
-                .unwrap_or_default();
-            let mean = crate::stats::mean(&seeds);
-            let lo = seeds.iter().copied().fold(f64::INFINITY, f64::min);
-            let hi = seeds.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            (mask.to_string(), mean, lo.min(mean), hi.max(mean))
-        })
-        .collect();
+    let pairs = open_loop;
     let top = pairs.iter().map(|p| p.3).fold(0.0f64, f64::max).max(0.05) * 1.15;
     let mut chart = ChartBuilder::on(&left)
         .caption("open loop: command L2 between orders", ("sans-serif", 16))

@@ -17,11 +17,10 @@ pub mod protocol;
 pub mod results;
 pub mod rollout;
 pub mod rules;
-pub mod slurm;
+pub mod run;
 pub mod solve;
 pub mod stats;
 pub mod summary;
 pub mod sweep;
-pub mod work;
 
-pub use error::EvalError;
+pub use error::{EvalError, error_chain};

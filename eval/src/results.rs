@@ -74,6 +74,14 @@ impl ResultsDir {
         }
         write_atomic(&config_path, config_toml.as_bytes())
     }
+    /// A seed file a merge requires: missing is an error naming the seed.
+    pub fn require_seed<T: serde::de::DeserializeOwned>(&self, seed: u64) -> Result<T, EvalError> {
+        self.load_seed(seed)?
+            .ok_or_else(|| EvalError::UnitsMissing {
+                dir: self.path().to_path_buf(),
+                units: vec![format!("seed {seed}")],
+            })
+    }
 
     /// A seed computed by an earlier (possibly interrupted) run of the same config: a
     /// protocol's [`SeedResult`], or a sweep cell's single-factor table.

@@ -10,7 +10,8 @@
 
 use std::time::Instant;
 
-use tasks::solver::{PegSolver, Solver};
+use tasks::PegSolver;
+use tasks::solver::Solver;
 use tasks::{ControlMode, Env, EnvOptions, task_entry};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {

@@ -51,12 +51,15 @@ pub use controller::{ControlMode, Controller, JointTargets};
 pub use env::{Env, EnvOptions, EpisodeResult, StepEvent, run_episode, run_episode_observed};
 pub use error::TaskError;
 pub use mujoco::CameraProjection;
-pub use peg_insertion_side::{PegInsertionSide, PegSizes};
-pub use pick_cube::PickCube;
-pub use push_cube::PushCube;
+pub use peg_insertion_side::{
+    Limits, PegInsertionSide, PegSizes, PegSolver, Plan, Segment, TrajectoryError,
+    plan_joint_segment, plan_segment,
+};
+pub use pick_cube::{PickCube, PickCubeSolver};
+pub use push_cube::{PushCube, PushCubeSolver};
 pub use registry::{registry, task_entry};
 pub use shift::{DeploymentSnapshot, ShiftedEnv};
 pub use sim::Sim;
-pub use stack_cube::StackCube;
+pub use stack_cube::{StackCube, StackCubeSolver};
 pub use state::{Evaluation, ObjectState, StepOutcome, TaskState};
 pub use task::{RobotVariant, Task, TaskEntry, assets_dir};

@@ -10,13 +10,6 @@
 //! The solvers do not plan around obstacles; the tasks need only straight moves above the
 //! table.
 
-pub use crate::peg_insertion_side::{
-    Limits, PegSolver, Plan, Segment, TrajectoryError, plan_joint_segment, plan_segment,
-};
-pub use crate::pick_cube::PickCubeSolver;
-pub use crate::push_cube::PushCubeSolver;
-pub use crate::stack_cube::StackCubeSolver;
-
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
 use crate::controller::{ControlMode, EE_POS_LIMIT, EE_ROT_LIMIT, JOINT_DELTA_LIMIT};

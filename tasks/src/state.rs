@@ -108,3 +108,19 @@ pub fn yaw_quat(yaw: f64) -> [f64; 4] {
     let (s, c) = (0.5 * yaw).sin_cos();
     [c, 0.0, 0.0, s]
 }
+
+/// A world pose from a position and a wxyz quaternion.
+pub fn isometry(p: [f64; 3], q: [f64; 4]) -> nalgebra::Isometry3<f64> {
+    nalgebra::Isometry3::from_parts(
+        nalgebra::Translation3::new(p[0], p[1], p[2]),
+        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            q[0], q[1], q[2], q[3],
+        )),
+    )
+}
+
+/// A pose's wxyz quaternion.
+pub fn wxyz(rotation: &nalgebra::UnitQuaternion<f64>) -> [f64; 4] {
+    let q = rotation.quaternion();
+    [q.w, q.i, q.j, q.k]
+}

@@ -243,6 +243,69 @@ fn env_restore_recomputes_poses_without_changing_the_replay() {
     }
 }
 
+/// The probes restore a state captured in one episode into deployments that were last reset
+/// for another, so a task must read everything episode-dependent from the simulation state
+/// (or from what [`Env::configure`] rewrites), never from a field set at reset. PickCube and
+/// PushCube once kept their goal in a field of the task: after a seed-1 snapshot was restored
+/// into an environment reset to seed 2, the goal marker (mocap) held seed 1's goal while the
+/// task state and the success test still used seed 2's. Here every task's state and
+/// evaluation read back after such a restore must equal, bit for bit, those at the snapshot:
+/// in the same environment reset to another seed, and in a second environment on the same
+/// model.
+#[test]
+fn a_snapshot_restored_into_another_episode_reads_back_the_snapshots_state() {
+    for entry in registry() {
+        let options = EnvOptions {
+            control_mode: ControlMode::PdEeDeltaPose,
+            ..EnvOptions::default()
+        };
+        let model = Arc::new(entry.load_model().unwrap());
+        let mut env = Env::with_model(entry.name, Arc::clone(&model), options.clone()).unwrap();
+        let mut solver = env.solver();
+        env.reset(1).unwrap();
+        solver.reset();
+        for _ in 0..10 {
+            let z = env.state();
+            env.step(&solver.act(&z)).unwrap();
+        }
+        let snapshot = Snapshot::capture(env.sim().data());
+        let elapsed = env.elapsed_steps();
+        // Debug text: every float in its shortest round-trip form, so equal text is equal bits.
+        let at_snapshot = env.state();
+        let state = format!("{at_snapshot:?}");
+        let evaluation = format!("{:?}", env.evaluate());
+
+        let mut other = Env::with_model(entry.name, model, options).unwrap();
+        for target in [&mut env, &mut other] {
+            target.reset(2).unwrap();
+            let z = target.state();
+            target.step(&solver.act(&z)).unwrap();
+            // What the probes do: configure for the snapshot's episode, then restore.
+            target.configure(1).unwrap();
+            target.restore(&snapshot, elapsed).unwrap();
+            let restored = target.state();
+            assert_eq!(
+                format!("{:?}", restored.goal),
+                format!("{:?}", at_snapshot.goal),
+                "{}: the goal after restoring seed 1's snapshot into seed 2's episode",
+                entry.name
+            );
+            assert_eq!(
+                format!("{restored:?}"),
+                state,
+                "{}: the task state after restoring seed 1's snapshot into seed 2's episode",
+                entry.name
+            );
+            assert_eq!(
+                format!("{:?}", target.evaluate()),
+                evaluation,
+                "{}: the evaluation after restoring seed 1's snapshot into seed 2's episode",
+                entry.name
+            );
+        }
+    }
+}
+
 #[test]
 fn randomization_stays_in_the_documented_ranges() {
     let mut pick = Env::make("PickCube-v1", EnvOptions::default()).unwrap();
@@ -285,7 +348,7 @@ fn randomization_stays_in_the_documented_ranges() {
 #[test]
 fn unknown_names_and_bad_actions_are_errors() {
     assert!(matches!(
-        Env::make("LiftCube-v1", EnvOptions::default()),
+        Env::make("NoSuchTask-v0", EnvOptions::default()),
         Err(tasks::TaskError::UnknownTask { .. })
     ));
     let mut env = Env::make("PushCube-v1", EnvOptions::default()).unwrap();

@@ -6,8 +6,9 @@ use mujoco::Snapshot;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use tasks::kinematics::{ARM_DOF, IkConfig};
-use tasks::solver::{Limits, PegSolver, Solver, plan_segment};
+use tasks::solver::Solver;
 use tasks::{ControlMode, Env, EnvOptions, PegSizes, TaskState};
+use tasks::{Limits, PegSolver, plan_segment};
 
 const PEG: &str = "PegInsertionSide-v1";
 

@@ -7,9 +7,12 @@ use std::path::{Path, PathBuf};
 
 use csa_core::{Holdout, Mask, TrainMask};
 use eval::perception::GraspSense;
-use eval::protocol::{self, KINDS, Protocol};
+use eval::protocol::Protocol;
+use eval::protocol::bc::BcConfig;
+use eval::protocol::registry::{KINDS, load_all};
+use eval::run::work::{LocalReport, Merged, Work, run_local};
 use eval::summary::{SeedResult, Summary};
-use eval::sweep::{self, Sweep, SweepMode};
+use eval::sweep::{Axis, Sweep, SweepMode, SweepSummary};
 
 fn configs_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs")
@@ -17,9 +20,7 @@ fn configs_dir() -> PathBuf {
 
 fn small(p: Protocol) -> Protocol {
     let mut p = p.quick();
-    if let Some(c) = p.settings.residual_mut() {
-        c.identify.n_transition_probes = 48;
-    }
+    p.settings_mut().residual_mut().identify.n_transition_probes = 48;
     p
 }
 
@@ -29,13 +30,22 @@ fn scratch(name: &str) -> PathBuf {
     dir
 }
 
-fn run_with_threads(p: &Protocol, root: &Path, threads: usize) -> protocol::RunReport {
+fn run_with_threads(p: &Protocol, root: &Path, threads: usize) -> (LocalReport, Summary) {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .unwrap();
-    pool.install(|| protocol::run(p, root, "main", false, &|_| {}))
-        .expect("protocol runs")
+    let work = Work::Run {
+        protocol: p.clone(),
+        run: "main".into(),
+    };
+    let report = pool
+        .install(|| run_local(&work, root, false, &|_| {}))
+        .expect("protocol runs");
+    let Merged::Run(summary) = report.merged.clone() else {
+        panic!("a protocol run merges into a summary")
+    };
+    (report, summary)
 }
 
 /// The shared checks: every arm on every held-out mix, intervals around their means, the
@@ -44,9 +54,8 @@ fn check_pipeline(p: &Protocol) -> Summary {
     let id = p.id().to_string();
     let kind = p.kind();
     let root = scratch(&id);
-    let report = run_with_threads(p, &root, 2);
+    let (report, summary) = run_with_threads(p, &root, 2);
     assert_eq!((report.computed, report.resumed), (2, 0), "{id}");
-    let summary = report.summary;
     let dir = root.join(&id).join("main");
 
     assert_eq!(summary.held_out, kind.held_out(), "{id}");
@@ -95,7 +104,7 @@ fn check_pipeline(p: &Protocol) -> Summary {
     // resumed.
     let original = std::fs::read(dir.join("summary.json")).unwrap();
     std::fs::remove_file(dir.join("seeds/1.json")).unwrap();
-    let again = run_with_threads(p, &root, 1);
+    let (again, _) = run_with_threads(p, &root, 1);
     assert_eq!((again.computed, again.resumed), (1, 1), "{id}");
     assert_eq!(
         std::fs::read(dir.join("summary.json")).unwrap(),
@@ -108,7 +117,7 @@ fn check_pipeline(p: &Protocol) -> Summary {
 
 #[test]
 fn every_protocol_passes_the_shared_pipeline_checks() {
-    let protocols = protocol::load_all(&configs_dir()).expect("shipped configs are valid");
+    let protocols = load_all(&configs_dir()).expect("shipped configs are valid");
     for kind in KINDS {
         assert!(
             protocols.iter().any(|p| p.kind().name() == kind.name()),
@@ -134,12 +143,8 @@ fn every_protocol_passes_the_shared_pipeline_checks() {
                 .as_ref()
                 .map(|s| (s.goal_cameras.is_empty(), s.grasp == GraspSense::Geometry)),
             // For a BC kind, the policy's input (phase scaffold or not) and layers.
-            match &p.settings {
-                protocol::KindConfig::Bc(c) => {
-                    Some((c.policy.phase_scaffold, c.policy.architecture.layer_norm))
-                }
-                _ => None,
-            },
+            p.settings_as::<BcConfig>()
+                .map(|c| (c.policy.phase_scaffold, c.policy.architecture.layer_norm)),
         );
         if !families.insert(family) {
             eprintln!(
@@ -180,7 +185,7 @@ fn every_kind_evaluates_only_held_out_mixes_and_fitting_on_one_is_refused() {
 #[test]
 fn a_seeds_result_on_one_mix_does_not_depend_on_the_other_mixes() {
     for kind in KINDS {
-        let p = protocol::load_all(&configs_dir())
+        let p = load_all(&configs_dir())
             .unwrap()
             .into_iter()
             .find(|p| p.kind().name() == kind.name())
@@ -370,13 +375,29 @@ fn drive_coordinates_with_a_delay_are_refused_by_name() {
     );
 }
 
-fn sweep_with_threads(sweep: &Sweep, root: &Path, threads: usize) -> sweep::SweepReport {
+/// A sweep's local run and the summary it merged.
+struct SweepRun {
+    computed: usize,
+    resumed: usize,
+    summary: SweepSummary,
+}
+
+fn sweep_with_threads(sweep: &Sweep, root: &Path, threads: usize) -> SweepRun {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .unwrap();
-    pool.install(|| sweep::run(sweep, root, false, &|| {}))
-        .expect("sweep runs")
+    let report = pool
+        .install(|| run_local(&Work::Sweep(sweep.clone()), root, false, &|_| {}))
+        .expect("sweep runs");
+    let Merged::Sweep(summary) = report.merged else {
+        panic!("a sweep merges into a sweep summary")
+    };
+    SweepRun {
+        computed: report.computed,
+        resumed: report.resumed,
+        summary,
+    }
 }
 
 fn small_stack() -> Protocol {
@@ -484,17 +505,9 @@ fn a_sweep_refuses_bad_fields_and_values_and_keeps_the_held_out_guard() {
             "{set}: {chain}"
         );
     }
-    assert!("dynamics.actuator_gain".parse::<sweep::Axis>().is_err());
-    assert!(
-        "dynamics.actuator_gain=0.9,x"
-            .parse::<sweep::Axis>()
-            .is_err()
-    );
-    assert!(
-        "dynamics.actuator_gain=0.9,0.9"
-            .parse::<sweep::Axis>()
-            .is_err()
-    );
+    assert!("dynamics.actuator_gain".parse::<Axis>().is_err());
+    assert!("dynamics.actuator_gain=0.9,x".parse::<Axis>().is_err());
+    assert!("dynamics.actuator_gain=0.9,0.9".parse::<Axis>().is_err());
     let axes = vec!["dynamics.joint_damping=2,4".parse().unwrap()];
     let s = Sweep::new(p.clone(), axes, SweepMode::Singles, 0..2, None).unwrap();
     for cell in &s.cells {
@@ -511,7 +524,7 @@ fn a_sweep_refuses_bad_fields_and_values_and_keeps_the_held_out_guard() {
 #[test]
 fn the_delay_stress_separates_the_commutative_pair_from_the_delay_pair() {
     use eval::protocol::delay::{ADDITIVE_COMMUTATOR, stress_key};
-    let delay_configs: Vec<Protocol> = protocol::load_all(&configs_dir())
+    let delay_configs: Vec<Protocol> = load_all(&configs_dir())
         .unwrap()
         .into_iter()
         .filter(|p| p.kind().name() == "delay")
@@ -541,8 +554,8 @@ fn the_delay_stress_separates_the_commutative_pair_from_the_delay_pair() {
 /// merge refuses to run without it, and the rerun computes only that unit.
 #[test]
 fn a_failed_unit_is_recorded_the_others_are_kept_and_the_rerun_computes_it_alone() {
-    use eval::work::{UnitState, status};
-    use eval::work::{Work, run_local};
+    use eval::run::status::{UnitState, status};
+    use eval::run::work::Work;
     let axes = vec!["dynamics.actuator_gain=0.97,0.99".parse().unwrap()];
     let s = Sweep::new(small_stack(), axes, SweepMode::Singles, 3..5, None).unwrap();
     let work = Work::Sweep(s.clone());
@@ -613,10 +626,10 @@ fn a_failed_unit_is_recorded_the_others_are_kept_and_the_rerun_computes_it_alone
 /// line built, through the `--set` text of each axis.
 #[test]
 fn a_work_spec_rebuilds_the_sweep_it_describes() {
-    use eval::work::{Work, WorkSpec};
+    use eval::run::work::WorkSpec;
     let path = configs_dir().join("stack-residual.toml");
     let protocol = Protocol::load(&path).unwrap();
-    let axes: Vec<sweep::Axis> = vec![
+    let axes: Vec<Axis> = vec![
         "policy.rotation_z_deg=0,22.5,90".parse().unwrap(),
         "dynamics.actuator_gain=0.1,0.97".parse().unwrap(),
     ];

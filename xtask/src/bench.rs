@@ -140,7 +140,7 @@ fn median(mut xs: Vec<f64>) -> f64 {
 }
 
 pub fn run(root: &Path, json_out: bool) -> Result<()> {
-    crate::cargo(&[
+    crate::process::cargo(&[
         "build",
         "--release",
         "--quiet",
@@ -149,7 +149,7 @@ pub fn run(root: &Path, json_out: bool) -> Result<()> {
         "--example",
         "bench_core",
     ])?;
-    crate::cargo(&[
+    crate::process::cargo(&[
         "build",
         "--release",
         "--quiet",
@@ -158,7 +158,7 @@ pub fn run(root: &Path, json_out: bool) -> Result<()> {
         "--example",
         "bench_tasks",
     ])?;
-    crate::cargo(&[
+    crate::process::cargo(&[
         "build",
         "--release",
         "--quiet",

@@ -16,12 +16,15 @@
 
 mod bench;
 mod packages;
+mod process;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use anyhow::{Context, Result, bail};
+
 use clap::{Parser, Subcommand};
+use process::{cargo, cargo_with_env, run};
 
 #[derive(Debug, Parser)]
 #[command(name = "cargo xtask", about = "Automation for the CSA workspace")]
@@ -235,17 +238,6 @@ fn protocols(csa: &Path) -> Result<Vec<(String, PathBuf, usize)>> {
         .collect()
 }
 
-fn run(command: &mut Command) -> Result<()> {
-    eprintln!("xtask: {command:?}");
-    let status = command
-        .status()
-        .with_context(|| format!("cannot run {command:?}"))?;
-    if !status.success() {
-        bail!("{command:?} failed ({status})");
-    }
-    Ok(())
-}
-
 /// Where the one-node Slurm keeps its config, state and logs.
 const SLURM_DIR: &str = "/tmp/csa-slurm";
 
@@ -267,25 +259,6 @@ fn slurm_quiet(root: &Path, action: &str) -> bool {
         .stderr(std::process::Stdio::null())
         .status()
         .is_ok_and(|s| s.success())
-}
-
-/// Runs cargo with the given arguments, failing if it fails.
-pub(crate) fn cargo(args: &[&str]) -> Result<()> {
-    cargo_with_env(args, &[])
-}
-
-fn cargo_with_env(args: &[&str], env: &[(&str, &str)]) -> Result<()> {
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    eprintln!("xtask: cargo {}", args.join(" "));
-    let status = Command::new(&cargo)
-        .args(args)
-        .envs(env.iter().copied())
-        .status()
-        .with_context(|| format!("cannot run {cargo}"))?;
-    if !status.success() {
-        bail!("cargo {} failed ({status})", args.join(" "));
-    }
-    Ok(())
 }
 
 fn workspace_root() -> PathBuf {

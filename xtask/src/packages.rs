@@ -3,7 +3,9 @@
 
 use std::process::{Command, Stdio};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
+
+use crate::process::run;
 
 /// Package, and why the workspace needs it.
 const REQUIRED: &[(&str, &str)] = &[
@@ -114,16 +116,6 @@ fn ensure_packages(required: &[(&str, &str)]) -> Result<()> {
             "apt-get finished but these are still missing: {}",
             still.join(" ")
         );
-    }
-    Ok(())
-}
-
-fn run(command: &mut Command) -> Result<()> {
-    let status = command
-        .status()
-        .with_context(|| format!("cannot run {command:?}"))?;
-    if !status.success() {
-        bail!("{command:?} failed ({status})");
     }
     Ok(())
 }

@@ -14,20 +14,19 @@ use std::fmt::Write as _;
 use std::path::Path;
 use std::sync::Arc;
 
-use csa_core::{ArmKind, Correction, Holdout, Mask};
+use csa_core::{ArmKind, Correction, Mask};
 use models::{Architecture, Policy, TrainConfig};
 use serde::{Deserialize, Serialize};
 
-use super::residual::{
-    Fitted, Perceive, ResidualConfig, arm_table, calibration_part, validate_probes,
-};
+use super::config::ResidualConfig;
+use super::residual::{Fitted, Perceive, arm_table, calibration_part, validate_probes};
 use super::streams::{Purpose, episode_seeds};
 use super::vision::validate_rendered;
-use super::{KindDoc, Protocol, ProtocolKind};
+use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
 use crate::bc::{self, BcController, PhaseRule};
 use crate::perception::Sensing;
-use crate::rules::{ComposeVsOracle, DecisionRule, SinglesTable};
+use crate::rules::SinglesTable;
 use crate::summary::{SeedResult, Summary};
 
 /// The BC kind.
@@ -129,17 +128,18 @@ impl BcPolicyConfig {
     }
 }
 
-impl BcConfig {
-    pub(super) fn quick(&mut self) {
+impl KindSettings for BcConfig {
+    fn residual(&self) -> &ResidualConfig {
+        &self.residual
+    }
+
+    fn residual_mut(&mut self) -> &mut ResidualConfig {
+        &mut self.residual
+    }
+
+    fn quick(&mut self) {
         self.residual.quick();
         self.policy.quick();
-    }
-}
-
-fn settings(protocol: &Protocol) -> &BcConfig {
-    match &protocol.settings {
-        super::KindConfig::Bc(c) => c,
-        _ => unreachable!("a bc protocol has bc settings"),
     }
 }
 
@@ -297,8 +297,8 @@ pub(super) fn write_policy(dir: &Path, source: &SourcePolicy) -> Result<(), Eval
     crate::results::write_atomic(&path, format!("{text}\n").as_bytes())
 }
 
-fn perceive(protocol: &Protocol) -> Perceive {
-    match &settings(protocol).sensing {
+fn perceive(c: &BcConfig) -> Perceive {
+    match &c.sensing {
         Some(s) => Perceive::Vision(Sensing {
             show_goal_marker: true,
             ..s.clone()
@@ -309,13 +309,12 @@ fn perceive(protocol: &Protocol) -> Perceive {
 
 /// One seed's fits (the scripted solver's probes) with the source policy in every closed
 /// loop.
-fn fitted(protocol: &Protocol, seed: u64) -> Result<(Fitted, Arc<SourcePolicy>), EvalError> {
-    fitted_with(
-        protocol,
-        seed,
-        &settings(protocol).policy,
-        perceive(protocol),
-    )
+fn fitted(
+    protocol: &Protocol,
+    c: &BcConfig,
+    seed: u64,
+) -> Result<(Fitted, Arc<SourcePolicy>), EvalError> {
+    fitted_with(protocol, seed, &c.policy, perceive(c))
 }
 
 /// One seed's fits, perceiving through `perceive`, with the source policy `config` describes
@@ -332,13 +331,11 @@ pub(super) fn fitted_with(
     Ok((fitted, source))
 }
 
-impl ProtocolKind for Bc {
-    fn name(&self) -> &'static str {
-        "bc"
-    }
+impl Kind for Bc {
+    const NAME: &'static str = "bc";
+    type Config = BcConfig;
 
-    fn validate(&self, protocol: &Protocol) -> Result<(), EvalError> {
-        let c = settings(protocol);
+    fn validate(&self, protocol: &Protocol, c: &BcConfig) -> Result<(), EvalError> {
         match &c.sensing {
             Some(sensing) => {
                 validate_rendered(protocol, "bc.residual")?;
@@ -352,8 +349,8 @@ impl ProtocolKind for Bc {
         c.policy.validate(protocol, "bc.policy")
     }
 
-    fn sensing(&self, protocol: &Protocol) -> Option<Sensing> {
-        match perceive(protocol) {
+    fn sensing(&self, _: &Protocol, c: &BcConfig) -> Option<Sensing> {
+        match perceive(c) {
             Perceive::Vision(s) => Some(s),
             Perceive::State => None,
         }
@@ -363,17 +360,14 @@ impl ProtocolKind for Bc {
         &ARMS
     }
 
-    fn held_out(&self) -> &'static [Mask] {
-        &Holdout::HELD_OUT
-    }
-
     fn run_seed(
         &self,
         protocol: &Protocol,
+        c: &BcConfig,
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
-        let (mut fitted, source) = fitted(protocol, seed)?;
+        let (mut fitted, source) = fitted(protocol, c, seed)?;
         let mut result = fitted.seed_result(protocol, seed)?;
         record_policy(&mut result, &source);
         for &mask in mixes {
@@ -388,13 +382,14 @@ impl ProtocolKind for Bc {
         Ok(result)
     }
 
-    fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
-        let (mut fitted, _) = fitted(protocol, seed)?;
+    fn singles(
+        &self,
+        protocol: &Protocol,
+        c: &BcConfig,
+        seed: u64,
+    ) -> Result<SinglesTable, EvalError> {
+        let (mut fitted, _) = fitted(protocol, c, seed)?;
         fitted.singles(protocol, &mut Vec::new())
-    }
-
-    fn decision(&self) -> &'static dyn DecisionRule {
-        &ComposeVsOracle
     }
 
     fn doc(&self) -> KindDoc {
@@ -412,10 +407,10 @@ impl ProtocolKind for Bc {
         Ok(overview(protocols))
     }
 
-    fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String {
+    fn doc_section(&self, summary: &Summary, protocol: &Protocol, c: &BcConfig) -> String {
         let mut out = format!("## {}\n\n", summary.protocol);
-        out += &policy_text(summary, &settings(protocol).policy, protocol);
-        if let Some(s) = &settings(protocol).sensing {
+        out += &policy_text(summary, &c.policy, protocol);
+        if let Some(s) = &c.sensing {
             let _ = writeln!(
                 out,
                 "Perception: cube from {:?}, goal from {:?}, grasp from {:?} \
@@ -432,10 +427,11 @@ impl ProtocolKind for Bc {
     fn outputs(
         &self,
         protocol: &Protocol,
+        c: &BcConfig,
         _summary: &Summary,
         dir: &Path,
     ) -> Result<(), EvalError> {
-        write_policy_for(dir, protocol, &settings(protocol).policy)
+        write_policy_for(dir, protocol, &c.policy)
     }
 }
 

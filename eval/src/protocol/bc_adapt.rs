@@ -22,23 +22,23 @@
 //! per deployment); their demonstrations and noise come from streams of their own per
 //! deployment.
 
-use csa_core::{ArmKind, Correction, Factor, Holdout, Mask, arms};
+use csa_core::{ArmKind, Correction, Factor, Mask, arms};
 use models::{Dataset, Policy, TrainConfig};
 use serde::{Deserialize, Serialize};
 
 use super::bc::{
     BcPolicyConfig, MAINTRACK_DOC, fitted_with, policy_text, record_policy, write_policy_for,
 };
+use super::config::ResidualConfig;
 use super::residual::{
-    Fitted, Perceive, ResidualConfig, arm_table, calibration_part, oracle_fit, success_rate,
-    validate_probes,
+    Fitted, Perceive, arm_table, calibration_part, oracle_fit, success_rate, validate_probes,
 };
 use super::streams::{Purpose, episode_seeds};
-use super::{KindDoc, Protocol, ProtocolKind};
+use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
 use crate::bc::{self, BcController, COMMAND, FEATURES, PHASES};
 use crate::perception::StatePerception;
-use crate::rules::{ComposeVsOracle, DecisionRule, SinglesTable};
+use crate::rules::SinglesTable;
 use crate::summary::{SeedResult, Summary};
 
 /// The BC-adapt kind.
@@ -68,19 +68,20 @@ pub struct AdaptConfig {
     pub finetune: TrainConfig,
 }
 
-impl BcAdaptConfig {
-    pub(super) fn quick(&mut self) {
+impl KindSettings for BcAdaptConfig {
+    fn residual(&self) -> &ResidualConfig {
+        &self.residual
+    }
+
+    fn residual_mut(&mut self) -> &mut ResidualConfig {
+        &mut self.residual
+    }
+
+    fn quick(&mut self) {
         self.residual.quick();
         self.policy.quick();
         self.adapt.demo_episodes = self.adapt.demo_episodes.min(6);
         self.adapt.finetune.max_epochs = self.adapt.finetune.max_epochs.min(10);
-    }
-}
-
-fn settings(protocol: &Protocol) -> &BcAdaptConfig {
-    match &protocol.settings {
-        super::KindConfig::BcAdapt(c) => c,
-        _ => unreachable!("a bc_adapt protocol has bc_adapt settings"),
     }
 }
 
@@ -106,12 +107,12 @@ pub fn demos_kept_key(mask: Mask) -> String {
 fn demos(
     fitted: &Fitted,
     protocol: &Protocol,
+    c: &BcAdaptConfig,
     seed: u64,
     mask: Mask,
     correction: &Correction,
     result: &mut SeedResult,
 ) -> Result<Dataset, EvalError> {
-    let c = settings(protocol);
     let mut env = fitted.deployment(protocol, mask)?;
     let demos = bc::collect(
         &mut env,
@@ -128,14 +129,12 @@ fn demos(
     demos.dataset(c.policy.rule(protocol))
 }
 
-impl ProtocolKind for BcAdapt {
-    fn name(&self) -> &'static str {
-        "bc_adapt"
-    }
+impl Kind for BcAdapt {
+    const NAME: &'static str = "bc_adapt";
+    type Config = BcAdaptConfig;
 
-    fn validate(&self, protocol: &Protocol) -> Result<(), EvalError> {
+    fn validate(&self, protocol: &Protocol, c: &BcAdaptConfig) -> Result<(), EvalError> {
         validate_probes(protocol, "bc_adapt.residual")?;
-        let c = settings(protocol);
         c.policy.validate(protocol, "bc_adapt.policy")?;
         if c.adapt.demo_episodes == 0 {
             return Err(protocol.bad("bc_adapt.adapt.demo_episodes", "must be at least 1"));
@@ -150,17 +149,13 @@ impl ProtocolKind for BcAdapt {
         &ARMS
     }
 
-    fn held_out(&self) -> &'static [Mask] {
-        &Holdout::HELD_OUT
-    }
-
     fn run_seed(
         &self,
         protocol: &Protocol,
+        c: &BcAdaptConfig,
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
-        let c = settings(protocol);
         let rule = c.policy.rule(protocol);
         let (mut fitted, source) = fitted_with(protocol, seed, &c.policy, Perceive::State)?;
         let mut result = fitted.seed_result(protocol, seed)?;
@@ -172,7 +167,7 @@ impl ProtocolKind for BcAdapt {
         let mut heads = Vec::new();
         for factor in Factor::ALL {
             let own = arms::single(&fitted.fits, factor)?.correction;
-            let data = demos(&fitted, protocol, seed, factor.mask(), &own, &mut result)?;
+            let data = demos(&fitted, protocol, c, seed, factor.mask(), &own, &mut result)?;
             pooled.extend(&data)?;
             let (head, _) = Policy::train(
                 &data,
@@ -195,7 +190,7 @@ impl ProtocolKind for BcAdapt {
             // The disclosed upper bound: demonstrations on the held-out mix itself.
             let oracle = oracle_fit(&mut fitted.probes, protocol, seed, mask)?;
             let oracle = arms::oracle_mixed(&oracle)?.correction;
-            let data = demos(&fitted, protocol, seed, mask, &oracle, &mut result)?;
+            let data = demos(&fitted, protocol, c, seed, mask, &oracle, &mut result)?;
             let tuned = if data.len() >= 2 {
                 let (tuned, _) = source.policy.finetune(&data, &c.adapt.finetune)?;
                 BcController::new(vec![tuned], rule)?
@@ -230,14 +225,14 @@ impl ProtocolKind for BcAdapt {
         Ok(result)
     }
 
-    fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
-        let (mut fitted, _) =
-            fitted_with(protocol, seed, &settings(protocol).policy, Perceive::State)?;
+    fn singles(
+        &self,
+        protocol: &Protocol,
+        c: &BcAdaptConfig,
+        seed: u64,
+    ) -> Result<SinglesTable, EvalError> {
+        let (mut fitted, _) = fitted_with(protocol, seed, &c.policy, Perceive::State)?;
         fitted.singles(protocol, &mut Vec::new())
-    }
-
-    fn decision(&self) -> &'static dyn DecisionRule {
-        &ComposeVsOracle
     }
 
     fn doc(&self) -> KindDoc {
@@ -255,8 +250,7 @@ impl ProtocolKind for BcAdapt {
         Ok(super::bc::overview(protocols))
     }
 
-    fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String {
-        let c = settings(protocol);
+    fn doc_section(&self, summary: &Summary, protocol: &Protocol, c: &BcAdaptConfig) -> String {
         let mut out = format!("## {}\n\n", summary.protocol);
         out += &policy_text(summary, &c.policy, protocol);
         let kept = |m: Mask| {
@@ -295,9 +289,10 @@ impl ProtocolKind for BcAdapt {
     fn outputs(
         &self,
         protocol: &Protocol,
+        c: &BcAdaptConfig,
         _summary: &Summary,
         dir: &std::path::Path,
     ) -> Result<(), EvalError> {
-        write_policy_for(dir, protocol, &settings(protocol).policy)
+        write_policy_for(dir, protocol, &c.policy)
     }
 }

@@ -23,13 +23,12 @@ use std::path::Path;
 use csa_core::algebra::commutator;
 use csa_core::arms::{self, CommandOrder};
 use csa_core::ordered::command_distance;
-use csa_core::{ArmKind, Factor, Holdout, Mask};
+use csa_core::{ArmKind, Factor, Mask};
 use serde::{Deserialize, Serialize};
 
-use super::residual::{
-    Fitted, ResidualConfig, arm_table, calibration_part, success_rate, validate_probes,
-};
-use super::{KindConfig, KindDoc, Protocol, ProtocolKind};
+use super::config::ResidualConfig;
+use super::residual::{Fitted, arm_table, calibration_part, success_rate, validate_probes};
+use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
 use crate::deploy::{open_loop_commands, record_source};
 use crate::rules::{
@@ -53,17 +52,18 @@ pub struct DelayConfig {
     pub residual: ResidualConfig,
 }
 
-impl DelayConfig {
-    pub(super) fn quick(&mut self) {
+impl KindSettings for DelayConfig {
+    fn residual(&self) -> &ResidualConfig {
+        &self.residual
+    }
+
+    fn residual_mut(&mut self) -> &mut ResidualConfig {
+        &mut self.residual
+    }
+
+    fn quick(&mut self) {
         self.residual.quick();
         self.stress_episodes = 1;
-    }
-}
-
-fn settings(protocol: &Protocol) -> &DelayConfig {
-    match &protocol.settings {
-        KindConfig::Delay(c) => c,
-        _ => unreachable!("the delay kind validated a delay config"),
     }
 }
 
@@ -99,14 +99,12 @@ pub const RESIDUAL_ONLY: &str = "single_dyn_residual_only";
 /// The extras key of the additive algebra's largest commutator between generators.
 pub const ADDITIVE_COMMUTATOR: &str = "additive_commutator";
 
-impl ProtocolKind for Delay {
-    fn name(&self) -> &'static str {
-        "delay"
-    }
+impl Kind for Delay {
+    const NAME: &'static str = "delay";
+    type Config = DelayConfig;
 
-    fn validate(&self, protocol: &Protocol) -> Result<(), EvalError> {
+    fn validate(&self, protocol: &Protocol, c: &DelayConfig) -> Result<(), EvalError> {
         validate_probes(protocol, "delay.residual")?;
-        let c = settings(protocol);
         if c.stress_episodes == 0 || c.stress_episodes > protocol.common.episodes_per_mix {
             return Err(protocol.bad(
                 "delay.stress_episodes",
@@ -142,17 +140,13 @@ impl ProtocolKind for Delay {
         &ARMS
     }
 
-    fn held_out(&self) -> &'static [Mask] {
-        &Holdout::HELD_OUT
-    }
-
     fn run_seed(
         &self,
         protocol: &Protocol,
+        c: &DelayConfig,
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
-        let c = settings(protocol);
         let mut fitted = Fitted::new(protocol, seed)?;
         let mut result = fitted.seed_result(protocol, seed)?;
         result
@@ -219,7 +213,12 @@ impl ProtocolKind for Delay {
         Ok(result)
     }
 
-    fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
+    fn singles(
+        &self,
+        protocol: &Protocol,
+        _: &DelayConfig,
+        seed: u64,
+    ) -> Result<SinglesTable, EvalError> {
         Fitted::new(protocol, seed)?.singles(protocol, &mut Vec::new())
     }
 
@@ -234,13 +233,38 @@ impl ProtocolKind for Delay {
         }
     }
 
-    fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String {
+    fn doc_section(&self, summary: &Summary, protocol: &Protocol, _: &DelayConfig) -> String {
         section(summary, protocol)
     }
 
-    fn outputs(&self, _: &Protocol, summary: &Summary, dir: &Path) -> Result<(), EvalError> {
-        crate::figure::delay_stress(summary, &dir.join("stress.png"))
+    fn outputs(
+        &self,
+        _: &Protocol,
+        _: &DelayConfig,
+        summary: &Summary,
+        dir: &Path,
+    ) -> Result<(), EvalError> {
+        crate::figure::delay_stress(summary, &open_loop_bars(summary), &dir.join("stress.png"))
     }
+}
+
+/// The stress figure's open-loop bars: per pair, the mixed deployment's name and the mean
+/// over seeds of its command distance, with the seeds' range.
+fn open_loop_bars(summary: &Summary) -> Vec<(String, f64, f64, f64)> {
+    STRESS_PAIRS
+        .iter()
+        .map(|(pair, mask)| {
+            let seeds = summary
+                .extras_per_seed
+                .get(&stress_key(pair, "l2"))
+                .cloned()
+                .unwrap_or_default();
+            let mean = crate::stats::mean(&seeds);
+            let lo = seeds.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = seeds.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            (mask.to_string(), mean, lo.min(mean), hi.max(mean))
+        })
+        .collect()
 }
 
 /// Why our numbers can differ from the paper's, and what the lead needs; every number in it

@@ -24,13 +24,14 @@ use csa_core::arms;
 use csa_core::gate::{
     Confusion, DynamicsReading, Gate, GateSample, ThresholdGate, gate_samples, measure_residuals,
 };
-use csa_core::{ArmKind, Deployment, Factor, Holdout, Mask, TrainMask};
+use csa_core::{ArmKind, Deployment, Factor, Mask, TrainMask};
 use models::gate::LearnedGate;
 use serde::{Deserialize, Serialize};
 
-use super::residual::{Fitted, ResidualConfig, arm_table, calibration_part, validate_probes};
+use super::config::ResidualConfig;
+use super::residual::{Fitted, arm_table, calibration_part, validate_probes};
 use super::streams::{Purpose, rng};
-use super::{KindConfig, KindDoc, Protocol, ProtocolKind};
+use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
 use crate::rules::{
     DecisionRule, FIXED, GateVsOracle, MAX_GAP_TO_ORACLE, MIN_GAIN_OVER_NON_COMPOSITIONAL,
@@ -64,18 +65,19 @@ fn default_l2() -> f64 {
     models::gate::DEFAULT_L2
 }
 
-impl IgaConfig {
-    pub(super) fn quick(&mut self) {
+impl KindSettings for IgaConfig {
+    fn residual(&self) -> &ResidualConfig {
+        &self.residual
+    }
+
+    fn residual_mut(&mut self) -> &mut ResidualConfig {
+        &mut self.residual
+    }
+
+    fn quick(&mut self) {
         self.residual.quick();
         self.train_draws = self.train_draws.min(4);
         self.score_draws = 1;
-    }
-}
-
-fn settings(protocol: &Protocol) -> &IgaConfig {
-    match &protocol.settings {
-        KindConfig::Iga(c) => c,
-        _ => unreachable!("the iga kind validated an iga config"),
     }
 }
 
@@ -124,14 +126,12 @@ pub fn gate_key(gate: &str, factor: Factor, group: &str, what: &str) -> String {
     format!("gate_{gate}_{}_{group}_{what}", factor.mask())
 }
 
-impl ProtocolKind for Iga {
-    fn name(&self) -> &'static str {
-        "iga"
-    }
+impl Kind for Iga {
+    const NAME: &'static str = "iga";
+    type Config = IgaConfig;
 
-    fn validate(&self, protocol: &Protocol) -> Result<(), EvalError> {
+    fn validate(&self, protocol: &Protocol, c: &IgaConfig) -> Result<(), EvalError> {
         validate_probes(protocol, "iga.residual")?;
-        let c = settings(protocol);
         if c.train_draws < 2 {
             return Err(protocol.bad(
                 "iga.train_draws",
@@ -179,17 +179,13 @@ impl ProtocolKind for Iga {
         &ARMS
     }
 
-    fn held_out(&self) -> &'static [Mask] {
-        &Holdout::HELD_OUT
-    }
-
     fn run_seed(
         &self,
         protocol: &Protocol,
+        c: &IgaConfig,
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
-        let c = settings(protocol);
         let identify = &c.residual.identify;
         let mut fitted = Fitted::new(protocol, seed)?;
         let mut result = fitted.seed_result(protocol, seed)?;
@@ -298,7 +294,12 @@ impl ProtocolKind for Iga {
         Ok(result)
     }
 
-    fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
+    fn singles(
+        &self,
+        protocol: &Protocol,
+        _: &IgaConfig,
+        seed: u64,
+    ) -> Result<SinglesTable, EvalError> {
         Fitted::new(protocol, seed)?.singles(protocol, &mut Vec::new())
     }
 
@@ -349,13 +350,12 @@ impl ProtocolKind for Iga {
         }
     }
 
-    fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String {
-        section(summary, protocol)
+    fn doc_section(&self, summary: &Summary, protocol: &Protocol, c: &IgaConfig) -> String {
+        section(summary, protocol, c)
     }
 }
 
-fn section(summary: &Summary, protocol: &Protocol) -> String {
-    let c = settings(protocol);
+fn section(summary: &Summary, protocol: &Protocol, c: &IgaConfig) -> String {
     let mut out = String::new();
     let _ = writeln!(out, "## {}\n", summary.protocol);
     out += &calibration_part(summary, protocol);

@@ -14,21 +14,22 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use csa_core::{ArmKind, Holdout, Mask};
+use csa_core::{ArmKind, Mask};
 use serde::{Deserialize, Serialize};
 
+use super::config::ResidualConfig;
 use super::residual::{
-    ResidualConfig, arm_table, calibration_part, goal_key, localization_kept_key, localization_key,
+    arm_table, calibration_part, goal_key, localization_kept_key, localization_key,
     localized_from_key,
 };
 use super::vision::{
     ARMS, OBS_FIT_ERROR, SOURCE_LOCALIZATION, SOURCE_SUCCESS, interval_text, run_seed_sensing,
     singles_sensing, validate_rendered,
 };
-use super::{KindDoc, Protocol, ProtocolKind};
+use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
 use crate::perception::{GraspSense, Sensing};
-use crate::rules::{ComposeVsOracle, DecisionRule, NON_COMPOSITIONAL, SinglesTable};
+use crate::rules::{NON_COMPOSITIONAL, SinglesTable};
 use crate::summary::{SeedResult, Summary};
 
 /// The L1 kind.
@@ -45,42 +46,42 @@ pub struct L1Config {
     pub sensing: Sensing,
 }
 
-impl L1Config {
-    pub(super) fn quick(&mut self) {
+impl KindSettings for L1Config {
+    fn residual(&self) -> &ResidualConfig {
+        &self.residual
+    }
+
+    fn residual_mut(&mut self) -> &mut ResidualConfig {
+        &mut self.residual
+    }
+
+    fn quick(&mut self) {
         self.residual.quick();
     }
 }
 
-fn sensing(protocol: &Protocol) -> &Sensing {
-    match &protocol.settings {
-        super::KindConfig::L1(c) => &c.sensing,
-        _ => unreachable!("an l1 protocol has l1 settings"),
-    }
-}
-
 /// The config's sensing with the goal marker shown, whether or not it is localized.
-fn l1_sensing(protocol: &Protocol) -> Sensing {
+fn l1_sensing(c: &L1Config) -> Sensing {
     Sensing {
         show_goal_marker: true,
-        ..sensing(protocol).clone()
+        ..c.sensing.clone()
     }
 }
 
 /// The protocol that the ladder's first row (residual CSA on the state stack) reads.
 const RESIDUAL_PROTOCOL: &str = "pick-residual";
 
-impl ProtocolKind for L1 {
-    fn name(&self) -> &'static str {
-        "l1"
-    }
+impl Kind for L1 {
+    const NAME: &'static str = "l1";
+    type Config = L1Config;
 
-    fn validate(&self, protocol: &Protocol) -> Result<(), EvalError> {
+    fn validate(&self, protocol: &Protocol, c: &L1Config) -> Result<(), EvalError> {
         validate_rendered(protocol, "l1.residual")?;
         let scene = protocol.load_scene()?;
-        sensing(protocol)
+        c.sensing
             .check(&scene)
             .map_err(|reason| protocol.bad("l1.sensing", reason))?;
-        if !sensing(protocol).goal_cameras.is_empty()
+        if !c.sensing.goal_cameras.is_empty()
             && scene.geom_id(crate::perception::GOAL_GEOM).is_err()
         {
             return Err(protocol.bad(
@@ -95,33 +96,31 @@ impl ProtocolKind for L1 {
         Ok(())
     }
 
-    fn sensing(&self, protocol: &Protocol) -> Option<Sensing> {
-        Some(l1_sensing(protocol))
+    fn sensing(&self, _: &Protocol, c: &L1Config) -> Option<Sensing> {
+        Some(l1_sensing(c))
     }
 
     fn arms(&self) -> &'static [ArmKind] {
         &ARMS
     }
 
-    fn held_out(&self) -> &'static [Mask] {
-        &Holdout::HELD_OUT
-    }
-
     fn run_seed(
         &self,
         protocol: &Protocol,
+        c: &L1Config,
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
-        run_seed_sensing(protocol, seed, mixes, l1_sensing(protocol))
+        run_seed_sensing(protocol, seed, mixes, l1_sensing(c))
     }
 
-    fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
-        singles_sensing(protocol, seed, l1_sensing(protocol))
-    }
-
-    fn decision(&self) -> &'static dyn DecisionRule {
-        &ComposeVsOracle
+    fn singles(
+        &self,
+        protocol: &Protocol,
+        c: &L1Config,
+        seed: u64,
+    ) -> Result<SinglesTable, EvalError> {
+        singles_sensing(protocol, seed, l1_sensing(c))
     }
 
     fn doc(&self) -> KindDoc {
@@ -139,8 +138,8 @@ impl ProtocolKind for L1 {
         ladder(results_root, protocols)
     }
 
-    fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String {
-        section(summary, protocol)
+    fn doc_section(&self, summary: &Summary, protocol: &Protocol, c: &L1Config) -> String {
+        section(summary, protocol, c)
     }
 }
 
@@ -294,7 +293,10 @@ fn ladder(
         );
     }
     for (p, summary) in protocols {
-        let sensing = sensing(p);
+        // The ladder's rungs are the protocols that perceive from renders (every L1 one).
+        let Some(sensing) = p.kind().sensing(p) else {
+            continue;
+        };
         let robot = p.common.robot.map_or("panda", tasks::RobotVariant::name);
         let paper = |arm: ArmKind| fmt(p.paper.arms.get(&arm).copied());
         let paper_best = fmt(NON_COMPOSITIONAL
@@ -346,8 +348,8 @@ fn ladder(
     Ok(out)
 }
 
-fn section(summary: &Summary, protocol: &Protocol) -> String {
-    let sensing = sensing(protocol);
+fn section(summary: &Summary, protocol: &Protocol, c: &L1Config) -> String {
+    let sensing = &c.sensing;
     let mut out = String::new();
     let _ = writeln!(out, "## {}\n", summary.protocol);
     let _ = writeln!(

@@ -1,15 +1,24 @@
 //! Protocols (DESIGN §6, §12): a config file names a protocol *kind*; the kind supplies its
 //! config rules, its arms, its per-seed work, its decision rule and its doc section, and
-//! everything else is shared and written once here: loading and validating configs, the
-//! resumable, parallel, thread-count-invariant seed loop, the summary, table and figure.
+//! everything else is shared and written once: loading and validating configs
+//! ([`registry`]), the resumable, parallel, thread-count-invariant seed loop (`crate::run`),
+//! the summary, table and figure (here).
 //!
-//! A new kind is a module with a [`ProtocolKind`] implementation, one entry in [`KINDS`],
-//! and a variant of [`KindConfig`] for its own settings. Its configs then run through
+//! A new kind is a module with a [`Kind`] implementation (its settings table is its
+//! `Kind::Config`) and one line in [`registry::KINDS`]. Its configs then run through
 //! `csa run`, `csa calibrate`, `csa docs`, `cargo xtask reproduce` and the shared pipeline
 //! tests without further edits.
 //!
+//! Floors, each importing only from those before it: [`config`] (a file's shape) and
+//! [`streams`]; this module (the kind traits, [`Protocol`], the per-seed file and the
+//! merge); the kinds; [`registry`].
+//!
 //! What it does not do: no printing (the binaries report), no thread pool of its own (the
 //! caller's rayon pool runs the seeds).
+
+pub mod config;
+pub mod registry;
+pub mod streams;
 
 pub mod bc;
 pub mod bc_adapt;
@@ -18,58 +27,76 @@ pub mod iga;
 pub mod l1;
 pub mod peg;
 pub mod residual;
-pub mod streams;
 pub mod vision;
 
-use std::collections::BTreeMap;
+use std::any::Any;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use csa_core::{ArmKind, Mask, ShiftSpec};
+use csa_core::{ArmKind, Holdout, Mask, ShiftSpec};
 use mujoco::Model;
-use serde::{Deserialize, Serialize};
-use tasks::{ControlMode, EnvOptions, RobotVariant};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+use tasks::EnvOptions;
+
+pub use config::{CommonConfig, PaperNumbers, PlannedSweep, ResidualConfig, SlurmOptions};
 
 use crate::EvalError;
+use crate::perception::Sensing;
 use crate::results::ResultsDir;
-use crate::rules::{DecisionRule, SinglesTable};
-use crate::stats::MIN_BOOTSTRAP_RESAMPLES;
+use crate::rules::{ComposeVsOracle, DecisionRule, SinglesTable};
 use crate::summary::{SeedResult, Summary};
 
-/// One kind of protocol: what differs between residual, vision, delay, BC and IGA runs.
-pub trait ProtocolKind: Sync + std::fmt::Debug {
+/// One kind of protocol, typed by its settings table: what differs between residual,
+/// vision, delay, BC and IGA runs. The hooks with defaults are the ones most kinds share;
+/// a kind overrides only what it changes. [`Registered`] erases it into a
+/// [`ProtocolKind`], which the rest of the code calls.
+pub trait Kind: Sync + Send + std::fmt::Debug + 'static {
     /// The `kind = "..."` of its configs, and the name of its settings table.
-    fn name(&self) -> &'static str;
+    const NAME: &'static str;
+
+    /// Its settings: the config's table named [`Kind::NAME`].
+    type Config: KindSettings;
 
     /// Checks the kind's rules on a config whose common fields are already valid.
-    fn validate(&self, protocol: &Protocol) -> Result<(), EvalError>;
+    fn validate(&self, protocol: &Protocol, config: &Self::Config) -> Result<(), EvalError>;
 
     /// The arms it reports, each on every held-out mix.
     fn arms(&self) -> &'static [ArmKind];
 
     /// The mixes it evaluates on, in a fixed order; all of them held out.
-    fn held_out(&self) -> &'static [Mask];
+    fn held_out(&self) -> &'static [Mask] {
+        &Holdout::HELD_OUT
+    }
 
-    /// One seed on the given mixes (a subset of [`ProtocolKind::held_out`]): its fits and
-    /// every arm in closed loop. A mix's numbers must not depend on the other mixes.
+    /// One seed on the given mixes (a subset of [`Kind::held_out`]): its fits and every arm
+    /// in closed loop. A mix's numbers must not depend on the other mixes.
     fn run_seed(
         &self,
         protocol: &Protocol,
+        config: &Self::Config,
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError>;
 
     /// The single-factor table of one seed, which the calibration rule reads.
-    fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError>;
+    fn singles(
+        &self,
+        protocol: &Protocol,
+        config: &Self::Config,
+        seed: u64,
+    ) -> Result<SinglesTable, EvalError>;
 
     /// GO or NO-GO, per seed and over seeds.
-    fn decision(&self) -> &'static dyn DecisionRule;
+    fn decision(&self) -> &'static dyn DecisionRule {
+        &ComposeVsOracle
+    }
 
     /// The frozen document this kind's protocols are reported in.
     fn doc(&self) -> KindDoc;
 
     /// One protocol's section of that document.
-    fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String;
+    fn doc_section(&self, summary: &Summary, protocol: &Protocol, config: &Self::Config) -> String;
 
     /// What the document shows across the kind's protocols, after the preamble (their
     /// summaries where they have run, in the paper's order); `results_root` for rows read from
@@ -85,7 +112,7 @@ pub trait ProtocolKind: Sync + std::fmt::Debug {
     /// How the kind's controllers perceive from rendered frames (the vision kinds: which
     /// cameras, and what comes from the simulator instead), or `None` for the projected-pixel
     /// shortcut of the state kinds.
-    fn sensing(&self, _protocol: &Protocol) -> Option<crate::perception::Sensing> {
+    fn sensing(&self, _protocol: &Protocol, _config: &Self::Config) -> Option<Sensing> {
         None
     }
 
@@ -95,10 +122,204 @@ pub trait ProtocolKind: Sync + std::fmt::Debug {
     fn outputs(
         &self,
         _protocol: &Protocol,
+        _config: &Self::Config,
         _summary: &Summary,
         _dir: &Path,
     ) -> Result<(), EvalError> {
         Ok(())
+    }
+}
+
+/// A kind's settings table. Every kind's protocols probe as the residual protocols do, so
+/// every table carries their probe settings.
+pub trait KindSettings:
+    Serialize + DeserializeOwned + Clone + PartialEq + std::fmt::Debug + Send + Sync + 'static
+{
+    /// The probe and identification settings.
+    fn residual(&self) -> &ResidualConfig;
+
+    /// [`KindSettings::residual`], to edit.
+    fn residual_mut(&mut self) -> &mut ResidualConfig;
+
+    /// The same settings for a smoke run (fewer probes, shorter training).
+    fn quick(&mut self) {
+        self.residual_mut().quick();
+    }
+}
+
+/// A protocol's settings with their kind's type erased; [`Registered`] gets the type back.
+pub trait Settings: std::fmt::Debug + Send + Sync + 'static {
+    /// The probe and identification settings.
+    fn residual(&self) -> &ResidualConfig;
+    /// [`Settings::residual`], to edit.
+    fn residual_mut(&mut self) -> &mut ResidualConfig;
+    /// The same settings for a smoke run.
+    fn quick(&mut self);
+    fn clone_box(&self) -> Box<dyn Settings>;
+    fn as_any(&self) -> &dyn Any;
+}
+
+impl<T: KindSettings> Settings for T {
+    fn residual(&self) -> &ResidualConfig {
+        KindSettings::residual(self)
+    }
+    fn residual_mut(&mut self) -> &mut ResidualConfig {
+        KindSettings::residual_mut(self)
+    }
+    fn quick(&mut self) {
+        KindSettings::quick(self)
+    }
+    fn clone_box(&self) -> Box<dyn Settings> {
+        Box::new(self.clone())
+    }
+    fn as_any(&self) -> &dyn Any {
+        self
+    }
+}
+
+impl Clone for Box<dyn Settings> {
+    fn clone(&self) -> Box<dyn Settings> {
+        self.clone_box()
+    }
+}
+
+/// A kind as the pipeline, the documents and the binaries call it: [`Kind`] with its
+/// settings' type erased. Only [`Registered`] implements it.
+pub trait ProtocolKind: Sync + std::fmt::Debug {
+    /// [`Kind::NAME`].
+    fn name(&self) -> &'static str;
+    /// The kind's settings table read from a config's table of its name.
+    fn parse_settings(&self, table: toml::Value) -> Result<Box<dyn Settings>, toml::de::Error>;
+    /// The resolved config's body (everything below its first line).
+    fn resolved_body(&self, protocol: &Protocol) -> Result<String, toml::ser::Error>;
+    /// [`Kind::validate`].
+    fn validate(&self, protocol: &Protocol) -> Result<(), EvalError>;
+    /// [`Kind::arms`].
+    fn arms(&self) -> &'static [ArmKind];
+    /// [`Kind::held_out`].
+    fn held_out(&self) -> &'static [Mask];
+    /// [`Kind::run_seed`].
+    fn run_seed(
+        &self,
+        protocol: &Protocol,
+        seed: u64,
+        mixes: &[Mask],
+    ) -> Result<SeedResult, EvalError>;
+    /// [`Kind::singles`].
+    fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError>;
+    /// [`Kind::decision`].
+    fn decision(&self) -> &'static dyn DecisionRule;
+    /// [`Kind::doc`].
+    fn doc(&self) -> KindDoc;
+    /// [`Kind::doc_section`].
+    fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String;
+    /// [`Kind::doc_overview`].
+    fn doc_overview(
+        &self,
+        results_root: &Path,
+        protocols: &[(&Protocol, Option<&Summary>)],
+    ) -> Result<String, EvalError>;
+    /// [`Kind::sensing`].
+    fn sensing(&self, protocol: &Protocol) -> Option<Sensing>;
+    /// [`Kind::outputs`].
+    fn outputs(&self, protocol: &Protocol, summary: &Summary, dir: &Path) -> Result<(), EvalError>;
+}
+
+/// A [`Kind`] registered with the pipeline (one line in [`registry::KINDS`]).
+#[derive(Debug)]
+pub struct Registered<K>(pub K);
+
+impl<K: Kind> Registered<K> {
+    /// The protocol's settings as this kind's type. A protocol's settings are its kind's:
+    /// [`Protocol`] is built only by the registry, which parses them with the kind, and its
+    /// settings can be edited but not replaced.
+    fn config<'p>(&self, protocol: &'p Protocol) -> &'p K::Config {
+        protocol
+            .settings
+            .as_any()
+            .downcast_ref()
+            .expect("a protocol's settings are its own kind's (the registry parsed them)")
+    }
+}
+
+/// A serialized map of one entry, `name → value`: a kind's settings under its table name,
+/// as a config file writes them.
+struct Named<'a, C>(&'static str, &'a C);
+
+impl<C: Serialize> Serialize for Named<'_, C> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut map = s.serialize_map(Some(1))?;
+        map.serialize_entry(self.0, self.1)?;
+        map.end()
+    }
+}
+
+impl<K: Kind> ProtocolKind for Registered<K> {
+    fn name(&self) -> &'static str {
+        K::NAME
+    }
+    fn parse_settings(&self, table: toml::Value) -> Result<Box<dyn Settings>, toml::de::Error> {
+        Ok(Box::new(table.try_into::<K::Config>()?))
+    }
+    fn resolved_body(&self, protocol: &Protocol) -> Result<String, toml::ser::Error> {
+        #[derive(Serialize)]
+        struct Resolved<'a, C: Serialize> {
+            #[serde(flatten)]
+            common: &'a CommonConfig,
+            #[serde(flatten)]
+            settings: Named<'a, C>,
+            shift: &'a ShiftSpec,
+        }
+        toml::to_string(&Resolved {
+            common: &protocol.common,
+            settings: Named(K::NAME, self.config(protocol)),
+            shift: &protocol.spec,
+        })
+    }
+    fn validate(&self, protocol: &Protocol) -> Result<(), EvalError> {
+        self.0.validate(protocol, self.config(protocol))
+    }
+    fn arms(&self) -> &'static [ArmKind] {
+        self.0.arms()
+    }
+    fn held_out(&self) -> &'static [Mask] {
+        self.0.held_out()
+    }
+    fn run_seed(
+        &self,
+        protocol: &Protocol,
+        seed: u64,
+        mixes: &[Mask],
+    ) -> Result<SeedResult, EvalError> {
+        self.0
+            .run_seed(protocol, self.config(protocol), seed, mixes)
+    }
+    fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
+        self.0.singles(protocol, self.config(protocol), seed)
+    }
+    fn decision(&self) -> &'static dyn DecisionRule {
+        self.0.decision()
+    }
+    fn doc(&self) -> KindDoc {
+        self.0.doc()
+    }
+    fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String {
+        self.0.doc_section(summary, protocol, self.config(protocol))
+    }
+    fn doc_overview(
+        &self,
+        results_root: &Path,
+        protocols: &[(&Protocol, Option<&Summary>)],
+    ) -> Result<String, EvalError> {
+        self.0.doc_overview(results_root, protocols)
+    }
+    fn sensing(&self, protocol: &Protocol) -> Option<Sensing> {
+        self.0.sensing(protocol, self.config(protocol))
+    }
+    fn outputs(&self, protocol: &Protocol, summary: &Summary, dir: &Path) -> Result<(), EvalError> {
+        self.0
+            .outputs(protocol, self.config(protocol), summary, dir)
     }
 }
 
@@ -109,219 +330,39 @@ pub struct KindDoc {
     pub preamble: String,
 }
 
-/// Every registered kind.
-pub static KINDS: [&dyn ProtocolKind; 8] = [
-    &residual::Residual,
-    &iga::Iga,
-    &delay::Delay,
-    &vision::Vision,
-    &l1::L1,
-    &bc::Bc,
-    &bc_adapt::BcAdapt,
-    &peg::Peg,
-];
-
-/// The kind named `name`; the error lists the registered ones.
-pub fn kind(name: &str) -> Option<&'static dyn ProtocolKind> {
-    KINDS.iter().copied().find(|k| k.name() == name)
-}
-
-/// A kind's own settings: the table named after the kind (`[residual]`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum KindConfig {
-    Residual(residual::ResidualConfig),
-    Iga(iga::IgaConfig),
-    Delay(delay::DelayConfig),
-    Vision(vision::VisionConfig),
-    L1(l1::L1Config),
-    Bc(bc::BcConfig),
-    BcAdapt(bc_adapt::BcAdaptConfig),
-    Peg(peg::PegConfig),
-}
-
-impl KindConfig {
-    /// The same settings for a smoke run (fewer probes).
-    fn quick(&mut self) {
-        match self {
-            KindConfig::Residual(c) => c.quick(),
-            KindConfig::Iga(c) => c.quick(),
-            KindConfig::Delay(c) => c.quick(),
-            KindConfig::Vision(c) => c.quick(),
-            KindConfig::L1(c) => c.quick(),
-            KindConfig::Bc(c) => c.quick(),
-            KindConfig::BcAdapt(c) => c.quick(),
-            KindConfig::Peg(c) => c.quick(),
-        }
-    }
-
-    /// The probe and identification settings of the kinds built on the residual protocols'
-    /// probes.
-    pub fn residual(&self) -> Option<&residual::ResidualConfig> {
-        match self {
-            KindConfig::Residual(c) => Some(c),
-            KindConfig::Iga(c) => Some(&c.residual),
-            KindConfig::Delay(c) => Some(&c.residual),
-            KindConfig::Vision(c) => Some(&c.residual),
-            KindConfig::L1(c) => Some(&c.residual),
-            KindConfig::Bc(c) => Some(&c.residual),
-            KindConfig::BcAdapt(c) => Some(&c.residual),
-            KindConfig::Peg(c) => Some(&c.residual),
-        }
-    }
-
-    /// [`KindConfig::residual`], to edit.
-    pub fn residual_mut(&mut self) -> Option<&mut residual::ResidualConfig> {
-        match self {
-            KindConfig::Residual(c) => Some(c),
-            KindConfig::Iga(c) => Some(&mut c.residual),
-            KindConfig::Delay(c) => Some(&mut c.residual),
-            KindConfig::Vision(c) => Some(&mut c.residual),
-            KindConfig::L1(c) => Some(&mut c.residual),
-            KindConfig::Bc(c) => Some(&mut c.residual),
-            KindConfig::BcAdapt(c) => Some(&mut c.residual),
-            KindConfig::Peg(c) => Some(&mut c.residual),
-        }
-    }
-}
-
-/// The fields every protocol config has, whatever its kind.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CommonConfig {
-    pub protocol: String,
-    /// A registered [`ProtocolKind`] name.
-    pub kind: String,
-    /// Registered task name, e.g. `StackCube-v1`.
-    pub task: String,
-    /// The solver's action space (ManiSkill's name, e.g. `pd_ee_delta_pose`).
-    #[serde(with = "control_mode_name")]
-    pub controller: ControlMode,
-    /// The robot (ManiSkill's `robot_uids`, `panda` or `panda_wristcam`), if not the task's
-    /// default.
-    #[serde(default, skip_serializing_if = "Option::is_none", with = "robot_name")]
-    pub robot: Option<RobotVariant>,
-    pub n_seeds: usize,
-    /// Seeds are `first_seed .. first_seed + n_seeds`.
-    #[serde(default)]
-    pub first_seed: u64,
-    /// Closed-loop episodes per arm and held-out mix (the same initial states for every arm).
-    pub episodes_per_mix: usize,
-    #[serde(default = "default_resamples")]
-    pub bootstrap_resamples: usize,
-    /// The first this-many seeds are the ones the ShiftSpec was calibrated on (DESIGN §3);
-    /// the frozen doc shows their single-factor table apart from the whole run's.
-    #[serde(default)]
-    pub calibration_seeds: usize,
-}
-
-fn default_resamples() -> usize {
-    MIN_BOOTSTRAP_RESAMPLES
-}
-
-mod robot_name {
-    use serde::{Deserialize, Deserializer, Serializer};
-    use tasks::RobotVariant;
-
-    pub fn serialize<S: Serializer>(robot: &Option<RobotVariant>, s: S) -> Result<S::Ok, S::Error> {
-        match robot {
-            Some(r) => s.serialize_str(r.name()),
-            None => s.serialize_none(),
-        }
-    }
-
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<RobotVariant>, D::Error> {
-        let name = String::deserialize(d)?;
-        RobotVariant::from_name(&name)
-            .map(Some)
-            .map_err(serde::de::Error::custom)
-    }
-}
-
-mod control_mode_name {
-    use serde::{Deserialize, Deserializer, Serializer};
-    use tasks::ControlMode;
-
-    pub fn serialize<S: Serializer>(mode: &ControlMode, s: S) -> Result<S::Ok, S::Error> {
-        s.collect_str(mode)
-    }
-
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<ControlMode, D::Error> {
-        let name = String::deserialize(d)?;
-        ControlMode::from_name(&name).map_err(serde::de::Error::custom)
-    }
-}
-
-/// What the paper reports for a protocol (the config's `[paper]` table), shown beside ours.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PaperNumbers {
-    /// Where the paper reports it; protocols are listed and run in this order.
-    pub order: u32,
-    pub n_seeds: usize,
-    /// Per arm, where reported.
-    pub arms: BTreeMap<ArmKind, f64>,
-    pub notes: String,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct PaperTable {
-    order: u32,
-    n_seeds: usize,
-    #[serde(default)]
-    arms: BTreeMap<String, f64>,
-    #[serde(default)]
-    notes: String,
-}
-
-/// A sweep a config declares (its `[[sweeps]]` array): what `csa sweep --planned` and
-/// `cargo xtask reproduce` run and the kind's document reports. Like `[paper]`, it is not
-/// part of the resolved config: it does not change the protocol's own results.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PlannedSweep {
-    /// The folder is `results/<protocol>/sweep-<name>/`.
-    pub name: String,
-    pub axes: Vec<crate::sweep::Axis>,
-    pub singles: bool,
-    pub seeds: std::ops::Range<u64>,
-    /// What the document says beside the sweep's tables: how it was run, what it shows.
-    pub notes: String,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct SweepTable {
-    name: String,
-    set: Vec<String>,
-    #[serde(default)]
-    singles: bool,
-    seeds: String,
-    #[serde(default)]
-    notes: String,
-}
-
-/// A config read from a file and validated. The ShiftSpec is parsed once, from the file's
-/// `[shift]` table; nothing keeps the raw text.
+/// A config read from a file and validated ([`Protocol::load`], in [`registry`]). The
+/// ShiftSpec is parsed once, from the file's `[shift]` table; nothing keeps the raw text.
 #[derive(Debug, Clone)]
 pub struct Protocol {
     pub common: CommonConfig,
-    pub settings: KindConfig,
+    /// The kind's settings table; [`Protocol::settings_mut`] edits it.
+    settings: Box<dyn Settings>,
     pub spec: ShiftSpec,
     pub paper: PaperNumbers,
     /// The sweeps the config declares, in file order.
     pub sweeps: Vec<PlannedSweep>,
     /// The `[slurm]` table: how the Slurm backend submits this protocol's units. Like
     /// `[paper]`, not part of the resolved config.
-    pub slurm: crate::slurm::SlurmOptions,
+    pub slurm: SlurmOptions,
     pub path: PathBuf,
     kind: &'static dyn ProtocolKind,
 }
 
 impl Protocol {
-    /// Reads and validates a config file; every error names the file and the field.
-    pub fn load(path: &Path) -> Result<Protocol, EvalError> {
-        let text = std::fs::read_to_string(path).map_err(EvalError::io(path))?;
-        Protocol::from_toml(&text, path)
+    /// The kind's settings table.
+    pub fn settings(&self) -> &dyn Settings {
+        self.settings.as_ref()
+    }
+
+    /// The kind's settings table as its own type, if this protocol is of the kind whose
+    /// settings are `T`.
+    pub fn settings_as<T: KindSettings>(&self) -> Option<&T> {
+        self.settings.as_any().downcast_ref()
+    }
+
+    /// The kind's settings table, to edit (its type stays the kind's).
+    pub fn settings_mut(&mut self) -> &mut dyn Settings {
+        self.settings.as_mut()
     }
 
     /// A config error naming this protocol's file.
@@ -331,189 +372,6 @@ impl Protocol {
             field: field.to_string(),
             reason: reason.into(),
         }
-    }
-
-    pub fn from_toml(text: &str, path: &Path) -> Result<Protocol, EvalError> {
-        let bad = |field: &str, reason: String| EvalError::Config {
-            file: path.to_path_buf(),
-            field: field.to_string(),
-            reason,
-        };
-        let syntax = |field: &str| {
-            let field = field.to_string();
-            move |source| EvalError::ConfigSyntax {
-                file: path.to_path_buf(),
-                field,
-                source: Box::new(source),
-            }
-        };
-        let mut table: toml::Table = toml::from_str(text).map_err(syntax("(file)"))?;
-        let shift = match table.remove("shift") {
-            Some(toml::Value::Table(t)) => t,
-            Some(_) => return Err(bad("shift", "must be a table".into())),
-            None => {
-                return Err(bad(
-                    "shift",
-                    "missing: every protocol has a ShiftSpec".into(),
-                ));
-            }
-        };
-        let spec = ShiftSpec::from_toml_table(shift).map_err(|source| EvalError::Spec {
-            file: path.to_path_buf(),
-            field: source.field().unwrap_or("(table)").to_string(),
-            source,
-        })?;
-        let paper: PaperTable = table
-            .remove("paper")
-            .ok_or_else(|| {
-                bad(
-                    "paper",
-                    "missing: the paper's numbers for this protocol (order, n_seeds, arms, notes)"
-                        .into(),
-                )
-            })?
-            .try_into()
-            .map_err(syntax("paper"))?;
-        let mut arms = BTreeMap::new();
-        for (key, value) in paper.arms {
-            let arm: ArmKind = key.parse().map_err(|e: csa_core::CsaError| {
-                bad(&format!("paper.arms.{key}"), e.to_string())
-            })?;
-            arms.insert(arm, value);
-        }
-        let paper = PaperNumbers {
-            order: paper.order,
-            n_seeds: paper.n_seeds,
-            arms,
-            notes: paper.notes,
-        };
-        let sweep_tables: Vec<SweepTable> = match table.remove("sweeps") {
-            Some(v) => v.try_into().map_err(syntax("sweeps"))?,
-            None => Vec::new(),
-        };
-        let mut sweeps = Vec::new();
-        for (i, t) in sweep_tables.into_iter().enumerate() {
-            let field = format!("sweeps[{i}]");
-            let axes = t
-                .set
-                .iter()
-                .map(|s| {
-                    s.parse()
-                        .map_err(|e: String| bad(&format!("{field}.set"), e))
-                })
-                .collect::<Result<Vec<crate::sweep::Axis>, _>>()?;
-            let seeds = t
-                .seeds
-                .split_once("..")
-                .and_then(|(a, b)| {
-                    Some(a.trim().parse::<u64>().ok()?..b.trim().parse::<u64>().ok()?)
-                })
-                .filter(|r| !r.is_empty())
-                .ok_or_else(|| {
-                    bad(
-                        &format!("{field}.seeds"),
-                        format!("{:?} is not a non-empty range A..B", t.seeds),
-                    )
-                })?;
-            if sweeps.iter().any(|s: &PlannedSweep| s.name == t.name) {
-                return Err(bad(
-                    &format!("{field}.name"),
-                    format!("two sweeps are named {:?}", t.name),
-                ));
-            }
-            sweeps.push(PlannedSweep {
-                name: t.name,
-                axes,
-                singles: t.singles,
-                seeds,
-                notes: t.notes,
-            });
-        }
-        let slurm: crate::slurm::SlurmOptions = match table.remove("slurm") {
-            Some(v) => v.try_into().map_err(syntax("slurm"))?,
-            None => crate::slurm::SlurmOptions::default(),
-        };
-        slurm.validate(bad)?;
-        let kind_name = match table.get("kind") {
-            Some(toml::Value::String(s)) => s.clone(),
-            _ => {
-                return Err(bad(
-                    "kind",
-                    format!(
-                        "missing or not a string; registered kinds: {}",
-                        kind_names()
-                    ),
-                ));
-            }
-        };
-        let kind = self::kind(&kind_name).ok_or_else(|| {
-            bad(
-                "kind",
-                format!(
-                    "unknown kind {kind_name:?}; registered kinds: {}",
-                    kind_names()
-                ),
-            )
-        })?;
-        let own = table
-            .remove(kind.name())
-            .unwrap_or_else(|| toml::Value::Table(toml::Table::new()));
-        let settings: KindConfig =
-            toml::Value::Table(toml::Table::from_iter([(kind.name().to_string(), own)]))
-                .try_into()
-                .map_err(syntax(kind.name()))?;
-        let common: CommonConfig = toml::Value::Table(table)
-            .try_into()
-            .map_err(syntax("(file)"))?;
-        let entry = tasks::task_entry(&common.task).map_err(|e| bad("task", e.to_string()))?;
-        // A delay as long as the episode would execute nothing the solver asked for.
-        if let Some(delay) = spec.dynamics.as_ref().and_then(|d| d.delay.as_ref()) {
-            let (_, longest) = delay.bounds();
-            if longest >= entry.solver_budget as i64 {
-                return Err(bad(
-                    "shift.dynamics.delay",
-                    format!(
-                        "a delay of {longest} control steps is at least {}'s whole step budget                          ({}): no command the solver sends would execute in the episode",
-                        common.task, entry.solver_budget
-                    ),
-                ));
-            }
-        }
-        for (field, value) in [
-            ("n_seeds", common.n_seeds),
-            ("episodes_per_mix", common.episodes_per_mix),
-        ] {
-            if value == 0 {
-                return Err(bad(field, "must be at least 1".into()));
-            }
-        }
-        if common.calibration_seeds > common.n_seeds {
-            return Err(bad(
-                "calibration_seeds",
-                format!(
-                    "{} calibration seeds, but the protocol runs only {}",
-                    common.calibration_seeds, common.n_seeds
-                ),
-            ));
-        }
-        if common.bootstrap_resamples < MIN_BOOTSTRAP_RESAMPLES {
-            return Err(bad(
-                "bootstrap_resamples",
-                format!("DESIGN §7 asks for at least {MIN_BOOTSTRAP_RESAMPLES}"),
-            ));
-        }
-        let protocol = Protocol {
-            common,
-            settings,
-            spec,
-            paper,
-            sweeps,
-            slurm,
-            path: path.to_path_buf(),
-            kind,
-        };
-        kind.validate(&protocol)?;
-        Ok(protocol)
     }
 
     pub fn kind(&self) -> &'static dyn ProtocolKind {
@@ -564,29 +422,6 @@ impl Protocol {
     }
 }
 
-fn kind_names() -> String {
-    KINDS
-        .iter()
-        .map(|k| k.name())
-        .collect::<Vec<_>>()
-        .join(", ")
-}
-
-/// Every protocol config in `configs_dir`, in the paper's order (`paper.order`, then id).
-pub fn load_all(configs_dir: &Path) -> Result<Vec<Protocol>, EvalError> {
-    let mut protocols = Vec::new();
-    for entry in std::fs::read_dir(configs_dir).map_err(EvalError::io(configs_dir))? {
-        let path = entry.map_err(EvalError::io(configs_dir))?.path();
-        if path.extension().is_some_and(|e| e == "toml") {
-            protocols.push(Protocol::load(&path)?);
-        }
-    }
-    protocols.sort_by(|a, b| {
-        (a.paper.order, a.id().to_string()).cmp(&(b.paper.order, b.id().to_string()))
-    });
-    Ok(protocols)
-}
-
 /// The revision of the method behind a protocol's numbers (the kind's doc § Revisions).
 /// Raise it with every change that moves results without touching a config, so a resumed
 /// run never mixes seeds computed by two methods.
@@ -598,15 +433,6 @@ pub const METHOD_REVISION: u32 = 5;
 /// with every change that moves their results and not the state protocols'.
 pub const VISION_REVISION: u32 = 2;
 
-#[derive(Serialize)]
-struct Resolved<'a> {
-    #[serde(flatten)]
-    common: &'a CommonConfig,
-    #[serde(flatten)]
-    settings: &'a KindConfig,
-    shift: &'a ShiftSpec,
-}
-
 /// The config as a run records it in `config.toml`; a resumed run must produce the same
 /// text. It names the file but not its directory, so the same config matches wherever the
 /// checkout lives and a fresh clone can resume the committed results, and it names the
@@ -617,12 +443,10 @@ pub fn resolved_config(protocol: &Protocol) -> Result<String, EvalError> {
         || protocol.path.display().to_string(),
         |n| n.to_string_lossy().into_owned(),
     );
-    let body = toml::to_string(&Resolved {
-        common: &protocol.common,
-        settings: &protocol.settings,
-        shift: &protocol.spec,
-    })
-    .map_err(|e| protocol.bad("(file)", e.to_string()))?;
+    let body = protocol
+        .kind()
+        .resolved_body(protocol)
+        .map_err(|e| protocol.bad("(file)", e.to_string()))?;
     let vision = if protocol.kind().sensing(protocol).is_some() {
         format!(", vision revision {VISION_REVISION}")
     } else {
@@ -632,43 +456,6 @@ pub fn resolved_config(protocol: &Protocol) -> Result<String, EvalError> {
         "# resolved from {name} by eval {}, method revision {METHOD_REVISION}{vision}\n{body}",
         env!("CARGO_PKG_VERSION")
     ))
-}
-
-/// What a run did: the summary, and how many seeds it took from earlier runs.
-#[derive(Debug, Clone)]
-pub struct RunReport {
-    pub summary: Summary,
-    /// Seeds read back from `seeds/<n>.json` of an earlier run of the same config.
-    pub resumed: usize,
-    /// Seeds computed by this run.
-    pub computed: usize,
-    pub dir: PathBuf,
-}
-
-/// Runs (or resumes) a protocol: seeds in parallel on the caller's rayon pool, each written
-/// as it finishes, then the summary, table and figure ([`crate::work::run_local`] on the
-/// protocol). Results do not depend on the thread count or on which seeds were resumed.
-pub fn run(
-    protocol: &Protocol,
-    results_root: &Path,
-    run_name: &str,
-    fresh: bool,
-    progress: &(dyn Fn(u64) + Sync),
-) -> Result<RunReport, EvalError> {
-    let work = crate::work::Work::Run {
-        protocol: protocol.clone(),
-        run: run_name.to_string(),
-    };
-    let report = crate::work::run_local(&work, results_root, fresh, &|u| progress(u.seed))?;
-    let crate::work::Merged::Run(summary) = report.merged else {
-        unreachable!("a protocol run merges into a summary")
-    };
-    Ok(RunReport {
-        summary,
-        resumed: report.resumed,
-        computed: report.computed,
-        dir: report.dir,
-    })
 }
 
 /// The results folder of a protocol run: `results/<protocol>/<run>/`.
@@ -694,7 +481,7 @@ pub(crate) fn merge(protocol: &Protocol, dir: &ResultsDir) -> Result<Summary, Ev
     let seeds: Vec<SeedResult> = protocol
         .seeds()
         .iter()
-        .map(|&s| crate::work::read_seed(dir, s))
+        .map(|&s| dir.require_seed(s))
         .collect::<Result<_, _>>()?;
     let summary = Summary::from_seeds(
         protocol.id(),
@@ -712,6 +499,7 @@ pub(crate) fn merge(protocol: &Protocol, dir: &ResultsDir) -> Result<Summary, Ev
 
 #[cfg(test)]
 mod tests {
+    use super::registry::{KINDS, load_all};
     use super::*;
 
     fn shipped(name: &str) -> PathBuf {

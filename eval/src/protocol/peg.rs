@@ -17,14 +17,15 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use csa_core::{ArmKind, DynamicsCoords, Holdout, Mask};
+use csa_core::{ArmKind, DynamicsCoords, Mask};
 use serde::{Deserialize, Serialize};
 
-use super::residual::{ResidualConfig, validate_probes_in};
-use super::{KindDoc, Protocol, ProtocolKind};
+use super::config::ResidualConfig;
+use super::residual::validate_probes_in;
+use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
 use crate::deploy::CommandSpace;
-use crate::rules::{ComposeVsOracle, DecisionRule, SinglesTable};
+use crate::rules::SinglesTable;
 use crate::summary::{SeedResult, Summary};
 
 /// The Peg kind.
@@ -39,8 +40,16 @@ pub struct PegConfig {
     pub residual: ResidualConfig,
 }
 
-impl PegConfig {
-    pub(super) fn quick(&mut self) {
+impl KindSettings for PegConfig {
+    fn residual(&self) -> &ResidualConfig {
+        &self.residual
+    }
+
+    fn residual_mut(&mut self) -> &mut ResidualConfig {
+        &mut self.residual
+    }
+
+    fn quick(&mut self) {
         self.residual.quick();
     }
 }
@@ -48,12 +57,11 @@ impl PegConfig {
 /// The task the kind runs on.
 const TASK: &str = "PegInsertionSide-v1";
 
-impl ProtocolKind for Peg {
-    fn name(&self) -> &'static str {
-        "peg"
-    }
+impl Kind for Peg {
+    const NAME: &'static str = "peg";
+    type Config = PegConfig;
 
-    fn validate(&self, protocol: &Protocol) -> Result<(), EvalError> {
+    fn validate(&self, protocol: &Protocol, _: &PegConfig) -> Result<(), EvalError> {
         if protocol.common.task != TASK {
             return Err(protocol.bad(
                 "task",
@@ -77,25 +85,23 @@ impl ProtocolKind for Peg {
         super::residual::ARMS.as_slice()
     }
 
-    fn held_out(&self) -> &'static [Mask] {
-        &Holdout::HELD_OUT
-    }
-
     fn run_seed(
         &self,
         protocol: &Protocol,
+        c: &PegConfig,
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
-        super::residual::Residual.run_seed(protocol, seed, mixes)
+        super::residual::Residual.run_seed(protocol, &c.residual, seed, mixes)
     }
 
-    fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
-        super::residual::Residual.singles(protocol, seed)
-    }
-
-    fn decision(&self) -> &'static dyn DecisionRule {
-        &ComposeVsOracle
+    fn singles(
+        &self,
+        protocol: &Protocol,
+        c: &PegConfig,
+        seed: u64,
+    ) -> Result<SinglesTable, EvalError> {
+        super::residual::Residual.singles(protocol, &c.residual, seed)
     }
 
     fn doc(&self) -> KindDoc {
@@ -113,7 +119,7 @@ impl ProtocolKind for Peg {
         Ok(super::bc::overview(protocols))
     }
 
-    fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String {
+    fn doc_section(&self, summary: &Summary, protocol: &Protocol, _: &PegConfig) -> String {
         let mut out = super::residual::section(summary, protocol);
         let controller = protocol.common.controller;
         let replay = match CommandSpace::of(controller, DynamicsCoords::Command) {

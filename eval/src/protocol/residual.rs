@@ -8,25 +8,23 @@ use std::sync::Arc;
 
 use csa_core::arms::{self, Arm, OracleFit};
 use csa_core::identify::{
-    FewShotEstimate, IdentifyConfig, estimate_coordinates, identify_oracle,
-    identify_singles_per_stream,
+    FewShotEstimate, estimate_coordinates, identify_oracle, identify_singles_per_stream,
 };
 use csa_core::{
-    ArmKind, Correction, Deployment, DynamicsCoords, Factor, Holdout, Mask, ResolvedSpec,
-    SingleFits,
+    ArmKind, Correction, Deployment, DynamicsCoords, Factor, Mask, ResolvedSpec, SingleFits,
 };
 use mujoco::Model;
-use serde::{Deserialize, Serialize};
 use tasks::{ControlMode, ShiftedEnv};
 
+use super::config::ResidualConfig;
 use super::streams::{Purpose, episode_seeds, rng};
-use super::{KindDoc, Protocol, ProtocolKind};
+use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
 use crate::deploy::{CommandSpace, MakeController, Scripted, TaskProbes, run_episode_by};
 use crate::perception::{Perception, PerceptionStats, Sensing, StatePerception, VisionPerception};
 use crate::rules::{
-    self, CALIBRATION_MAX_ZERO_SHOT, CALIBRATION_MIN_OWN_INVERSE, ComposeVsOracle, DecisionRule,
-    MAX_GAP_TO_ORACLE, MIN_GAIN_OVER_NON_COMPOSITIONAL, SingleScores, SinglesTable,
+    self, CALIBRATION_MAX_ZERO_SHOT, CALIBRATION_MIN_OWN_INVERSE, MAX_GAP_TO_ORACLE,
+    MIN_GAIN_OVER_NON_COMPOSITIONAL, SingleScores, SinglesTable,
 };
 use crate::summary::{SeedResult, SingleArm, Summary, record_singles, single_key};
 
@@ -34,41 +32,9 @@ use crate::summary::{SeedResult, SingleArm, Summary, record_singles, single_key}
 #[derive(Debug, Clone, Copy)]
 pub struct Residual;
 
-/// The residual kind's settings (the config's `[residual]` table).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ResidualConfig {
-    /// Source solver episodes whose states become probe states.
-    pub probe_episodes: usize,
-    /// Keep every n-th control step of those episodes as a probe state.
-    pub probe_every: usize,
-    /// Standard deviation of the noise on the solver's command in probes.
-    pub probe_noise: f64,
-    /// The coordinates the dynamics operator is fitted and solved in: `command` (the TCP
-    /// commands and state; the default) or `drive` (the arm's joint targets and joint
-    /// state, [`CommandSpace::TcpDrive`]). `drive` takes no delay.
-    #[serde(default, skip_serializing_if = "is_command")]
-    pub dynamics_coords: DynamicsCoords,
-    #[serde(default)]
-    pub identify: IdentifyConfig,
-}
-
-fn is_command(coords: &DynamicsCoords) -> bool {
-    *coords == DynamicsCoords::Command
-}
-
-impl ResidualConfig {
-    pub(super) fn quick(&mut self) {
-        self.probe_episodes = 1;
-        self.identify.n_transition_probes = self.identify.n_transition_probes.min(64);
-    }
-}
-
+/// The probe and identification settings every kind's table carries.
 fn settings(protocol: &Protocol) -> &ResidualConfig {
-    protocol
-        .settings
-        .residual()
-        .expect("a kind built on the residual probes has residual settings")
+    protocol.settings().residual()
 }
 
 pub(super) const ARMS: [ArmKind; 6] = [
@@ -728,12 +694,21 @@ pub(super) fn success_rate(
     Ok(wins as f64 / seeds.len() as f64)
 }
 
-impl ProtocolKind for Residual {
-    fn name(&self) -> &'static str {
-        "residual"
+impl KindSettings for ResidualConfig {
+    fn residual(&self) -> &ResidualConfig {
+        self
     }
 
-    fn validate(&self, protocol: &Protocol) -> Result<(), EvalError> {
+    fn residual_mut(&mut self) -> &mut ResidualConfig {
+        self
+    }
+}
+
+impl Kind for Residual {
+    const NAME: &'static str = "residual";
+    type Config = ResidualConfig;
+
+    fn validate(&self, protocol: &Protocol, _: &ResidualConfig) -> Result<(), EvalError> {
         validate_probes(protocol, "residual")
     }
 
@@ -741,13 +716,10 @@ impl ProtocolKind for Residual {
         &ARMS
     }
 
-    fn held_out(&self) -> &'static [Mask] {
-        &Holdout::HELD_OUT
-    }
-
     fn run_seed(
         &self,
         protocol: &Protocol,
+        _: &ResidualConfig,
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
@@ -765,12 +737,13 @@ impl ProtocolKind for Residual {
         Ok(result)
     }
 
-    fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
+    fn singles(
+        &self,
+        protocol: &Protocol,
+        _: &ResidualConfig,
+        seed: u64,
+    ) -> Result<SinglesTable, EvalError> {
         Fitted::new(protocol, seed)?.singles(protocol, &mut Vec::new())
-    }
-
-    fn decision(&self) -> &'static dyn DecisionRule {
-        &ComposeVsOracle
     }
 
     fn doc(&self) -> KindDoc {
@@ -797,7 +770,7 @@ impl ProtocolKind for Residual {
         }
     }
 
-    fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String {
+    fn doc_section(&self, summary: &Summary, protocol: &Protocol, _: &ResidualConfig) -> String {
         section(summary, protocol)
     }
 }

@@ -12,14 +12,15 @@ use std::fmt::Write as _;
 use csa_core::{ArmKind, Correction, Factor, Mask, arms};
 use serde::{Deserialize, Serialize};
 
+use super::config::ResidualConfig;
 use super::residual::{
-    Fitted, Perceive, ResidualConfig, arm_table, calibration_part, localization_kept_key,
-    localization_key, perception_extras, success_rate, validate_probes,
+    Fitted, Perceive, arm_table, calibration_part, localization_kept_key, localization_key,
+    perception_extras, success_rate, validate_probes,
 };
-use super::{KindDoc, Protocol, ProtocolKind};
+use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
 use crate::perception::Sensing;
-use crate::rules::{ComposeVsOracle, DecisionRule, SinglesTable};
+use crate::rules::SinglesTable;
 use crate::stats;
 use crate::summary::{SeedResult, Summary};
 
@@ -35,8 +36,16 @@ pub struct VisionConfig {
     pub residual: ResidualConfig,
 }
 
-impl VisionConfig {
-    pub(super) fn quick(&mut self) {
+impl KindSettings for VisionConfig {
+    fn residual(&self) -> &ResidualConfig {
+        &self.residual
+    }
+
+    fn residual_mut(&mut self) -> &mut ResidualConfig {
+        &mut self.residual
+    }
+
+    fn quick(&mut self) {
         self.residual.quick();
     }
 }
@@ -60,16 +69,15 @@ pub const OBS_FIT_ERROR: &str = "obs_fit_error_px";
 pub const SOURCE_LOCALIZATION: &str = "localization_error_cm_source";
 pub const SOURCE_SUCCESS: &str = "source_success";
 
-impl ProtocolKind for Vision {
-    fn name(&self) -> &'static str {
-        "vision"
-    }
+impl Kind for Vision {
+    const NAME: &'static str = "vision";
+    type Config = VisionConfig;
 
-    fn validate(&self, protocol: &Protocol) -> Result<(), EvalError> {
+    fn validate(&self, protocol: &Protocol, _: &VisionConfig) -> Result<(), EvalError> {
         validate_rendered(protocol, "vision.residual")
     }
 
-    fn sensing(&self, _protocol: &Protocol) -> Option<Sensing> {
+    fn sensing(&self, _: &Protocol, _: &VisionConfig) -> Option<Sensing> {
         Some(Sensing::default())
     }
 
@@ -84,18 +92,20 @@ impl ProtocolKind for Vision {
     fn run_seed(
         &self,
         protocol: &Protocol,
+        _: &VisionConfig,
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
         run_seed_sensing(protocol, seed, mixes, Sensing::default())
     }
 
-    fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
+    fn singles(
+        &self,
+        protocol: &Protocol,
+        _: &VisionConfig,
+        seed: u64,
+    ) -> Result<SinglesTable, EvalError> {
         singles_sensing(protocol, seed, Sensing::default())
-    }
-
-    fn decision(&self) -> &'static dyn DecisionRule {
-        &ComposeVsOracle
     }
 
     fn doc(&self) -> KindDoc {
@@ -105,7 +115,7 @@ impl ProtocolKind for Vision {
         }
     }
 
-    fn doc_section(&self, summary: &Summary, protocol: &Protocol) -> String {
+    fn doc_section(&self, summary: &Summary, protocol: &Protocol, _: &VisionConfig) -> String {
         section(summary, protocol)
     }
 }

@@ -25,12 +25,12 @@
 //! |p_y| ≤ r + 0.003 and |p_z| ≤ r + 0.003. No grasp or static check. The metrics carry p.
 
 use mujoco::{GeomId, Model};
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Translation3, Vector3};
 use rand::{Rng, SeedableRng};
 
 use crate::TaskError;
 use crate::sim::{FreeBody, Sim};
-use crate::state::{Evaluation, ObjectState, yaw_of_quat, yaw_quat};
+use crate::state::{Evaluation, ObjectState, isometry, wxyz, yaw_of_quat, yaw_quat};
 use crate::task::{EpisodeRng, RobotVariant, Task, TaskEntry};
 
 mod planner;
@@ -220,20 +220,6 @@ impl PegInsertionSide {
             mass * (l * l + r * r) / 3.0,
         ];
     }
-}
-
-/// A world pose from a position and a wxyz quaternion.
-pub fn isometry(p: [f64; 3], q: [f64; 4]) -> Isometry3<f64> {
-    Isometry3::from_parts(
-        Translation3::new(p[0], p[1], p[2]),
-        UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3])),
-    )
-}
-
-/// A pose's wxyz quaternion.
-pub fn wxyz(rotation: &UnitQuaternion<f64>) -> [f64; 4] {
-    let q = rotation.quaternion();
-    [q.w, q.i, q.j, q.k]
 }
 
 impl Task for PegInsertionSide {

@@ -24,12 +24,11 @@
 use nalgebra::{Isometry3, Translation3, Vector3};
 
 use super::planner::{self, BoxWithHole, Limits, Plan, Segment, TrajectoryError};
-use super::{CLEARANCE, isometry};
 use crate::controller::{ControlMode, EE_POS_LIMIT, EE_ROT_LIMIT};
 use crate::kinematics::{ARM_DOF, ArmChain, IkConfig, down_rotation, wrap_angle};
 use crate::sim::Sim;
 use crate::solver::{CLOSE, OPEN, Phase, Solver, reach_tilt};
-use crate::state::TaskState;
+use crate::state::{TaskState, isometry};
 use crate::task::RobotVariant;
 
 /// Height of the reach pose above the grasp (m).
@@ -187,7 +186,7 @@ impl PegSolver {
             .expect("PegInsertionSide's state has the box");
         let peg_pose = isometry(peg.pos, peg.quat);
         let hole = isometry(hole_obj.pos, hole_obj.quat);
-        let [l, r, _] = peg.half_size;
+        let [l, _, _] = peg.half_size;
         let axis = peg_pose.rotation * Vector3::x();
         let along = Vector3::new(axis.x, axis.y, 0.0).normalize();
         let centre = peg_pose.translation.vector - along * (0.5 * l + 0.01);
@@ -238,7 +237,7 @@ impl PegSolver {
         let obstacle = BoxWithHole {
             pose: hole,
             half_length: l,
-            hole: r + CLEARANCE,
+            hole: hole_obj.half_size[1],
             hole_center: [0.0, 0.0],
         };
         Episode {

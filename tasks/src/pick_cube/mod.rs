@@ -46,7 +46,6 @@ pub const MAX_GOAL_HEIGHT: f64 = 0.3;
 #[derive(Debug, Clone)]
 pub struct PickCube {
     cube: FreeBody,
-    goal: [f64; 3],
 }
 
 impl PickCube {
@@ -54,13 +53,13 @@ impl PickCube {
         crate::task::require_goal(model, "PickCube", "the goal")?;
         Ok(Box::new(PickCube {
             cube: FreeBody::resolve(model, "cube", "cube_joint")?,
-            goal: [0.0, 0.0, 0.2],
         }))
     }
 
-    /// The goal of the current episode.
-    pub fn goal(&self) -> [f64; 3] {
-        self.goal
+    /// The goal of the current episode, read from the simulation (the goal marker's mocap
+    /// body), so a restored snapshot brings its own episode's goal with it.
+    pub fn goal(sim: &Sim) -> [f64; 3] {
+        sim.data().mocap_pos()[0]
     }
 }
 
@@ -86,8 +85,7 @@ impl Task for PickCube {
         let gx = rng.random_range(-h..h);
         let gy = rng.random_range(-h..h);
         let gz = CUBE_HALF_SIZE + rng.random_range(0.0..MAX_GOAL_HEIGHT);
-        self.goal = [gx, gy, gz];
-        sim.data_mut().mocap_pos_mut()[0] = self.goal;
+        sim.data_mut().mocap_pos_mut()[0] = [gx, gy, gz];
         Ok(())
     }
 
@@ -102,14 +100,15 @@ impl Task for PickCube {
                 half_size: [CUBE_HALF_SIZE; 3],
                 touching: sim.touches_gripper(self.cube.body),
             }],
-            Some(self.goal),
+            Some(PickCube::goal(sim)),
         )
     }
 
     fn evaluate(&self, sim: &Sim) -> Evaluation {
         let (pos, _) = sim.free_body_pose(&self.cube);
+        let goal = PickCube::goal(sim);
         let d: f64 = (0..3)
-            .map(|i| (self.goal[i] - pos[i]).powi(2))
+            .map(|i| (goal[i] - pos[i]).powi(2))
             .sum::<f64>()
             .sqrt();
         let max_qvel = sim.arm_qvel().iter().fold(0.0_f64, |m, v| m.max(v.abs()));

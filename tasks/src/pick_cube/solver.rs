@@ -5,7 +5,6 @@
 use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::controller::ControlMode;
-use crate::pick_cube::CUBE_HALF_SIZE;
 use crate::sim::Sim;
 use crate::solver::{CLOSE, GraspPlan, Mover, OPEN, Phase, Solver, distance, rotation_error};
 use crate::state::TaskState;
@@ -41,7 +40,7 @@ pub fn phase_rule(state: &TaskState) -> Phase {
     let held = opening < HELD_OPENING && (tcp - cube_pos).norm() < HELD_DISTANCE;
     if held {
         if tcp.z < LIFT_HEIGHT - 0.01 {
-            return if opening > 2.0 * CUBE_HALF_SIZE + CLOSING_MARGIN {
+            return if opening > 2.0 * cube.half_size[0] + CLOSING_MARGIN {
                 Phase::Grasp
             } else {
                 Phase::Lift

@@ -43,7 +43,6 @@ pub const GOAL_Z: f64 = 1e-3;
 #[derive(Debug, Clone)]
 pub struct PushCube {
     cube: FreeBody,
-    goal: [f64; 3],
 }
 
 impl PushCube {
@@ -51,8 +50,13 @@ impl PushCube {
         crate::task::require_goal(model, "PushCube", "the goal region")?;
         Ok(Box::new(PushCube {
             cube: FreeBody::resolve(model, "cube", "cube_joint")?,
-            goal: [0.2, 0.0, GOAL_Z],
         }))
+    }
+
+    /// The goal region's centre, read from the simulation (the goal marker's mocap body), so
+    /// a restored snapshot brings its own episode's goal with it.
+    pub fn goal(sim: &Sim) -> [f64; 3] {
+        sim.data().mocap_pos()[0]
     }
 }
 
@@ -74,8 +78,7 @@ impl Task for PushCube {
         let x = rng.random_range(-h..h);
         let y = rng.random_range(-h..h);
         sim.set_free_body_pose(&self.cube, [x, y, CUBE_HALF_SIZE], [1.0, 0.0, 0.0, 0.0]);
-        self.goal = [x + 0.1 + GOAL_RADIUS, y, GOAL_Z];
-        sim.data_mut().mocap_pos_mut()[0] = self.goal;
+        sim.data_mut().mocap_pos_mut()[0] = [x + 0.1 + GOAL_RADIUS, y, GOAL_Z];
         Ok(())
     }
 
@@ -90,13 +93,14 @@ impl Task for PushCube {
                 half_size: [CUBE_HALF_SIZE; 3],
                 touching: sim.touches_gripper(self.cube.body),
             }],
-            Some(self.goal),
+            Some(PushCube::goal(sim)),
         )
     }
 
     fn evaluate(&self, sim: &Sim) -> Evaluation {
         let (pos, _) = sim.free_body_pose(&self.cube);
-        let d = ((self.goal[0] - pos[0]).powi(2) + (self.goal[1] - pos[1]).powi(2)).sqrt();
+        let goal = PushCube::goal(sim);
+        let d = ((goal[0] - pos[0]).powi(2) + (goal[1] - pos[1]).powi(2)).sqrt();
         let is_obj_placed = d < GOAL_RADIUS;
         let on_table = pos[2] < CUBE_HALF_SIZE + 0.005;
         Evaluation {

@@ -130,8 +130,8 @@ struct BackendArgs {
 }
 
 impl BackendArgs {
-    fn slurm_options(&self) -> eval::slurm::SlurmOptions {
-        eval::slurm::SlurmOptions {
+    fn slurm_options(&self) -> eval::run::slurm::SlurmOptions {
+        eval::run::slurm::SlurmOptions {
             partition: self.partition.clone(),
             time: self.time.clone(),
             cpus_per_task: self.cpus_per_task,
@@ -569,14 +569,14 @@ fn run_sweep(args: SweepArgs) -> anyhow::Result<()> {
         protocol
             .sweeps
             .iter()
-            .map(|planned| eval::work::WorkSpec::planned(&args.config, planned))
+            .map(|planned| eval::run::work::WorkSpec::planned(&args.config, planned))
             .collect()
     } else {
         let seeds = args
             .seeds
             .clone()
             .expect("clap requires --seeds without --planned");
-        vec![eval::work::WorkSpec::Sweep {
+        vec![eval::run::work::WorkSpec::Sweep {
             config: args.config.clone(),
             set: args.set.iter().map(ToString::to_string).collect(),
             singles: args.singles,
@@ -612,7 +612,7 @@ fn on_threads<T: Send>(
 }
 
 fn run_protocol(args: RunArgs) -> anyhow::Result<()> {
-    let spec = eval::work::WorkSpec::Run {
+    let spec = eval::run::work::WorkSpec::Run {
         config: args.config.clone(),
         quick: args.quick,
         seeds: args.seeds,
@@ -639,10 +639,10 @@ struct How<'a> {
 }
 
 /// `csa run` and `csa sweep`: the same work, on the chosen backend.
-fn execute(spec: &eval::work::WorkSpec, how: &How) -> anyhow::Result<()> {
+fn execute(spec: &eval::run::work::WorkSpec, how: &How) -> anyhow::Result<()> {
     let verb = match spec {
-        eval::work::WorkSpec::Run { .. } => "run",
-        eval::work::WorkSpec::Sweep { .. } => "sweep",
+        eval::run::work::WorkSpec::Run { .. } => "run",
+        eval::run::work::WorkSpec::Sweep { .. } => "sweep",
     };
     let context = || format!("csa {verb} {}", spec.config().display());
     match how.backend.backend {
@@ -651,7 +651,7 @@ fn execute(spec: &eval::work::WorkSpec, how: &How) -> anyhow::Result<()> {
             if b.submit
                 || b.wait
                 || b.wait_timeout.is_some()
-                || b.slurm_options() != eval::slurm::SlurmOptions::default()
+                || b.slurm_options() != eval::run::slurm::SlurmOptions::default()
             {
                 anyhow::bail!(
                     "--submit, --wait, --wait-timeout and the Slurm options need --backend slurm"
@@ -662,7 +662,7 @@ fn execute(spec: &eval::work::WorkSpec, how: &How) -> anyhow::Result<()> {
             let bar = progress_bar(units, "units");
             bar.set_prefix(run_name(&work, how.results));
             let start = std::time::Instant::now();
-            let run = || eval::work::run_local(&work, how.results, how.fresh, &|_| bar.inc(1));
+            let run = || eval::run::work::run_local(&work, how.results, how.fresh, &|_| bar.inc(1));
             let report = on_threads(how.threads, run)?.with_context(context)?;
             bar.finish_and_clear();
             let seconds = start.elapsed().as_secs_f64();
@@ -694,7 +694,7 @@ fn execute(spec: &eval::work::WorkSpec, how: &How) -> anyhow::Result<()> {
 }
 
 /// `stack-residual/main`, `stack-residual/sweep-<name>`.
-fn run_name(work: &eval::work::Work, results: &std::path::Path) -> String {
+fn run_name(work: &eval::run::work::Work, results: &std::path::Path) -> String {
     let dir = work.dir(results);
     dir.strip_prefix(results)
         .unwrap_or(&dir)
@@ -703,11 +703,11 @@ fn run_name(work: &eval::work::Work, results: &std::path::Path) -> String {
 }
 
 fn print_merged(
-    work: &eval::work::Work,
-    merged: &eval::work::Merged,
+    work: &eval::run::work::Work,
+    merged: &eval::run::work::Merged,
     json: bool,
 ) -> anyhow::Result<()> {
-    use eval::work::{Merged, Work};
+    use eval::run::work::{Merged, Work};
     match (work, merged) {
         (_, Merged::Run(summary)) => {
             if json {
@@ -727,16 +727,16 @@ fn print_merged(
     Ok(())
 }
 
-fn run_slurm(spec: &eval::work::WorkSpec, how: &How) -> anyhow::Result<()> {
+fn run_slurm(spec: &eval::run::work::WorkSpec, how: &How) -> anyhow::Result<()> {
     let flags = how.backend.slurm_options();
     let table = eval::protocol::Protocol::load(spec.config())?.slurm;
     let options = table.overridden_by(&flags);
     let csa = std::env::current_exe().context("cannot find the csa binary for the array tasks")?;
-    let eval::slurm::Preparation {
+    let eval::run::slurm::Preparation {
         work,
         prepared,
         still_active,
-    } = eval::slurm::prepare(spec, how.results, how.fresh, &options, &csa)?;
+    } = eval::run::slurm::prepare(spec, how.results, how.fresh, &options, &csa)?;
     let name = run_name(&work, how.results);
     if still_active > 0 {
         eprintln!(
@@ -775,7 +775,7 @@ fn run_slurm(spec: &eval::work::WorkSpec, how: &How) -> anyhow::Result<()> {
         return Ok(());
     }
     let tasks = prepared.submission.tasks();
-    let (array, merge) = eval::slurm::submit(&mut prepared)?;
+    let (array, merge) = eval::run::slurm::submit(&mut prepared)?;
     println!(
         "submitted array job {array} ({tasks} tasks) and merge job {merge} (afterany:{array})"
     );
@@ -792,7 +792,7 @@ fn run_slurm(spec: &eval::work::WorkSpec, how: &How) -> anyhow::Result<()> {
         .backend
         .wait_timeout
         .map(|s| Duration::from_secs(s as u64));
-    let waited = eval::slurm::wait(&prepared, Duration::from_secs(1), timeout, &|done, _| {
+    let waited = eval::run::slurm::wait(&prepared, Duration::from_secs(1), timeout, &|done, _| {
         bar.set_position(done as u64)
     });
     bar.finish_and_clear();
@@ -807,7 +807,7 @@ fn run_slurm(spec: &eval::work::WorkSpec, how: &How) -> anyhow::Result<()> {
 
 fn run_unit(args: UnitArgs) -> anyhow::Result<()> {
     let units = on_threads(args.threads, || {
-        eval::slurm::run_task(&args.submission, args.index)
+        eval::run::slurm::run_task(&args.submission, args.index)
     })?
     .with_context(|| format!("csa unit {} task {}", args.submission.display(), args.index))?;
     eprintln!("task {}: {} unit(s) done", args.index, units.len());
@@ -815,19 +815,19 @@ fn run_unit(args: UnitArgs) -> anyhow::Result<()> {
 }
 
 fn run_merge(args: MergeArgs) -> anyhow::Result<()> {
-    let (work, merged) = eval::slurm::merge(&args.submission)
+    let (work, merged) = eval::run::slurm::merge(&args.submission)
         .with_context(|| format!("csa merge {}", args.submission.display()))?;
-    let results = eval::slurm::Submission::read(&args.submission)?.results;
+    let results = eval::run::slurm::Submission::read(&args.submission)?.results;
     eprintln!("merged {}", work.dir(&results).display());
     print_merged(&work, &merged, false)
 }
 
 fn run_status(args: StatusArgs) -> anyhow::Result<()> {
-    use eval::work::UnitState;
+    use eval::run::status::UnitState;
     use std::io::Write;
     /// Units listed per state before the rest are counted (`--json` lists every one).
     const SHOWN: usize = 10;
-    let units = eval::work::status(&args.run_dir)?;
+    let units = eval::run::status::status(&args.run_dir)?;
     let mut text = String::new();
     if args.json {
         text = serde_json::to_string(&units)? + "\n";
@@ -909,7 +909,7 @@ fn run_calibrate(args: CalibrateArgs) -> anyhow::Result<()> {
 }
 
 fn run_list(args: ListArgs) -> anyhow::Result<()> {
-    for p in eval::protocol::load_all(&args.configs)? {
+    for p in eval::protocol::registry::load_all(&args.configs)? {
         println!(
             "{}\t{}\t{}\t{}",
             p.id(),

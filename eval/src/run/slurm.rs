@@ -23,105 +23,10 @@ use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 
+use super::work::{Merged, Unit, Work, WorkSpec};
 use crate::EvalError;
+pub use crate::protocol::SlurmOptions;
 use crate::results::{ResultsDir, write_atomic};
-use crate::work::{Merged, Unit, Work, WorkSpec};
-
-/// Where and how the array tasks run: the config's `[slurm]` table, overridden by flags.
-/// Not part of the resolved config: it does not change results.
-#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SlurmOptions {
-    /// `--partition`; default: the cluster's default partition.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub partition: Option<String>,
-    /// `--time` of each array task, e.g. `00:30:00`.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub time: Option<String>,
-    /// `--cpus-per-task`; each task runs its units on this many threads (default 1).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub cpus_per_task: Option<usize>,
-    /// `--mem` of each array task, e.g. `2G`.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub mem: Option<String>,
-    /// Units per array task (default 1): more amortise the process start and scene load.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub units_per_task: Option<usize>,
-    /// Further sbatch options, one per entry, e.g. `--qos=short` or `--account=lab`; each
-    /// becomes an `#SBATCH` line of both scripts.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub extra: Vec<String>,
-}
-
-impl SlurmOptions {
-    /// These options with every field `flags` sets taken from `flags`.
-    pub fn overridden_by(mut self, flags: &SlurmOptions) -> SlurmOptions {
-        let SlurmOptions {
-            partition,
-            time,
-            cpus_per_task,
-            mem,
-            units_per_task,
-            extra,
-        } = flags.clone();
-        self.partition = partition.or(self.partition);
-        self.time = time.or(self.time);
-        self.cpus_per_task = cpus_per_task.or(self.cpus_per_task);
-        self.mem = mem.or(self.mem);
-        self.units_per_task = units_per_task.or(self.units_per_task);
-        self.extra.extend(extra);
-        self
-    }
-
-    /// Checks every field; `bad(field, reason)` builds the error naming it (`slurm.mem`).
-    pub fn validate(&self, bad: impl Fn(&str, String) -> EvalError) -> Result<(), EvalError> {
-        for (field, value) in [
-            ("cpus_per_task", self.cpus_per_task),
-            ("units_per_task", self.units_per_task),
-        ] {
-            if value == Some(0) {
-                return Err(bad(&format!("slurm.{field}"), "must be at least 1".into()));
-            }
-        }
-        let mut lines: Vec<(String, &String)> = Vec::new();
-        for (field, value) in [
-            ("partition", &self.partition),
-            ("time", &self.time),
-            ("mem", &self.mem),
-        ] {
-            if let Some(v) = value {
-                lines.push((format!("slurm.{field}"), v));
-            }
-        }
-        for (i, e) in self.extra.iter().enumerate() {
-            if !e.starts_with('-') {
-                return Err(bad(
-                    &format!("slurm.extra[{i}]"),
-                    format!("{e:?} is not an sbatch option; write it as e.g. \"--qos=short\""),
-                ));
-            }
-            lines.push((format!("slurm.extra[{i}]"), e));
-        }
-        for (field, value) in lines {
-            // An #SBATCH line is split at whitespace and cut at `#`.
-            if value.is_empty() || value.chars().any(|c| c.is_whitespace() || c == '#') {
-                return Err(bad(
-                    &field,
-                    format!("{value:?} must be one word without whitespace or #"),
-                ));
-            }
-        }
-        Ok(())
-    }
-
-    fn units_per_task(&self) -> usize {
-        self.units_per_task.unwrap_or(1)
-    }
-
-    fn cpus_per_task(&self) -> usize {
-        self.cpus_per_task.unwrap_or(1)
-    }
-}
 
 /// One unit of a submission, and the folder its seed file goes to, relative to the run
 /// folder (`.` for a protocol run, `cells/<cell>` for a sweep).
@@ -749,7 +654,7 @@ pub fn run_task(submission: &Path, index: usize) -> Result<Vec<Unit>, EvalError>
             }
             work.compute(&s.results, u)
                 .err()
-                .map(|e| format!("{}: {}", work.label(u), crate::work::error_chain(&e)))
+                .map(|e| format!("{}: {}", work.label(u), crate::error_chain(&e)))
         })
         .collect();
     if failed.is_empty() {

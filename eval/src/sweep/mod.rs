@@ -14,7 +14,6 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use csa_core::{ArmKind, Factor};
-use serde::{Deserialize, Serialize};
 
 use crate::EvalError;
 use crate::protocol::{Protocol, resolved_config};
@@ -23,62 +22,13 @@ use crate::rules::{SingleScores, calibration_rule_text};
 use crate::stats;
 use crate::summary::{SeedResult, Summary};
 
-/// One `--set FIELD=V1,V2,...`: a ShiftSpec field and the values it takes.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Axis {
-    pub field: String,
-    pub values: Vec<f64>,
-}
+mod cells;
+mod grid;
 
-impl std::str::FromStr for Axis {
-    type Err = String;
-
-    /// `dynamics.actuator_gain=0.9,0.95,0.98`.
-    fn from_str(arg: &str) -> Result<Axis, String> {
-        let (field, values) = arg.split_once('=').ok_or_else(|| {
-            format!("`{arg}`: expected FIELD=V1,V2,... e.g. dynamics.actuator_gain=0.95,0.98")
-        })?;
-        let field = field.trim();
-        if field.is_empty() {
-            return Err(format!("`{arg}`: the field name is empty"));
-        }
-        let values = values
-            .split(',')
-            .map(|v| {
-                v.trim()
-                    .parse::<f64>()
-                    .map_err(|_| format!("`{arg}`: `{v}` is not a number (field {field})"))
-            })
-            .collect::<Result<Vec<f64>, String>>()?;
-        let mut seen = values.clone();
-        seen.sort_by(f64::total_cmp);
-        seen.dedup();
-        if seen.len() != values.len() {
-            return Err(format!("`{arg}`: a value of {field} is listed twice"));
-        }
-        Ok(Axis {
-            field: field.to_string(),
-            values,
-        })
-    }
-}
-
-impl std::fmt::Display for Axis {
-    /// The `--set` argument it parses from; values print in Rust's shortest round-trip form.
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let values: Vec<String> = self.values.iter().map(f64::to_string).collect();
-        write!(f, "{}={}", self.field, values.join(","))
-    }
-}
-
-/// What a cell measures.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum SweepMode {
-    /// Zero shot and own inverse of each single the ShiftSpec holds.
-    Singles,
-    /// The protocol's held-out arms.
-    Arms,
-}
+pub use cells::{
+    ArmCell, CellSummary, SingleBands, SingleCell, SinglesSeed, SweepSummary, single_names,
+};
+pub use grid::{Axis, SweepMode};
 
 /// A validated sweep: the protocol, its grid and what each cell measures.
 #[derive(Debug, Clone)]
@@ -233,65 +183,6 @@ fn default_name(axes: &[Axis], mode: SweepMode) -> String {
     }
 }
 
-/// A sweep cell's per-seed record in singles mode.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SinglesSeed {
-    pub seed: u64,
-    /// Per single (`obs`, `pol`, `dyn`): zero shot and own inverse.
-    pub singles: BTreeMap<String, SingleScores>,
-}
-
-/// One single's line in `sweep.json`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SingleCell {
-    pub zero_shot: f64,
-    pub own_inverse: f64,
-    /// Episodes per arm behind the means (seeds × episodes per seed).
-    pub n: usize,
-}
-
-/// One arm's line in `sweep.json`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ArmCell {
-    pub success_mean: f64,
-    pub ci95_bootstrap: [f64; 2],
-}
-
-/// One cell of `sweep.json`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct CellSummary {
-    pub set: BTreeMap<String, f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub singles: Option<BTreeMap<String, SingleCell>>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub arms: Option<BTreeMap<ArmKind, ArmCell>>,
-}
-
-/// `sweep.json`. Its schema is fixed (other tools read it): `protocol`, `fields`, `seeds`,
-/// `cells` with `set` and `singles` (singles mode) or `arms` (arms mode).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SweepSummary {
-    pub protocol: String,
-    pub fields: Vec<String>,
-    pub seeds: Vec<u64>,
-    pub cells: Vec<CellSummary>,
-}
-
-/// What a sweep run did.
-#[derive(Debug, Clone)]
-pub struct SweepReport {
-    pub summary: SweepSummary,
-    /// Units (cell, seed) read back from an earlier run.
-    pub resumed: usize,
-    /// Units computed by this run.
-    pub computed: usize,
-    pub dir: PathBuf,
-}
-
-/// Per cell and single: the 95% bootstrap intervals over seeds of its zero shot and own
-/// inverse (the figure's error bars; `sweep.json` keeps only the means).
-pub type SingleBands = Vec<BTreeMap<String, [[f64; 2]; 2]>>;
-
 impl Sweep {
     /// Writes every cell's resolved config (the marker line names what the cell measures);
     /// `fresh` first discards the sweep's earlier results.
@@ -364,7 +255,7 @@ impl Sweep {
                 SweepMode::Singles => {
                     let records: Vec<SinglesSeed> = seeds
                         .iter()
-                        .map(|&s| crate::work::read_seed(&out, s))
+                        .map(|&s| out.require_seed(s))
                         .collect::<Result<_, _>>()?;
                     let mut singles = BTreeMap::new();
                     let mut band = BTreeMap::new();
@@ -403,7 +294,7 @@ impl Sweep {
                 SweepMode::Arms => {
                     let results: Vec<SeedResult> = seeds
                         .iter()
-                        .map(|&s| crate::work::read_seed(&out, s))
+                        .map(|&s| out.require_seed(s))
                         .collect::<Result<_, _>>()?;
                     let kind = cell.protocol.kind();
                     let summary = Summary::from_seeds(
@@ -449,7 +340,13 @@ impl Sweep {
             &dir.join("sweep.md"),
             table_markdown(self, &summary).as_bytes(),
         )?;
-        crate::figure::sweep_plot(self, &summary, &bands, &dir.join("sweep.png"))?;
+        crate::figure::sweep_plot(
+            &self.axes,
+            self.mode,
+            &summary,
+            &bands,
+            &dir.join("sweep.png"),
+        )?;
         // Held-out arms over two fields: also the phase diagram.
         if let Some(diagram) = crate::phase::PhaseDiagram::read(
             &dir,
@@ -462,28 +359,6 @@ impl Sweep {
         }
         Ok(summary)
     }
-}
-
-/// Runs (or resumes) every (cell, seed) unit on the caller's rayon pool, then writes
-/// `sweep.json`, `sweep.md` and the figure: [`crate::work::run_local`] on the sweep.
-/// `progress` is called once per finished unit.
-pub fn run(
-    sweep: &Sweep,
-    results_root: &Path,
-    fresh: bool,
-    progress: &(dyn Fn() + Sync),
-) -> Result<SweepReport, EvalError> {
-    let work = crate::work::Work::Sweep(sweep.clone());
-    let report = crate::work::run_local(&work, results_root, fresh, &|_| progress())?;
-    let crate::work::Merged::Sweep(summary) = report.merged else {
-        unreachable!("a sweep merges into a sweep summary")
-    };
-    Ok(SweepReport {
-        summary,
-        resumed: report.resumed,
-        computed: report.computed,
-        dir: report.dir,
-    })
 }
 
 /// A cell's swept values, in field order: the first columns of its row.
@@ -561,16 +436,6 @@ pub fn table_markdown(sweep: &Sweep, summary: &SweepSummary) -> String {
         }
     }
     out
-}
-
-/// The singles a singles-mode summary holds, in factor order (obs, pol, dyn).
-pub fn single_names(summary: &SweepSummary) -> Vec<String> {
-    let present = summary.cells.first().and_then(|c| c.singles.as_ref());
-    Factor::ALL
-        .iter()
-        .map(|f| f.mask().to_string())
-        .filter(|k| present.is_some_and(|s| s.contains_key(k)))
-        .collect()
 }
 
 fn row(cells: &[String]) -> String {

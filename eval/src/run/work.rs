@@ -6,7 +6,7 @@
 //! figures). A backend only decides where the units run:
 //!
 //! - [`run_local`]: the caller's rayon pool (`csa run`, `csa sweep`; the default);
-//! - [`crate::slurm`]: one Slurm array task per unit (or per chunk of units), each running
+//! - [`super::slurm`]: one Slurm array task per unit (or per chunk of units), each running
 //!   [`Work::compute`] in its own `csa unit` process, and a dependent job that runs
 //!   [`Work::merge`].
 //!
@@ -136,7 +136,7 @@ impl Work {
             Work::Sweep(sweep) => sweep.compute_unit(results_root, unit.cell, unit.seed),
         };
         if let Err(e) = &result
-            && let Err(record) = dir.write_failure(unit.seed, &error_chain(e))
+            && let Err(record) = dir.write_failure(unit.seed, &crate::error_chain(e))
         {
             // The unit's own error matters more than the record's.
             tracing::warn!(
@@ -197,28 +197,6 @@ impl Work {
     }
 }
 
-/// A seed file that [`Work::merge`] requires.
-pub(crate) fn read_seed<T: serde::de::DeserializeOwned>(
-    dir: &ResultsDir,
-    seed: u64,
-) -> Result<T, EvalError> {
-    dir.load_seed(seed)?.ok_or_else(|| EvalError::UnitsMissing {
-        dir: dir.path().to_path_buf(),
-        units: vec![format!("seed {seed}")],
-    })
-}
-
-/// An error and its sources on one line, as the binaries print them.
-pub fn error_chain(error: &dyn std::error::Error) -> String {
-    let mut text = error.to_string();
-    let mut source = error.source();
-    while let Some(s) = source {
-        text += &format!(": {s}");
-        source = s.source();
-    }
-    text
-}
-
 /// What a local run did.
 #[derive(Debug, Clone)]
 pub struct LocalReport {
@@ -260,7 +238,7 @@ pub fn run_local(
             dir: work.dir(results_root),
             failed: failed
                 .iter()
-                .map(|(u, e)| format!("{}: {}", work.label(*u), error_chain(e)))
+                .map(|(u, e)| format!("{}: {}", work.label(*u), crate::error_chain(e)))
                 .collect(),
         });
     }
@@ -362,88 +340,4 @@ impl WorkSpec {
         *config = std::path::absolute(&*config).map_err(EvalError::io(config.clone()))?;
         Ok(self)
     }
-}
-
-/// The state of one unit, as `csa status` reports it.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum UnitState {
-    Done,
-    /// Queued or running on Slurm (its state and task).
-    Active(String),
-    /// Its recorded error, or the Slurm end state of its task.
-    Failed(String),
-    Missing,
-}
-
-/// One unit in `csa status`: its folder relative to the run folder (`.` or
-/// `cells/<cell>`), the seed, its state.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
-pub struct UnitStatus {
-    pub dir: String,
-    pub seed: u64,
-    pub state: UnitState,
-}
-
-/// `csa status RUN_DIR`: every unit of a run folder (a protocol run or a sweep), whichever
-/// backend ran it. The units come from the folder itself: each cell's `config.toml` names
-/// its seeds; `seeds/<n>.json` is done, `failed/<n>.txt` failed; the run's Slurm
-/// submissions add queued, running and killed tasks ([`crate::slurm`]).
-pub fn status(run_dir: &Path) -> Result<Vec<UnitStatus>, EvalError> {
-    let mut cells: Vec<(String, PathBuf)> = Vec::new();
-    if run_dir.join("config.toml").is_file() {
-        cells.push((".".into(), run_dir.to_path_buf()));
-    } else {
-        let dir = run_dir.join("cells");
-        let entries = std::fs::read_dir(&dir).map_err(|_| EvalError::Config {
-            file: run_dir.to_path_buf(),
-            field: "(run folder)".into(),
-            reason: "holds no run: neither config.toml nor cells/*/config.toml".into(),
-        })?;
-        for entry in entries {
-            let path = entry.map_err(EvalError::io(&dir))?.path();
-            if path.join("config.toml").is_file() {
-                let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
-                cells.push((format!("cells/{}", name.unwrap_or_default()), path));
-            }
-        }
-        cells.sort();
-    }
-    let slurm = crate::slurm::unit_states(run_dir);
-    let mut out = Vec::new();
-    for (name, path) in cells {
-        let config = path.join("config.toml");
-        let text = std::fs::read_to_string(&config).map_err(EvalError::io(&config))?;
-        let table: toml::Table =
-            toml::from_str(&text).map_err(EvalError::encode(&config, "unreadable run config"))?;
-        let int = |key: &str| table.get(key).and_then(toml::Value::as_integer);
-        let (Some(n), first) = (int("n_seeds"), int("first_seed").unwrap_or(0)) else {
-            return Err(EvalError::Config {
-                file: config,
-                field: "n_seeds".into(),
-                reason: "missing: not a run's recorded config".into(),
-            });
-        };
-        let dir = ResultsDir::at(&path);
-        for seed in (first..first + n).map(|s| s as u64) {
-            let key = (name.clone(), seed);
-            let state = if dir.has_seed(seed) {
-                UnitState::Done
-            } else if let Some(a) = slurm.active.get(&key) {
-                UnitState::Active(a.clone())
-            } else if let Some(e) = dir.failure(seed) {
-                UnitState::Failed(e)
-            } else if let Some(e) = slurm.ended.get(&key) {
-                UnitState::Failed(e.clone())
-            } else {
-                UnitState::Missing
-            };
-            out.push(UnitStatus {
-                dir: name.clone(),
-                seed,
-                state,
-            });
-        }
-    }
-    Ok(out)
 }
