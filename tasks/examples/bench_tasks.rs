@@ -79,12 +79,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
             inputs.push(log);
         }
-        // Timed: bare mj_step over the recorded inputs.
-        let data = env.sim_mut().data_mut();
+        // Timed: bare mj_step over the recorded inputs, each episode in the scene configured
+        // for it (PegInsertionSide's sizes change per episode; a state restored into another
+        // episode's sizes starts inside the box and diverges). The configuring is not timed.
         let mut raw_physics_steps = 0;
-        let start = Instant::now();
-        for (snapshot, log) in starts.iter().zip(&inputs) {
+        let mut raw_s = 0.0;
+        for (seed, (snapshot, log)) in (0..episodes).zip(starts.iter().zip(&inputs)) {
+            env.configure(seed)?;
+            let data = env.sim_mut().data_mut();
             snapshot.restore(data)?;
+            let start = Instant::now();
             for [ctrl, applied, qpos] in log {
                 data.ctrl_mut().copy_from_slice(ctrl);
                 data.qfrc_applied_mut().copy_from_slice(applied);
@@ -92,9 +96,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 data.qpos_mut().copy_from_slice(qpos);
                 raw_physics_steps += 1;
             }
+            raw_s += start.elapsed().as_secs_f64();
+            black_box(data.qpos()[0]);
         }
-        black_box(data.qpos()[0]);
-        let raw_s = start.elapsed().as_secs_f64();
         let raw_control_steps = raw_physics_steps as f64 / substeps as f64;
         let env_rate = control_steps as f64 / env_s;
         let raw_rate = raw_control_steps / raw_s;

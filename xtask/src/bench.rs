@@ -10,15 +10,81 @@ use anyhow::{Context, Result, bail};
 use serde_json::{Value, json};
 
 const SCENE: &str = "mujoco/assets/arm_two_cubes.xml";
-const NSTEP: usize = 20_000;
-const ROUNDS: usize = 5;
 
-fn testspeed_steps_per_s(scene: &Path) -> Result<f64> {
+/// How much a bench run measures, and with which build.
+#[derive(Debug, Clone, Copy)]
+pub struct Scale {
+    /// Physics steps per `mujoco-testspeed` and `bench_core` run.
+    nstep: usize,
+    /// Alternations of each measurement (medians over them).
+    rounds: usize,
+    /// Solver episodes per task and round.
+    task_episodes: usize,
+    /// Source episodes of the vision bench per round.
+    vision_episodes: usize,
+    /// The cargo profile of the examples (`release`, or the test suite's `dev`).
+    release: bool,
+}
+
+impl Scale {
+    /// The measurement (DESIGN §9).
+    pub const FULL: Scale = Scale {
+        nstep: 20_000,
+        rounds: 5,
+        task_episodes: 20,
+        vision_episodes: 8,
+        release: true,
+    };
+    /// A check that every measurement runs and reports every key, with the test suite's
+    /// build (already built by `cargo test`): its numbers mean nothing.
+    pub const QUICK: Scale = Scale {
+        nstep: 500,
+        rounds: 1,
+        task_episodes: 2,
+        vision_episodes: 1,
+        release: false,
+    };
+
+    fn examples_dir(self, root: &Path) -> std::path::PathBuf {
+        root.join("target")
+            .join(if self.release { "release" } else { "debug" })
+            .join("examples")
+    }
+}
+
+/// The scalar keys of the JSON report (beside `per_task` and `gl_renderer`).
+pub const KEYS: &[&str] = &[
+    "nstep",
+    "rounds",
+    "c_steps_per_s",
+    "rust_steps_per_s",
+    "step_ratio_vs_c",
+    "snapshot_restore_us",
+    "copydata_us",
+    "render_fps_128",
+    "cpus",
+    "render_fps_task_128",
+    "render_fps_task_128_depth_seg",
+    "render_fps_task_128_default_tessellation",
+    "localize_per_s",
+    "vision_steps_per_s",
+    "state_steps_per_s",
+];
+
+/// The keys of each task's entry in `per_task`.
+pub const TASK_KEYS: &[&str] = &[
+    "env_steps_per_s",
+    "c_steps_per_s",
+    "env_vs_raw",
+    "episode_ms",
+];
+
+fn testspeed_steps_per_s(scene: &Path, scale: Scale) -> Result<f64> {
     // ctrlnoise 0: passive dynamics from qpos0, the same rollout as bench_core. stdin is the
     // null device because 2.2.2 waits for Enter after a fatal error.
     let out = Command::new("mujoco-testspeed")
         .arg(scene)
-        .args([NSTEP.to_string(), "1".into(), "0".into()])
+        .args([scale.nstep.to_string(), "1".into(), "0".into()])
         .stdin(Stdio::null())
         .output()
         .context("cannot run mujoco-testspeed (package libmujoco-samples)")?;
@@ -33,9 +99,9 @@ fn testspeed_steps_per_s(scene: &Path) -> Result<f64> {
         .with_context(|| format!("cannot parse {value:?} from mujoco-testspeed"))
 }
 
-/// Runs the release example `name` with `args` and parses the JSON object it prints last.
-fn example_json(root: &Path, name: &str, args: &[&str]) -> Result<Value> {
-    let binary = root.join("target/release/examples").join(name);
+/// Runs the example `name` with `args` and parses the JSON object it prints last.
+fn example_json(root: &Path, scale: Scale, name: &str, args: &[&str]) -> Result<Value> {
+    let binary = scale.examples_dir(root).join(name);
     let out = Command::new(&binary)
         .args(args)
         .stderr(Stdio::inherit())
@@ -52,17 +118,23 @@ fn example_json(root: &Path, name: &str, args: &[&str]) -> Result<Value> {
     serde_json::from_str(last).with_context(|| format!("{name} printed {last:?}"))
 }
 
-fn bench_core(root: &Path, scene: &Path) -> Result<Value> {
+fn bench_core(root: &Path, scale: Scale, scene: &Path) -> Result<Value> {
     let scene = scene.to_string_lossy();
-    example_json(root, "bench_core", &[&scene, &NSTEP.to_string()])
+    example_json(
+        root,
+        scale,
+        "bench_core",
+        &[&scene, &scale.nstep.to_string()],
+    )
 }
 
 /// Per task: solver episodes through the env against bare `mj_step` on their recorded inputs
 /// (`tasks/examples/bench_tasks.rs`), and `mujoco-testspeed` on the task's scene file.
-fn bench_tasks(root: &Path) -> Result<Value> {
+fn bench_tasks(root: &Path, scale: Scale) -> Result<Value> {
     let mut runs = Vec::new();
-    for _ in 0..ROUNDS {
-        runs.push(example_json(root, "bench_tasks", &["20"])?);
+    let episodes = scale.task_episodes.to_string();
+    for _ in 0..scale.rounds {
+        runs.push(example_json(root, scale, "bench_tasks", &[&episodes])?);
     }
     let tasks: Vec<String> = runs[0]
         .as_object()
@@ -71,14 +143,6 @@ fn bench_tasks(root: &Path) -> Result<Value> {
         .cloned()
         .collect();
     let mut out = serde_json::Map::new();
-    for key in [
-        "env_steps_per_s",
-        "c_steps_per_s",
-        "env_vs_raw",
-        "episode_ms",
-    ] {
-        out.insert(key.to_string(), json!({}));
-    }
     for task in &tasks {
         let field = |k: &str| -> Result<f64> {
             Ok(median(
@@ -95,14 +159,20 @@ fn bench_tasks(root: &Path) -> Result<Value> {
             .as_str()
             .with_context(|| format!("{task} lacks scene"))?;
         let c = median(
-            (0..ROUNDS)
-                .map(|_| testspeed_steps_per_s(&root.join(scene)))
+            (0..scale.rounds)
+                .map(|_| testspeed_steps_per_s(&root.join(scene), scale))
                 .collect::<Result<Vec<_>>>()?,
         );
-        out["env_steps_per_s"][task] = json!(field("env_steps_per_s")?);
-        out["c_steps_per_s"][task] = json!(c);
-        out["env_vs_raw"][task] = json!(field("env_vs_raw")?);
-        out["episode_ms"][task] = json!(field("episode_ms")?);
+        out.insert(
+            task.clone(),
+            json!({
+                "scene": scene,
+                "env_steps_per_s": field("env_steps_per_s")?,
+                "c_steps_per_s": c,
+                "env_vs_raw": field("env_vs_raw")?,
+                "episode_ms": field("episode_ms")?,
+            }),
+        );
     }
     Ok(Value::Object(out))
 }
@@ -110,10 +180,11 @@ fn bench_tasks(root: &Path) -> Result<Value> {
 /// The vision stack on StackCube's base camera (`eval/examples/bench_vision.rs`): render
 /// rates, localization, and control steps per second perceiving from renders against the
 /// projected-pixel perception, medians over the rounds.
-fn bench_vision(root: &Path) -> Result<Value> {
+fn bench_vision(root: &Path, scale: Scale) -> Result<Value> {
     let mut runs = Vec::new();
-    for _ in 0..ROUNDS {
-        runs.push(example_json(root, "bench_vision", &[])?);
+    let episodes = scale.vision_episodes.to_string();
+    for _ in 0..scale.rounds {
+        runs.push(example_json(root, scale, "bench_vision", &[&episodes])?);
     }
     let mut out = serde_json::Map::new();
     for key in runs[0]
@@ -139,41 +210,53 @@ fn median(mut xs: Vec<f64>) -> f64 {
     xs[xs.len() / 2]
 }
 
-pub fn run(root: &Path, json_out: bool) -> Result<()> {
-    crate::process::cargo(&[
-        "build",
-        "--release",
-        "--quiet",
-        "-p",
-        "mujoco",
-        "--example",
-        "bench_core",
-    ])?;
-    crate::process::cargo(&[
-        "build",
-        "--release",
-        "--quiet",
-        "-p",
-        "tasks",
-        "--example",
-        "bench_tasks",
-    ])?;
-    crate::process::cargo(&[
-        "build",
-        "--release",
-        "--quiet",
-        "-p",
-        "eval",
-        "--example",
-        "bench_vision",
-    ])?;
+/// Every key of [`KEYS`] a finite number, and every task in `per_task` (`bench_tasks` runs
+/// every registered task, or fails) with every key of [`TASK_KEYS`] finite.
+pub fn check_report(report: &Value) -> Result<()> {
+    let finite = |v: &Value, what: &str| -> Result<()> {
+        match v.as_f64() {
+            Some(x) if x.is_finite() => Ok(()),
+            _ => bail!("the bench report's {what} is {v}, not a finite number"),
+        }
+    };
+    for key in KEYS {
+        finite(&report[key], key)?;
+    }
+    let tasks = report["per_task"]
+        .as_object()
+        .filter(|t| !t.is_empty())
+        .context("the bench report has no per_task entries")?;
+    for task in tasks.keys() {
+        for key in TASK_KEYS {
+            finite(
+                &report["per_task"][task][key],
+                &format!("per_task.{task}.{key}"),
+            )?;
+        }
+    }
+    Ok(())
+}
+
+pub fn run(root: &Path, json_out: bool, scale: Scale) -> Result<()> {
+    for (package, example) in [
+        ("mujoco", "bench_core"),
+        ("tasks", "bench_tasks"),
+        ("eval", "bench_vision"),
+    ] {
+        let mut args = vec!["build", "--quiet", "-p", package, "--example", example];
+        if scale.release {
+            args.push("--release");
+        }
+        crate::process::cargo(&args)?;
+    }
     let scene = root.join(SCENE);
     let (mut c, mut rust, mut restore, mut copy, mut fps) =
         (vec![], vec![], vec![], vec![], vec![]);
     let mut gl = String::new();
-    for round in 0..ROUNDS {
-        c.push(testspeed_steps_per_s(&scene)?);
-        let r = bench_core(root, &scene)?;
+    let rounds = scale.rounds;
+    for round in 0..rounds {
+        c.push(testspeed_steps_per_s(&scene, scale)?);
+        let r = bench_core(root, scale, &scene)?;
         let get = |k: &str| {
             r[k].as_f64()
                 .with_context(|| format!("bench_core JSON lacks {k}"))
@@ -184,18 +267,18 @@ pub fn run(root: &Path, json_out: bool) -> Result<()> {
         fps.push(get("render_fps_128")?);
         gl = r["gl_renderer"].as_str().unwrap_or("").to_string();
         eprintln!(
-            "bench round {}/{ROUNDS}: C {:.0} steps/s, Rust {:.0} steps/s",
+            "bench round {}/{rounds}: C {:.0} steps/s, Rust {:.0} steps/s",
             round + 1,
             c[round],
             rust[round]
         );
     }
     let (c, rust) = (median(c), median(rust));
-    let per_task = bench_tasks(root)?;
+    let per_task = bench_tasks(root, scale)?;
     let mut result = json!({
         "scene": SCENE,
-        "nstep": NSTEP,
-        "rounds": ROUNDS,
+        "nstep": scale.nstep,
+        "rounds": rounds,
         "c_steps_per_s": c,
         "rust_steps_per_s": rust,
         "step_ratio_vs_c": rust / c,
@@ -205,13 +288,12 @@ pub fn run(root: &Path, json_out: bool) -> Result<()> {
         "gl_renderer": gl,
         "cpus": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
     });
-    for (key, per) in per_task.as_object().expect("built as an object") {
-        result[key] = per.clone();
-    }
-    let vision = bench_vision(root)?;
+    result["per_task"] = per_task.clone();
+    let vision = bench_vision(root, scale)?;
     for (key, value) in vision.as_object().expect("built as an object") {
         result[key] = value.clone();
     }
+    check_report(&result)?;
     if !json_out {
         #[allow(
             clippy::print_stdout,
@@ -245,19 +327,14 @@ pub fn run(root: &Path, json_out: bool) -> Result<()> {
                 "| task | env control steps/s | mujoco-testspeed steps/s | env vs raw mj_step | episode ms |"
             );
             println!("|---|---|---|---|---|");
-            for task in per_task["env_steps_per_s"]
-                .as_object()
-                .expect("object")
-                .keys()
-            {
+            for (task, t) in per_task.as_object().expect("built as an object") {
+                let num = |k: &str| t[k].as_f64().unwrap_or(f64::NAN);
                 println!(
                     "| {task} | {:.0} | {:.0} | {:.3} | {:.1} |",
-                    per_task["env_steps_per_s"][task]
-                        .as_f64()
-                        .unwrap_or(f64::NAN),
-                    per_task["c_steps_per_s"][task].as_f64().unwrap_or(f64::NAN),
-                    per_task["env_vs_raw"][task].as_f64().unwrap_or(f64::NAN),
-                    per_task["episode_ms"][task].as_f64().unwrap_or(f64::NAN),
+                    num("env_steps_per_s"),
+                    num("c_steps_per_s"),
+                    num("env_vs_raw"),
+                    num("episode_ms"),
                 );
             }
         }

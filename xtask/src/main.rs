@@ -4,7 +4,8 @@
 //! - `reproduce`: checks (and as root installs) the system packages, builds, regenerates the
 //!   results under `results/`.
 //! - `test`: the same setup, then the whole test suite.
-//! - `bench [--json]`: performance against the C baseline (DESIGN §9).
+//! - `bench [--json] [--quick]`: performance against the C baseline (DESIGN §9); `--quick`
+//!   checks that every measurement runs and reports every key (`test` runs it).
 //! - `deps`: only the system-package check.
 //! - `bench-slurm`: the Slurm backend's overhead against the local one.
 //! - `slurm-up`, `slurm-down`, `slurm-status`: a real one-node Slurm on this machine
@@ -67,6 +68,10 @@ enum Cmd {
         /// Print one JSON object on the last line.
         #[arg(long)]
         json: bool,
+        /// Only check that every measurement runs and reports every key, with a few steps
+        /// and the test build (what `cargo xtask test` runs; the numbers mean nothing).
+        #[arg(long)]
+        quick: bool,
     },
     /// Check the system packages the build needs (and install them as root).
     Deps,
@@ -107,8 +112,11 @@ fn main() -> Result<()> {
                 &[("CSA_REQUIRE_SLURM", "1"), ("SLURM_CONF", conf.as_str())],
             );
             let stopped = if was_up { Ok(()) } else { slurm(&root, "down") };
+            // The README's bench, in its quick mode on the examples the tests just built.
+            let benched = bench::run(&root, false, bench::Scale::QUICK);
             tested?;
-            stopped
+            stopped?;
+            benched
         }
         Cmd::SlurmUp => {
             packages::ensure_slurm()?;
@@ -130,9 +138,14 @@ fn main() -> Result<()> {
             packages::ensure()?;
             reproduce(&root, &args)
         }
-        Cmd::Bench { json } => {
+        Cmd::Bench { json, quick } => {
             packages::ensure()?;
-            bench::run(&root, json)
+            let scale = if quick {
+                bench::Scale::QUICK
+            } else {
+                bench::Scale::FULL
+            };
+            bench::run(&root, json, scale)
         }
     }
 }
