@@ -90,6 +90,28 @@ pub struct PaperNumbers {
     pub notes: String,
 }
 
+impl PaperNumbers {
+    /// A protocol the paper does not report (a config without `[paper]`): listed after the
+    /// paper's protocols, with no paper numbers beside ours.
+    pub fn not_in_paper() -> PaperNumbers {
+        PaperNumbers {
+            order: u32::MAX,
+            n_seeds: 0,
+            arms: BTreeMap::new(),
+            notes: "Not in the paper.".into(),
+        }
+    }
+
+    /// "N in the paper", or that the paper does not report it.
+    pub fn seeds_phrase(&self) -> String {
+        if self.order == u32::MAX {
+            "not in the paper".into()
+        } else {
+            format!("{} in the paper", self.n_seeds)
+        }
+    }
+}
+
 /// A sweep a config declares (its `[[sweeps]]` array): what `csa sweep --planned` and
 /// `cargo xtask reproduce` run and the kind's document reports. Like `[paper]`, it is not
 /// part of the resolved config: it does not change the protocol's own results.

@@ -537,6 +537,25 @@ mod tests {
     }
 
     #[test]
+    fn a_config_without_a_paper_table_loads_and_is_listed_after_the_papers() {
+        let path = shipped("push-residual.toml");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let start = text.find("[paper]").unwrap();
+        let end = text.find("[shift]").unwrap();
+        let without = format!("{}{}", &text[..start], &text[end..]);
+        let p = Protocol::from_toml(&without, &path).unwrap();
+        assert_eq!(p.paper, PaperNumbers::not_in_paper());
+        let with = Protocol::from_toml(&text, &path).unwrap();
+        assert!(with.paper.order < p.paper.order);
+        assert_eq!(p.paper.seeds_phrase(), "not in the paper");
+        assert_eq!(with.paper.seeds_phrase(), "9 in the paper");
+        assert_eq!(
+            resolved_config(&p).unwrap(),
+            resolved_config(&with).unwrap()
+        );
+    }
+
+    #[test]
     fn an_unknown_kind_or_field_is_an_error_naming_it() {
         let path = shipped("stack-residual.toml");
         let text = std::fs::read_to_string(&path).unwrap();

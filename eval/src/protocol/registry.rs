@@ -91,29 +91,26 @@ impl Protocol {
             field: source.field().unwrap_or("(table)").to_string(),
             source,
         })?;
-        let paper: PaperTable = table
-            .remove("paper")
-            .ok_or_else(|| {
-                bad(
-                    "paper",
-                    "missing: the paper's numbers for this protocol (order, n_seeds, arms, notes)"
-                        .into(),
-                )
-            })?
-            .try_into()
-            .map_err(syntax("paper"))?;
-        let mut arms = BTreeMap::new();
-        for (key, value) in paper.arms {
-            let arm: ArmKind = key.parse().map_err(|e: csa_core::CsaError| {
-                bad(&format!("paper.arms.{key}"), e.to_string())
-            })?;
-            arms.insert(arm, value);
-        }
-        let paper = PaperNumbers {
-            order: paper.order,
-            n_seeds: paper.n_seeds,
-            arms,
-            notes: paper.notes,
+        // `[paper]` is optional: a protocol the paper does not have is listed after those it
+        // has, with no paper column.
+        let paper = match table.remove("paper") {
+            None => PaperNumbers::not_in_paper(),
+            Some(value) => {
+                let paper: PaperTable = value.try_into().map_err(syntax("paper"))?;
+                let mut arms = BTreeMap::new();
+                for (key, value) in paper.arms {
+                    let arm: ArmKind = key.parse().map_err(|e: csa_core::CsaError| {
+                        bad(&format!("paper.arms.{key}"), e.to_string())
+                    })?;
+                    arms.insert(arm, value);
+                }
+                PaperNumbers {
+                    order: paper.order,
+                    n_seeds: paper.n_seeds,
+                    arms,
+                    notes: paper.notes,
+                }
+            }
         };
         let sweep_tables: Vec<SweepTable> = match table.remove("sweeps") {
             Some(v) => v.try_into().map_err(syntax("sweeps"))?,

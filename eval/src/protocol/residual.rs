@@ -1197,8 +1197,9 @@ pub(super) fn arm_table(summary: &Summary, protocol: &Protocol) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "\n### Held-out mixes ({} seeds here, {} in the paper)\n",
-        summary.n_seeds, paper.n_seeds
+        "\n### Held-out mixes ({} seeds here, {})\n",
+        summary.n_seeds,
+        paper.seeds_phrase()
     );
     let _ = writeln!(
         out,
