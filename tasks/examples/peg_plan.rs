@@ -24,12 +24,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let limits = match std::env::var("PEG_LIMITS") {
         Ok(v) => {
             let parts: Vec<f64> = v.split(',').map(str::parse).collect::<Result<_, _>>()?;
-            tasks::solver::Limits {
+            tasks::Limits {
                 velocity: parts[0],
                 acceleration: parts[1],
             }
         }
-        Err(_) => tasks::solver::Limits::default(),
+        Err(_) => tasks::Limits::default(),
     };
     let name = "PegInsertionSide-v1";
     let budget = task_entry(name)?.solver_budget;

@@ -104,6 +104,8 @@ fn package_name(member: &str) -> String {
 /// DESIGN §2's table: which crates of ours each folder may depend on.
 #[test]
 fn every_manifest_keeps_the_dependency_rules_of_design_section_2() {
+    // The binaries (`csa`, `xtask`) sit on top; the libraries keep only library
+    // dependencies (no clap, anyhow or tracing-subscriber, checked below).
     let may: &[(&str, &[&str])] = &[
         ("mujoco-sys", &[]),
         ("mujoco", &["mujoco-sys"]),
@@ -116,6 +118,7 @@ fn every_manifest_keeps_the_dependency_rules_of_design_section_2() {
             "tests",
             &["mujoco", "csa-core", "tasks", "vision", "models", "eval"],
         ),
+        ("csa", &["csa-core", "tasks", "eval"]),
         ("xtask", &[]),
     ];
     let listed: BTreeSet<&str> = may.iter().map(|(m, _)| *m).collect();
@@ -137,6 +140,21 @@ fn every_manifest_keeps_the_dependency_rules_of_design_section_2() {
             assert!(
                 !deps.contains("mujoco-sys"),
                 "{member} uses mujoco-sys; only mujoco may"
+            );
+        }
+    }
+    // Command-line crates belong to the binaries (indicatif is not among them: `models`
+    // draws its training bar itself).
+    for member in members() {
+        if member == "xtask" || member == "csa" {
+            continue;
+        }
+        let (_, all) = our_dependencies(&member);
+        for dep in ["clap", "anyhow", "tracing-subscriber"] {
+            assert!(
+                !all.contains(dep),
+                "{member}/Cargo.toml depends on {dep}, a command-line crate: only the csa and \
+                 xtask binaries may"
             );
         }
     }
@@ -254,16 +272,14 @@ fn csa_core_has_no_file_io_or_ffi() {
 /// own error types.
 #[test]
 fn libraries_do_not_use_anyhow() {
+    // The binaries (xtask, csa) may; every other member is a library.
     for member in members() {
-        if member == "xtask" {
+        if member == "xtask" || member == "csa" {
             continue;
         }
         let mut files = Vec::new();
         rust_files(&root().join(&member).join("src"), &mut files);
         for file in files {
-            if file.components().any(|c| c.as_os_str() == "bin") {
-                continue;
-            }
             let code = code_of(&std::fs::read_to_string(&file).unwrap());
             assert!(
                 !words(&code).contains("anyhow"),
@@ -516,33 +532,28 @@ impl Resolver<'_> {
             }
         }
         // An item: where `at` binds it, if it does not define it itself.
-        if let (Some(name), Some(b)) = (rest.first(), self.bindings.get(&at)) {
-            if !b.defined.contains(*name) {
-                if let Some((_, path)) = b.uses.iter().find(|(alias, _)| alias == name) {
-                    if let Some(target) = self.resolve(
-                        &at,
-                        &[path.as_str()]
-                            .iter()
-                            .flat_map(|p| p.split("::"))
-                            .map(str::trim)
-                            .collect::<Vec<_>>(),
-                        depth + 1,
-                    ) {
-                        return Some(target);
-                    }
-                }
-                for glob in &b.globs {
-                    let mut g: Vec<&str> = glob.split("::").map(str::trim).collect();
-                    g.push(name);
-                    if let Some(target) = self.resolve(&at, &g, depth + 1) {
-                        if self
-                            .bindings
-                            .get(&target)
-                            .is_some_and(|t| t.defined.contains(*name))
-                        {
-                            return Some(target);
-                        }
-                    }
+        if let (Some(name), Some(b)) = (rest.first(), self.bindings.get(&at))
+            && !b.defined.contains(*name)
+        {
+            if let Some((_, path)) = b.uses.iter().find(|(alias, _)| alias == name)
+                && let Some(target) = self.resolve(
+                    &at,
+                    &path.split("::").map(str::trim).collect::<Vec<_>>(),
+                    depth + 1,
+                )
+            {
+                return Some(target);
+            }
+            for glob in &b.globs {
+                let mut g: Vec<&str> = glob.split("::").map(str::trim).collect();
+                g.push(name);
+                if let Some(target) = self.resolve(&at, &g, depth + 1)
+                    && self
+                        .bindings
+                        .get(&target)
+                        .is_some_and(|t| t.defined.contains(*name))
+                {
+                    return Some(target);
                 }
             }
         }

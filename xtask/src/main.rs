@@ -39,9 +39,9 @@ struct ReproduceArgs {
     /// Only this protocol (e.g. stack-residual); default: all of them.
     #[arg(long)]
     protocol: Option<String>,
-    /// Override each protocol's seed count.
-    #[arg(long)]
-    seeds: Option<usize>,
+    /// Override each protocol's seed count (`csa run --n-seeds`).
+    #[arg(long = "n-seeds")]
+    n_seeds: Option<usize>,
     /// A small smoke run (2 seeds, 1 episode per arm and mix) into results/<protocol>/quick/.
     #[arg(long)]
     quick: bool,
@@ -128,7 +128,7 @@ fn main() -> Result<()> {
             packages::ensure()?;
             packages::ensure_slurm()?;
             slurm(&root, "up")?;
-            cargo(&["build", "--release", "-p", "eval", "--bin", "csa"])?;
+            cargo(&["build", "--release", "-p", "csa"])?;
             run(Command::new("bash")
                 .arg(root.join("xtask/bench_slurm.sh"))
                 .arg(root.join("target/release/csa"))
@@ -151,7 +151,7 @@ fn main() -> Result<()> {
 }
 
 fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
-    cargo(&["build", "--release", "-p", "eval", "--bin", "csa"])?;
+    cargo(&["build", "--release", "-p", "csa"])?;
     cargo(&["build", "--release", "-p", "mujoco", "--example", "smoke"])?;
     let frame = root.join("results/smoke/frame.png");
     run(Command::new(root.join("target/release/examples/smoke")).arg(&frame))?;
@@ -181,8 +181,8 @@ fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
     for (_, config, sweeps) in chosen {
         let mut command = Command::new(&csa);
         command.arg("run").arg("--config").arg(config);
-        if let Some(n) = args.seeds {
-            command.arg("--seeds").arg(n.to_string());
+        if let Some(n) = args.n_seeds {
+            command.arg("--n-seeds").arg(n.to_string());
         }
         if let Some(n) = args.threads {
             command.arg("--threads").arg(n.to_string());

@@ -257,7 +257,7 @@ pub fn run_local(
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum WorkSpec {
-    /// `csa run --config C [--quick] [--seeds N]`.
+    /// `csa run --config C [--quick] [--n-seeds N]`.
     Run {
         config: PathBuf,
         quick: bool,

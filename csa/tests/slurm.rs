@@ -84,7 +84,15 @@ fn sweep_in(cwd: &Path, config: &Path, results: &Path, extra: &[&str]) -> Output
     out
 }
 
-const SLURM_WAIT: [&str; 5] = ["--backend", "slurm", "--wait", "--wait-timeout", "900"];
+const SLURM_WAIT: [&str; 7] = [
+    "--backend",
+    "slurm",
+    "--wait",
+    "--wait-timeout",
+    "900",
+    "--poll-interval",
+    "1",
+];
 
 fn sweep_dir(results: &Path) -> PathBuf {
     results.join("stack-residual/sweep-dynamics.actuator_gain-singles")

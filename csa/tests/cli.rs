@@ -1,6 +1,7 @@
 //! Runs the built `csa` binary: `solve --json` prints the fixed report keys on its last line,
-//! `rollout` writes a GIF, a strip and a trajectory with one entry per step, and a bad
-//! `--seeds` fails naming the flag.
+//! `rollout` writes a GIF, a strip and a trajectory with one entry per step, a bad
+//! `--seeds` fails naming the flag, a count of seeds is `--n-seeds`, the Slurm internals are
+//! hidden from the help, and progress reaches a stderr that is not a terminal.
 
 use std::path::PathBuf;
 use std::process::{Command, Output};
@@ -58,6 +59,54 @@ fn solve_rejects_an_empty_seed_range_naming_the_flag() {
     let stderr = text(&out.stderr);
     assert!(stderr.contains("--seeds"), "stderr: {stderr}");
     assert!(stderr.contains("A..B"), "stderr: {stderr}");
+}
+
+#[test]
+fn a_count_of_seeds_is_n_seeds_and_seeds_always_names_seeds() {
+    let help = text(&csa(&["run", "--help"]).stdout);
+    assert!(help.contains("--n-seeds"), "{help}");
+    assert!(!help.contains("--seeds "), "{help}");
+    // `--seeds` means a set of seeds wherever it is accepted.
+    for command in ["solve", "calibrate", "sweep"] {
+        let help = text(&csa(&[command, "--help"]).stdout);
+        assert!(help.contains("--seeds"), "{command}: {help}");
+        assert!(!help.contains("--n-seeds"), "{command}: {help}");
+    }
+    let out = csa(&["run", "--config", "configs/push-residual.toml", "--seeds", "1"]);
+    assert!(!out.status.success());
+    let stderr = text(&out.stderr);
+    assert!(stderr.contains("--seeds"), "stderr: {stderr}");
+}
+
+#[test]
+fn the_slurm_internals_are_hidden_from_the_help_but_still_run() {
+    let help = text(&csa(&["--help"]).stdout);
+    for shown in ["run", "sweep", "status", "solve"] {
+        assert!(help.contains(&format!("  {shown} ")), "{shown} missing: {help}");
+    }
+    for hidden in ["unit", "merge"] {
+        assert!(!help.contains(&format!("  {hidden} ")), "{hidden} shown: {help}");
+        let out = csa(&[hidden, "--help"]);
+        assert!(out.status.success(), "{hidden} --help: {}", text(&out.stderr));
+        assert!(text(&out.stdout).contains("--submission"));
+    }
+    let run = text(&csa(&["run", "--help"]).stdout);
+    assert!(run.contains("Examples:"), "{run}");
+}
+
+/// The test's stderr is a pipe, as in a Slurm log or under `nohup`: progress comes as plain
+/// lines, each tenth of the work, and the last says it all ran.
+#[test]
+fn progress_reaches_a_stderr_that_is_not_a_terminal() {
+    let out = csa(&["solve", "--task", "PushCube-v1", "--seeds", "0..4", "--json"]);
+    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let stderr = text(&out.stderr);
+    let lines: Vec<&str> = stderr.lines().filter(|l| l.contains(" seeds (")).collect();
+    assert_eq!(lines.len(), 4, "one line per seed of 4: {stderr}");
+    assert!(
+        lines[3].starts_with("PushCube-v1 pd_ee_delta_pose: 4/4 seeds"),
+        "{stderr}"
+    );
 }
 
 #[test]

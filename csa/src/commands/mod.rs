@@ -1,0 +1,13 @@
+//! One module per command: its flags and its handler, `run`.
+
+pub mod calibrate;
+pub mod conformance;
+pub mod docs;
+pub mod list;
+pub mod merge;
+pub mod rollout;
+pub mod run;
+pub mod solve;
+pub mod status;
+pub mod sweep;
+pub mod unit;
