@@ -26,7 +26,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let seed: u64 = args[1].parse()?;
     let scene = protocol.load_scene()?;
     let task = &protocol.common.task;
-    let (resolved, fits) = eval::protocol::residual::seed_fits(&protocol, seed)?;
+    let (resolved, fits) = eval::protocol::pipeline::seed_fits(&protocol, seed)?;
     println!(
         "{task} seed {seed}: delay {:?}, ridge {:e}, mix {}",
         fits.delay, fits.dynamics_choice.ridge, fits.dynamics_choice.mix

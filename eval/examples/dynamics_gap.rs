@@ -40,7 +40,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .with_value("dynamics.joint_damping", damping)?;
     let scene = protocol.load_scene()?;
     let task = &protocol.common.task;
-    let (resolved, fits) = eval::protocol::residual::seed_fits(&protocol, seed)?;
+    let (resolved, fits) = eval::protocol::pipeline::seed_fits(&protocol, seed)?;
     let corrector = csa_core::arms::single(&fits, Factor::Dynamics)?
         .correction
         .dynamics

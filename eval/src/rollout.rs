@@ -531,7 +531,7 @@ pub fn deployed_rollout(
     arms: &[csa_core::ArmKind],
     on_arm: &mut dyn FnMut(csa_core::ArmKind),
 ) -> Result<DeployedRecording, EvalError> {
-    let mut deployed = crate::protocol::residual::deployed_arms(protocol, seed, mask, arms)?;
+    let mut deployed = crate::protocol::deployed::deployed_arms(protocol, seed, mask, arms)?;
     let episode_seed = *deployed.episodes.get(episode).ok_or_else(|| {
         protocol.bad(
             "episode",

@@ -810,3 +810,20 @@ fn the_cycle_check_finds_circles_through_a_re_export_and_an_inline_path() {
         "{graph:?}"
     );
 }
+
+/// `docs/ADDING_A_KIND.md` quotes the worked example that `cargo test` compiles
+/// (`eval/examples/adding_a_kind.rs`, between its `example:start` and `example:end` lines).
+#[test]
+fn the_kind_guide_quotes_the_compiled_example_exactly() {
+    let example = std::fs::read_to_string(root().join("eval/examples/adding_a_kind.rs")).unwrap();
+    let start =
+        example.find("// example:start\n").expect("start marker") + "// example:start\n".len();
+    let end = example.find("// example:end").expect("end marker");
+    let module = &example[start..end];
+    let guide = std::fs::read_to_string(root().join("docs/ADDING_A_KIND.md")).unwrap();
+    assert!(
+        guide.contains(&format!("```rust\n{module}```")),
+        "docs/ADDING_A_KIND.md does not quote eval/examples/adding_a_kind.rs's module; copy it \
+         between the markers into the guide's rust block"
+    );
+}

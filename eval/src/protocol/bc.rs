@@ -19,7 +19,9 @@ use models::{Architecture, Policy, TrainConfig};
 use serde::{Deserialize, Serialize};
 
 use super::config::ResidualConfig;
-use super::residual::{Fitted, Perceive, arm_table, calibration_part, validate_probes};
+use super::doc_parts::{arm_table, calibration_part};
+use super::pipeline::{Fitted, Perceive};
+use super::probes::validate_probes;
 use super::streams::{Purpose, episode_seeds};
 use super::vision::validate_rendered;
 use super::{Kind, KindDoc, KindSettings, Protocol};
@@ -490,91 +492,7 @@ pub(super) fn overview(protocols: &[(&Protocol, Option<&Summary>)]) -> String {
 
 /// Why ours differ from the paper, and what the runs cost; every number in it was printed by
 /// the command it names.
-const DIFFERENCES: &str = "\
-## Where ours differ from the paper, and why we think so
-
-- **Non-compositional arms are lower** (0.00 on every BC protocol but `bc-nophase`, against \
-the paper's 0.33). As in the residual protocols, our calibration rule makes every single hurt on \
-its own, so each held-out mix holds at least two factors that each break the controller, and no \
-single inverse or average fixes both.
-- **The fair adaptations fail outright** (pooled train-singles 0.02, single-head average 0.00; \
-the paper ≤ 0.33), with the source policy's own recipe (200 episodes per single, the same \
-execution noise). Each single's demonstrations ask for a different map from the shifted \
-observation to the shifted command (the cube seen 5 cm off, translations turned by 90°, a \
-sagging arm), and a policy that cannot tell the deployments apart averages them; on a mix it \
-meets two shifts at once that no single's data showed together.
-- **The target-mix finetune is far higher** (0.93 against the paper's 0.33), near compose and \
-the oracle: 200 oracle-corrected episodes on the mix itself and at most 100 epochs from the \
-source weights teach the policy the mix directly. That is what an upper bound that uses \
-held-out labels should do; it is not deployable under the claim and is not a baseline of the \
-decision. (Its first run, with 40 noise-free episodes per deployment, gave 0.51.)
-- **`bc-nophase` is bounded by its policy, not by CSA**: its own source success is 0.56, and \
-compose (0.58) matches the oracle (0.56), so composition recovers what the policy can do at all \
-(the paper: 0.67 vs 0.11). The demonstrations' execution noise (0.1) was chosen on `bc-thin`'s \
-single-factor table and kept for every BC protocol; without it the no-phase policy solved the \
-source 1.00 over 50 episodes (`cargo run --release -p eval --example bc_source -- thin \
-nophase 200 50`), so the noise that makes the scaffolded policy robust to the singles costs the \
-unscaffolded one, which has to infer the phase from the state alone.
-- **`bc-vision` is far above the paper** (0.97 against 0.56): our localization under \
-composition is 0.25 cm for the cube and 0.44 cm for the goal (the renderer's exact depth and \
-fits that know the cube's size and the marker's radius; see `docs/CSA_PICKCUBE_L1_FROZEN.md`), \
-so the state the policy was trained on and the state vision gives it hardly differ.
-- **The phase rule agrees with the FSM on 0.74 of the demonstration steps** (0.77 without \
-noise). Most disagreements are the FSM's four waiting steps while the gripper closes (the rule \
-already says lift) and the approach steps where the FSM is still turning to the grasp yaw (the \
-rule ignores orientation); `eval/tests/bc.rs` prints the confusion.
-- Physics and controllers are ours on MuJoCo 2.2.2, not ManiSkill on PhysX; the policies, \
-demonstrations and their counts are ours (the paper does not state its own).
-- **The Peg rows: the selected mix is 1, not 0.** The dynamics fit chose mix 1 on every seed \
-of both (`peg-pose7`: mean ridge 7.8e-5, residual improvement ratio 0.92; `peg-joint8`: ridge \
-1e-4 to 1e-2, ratio 0.96–1.00): our dynamics single is a drive-gain error, which the one-step \
-residual corrects, so the replayed plan needs it. The paper forced mix = 0 for replay and \
-credits its Peg gain to the observation and policy operators. Their non-compositional arms are \
-0.00 against the paper's 0.33, for the reason given for the BC rows.
-- **The Peg rows' dynamics magnitude is smaller**: ×0.9875, against ×0.97–×0.98 in the \
-residual protocols. It was chosen on Peg's own singles, for each controller: in both the rule \
-holds from ×0.985 to ×0.99, and at ×0.98 the own inverse is 0.83 (pose7) and 0.71 (joint8). A \
-3 mm clearance asks more of the correction than a cube grasp does.
-- **`peg-joint8` works in joint space, with its own policy shift and probe noise.** The paper \
-says its Peg runs are joint-space residual CSA and gives no more. Ours: `z` is the arm's joint \
-positions, the gripper opening and the joint velocities times the control step; the policy \
-remap and the dynamics correction act on the seven joint targets (`eval::deploy::CommandSpace`). \
-A TCP rotation has no meaning on joint targets, so the policy shift is a miswiring instead: \
-joint 1 reversed and zero offsets of 0.1, −0.1, 0.1 rad on joints 2, 4, 6. The probe noise is \
-0.05 rad rather than 0.1: it was chosen on the dynamics single at ×0.9875, before the gain \
-sweep (own inverse 0.71 / 1.00 / 0.96 at 0.1 / 0.05 / 0.02 rad on seeds 0–5; \
-`results/peg-joint8/calibration/probe_noise.md`), since 0.1 rad on every joint moves the commanded TCP by 12 cm and the \
-global affine model's source error (8–60 mrad per entry of `z`) then drowns the gain's 1.25% \
-signal.
-- **Our Peg planner succeeds on every source seed**: 1.00 over seeds 0–99 and 0–299 in both \
-`pd_joint_pos` and `pd_ee_delta_pose`, within its budget of 200 control steps (0.62 / 0.60 \
-within ManiSkill's 100); ManiSkill's solution succeeds on about 0.75 \
-(mani-skill/ManiSkill#993). Three choices, each measured in `tasks/src/peg_insertion_side/` \
-and `tasks/assets/peg_insertion_side.xml`:
-  - each segment is planned from the state the last one reached;
-  - the insertion ends at the hole's centre rather than 5 cm past it, since success is \
-two-sided in depth;
-  - the peg's contacts have a time constant of 0.015 s rather than the scene's 0.01. At 0.01, \
-a grip on a body this heavy chatters, and the peg turns in the fingers.
-
-## What it costs (2 cores)
-
-- Training (`cargo bench -p models --bench policy`): a thin policy, 50 epochs on 7 240 \
-samples, 2.9 s, so a whole `bc-thin` training (at most 300 epochs) about 17 s. The deep policy \
-(208 903 parameters) took 208 s for its 120 epochs with other jobs running \
-(`cargo run --release -p eval --example bc_source -- deep`).
-- Inference per control step: thin 25 µs, deep 154 µs (same bench).
-- Protocol wall times (`csa run --config configs/<p>.toml --fresh --threads 2`, one after \
-another): `bc-thin` 190 s, `bc-nophase` 233 s, `bc-deep` 431 s, `bc-vision` 600 s (it renders and \
-localizes every step); `bc-adapt` 2032 s with the test suite running beside it (seven \
-trainings and six deployments' demonstrations per seed; 607 s alone with 40 episodes per \
-deployment).
-- `peg-pose7`: 220 s, `peg-joint8`: 292 s (`csa run --fresh --threads 2`). A Peg episode takes about 0.18 s on one \
-thread, for about 97 control steps, which is about 550 steps/s. ManiSkill's `env.step` runs \
-at 135 steps/s on these cores. The planner takes 0.4–0.5 ms per episode for its nine \
-segments (`cargo run --release -p tasks --example peg_plan -- pd_joint_pos 100`).
-
-";
+const DIFFERENCES: &str = include_str!("../../../docs/src/bc/differences.md");
 
 /// The document the BC kinds (and the other main-track upgrades) report in.
 pub(super) const MAINTRACK_DOC: &str = "CSA_MAINTRACK_UPGRADE.md";
@@ -622,47 +540,4 @@ pub(super) fn policy_text(
     )
 }
 
-pub(super) const PREAMBLE: &str = "\
-# Main-track upgrades: learned controllers under frozen CSA, and PegInsertionSide
-
-Generated by `cargo xtask reproduce` from `results/<protocol>/main/summary.json`; do not edit. \
-Every number in the *ours* columns is measured by this code on MuJoCo 2.2.2; the *paper* column \
-is the paper's (ManiSkill, PhysX; §V-E, Table V). Arms, statistics and the Go/No-Go rule are the \
-residual protocols' (`docs/CSA_RESIDUAL.md`).
-
-**The claim** (P3): a behaviour-cloning policy trained on source demonstrations only still needs \
-composed CSA corrections under held-out mixes, and fair non-algebraic adaptations do not close \
-the gap. The Peg rows (`peg-joint8`, `peg-pose7`) put the residual operators around a planner on the \
-orientation-heavy task instead: PegInsertionSide, with 3 mm of clearance; their sections say \
-how (the BC bullets below are about the BC protocols only).
-
-- **Policy** (`models::Policy`, candle on the CPU): an MLP from `eval::bc::input` to the \
-`pd_ee_delta_pose` command, clipped to [−1, 1]. The input is the perceived TCP position and \
-orientation (two rotation-matrix columns), the gripper opening, the cube's centre and its offset \
-from the TCP, the cube's yaw relative to the TCP's folded into a quarter turn, the goal and the \
-cube's offset to it (23 numbers); with the *phase scaffold* a one-hot of the phase follows (6 \
-numbers). Inputs and targets are standardized on the training split; weights start from a \
-seeded uniform draw; Adam on the mean squared error with a seeded shuffle; early stopping on a \
-10% validation split keeps the best epoch. Training is bit-identical at 1 and 2 threads \
-(`models/tests/policy.rs`).
-- **Phase rule**: the policy cannot read the FSM's internal state, so its phase input comes from \
-PickCube's `phase_rule` (tasks), the FSM's own transition tests on the perceived state without \
-its step counters: held (fingers closed past the open width, TCP within 2 cm of the cube) → \
-grasp while still closing below the lift height, lift after it, move above it (hold within 5 mm \
-of the goal); not held → grasp within 7 mm of the cube's centre, descend within 1.5 cm of its \
-vertical below the approach height plus 1.5 cm, else approach. Training and deployment both use \
-the rule.
-- **Demonstrations**: the scripted solver on the source deployment, episodes from their own \
-stream, the successful ones kept; each step's perceived state and the solver's command. With \
-`demo_noise` (0.1 in every BC protocol, chosen on `bc-thin`'s single-factor table) uniform \
-noise of that standard deviation is added to the motion entries the deployment executes, \
-while each step keeps the solver's noise-free command as its label (DART-style noise \
-injection: the demonstrations visit states a little off the solver's own path, which the \
-corrected closed loops reach).
-- **Frozen CSA**: the single-factor operators are fitted as in `pick-residual` before its \
-revision 6 (the dynamics in the command's coordinates, model ridge 1e-2; `docs/CSA_RESIDUAL.md`), \
-on probes along the scripted solver's trajectories, and not refitted for the policy; every arm \
-deploys its corrections around the policy in place of the FSM. The single-factor table is the \
-policy's under those operators.
-
-";
+pub(super) const PREAMBLE: &str = include_str!("../../../docs/src/bc/preamble.md");

@@ -30,9 +30,9 @@ use super::bc::{
     BcPolicyConfig, MAINTRACK_DOC, fitted_with, policy_text, record_policy, write_policy_for,
 };
 use super::config::ResidualConfig;
-use super::residual::{
-    Fitted, Perceive, arm_table, calibration_part, oracle_fit, success_rate, validate_probes,
-};
+use super::doc_parts::{arm_table, calibration_part};
+use super::pipeline::{Fitted, Perceive, oracle_fit, success_rate};
+use super::probes::validate_probes;
 use super::streams::{Purpose, episode_seeds};
 use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;

@@ -27,7 +27,9 @@ use csa_core::{ArmKind, Factor, Mask};
 use serde::{Deserialize, Serialize};
 
 use super::config::ResidualConfig;
-use super::residual::{Fitted, arm_table, calibration_part, success_rate, validate_probes};
+use super::doc_parts::{arm_table, calibration_part};
+use super::pipeline::{Fitted, success_rate};
+use super::probes::validate_probes;
 use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
 use crate::deploy::{open_loop_commands, record_source};
@@ -269,45 +271,7 @@ fn open_loop_bars(summary: &Summary) -> Vec<(String, f64, f64, f64)> {
 
 /// Why our numbers can differ from the paper's, and what the lead needs; every number in it
 /// was printed by the command it names.
-const DIFFERENCES: &str = "\
-## Where ours differ from the paper, and why we think so
-
-- **stack-delay: the delay-aware order is at the oracle, the Abelian ablation far below it** \
-(the paper: ordered 0.83 = oracle, Abelian 0.50, policy only 0.83). Our Abelian compose and \
-policy-only arms are lower because our delay single hurts more on its own (zero shot 0.15 over \
-the ten seeds, the paper's mixes kept more of the solver working), and our policy factor (a \
-quarter turn of every translation) leaves nothing to a controller that does not invert it. \
-The open-loop distance of policy × delay is 0.43 against the paper's 0.25: the command scale \
-and the remap differ, so only its being far from 0 carries over.
-- **The lead needs a model fitted where it predicts.** The probe-fitted source model is \
-enough for a residual (two models fitted on the same noisy probes, whose errors cancel), not \
-for a prediction: on StackCube seed 4 its one-step TCP error along source episodes is 3.8 mm \
-of 9.0 mm moved (at a ridge of 1e-6; the configs' 1e-2 is worse). The lead's model adds the source's response to the solver's own action at \
-every probe state and keeps only a definiteness ridge (`csa_core::identify::lead_model`); \
-with it the delay single's own inverse is 1.00 on every calibration seed, against 0.25 with \
-the probe-fitted model (`cargo run --release -p eval --example delay_lead -- \
-configs/stack-delay.toml SEED`). The led state also moves an object the gripper touches \
-with the TCP: without that, a lead that knew the future TCP exactly still lost one StackCube \
-episode in four on seeds 1 and 4, and with it none.
-- **stack-delay holds at one delay.** Its robustness sweep (below; `csa sweep --config \
-configs/stack-delay.toml --planned`, seeds 0–5): a delay of 1 does not hurt (zero shot 1.00), \
-2 meets the rule, and at 3 and 4 the delay hurts (0.12 / 0.08) but the lead restores only \
-0.79: a prediction through more steps in flight compounds the lead model's error.
-- **push-hard: NO-GO, and the reason is the lead** (the paper: Abelian 0.44, few-shot 0.67, \
-best non-compositional 0.22). PushCube's solver does not mind the delay: with the delay alone \
-(gain ×1) its zero shot is 16 of 16 episodes on seeds 0–3, and the lead breaks it (0 of 16): \
-at the start of a push the led TCP reaches the cube before it touches it, the cube is \
-not led, and the solver reads the TCP as past the cube and retreats \
-(`delay_lead -- CONFIG SEED` on push-hard's config with `actuator_gain = 1.0`). What \
-restores push-hard is the dynamics single's residual fitted on delay-aligned transitions, \
-without a lead: 0.97 on the dynamics single (`single_dyn_residual_only`) and 0.97 for the \
-Abelian compose on the held-out mixes, 0.95 for few-shot. The ordered arms and the oracle, \
-which all carry the lead, are at 0.00; the rule's ordered necessity fails, so the protocol \
-is NO-GO, and its calibration table shows the dynamics single's own inverse (residual with \
-lead) at 0.00. We report it as measured: on PushCube composition works without an order.
-- Physics and controllers are ours on MuJoCo 2.2.2, not ManiSkill on PhysX.
-
-";
+const DIFFERENCES: &str = include_str!("../../../docs/src/delay/differences.md");
 
 fn preamble() -> String {
     let mut out = format!(

@@ -29,7 +29,9 @@ use models::gate::LearnedGate;
 use serde::{Deserialize, Serialize};
 
 use super::config::ResidualConfig;
-use super::residual::{Fitted, arm_table, calibration_part, validate_probes};
+use super::doc_parts::{arm_table, calibration_part};
+use super::pipeline::Fitted;
+use super::probes::validate_probes;
 use super::streams::{Purpose, rng};
 use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;

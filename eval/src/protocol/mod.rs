@@ -17,6 +17,11 @@
 //! caller's rayon pool runs the seeds).
 
 pub mod config;
+pub mod deployed;
+mod doc_parts;
+pub mod extras;
+pub mod pipeline;
+mod probes;
 pub mod registry;
 pub mod streams;
 

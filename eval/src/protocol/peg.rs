@@ -1,6 +1,6 @@
 //! The Peg kind (DESIGN §6 `peg-joint8`, `peg-pose7`; paper §V-E, Table V): PegInsertionSide's
 //! planner-based solver (`tasks`' `PegSolver`) under the residual protocols' operators. The
-//! probes, fits, arms and decision are the residual kind's (`residual::Fitted`); the CSA hooks
+//! probes, fits, arms and decision are the residual kind's (`pipeline::Fitted`); the CSA hooks
 //! act on the replayed commands, in the space the controller commands
 //! (`deploy::CommandSpace`):
 //!
@@ -21,7 +21,7 @@ use csa_core::{ArmKind, DynamicsCoords, Mask};
 use serde::{Deserialize, Serialize};
 
 use super::config::ResidualConfig;
-use super::residual::validate_probes_in;
+use super::probes::validate_probes_in;
 use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
 use crate::deploy::CommandSpace;
@@ -120,7 +120,7 @@ impl Kind for Peg {
     }
 
     fn doc_section(&self, summary: &Summary, protocol: &Protocol, _: &PegConfig) -> String {
-        let mut out = super::residual::section(summary, protocol);
+        let mut out = super::doc_parts::section(summary, protocol);
         let controller = protocol.common.controller;
         let replay = match CommandSpace::of(controller, DynamicsCoords::Command) {
             CommandSpace::Joint => JOINT_REPLAY,
@@ -138,24 +138,13 @@ impl Kind for Peg {
 }
 
 /// What a Peg section says about the controller, whatever it replays in.
-const PEG_PLANNER: &str = "\
-The controller is PegInsertionSide's own planner (`tasks`' `PegSolver`: ManiSkill's waypoints, \
-straight TCP paths through our damped-least-squares IK, trapezoidal timing at 1 rad/s and \
-3 rad/s², three refinements of the pre-insert pose on the perceived peg).";
+const PEG_PLANNER: &str = include_str!("../../../docs/src/peg/peg_planner.md");
 
 /// How joint8 replays the plan.
-const JOINT_REPLAY: &str = "\
-It is replayed in `pd_joint_pos`: each step sends the planned joint targets and the gripper. The \
-operators work in joint space: `z` is the arm's joint positions, the gripper opening and the \
-joint velocities times the control step; the policy remap and the dynamics correction act on \
-the seven joint targets.";
+const JOINT_REPLAY: &str = include_str!("../../../docs/src/peg/joint_replay.md");
 
 /// How pose7 replays the plan.
-const TCP_REPLAY: &str = "\
-It is replayed in `pd_ee_delta_pose` by converting each step's planned joints to a TCP delta.";
+const TCP_REPLAY: &str = include_str!("../../../docs/src/peg/tcp_replay.md");
 
 /// Where the hooks reach the planner.
-const PEG_HOOKS: &str = "\
-The planner replans each segment from the state it perceives, so every CSA hook reaches it: the \
-observation inverse moves the perceived peg and hole, the policy inverse and the dynamics \
-correction act on each replayed command.";
+const PEG_HOOKS: &str = include_str!("../../../docs/src/peg/peg_hooks.md");

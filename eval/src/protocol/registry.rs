@@ -15,7 +15,7 @@ use crate::stats::MIN_BOOTSTRAP_RESAMPLES;
 
 /// Every registered kind, in the order `csa list` and the documents show them. A new kind
 /// is one line here.
-pub static KINDS: [&dyn ProtocolKind; 8] = [
+pub static KINDS: &[&dyn ProtocolKind] = &[
     &Registered(residual::Residual),
     &Registered(iga::Iga),
     &Registered(delay::Delay),

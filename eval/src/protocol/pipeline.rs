@@ -1,0 +1,401 @@
+//! The per-seed pipeline every kind built on the residual probes runs (DESIGN §4–§7): the
+//! seed's scene, sampled ShiftSpec and perception, the exact-reset probes along source
+//! solver trajectories, the single-factor fits, the singles' table, and per held-out mix the
+//! arms in closed loop, into the seed's result. A kind adds its hooks around it (its own
+//! per-mix arms, a controller, a perception); the few-shot estimate and the oracle are
+//! probed from their own streams.
+
+use std::cell::RefCell;
+use std::sync::Arc;
+
+use csa_core::arms::{self, Arm, OracleFit};
+use csa_core::identify::{
+    FewShotEstimate, estimate_coordinates, identify_oracle, identify_singles_per_stream,
+};
+use csa_core::{ArmKind, Correction, Deployment, Factor, Mask, ResolvedSpec, SingleFits};
+use mujoco::Model;
+use tasks::ShiftedEnv;
+
+use super::Protocol;
+use super::config::ResidualConfig;
+use super::extras::{localization_kept_key, localization_key, perception_extras};
+use super::streams::{Purpose, episode_seeds, rng};
+use crate::EvalError;
+use crate::deploy::{MakeController, Scripted, TaskProbes, run_episode_by};
+use crate::perception::{Perception, PerceptionStats, Sensing, StatePerception, VisionPerception};
+use crate::rules::{SingleScores, SinglesTable};
+use crate::summary::{SeedResult, record_singles};
+
+/// The probe and identification settings every kind's table carries.
+pub(super) fn settings(protocol: &Protocol) -> &ResidualConfig {
+    protocol.settings().residual()
+}
+
+/// One seed's shared work: the scene (loaded once), the sampled spec, the probes and the
+/// singles' fits. Kinds built on the residual protocols' probes (IGA) share it.
+pub(super) struct Fitted {
+    scene: Arc<Model>,
+    pub(super) resolved: ResolvedSpec,
+    /// How the controller perceives the objects in every closed loop of the seed.
+    pub(super) perception: Box<dyn Perception>,
+    /// The sensor cameras it reads and what for (none for the state perception).
+    pub(super) sensing: Option<Sensing>,
+    pub(super) probes: TaskProbes,
+    pub(super) fits: SingleFits,
+    pub(super) episodes: Vec<u64>,
+    /// What acts in every closed loop of the seed: the scripted solver, or a learned policy
+    /// (the BC kinds). The probes and fits always run the scripted solver.
+    pub(super) controller: Arc<dyn MakeController>,
+}
+
+/// The sampled ShiftSpec and the single-factor fits of one seed of a residual-probe
+/// protocol, exactly as its runs fit them (for diagnostics such as
+/// `eval/examples/dynamics_gap.rs`).
+pub fn seed_fits(protocol: &Protocol, seed: u64) -> Result<(ResolvedSpec, SingleFits), EvalError> {
+    let fitted = Fitted::new(protocol, seed)?;
+    Ok((fitted.resolved, fitted.fits))
+}
+
+/// A kind's own arms on one mix: given the singles' fits and a scorer that runs a correction
+/// on the mix's deployment and episodes, their successes.
+pub(super) type MoreArms<'a> = dyn FnMut(
+        &SingleFits,
+        &mut dyn FnMut(&Correction) -> Result<f64, EvalError>,
+    ) -> Result<Vec<(ArmKind, f64)>, EvalError>
+    + 'a;
+
+/// The perception a seed's closed loops use, and the matching observation probes.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) enum Perceive {
+    /// Projected pixels (the state protocols).
+    State,
+    /// Rendered frames, localized (the vision protocols), with these cameras.
+    Vision(Sensing),
+}
+
+impl Fitted {
+    pub(super) fn new(protocol: &Protocol, seed: u64) -> Result<Fitted, EvalError> {
+        Fitted::sensing(protocol, seed, Perceive::State)
+    }
+
+    /// [`Fitted::new`] with the given perception: with [`Perceive::Vision`] the observation
+    /// single is fitted on rendered frames and every closed loop localizes from renders.
+    pub(super) fn sensing(
+        protocol: &Protocol,
+        seed: u64,
+        perceive: Perceive,
+    ) -> Result<Fitted, EvalError> {
+        let c = settings(protocol);
+        let scene = protocol.load_scene()?;
+        let resolved = protocol.spec.sample(&mut rng(seed, Purpose::Spec))?;
+        let mut probes = TaskProbes::collect(
+            &protocol.common.task,
+            scene.clone(),
+            protocol.env_options(),
+            &resolved,
+            &episode_seeds(seed, Purpose::ProbeEpisodes, c.probe_episodes),
+            c.probe_every,
+            c.probe_noise,
+        )?
+        .in_coords(c.dynamics_coords);
+        let kept_sensing = match &perceive {
+            Perceive::State => None,
+            Perceive::Vision(sensing) => Some(sensing.clone()),
+        };
+        let perception: Box<dyn Perception> = match perceive {
+            Perceive::State => Box::new(StatePerception),
+            Perceive::Vision(sensing) => {
+                probes.render_observations()?;
+                let source = ShiftedEnv::with_source(
+                    &protocol.common.task,
+                    scene.clone(),
+                    protocol.env_options(),
+                    &crate::deploy::source_spec(),
+                )?;
+                let objects = VisionPerception::task_objects(&source)?;
+                Box::new(VisionPerception::with_sensing(
+                    scene.clone(),
+                    objects,
+                    &sensing,
+                )?)
+            }
+        };
+        let fits = identify_singles_per_stream(
+            &mut probes,
+            &c.identify,
+            &mut rng(seed, Purpose::Fit(Factor::Policy)),
+            &mut rng(seed, Purpose::Fit(Factor::Dynamics)),
+        )?;
+        Ok(Fitted {
+            scene,
+            resolved,
+            perception,
+            sensing: kept_sensing,
+            probes,
+            fits,
+            episodes: episode_seeds(seed, Purpose::Episodes, protocol.common.episodes_per_mix),
+            controller: Arc::new(Scripted),
+        })
+    }
+
+    /// The pixel translation the seed's ShiftSpec applies (read for references and scoring,
+    /// never for a fit).
+    pub(super) fn true_pixel(&self) -> [f64; 2] {
+        self.resolved
+            .observation
+            .as_ref()
+            .map_or([0.0; 2], |o| o.pixel)
+    }
+
+    /// The seed's deployment under `mask`, on the seed's scene.
+    pub(super) fn deployment(
+        &self,
+        protocol: &Protocol,
+        mask: Mask,
+    ) -> Result<ShiftedEnv, EvalError> {
+        Ok(ShiftedEnv::with_source(
+            &protocol.common.task,
+            self.scene.clone(),
+            protocol.env_options(),
+            &self.resolved.masked(mask),
+        )?)
+    }
+
+    /// A seed's result with the seed-level extras every residual-probe kind reports: the
+    /// dynamics choice, the improvement ratio and the single-factor table.
+    pub(super) fn seed_result(
+        &mut self,
+        protocol: &Protocol,
+        seed: u64,
+    ) -> Result<SeedResult, EvalError> {
+        let mut result = SeedResult {
+            seed,
+            success: Default::default(),
+            diverged: Vec::new(),
+            extras: Default::default(),
+        };
+        let choice = &self.fits.dynamics_choice;
+        result.extras.insert("ridge".into(), choice.ridge);
+        result.extras.insert("mix".into(), choice.mix);
+        let removed = if choice.uncorrected_error > 0.0 {
+            1.0 - choice.val_error / choice.uncorrected_error
+        } else {
+            0.0
+        };
+        result
+            .extras
+            .insert("residual_improvement_ratio".into(), removed);
+        let singles = self.singles(protocol, &mut result.diverged)?;
+        record_singles(&mut result.extras, &singles);
+        Ok(result)
+    }
+
+    /// Every residual arm on the held-out mix `mask`, then the kind's `more` arms on the same
+    /// deployment and episodes, recorded into `result`.
+    pub(super) fn run_mix(
+        &mut self,
+        protocol: &Protocol,
+        seed: u64,
+        mask: Mask,
+        result: &mut SeedResult,
+        more: &mut MoreArms<'_>,
+    ) -> Result<(), EvalError> {
+        let mut env = self.deployment(protocol, mask)?;
+        let episodes = self.episodes.clone();
+        let diverged = &mut result.diverged;
+        // Every scoring's success and what the perception measured in it, in order.
+        let log: RefCell<Vec<(f64, PerceptionStats)>> = RefCell::new(Vec::new());
+        let perception = &mut self.perception;
+        let controller = self.controller.clone();
+        let mut score = |correction: &Correction| -> Result<f64, EvalError> {
+            let success = success_rate(
+                &mut env,
+                perception.as_mut(),
+                controller.as_ref(),
+                correction,
+                &episodes,
+                diverged,
+            )?;
+            log.borrow_mut().push((success, perception.take_stats()));
+            Ok(success)
+        };
+        // Each arm's perception: the best of the scorings since the last arm (best single
+        // scores every candidate and keeps the best; the others score once).
+        let mut seen = 0;
+        let mut sensed = |log: &RefCell<Vec<(f64, PerceptionStats)>>| -> PerceptionStats {
+            let log = log.borrow();
+            let best = log[seen..]
+                .iter()
+                .fold(None::<&(f64, PerceptionStats)>, |best, e| match best {
+                    Some(b) if b.0 >= e.0 => Some(b),
+                    _ => Some(e),
+                })
+                .map(|e| e.1)
+                .unwrap_or_default();
+            seen = log.len();
+            best
+        };
+        let mut success = Vec::new();
+        success.push((
+            ArmKind::ZeroShot,
+            score(&Correction::identity())?,
+            sensed(&log),
+        ));
+        let (_, scores) = arms::best_single(&self.fits, &mut |candidate: &Arm| {
+            score(&candidate.correction)
+        })?;
+        let best = scores.iter().copied().fold(0.0, f64::max);
+        success.push((ArmKind::BestSingle, best, sensed(&log)));
+        let average = arms::param_average(&self.fits)?;
+        success.push((
+            ArmKind::ParamAverage,
+            score(&average.correction)?,
+            sensed(&log),
+        ));
+        let composed = arms::compose(&self.fits, mask)?;
+        success.push((ArmKind::Compose, score(&composed.correction)?, sensed(&log)));
+
+        // The few-shot estimate and the oracle probe the deployed mix itself, each with its
+        // own stream for this mix.
+        let estimate = fewshot_estimate(&mut self.probes, &self.fits, protocol, seed, mask)?;
+        let fewshot = arms::compose_fewshot(&self.fits, estimate.theta)?;
+        success.push((
+            ArmKind::ComposeFewshot,
+            score(&fewshot.correction)?,
+            sensed(&log),
+        ));
+        let oracle_fit = oracle_fit(&mut self.probes, protocol, seed, mask)?;
+        let oracle = arms::oracle_mixed(&oracle_fit)?;
+        success.push((
+            ArmKind::OracleMixed,
+            score(&oracle.correction)?,
+            sensed(&log),
+        ));
+        let own = more(&self.fits, &mut score)?;
+        // The kind's own arms score once each, in order.
+        let rest: Vec<PerceptionStats> = log.borrow()[seen..].iter().map(|e| e.1).collect();
+        for (k, (arm, value)) in own.into_iter().enumerate() {
+            success.push((arm, value, rest.get(k).copied().unwrap_or_default()));
+        }
+
+        for (arm, value, stats) in success {
+            result.record(arm, mask, value);
+            // Only a perception that estimates (vision) has anything to report.
+            if let Some(error) = stats.mean_error() {
+                result
+                    .extras
+                    .insert(localization_key(arm, mask), 100.0 * error);
+                result.extras.insert(
+                    localization_kept_key(arm, mask),
+                    stats.kept as f64 / stats.estimates as f64,
+                );
+            }
+            if let Some(sensing) = &self.sensing {
+                result
+                    .extras
+                    .extend(perception_extras(&stats, sensing, &format!("{arm}_{mask}")));
+            }
+        }
+        for factor in Factor::ALL {
+            result.extras.insert(
+                format!("fewshot_theta_{factor}_{mask}"),
+                estimate.theta.0[factor.index()],
+            );
+        }
+        result
+            .extras
+            .insert(format!("oracle_mix_{mask}"), oracle_fit.dynamics_choice.mix);
+        Ok(())
+    }
+
+    /// Zero shot and the single's own inverse on each single-factor deployment.
+    pub(super) fn singles(
+        &mut self,
+        protocol: &Protocol,
+        diverged: &mut Vec<String>,
+    ) -> Result<SinglesTable, EvalError> {
+        let mut table = Vec::new();
+        for factor in Factor::ALL {
+            let mut env = self.deployment(protocol, factor.mask())?;
+            let perception = self.perception.as_mut();
+            let controller = self.controller.as_ref();
+            let zero_shot = success_rate(
+                &mut env,
+                perception,
+                controller,
+                &Correction::identity(),
+                &self.episodes,
+                diverged,
+            )?;
+            let own = arms::single(&self.fits, factor)?;
+            let own_inverse = success_rate(
+                &mut env,
+                perception,
+                controller,
+                &own.correction,
+                &self.episodes,
+                diverged,
+            )?;
+            perception.take_stats();
+            table.push((
+                factor,
+                SingleScores {
+                    zero_shot,
+                    own_inverse,
+                },
+            ));
+        }
+        Ok(table)
+    }
+}
+
+/// The few-shot coordinates on the mix `mask`, probed from its own stream.
+pub(super) fn fewshot_estimate(
+    probes: &mut TaskProbes,
+    fits: &SingleFits,
+    protocol: &Protocol,
+    seed: u64,
+    mask: Mask,
+) -> Result<FewShotEstimate, EvalError> {
+    Ok(estimate_coordinates(
+        &mut Deployment::new(probes, mask),
+        fits,
+        &settings(protocol).identify,
+        &mut rng(seed, Purpose::FewShot(mask)),
+    )?)
+}
+
+/// The oracle's fit on the mix `mask`, probed from its own stream.
+pub(super) fn oracle_fit(
+    probes: &mut TaskProbes,
+    protocol: &Protocol,
+    seed: u64,
+    mask: Mask,
+) -> Result<OracleFit, EvalError> {
+    Ok(identify_oracle(
+        &mut Deployment::new(probes, mask),
+        &settings(protocol).identify,
+        &mut rng(seed, Purpose::Oracle(mask)),
+    )?)
+}
+
+/// Success rate of `correction` on a deployment over the seed's episodes; diverged episodes
+/// are failures and their reasons are kept.
+pub(super) fn success_rate(
+    env: &mut ShiftedEnv,
+    perception: &mut dyn Perception,
+    controller: &dyn MakeController,
+    correction: &Correction,
+    seeds: &[u64],
+    diverged: &mut Vec<String>,
+) -> Result<f64, EvalError> {
+    let mut wins = 0;
+    for &s in seeds {
+        let episode = run_episode_by(env, perception, controller, correction, s)?;
+        if let Some(reason) = episode.diverged {
+            diverged.push(format!("episode {s}: {reason}"));
+        }
+        wins += usize::from(episode.success);
+    }
+    Ok(wins as f64 / seeds.len() as f64)
+}

@@ -1,0 +1,133 @@
+//! The probe rules every kind built on the residual probes checks: its controller and
+//! command space, and probe settings that give probe states.
+
+use csa_core::{DynamicsCoords, Mask};
+use tasks::ControlMode;
+
+use super::Protocol;
+use super::pipeline::settings;
+use crate::EvalError;
+use crate::deploy::CommandSpace;
+
+/// The rules of every kind built on the residual probes: all three factors shifted, the
+/// `pd_ee_delta_pose` controller, and probe settings (in the config's `table`) that give
+/// probe states.
+pub(super) fn validate_probes(protocol: &Protocol, table: &str) -> Result<(), EvalError> {
+    if protocol.common.controller != ControlMode::PdEeDeltaPose {
+        return Err(protocol.bad(
+            "controller",
+            "the state protocols remap TCP translations, so they need pd_ee_delta_pose",
+        ));
+    }
+    validate_probes_in(protocol, table)
+}
+
+/// Why a protocol's dynamics `z` is the joint state, for the errors that follow from it.
+fn joint_state_reason(protocol: &Protocol, table: &str) -> String {
+    match CommandSpace::of(protocol.common.controller, DynamicsCoords::Command) {
+        CommandSpace::Joint => format!("{} (joint-space commands)", protocol.common.controller),
+        _ => format!("{table}.dynamics_coords = \"drive\" (the joint state)"),
+    }
+}
+
+/// [`validate_probes`] for a kind whose operators work in whichever space its controller
+/// commands ([`CommandSpace::of`]; the peg kind): the policy remap must cover that space's
+/// arm entries; the joint space and the drive's coordinates (`dynamics_coords = "drive"`,
+/// for `pd_ee_delta_pose` only) have no delay, configured or estimated (their `z` is the
+/// joint state, which has no lead model, and a delay needs one); and each command sequence
+/// is long enough to fit the remap at every lag the delay estimate tries.
+pub(super) fn validate_probes_in(protocol: &Protocol, table: &str) -> Result<(), EvalError> {
+    let c = settings(protocol);
+    if c.dynamics_coords == DynamicsCoords::Drive
+        && protocol.common.controller != ControlMode::PdEeDeltaPose
+    {
+        return Err(protocol.bad(
+            &format!("{table}.dynamics_coords"),
+            format!(
+                "\"drive\" needs pd_ee_delta_pose commands: {} commands are the drive's \
+                 setpoints already, so the dynamics works in them as it is",
+                protocol.common.controller
+            ),
+        ));
+    }
+    let space = CommandSpace::of(protocol.common.controller, c.dynamics_coords);
+    if let Some(policy) = &protocol.spec.policy {
+        let dim = policy.dim();
+        if dim != space.arm_dim() {
+            let what = match space {
+                CommandSpace::Tcp | CommandSpace::TcpDrive => "the TCP translation's 3 entries",
+                CommandSpace::Joint => "the arm's 7 joint entries",
+            };
+            return Err(protocol.bad(
+                "shift.policy",
+                format!(
+                    "the remap covers {dim} command entries, but {} commands remap {what}",
+                    protocol.common.controller
+                ),
+            ));
+        }
+    }
+    let identify = &c.identify;
+    if space != CommandSpace::Tcp {
+        let delayed = protocol
+            .spec
+            .dynamics
+            .as_ref()
+            .and_then(|d| d.delay.as_ref())
+            .is_some_and(|delay| delay.bounds().1 > 0);
+        if delayed {
+            return Err(protocol.bad(
+                "shift.dynamics.delay",
+                format!(
+                    "a delay needs a lead model of the TCP state, and {} has none",
+                    joint_state_reason(protocol, table)
+                ),
+            ));
+        }
+        // A delay estimated where none is configured would fit a lead model too; and 7
+        // remap entries leave few sequence steps per candidate lag for the estimate to
+        // tell them apart.
+        if identify.max_delay != 0 {
+            return Err(protocol.bad(
+                &format!("{table}.identify.max_delay"),
+                format!(
+                    "must be 0 because {} has no delay lead, so no delay may be estimated \
+                     either (it is {})",
+                    joint_state_reason(protocol, table),
+                    identify.max_delay
+                ),
+            ));
+        }
+    }
+    let needed = identify.max_delay + space.arm_dim() + 1;
+    if identify.sequence_len < needed {
+        return Err(protocol.bad(
+            &format!("{table}.identify.sequence_len"),
+            format!(
+                "is {}, but fitting a {}-entry remap at every lag up to max_delay {} needs at \
+                 least {needed} steps",
+                identify.sequence_len,
+                space.arm_dim(),
+                identify.max_delay
+            ),
+        ));
+    }
+    if protocol.spec.mask() != Mask::ALL {
+        return Err(protocol.bad(
+            "shift",
+            format!(
+                "a residual protocol shifts all three factors, this one only {}",
+                protocol.spec.mask()
+            ),
+        ));
+    }
+    for (field, value) in [
+        (format!("{table}.probe_episodes"), c.probe_episodes),
+        (format!("{table}.probe_every"), c.probe_every),
+    ] {
+        if value == 0 {
+            return Err(protocol.bad(&field, "must be at least 1"));
+        }
+    }
+    Ok(())
+}
