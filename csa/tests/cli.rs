@@ -72,7 +72,13 @@ fn a_count_of_seeds_is_n_seeds_and_seeds_always_names_seeds() {
         assert!(help.contains("--seeds"), "{command}: {help}");
         assert!(!help.contains("--n-seeds"), "{command}: {help}");
     }
-    let out = csa(&["run", "--config", "configs/push-residual.toml", "--seeds", "1"]);
+    let out = csa(&[
+        "run",
+        "--config",
+        "configs/push-residual.toml",
+        "--seeds",
+        "1",
+    ]);
     assert!(!out.status.success());
     let stderr = text(&out.stderr);
     assert!(stderr.contains("--seeds"), "stderr: {stderr}");
@@ -82,12 +88,22 @@ fn a_count_of_seeds_is_n_seeds_and_seeds_always_names_seeds() {
 fn the_slurm_internals_are_hidden_from_the_help_but_still_run() {
     let help = text(&csa(&["--help"]).stdout);
     for shown in ["run", "sweep", "status", "solve"] {
-        assert!(help.contains(&format!("  {shown} ")), "{shown} missing: {help}");
+        assert!(
+            help.contains(&format!("  {shown} ")),
+            "{shown} missing: {help}"
+        );
     }
     for hidden in ["unit", "merge"] {
-        assert!(!help.contains(&format!("  {hidden} ")), "{hidden} shown: {help}");
+        assert!(
+            !help.contains(&format!("  {hidden} ")),
+            "{hidden} shown: {help}"
+        );
         let out = csa(&[hidden, "--help"]);
-        assert!(out.status.success(), "{hidden} --help: {}", text(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{hidden} --help: {}",
+            text(&out.stderr)
+        );
         assert!(text(&out.stdout).contains("--submission"));
     }
     let run = text(&csa(&["run", "--help"]).stdout);
@@ -98,7 +114,14 @@ fn the_slurm_internals_are_hidden_from_the_help_but_still_run() {
 /// lines, each tenth of the work, and the last says it all ran.
 #[test]
 fn progress_reaches_a_stderr_that_is_not_a_terminal() {
-    let out = csa(&["solve", "--task", "PushCube-v1", "--seeds", "0..4", "--json"]);
+    let out = csa(&[
+        "solve",
+        "--task",
+        "PushCube-v1",
+        "--seeds",
+        "0..4",
+        "--json",
+    ]);
     assert!(out.status.success(), "stderr: {}", text(&out.stderr));
     let stderr = text(&out.stderr);
     let lines: Vec<&str> = stderr.lines().filter(|l| l.contains(" seeds (")).collect();
