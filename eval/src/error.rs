@@ -61,6 +61,18 @@ pub enum EvalError {
     #[error("{} unit(s) of {dir} failed:\n  {}", failed.len(), failed.join("\n  "))]
     UnitsFailed { dir: PathBuf, failed: Vec<String> },
 
+    /// A seed file that does not parse (truncated, edited, from another version): the unit
+    /// is recomputed alone once the file is gone.
+    #[error(
+        "{path}: unreadable seed file ({source}); delete it and rerun the same command: only \
+         this unit is recomputed, the others resume from their seed files"
+    )]
+    UnreadableSeed {
+        path: PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
+
     /// A merge found units without seed files.
     #[error("{dir}: {} unit(s) have no seed file yet: {}", units.len(), units.join(", "))]
     UnitsMissing { dir: PathBuf, units: Vec<String> },

@@ -93,7 +93,7 @@ impl ResultsDir {
         match std::fs::read(&path) {
             Ok(bytes) => serde_json::from_slice(&bytes)
                 .map(Some)
-                .map_err(EvalError::encode(path, "unreadable seed result")),
+                .map_err(|source| EvalError::UnreadableSeed { path, source }),
             Err(err) if err.kind() == std::io::ErrorKind::NotFound => Ok(None),
             Err(err) => Err(EvalError::io(path)(err)),
         }

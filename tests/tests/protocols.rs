@@ -551,7 +551,8 @@ fn the_delay_stress_separates_the_commutative_pair_from_the_delay_pair() {
 
 /// The local backend keeps going when a unit fails: the other units' seed files are kept,
 /// the failed one leaves its error in `failed/<seed>.txt` (what `csa status` reads), the
-/// merge refuses to run without it, and the rerun computes only that unit.
+/// merge refuses to run without it, and the rerun computes only that unit; an unreadable
+/// seed file is named with its remedy, and after it is deleted only it is recomputed.
 #[test]
 fn a_failed_unit_is_recorded_the_others_are_kept_and_the_rerun_computes_it_alone() {
     use eval::run::status::{UnitState, status};
@@ -619,6 +620,25 @@ fn a_failed_unit_is_recorded_the_others_are_kept_and_the_rerun_computes_it_alone
             .iter()
             .all(|u| u.state == UnitState::Done)
     );
+
+    // A seed file that no longer parses is named with the way to recompute just it.
+    let seed_file = cell.join("seeds/4.json");
+    let good = std::fs::read(&seed_file).unwrap();
+    std::fs::write(&seed_file, &good[..good.len() / 2]).unwrap();
+    let err = pool
+        .install(|| run_local(&work, &root, false, &|_| {}))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains(&seed_file.display().to_string()) && err.contains("delete it and rerun"),
+        "{err}"
+    );
+    std::fs::remove_file(&seed_file).unwrap();
+    let report = pool
+        .install(|| run_local(&work, &root, false, &|_| {}))
+        .unwrap();
+    assert_eq!((report.computed, report.resumed), (1, 3));
+    assert_eq!(std::fs::read(&seed_file).unwrap(), good);
     std::fs::remove_dir_all(&root).unwrap();
 }
 
