@@ -238,16 +238,27 @@ pub fn check_report(report: &Value) -> Result<()> {
 }
 
 pub fn run(root: &Path, json_out: bool, scale: Scale) -> Result<()> {
-    for (package, example) in [
-        ("mujoco", "bench_core"),
-        ("tasks", "bench_tasks"),
-        ("eval", "bench_vision"),
-    ] {
-        let mut args = vec!["build", "--quiet", "-p", package, "--example", example];
-        if scale.release {
-            args.push("--release");
+    if scale.release {
+        for (package, example) in [
+            ("mujoco", "bench_core"),
+            ("tasks", "bench_tasks"),
+            ("eval", "bench_vision"),
+        ] {
+            crate::process::cargo(&[
+                "build",
+                "--release",
+                "--quiet",
+                "-p",
+                package,
+                "--example",
+                example,
+            ])?;
         }
-        crate::process::cargo(&args)?;
+    } else {
+        // The test build's examples, with the features `cargo test --workspace` unified
+        // (building one package's example alone re-resolves them and recompiles candle and
+        // the rest: 4.5 min on 2 cores after the test suite). A no-op after the suite.
+        crate::process::cargo(&["build", "--quiet", "--workspace", "--examples"])?;
     }
     let scene = root.join(SCENE);
     let (mut c, mut rust, mut restore, mut copy, mut fps) =
