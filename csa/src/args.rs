@@ -1,8 +1,10 @@
-//! Parsers for flag values that clap cannot check on its own. Each error says what the
-//! flag accepts; clap adds the flag's name (`invalid value '5..2' for '--seeds <SEEDS>'`).
+//! Parsers for flag values. Each error says what the flag accepts; clap adds the flag's
+//! name (`invalid value '5..2' for '--seeds <SEEDS>'`). Controllers, robots and arms are
+//! closed sets: their parsers list the values in `--help`.
 
 use std::collections::BTreeSet;
 
+use clap::builder::{PossibleValuesParser, TypedValueParser};
 use tasks::{ControlMode, RobotVariant};
 
 /// The seeds of a `--seeds` flag, in the order given.
@@ -69,14 +71,16 @@ pub fn parse_task(text: &str) -> Result<&'static str, String> {
         .map_err(|e| e.to_string())
 }
 
-/// A controller (control mode) by its ManiSkill name (the error lists the known ones).
-pub fn parse_controller(text: &str) -> Result<ControlMode, String> {
-    ControlMode::from_name(text).map_err(|e| e.to_string())
+/// A controller (control mode) by its ManiSkill name; `--help` and the error list them.
+pub fn controller() -> impl TypedValueParser<Value = ControlMode> {
+    PossibleValuesParser::new(ControlMode::ALL.map(ControlMode::name))
+        .map(|name| ControlMode::from_name(&name).expect("one of the listed names"))
 }
 
-/// A robot by ManiSkill's uid (`panda`, `panda_wristcam`).
-pub fn parse_robot(text: &str) -> Result<RobotVariant, String> {
-    RobotVariant::from_name(text).map_err(|e| e.to_string())
+/// A robot by ManiSkill's uid; `--help` and the error list them.
+pub fn robot() -> impl TypedValueParser<Value = RobotVariant> {
+    PossibleValuesParser::new(RobotVariant::ALL.map(RobotVariant::name))
+        .map(|name| RobotVariant::from_name(&name).expect("one of the listed names"))
 }
 
 /// An integer of at least 1.
@@ -93,9 +97,12 @@ pub fn parse_mask(text: &str) -> Result<csa_core::Mask, String> {
         .map_err(|e| format!("{e}; write factors joined by +, e.g. obs+dyn or obs+pol+dyn"))
 }
 
-/// An arm by its results key, e.g. `compose` (the error lists the arms).
-pub fn parse_arm(text: &str) -> Result<csa_core::ArmKind, String> {
-    text.parse::<csa_core::ArmKind>().map_err(|e| e.to_string())
+/// An arm by its results key, e.g. `compose`; `--help` and the error list them.
+pub fn arm() -> impl TypedValueParser<Value = csa_core::ArmKind> {
+    PossibleValuesParser::new(csa_core::ArmKind::ALL.map(csa_core::ArmKind::key)).map(|key| {
+        key.parse::<csa_core::ArmKind>()
+            .expect("one of the listed keys")
+    })
 }
 
 #[cfg(test)]
@@ -122,11 +129,6 @@ mod tests {
     fn unknown_names_list_the_known_ones() {
         assert_eq!(parse_task("PickCube-v1"), Ok("PickCube-v1"));
         assert!(parse_task("Nope-v0").unwrap_err().contains("StackCube-v1"));
-        assert!(
-            parse_controller("pd_ee_pose")
-                .unwrap_err()
-                .contains("pd_ee_delta_pose")
-        );
         assert_eq!(parse_positive("0").ok(), None);
         assert_eq!(parse_positive("2"), Ok(2));
     }

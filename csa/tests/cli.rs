@@ -110,6 +110,39 @@ fn the_slurm_internals_are_hidden_from_the_help_but_still_run() {
     assert!(run.contains("Examples:"), "{run}");
 }
 
+/// Controllers, robots and arms are closed sets: `--help` lists them, and a wrong one is
+/// refused with the list.
+#[test]
+fn closed_sets_list_their_values_in_the_help_and_the_error() {
+    let help = text(&csa(&["solve", "--help"]).stdout);
+    assert!(
+        help.contains("possible values: pd_joint_delta_pos, pd_joint_pos, pd_ee_delta_pose"),
+        "{help}"
+    );
+    assert!(
+        help.contains("possible values: panda, panda_wristcam"),
+        "{help}"
+    );
+    let help = text(&csa(&["rollout", "--help"]).stdout);
+    assert!(
+        help.contains("compose_fewshot") && help.contains("oracle_mixed"),
+        "{help}"
+    );
+    let out = csa(&[
+        "solve",
+        "--task",
+        "PushCube-v1",
+        "--controller",
+        "pd_ee_pose",
+    ]);
+    assert!(!out.status.success());
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains("--controller") && stderr.contains("pd_ee_delta_pose"),
+        "{stderr}"
+    );
+}
+
 /// The test's stderr is a pipe, as in a Slurm log or under `nohup`: progress comes as plain
 /// lines, each tenth of the work, and the last says it all ran.
 #[test]

@@ -9,7 +9,7 @@ use csa_core::{ArmKind, Mask};
 use eval::rollout::{RolloutConfig, rollout};
 use tasks::ControlMode;
 
-use crate::args::{parse_arm, parse_controller, parse_mask, parse_positive, parse_task};
+use crate::args::{arm, controller, parse_mask, parse_positive, parse_task};
 use crate::progress::Progress;
 
 #[derive(Debug, Args)]
@@ -25,7 +25,7 @@ pub(crate) struct RolloutArgs {
     #[arg(long, value_parser = parse_mask)]
     pub(crate) mix: Option<Mask>,
     /// With --config: arms, comma-separated, side by side in deployed.gif.
-    #[arg(long, value_delimiter = ',', default_value = "zero_shot,compose", value_parser = parse_arm)]
+    #[arg(long, value_delimiter = ',', default_value = "zero_shot,compose", value_parser = arm())]
     pub(crate) arm: Vec<ArmKind>,
     /// With --config: which of the seed's evaluation episodes.
     #[arg(long, default_value = "0")]
@@ -36,8 +36,8 @@ pub(crate) struct RolloutArgs {
     /// Output folder (created if missing).
     #[arg(long)]
     pub(crate) out: PathBuf,
-    /// Controller (action space): pd_ee_delta_pose, pd_joint_delta_pos or pd_joint_pos.
-    #[arg(long, default_value = "pd_ee_delta_pose", value_parser = parse_controller)]
+    /// Controller (action space).
+    #[arg(long, default_value = "pd_ee_delta_pose", value_parser = controller())]
     pub(crate) controller: ControlMode,
     /// Camera to render (the scenes have render_camera, base_camera, hand_camera).
     #[arg(long, default_value = "render_camera")]

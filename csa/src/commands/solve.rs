@@ -5,9 +5,7 @@ use clap::Args;
 use eval::solve::{SolveConfig, SolveReport, solve};
 use tasks::{ControlMode, RobotVariant};
 
-use crate::args::{
-    SeedList, parse_controller, parse_positive, parse_robot, parse_seeds, parse_task,
-};
+use crate::args::{SeedList, controller, parse_positive, parse_seeds, parse_task, robot};
 use crate::progress::Progress;
 
 #[derive(Debug, Args)]
@@ -15,11 +13,11 @@ pub(crate) struct SolveArgs {
     /// Registered task, e.g. StackCube-v1, PickCube-v1, PushCube-v1.
     #[arg(long, value_parser = parse_task)]
     pub(crate) task: &'static str,
-    /// Controller (action space): pd_ee_delta_pose, pd_joint_delta_pos or pd_joint_pos.
-    #[arg(long, default_value = "pd_ee_delta_pose", value_parser = parse_controller)]
+    /// Controller (action space).
+    #[arg(long, default_value = "pd_ee_delta_pose", value_parser = controller())]
     pub(crate) controller: ControlMode,
-    /// Robot (ManiSkill's robot uid, panda or panda_wristcam), if not the task's default.
-    #[arg(long, value_parser = parse_robot)]
+    /// Robot (ManiSkill's robot uid), if not the task's default.
+    #[arg(long, value_parser = robot())]
     pub(crate) robot: Option<RobotVariant>,
     /// Seeds: a half-open range A..B or a comma list.
     #[arg(long, default_value = "0..100", value_parser = parse_seeds)]
