@@ -20,6 +20,8 @@ use serde::{Deserialize, Serialize};
 
 use super::config::ResidualConfig;
 use super::doc_parts::{arm_table, calibration_part};
+pub use super::extras::SOURCE_SUCCESS;
+use super::maintrack::{MAINTRACK_DOC, PREAMBLE, overview};
 use super::pipeline::{Fitted, Perceive};
 use super::probes::validate_probes;
 use super::streams::{Purpose, episode_seeds};
@@ -231,8 +233,7 @@ pub fn source_policy(
 }
 
 /// Extras every seed of a BC protocol carries about its source policy (the same on every
-/// seed).
-pub const SOURCE_SUCCESS: &str = "bc_source_success";
+/// seed): [`SOURCE_SUCCESS`] and this.
 pub const PHASE_AGREEMENT: &str = "bc_phase_agreement";
 pub const DEMOS_KEPT: &str = "bc_demos_kept";
 pub const DEMO_EPISODES: &str = "bc_demo_episodes";
@@ -437,66 +438,6 @@ impl Kind for Bc {
     }
 }
 
-/// Table V's rows, ours beside the paper's: compose and the best non-compositional arm on
-/// the held-out mixes, the oracle, and the policy's own source success.
-pub(super) fn overview(protocols: &[(&Protocol, Option<&Summary>)]) -> String {
-    let mut out = String::from(
-        "## Table V, ours beside the paper (held-out mixes, means over seeds)\n\n\
-         | protocol | compose (ours) | best non-comp (ours) | Δ | oracle (ours) | \
-         target-mix finetune (ours, not deployable) | policy source success | paper compose | \
-         paper best non-comp | GO (ours) |\n|---|---|---|---|---|---|---|---|---|---|\n",
-    );
-    let fmt = |v: Option<f64>| v.map_or("—".to_string(), |v| format!("{v:.2}"));
-    for (p, summary) in protocols {
-        let paper_best = crate::rules::NON_COMPOSITIONAL
-            .iter()
-            .filter_map(|a| p.paper.arms.get(a).copied())
-            .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))));
-        let paper_compose = fmt(p.paper.arms.get(&ArmKind::Compose).copied());
-        let Some(s) = summary else {
-            let _ = writeln!(
-                out,
-                "| {} | not run | | | | | | {paper_compose} | {} | |",
-                p.id(),
-                fmt(paper_best)
-            );
-            continue;
-        };
-        let mean = |arm: ArmKind| s.arms.get(&arm).map(|a| a.success_mean);
-        let compose = s.arms.get(&ArmKind::Compose);
-        let best = super::l1::best_non_compositional(s);
-        let _ = writeln!(
-            out,
-            "| {} | {} | {} | {} | {} | {} | {} | {paper_compose} | {} | {} |",
-            p.id(),
-            compose.map_or("—".into(), |a| format!(
-                "{:.2} [{:.2}, {:.2}]",
-                a.success_mean, a.ci95_bootstrap[0], a.ci95_bootstrap[1]
-            )),
-            best.map_or("—".into(), |(arm, v)| format!("{v:.2} ({arm})")),
-            match (compose, best) {
-                (Some(c), Some((_, b))) => format!("{:+.0} pp", 100.0 * (c.success_mean - b)),
-                _ => "—".into(),
-            },
-            fmt(mean(ArmKind::OracleMixed)),
-            fmt(mean(ArmKind::BcTargetFinetune)),
-            fmt(s.extras_mean.get(SOURCE_SUCCESS).copied()),
-            fmt(paper_best),
-            if s.go { "GO" } else { "NO-GO" },
-        );
-    }
-    out.push('\n');
-    out += DIFFERENCES;
-    out
-}
-
-/// Why ours differ from the paper, and what the runs cost; every number in it was printed by
-/// the command it names.
-const DIFFERENCES: &str = include_str!("../../../docs/src/bc/differences.md");
-
-/// The document the BC kinds (and the other main-track upgrades) report in.
-pub(super) const MAINTRACK_DOC: &str = "CSA_MAINTRACK_UPGRADE.md";
-
 /// One policy's description, from the config and the summary's extras.
 pub(super) fn policy_text(
     summary: &Summary,
@@ -539,5 +480,3 @@ pub(super) fn policy_text(
         protocol.id(),
     )
 }
-
-pub(super) const PREAMBLE: &str = include_str!("../../../docs/src/bc/preamble.md");

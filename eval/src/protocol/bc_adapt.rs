@@ -26,11 +26,10 @@ use csa_core::{ArmKind, Correction, Factor, Mask, arms};
 use models::{Dataset, Policy, TrainConfig};
 use serde::{Deserialize, Serialize};
 
-use super::bc::{
-    BcPolicyConfig, MAINTRACK_DOC, fitted_with, policy_text, record_policy, write_policy_for,
-};
+use super::bc::{BcPolicyConfig, fitted_with, policy_text, record_policy, write_policy_for};
 use super::config::ResidualConfig;
 use super::doc_parts::{arm_table, calibration_part};
+use super::maintrack::MAINTRACK_DOC;
 use super::pipeline::{Fitted, Perceive, oracle_fit, success_rate};
 use super::probes::validate_probes;
 use super::streams::{Purpose, episode_seeds};
@@ -238,7 +237,7 @@ impl Kind for BcAdapt {
     fn doc(&self) -> KindDoc {
         KindDoc {
             file: MAINTRACK_DOC,
-            preamble: super::bc::PREAMBLE.to_string(),
+            preamble: super::maintrack::PREAMBLE.to_string(),
         }
     }
 
@@ -247,7 +246,7 @@ impl Kind for BcAdapt {
         _results_root: &std::path::Path,
         protocols: &[(&Protocol, Option<&Summary>)],
     ) -> Result<String, EvalError> {
-        Ok(super::bc::overview(protocols))
+        Ok(super::maintrack::overview(protocols))
     }
 
     fn doc_section(&self, summary: &Summary, protocol: &Protocol, c: &BcAdaptConfig) -> String {

@@ -65,3 +65,6 @@ pub(super) fn perception_extras(
     }
     out
 }
+
+/// The extras key of a BC protocol's source policy success (the same on every seed).
+pub const SOURCE_SUCCESS: &str = "bc_source_success";

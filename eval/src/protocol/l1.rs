@@ -18,6 +18,7 @@ use csa_core::{ArmKind, Mask};
 use serde::{Deserialize, Serialize};
 
 use super::config::ResidualConfig;
+use super::doc_parts::best_non_compositional;
 use super::doc_parts::{arm_table, calibration_part};
 use super::extras::{goal_key, localization_kept_key, localization_key, localized_from_key};
 use super::vision::{
@@ -142,17 +143,6 @@ impl Kind for L1 {
 }
 
 const PREAMBLE: &str = include_str!("../../../docs/src/l1/preamble.md");
-
-/// The best non-compositional arm's mean success, and which arm.
-pub(super) fn best_non_compositional(summary: &Summary) -> Option<(ArmKind, f64)> {
-    NON_COMPOSITIONAL
-        .iter()
-        .filter_map(|a| summary.arms.get(a).map(|s| (*a, s.success_mean)))
-        .fold(None, |best, (a, v)| match best {
-            Some((_, b)) if b >= v => best,
-            _ => Some((a, v)),
-        })
-}
 
 /// Mean over the held-out mixes of a per-(arm, mix) extra.
 fn over_mixes(summary: &Summary, key: impl Fn(Mask) -> String) -> Option<f64> {

@@ -20,6 +20,7 @@ pub mod config;
 pub mod deployed;
 mod doc_parts;
 pub mod extras;
+mod maintrack;
 pub mod pipeline;
 mod probes;
 pub mod registry;

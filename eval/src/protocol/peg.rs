@@ -106,8 +106,8 @@ impl Kind for Peg {
 
     fn doc(&self) -> KindDoc {
         KindDoc {
-            file: super::bc::MAINTRACK_DOC,
-            preamble: super::bc::PREAMBLE.to_string(),
+            file: super::maintrack::MAINTRACK_DOC,
+            preamble: super::maintrack::PREAMBLE.to_string(),
         }
     }
 
@@ -116,7 +116,7 @@ impl Kind for Peg {
         _results_root: &Path,
         protocols: &[(&Protocol, Option<&Summary>)],
     ) -> Result<String, EvalError> {
-        Ok(super::bc::overview(protocols))
+        Ok(super::maintrack::overview(protocols))
     }
 
     fn doc_section(&self, summary: &Summary, protocol: &Protocol, _: &PegConfig) -> String {
