@@ -9,6 +9,9 @@ use clap::Args;
 use crate::args::parse_positive;
 use crate::progress::Progress;
 
+/// Seconds between two looks at the Slurm queue while waiting, unless `--poll-interval`.
+const POLL_INTERVAL_S: u64 = 10;
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub(crate) enum Backend {
     /// This machine's threads (rayon).
@@ -28,9 +31,10 @@ pub(crate) struct BackendArgs {
     /// Slurm: submit, wait for every job, and fail naming the tasks that did not complete.
     #[arg(long)]
     pub(crate) wait: bool,
-    /// Slurm: with --wait, seconds between two looks at the queue (squeue, sacct).
-    #[arg(long, default_value = "10", value_parser = parse_positive)]
-    pub(crate) poll_interval: usize,
+    /// Slurm: with --wait, seconds between two looks at the queue (squeue, sacct); 10 if
+    /// not given.
+    #[arg(long, value_parser = parse_positive)]
+    pub(crate) poll_interval: Option<usize>,
     /// Slurm: give up waiting after this many seconds (the jobs keep running).
     #[arg(long, value_parser = parse_positive)]
     pub(crate) wait_timeout: Option<usize>,
@@ -103,10 +107,12 @@ pub(crate) fn execute(spec: &eval::run::work::WorkSpec, how: &How) -> anyhow::Re
             if b.submit
                 || b.wait
                 || b.wait_timeout.is_some()
+                || b.poll_interval.is_some()
                 || b.slurm_options() != eval::run::slurm::SlurmOptions::default()
             {
                 anyhow::bail!(
-                    "--submit, --wait, --wait-timeout and the Slurm options need --backend slurm"
+                    "--submit, --wait, --wait-timeout, --poll-interval and the Slurm options need \
+                     --backend slurm"
                 );
             }
             let work = spec.build().with_context(context)?;
@@ -244,7 +250,11 @@ pub(crate) fn run_slurm(spec: &eval::run::work::WorkSpec, how: &How) -> anyhow::
         .map(|s| Duration::from_secs(s as u64));
     let waited = eval::run::slurm::wait(
         &prepared,
-        Duration::from_secs(how.backend.poll_interval as u64),
+        Duration::from_secs(
+            how.backend
+                .poll_interval
+                .map_or(POLL_INTERVAL_S, |s| s as u64),
+        ),
         timeout,
         &|done, _| bar.set_position(done),
     );

@@ -324,3 +324,21 @@ fn a_deployed_rollout_records_each_arm_as_the_protocol_runs_it() {
     let err = text(&bad.stderr);
     assert!(err.contains("obs+pol") && err.contains("held-out"), "{err}");
 }
+
+/// A Slurm flag with the local backend is refused, not ignored.
+#[test]
+fn a_slurm_flag_without_the_slurm_backend_is_refused() {
+    let out = csa(&[
+        "run",
+        "--config",
+        "../configs/push-residual.toml",
+        "--poll-interval",
+        "1",
+    ]);
+    assert!(!out.status.success());
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains("--poll-interval") && stderr.contains("--backend slurm"),
+        "stderr: {stderr}"
+    );
+}
