@@ -6,6 +6,7 @@
 //! disclosed exceptions: the oracle is an upper bound fitted on the mix, and few-shot
 //! estimation probes the deployment it will correct, without being told its mask.
 
+use crate::profile::span;
 use nalgebra::DVector;
 use rand::RngCore;
 use serde::{Deserialize, Serialize};
@@ -126,6 +127,7 @@ fn probe_states(n_states: usize, n: usize) -> Result<Vec<usize>> {
 }
 
 fn observe(probe: &mut dyn DeployedProbe, config: &IdentifyConfig, n: usize) -> Result<ObsParams> {
+    let _span = span("observation probes and fit");
     let states = probe_states(probe.n_states(), n.max(1))?;
     let fits = states
         .iter()
@@ -152,6 +154,7 @@ fn interface(
     config: &IdentifyConfig,
     rng: &mut dyn RngCore,
 ) -> Result<(PolicyRemap, DelayEstimate)> {
+    let _span = span("command-sequence probes and remap fit");
     let states = probe_states(probe.n_states(), config.n_command_sequences)?;
     let mut sequences = Vec::with_capacity(states.len());
     for &s in &states {
@@ -187,6 +190,7 @@ fn transitions(
     to_command: &dyn Fn(&[f64]) -> Vec<f64>,
     lag: usize,
 ) -> Result<Vec<TransitionPair>> {
+    let _span = span("transition probes");
     let states = probe_states(probe.n_states(), n)?;
     states
         .iter()
@@ -207,6 +211,7 @@ fn dynamics(
     to_command: &dyn Fn(&[f64]) -> Vec<f64>,
     lag: usize,
 ) -> Result<(DynamicsModel, DynamicsModel, RidgeMixChoice)> {
+    let _span = span("dynamics models and (ridge, mix) selection");
     let n_val = ((pairs.len() as f64) * config.val_fraction).round() as usize;
     if n_val == 0 || n_val >= pairs.len() {
         return Err(CsaError::InvalidArgument {
@@ -398,7 +403,10 @@ pub fn identify_singles_per_stream<P: ProbeSource>(
     single_fits(probe, config, obs, policy, dynamics)
 }
 
-fn single_fits<P: ProbeSource>(
+/// The single fits and their generators from the three singles' operators, each fitted
+/// on its own (what [`identify_singles_per_stream`] assembles; a caller that keeps fits
+/// for reuse assembles them here).
+pub fn single_fits<P: ProbeSource>(
     probe: &P,
     config: &IdentifyConfig,
     obs: ObsParams,

@@ -71,6 +71,7 @@ pub mod image;
 pub mod mask;
 pub mod ordered;
 pub mod probe;
+pub mod profile;
 pub mod spec;
 pub mod synthetic;
 

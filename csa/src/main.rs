@@ -10,6 +10,7 @@
 //! csa calibrate --config configs/stack-residual.toml [--seeds 0..2]
 //! csa sweep     --config configs/stack-residual.toml --set dynamics.actuator_gain=0.95,0.98 [--set ...]
 //!               [--singles] --seeds 0..6 [--name N] [--threads N] [--json] [--fresh]
+//! csa profile   --config configs/stack-residual.toml [--seed 0] [--quick] [--out FILE] [--json]
 //! csa docs      [--results results] [--configs configs] [--docs docs]
 //! csa status    RUN_DIR [--json]
 //! csa list      [--configs configs]
@@ -39,7 +40,7 @@ use clap::{Parser, Subcommand};
 use tracing_subscriber::EnvFilter;
 
 use commands::{
-    calibrate, conformance, docs, list, merge, rollout, run, solve, status, sweep, unit,
+    calibrate, conformance, docs, list, merge, profile, rollout, run, solve, status, sweep, unit,
 };
 
 #[derive(Debug, Parser)]
@@ -84,6 +85,13 @@ enum Command {
                             csa sweep --config configs/stack-residual.toml --planned"
     )]
     Sweep(sweep::SweepArgs),
+    /// Time one seed of a protocol phase by phase (probes, fits, each arm's closed loops,
+    /// rendering, BC training) and print the table.
+    #[command(
+        after_help = "Examples:\n  csa profile --config configs/stack-residual.toml\n  \
+                            csa profile --config configs/stack-vision.toml --seed 3 --json"
+    )]
+    Profile(profile::ProfileArgs),
     /// Regenerate the frozen docs (docs/CSA_*.md, one per protocol kind) from the summaries.
     Docs(docs::DocsArgs),
     /// Replay recorded ManiSkill responses and report how far our robot ends up, per mode.
@@ -118,6 +126,7 @@ fn main() -> ExitCode {
         Command::Sweep(args) => sweep::run(args),
         Command::Conformance(args) => conformance::run(args),
         Command::Docs(args) => docs::run(args),
+        Command::Profile(args) => profile::run(args),
         Command::List(args) => list::run(args),
         Command::Status(args) => status::run(args),
         Command::Unit(args) => unit::run(args),

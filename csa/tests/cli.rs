@@ -1,7 +1,8 @@
 //! Runs the built `csa` binary: `solve --json` prints the fixed report keys on its last line,
 //! `rollout` writes a GIF, a strip and a trajectory with one entry per step, a bad
 //! `--seeds` fails naming the flag, a count of seeds is `--n-seeds`, the Slurm internals are
-//! hidden from the help, and progress reaches a stderr that is not a terminal.
+//! hidden from the help, progress reaches a stderr that is not a terminal, and `profile`
+//! computes the seed `run` computes.
 
 use std::path::PathBuf;
 use std::process::{Command, Output};
@@ -341,4 +342,74 @@ fn a_slurm_flag_without_the_slurm_backend_is_refused() {
         stderr.contains("--poll-interval") && stderr.contains("--backend slurm"),
         "stderr: {stderr}"
     );
+}
+
+/// `csa profile` computes the seed exactly as `csa run` does (the same bytes), and its
+/// phases, nested by path, add up to its wall time.
+#[test]
+fn a_profile_computes_the_run_s_seed_and_its_phases_add_up_to_the_wall_time() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let config = root.join("configs/stack-residual.toml");
+    let dir = std::env::temp_dir().join(format!("csa-profile-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let profiled = dir.join("profiled.json");
+    let out = csa(&[
+        "profile",
+        "--config",
+        config.to_str().unwrap(),
+        "--quick",
+        "--json",
+        "--out",
+        profiled.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let run = csa(&[
+        "run",
+        "--config",
+        config.to_str().unwrap(),
+        "--quick",
+        "--n-seeds",
+        "1",
+        "--fresh",
+        "--results",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(run.status.success(), "stderr: {}", text(&run.stderr));
+    assert_eq!(
+        std::fs::read(&profiled).unwrap(),
+        std::fs::read(dir.join("stack-residual/quick/seeds/0.json")).unwrap(),
+        "the profiled seed differs from the run's"
+    );
+
+    let report: serde_json::Value =
+        serde_json::from_str(text(&out.stdout).lines().last().unwrap()).unwrap();
+    let phases = report["phases"].as_array().unwrap();
+    let names: Vec<&str> = phases
+        .iter()
+        .map(|p| p["phase"].as_str().unwrap())
+        .collect();
+    for expected in [
+        "probe collection",
+        "single-factor fits > dynamics models and (ridge, mix) selection > validation step",
+        "oracle probing and fit > transition probes",
+        "closed loops: compose > physics step",
+        "closed loops: singles (zero shot, own inverse) > physics step",
+        "other",
+    ] {
+        assert!(
+            names.contains(&expected),
+            "no phase {expected:?} in {names:?}"
+        );
+    }
+    let sum: f64 = phases
+        .iter()
+        .map(|p| p["self_seconds"].as_f64().unwrap())
+        .sum();
+    let wall = report["wall_seconds"].as_f64().unwrap();
+    // Self times partition the wall time; the slack is the printing of durations as f64.
+    assert!(
+        (sum - wall).abs() < 1e-6 * wall.max(1.0),
+        "{sum} against {wall}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
 }

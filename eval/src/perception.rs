@@ -100,6 +100,13 @@ pub trait Perception: std::fmt::Debug {
     fn take_stats(&mut self) -> PerceptionStats {
         PerceptionStats::default()
     }
+
+    /// Everything that decides what it perceives (its kind and settings; not its state,
+    /// which [`Perception::start_episode`] resets): two perceptions with the same key see
+    /// the same episodes alike. `None`: none can stand in for this one.
+    fn key(&self) -> Option<String> {
+        None
+    }
 }
 
 /// The state protocols' `E`: each object's true centre projected into the base camera,
@@ -109,6 +116,10 @@ pub trait Perception: std::fmt::Debug {
 pub struct StatePerception;
 
 impl Perception for StatePerception {
+    fn key(&self) -> Option<String> {
+        Some("state".to_owned())
+    }
+
     fn perceive(
         &mut self,
         env: &ShiftedEnv,
@@ -316,6 +327,8 @@ pub struct VisionPerception {
     /// error).
     failed: Vec<Option<vision::VisionError>>,
     stats: PerceptionStats,
+    /// [`Perception::key`]: the objects and the sensing it was built with.
+    key: String,
 }
 
 impl VisionPerception {
@@ -367,7 +380,9 @@ impl VisionPerception {
                 .collect()
         };
         let n = objects.len();
+        let key = format!("vision {objects:?} {sensing:?}");
         Ok(VisionPerception {
+            key,
             views: Views {
                 corrected: (0..sensors.len())
                     .map(|_| (Frame::new(PERCEPTION_SIZE, PERCEPTION_SIZE), false))
@@ -470,6 +485,7 @@ impl Views {
     ) -> Result<(&Frame, Camera), TaskError> {
         let (frame, fresh) = &mut self.corrected[k];
         if !*fresh {
+            let _rendering = csa_core::profile::span("rendering");
             let shifted = self.sensors[k].capture(env)?;
             if offset == [0.0, 0.0] {
                 frame.clone_from(shifted);
@@ -500,7 +516,9 @@ impl Views {
         let mut asked: Option<Asked> = None;
         for &c in cameras {
             let (frame, camera) = self.view(c, env, offset)?;
+            let localizing = csa_core::profile::span("localization");
             let found = localize(frame, &camera);
+            drop(localizing);
             let a = asked.get_or_insert(Asked {
                 whole: None,
                 partial: None,
@@ -541,6 +559,10 @@ struct Asked {
 }
 
 impl Perception for VisionPerception {
+    fn key(&self) -> Option<String> {
+        Some(self.key.clone())
+    }
+
     fn start_episode(&mut self) {
         self.last.iter_mut().for_each(|l| *l = None);
         self.goal_belief = None;

@@ -6,6 +6,9 @@
 //! - `test`: the same setup, then the whole test suite.
 //! - `bench [--json] [--quick]`: performance against the C baseline (DESIGN §9); `--quick`
 //!   checks that every measurement runs and reports every key (`test` runs it).
+//! - `profile [--config C] [--seed N] [--quick]`: where one seed's wall time goes, phase by
+//!   phase (`csa profile`), for one config or for the first config of every kind; the tables
+//!   also go to `target/profile/<protocol>.md`.
 //! - `deps`: only the system-package check.
 //! - `bench-slurm`: the Slurm backend's overhead against the local one.
 //! - `slurm-up`, `slurm-down`, `slurm-status`: a real one-node Slurm on this machine
@@ -21,6 +24,7 @@ mod process;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 
@@ -53,6 +57,21 @@ struct ReproduceArgs {
     threads: Option<usize>,
 }
 
+#[derive(Debug, clap::Args)]
+struct ProfileArgs {
+    /// Only this config (e.g. configs/stack-vision.toml); default: the first config of each
+    /// protocol kind.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// The seed to profile.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Profile the smoke settings (`csa run --quick`) with the test build: a check that the
+    /// profile runs (what `cargo xtask test` does); its times mean little.
+    #[arg(long)]
+    quick: bool,
+}
+
 #[derive(Debug, Subcommand)]
 enum Cmd {
     /// Install what is missing, build, and regenerate every result under results/.
@@ -73,6 +92,9 @@ enum Cmd {
         #[arg(long)]
         quick: bool,
     },
+    /// Time one seed phase by phase (probes, fits, each arm's closed loops, rendering, BC
+    /// training): of one config, or of the first config of every kind.
+    Profile(ProfileArgs),
     /// Check the system packages the build needs (and install them as root).
     Deps,
     /// Install (as root) and start a one-node Slurm on localhost; returns once it is idle.
@@ -112,11 +134,25 @@ fn main() -> Result<()> {
                 &[("CSA_REQUIRE_SLURM", "1"), ("SLURM_CONF", conf.as_str())],
             );
             let stopped = if was_up { Ok(()) } else { slurm(&root, "down") };
-            // The README's bench, in its quick mode on the examples the tests just built.
+            // The README's bench and profile, in their quick modes on what the tests just
+            // built.
             let benched = bench::run(&root, false, bench::Scale::QUICK);
+            let profiled = profile(
+                &root,
+                &ProfileArgs {
+                    config: Some(PathBuf::from("configs/stack-residual.toml")),
+                    seed: 0,
+                    quick: true,
+                },
+            );
             tested?;
             stopped?;
-            benched
+            benched?;
+            profiled
+        }
+        Cmd::Profile(args) => {
+            packages::ensure()?;
+            profile(&root, &args)
         }
         Cmd::SlurmUp => {
             packages::ensure_slurm()?;
@@ -159,13 +195,13 @@ fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
     let csa = root.join("target/release/csa");
     // The protocols are the configs, in the paper's order, as the registry lists them.
     let all = protocols(&csa)?;
-    let chosen: Vec<&(String, PathBuf, usize)> = match &args.protocol {
-        Some(p) => match all.iter().find(|(id, _, _)| id == p) {
+    let chosen: Vec<&Listed> = match &args.protocol {
+        Some(p) => match all.iter().find(|l| &l.id == p) {
             Some(found) => vec![found],
             None => bail!(
                 "unknown protocol {p:?}; known: {}",
                 all.iter()
-                    .map(|(id, _, _)| id.as_str())
+                    .map(|l| l.id.as_str())
                     .collect::<Vec<_>>()
                     .join(", ")
             ),
@@ -178,7 +214,13 @@ fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
              it resumed and computed); pass --fresh to recompute every seed"
         );
     }
-    for (_, config, sweeps) in chosen {
+    let started = Instant::now();
+    let mut times = Vec::new();
+    for Listed {
+        id, config, sweeps, ..
+    } in chosen
+    {
+        let run_started = Instant::now();
         let mut command = Command::new(&csa);
         command.arg("run").arg("--config").arg(config);
         if let Some(n) = args.n_seeds {
@@ -194,6 +236,8 @@ fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
             command.arg("--fresh");
         }
         run(&mut command)?;
+        let main_run = run_started.elapsed();
+        let sweeps_started = Instant::now();
         // The robustness sweeps the config declares (its own seeds; not in a smoke run).
         if *sweeps > 0 && !args.quick {
             let mut command = Command::new(&csa);
@@ -210,10 +254,12 @@ fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
             }
             run(&mut command)?;
         }
+        times.push((id.as_str(), main_run, sweeps_started.elapsed()));
     }
     if !args.quick {
         run(Command::new(&csa).arg("docs"))?;
     }
+    report_times(root, args, &times, started.elapsed())?;
     let rollout = root.join("results/rollouts/StackCube-v1-seed3");
     run(Command::new(&csa)
         .args(["rollout", "--task", "StackCube-v1", "--seed", "3", "--out"])
@@ -222,9 +268,131 @@ fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
     Ok(())
 }
 
-/// `csa list`: each protocol's id and config file, in the paper's order.
-/// `(id, config, declared sweeps)` of every protocol, in the paper's order.
-fn protocols(csa: &Path) -> Result<Vec<(String, PathBuf, usize)>> {
+/// Prints how long each protocol's main run and sweeps took, and writes the table to
+/// `target/reproduce-times.md` (not under `results/`: times differ from run to run).
+fn report_times(
+    root: &Path,
+    args: &ReproduceArgs,
+    times: &[(&str, Duration, Duration)],
+    total: Duration,
+) -> Result<()> {
+    let mode = match (args.quick, args.fresh) {
+        (true, _) => "quick",
+        (false, true) => "fresh",
+        (false, false) => "resumed from the committed seed files",
+    };
+    let threads = args
+        .threads
+        .map_or_else(|| "one per core".to_string(), |n| n.to_string());
+    let mut table = format!(
+        "# cargo xtask reproduce: wall times\n\nMode: {mode}; threads: {threads}.\n\n\
+         | protocol | main run (s) | sweeps (s) |\n|---|---:|---:|\n"
+    );
+    let (mut runs, mut sweeps) = (Duration::ZERO, Duration::ZERO);
+    for (id, main_run, swept) in times {
+        runs += *main_run;
+        sweeps += *swept;
+        table += &format!(
+            "| {id} | {:.1} | {:.1} |\n",
+            main_run.as_secs_f64(),
+            swept.as_secs_f64()
+        );
+    }
+    table += &format!(
+        "| **all** | {:.1} | {:.1} |\n\nTotal, with the build, the smoke frame, the docs and \
+         the rollout: {:.1} s ({:.1} min).\n",
+        runs.as_secs_f64(),
+        sweeps.as_secs_f64(),
+        total.as_secs_f64(),
+        total.as_secs_f64() / 60.0
+    );
+    eprint!("{table}");
+    let path = root.join("target/reproduce-times.md");
+    std::fs::write(&path, table).with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// `cargo xtask profile`: `csa profile` on one config, or on the first config of every kind,
+/// each table printed and written to `target/profile/<protocol>.md`.
+fn profile(root: &Path, args: &ProfileArgs) -> Result<()> {
+    let csa = if args.quick {
+        // The test suite's build of the binary (`cargo test` builds it for csa's tests).
+        cargo(&["build", "-p", "csa"])?;
+        root.join("target/debug/csa")
+    } else {
+        cargo(&["build", "--release", "-p", "csa"])?;
+        root.join("target/release/csa")
+    };
+    let configs: Vec<(String, PathBuf)> = match &args.config {
+        Some(config) => vec![(
+            config
+                .file_stem()
+                .map_or_else(|| "profile".into(), |s| s.to_string_lossy().into_owned()),
+            config.clone(),
+        )],
+        None => {
+            let mut first_of_kind: Vec<Listed> = Vec::new();
+            for listed in protocols(&csa)? {
+                if !first_of_kind.iter().any(|l| l.kind == listed.kind) {
+                    first_of_kind.push(listed);
+                }
+            }
+            first_of_kind
+                .into_iter()
+                .map(|l| (l.id, l.config))
+                .collect()
+        }
+    };
+    let dir = root.join("target/profile");
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    for (name, config) in configs {
+        let mut command = Command::new(&csa);
+        command
+            .arg("profile")
+            .arg("--config")
+            .arg(&config)
+            .arg("--seed")
+            .arg(args.seed.to_string());
+        if args.quick {
+            command.arg("--quick");
+        }
+        eprintln!("xtask: {command:?}");
+        let out = command
+            .stderr(std::process::Stdio::inherit())
+            .output()
+            .with_context(|| format!("cannot run {command:?}"))?;
+        if !out.status.success() {
+            bail!("{command:?} failed ({})", out.status);
+        }
+        let table = String::from_utf8_lossy(&out.stdout);
+        if !table.contains("| phase | calls | self time (s) | share |") {
+            bail!("{command:?} printed no profile table:\n{table}");
+        }
+        #[allow(
+            clippy::print_stdout,
+            reason = "the profile tables are what it reports"
+        )]
+        {
+            println!("{table}");
+        }
+        let path = dir.join(format!("{name}.md"));
+        std::fs::write(&path, table.as_bytes())
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
+}
+
+/// A protocol as `csa list` prints it.
+#[derive(Debug, Clone)]
+struct Listed {
+    id: String,
+    kind: String,
+    config: PathBuf,
+    /// How many sweeps its config declares.
+    sweeps: usize,
+}
+
+/// `csa list`: every protocol, in the paper's order.
+fn protocols(csa: &Path) -> Result<Vec<Listed>> {
     let out = Command::new(csa)
         .arg("list")
         .output()
@@ -239,13 +407,14 @@ fn protocols(csa: &Path) -> Result<Vec<(String, PathBuf, usize)>> {
     String::from_utf8_lossy(&out.stdout)
         .lines()
         .map(|line| match line.split('\t').collect::<Vec<_>>()[..] {
-            [id, _kind, config, sweeps] => Ok((
-                id.to_string(),
-                PathBuf::from(config),
-                sweeps
+            [id, kind, config, sweeps] => Ok(Listed {
+                id: id.to_string(),
+                kind: kind.to_string(),
+                config: PathBuf::from(config),
+                sweeps: sweeps
                     .parse()
                     .with_context(|| format!("sweep count in {line:?}"))?,
-            )),
+            }),
             _ => bail!("unexpected line from csa list: {line:?}"),
         })
         .collect()

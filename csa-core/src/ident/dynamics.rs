@@ -437,11 +437,16 @@ pub fn select_ridge_mix(
     let mut best: Option<(ActionCorrector, f64)> = None;
     for &ridge in ridges {
         for &mix in mixes {
+            let building = crate::profile::span("corrector");
             let corrector =
                 ActionCorrector::with_free(source.clone(), shifted.clone(), ridge, mix, free)?;
+            drop(building);
             let mut total = 0.0;
             for pair in val {
+                let solving = crate::profile::span("action solve");
                 let action = corrector.correct(&pair.z, &pair.action);
+                drop(solving);
+                let _stepping = crate::profile::span("validation step");
                 // An unchanged action was already stepped when the probe was taken.
                 let next = if action == pair.action {
                     pair.z_next_shifted.clone()

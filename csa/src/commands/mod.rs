@@ -5,6 +5,7 @@ pub mod conformance;
 pub mod docs;
 pub mod list;
 pub mod merge;
+pub mod profile;
 pub mod rollout;
 pub mod run;
 pub mod solve;

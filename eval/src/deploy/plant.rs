@@ -81,7 +81,10 @@ impl ClosedLoopPlant for TaskPlant<'_> {
             }
             _ => command,
         };
-        match self.env.step(command) {
+        let stepping = csa_core::profile::span("physics step");
+        let stepped = self.env.step(command);
+        drop(stepping);
+        match stepped {
             Ok((outcome, _)) => Ok(PlantStatus {
                 done: outcome.terminated,
                 success: outcome.evaluation.success,
@@ -140,6 +143,12 @@ impl DynamicsChart for SpaceChart<'_> {
 /// arm deploys its corrections around either.
 pub trait MakeController: Send + Sync + std::fmt::Debug {
     fn make(&self, env: &tasks::Env) -> Box<dyn tasks::solver::Solver>;
+
+    /// Everything that decides how its controllers act: two makers with the same key make
+    /// controllers that act alike. `None` (the default): none can stand in for this one.
+    fn key(&self) -> Option<String> {
+        None
+    }
 }
 
 /// The task's scripted solver.
@@ -149,6 +158,10 @@ pub struct Scripted;
 impl MakeController for Scripted {
     fn make(&self, env: &tasks::Env) -> Box<dyn tasks::solver::Solver> {
         env.solver()
+    }
+
+    fn key(&self) -> Option<String> {
+        Some("scripted".to_owned())
     }
 }
 

@@ -128,6 +128,11 @@ impl TaskProbes {
         })
     }
 
+    /// The ShiftSpec whose masks the deployments apply.
+    pub fn spec(&self) -> &ResolvedSpec {
+        &self.spec
+    }
+
     /// Makes the transition pairs' `z` and actions those of `coords` ([`CommandSpace::of`]).
     pub fn in_coords(mut self, coords: DynamicsCoords) -> TaskProbes {
         self.coords = coords;

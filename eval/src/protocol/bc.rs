@@ -14,6 +14,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 use std::sync::Arc;
 
+use csa_core::profile::span;
 use csa_core::{ArmKind, Correction, Mask};
 use models::{Architecture, Policy, TrainConfig};
 use serde::{Deserialize, Serialize};
@@ -194,6 +195,7 @@ pub fn source_policy(
             &crate::deploy::source_spec(),
         )?;
         let seed = config.training.seed;
+        let collecting = span("BC: source demonstrations");
         let demos = bc::collect(
             &mut env,
             &crate::deploy::Scripted,
@@ -202,6 +204,7 @@ pub fn source_policy(
             config.demo_noise,
             super::streams::stream_seed(seed, Purpose::BcDemos),
         )?;
+        drop(collecting);
         let rule = config.rule(protocol);
         let data = demos.dataset(rule)?;
         let notes = format!(
@@ -209,7 +212,10 @@ pub fn source_policy(
              phase scaffold {}",
             protocol.common.task, demos.kept, demos.episodes, config.phase_scaffold
         );
+        let training = span("BC: training");
         let (policy, _) = Policy::train(&data, &config.architecture, &config.training, &notes)?;
+        drop(training);
+        let _evaluating = span("BC: source evaluation");
         let controller = BcController::new(vec![policy.clone()], rule)?;
         let source_success = bc::success(
             &mut env,

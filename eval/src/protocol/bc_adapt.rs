@@ -22,6 +22,7 @@
 //! per deployment); their demonstrations and noise come from streams of their own per
 //! deployment.
 
+use csa_core::profile::span;
 use csa_core::{ArmKind, Correction, Factor, Mask, arms};
 use models::{Dataset, Policy, TrainConfig};
 use serde::{Deserialize, Serialize};
@@ -30,7 +31,7 @@ use super::bc::{BcPolicyConfig, fitted_with, policy_text, record_policy, write_p
 use super::config::ResidualConfig;
 use super::doc_parts::{arm_table, calibration_part};
 use super::maintrack::MAINTRACK_DOC;
-use super::pipeline::{Fitted, Perceive, oracle_fit, success_rate};
+use super::pipeline::{Fitted, Perceive, success_rate};
 use super::probes::validate_probes;
 use super::streams::{Purpose, episode_seeds};
 use super::{Kind, KindDoc, KindSettings, Protocol};
@@ -166,8 +167,11 @@ impl Kind for BcAdapt {
         let mut heads = Vec::new();
         for factor in Factor::ALL {
             let own = arms::single(&fitted.fits, factor)?.correction;
+            let collecting = span("BC adapt: demonstrations on the singles");
             let data = demos(&fitted, protocol, c, seed, factor.mask(), &own, &mut result)?;
+            drop(collecting);
             pooled.extend(&data)?;
+            let _training = span("BC adapt: training the heads and the pooled policy");
             let (head, _) = Policy::train(
                 &data,
                 &c.policy.architecture,
@@ -176,6 +180,7 @@ impl Kind for BcAdapt {
             )?;
             heads.push(head);
         }
+        let training = span("BC adapt: training the heads and the pooled policy");
         let (pooled, _) = Policy::train(
             &pooled,
             &c.policy.architecture,
@@ -184,13 +189,16 @@ impl Kind for BcAdapt {
         )?;
         let pooled = BcController::new(vec![pooled], rule)?;
         let heads = BcController::new(heads, rule)?;
+        drop(training);
 
         for &mask in mixes {
             // The disclosed upper bound: demonstrations on the held-out mix itself.
-            let oracle = oracle_fit(&mut fitted.probes, protocol, seed, mask)?;
-            let oracle = arms::oracle_mixed(&oracle)?.correction;
+            let oracle = arms::oracle_mixed(&*fitted.oracle_fit(protocol, seed, mask)?)?.correction;
+            let collecting = span("BC adapt: demonstrations on the mix (oracle-corrected)");
             let data = demos(&fitted, protocol, c, seed, mask, &oracle, &mut result)?;
+            drop(collecting);
             let tuned = if data.len() >= 2 {
+                let _tuning = span("BC adapt: finetuning on the mix");
                 let (tuned, _) = source.policy.finetune(&data, &c.adapt.finetune)?;
                 BcController::new(vec![tuned], rule)?
             } else {
@@ -202,6 +210,7 @@ impl Kind for BcAdapt {
             let mut diverged = Vec::new();
             fitted.run_mix(protocol, seed, mask, &mut result, &mut |_, _| {
                 let mut out = Vec::new();
+                let _looping = span("closed loops: the adapted policies");
                 for (arm, controller) in [
                     (ArmKind::BcPooledSingles, &pooled),
                     (ArmKind::BcHeadAverage, &heads),

@@ -6,7 +6,7 @@ use csa_core::{ArmKind, Correction, Mask};
 use tasks::ShiftedEnv;
 
 use super::Protocol;
-use super::pipeline::{Fitted, Perceive, fewshot_estimate, oracle_fit};
+use super::pipeline::{Fitted, Perceive, fewshot_estimate};
 use crate::EvalError;
 use crate::perception::Perception;
 
@@ -90,8 +90,7 @@ pub fn deployed_arms(
                 arms::vision_oracle_obs(&fitted.fits, mask, truth)?.correction
             }
             ArmKind::OracleMixed => {
-                let oracle = oracle_fit(&mut fitted.probes, protocol, seed, mask)?;
-                arms::oracle_mixed(&oracle)?.correction
+                arms::oracle_mixed(&*fitted.oracle_fit(protocol, seed, mask)?)?.correction
             }
             _ => unreachable!("checked against DEPLOYABLE"),
         };

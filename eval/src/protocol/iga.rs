@@ -24,6 +24,7 @@ use csa_core::arms;
 use csa_core::gate::{
     Confusion, DynamicsReading, Gate, GateSample, ThresholdGate, gate_samples, measure_residuals,
 };
+use csa_core::profile::span;
 use csa_core::{ArmKind, Deployment, Factor, Mask, TrainMask};
 use models::gate::LearnedGate;
 use serde::{Deserialize, Serialize};
@@ -193,6 +194,7 @@ impl Kind for Iga {
         let mut result = fitted.seed_result(protocol, seed)?;
         let source_model = fitted.fits.generators.source().dynamics.clone();
 
+        let gating = span("IGA: gate training and scoring draws");
         let mut train: Vec<GateSample> = Vec::new();
         for mask in TRAINING {
             train.extend(gate_samples(
@@ -267,30 +269,23 @@ impl Kind for Iga {
             }
         }
 
+        drop(gating);
         for &mask in mixes {
             let [by_threshold, _, by_learned] = routes[&mask];
             fitted.run_mix(protocol, seed, mask, &mut result, &mut |fits, score| {
-                // A gated arm's correction depends only on the flagged mask, and the episodes
-                // are deterministic, so each distinct mask is run once.
-                let mut by_mask: BTreeMap<Mask, f64> = BTreeMap::new();
-                let mut out = Vec::new();
-                for (kind, flagged) in [
+                // A gated arm's correction depends only on the flagged mask; the mix's
+                // scorer runs each distinct correction once.
+                [
                     (ArmKind::FullUpdate, Mask::ALL),
                     (ArmKind::Iga, by_threshold),
                     (ArmKind::IgaLearned, by_learned),
                     (ArmKind::IgaOracleSparse, mask),
-                ] {
-                    let success = match by_mask.get(&flagged) {
-                        Some(&s) => s,
-                        None => {
-                            let s = score(&arms::gated(fits, flagged, kind)?.correction)?;
-                            by_mask.insert(flagged, s);
-                            s
-                        }
-                    };
-                    out.push((kind, success));
-                }
-                Ok(out)
+                ]
+                .into_iter()
+                .map(|(kind, flagged)| {
+                    Ok((kind, score(&arms::gated(fits, flagged, kind)?.correction)?))
+                })
+                .collect()
             })?;
         }
         Ok(result)

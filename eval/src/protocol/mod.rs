@@ -21,9 +21,11 @@ pub mod deployed;
 mod doc_parts;
 pub mod extras;
 mod maintrack;
+mod memo;
 pub mod pipeline;
 mod probes;
 pub mod registry;
+mod scoring;
 pub mod streams;
 
 pub mod bc;
@@ -478,6 +480,20 @@ pub(crate) fn compute_seed(
     let kind = protocol.kind;
     let result = kind.run_seed(protocol, seed, kind.held_out())?;
     dir.write_seed(&result)
+}
+
+/// One seed of a protocol, computed on the calling thread with its phases timed
+/// (`csa profile`): the seed's result, exactly as a run computes it, and where its wall time
+/// went.
+pub fn profile_seed(
+    protocol: &Protocol,
+    seed: u64,
+) -> Result<(SeedResult, csa_core::profile::Profile), EvalError> {
+    let kind = protocol.kind;
+    csa_core::profile::start();
+    let result = kind.run_seed(protocol, seed, kind.held_out());
+    let profile = csa_core::profile::finish();
+    Ok((result?, profile))
 }
 
 /// Reads every seed file of a run back and writes `summary.json`, `table.md` and the

@@ -10,18 +10,25 @@ use std::sync::Arc;
 
 use csa_core::arms::{self, Arm, OracleFit};
 use csa_core::identify::{
-    FewShotEstimate, estimate_coordinates, identify_oracle, identify_singles_per_stream,
+    DynamicsFit, FewShotEstimate, estimate_coordinates, identify_dynamics, identify_observation,
+    identify_oracle, identify_policy, single_fits,
 };
-use csa_core::{ArmKind, Correction, Deployment, Factor, Mask, ResolvedSpec, SingleFits};
+use csa_core::profile::span;
+use csa_core::{
+    ArmKind, Correction, Deployment, Factor, Mask, ResolvedSpec, SingleFits, TrainMask,
+};
 use mujoco::Model;
 use tasks::ShiftedEnv;
 
 use super::Protocol;
 use super::config::ResidualConfig;
 use super::extras::{localization_kept_key, localization_key, perception_extras};
+use super::memo::Memo;
+pub(super) use super::scoring::success_rate;
+use super::scoring::{deployment_key, score};
 use super::streams::{Purpose, episode_seeds, rng};
 use crate::EvalError;
-use crate::deploy::{MakeController, Scripted, TaskProbes, run_episode_by};
+use crate::deploy::{MakeController, Scripted, TaskProbes};
 use crate::perception::{Perception, PerceptionStats, Sensing, StatePerception, VisionPerception};
 use crate::rules::{SingleScores, SinglesTable};
 use crate::summary::{SeedResult, record_singles};
@@ -88,6 +95,7 @@ impl Fitted {
         let c = settings(protocol);
         let scene = protocol.load_scene()?;
         let resolved = protocol.spec.sample(&mut rng(seed, Purpose::Spec))?;
+        let collecting = span("probe collection");
         let mut probes = TaskProbes::collect(
             &protocol.common.task,
             scene.clone(),
@@ -98,6 +106,7 @@ impl Fitted {
             c.probe_noise,
         )?
         .in_coords(c.dynamics_coords);
+        drop(collecting);
         let kept_sensing = match &perceive {
             Perceive::State => None,
             Perceive::Vision(sensing) => Some(sensing.clone()),
@@ -105,6 +114,7 @@ impl Fitted {
         let perception: Box<dyn Perception> = match perceive {
             Perceive::State => Box::new(StatePerception),
             Perceive::Vision(sensing) => {
+                let _rendering = span("observation probes: rendering");
                 probes.render_observations()?;
                 let source = ShiftedEnv::with_source(
                     &protocol.common.task,
@@ -120,12 +130,34 @@ impl Fitted {
                 )?)
             }
         };
-        let fits = identify_singles_per_stream(
+        // The singles' fits as `identify_singles_per_stream` makes them, the dynamics single's
+        // (the costly one) fitted once per process for its inputs.
+        let fitting = span("single-factor fits");
+        let obs = identify_observation(&mut probes, TrainMask::single(Factor::Obs), &c.identify)?;
+        let (policy, _) = identify_policy(
             &mut probes,
+            TrainMask::single(Factor::Policy),
             &c.identify,
             &mut rng(seed, Purpose::Fit(Factor::Policy)),
-            &mut rng(seed, Purpose::Fit(Factor::Dynamics)),
         )?;
+        let key = fit_key(
+            protocol,
+            &resolved,
+            kept_sensing.as_ref(),
+            seed,
+            Factor::Dynamics.mask(),
+            "dynamics single",
+        );
+        let dynamics = DYNAMICS_FITS.get_or_compute(&key, || {
+            identify_dynamics(
+                &mut probes,
+                TrainMask::single(Factor::Dynamics),
+                &c.identify,
+                &mut rng(seed, Purpose::Fit(Factor::Dynamics)),
+            )
+        })?;
+        let fits = single_fits(&probes, &c.identify, obs, policy, (*dynamics).clone())?;
+        drop(fitting);
         Ok(Fitted {
             scene,
             resolved,
@@ -159,6 +191,32 @@ impl Fitted {
             protocol.env_options(),
             &self.resolved.masked(mask),
         )?)
+    }
+
+    /// The oracle's fit on the mix `mask`, fitted once per process for its inputs
+    /// ([`oracle_fit_once`]).
+    pub(super) fn oracle_fit(
+        &mut self,
+        protocol: &Protocol,
+        seed: u64,
+        mask: Mask,
+    ) -> Result<Arc<OracleFit>, EvalError> {
+        oracle_fit_once(
+            &mut self.probes,
+            self.sensing.as_ref(),
+            protocol,
+            seed,
+            mask,
+        )
+    }
+
+    /// What decides the seed's deployment under `mask` ([`scoring::deployment_key`]).
+    fn deployment_key(&self, protocol: &Protocol, mask: Mask) -> String {
+        deployment_key(
+            &protocol.common.task,
+            &protocol.env_options(),
+            &self.resolved.masked(mask),
+        )
     }
 
     /// A seed's result with the seed-level extras every residual-probe kind reports: the
@@ -205,19 +263,21 @@ impl Fitted {
         let diverged = &mut result.diverged;
         // Every scoring's success and what the perception measured in it, in order.
         let log: RefCell<Vec<(f64, PerceptionStats)>> = RefCell::new(Vec::new());
+        let deployment = self.deployment_key(protocol, mask);
         let perception = &mut self.perception;
         let controller = self.controller.clone();
         let mut score = |correction: &Correction| -> Result<f64, EvalError> {
-            let success = success_rate(
+            let scored = score(
+                &deployment,
                 &mut env,
                 perception.as_mut(),
                 controller.as_ref(),
                 correction,
                 &episodes,
-                diverged,
             )?;
-            log.borrow_mut().push((success, perception.take_stats()));
-            Ok(success)
+            diverged.extend(scored.diverged.iter().cloned());
+            log.borrow_mut().push((scored.success, scored.stats));
+            Ok(scored.success)
         };
         // Each arm's perception: the best of the scorings since the last arm (best single
         // scores every candidate and keeps the best; the others score once).
@@ -236,42 +296,64 @@ impl Fitted {
             best
         };
         let mut success = Vec::new();
+        let looping = span(closed_loop(ArmKind::ZeroShot));
         success.push((
             ArmKind::ZeroShot,
             score(&Correction::identity())?,
             sensed(&log),
         ));
+        drop(looping);
+        let looping = span(closed_loop(ArmKind::BestSingle));
         let (_, scores) = arms::best_single(&self.fits, &mut |candidate: &Arm| {
             score(&candidate.correction)
         })?;
+        drop(looping);
         let best = scores.iter().copied().fold(0.0, f64::max);
         success.push((ArmKind::BestSingle, best, sensed(&log)));
         let average = arms::param_average(&self.fits)?;
+        let looping = span(closed_loop(ArmKind::ParamAverage));
         success.push((
             ArmKind::ParamAverage,
             score(&average.correction)?,
             sensed(&log),
         ));
+        drop(looping);
         let composed = arms::compose(&self.fits, mask)?;
+        let looping = span(closed_loop(ArmKind::Compose));
         success.push((ArmKind::Compose, score(&composed.correction)?, sensed(&log)));
+        drop(looping);
 
         // The few-shot estimate and the oracle probe the deployed mix itself, each with its
         // own stream for this mix.
         let estimate = fewshot_estimate(&mut self.probes, &self.fits, protocol, seed, mask)?;
         let fewshot = arms::compose_fewshot(&self.fits, estimate.theta)?;
+        let looping = span(closed_loop(ArmKind::ComposeFewshot));
         success.push((
             ArmKind::ComposeFewshot,
             score(&fewshot.correction)?,
             sensed(&log),
         ));
-        let oracle_fit = oracle_fit(&mut self.probes, protocol, seed, mask)?;
+        drop(looping);
+        let oracle_fit = oracle_fit_once(
+            &mut self.probes,
+            self.sensing.as_ref(),
+            protocol,
+            seed,
+            mask,
+        )?;
+        let oracle_mix = oracle_fit.dynamics_choice.mix;
         let oracle = arms::oracle_mixed(&oracle_fit)?;
+        let looping = span(closed_loop(ArmKind::OracleMixed));
         success.push((
             ArmKind::OracleMixed,
             score(&oracle.correction)?,
             sensed(&log),
         ));
-        let own = more(&self.fits, &mut score)?;
+        drop(looping);
+        let own = {
+            let _own = span("the kind's own arms (fits and closed loops)");
+            more(&self.fits, &mut score)?
+        };
         // The kind's own arms score once each, in order.
         let rest: Vec<PerceptionStats> = log.borrow()[seen..].iter().map(|e| e.1).collect();
         for (k, (arm, value)) in own.into_iter().enumerate() {
@@ -304,7 +386,7 @@ impl Fitted {
         }
         result
             .extras
-            .insert(format!("oracle_mix_{mask}"), oracle_fit.dynamics_choice.mix);
+            .insert(format!("oracle_mix_{mask}"), oracle_mix);
         Ok(())
     }
 
@@ -314,29 +396,26 @@ impl Fitted {
         protocol: &Protocol,
         diverged: &mut Vec<String>,
     ) -> Result<SinglesTable, EvalError> {
+        let _singles = span("closed loops: singles (zero shot, own inverse)");
         let mut table = Vec::new();
         for factor in Factor::ALL {
             let mut env = self.deployment(protocol, factor.mask())?;
-            let perception = self.perception.as_mut();
-            let controller = self.controller.as_ref();
-            let zero_shot = success_rate(
-                &mut env,
-                perception,
-                controller,
-                &Correction::identity(),
-                &self.episodes,
-                diverged,
-            )?;
+            let deployment = self.deployment_key(protocol, factor.mask());
             let own = arms::single(&self.fits, factor)?;
-            let own_inverse = success_rate(
-                &mut env,
-                perception,
-                controller,
-                &own.correction,
-                &self.episodes,
-                diverged,
-            )?;
-            perception.take_stats();
+            let mut rate = |correction: &Correction| -> Result<f64, EvalError> {
+                let scored = score(
+                    &deployment,
+                    &mut env,
+                    self.perception.as_mut(),
+                    self.controller.as_ref(),
+                    correction,
+                    &self.episodes,
+                )?;
+                diverged.extend(scored.diverged.iter().cloned());
+                Ok(scored.success)
+            };
+            let zero_shot = rate(&Correction::identity())?;
+            let own_inverse = rate(&own.correction)?;
             table.push((
                 factor,
                 SingleScores {
@@ -357,12 +436,55 @@ pub(super) fn fewshot_estimate(
     seed: u64,
     mask: Mask,
 ) -> Result<FewShotEstimate, EvalError> {
+    let _probing = span("few-shot probing and estimate");
     Ok(estimate_coordinates(
         &mut Deployment::new(probes, mask),
         fits,
         &settings(protocol).identify,
         &mut rng(seed, Purpose::FewShot(mask)),
     )?)
+}
+
+/// The dynamics single's fits this process made.
+static DYNAMICS_FITS: Memo<DynamicsFit> = Memo::new("dynamics single's fit reused");
+
+/// The oracle's fits this process made.
+static ORACLE_FITS: Memo<OracleFit> = Memo::new("oracle's fit reused");
+
+/// What decides a fit on the deployment `mask` of `spec` for `protocol`'s seed `seed`:
+/// that deployment, the probe and identification settings (which fix the probe states along
+/// the source solver's episodes from the seed's stream, and the fit's own stream), and the
+/// perception the observation probes are made for.
+fn fit_key(
+    protocol: &Protocol,
+    spec: &ResolvedSpec,
+    sensing: Option<&Sensing>,
+    seed: u64,
+    mask: Mask,
+    what: &str,
+) -> String {
+    let c = settings(protocol);
+    format!(
+        "{what} on {mask}\n{}\n{c:?}\nseed {seed}\nsensing {sensing:?}",
+        deployment_key(
+            &protocol.common.task,
+            &protocol.env_options(),
+            &spec.masked(mask)
+        ),
+    )
+}
+
+/// The oracle's fit on the mix `mask` ([`oracle_fit`]), fitted once per process for its
+/// inputs however many arms, kinds or sweep cells deploy it.
+fn oracle_fit_once(
+    probes: &mut TaskProbes,
+    sensing: Option<&Sensing>,
+    protocol: &Protocol,
+    seed: u64,
+    mask: Mask,
+) -> Result<Arc<OracleFit>, EvalError> {
+    let key = fit_key(protocol, probes.spec(), sensing, seed, mask, "oracle");
+    ORACLE_FITS.get_or_compute(&key, || oracle_fit(probes, protocol, seed, mask))
 }
 
 /// The oracle's fit on the mix `mask`, probed from its own stream.
@@ -372,6 +494,7 @@ pub(super) fn oracle_fit(
     seed: u64,
     mask: Mask,
 ) -> Result<OracleFit, EvalError> {
+    let _probing = span("oracle probing and fit");
     Ok(identify_oracle(
         &mut Deployment::new(probes, mask),
         &settings(protocol).identify,
@@ -379,23 +502,7 @@ pub(super) fn oracle_fit(
     )?)
 }
 
-/// Success rate of `correction` on a deployment over the seed's episodes; diverged episodes
-/// are failures and their reasons are kept.
-pub(super) fn success_rate(
-    env: &mut ShiftedEnv,
-    perception: &mut dyn Perception,
-    controller: &dyn MakeController,
-    correction: &Correction,
-    seeds: &[u64],
-    diverged: &mut Vec<String>,
-) -> Result<f64, EvalError> {
-    let mut wins = 0;
-    for &s in seeds {
-        let episode = run_episode_by(env, perception, controller, correction, s)?;
-        if let Some(reason) = episode.diverged {
-            diverged.push(format!("episode {s}: {reason}"));
-        }
-        wins += usize::from(episode.success);
-    }
-    Ok(wins as f64 / seeds.len() as f64)
+/// The profile phase of an arm's closed loops.
+pub(super) fn closed_loop(arm: ArmKind) -> String {
+    format!("closed loops: {arm}")
 }
