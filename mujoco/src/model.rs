@@ -464,6 +464,146 @@ impl Model {
         Ok(())
     }
 
+    /// Whether contacts use elliptic friction cones (`<option cone="elliptic">`); `false` is
+    /// MuJoCo's default, pyramidal cones.
+    pub fn elliptic_cones(&self) -> bool {
+        self.raw().opt.cone == sys::mjtCone__mjCONE_ELLIPTIC as i32
+    }
+
+    /// Switches `<option cone>` between pyramidal (`false`) and elliptic (`true`) friction
+    /// cones, on an owned model. MuJoCo reads the cone type at every step (no derived
+    /// constants depend on it, so no [`Model::recompute_constants`] is needed).
+    pub fn set_elliptic_cones(&mut self, elliptic: bool) {
+        let cone = if elliptic {
+            sys::mjtCone__mjCONE_ELLIPTIC
+        } else {
+            sys::mjtCone__mjCONE_PYRAMIDAL
+        };
+        // SAFETY: `&mut self` is the only reference to this owned model.
+        unsafe { (*self.as_mut_ptr()).opt.cone = cone as i32 };
+    }
+
+    /// The ratio of frictional to normal constraint impedance (`<option impratio>`; MuJoCo's
+    /// default is 1). MuJoCo documents it for elliptic friction cones; 2.2.2 applies it to
+    /// pyramidal ones too (a pyramidal scene steps differently with another value).
+    pub fn impratio(&self) -> f64 {
+        self.raw().opt.impratio
+    }
+
+    /// Sets `<option impratio>` on an owned model: values above 1 make the frictional
+    /// constraints stiffer than the normal one (less slip in a grasp). Read at every step.
+    ///
+    /// # Panics
+    /// If `impratio` is not finite and positive.
+    pub fn set_impratio(&mut self, impratio: f64) {
+        assert!(
+            impratio.is_finite() && impratio > 0.0,
+            "impratio must be finite and positive, got {impratio}"
+        );
+        // SAFETY: `&mut self` is the only reference to this owned model.
+        unsafe { (*self.as_mut_ptr()).opt.impratio = impratio };
+    }
+
+    /// The noslip solver's tolerance (`<option noslip_tolerance>`; MuJoCo's default 1e-6).
+    pub fn noslip_tolerance(&self) -> f64 {
+        self.raw().opt.noslip_tolerance
+    }
+
+    /// Sets `<option noslip_tolerance>` on an owned model: the noslip iterations
+    /// ([`SolverOptions::noslip_iterations`]) stop early once the relative improvement falls
+    /// below it. Read at every step.
+    ///
+    /// # Panics
+    /// If `tolerance` is negative or not finite.
+    pub fn set_noslip_tolerance(&mut self, tolerance: f64) {
+        assert!(
+            tolerance.is_finite() && tolerance >= 0.0,
+            "noslip tolerance must be finite and non-negative, got {tolerance}"
+        );
+        // SAFETY: `&mut self` is the only reference to this owned model.
+        unsafe { (*self.as_mut_ptr()).opt.noslip_tolerance = tolerance };
+    }
+
+    /// A geom's contact dimensionality (`condim`: 1 frictionless, 3 sliding friction, 4 adds
+    /// torsional, 6 adds rolling friction).
+    pub fn geom_condim(&self, geom: GeomId) -> usize {
+        let m = self.raw();
+        // SAFETY: `geom_condim` has ngeom entries; indexing the slice bounds-checks the id.
+        let condim = unsafe { slice(m.geom_condim as *const i32, m.ngeom as usize) };
+        condim[geom.0] as usize
+    }
+
+    /// Sets a geom's `condim` on an owned model. A contact takes the larger condim of its two
+    /// geoms (of equal priority), and MuJoCo sizes each contact's constraint rows from it at
+    /// every step, within the model's `njmax`; nothing derived needs recomputing.
+    ///
+    /// # Panics
+    /// If `condim` is not 1, 3, 4 or 6 (the only values MuJoCo accepts), or the id is out of
+    /// range.
+    pub fn set_geom_condim(&mut self, geom: GeomId, condim: usize) {
+        assert!(
+            matches!(condim, 1 | 3 | 4 | 6),
+            "condim must be 1, 3, 4 or 6, got {condim}"
+        );
+        let m = self.raw();
+        // SAFETY: `geom_condim` has ngeom entries and `&mut self` makes this the only
+        // reference; indexing the slice bounds-checks the id.
+        let all = unsafe { slice_mut(m.geom_condim, m.ngeom as usize) };
+        all[geom.0] = condim as i32;
+    }
+
+    /// A geom's contact `solref` (time constant and damping ratio, or with negative values
+    /// stiffness and damping).
+    pub fn geom_solref(&self, geom: GeomId) -> [f64; 2] {
+        let m = self.raw();
+        // SAFETY: `geom_solref` has ngeom rows of mjNREF = 2 numbers.
+        let all = unsafe { slice(m.geom_solref as *const [f64; 2], m.ngeom as usize) };
+        all[geom.0]
+    }
+
+    /// Sets a geom's contact `solref` on an owned model. A contact mixes its two geoms'
+    /// values by their `solmix` weights ([`Model::geom_solmix`]; equal weights average them).
+    /// MuJoCo reads it at every step and (with its default `refsafe` flag) raises a time
+    /// constant below twice the timestep to that.
+    ///
+    /// # Panics
+    /// If a value is not finite, or the id is out of range.
+    pub fn set_geom_solref(&mut self, geom: GeomId, solref: [f64; 2]) {
+        assert!(
+            solref.iter().all(|v| v.is_finite()),
+            "solref must be finite, got {solref:?}"
+        );
+        let m = self.raw();
+        // SAFETY: as in `geom_solref`, and `&mut self` makes this the only reference.
+        let all = unsafe { slice_mut(m.geom_solref as *mut [f64; 2], m.ngeom as usize) };
+        all[geom.0] = solref;
+    }
+
+    /// A geom's contact `solimp` (d0, dwidth, width, midpoint, power).
+    pub fn geom_solimp(&self, geom: GeomId) -> [f64; 5] {
+        let m = self.raw();
+        // SAFETY: `geom_solimp` has ngeom rows of mjNIMP = 5 numbers.
+        let all = unsafe { slice(m.geom_solimp as *const [f64; 5], m.ngeom as usize) };
+        all[geom.0]
+    }
+
+    /// Sets a geom's contact `solimp` on an owned model; mixed per contact like
+    /// [`Model::set_geom_solref`], read at every step (MuJoCo clamps d0 and dwidth into
+    /// (0, 1)).
+    ///
+    /// # Panics
+    /// If a value is not finite, or the id is out of range.
+    pub fn set_geom_solimp(&mut self, geom: GeomId, solimp: [f64; 5]) {
+        assert!(
+            solimp.iter().all(|v| v.is_finite()),
+            "solimp must be finite, got {solimp:?}"
+        );
+        let m = self.raw();
+        // SAFETY: as in `geom_solimp`, and `&mut self` makes this the only reference.
+        let all = unsafe { slice_mut(m.geom_solimp as *mut [f64; 5], m.ngeom as usize) };
+        all[geom.0] = solimp;
+    }
+
     /// The gravity vector (`<option gravity>`, m/s²).
     pub fn gravity(&self) -> [f64; 3] {
         self.raw().opt.gravity
@@ -565,6 +705,9 @@ impl Model {
         /// Radius of each geom's bounding sphere, which the broad phase tests: the compiler
         /// sets it from the size, so a size edit must set it too.
         geom_rbound, geom_rbound_mut: geom_rbound, ngeom, f64;
+        /// Each geom's weight when a contact mixes its two geoms' `solref` and `solimp`
+        /// (geom 1's share is solmix1 / (solmix1 + solmix2); MuJoCo's default 1 averages).
+        geom_solmix, geom_solmix_mut: geom_solmix, ngeom, f64;
         /// Geom colours, one per geom.
         geom_rgba, geom_rgba_mut: geom_rgba, ngeom, [f32; 4];
         /// Damping per degree of freedom.
@@ -621,5 +764,53 @@ impl Model {
     model_arrays_ro! {
         /// Mass of the subtree rooted at each body (`mj_setConst` keeps it current).
         body_subtreemass: body_subtreemass, nbody, f64;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const XML: &str = r#"<mujoco><worldbody>
+        <geom name="floor" type="plane" size="1 1 0.1"/>
+        <body pos="0 0 0.1"><freejoint/><geom name="box" type="box" size="0.02 0.02 0.02"/></body>
+        </worldbody></mujoco>"#;
+
+    #[test]
+    fn contact_option_and_geom_setters_round_trip() {
+        let mut m = Model::from_xml_str(XML).unwrap();
+        assert!(!m.elliptic_cones());
+        assert_eq!(m.impratio(), 1.0);
+        assert_eq!(m.noslip_tolerance(), 1e-6);
+        m.set_elliptic_cones(true);
+        m.set_impratio(10.0);
+        m.set_noslip_tolerance(1e-4);
+        assert!(m.elliptic_cones());
+        assert_eq!((m.impratio(), m.noslip_tolerance()), (10.0, 1e-4));
+        m.set_elliptic_cones(false);
+        assert!(!m.elliptic_cones());
+
+        let g = m.geom_id("box").unwrap();
+        assert_eq!(m.geom_condim(g), 3);
+        assert_eq!(m.geom_solref(g), [0.02, 1.0]);
+        m.set_geom_condim(g, 6);
+        m.set_geom_solref(g, [0.03, 0.9]);
+        m.set_geom_solimp(g, [0.99, 0.999, 0.001, 0.5, 2.0]);
+        m.geom_solmix_mut()[g.0] = 10.0;
+        assert_eq!(m.geom_condim(g), 6);
+        assert_eq!(m.geom_solref(g), [0.03, 0.9]);
+        assert_eq!(m.geom_solimp(g), [0.99, 0.999, 0.001, 0.5, 2.0]);
+        assert_eq!(m.geom_solmix()[g.0], 10.0);
+        // The other geom is untouched.
+        let floor = m.geom_id("floor").unwrap();
+        assert_eq!(m.geom_condim(floor), 3);
+    }
+
+    #[test]
+    #[should_panic(expected = "condim must be 1, 3, 4 or 6")]
+    fn an_invalid_condim_is_refused() {
+        let mut m = Model::from_xml_str(XML).unwrap();
+        let g = m.geom_id("box").unwrap();
+        m.set_geom_condim(g, 5);
     }
 }
