@@ -22,7 +22,9 @@
 //! machine's threads) or `--backend slurm [--submit] [--wait] [--poll-interval S] ...`; the
 //! array tasks and the merge job call the hidden `csa unit` and `csa merge`.
 //!
-//! Logs go to stderr (`RUST_LOG`, default `warn`), as does progress.
+//! Logs go to stderr (`RUST_LOG`, default `warn`), as does progress. `CSA_REUSE=off`
+//! recomputes closed loops and fits that an identical earlier one already gave (the results
+//! are the same bytes; it is slower, and checks exactly that).
 
 #![allow(
     clippy::print_stdout,
@@ -118,7 +120,12 @@ fn main() -> ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
-    let result = match Cli::parse().command {
+    let cli = Cli::parse();
+    if let Err(e) = eval::protocol::reuse_from_env() {
+        eprintln!("error: {e}");
+        return ExitCode::FAILURE;
+    }
+    let result = match cli.command {
         Command::Solve(args) => solve::run(args),
         Command::Rollout(args) => rollout::run(args),
         Command::Run(args) => run::run(args),

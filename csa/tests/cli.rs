@@ -413,3 +413,109 @@ fn a_profile_computes_the_run_s_seed_and_its_phases_add_up_to_the_wall_time() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Reusing identical closed loops and fits changes no byte: the same quick IGA seed (whose
+/// gated arms repeat compose's correction) and the same two-cell sweep (whose cells share
+/// the observation and policy singles) with reuse on and with `CSA_REUSE=off`; and reuse
+/// happens (the profile counts it); a bad `CSA_REUSE` is refused by name.
+#[test]
+fn reuse_changes_no_byte_and_happens() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let dir = std::env::temp_dir().join(format!("csa-reuse-{}", std::process::id()));
+    let run = |reuse: &str, args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_csa"))
+            .args(args)
+            .env("CSA_REUSE", reuse)
+            .output()
+            .expect("the csa binary runs");
+        assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+        out
+    };
+    let iga = root.join("configs/iga.toml");
+    let stack = root.join("configs/stack-residual.toml");
+    for reuse in ["on", "off"] {
+        let results = dir.join(reuse);
+        let results = results.to_str().unwrap();
+        run(
+            reuse,
+            &[
+                "run",
+                "--config",
+                iga.to_str().unwrap(),
+                "--quick",
+                "--n-seeds",
+                "1",
+                "--fresh",
+                "--results",
+                results,
+            ],
+        );
+        run(
+            reuse,
+            &[
+                "sweep",
+                "--config",
+                stack.to_str().unwrap(),
+                "--set",
+                "dynamics.actuator_gain=0.97,0.98",
+                "--singles",
+                "--seeds",
+                "0..1",
+                "--name",
+                "reuse",
+                "--fresh",
+                "--results",
+                results,
+            ],
+        );
+    }
+    let mut compared = 0;
+    for file in [
+        "iga/quick/seeds/0.json".to_string(),
+        "stack-residual/sweep-reuse/sweep.json".to_string(),
+        "stack-residual/sweep-reuse/cells/dynamics.actuator_gain=0.97/seeds/0.json".to_string(),
+        "stack-residual/sweep-reuse/cells/dynamics.actuator_gain=0.98/seeds/0.json".to_string(),
+    ] {
+        let on = std::fs::read(dir.join("on").join(&file)).unwrap();
+        let off = std::fs::read(dir.join("off").join(&file)).unwrap();
+        assert!(on == off, "{file} differs with reuse on and off");
+        compared += 1;
+    }
+    assert_eq!(compared, 4);
+
+    let profiled = run(
+        "on",
+        &[
+            "profile",
+            "--config",
+            iga.to_str().unwrap(),
+            "--quick",
+            "--json",
+        ],
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(text(&profiled.stdout).lines().last().unwrap()).unwrap();
+    let reused: u64 = report["phases"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|p| p["phase"].as_str().unwrap().contains("reused"))
+        .map(|p| p["calls"].as_u64().unwrap())
+        .sum();
+    // IGA's oracle-sparse gate deploys compose's correction on every mix, so at least one
+    // closed loop per held-out mix is a reuse.
+    assert!(reused >= 3, "reuse counted {reused} times: {report}");
+
+    let bad = Command::new(env!("CARGO_BIN_EXE_csa"))
+        .args(["list"])
+        .env("CSA_REUSE", "maybe")
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(
+        text(&bad.stderr).contains("CSA_REUSE=\"maybe\""),
+        "{}",
+        text(&bad.stderr)
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -5,12 +5,41 @@
 //! would give; only the time differs. What is reused: a correction's closed loops on a
 //! deployment ([`super::scoring`]), the dynamics single's fit and the oracle's fit on a mix
 //! (e.g. in a sweep, where the cells beside each other share every factor but one).
+//!
+//! Reuse is on unless the environment says `CSA_REUSE=off` or [`set_reuse`] turned it off:
+//! the tests that check a run's determinism (resumed runs, thread counts, one mix without
+//! the others) turn it off, since with it on a recomputation would only read back the first
+//! computation, and one test checks that reuse on and off give the same bytes.
 
 use std::collections::HashMap;
 use std::hash::{DefaultHasher, Hash, Hasher};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, LazyLock, Mutex};
 
 use csa_core::profile::span;
+
+/// Whether results are reused: `CSA_REUSE` (`on`, the default, or `off`) until
+/// [`set_reuse`] says otherwise.
+static REUSE: LazyLock<AtomicBool> =
+    LazyLock::new(|| AtomicBool::new(reuse_from_env().unwrap_or(true)));
+
+/// What `CSA_REUSE` asks for: `false` for `off`, `0` or `false`; `true` for `on`, `1`,
+/// `true` or unset; an error naming the value otherwise.
+pub fn reuse_from_env() -> Result<bool, String> {
+    match std::env::var("CSA_REUSE").as_deref() {
+        Err(_) | Ok("on" | "1" | "true") => Ok(true),
+        Ok("off" | "0" | "false") => Ok(false),
+        Ok(other) => Err(format!(
+            "CSA_REUSE={other:?}: expected `on` (reuse identical closed loops and fits, the \
+             default) or `off` (recompute them)"
+        )),
+    }
+}
+
+/// Turns reuse on or off for this process (the results are the same bytes either way).
+pub fn set_reuse(on: bool) {
+    REUSE.store(on, Ordering::SeqCst);
+}
 
 /// Results by a 128-bit digest of their inputs' text.
 pub(super) struct Memo<T> {
@@ -35,6 +64,9 @@ impl<T> Memo<T> {
         key: &str,
         compute: impl FnOnce() -> Result<T, E>,
     ) -> Result<Arc<T>, E> {
+        if !REUSE.load(Ordering::SeqCst) {
+            return compute().map(Arc::new);
+        }
         let key = digest(key);
         let done = self.table.lock().expect("memo").get(&key).cloned();
         if let Some(done) = done {
