@@ -31,7 +31,7 @@ use super::bc::{BcPolicyConfig, fitted_with, policy_text, record_policy, write_p
 use super::config::ResidualConfig;
 use super::doc_parts::{arm_table, calibration_part};
 use super::maintrack::MAINTRACK_DOC;
-use super::pipeline::{Fitted, Perceive, success_rate};
+use super::pipeline::{Fitted, Perceive, score};
 use super::probes::validate_probes;
 use super::streams::{Purpose, episode_seeds};
 use super::{Kind, KindDoc, KindSettings, Protocol};
@@ -206,6 +206,7 @@ impl Kind for BcAdapt {
                 source.controller.clone()
             };
             let mut env = fitted.deployment(protocol, mask)?;
+            let deployment = fitted.deployment_key(protocol, mask);
             let episodes = fitted.episodes.clone();
             let mut diverged = Vec::new();
             fitted.run_mix(protocol, seed, mask, &mut result, &mut |_, _| {
@@ -216,15 +217,17 @@ impl Kind for BcAdapt {
                     (ArmKind::BcHeadAverage, &heads),
                     (ArmKind::BcTargetFinetune, &tuned),
                 ] {
-                    let success = success_rate(
+                    // Learned controllers have no key: scored every time.
+                    let scored = score(
+                        &deployment,
                         &mut env,
                         &mut StatePerception,
                         controller,
                         &Correction::identity(),
                         &episodes,
-                        &mut diverged,
                     )?;
-                    out.push((arm, success));
+                    diverged.extend(scored.diverged.iter().cloned());
+                    out.push((arm, scored.success));
                 }
                 Ok(out)
             })?;

@@ -28,7 +28,7 @@ use serde::{Deserialize, Serialize};
 
 use super::config::ResidualConfig;
 use super::doc_parts::{arm_table, calibration_part};
-use super::pipeline::{Fitted, success_rate};
+use super::pipeline::Fitted;
 use super::probes::validate_probes;
 use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
@@ -157,16 +157,9 @@ impl Kind for Delay {
         // The dynamics single without its lead: what the delay-aligned residual alone does.
         let mut residual_only = arms::single(&fitted.fits, Factor::Dynamics)?.correction;
         residual_only.delay_lead = None;
-        let mut env = fitted.deployment(protocol, Mask::DYNAMICS)?;
-        let success = success_rate(
-            &mut env,
-            fitted.perception.as_mut(),
-            fitted.controller.as_ref(),
-            &residual_only,
-            &fitted.episodes,
-            &mut result.diverged,
-        )?;
-        result.extras.insert(RESIDUAL_ONLY.into(), success);
+        let scored = fitted.score_on(protocol, Mask::DYNAMICS, &residual_only)?;
+        result.diverged.extend(scored.diverged.iter().cloned());
+        result.extras.insert(RESIDUAL_ONLY.into(), scored.success);
 
         // The open-loop stress, on the seed's first evaluation episodes as the source solver
         // runs them.

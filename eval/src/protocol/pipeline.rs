@@ -24,8 +24,7 @@ use super::Protocol;
 use super::config::ResidualConfig;
 use super::extras::{localization_kept_key, localization_key, perception_extras};
 use super::memo::Memo;
-pub(super) use super::scoring::success_rate;
-use super::scoring::{deployment_key, score};
+pub(super) use super::scoring::{Scored, deployment_key, score};
 use super::streams::{Purpose, episode_seeds, rng};
 use crate::EvalError;
 use crate::deploy::{MakeController, Scripted, TaskProbes};
@@ -210,8 +209,27 @@ impl Fitted {
         )
     }
 
+    /// `correction` in closed loop on the seed's deployment under `mask` and episodes, with
+    /// the seed's perception and controller ([`score`]: once per process for its inputs).
+    pub(super) fn score_on(
+        &mut self,
+        protocol: &Protocol,
+        mask: Mask,
+        correction: &Correction,
+    ) -> Result<Arc<Scored>, EvalError> {
+        let mut env = self.deployment(protocol, mask)?;
+        score(
+            &self.deployment_key(protocol, mask),
+            &mut env,
+            self.perception.as_mut(),
+            self.controller.as_ref(),
+            correction,
+            &self.episodes,
+        )
+    }
+
     /// What decides the seed's deployment under `mask` ([`scoring::deployment_key`]).
-    fn deployment_key(&self, protocol: &Protocol, mask: Mask) -> String {
+    pub(super) fn deployment_key(&self, protocol: &Protocol, mask: Mask) -> String {
         deployment_key(
             &protocol.common.task,
             &protocol.env_options(),

@@ -85,7 +85,7 @@ pub(super) fn deployment_key(
 
 /// Success rate of `correction` on a deployment over the seed's episodes; diverged episodes
 /// are failures and their reasons are kept.
-pub(super) fn success_rate(
+fn success_rate(
     env: &mut ShiftedEnv,
     perception: &mut dyn Perception,
     controller: &dyn MakeController,

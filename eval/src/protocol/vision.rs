@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use super::config::ResidualConfig;
 use super::doc_parts::{arm_table, calibration_part};
 use super::extras::{localization_kept_key, localization_key, perception_extras};
-use super::pipeline::{Fitted, Perceive, success_rate};
+use super::pipeline::{Fitted, Perceive};
 use super::probes::validate_probes;
 use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
@@ -162,16 +162,9 @@ pub(super) fn run_seed_sensing(
         ((fitted_offset[0] + truth[0]).powi(2) + (fitted_offset[1] + truth[1]).powi(2)).sqrt();
     result.extras.insert(OBS_FIT_ERROR.into(), error);
 
-    let mut source = fitted.deployment(protocol, Mask::SOURCE)?;
-    let success = success_rate(
-        &mut source,
-        fitted.perception.as_mut(),
-        fitted.controller.as_ref(),
-        &Correction::identity(),
-        &fitted.episodes,
-        &mut result.diverged,
-    )?;
-    let sensed = fitted.perception.take_stats();
+    let scored = fitted.score_on(protocol, Mask::SOURCE, &Correction::identity())?;
+    result.diverged.extend(scored.diverged.iter().cloned());
+    let (success, sensed) = (scored.success, scored.stats);
     result.extras.insert(SOURCE_SUCCESS.into(), success);
     if let Some(e) = sensed.mean_error() {
         result.extras.insert(SOURCE_LOCALIZATION.into(), 100.0 * e);
