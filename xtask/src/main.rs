@@ -187,6 +187,7 @@ fn main() -> Result<()> {
 }
 
 fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
+    let started = Instant::now();
     cargo(&["build", "--release", "-p", "csa"])?;
     cargo(&["build", "--release", "-p", "mujoco", "--example", "smoke"])?;
     let frame = root.join("results/smoke/frame.png");
@@ -214,7 +215,6 @@ fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
              it resumed and computed); pass --fresh to recompute every seed"
         );
     }
-    let started = Instant::now();
     let mut times = Vec::new();
     for Listed {
         id, config, sweeps, ..
@@ -259,11 +259,11 @@ fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
     if !args.quick {
         run(Command::new(&csa).arg("docs"))?;
     }
-    report_times(root, args, &times, started.elapsed())?;
     let rollout = root.join("results/rollouts/StackCube-v1-seed3");
     run(Command::new(&csa)
         .args(["rollout", "--task", "StackCube-v1", "--seed", "3", "--out"])
         .arg(&rollout))?;
+    report_times(root, args, &times, started.elapsed())?;
     eprintln!("reproduce: done; see docs/CSA_*.md and results/");
     Ok(())
 }
