@@ -315,8 +315,10 @@ fn report_times(
 /// each table printed and written to `target/profile/<protocol>.md`.
 fn profile(root: &Path, args: &ProfileArgs) -> Result<()> {
     let csa = if args.quick {
-        // The test suite's build of the binary (`cargo test` builds it for csa's tests).
-        cargo(&["build", "-p", "csa"])?;
+        // The test suite's build of the binary: `cargo test --workspace` builds it for csa's
+        // tests with the workspace's features, which `--workspace` keeps (`-p csa` alone
+        // would resolve other features and rebuild half the graph).
+        cargo(&["build", "--quiet", "--workspace", "--bins"])?;
         root.join("target/debug/csa")
     } else {
         cargo(&["build", "--release", "-p", "csa"])?;
