@@ -15,11 +15,11 @@ use eval::summary::{SeedResult, Summary};
 use eval::sweep::{Axis, Sweep, SweepMode, SweepSummary};
 
 /// These tests check that a recomputation gives the same bytes (resumed, at another thread
-/// count, one mix alone): with reuse on, a recomputation in this process would only read the
-/// first computation back. No test here turns it on again; `csa/tests/cli.rs` checks that
-/// reuse changes no byte.
-fn no_reuse() {
-    eval::protocol::set_reuse(false);
+/// count, one mix alone). Reuse of identical work stays on, but between the two runs they
+/// compare they call `forget_reused`, so the second run recomputes instead of reading the
+/// first back; `csa/tests/cli.rs` checks that reuse changes no byte.
+fn recompute_from_here() {
+    eval::protocol::forget_reused();
 }
 
 fn configs_dir() -> PathBuf {
@@ -112,6 +112,7 @@ fn check_pipeline(p: &Protocol) -> Summary {
     // resumed.
     let original = std::fs::read(dir.join("summary.json")).unwrap();
     std::fs::remove_file(dir.join("seeds/1.json")).unwrap();
+    recompute_from_here();
     let (again, _) = run_with_threads(p, &root, 1);
     assert_eq!((again.computed, again.resumed), (1, 1), "{id}");
     assert_eq!(
@@ -125,7 +126,6 @@ fn check_pipeline(p: &Protocol) -> Summary {
 
 #[test]
 fn every_protocol_passes_the_shared_pipeline_checks() {
-    no_reuse();
     let protocols = load_all(&configs_dir()).expect("shipped configs are valid");
     for kind in KINDS {
         assert!(
@@ -171,7 +171,6 @@ fn every_protocol_passes_the_shared_pipeline_checks() {
 /// given one.
 #[test]
 fn every_kind_evaluates_only_held_out_mixes_and_fitting_on_one_is_refused() {
-    no_reuse();
     for kind in KINDS {
         assert!(!kind.held_out().is_empty(), "{}", kind.name());
         for &mask in kind.held_out() {
@@ -194,7 +193,6 @@ fn every_kind_evaluates_only_held_out_mixes_and_fitting_on_one_is_refused() {
 /// whether or not the other mixes run.
 #[test]
 fn a_seeds_result_on_one_mix_does_not_depend_on_the_other_mixes() {
-    no_reuse();
     for kind in KINDS {
         let p = load_all(&configs_dir())
             .unwrap()
@@ -206,6 +204,7 @@ fn a_seeds_result_on_one_mix_does_not_depend_on_the_other_mixes() {
         let all = kind.held_out();
         let last = *all.last().unwrap();
         let full = kind.run_seed(&p, seed, all).unwrap();
+        recompute_from_here();
         let alone = kind.run_seed(&p, seed, &[last]).unwrap();
         let on = |r: &SeedResult, mix: Mask| -> Vec<(String, f64)> {
             let mut v: Vec<(String, f64)> = r
@@ -241,7 +240,6 @@ fn a_seeds_result_on_one_mix_does_not_depend_on_the_other_mixes() {
 
 #[test]
 fn a_config_with_a_bad_field_names_file_and_field() {
-    no_reuse();
     let text = std::fs::read_to_string(configs_dir().join("stack-residual.toml")).unwrap();
     let bad = text.replace("actuator_gain = 0.97", "actuator_gain = -0.97");
     let err = Protocol::from_toml(&bad, Path::new("configs/bad.toml")).unwrap_err();
@@ -258,7 +256,6 @@ fn a_config_with_a_bad_field_names_file_and_field() {
 
 #[test]
 fn a_peg_config_on_another_task_or_with_a_remap_of_the_wrong_space_is_refused_by_name() {
-    no_reuse();
     let pose = std::fs::read_to_string(configs_dir().join("peg-pose7.toml")).unwrap();
     let joint = std::fs::read_to_string(configs_dir().join("peg-joint8.toml")).unwrap();
     let chain = |toml: &str| {
@@ -338,7 +335,6 @@ fn a_peg_config_on_another_task_or_with_a_remap_of_the_wrong_space_is_refused_by
 /// coordinate system is refused with the field.
 #[test]
 fn drive_coordinates_with_a_delay_are_refused_by_name() {
-    no_reuse();
     let stack = std::fs::read_to_string(configs_dir().join("stack-residual.toml")).unwrap();
     let delay = std::fs::read_to_string(configs_dir().join("stack-delay.toml")).unwrap();
     let chain = |toml: &str| {
@@ -423,7 +419,6 @@ fn small_stack() -> Protocol {
 /// two-thread run and says what it resumed.
 #[test]
 fn a_sweep_resumes_and_is_identical_at_one_and_two_threads() {
-    no_reuse();
     let axes = vec!["dynamics.actuator_gain=0.97,0.99".parse().unwrap()];
     let s = Sweep::new(small_stack(), axes, SweepMode::Singles, 3..5, None).unwrap();
     assert_eq!(s.name, "dynamics.actuator_gain-singles");
@@ -467,6 +462,7 @@ fn a_sweep_resumes_and_is_identical_at_one_and_two_threads() {
     assert!(recorded.contains("actuator_gain = 0.97"), "{recorded}");
 
     std::fs::remove_file(dir.join("cells/dynamics.actuator_gain=0.97/seeds/4.json")).unwrap();
+    recompute_from_here();
     let again = sweep_with_threads(&s, &root, 1);
     assert_eq!((again.computed, again.resumed), (1, 3));
     assert_eq!(std::fs::read(dir.join("sweep.json")).unwrap(), bytes);
@@ -477,7 +473,6 @@ fn a_sweep_resumes_and_is_identical_at_one_and_two_threads() {
 /// and `sweep.json` reports them under `arms`.
 #[test]
 fn an_arms_sweep_reports_every_arm_of_the_kind() {
-    no_reuse();
     let p = small_stack();
     let kind = p.kind();
     let axes = vec!["dynamics.actuator_gain=0.98".parse().unwrap()];
@@ -503,7 +498,6 @@ fn an_arms_sweep_reports_every_arm_of_the_kind() {
 /// and its arms on the held-out mixes.
 #[test]
 fn a_sweep_refuses_bad_fields_and_values_and_keeps_the_held_out_guard() {
-    no_reuse();
     let p = small_stack();
     for (set, field) in [
         ("dynamics.actuator_gainn=0.9", "dynamics.actuator_gainn"),
@@ -540,7 +534,6 @@ fn a_sweep_refuses_bad_fields_and_values_and_keeps_the_held_out_guard() {
 /// algebra's commutator is exactly 0, and the delay is found.
 #[test]
 fn the_delay_stress_separates_the_commutative_pair_from_the_delay_pair() {
-    no_reuse();
     use eval::protocol::delay::{ADDITIVE_COMMUTATOR, stress_key};
     let delay_configs: Vec<Protocol> = load_all(&configs_dir())
         .unwrap()
@@ -573,7 +566,6 @@ fn the_delay_stress_separates_the_commutative_pair_from_the_delay_pair() {
 /// seed file is named with its remedy, and after it is deleted only it is recomputed.
 #[test]
 fn a_failed_unit_is_recorded_the_others_are_kept_and_the_rerun_computes_it_alone() {
-    no_reuse();
     use eval::run::status::{UnitState, status};
     use eval::run::work::Work;
     let axes = vec!["dynamics.actuator_gain=0.97,0.99".parse().unwrap()];
@@ -653,6 +645,7 @@ fn a_failed_unit_is_recorded_the_others_are_kept_and_the_rerun_computes_it_alone
         "{err}"
     );
     std::fs::remove_file(&seed_file).unwrap();
+    recompute_from_here();
     let report = pool
         .install(|| run_local(&work, &root, false, &|_| {}))
         .unwrap();
@@ -665,7 +658,6 @@ fn a_failed_unit_is_recorded_the_others_are_kept_and_the_rerun_computes_it_alone
 /// line built, through the `--set` text of each axis.
 #[test]
 fn a_work_spec_rebuilds_the_sweep_it_describes() {
-    no_reuse();
     use eval::run::work::WorkSpec;
     let path = configs_dir().join("stack-residual.toml");
     let protocol = Protocol::load(&path).unwrap();

@@ -6,14 +6,15 @@
 //! deployment ([`super::scoring`]), the dynamics single's fit and the oracle's fit on a mix
 //! (e.g. in a sweep, where the cells beside each other share every factor but one).
 //!
-//! Reuse is on unless the environment says `CSA_REUSE=off` or [`set_reuse`] turned it off:
-//! the tests that check a run's determinism (resumed runs, thread counts, one mix without
-//! the others) turn it off, since with it on a recomputation would only read back the first
-//! computation, and one test checks that reuse on and off give the same bytes.
+//! Reuse is on unless the environment says `CSA_REUSE=off` or [`set_reuse`] turned it off.
+//! [`forget_reused`] makes everything computed so far invisible: the tests that check a
+//! run's determinism (resumed runs, thread counts, one mix without the others) call it
+//! between the two runs they compare, since otherwise the second would only read back the
+//! first; one test checks that reuse on and off give the same bytes.
 
 use std::collections::HashMap;
 use std::hash::{DefaultHasher, Hash, Hasher};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, LazyLock, Mutex};
 
 use csa_core::profile::span;
@@ -34,6 +35,16 @@ pub fn reuse_from_env() -> Result<bool, String> {
              default) or `off` (recompute them)"
         )),
     }
+}
+
+/// Which generation of results is visible: a key's digest includes it, so after
+/// [`forget_reused`] nothing computed before is found again.
+static EPOCH: AtomicU64 = AtomicU64::new(0);
+
+/// From now on, no result computed before this call is reused (they are recomputed, then
+/// reused among themselves as usual).
+pub fn forget_reused() {
+    EPOCH.fetch_add(1, Ordering::SeqCst);
 }
 
 /// Turns reuse on or off for this process (the results are the same bytes either way).
@@ -67,7 +78,7 @@ impl<T> Memo<T> {
         if !REUSE.load(Ordering::SeqCst) {
             return compute().map(Arc::new);
         }
-        let key = digest(key);
+        let key = digest(&format!("{}\n{key}", EPOCH.load(Ordering::SeqCst)));
         let done = self.table.lock().expect("memo").get(&key).cloned();
         if let Some(done) = done {
             let _reused = span(self.reused);

@@ -48,7 +48,7 @@ use serde::de::DeserializeOwned;
 use tasks::EnvOptions;
 
 pub use config::{CommonConfig, PaperNumbers, PlannedSweep, ResidualConfig, SlurmOptions};
-pub use memo::{reuse_from_env, set_reuse};
+pub use memo::{forget_reused, reuse_from_env, set_reuse};
 
 use crate::EvalError;
 use crate::perception::Sensing;
