@@ -384,29 +384,23 @@ pub fn identify_singles<P: ProbeSource>(
 }
 
 /// [`identify_singles`] with one random stream per single's fit, so the draws one fit makes
-/// never move another's (the observation fit draws nothing).
+/// never move another's (the observation fit draws nothing). The dynamics single's fit is
+/// whatever `dynamics` returns for the probes: [`identify_dynamics`] on its own stream, or a
+/// caller's earlier result for the same inputs.
 pub fn identify_singles_per_stream<P: ProbeSource>(
     probe: &mut P,
     config: &IdentifyConfig,
     policy_rng: &mut dyn RngCore,
-    dynamics_rng: &mut dyn RngCore,
+    dynamics: impl FnOnce(&mut P) -> Result<DynamicsFit>,
 ) -> Result<SingleFits> {
     let obs = identify_observation(probe, TrainMask::single(Factor::Obs), config)?;
     let (policy, _) =
         identify_policy(probe, TrainMask::single(Factor::Policy), config, policy_rng)?;
-    let dynamics = identify_dynamics(
-        probe,
-        TrainMask::single(Factor::Dynamics),
-        config,
-        dynamics_rng,
-    )?;
+    let dynamics = dynamics(probe)?;
     single_fits(probe, config, obs, policy, dynamics)
 }
 
-/// The single fits and their generators from the three singles' operators, each fitted
-/// on its own (what [`identify_singles_per_stream`] assembles; a caller that keeps fits
-/// for reuse assembles them here).
-pub fn single_fits<P: ProbeSource>(
+fn single_fits<P: ProbeSource>(
     probe: &P,
     config: &IdentifyConfig,
     obs: ObsParams,

@@ -10,8 +10,8 @@ use std::sync::Arc;
 
 use csa_core::arms::{self, Arm, OracleFit};
 use csa_core::identify::{
-    DynamicsFit, FewShotEstimate, estimate_coordinates, identify_dynamics, identify_observation,
-    identify_oracle, identify_policy, single_fits,
+    DynamicsFit, FewShotEstimate, estimate_coordinates, identify_dynamics, identify_oracle,
+    identify_singles_per_stream,
 };
 use csa_core::profile::span;
 use csa_core::{
@@ -129,16 +129,8 @@ impl Fitted {
                 )?)
             }
         };
-        // The singles' fits as `identify_singles_per_stream` makes them, the dynamics single's
-        // (the costly one) fitted once per process for its inputs.
+        // The dynamics single's fit (the costly one) is made once per process for its inputs.
         let fitting = span("single-factor fits");
-        let obs = identify_observation(&mut probes, TrainMask::single(Factor::Obs), &c.identify)?;
-        let (policy, _) = identify_policy(
-            &mut probes,
-            TrainMask::single(Factor::Policy),
-            &c.identify,
-            &mut rng(seed, Purpose::Fit(Factor::Policy)),
-        )?;
         let key = fit_key(
             protocol,
             &resolved,
@@ -147,15 +139,22 @@ impl Fitted {
             Factor::Dynamics.mask(),
             "dynamics single",
         );
-        let dynamics = DYNAMICS_FITS.get_or_compute(&key, || {
-            identify_dynamics(
-                &mut probes,
-                TrainMask::single(Factor::Dynamics),
-                &c.identify,
-                &mut rng(seed, Purpose::Fit(Factor::Dynamics)),
-            )
-        })?;
-        let fits = single_fits(&probes, &c.identify, obs, policy, (*dynamics).clone())?;
+        let fits = identify_singles_per_stream(
+            &mut probes,
+            &c.identify,
+            &mut rng(seed, Purpose::Fit(Factor::Policy)),
+            |probes| {
+                let fit = DYNAMICS_FITS.get_or_compute(&key, || {
+                    identify_dynamics(
+                        probes,
+                        TrainMask::single(Factor::Dynamics),
+                        &c.identify,
+                        &mut rng(seed, Purpose::Fit(Factor::Dynamics)),
+                    )
+                })?;
+                Ok((*fit).clone())
+            },
+        )?;
         drop(fitting);
         Ok(Fitted {
             scene,
