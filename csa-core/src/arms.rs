@@ -365,10 +365,14 @@ pub enum ArmKind {
     /// held-out labels, so it is a disclosed upper bound, never a baseline of a decision.
     BcTargetFinetune,
     OracleMixed,
+    /// A BC policy trained from scratch on the held-out mix's demonstrations alone (the
+    /// paper's "scratch"): held-out labels, so, like the finetune, a disclosed reference,
+    /// never a baseline of a decision. Last, so the other arms keep their order.
+    BcTargetScratch,
 }
 
 impl ArmKind {
-    pub const ALL: [ArmKind; 17] = [
+    pub const ALL: [ArmKind; 18] = [
         ArmKind::ZeroShot,
         ArmKind::BestSingle,
         ArmKind::ParamAverage,
@@ -386,6 +390,7 @@ impl ArmKind {
         ArmKind::BcHeadAverage,
         ArmKind::BcTargetFinetune,
         ArmKind::OracleMixed,
+        ArmKind::BcTargetScratch,
     ];
 
     /// The results key: `zero_shot`, `best_single`, ...
@@ -408,6 +413,7 @@ impl ArmKind {
             ArmKind::BcHeadAverage => "bc_head_average",
             ArmKind::BcTargetFinetune => "bc_target_finetune",
             ArmKind::OracleMixed => "oracle_mixed",
+            ArmKind::BcTargetScratch => "bc_target_scratch",
         }
     }
 }

@@ -43,25 +43,9 @@ pub fn parse_seeds(text: &str) -> Result<SeedList, String> {
 }
 
 /// `A..B`, half-open and non-empty: a contiguous seed range (sweeps run a protocol's seeds
-/// as a range).
+/// as a range); the configs' parser.
 pub fn parse_seed_range(text: &str) -> Result<std::ops::Range<u64>, String> {
-    let accepted = "accepted: a half-open range A..B with A < B, e.g. 0..6";
-    let (start, end) = text
-        .trim()
-        .split_once("..")
-        .ok_or_else(|| format!("{text:?} is not a range; {accepted}"))?;
-    let number = |s: &str| {
-        s.trim()
-            .parse::<u64>()
-            .map_err(|_| format!("{s:?} is not a non-negative integer; {accepted}"))
-    };
-    let (start, end) = (number(start)?, number(end)?);
-    if start >= end {
-        return Err(format!(
-            "the range {start}..{end} is empty (the end is excluded); {accepted}"
-        ));
-    }
-    Ok(start..end)
+    eval::protocol::config::parse_seed_range(text)
 }
 
 /// A registered task name (the error lists the registered ones).

@@ -519,3 +519,52 @@ fn reuse_changes_no_byte_and_happens() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `csa calibrate --record` writes the calibration record on the config's calibration seeds
+/// (the table it prints), and refuses other seeds.
+#[test]
+fn calibrate_records_the_calibration_seeds_and_only_those() {
+    let dir = std::env::temp_dir().join(format!("csa-calibration-{}", std::process::id()));
+    let results = dir.to_str().unwrap();
+    let refused = csa(&[
+        "calibrate",
+        "--config",
+        "configs/stack-residual.toml",
+        "--seeds",
+        "0..2",
+        "--record",
+        "--results",
+        results,
+    ]);
+    assert!(!refused.status.success());
+    assert!(
+        text(&refused.stderr).contains("calibration seeds"),
+        "{}",
+        text(&refused.stderr)
+    );
+    let out = csa(&[
+        "calibrate",
+        "--config",
+        "configs/stack-residual.toml",
+        "--record",
+        "--results",
+        results,
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let path = dir.join("stack-residual/calibration/singles.json");
+    let record: eval::calibration::CalibrationRecord =
+        serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    let seeds: Vec<u64> = record.seeds.iter().map(|s| s.seed).collect();
+    assert_eq!(seeds, (0..6).collect::<Vec<u64>>());
+    // One printed row per seed, with the rule's verdict.
+    let printed = text(&out.stdout);
+    assert_eq!(
+        printed
+            .lines()
+            .filter(|l| l.ends_with("met") || l.ends_with("NOT"))
+            .count(),
+        6
+    );
+    assert!(record.markdown().contains("Calibration record"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -46,12 +46,14 @@ pub fn write_docs(
             .zip(summaries.iter().map(Option::as_ref))
             .collect();
         text += &kind.doc_overview(results_root, &pairs)?;
+        text += EVALUATION;
         for (p, summary) in pairs {
             let Some(summary) = summary else {
                 let _ = writeln!(text, "## {}\n\nNot run yet.\n", p.id());
                 continue;
             };
             text += &p.kind().doc_section(summary, p);
+            text += &calibration_section(results_root, p)?;
             text += &sweeps_section(results_root, p)?;
         }
         let out = docs_dir.join(doc.file);
@@ -65,6 +67,22 @@ pub fn write_docs(
         written.push(out);
     }
     Ok(written)
+}
+
+/// How every document's numbers were measured: seeds, intervals, the two decisions.
+const EVALUATION: &str = include_str!("../../docs/src/evaluation.md");
+
+/// The protocol's calibration record, or how to make it.
+fn calibration_section(results_root: &Path, p: &Protocol) -> Result<String, EvalError> {
+    Ok(
+        match crate::calibration::CalibrationRecord::read(results_root, p.id())? {
+            Some(record) => record.markdown(),
+            None => format!(
+                "### Calibration record\n\nNot recorded yet: `csa calibrate --config {} --record`.\n\n",
+                p.path.display()
+            ),
+        },
+    )
 }
 
 /// The phase diagrams' document.

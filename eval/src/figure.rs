@@ -411,7 +411,7 @@ fn grid_heatmap<DB: DrawingBackend>(
     Ok(())
 }
 
-/// The delay protocols' figure (paper Fig. 3): left, the open-loop L2 distance between the
+/// The delay protocols' figure (paper Fig. 4): left, the open-loop L2 distance between the
 /// command streams of the two orders, per pair (mean over seeds, with the seeds' range);
 /// right, closed-loop success on policy × delay per order, beside the Abelian ablation,
 /// policy only and the oracle.
@@ -636,6 +636,7 @@ mod tests {
                 ]),
                 diverged: vec![],
                 extras: BTreeMap::new(),
+                episodes: BTreeMap::new(),
             })
             .collect();
         let summary = Summary::from_seeds(

@@ -5,6 +5,7 @@
 //! so the decision rules are tested on their own.
 
 pub mod bc;
+pub mod calibration;
 pub mod ceiling;
 pub mod conformance;
 pub mod deploy;

@@ -279,6 +279,7 @@ mod tests {
                     .collect(),
                     diverged: vec![],
                     extras: BTreeMap::new(),
+                    episodes: BTreeMap::new(),
                 })
                 .collect();
             let s = Summary::from_seeds("p", &held, &results, 1000, 0, &ComposeVsOracle);

@@ -178,6 +178,17 @@ mod tests {
                 ("ridge".into(), hard),
                 ("third".into(), 0.1 + 0.2),
             ]),
+            episodes: BTreeMap::from([(
+                csa_core::ArmKind::Compose,
+                BTreeMap::from([(
+                    csa_core::Mask::OBS_DYNAMICS,
+                    vec![crate::summary::EpisodeRecord {
+                        start: 7,
+                        success: true,
+                        steps: 41,
+                    }],
+                )]),
+            )]),
         };
         dir.write_seed(&r).unwrap();
         assert_eq!(dir.load_seed(3).unwrap(), Some(r));

@@ -40,8 +40,14 @@ pub const FIXED: [ArmKind; 4] = [
 pub const MAX_COMMUTATIVE_DISTANCE: f64 = 0.01;
 
 /// The extras key of the commutative pair's open-loop distance
-/// (`eval::protocol::delay::stress_key("commutative", "l2")`).
+/// (`eval::protocol::pipeline::stress_key("commutative", "l2")`).
 pub const COMMUTATIVE_DISTANCE_KEY: &str = "stress_commutative_l2";
+
+/// The seed's first evaluation episodes the commutator stress replays in open loop, unless a
+/// kind sets its own count (the delay kind's `delay.stress_episodes`). One: the stress is a
+/// property of the fitted operators along a source episode, and one recorded episode of the
+/// source solver is 60 to 150 control steps.
+pub const COMMUTATOR_STRESS_EPISODES: usize = 1;
 
 /// Tolerance on the thresholds, for means of episode counts that land on them exactly.
 const EPS: f64 = 1e-12;
@@ -79,18 +85,124 @@ impl SingleScores {
 /// The single-factor table of one seed, or of means over seeds, in factor order.
 pub type SinglesTable = Vec<(Factor, SingleScores)>;
 
-/// A decision rule over arms' mean success and the kind's extras (per seed, or their means
-/// over seeds).
+/// What a compared arm is measured against.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Baseline {
+    /// `oracle_mixed`, fitted on the held-out mix itself.
+    Oracle,
+    /// The best of these arms (the highest mean among those present).
+    BestOf(&'static [ArmKind]),
+    /// One named arm.
+    Arm(ArmKind),
+}
+
+/// One conjunct of a decision on arms: `arm − against ≥ min_difference`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Comparison {
+    pub arm: ArmKind,
+    pub against: Baseline,
+    pub min_difference: f64,
+}
+
+impl Comparison {
+    /// The baseline arm against which `arm` is measured, given each arm's mean success:
+    /// the oracle, the named arm, or the best of a set (the first of the highest). `None`
+    /// when it is absent.
+    pub fn baseline_arm(&self, mean_of: &dyn Fn(ArmKind) -> Option<f64>) -> Option<ArmKind> {
+        match self.against {
+            Baseline::Oracle => mean_of(ArmKind::OracleMixed).map(|_| ArmKind::OracleMixed),
+            Baseline::Arm(a) => mean_of(a).map(|_| a),
+            Baseline::BestOf(set) => set
+                .iter()
+                .filter_map(|&a| mean_of(a).map(|m| (a, m)))
+                .fold(None::<(ArmKind, f64)>, |best, (a, m)| match best {
+                    Some((_, b)) if b >= m => best,
+                    _ => Some((a, m)),
+                })
+                .map(|(a, _)| a),
+        }
+    }
+
+    /// Whether a difference (a mean, or an interval's lower end) clears the threshold.
+    pub fn clears(&self, difference: f64) -> bool {
+        difference >= self.min_difference - EPS
+    }
+}
+
+/// Compose against the oracle and the best non-compositional arm (DESIGN §7).
+const COMPOSE_COMPARISONS: [Comparison; 2] = [
+    Comparison {
+        arm: ArmKind::Compose,
+        against: Baseline::Oracle,
+        min_difference: -MAX_GAP_TO_ORACLE,
+    },
+    Comparison {
+        arm: ArmKind::Compose,
+        against: Baseline::BestOf(&NON_COMPOSITIONAL),
+        min_difference: MIN_GAIN_OVER_NON_COMPOSITIONAL,
+    },
+];
+
+/// Ordered composition against the oracle, the best non-compositional arm and the Abelian
+/// composition (ordered necessity).
+const ORDERED_COMPARISONS: [Comparison; 3] = [
+    Comparison {
+        arm: ArmKind::OrderedCompose,
+        against: Baseline::Oracle,
+        min_difference: -MAX_GAP_TO_ORACLE,
+    },
+    Comparison {
+        arm: ArmKind::OrderedCompose,
+        against: Baseline::BestOf(&NON_COMPOSITIONAL),
+        min_difference: MIN_GAIN_OVER_NON_COMPOSITIONAL,
+    },
+    Comparison {
+        arm: ArmKind::OrderedCompose,
+        against: Baseline::Arm(ArmKind::Compose),
+        min_difference: MIN_GAIN_OVER_NON_COMPOSITIONAL,
+    },
+];
+
+/// A decision rule: comparisons of arms, each `arm − baseline ≥ threshold`, and, for every
+/// kind, the commutator stress's conjunct: the declared-commutative pair's open-loop
+/// distance ([`COMMUTATIVE_DISTANCE_KEY`]) at most [`MAX_COMMUTATIVE_DISTANCE`]. Seed files
+/// written before method revision 7 carry no stress for the non-delay kinds; on those the
+/// conjunct is not applied (every kind measures it since).
+///
+/// Two decisions read the same comparisons: the paper's on means ([`DecisionRule::go`]) and
+/// the interval one on paired intervals (`Summary`'s `decision_interval`).
 pub trait DecisionRule: Sync {
-    fn go(
-        &self,
-        mean_of: &dyn Fn(ArmKind) -> Option<f64>,
-        extra_of: &dyn Fn(&str) -> Option<f64>,
-    ) -> bool;
+    /// The comparisons, in the order documents show them.
+    fn comparisons(&self) -> Vec<Comparison>;
 
     /// The arm the rule judges and the baselines it must beat (the phase diagram's
     /// quantities: it compares that arm with the best of them and with the oracle).
     fn method(&self) -> (ArmKind, &'static [ArmKind]);
+
+    /// The paper's decision, on means (per seed, or over seeds): every comparison clears its
+    /// threshold and the commutative pair commutes. An absent arm fails its comparison.
+    fn go(
+        &self,
+        mean_of: &dyn Fn(ArmKind) -> Option<f64>,
+        extra_of: &dyn Fn(&str) -> Option<f64>,
+    ) -> bool {
+        let arms = self.comparisons().iter().all(|c| {
+            let (Some(arm), Some(base)) = (
+                mean_of(c.arm),
+                c.baseline_arm(mean_of).and_then(|b| mean_of(b)),
+            ) else {
+                return false;
+            };
+            c.clears(arm - base)
+        });
+        arms && commutes(extra_of(COMMUTATIVE_DISTANCE_KEY))
+    }
+}
+
+/// The commutator conjunct on a measured distance (or the upper end of its interval);
+/// unmeasured (records before method revision 7) is not held against a rule.
+pub fn commutes(distance: Option<f64>) -> bool {
+    distance.is_none_or(|d| d <= MAX_COMMUTATIVE_DISTANCE)
 }
 
 /// DESIGN §7: compose within [`MAX_GAP_TO_ORACLE`] of the oracle and at least
@@ -99,22 +211,8 @@ pub trait DecisionRule: Sync {
 pub struct ComposeVsOracle;
 
 impl DecisionRule for ComposeVsOracle {
-    fn go(
-        &self,
-        mean_of: &dyn Fn(ArmKind) -> Option<f64>,
-        _extra_of: &dyn Fn(&str) -> Option<f64>,
-    ) -> bool {
-        let (Some(compose), Some(oracle)) =
-            (mean_of(ArmKind::Compose), mean_of(ArmKind::OracleMixed))
-        else {
-            return false;
-        };
-        let best_non = NON_COMPOSITIONAL
-            .iter()
-            .filter_map(|a| mean_of(*a))
-            .fold(f64::NEG_INFINITY, f64::max);
-        compose >= oracle - MAX_GAP_TO_ORACLE - EPS
-            && compose - best_non >= MIN_GAIN_OVER_NON_COMPOSITIONAL - EPS
+    fn comparisons(&self) -> Vec<Comparison> {
+        COMPOSE_COMPARISONS.to_vec()
     }
 
     fn method(&self) -> (ArmKind, &'static [ArmKind]) {
@@ -122,7 +220,7 @@ impl DecisionRule for ComposeVsOracle {
     }
 }
 
-/// IGA as a method (paper §VI, DESIGN §7's thresholds): the gated arm within
+/// IGA as a method (paper §VII, DESIGN §7's thresholds): the gated arm within
 /// [`MAX_GAP_TO_ORACLE`] of the oracle and at least [`MIN_GAIN_OVER_NON_COMPOSITIONAL`] above
 /// the best [`FIXED`] arm.
 #[derive(Debug, Clone, Copy)]
@@ -131,20 +229,19 @@ pub struct GateVsOracle {
 }
 
 impl DecisionRule for GateVsOracle {
-    fn go(
-        &self,
-        mean_of: &dyn Fn(ArmKind) -> Option<f64>,
-        _extra_of: &dyn Fn(&str) -> Option<f64>,
-    ) -> bool {
-        let (Some(gated), Some(oracle)) = (mean_of(self.arm), mean_of(ArmKind::OracleMixed)) else {
-            return false;
-        };
-        let best_fixed = FIXED
-            .iter()
-            .filter_map(|a| mean_of(*a))
-            .fold(f64::NEG_INFINITY, f64::max);
-        gated >= oracle - MAX_GAP_TO_ORACLE - EPS
-            && gated - best_fixed >= MIN_GAIN_OVER_NON_COMPOSITIONAL - EPS
+    fn comparisons(&self) -> Vec<Comparison> {
+        vec![
+            Comparison {
+                arm: self.arm,
+                against: Baseline::Oracle,
+                min_difference: -MAX_GAP_TO_ORACLE,
+            },
+            Comparison {
+                arm: self.arm,
+                against: Baseline::BestOf(&FIXED),
+                min_difference: MIN_GAIN_OVER_NON_COMPOSITIONAL,
+            },
+        ]
     }
 
     fn method(&self) -> (ArmKind, &'static [ArmKind]) {
@@ -156,32 +253,13 @@ impl DecisionRule for GateVsOracle {
 /// oracle and at least [`MIN_GAIN_OVER_NON_COMPOSITIONAL`] above the best of
 /// [`NON_COMPOSITIONAL`]; ordered necessity, at least that much above the Abelian
 /// `compose`; and the declared-commutative pair order-insensitive in open loop (at most
-/// [`MAX_COMMUTATIVE_DISTANCE`]).
+/// [`MAX_COMMUTATIVE_DISTANCE`]), as for every rule.
 #[derive(Debug, Clone, Copy)]
 pub struct OrderedNecessity;
 
 impl DecisionRule for OrderedNecessity {
-    fn go(
-        &self,
-        mean_of: &dyn Fn(ArmKind) -> Option<f64>,
-        extra_of: &dyn Fn(&str) -> Option<f64>,
-    ) -> bool {
-        let (Some(ordered), Some(oracle), Some(abelian), Some(distance)) = (
-            mean_of(ArmKind::OrderedCompose),
-            mean_of(ArmKind::OracleMixed),
-            mean_of(ArmKind::Compose),
-            extra_of(COMMUTATIVE_DISTANCE_KEY),
-        ) else {
-            return false;
-        };
-        let best_non = NON_COMPOSITIONAL
-            .iter()
-            .filter_map(|a| mean_of(*a))
-            .fold(f64::NEG_INFINITY, f64::max);
-        ordered >= oracle - MAX_GAP_TO_ORACLE - EPS
-            && ordered - best_non >= MIN_GAIN_OVER_NON_COMPOSITIONAL - EPS
-            && ordered - abelian >= MIN_GAIN_OVER_NON_COMPOSITIONAL - EPS
-            && distance <= MAX_COMMUTATIVE_DISTANCE
+    fn comparisons(&self) -> Vec<Comparison> {
+        ORDERED_COMPARISONS.to_vec()
     }
 
     fn method(&self) -> (ArmKind, &'static [ArmKind]) {
@@ -243,6 +321,12 @@ mod tests {
             "4 pp below oracle and 8 pp above the baseline"
         );
         assert!(!rule.go(&|_| None, &|_| None), "no arms, no decision");
+        let stress = |d: f64| move |key: &str| (key == COMMUTATIVE_DISTANCE_KEY).then_some(d);
+        assert!(rule.go(&means(1.0, 1.0, 0.33), &stress(0.01)));
+        assert!(
+            !rule.go(&means(1.0, 1.0, 0.33), &stress(0.011)),
+            "the commutative pair is order-sensitive: the conjunct holds for every kind"
+        );
     }
 
     #[test]
@@ -300,8 +384,8 @@ mod tests {
             "the commutative pair is order-sensitive"
         );
         assert!(
-            !rule.go(&means(0.9, 0.5, 0.6), &|_| None),
-            "no stress, no decision"
+            rule.go(&means(0.9, 0.5, 0.6), &|_| None),
+            "a record without the stress (before revision 7) is decided on its arms"
         );
     }
 }

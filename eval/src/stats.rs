@@ -70,6 +70,97 @@ pub fn interval(per_seed: &[f64], resamples: usize, seed: u64) -> Interval {
     }
 }
 
+/// The exact (Clopper–Pearson) 95% interval of a success probability from `successes` of
+/// `trials` independent episodes: the Beta quantiles `B(0.025; k, n−k+1)` and
+/// `B(0.975; k+1, n−k)`, 0 and 1 at the ends. NaN for no trials.
+pub fn clopper_pearson(successes: usize, trials: usize) -> [f64; 2] {
+    if trials == 0 {
+        return [f64::NAN; 2];
+    }
+    let (k, n) = (successes as f64, trials as f64);
+    let lower = if successes == 0 {
+        0.0
+    } else {
+        beta_quantile(0.025, k, n - k + 1.0)
+    };
+    let upper = if successes >= trials {
+        1.0
+    } else {
+        beta_quantile(0.975, k + 1.0, n - k)
+    };
+    [lower, upper]
+}
+
+/// The `p` quantile of Beta(a, b), by bisection on its CDF.
+fn beta_quantile(p: f64, a: f64, b: f64) -> f64 {
+    let (mut lo, mut hi) = (0.0, 1.0);
+    for _ in 0..100 {
+        let mid = 0.5 * (lo + hi);
+        if regularized_incomplete_beta(a, b, mid) < p {
+            lo = mid
+        } else {
+            hi = mid
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// The 95% percentile interval of a two-level (hierarchical) bootstrap of the mean of
+/// cluster means: each resample draws as many clusters (seeds) as there are, with
+/// replacement, then within each drawn cluster as many of its units (start states) as it
+/// has, with replacement, and takes the mean over clusters of the units' mean. A ChaCha8
+/// stream seeded with `seed` makes it reproducible. Empty clusters are not allowed.
+pub fn hierarchical_interval(clusters: &[Vec<f64>], resamples: usize, seed: u64) -> [f64; 2] {
+    let n = clusters.len();
+    if n == 0 || clusters.iter().any(Vec::is_empty) {
+        return [f64::NAN; 2];
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut means: Vec<f64> = (0..resamples.max(1))
+        .map(|_| {
+            (0..n)
+                .map(|_| {
+                    let units = &clusters[rng.random_range(0..n)];
+                    let m = units.len();
+                    (0..m).map(|_| units[rng.random_range(0..m)]).sum::<f64>() / m as f64
+                })
+                .sum::<f64>()
+                / n as f64
+        })
+        .collect();
+    means.sort_by(f64::total_cmp);
+    [percentile(&means, 0.025), percentile(&means, 0.975)]
+}
+
+/// The 95% bootstrap percentile interval of a ratio of means over seeds,
+/// `mean(numerator) / mean(denominator)`, resampling seeds (pairs) with replacement from a
+/// ChaCha8 stream seeded with `seed`. NaN when the pairs are empty or of unequal length.
+pub fn ratio_interval(
+    numerator: &[f64],
+    denominator: &[f64],
+    resamples: usize,
+    seed: u64,
+) -> [f64; 2] {
+    let n = numerator.len();
+    if n == 0 || denominator.len() != n {
+        return [f64::NAN; 2];
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut ratios: Vec<f64> = (0..resamples.max(1))
+        .map(|_| {
+            let (mut a, mut b) = (0.0, 0.0);
+            for _ in 0..n {
+                let i = rng.random_range(0..n);
+                a += numerator[i];
+                b += denominator[i];
+            }
+            a / b
+        })
+        .collect();
+    ratios.sort_by(f64::total_cmp);
+    [percentile(&ratios, 0.025), percentile(&ratios, 0.975)]
+}
+
 /// Linear-interpolated percentile of sorted values, `q` in [0, 1].
 pub fn percentile(sorted: &[f64], q: f64) -> f64 {
     let pos = q * (sorted.len() - 1) as f64;
@@ -206,5 +297,49 @@ mod tests {
         let i = interval(&[1.0; 10], MIN_BOOTSTRAP_RESAMPLES, 1);
         assert_eq!(i.ci95_bootstrap, [1.0, 1.0]);
         assert_eq!(i.ci95_t, [1.0, 1.0]);
+    }
+
+    #[test]
+    fn clopper_pearson_matches_its_closed_forms_and_tables() {
+        // All successes: the lower end is 0.025^(1/n); none: the upper end is 1 − 0.025^(1/n).
+        let [lo, hi] = clopper_pearson(40, 40);
+        assert!((lo - 0.025f64.powf(1.0 / 40.0)).abs() < 1e-9, "{lo}");
+        assert!((lo - 0.9119).abs() < 1e-4 && hi == 1.0);
+        let [lo, hi] = clopper_pearson(0, 12);
+        assert!(lo == 0.0 && (hi - (1.0 - 0.025f64.powf(1.0 / 12.0))).abs() < 1e-9);
+        // 5 of 10: [0.1871, 0.8129] (the standard table value).
+        let [lo, hi] = clopper_pearson(5, 10);
+        assert!(
+            (lo - 0.1871).abs() < 1e-4 && (hi - 0.8129).abs() < 1e-4,
+            "{lo} {hi}"
+        );
+        assert!(clopper_pearson(1, 0)[0].is_nan() || clopper_pearson(0, 0)[0].is_nan());
+    }
+
+    #[test]
+    fn the_hierarchical_bootstrap_is_seeded_and_widens_with_spread_within_seeds() {
+        let constant = vec![vec![1.0; 4]; 10];
+        assert_eq!(hierarchical_interval(&constant, 2000, 3), [1.0, 1.0]);
+        // Every seed has the same mean 0.5, so a seed-level bootstrap is a point; the
+        // episodes within a seed still vary, and the two-level one sees it.
+        let spread: Vec<Vec<f64>> = (0..10).map(|_| vec![0.0, 1.0, 0.0, 1.0]).collect();
+        let seed_means: Vec<f64> = spread.iter().map(|c| mean(c)).collect();
+        assert_eq!(interval(&seed_means, 2000, 3).ci95_bootstrap, [0.5, 0.5]);
+        let h = hierarchical_interval(&spread, 2000, 3);
+        assert_eq!(h, hierarchical_interval(&spread, 2000, 3));
+        assert!(
+            h[0] < 0.45 && h[1] > 0.55 && h[0] <= 0.5 && 0.5 <= h[1],
+            "{h:?}"
+        );
+    }
+
+    #[test]
+    fn a_ratio_interval_brackets_the_ratio_of_means() {
+        let num = [0.1, 0.2, 0.15, 0.3, 0.1];
+        let den = [1.0, 1.2, 0.9, 1.1, 1.0];
+        let r = mean(&num) / mean(&den);
+        let [lo, hi] = ratio_interval(&num, &den, 4000, 1);
+        assert!(lo < r && r < hi, "{lo} {r} {hi}");
+        assert!(ratio_interval(&num, &den[..2], 10, 1)[0].is_nan());
     }
 }

@@ -5,7 +5,11 @@ use std::collections::BTreeMap;
 use csa_core::{ArmKind, Factor, Mask};
 use serde::{Deserialize, Serialize};
 
-use crate::rules::{DecisionRule, NON_COMPOSITIONAL, SinglesTable};
+use crate::rules::{self, COMMUTATIVE_DISTANCE_KEY, DecisionRule, NON_COMPOSITIONAL, SinglesTable};
+
+/// Room for float error when an interval's end lands on a threshold (means of episode
+/// counts).
+const INTERVAL_EPS: f64 = 1e-9;
 use crate::stats::{self, Interval};
 
 /// What one seed (one independent fit + evaluation) measured.
@@ -20,6 +24,20 @@ pub struct SeedResult {
     /// Protocol-specific numbers reported per seed (selected ridge and mix, ratios, the
     /// single-factor table under [`single_key`], ...).
     pub extras: BTreeMap<String, f64>,
+    /// Every held-out episode per arm and mix, in the order run: any statistic over episodes
+    /// is recomputed from these alone. Absent from seed files written before method
+    /// revision 7, which kept only the rates.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub episodes: BTreeMap<ArmKind, BTreeMap<Mask, Vec<EpisodeRecord>>>,
+}
+
+/// One closed-loop episode: the episode seed it started from (the start state: every arm of
+/// a seed runs the same ones), whether it succeeded, and its control steps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EpisodeRecord {
+    pub start: u64,
+    pub success: bool,
+    pub steps: usize,
 }
 
 /// The two arms of the single-factor table (DESIGN §3).
@@ -56,9 +74,13 @@ impl SeedResult {
         Some(stats::mean(&per_mix.values().copied().collect::<Vec<_>>()))
     }
 
-    /// Records an arm's success on a mix.
-    pub fn record(&mut self, arm: ArmKind, mix: Mask, success: f64) {
+    /// Records an arm's success on a mix and its episodes.
+    pub fn record(&mut self, arm: ArmKind, mix: Mask, success: f64, episodes: &[EpisodeRecord]) {
         self.success.entry(arm).or_default().insert(mix, success);
+        self.episodes
+            .entry(arm)
+            .or_default()
+            .insert(mix, episodes.to_vec());
     }
 }
 
@@ -70,6 +92,60 @@ pub struct ArmSummary {
     pub ci95_t: [f64; 2],
     pub per_seed: Vec<f64>,
     pub per_mix: BTreeMap<Mask, f64>,
+    /// Episode-level statistics, from seed files that keep their episodes (method revision
+    /// 7 on).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub episodes: Option<EpisodeStats>,
+}
+
+/// What an arm's episodes show beyond the seed means.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeStats {
+    /// Every recorded episode (seeds × mixes × episodes per mix).
+    pub episodes: usize,
+    /// The distinct closed loops among them: identical (seed, start state, outcome) count once,
+    /// so a start state whose outcome is the same on every mix counts once.
+    pub effective_episodes: usize,
+    /// The successes among the distinct ones.
+    pub effective_successes: usize,
+    /// 95% exact (Clopper–Pearson) interval on the distinct episodes, as if independent.
+    pub ci95_exact: [f64; 2],
+    /// 95% two-level bootstrap: seeds, then start states within a seed (each start state's
+    /// outcome averaged over the mixes, so the mixes that share it are resampled together).
+    pub ci95_hierarchical: [f64; 2],
+    /// The share of seeds on which every start state had the same outcome on every mix: on
+    /// those, the mixes tested nothing their first one did not.
+    pub identical_mixes_share: f64,
+}
+
+/// A paired difference `arm − against` over seeds (each seed's means on the same mixes and
+/// start states), one comparison of the decision rule.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PairedDifference {
+    pub arm: ArmKind,
+    /// The baseline arm (for a best-of baseline, the one with the highest mean over seeds).
+    pub against: ArmKind,
+    /// The rule's threshold: the comparison holds when the difference is at least this.
+    pub min_difference: f64,
+    pub mean: f64,
+    /// 95% bootstrap over seeds of the per-seed differences (as the phase diagrams take it).
+    pub ci95_bootstrap: [f64; 2],
+    /// 95% two-level bootstrap: seeds, then start states (the difference at each start
+    /// state, averaged over the mixes).
+    pub ci95_hierarchical: [f64; 2],
+}
+
+/// The two decisions of DESIGN §7, side by side.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Decisions {
+    /// The paper's, on means (the summary's `go`).
+    pub paper: bool,
+    /// On intervals: every paired difference's two-level interval wholly clears its
+    /// threshold, and the commutative pair's distance interval lies wholly within its bound.
+    pub interval: bool,
+    /// The commutative pair's open-loop distance: mean over seeds and its 95% bootstrap.
+    pub commutator_distance: Option<f64>,
+    pub commutator_ci95: Option<[f64; 2]>,
 }
 
 /// `summary.json`: its core fields are fixed by DESIGN §8; more may follow.
@@ -87,6 +163,122 @@ pub struct Summary {
     /// Means of each per-seed extra over seeds.
     pub extras_mean: BTreeMap<String, f64>,
     pub extras_per_seed: BTreeMap<String, Vec<f64>>,
+    /// The decision rule's comparisons as paired differences with intervals (from seed files
+    /// that keep their episodes).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub paired: Vec<PairedDifference>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub decisions: Option<Decisions>,
+    /// 95% bootstrap intervals over seeds of the extras [`INTERVAL_EXTRAS`] names.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub extras_ci95: BTreeMap<String, [f64; 2]>,
+}
+
+/// The per-seed extras a summary gives an interval: the residual improvement ratio (the
+/// paper reports 0.35 [0.25, 0.45]) and the commutative pair's open-loop distance.
+pub const INTERVAL_EXTRAS: [&str; 2] = [
+    "residual_improvement_ratio",
+    crate::rules::COMMUTATIVE_DISTANCE_KEY,
+];
+
+/// The bootstrap streams of the episode-level statistics, apart from the seed-level ones
+/// (`bootstrap_seed` + the arm's index).
+const HIERARCHICAL_STREAM: u64 = 1 << 20;
+const PAIRED_STREAM: u64 = 2 << 20;
+const EXTRAS_STREAM: u64 = 3 << 20;
+
+/// One start state's outcomes on the held-out mixes of one seed.
+fn outcomes_by_start(
+    seed: &SeedResult,
+    arm: ArmKind,
+    held_out: &[Mask],
+) -> BTreeMap<u64, Vec<(Mask, bool)>> {
+    let mut by_start: BTreeMap<u64, Vec<(Mask, bool)>> = BTreeMap::new();
+    if let Some(per_mix) = seed.episodes.get(&arm) {
+        for &mix in held_out {
+            for e in per_mix.get(&mix).into_iter().flatten() {
+                by_start.entry(e.start).or_default().push((mix, e.success));
+            }
+        }
+    }
+    by_start
+}
+
+fn rate(outcomes: &[(Mask, bool)]) -> f64 {
+    outcomes.iter().filter(|o| o.1).count() as f64 / outcomes.len() as f64
+}
+
+/// An arm's [`EpisodeStats`] over seeds that all keep their episodes.
+fn episode_stats(
+    seeds: &[SeedResult],
+    arm: ArmKind,
+    held_out: &[Mask],
+    resamples: usize,
+    stream: u64,
+) -> EpisodeStats {
+    let (mut episodes, mut effective, mut wins, mut identical) = (0, 0, 0, 0);
+    let mut clusters = Vec::new();
+    for seed in seeds {
+        let by_start = outcomes_by_start(seed, arm, held_out);
+        let mut all_same = true;
+        for outcomes in by_start.values() {
+            episodes += outcomes.len();
+            let successes = outcomes.iter().any(|o| o.1);
+            let failures = outcomes.iter().any(|o| !o.1);
+            effective += usize::from(successes) + usize::from(failures);
+            wins += usize::from(successes);
+            all_same &= !(successes && failures);
+        }
+        identical += usize::from(all_same && !by_start.is_empty());
+        clusters.push(by_start.values().map(|o| rate(o)).collect::<Vec<f64>>());
+    }
+    EpisodeStats {
+        episodes,
+        effective_episodes: effective,
+        effective_successes: wins,
+        ci95_exact: stats::clopper_pearson(wins, effective),
+        ci95_hierarchical: stats::hierarchical_interval(&clusters, resamples, stream),
+        identical_mixes_share: identical as f64 / seeds.len() as f64,
+    }
+}
+
+/// `arm − against` paired per seed and per start state.
+fn paired_difference(
+    seeds: &[SeedResult],
+    arm: ArmKind,
+    against: ArmKind,
+    min_difference: f64,
+    held_out: &[Mask],
+    resamples: usize,
+    stream: u64,
+) -> PairedDifference {
+    let mut per_seed = Vec::new();
+    let mut clusters = Vec::new();
+    for seed in seeds {
+        if let (Some(a), Some(b)) = (seed.arm_mean(arm), seed.arm_mean(against)) {
+            per_seed.push(a - b);
+        }
+        let (a, b) = (
+            outcomes_by_start(seed, arm, held_out),
+            outcomes_by_start(seed, against, held_out),
+        );
+        let differences: Vec<f64> = a
+            .iter()
+            .filter_map(|(start, oa)| {
+                let ob = b.get(start)?;
+                Some(rate(oa) - rate(ob))
+            })
+            .collect();
+        clusters.push(differences);
+    }
+    PairedDifference {
+        arm,
+        against,
+        min_difference,
+        mean: stats::mean(&per_seed),
+        ci95_bootstrap: stats::interval(&per_seed, resamples, stream).ci95_bootstrap,
+        ci95_hierarchical: stats::hierarchical_interval(&clusters, resamples, stream),
+    }
 }
 
 impl Summary {
@@ -107,6 +299,9 @@ impl Summary {
             .collect::<std::collections::BTreeSet<_>>()
             .into_iter()
             .collect();
+        // Episode-level statistics need every seed's episodes (seed files written before
+        // method revision 7 have none; their summaries keep their bytes).
+        let with_episodes = !seeds.is_empty() && seeds.iter().all(|s| !s.episodes.is_empty());
         let mut arms = BTreeMap::new();
         for (k, &name) in arm_names.iter().enumerate() {
             let per_seed: Vec<f64> = seeds.iter().filter_map(|s| s.arm_mean(name)).collect();
@@ -125,6 +320,15 @@ impl Summary {
                     (mix, stats::mean(&xs))
                 })
                 .collect();
+            let episodes = with_episodes.then(|| {
+                episode_stats(
+                    seeds,
+                    name,
+                    held_out,
+                    resamples,
+                    bootstrap_seed.wrapping_add(HIERARCHICAL_STREAM + k as u64),
+                )
+            });
             arms.insert(
                 name,
                 ArmSummary {
@@ -133,6 +337,7 @@ impl Summary {
                     ci95_t,
                     per_seed,
                     per_mix,
+                    episodes,
                 },
             );
         }
@@ -168,6 +373,47 @@ impl Summary {
             &|a| arms.get(&a).map(|s: &ArmSummary| s.success_mean),
             &|k| extras_mean.get(k).copied(),
         );
+        let mean_of = |a: ArmKind| arms.get(&a).map(|s: &ArmSummary| s.success_mean);
+        let mut paired = Vec::new();
+        let mut extras_ci95 = BTreeMap::new();
+        let mut decisions = None;
+        if with_episodes {
+            for (i, c) in rule.comparisons().iter().enumerate() {
+                if let (Some(_), Some(against)) = (mean_of(c.arm), c.baseline_arm(&mean_of)) {
+                    paired.push(paired_difference(
+                        seeds,
+                        c.arm,
+                        against,
+                        c.min_difference,
+                        held_out,
+                        resamples,
+                        bootstrap_seed.wrapping_add(PAIRED_STREAM + i as u64),
+                    ));
+                }
+            }
+            for (i, key) in INTERVAL_EXTRAS.iter().enumerate() {
+                if let Some(v) = extras_per_seed.get(*key).filter(|v| v.len() == seeds.len()) {
+                    let stream = bootstrap_seed.wrapping_add(EXTRAS_STREAM + i as u64);
+                    extras_ci95.insert(
+                        key.to_string(),
+                        stats::interval(v, resamples, stream).ci95_bootstrap,
+                    );
+                }
+            }
+            let distance = extras_mean.get(COMMUTATIVE_DISTANCE_KEY).copied();
+            let distance_ci = extras_ci95.get(COMMUTATIVE_DISTANCE_KEY).copied();
+            let compared = paired.len() == rule.comparisons().len();
+            decisions = Some(Decisions {
+                paper: go,
+                interval: compared
+                    && paired
+                        .iter()
+                        .all(|p| p.ci95_hierarchical[0] >= p.min_difference - INTERVAL_EPS)
+                    && rules::commutes(distance_ci.map(|c| c[1])),
+                commutator_distance: distance,
+                commutator_ci95: distance_ci,
+            });
+        }
         Summary {
             protocol: protocol.to_string(),
             n_seeds: seeds.len(),
@@ -180,6 +426,9 @@ impl Summary {
             bootstrap_resamples: resamples,
             extras_mean,
             extras_per_seed,
+            paired,
+            decisions,
+            extras_ci95,
         }
     }
 
@@ -240,6 +489,65 @@ impl Summary {
             self.go_rate,
             self.diverged_episodes
         );
+        out += &self.episodes_markdown();
+        out
+    }
+
+    /// The episode-level tables and the two decisions (empty for summaries of seed files
+    /// without episodes).
+    pub fn episodes_markdown(&self) -> String {
+        let Some(decisions) = &self.decisions else {
+            return String::new();
+        };
+        let go = |g: bool| if g { "GO" } else { "NO-GO" };
+        let ci = |c: [f64; 2]| format!("[{:.2}, {:.2}]", c[0], c[1]);
+        let mut out = String::from(
+            "\n| arm | episodes | distinct | exact 95% CI (distinct) | two-level 95% CI | seeds with identical mixes |\n|---|---|---|---|---|---|\n",
+        );
+        for (name, a) in &self.arms {
+            if let Some(e) = &a.episodes {
+                out += &format!(
+                    "| {name} | {} | {} ({} successes) | {} | {} | {:.2} |\n",
+                    e.episodes,
+                    e.effective_episodes,
+                    e.effective_successes,
+                    ci(e.ci95_exact),
+                    ci(e.ci95_hierarchical),
+                    e.identical_mixes_share
+                );
+            }
+        }
+        out += "\n| paired difference | mean | 95% bootstrap over seeds | two-level 95% | threshold | interval clears |\n|---|---|---|---|---|---|\n";
+        for p in &self.paired {
+            out += &format!(
+                "| {} − {} | {:+.2} | {} | {} | ≥ {:+.2} | {} |\n",
+                p.arm,
+                p.against,
+                p.mean,
+                ci(p.ci95_bootstrap),
+                ci(p.ci95_hierarchical),
+                p.min_difference,
+                if p.ci95_hierarchical[0] >= p.min_difference - INTERVAL_EPS {
+                    "yes"
+                } else {
+                    "no"
+                }
+            );
+        }
+        let stress = match (decisions.commutator_distance, decisions.commutator_ci95) {
+            (Some(d), Some(c)) => format!(
+                "commutative pair's open-loop distance {d:.4} [{:.4}, {:.4}] (bound {:.2})",
+                c[0],
+                c[1],
+                rules::MAX_COMMUTATIVE_DISTANCE
+            ),
+            _ => "commutative pair's open-loop distance not measured".to_string(),
+        };
+        out += &format!(
+            "\nDecisions: paper (means) **{}**; interval **{}**; {stress}.\n",
+            go(decisions.paper),
+            go(decisions.interval)
+        );
         out
     }
 }
@@ -260,6 +568,7 @@ mod tests {
             ]),
             diverged: vec![],
             extras: BTreeMap::from([("mix".to_string(), 1.0)]),
+            episodes: BTreeMap::new(),
         }
     }
 
@@ -276,6 +585,71 @@ mod tests {
         assert!((s.go_rate - 0.5).abs() < 1e-12);
         assert!(c.ci95_bootstrap[0] <= c.success_mean && c.success_mean <= c.ci95_bootstrap[1]);
         assert!(s.table_markdown().contains("| compose | 0.75 |"));
+    }
+
+    /// Seeds with every episode: compose scores the same start states the same on both
+    /// mixes, so each start counts once; the oracle differs on one, which counts twice.
+    #[test]
+    fn episode_statistics_count_identical_closed_loops_once_and_decide_on_intervals() {
+        let held = vec![Mask::OBS_DYNAMICS, Mask::POLICY_DYNAMICS];
+        let run = |outcomes: [bool; 2]| -> Vec<EpisodeRecord> {
+            outcomes
+                .iter()
+                .enumerate()
+                .map(|(i, &success)| EpisodeRecord {
+                    start: i as u64,
+                    success,
+                    steps: 50,
+                })
+                .collect()
+        };
+        let seeds: Vec<SeedResult> = (0..6)
+            .map(|k| {
+                let mut s = seed(k, 1.0, 1.0, 0.0);
+                for mix in &held {
+                    s.record(ArmKind::Compose, *mix, 1.0, &run([true, true]));
+                    s.record(ArmKind::ZeroShot, *mix, 0.0, &run([false, false]));
+                }
+                s.record(ArmKind::OracleMixed, held[0], 1.0, &run([true, true]));
+                s.record(ArmKind::OracleMixed, held[1], 0.5, &run([true, false]));
+                s
+            })
+            .collect();
+        let s = Summary::from_seeds("p", &held, &seeds, 2000, 3, &ComposeVsOracle);
+        let compose = s.arms[&ArmKind::Compose].episodes.as_ref().unwrap();
+        assert_eq!((compose.episodes, compose.effective_episodes), (24, 12));
+        assert_eq!(compose.effective_successes, 12);
+        assert_eq!(compose.identical_mixes_share, 1.0);
+        assert_eq!(compose.ci95_exact[1], 1.0);
+        assert!((compose.ci95_exact[0] - 0.025f64.powf(1.0 / 12.0)).abs() < 1e-9);
+        let oracle = s.arms[&ArmKind::OracleMixed].episodes.as_ref().unwrap();
+        assert_eq!(
+            (oracle.effective_episodes, oracle.identical_mixes_share),
+            (18, 0.0)
+        );
+        // compose − oracle is +0.25 on every seed; compose − zero shot +1.
+        assert_eq!(s.paired.len(), 2);
+        assert_eq!(s.paired[0].against, ArmKind::OracleMixed);
+        assert!((s.paired[0].mean - 0.25).abs() < 1e-12);
+        assert_eq!(s.paired[1].against, ArmKind::ZeroShot);
+        let d = s.decisions.as_ref().unwrap();
+        assert!(d.paper && d.interval, "{d:?}");
+        assert_eq!(d.commutator_distance, None);
+        assert!(
+            s.table_markdown()
+                .contains("Decisions: paper (means) **GO**; interval **GO**")
+        );
+        // Without episodes (older seed files) none of it is reported.
+        let old = Summary::from_seeds(
+            "p",
+            &held,
+            &[seed(0, 1.0, 1.0, 0.0)],
+            100,
+            3,
+            &ComposeVsOracle,
+        );
+        assert!(old.decisions.is_none() && old.paired.is_empty());
+        assert!(!old.table_markdown().contains("Decisions"));
     }
 
     /// The typed keys serialize as the names DESIGN §8 fixes, and read back.

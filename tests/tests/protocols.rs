@@ -534,7 +534,8 @@ fn a_sweep_refuses_bad_fields_and_values_and_keeps_the_held_out_guard() {
 /// algebra's commutator is exactly 0, and the delay is found.
 #[test]
 fn the_delay_stress_separates_the_commutative_pair_from_the_delay_pair() {
-    use eval::protocol::delay::{ADDITIVE_COMMUTATOR, stress_key};
+    use eval::protocol::delay::ADDITIVE_COMMUTATOR;
+    use eval::protocol::pipeline::stress_key;
     let delay_configs: Vec<Protocol> = load_all(&configs_dir())
         .unwrap()
         .into_iter()

@@ -221,6 +221,16 @@ fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
     } in chosen
     {
         let run_started = Instant::now();
+        // The calibration record (the single-factor table of the calibration seeds), which
+        // the documents show: made when missing, remade with --fresh (not in a smoke run).
+        let record = root.join("results").join(id).join("calibration/singles.json");
+        if !args.quick && (args.fresh || !record.is_file()) {
+            run(Command::new(&csa)
+                .arg("calibrate")
+                .arg("--config")
+                .arg(config)
+                .arg("--record"))?;
+        }
         let mut command = Command::new(&csa);
         command.arg("run").arg("--config").arg(config);
         if let Some(n) = args.n_seeds {

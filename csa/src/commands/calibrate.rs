@@ -11,9 +11,17 @@ pub(crate) struct CalibrateArgs {
     /// Protocol config file.
     #[arg(long)]
     pub(crate) config: PathBuf,
-    /// Seeds to calibrate on.
-    #[arg(long, default_value = "0..2", value_parser = parse_seeds)]
-    pub(crate) seeds: SeedList,
+    /// Seeds to calibrate on (default: the config's calibration seeds).
+    #[arg(long, value_parser = parse_seeds)]
+    pub(crate) seeds: Option<SeedList>,
+    /// Write the table as the protocol's calibration record
+    /// (`<results>/<protocol>/calibration/singles.json`, which its document shows); only
+    /// on the config's calibration seeds.
+    #[arg(long)]
+    pub(crate) record: bool,
+    /// Results root of `--record`.
+    #[arg(long, default_value = "results")]
+    pub(crate) results: PathBuf,
 }
 
 pub(crate) fn run(args: CalibrateArgs) -> anyhow::Result<()> {
@@ -32,14 +40,27 @@ pub(crate) fn run(args: CalibrateArgs) -> anyhow::Result<()> {
         );
     }
     println!("{header} {:>5}", "rule");
-    for seed in args.seeds.0 {
-        let table = protocol.kind().singles(&protocol, seed)?;
-        let mut row = format!("{seed:>6}");
-        for (_, scores) in &table {
+    let calibration: Vec<u64> = protocol.common.calibration_seeds.clone().collect();
+    let seeds = args.seeds.map_or(calibration.clone(), |s| s.0);
+    if args.record && seeds != calibration {
+        anyhow::bail!(
+            "--record writes the calibration record, which is the config's calibration seeds {:?} alone; drop --seeds",
+            protocol.common.calibration_seeds
+        );
+    }
+    let record = eval::calibration::CalibrationRecord::compute(&protocol, &seeds)?;
+    for s in &record.seeds {
+        let mut row = format!("{:>6}", s.seed);
+        for factor in csa_core::Factor::ALL {
+            let scores = &s.singles[&factor.mask().to_string()];
             row += &format!(" {:>10.2} {:>10.2}", scores.zero_shot, scores.own_inverse);
         }
-        let met = table.iter().all(|(_, s)| s.meets_rule());
+        let met = s.singles.values().all(|s| s.meets_rule());
         println!("{row} {:>5}", if met { "met" } else { "NOT" });
+    }
+    if args.record {
+        let path = record.write(&args.results)?;
+        println!("recorded {}", path.display());
     }
     Ok(())
 }

@@ -1,10 +1,12 @@
-//! The BC kind (DESIGN §6 `bc-thin`, `bc-nophase`, `bc-deep`, `bc-vision`; paper §V-E, P3):
+//! The BC kind (DESIGN §6 `bc-thin`, `bc-nophase`, `bc-deep`, `bc-vision`; paper §VI-E, P3):
 //! a behaviour-cloning policy trained on source demonstrations only replaces the scripted
 //! solver in every closed loop, under *frozen* CSA. The single-factor operators are fitted
 //! exactly as in `pick-residual` (probes along the scripted solver's trajectories), and
 //! nothing is refitted for the policy; every residual arm then deploys its corrections around
-//! the policy. The policy is trained once per protocol ([`source_policy`]: one training seed,
-//! its own demonstration episodes) and shared by every seed.
+//! the policy. Each seed trains its own policy ([`source_policy`]: a training seed from the
+//! seed's own stream, its own demonstration episodes), so the intervals over seeds include
+//! the training's variance; `shared = true` in `[bc.policy]` trains one policy (the
+//! configured training seed) for every seed instead.
 //!
 //! With a `[bc.sensing]` table (`bc-vision`, P3-d) the cube and goal come from RGB-D +
 //! segmentation on observation-corrected frames, as in `pick-l1`; the policy was trained on
@@ -68,10 +70,25 @@ pub struct BcPolicyConfig {
     pub demo_noise: f64,
     /// Source episodes the trained policy's own success is measured on.
     pub source_eval_episodes: usize,
+    /// One policy for every seed, trained with `training.seed`; otherwise (the default)
+    /// each protocol seed trains its own, with the training seed its stream gives
+    /// ([`BcPolicyConfig::for_seed`]).
+    #[serde(default)]
+    pub shared: bool,
     pub training: TrainConfig,
 }
 
 impl BcPolicyConfig {
+    /// The settings protocol seed `seed`'s policy is trained with: these, or, unless shared,
+    /// with the training seed of the seed's own [`Purpose::BcTraining`] stream.
+    pub fn for_seed(&self, seed: u64) -> BcPolicyConfig {
+        let mut c = self.clone();
+        if !self.shared {
+            c.training.seed = super::streams::stream_seed(seed, Purpose::BcTraining);
+        }
+        c
+    }
+
     pub(super) fn quick(&mut self) {
         self.demo_episodes = self.demo_episodes.min(24);
         self.source_eval_episodes = self.source_eval_episodes.min(4);
@@ -172,13 +189,15 @@ pub struct SourcePolicy {
     pub source_success: f64,
 }
 
-/// The policy `config` describes for `protocol`'s task, trained once per process and
-/// settings ([`bc::memoized`]): demonstrations of the scripted solver on the source
+/// Protocol seed `seed`'s policy ([`BcPolicyConfig::for_seed`]), trained once per process
+/// and settings ([`bc::memoized`]): demonstrations of the scripted solver on the source
 /// deployment (episodes from the training seed's own stream), the successful ones kept.
 pub fn source_policy(
     protocol: &Protocol,
     config: &BcPolicyConfig,
+    seed: u64,
 ) -> Result<Arc<SourcePolicy>, EvalError> {
+    let config = &config.for_seed(seed);
     let key = serde_json::to_string(&(
         &protocol.common.task,
         protocol.common.robot.map(tasks::RobotVariant::name),
@@ -238,8 +257,8 @@ pub fn source_policy(
     })
 }
 
-/// Extras every seed of a BC protocol carries about its source policy (the same on every
-/// seed): [`SOURCE_SUCCESS`] and this.
+/// Extras every seed of a BC protocol carries about its source policy: [`SOURCE_SUCCESS`]
+/// and this.
 pub const PHASE_AGREEMENT: &str = "bc_phase_agreement";
 pub const DEMOS_KEPT: &str = "bc_demos_kept";
 pub const DEMO_EPISODES: &str = "bc_demo_episodes";
@@ -264,24 +283,28 @@ pub(super) fn record_policy(result: &mut SeedResult, source: &SourcePolicy) {
     }
 }
 
-/// [`write_policy`] for the policy `config` describes, unless `dir/policy/` already holds
-/// one trained with the same architecture and settings (a resumed run: the seeds' files were
-/// read back, and retraining would give the same bytes).
+/// [`write_policy`] for the first seed's policy (the shared one, or the first evaluation
+/// seed's: every seed's training is in its seed file's extras, and its weights are
+/// recomputed from the seed alone), unless `dir/policy/` already holds one trained with the
+/// same architecture and settings (a resumed run: the seeds' files were read back, and
+/// retraining would give the same bytes).
 pub(super) fn write_policy_for(
     dir: &Path,
     protocol: &Protocol,
     config: &BcPolicyConfig,
 ) -> Result<(), EvalError> {
+    let first = protocol.common.first_seed;
+    let trained = config.for_seed(first);
     let folder = dir.join("policy");
     if folder.join("policy.json").is_file()
         && let Ok(saved) = Policy::load(&folder.join("policy.safetensors"))
-        && saved.meta().architecture == config.architecture
-        && saved.meta().training == config.training
+        && saved.meta().architecture == trained.architecture
+        && saved.meta().training == trained.training
         && saved.meta().notes.starts_with(&protocol.common.task)
     {
         return Ok(());
     }
-    write_policy(dir, source_policy(protocol, config)?.as_ref())
+    write_policy(dir, source_policy(protocol, config, first)?.as_ref())
 }
 
 /// Writes the policy (`policy.safetensors`) and what it says of itself and its data
@@ -334,7 +357,7 @@ pub(super) fn fitted_with(
     config: &BcPolicyConfig,
     perceive: Perceive,
 ) -> Result<(Fitted, Arc<SourcePolicy>), EvalError> {
-    let source = source_policy(protocol, config)?;
+    let source = source_policy(protocol, config, seed)?;
     let mut fitted = Fitted::sensing(protocol, seed, perceive)?;
     fitted.controller = Arc::new(source.controller.clone());
     Ok((fitted, source))
@@ -452,37 +475,46 @@ pub(super) fn policy_text(
 ) -> String {
     let x = |k: &str| summary.extras_mean.get(k).copied().unwrap_or(f64::NAN);
     let a = &config.architecture;
-    format!(
-        "Policy: MLP, hidden {:?}{}, {} parameters; input `eval::bc::input` ({} numbers{}); \
+    let training = if config.shared {
+        format!(
+            "One policy for every seed (`shared = true`, training seed {}): the intervals leave out the training's variance. ",
+            config.training.seed
+        )
+    } else {
+        "Each seed trains its own policy (its own training seed, demonstrations and source evaluation, from the seed's stream), so the intervals over seeds include the training's variance; the numbers below are means over seeds. ".to_string()
+    };
+    training
+        + &format!(
+            "Policy: MLP, hidden {:?}{}, {} parameters; input `eval::bc::input` ({} numbers{}); \
          trained on {} of {} scripted source episodes ({} steps), Adam lr {}, batch {}, best \
          epoch {} of at most {} (validation loss {:.4}, standardized). Source success \
          (the policy alone, {} episodes): **{:.2}**. Phase rule agreement with the FSM on the \
-         demonstrations: {:.2}. Policy file: `results/{}/main/policy/`.\n\n",
-        a.hidden,
-        if a.layer_norm { " with layer norm" } else { "" },
-        x(PARAMETERS),
-        bc::FEATURES
-            + if config.phase_scaffold {
-                bc::PHASES.len()
+         demonstrations: {:.2}. Policy file: `results/{}/main/policy/` (the first seed's).\n\n",
+            a.hidden,
+            if a.layer_norm { " with layer norm" } else { "" },
+            x(PARAMETERS),
+            bc::FEATURES
+                + if config.phase_scaffold {
+                    bc::PHASES.len()
+                } else {
+                    0
+                },
+            if config.phase_scaffold {
+                ", phase scaffold"
             } else {
-                0
+                ", no phase"
             },
-        if config.phase_scaffold {
-            ", phase scaffold"
-        } else {
-            ", no phase"
-        },
-        x(DEMOS_KEPT),
-        x(DEMO_EPISODES),
-        x(DEMO_STEPS),
-        config.training.learning_rate,
-        config.training.batch_size,
-        x(BEST_EPOCH),
-        config.training.max_epochs,
-        x(VALIDATION_LOSS),
-        config.source_eval_episodes,
-        x(SOURCE_SUCCESS),
-        x(PHASE_AGREEMENT),
-        protocol.id(),
-    )
+            x(DEMOS_KEPT),
+            x(DEMO_EPISODES),
+            x(DEMO_STEPS),
+            config.training.learning_rate,
+            config.training.batch_size,
+            x(BEST_EPOCH),
+            config.training.max_epochs,
+            x(VALIDATION_LOSS),
+            config.source_eval_episodes,
+            x(SOURCE_SUCCESS),
+            x(PHASE_AGREEMENT),
+            protocol.id(),
+        )
 }

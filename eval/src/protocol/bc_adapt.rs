@@ -1,4 +1,4 @@
-//! The BC-adapt kind (DESIGN §6 `bc-adapt`; paper §V-E, "P3 adapt"): the fair non-algebraic
+//! The BC-adapt kind (DESIGN §6 `bc-adapt`; paper §VI-E, "P3 adapt"): the fair non-algebraic
 //! adaptations of a learned controller, each an arm beside composition under frozen CSA.
 //!
 //! Per seed, on top of the BC kind's arms (the source policy `bc-thin` trains, with every
@@ -16,6 +16,9 @@
 //!   held-out labels, so it is a disclosed upper bound: reported, not deployable under the
 //!   claim, and not among the baselines of the Go/No-Go rule
 //!   ([`crate::rules::NON_COMPOSITIONAL`] leaves it out).
+//! - **`bc_target_scratch`**: a policy trained from scratch on those same held-out-mix
+//!   demonstrations alone (the paper's "scratch"): held-out labels too, so disclosed and
+//!   excluded like the finetune.
 //!
 //! The adaptation policies have the source policy's architecture, input, training settings
 //! and demonstration recipe (its execution noise; `[bc_adapt.adapt]` sets how many episodes
@@ -85,7 +88,7 @@ impl KindSettings for BcAdaptConfig {
     }
 }
 
-const ARMS: [ArmKind; 9] = [
+const ARMS: [ArmKind; 10] = [
     ArmKind::ZeroShot,
     ArmKind::BestSingle,
     ArmKind::ParamAverage,
@@ -94,6 +97,7 @@ const ARMS: [ArmKind; 9] = [
     ArmKind::BcPooledSingles,
     ArmKind::BcHeadAverage,
     ArmKind::BcTargetFinetune,
+    ArmKind::BcTargetScratch,
     ArmKind::OracleMixed,
 ];
 
@@ -157,6 +161,9 @@ impl Kind for BcAdapt {
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
         let rule = c.policy.rule(protocol);
+        // The heads and the pooled policy train with the seed's own training stream, as its
+        // source policy does (unless shared).
+        let training = c.policy.for_seed(seed).training;
         let (mut fitted, source) = fitted_with(protocol, seed, &c.policy, Perceive::State)?;
         let mut result = fitted.seed_result(protocol, seed)?;
         record_policy(&mut result, &source);
@@ -175,21 +182,21 @@ impl Kind for BcAdapt {
             let (head, _) = Policy::train(
                 &data,
                 &c.policy.architecture,
-                &c.policy.training,
+                &training,
                 &format!("head on the {factor} single"),
             )?;
             heads.push(head);
         }
-        let training = span("BC adapt: training the heads and the pooled policy");
+        let training_span = span("BC adapt: training the heads and the pooled policy");
         let (pooled, _) = Policy::train(
             &pooled,
             &c.policy.architecture,
-            &c.policy.training,
+            &training,
             "pooled train singles",
         )?;
         let pooled = BcController::new(vec![pooled], rule)?;
         let heads = BcController::new(heads, rule)?;
-        drop(training);
+        drop(training_span);
 
         for &mask in mixes {
             // The disclosed upper bound: demonstrations on the held-out mix itself.
@@ -197,13 +204,24 @@ impl Kind for BcAdapt {
             let collecting = span("BC adapt: demonstrations on the mix (oracle-corrected)");
             let data = demos(&fitted, protocol, c, seed, mask, &oracle, &mut result)?;
             drop(collecting);
-            let tuned = if data.len() >= 2 {
-                let _tuning = span("BC adapt: finetuning on the mix");
+            let (tuned, scratch) = if data.len() >= 2 {
+                let tuning = span("BC adapt: finetuning on the mix");
                 let (tuned, _) = source.policy.finetune(&data, &c.adapt.finetune)?;
-                BcController::new(vec![tuned], rule)?
+                drop(tuning);
+                let _training = span("BC adapt: training from scratch on the mix");
+                let (scratch, _) = Policy::train(
+                    &data,
+                    &c.policy.architecture,
+                    &training,
+                    &format!("scratch on the {mask} mix"),
+                )?;
+                (
+                    BcController::new(vec![tuned], rule)?,
+                    BcController::new(vec![scratch], rule)?,
+                )
             } else {
-                // No successful demonstration to finetune on: the source policy as it is.
-                source.controller.clone()
+                // No successful demonstration to learn from: the source policy as it is.
+                (source.controller.clone(), source.controller.clone())
             };
             let mut env = fitted.deployment(protocol, mask)?;
             let deployment = fitted.deployment_key(protocol, mask);
@@ -216,6 +234,7 @@ impl Kind for BcAdapt {
                     (ArmKind::BcPooledSingles, &pooled),
                     (ArmKind::BcHeadAverage, &heads),
                     (ArmKind::BcTargetFinetune, &tuned),
+                    (ArmKind::BcTargetScratch, &scratch),
                 ] {
                     // Learned controllers have no key: scored every time.
                     let scored = score(
@@ -227,7 +246,7 @@ impl Kind for BcAdapt {
                         &episodes,
                     )?;
                     diverged.extend(scored.diverged.iter().cloned());
-                    out.push((arm, scored.success));
+                    out.push((arm, scored));
                 }
                 Ok(out)
             })?;
@@ -279,7 +298,10 @@ impl Kind for BcAdapt {
              decision. `bc_target_finetune` finetunes the source policy on demonstrations from \
              the held-out mix itself (the scripted solver with the mix's oracle inverse): it \
              uses held-out labels, so it is **a disclosed upper bound, not deployable, and \
-             excluded from Go/No-Go**. {} scripted episodes per deployment, with the source \
+             excluded from Go/No-Go**; `bc_target_scratch` is a policy of the same shape trained \
+             from scratch on those held-out-mix demonstrations alone (the paper's scratch), \
+             disclosed and excluded the same way (with fewer than two successful \
+             demonstrations on a mix, both deploy the source policy as it is). {} scripted episodes per deployment, with the source \
              policy's execution noise; share kept: obs \
              {}, pol {}, dyn {}; mixes {}, {}, {}. Finetune: lr {}, at most {} epochs.\n\n",
             c.adapt.demo_episodes,

@@ -36,10 +36,66 @@ pub struct CommonConfig {
     pub episodes_per_mix: usize,
     #[serde(default = "default_resamples")]
     pub bootstrap_resamples: usize,
-    /// The first this-many seeds are the ones the ShiftSpec was calibrated on (DESIGN §3);
-    /// the frozen doc shows their single-factor table apart from the whole run's.
-    #[serde(default)]
-    pub calibration_seeds: usize,
+    /// The seeds the ShiftSpec was calibrated on (DESIGN §3), a count `N` (seeds `0..N`) or a
+    /// range `A..B`: never
+    /// evaluation seeds (a config whose `first_seed .. first_seed + n_seeds` meets them is
+    /// refused). Their single-factor table is the calibration record
+    /// (`results/<protocol>/calibration/singles.json`), shown beside the run's.
+    #[serde(with = "seed_range_text")]
+    pub calibration_seeds: std::ops::Range<u64>,
+}
+
+/// `A..B`, half-open and non-empty: the one parser of a seed range in a config or a flag.
+pub fn parse_seed_range(text: &str) -> Result<std::ops::Range<u64>, String> {
+    let accepted = "accepted: a half-open range A..B with A < B, e.g. 0..6";
+    let (start, end) = text
+        .trim()
+        .split_once("..")
+        .ok_or_else(|| format!("{text:?} is not a range; {accepted}"))?;
+    let number = |s: &str| {
+        s.trim()
+            .parse::<u64>()
+            .map_err(|_| format!("{s:?} is not a non-negative integer; {accepted}"))
+    };
+    let (start, end) = (number(start)?, number(end)?);
+    if start >= end {
+        return Err(format!(
+            "the range {start}..{end} is empty (the end is excluded); {accepted}"
+        ));
+    }
+    Ok(start..end)
+}
+
+/// A seed range in a TOML file: a count `N` for the seeds `0..N`, or the text `A..B`. It is
+/// written back as it would be read (a count when it starts at 0).
+mod seed_range_text {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(r: &std::ops::Range<u64>, s: S) -> Result<S::Ok, S::Error> {
+        if r.start == 0 {
+            s.serialize_u64(r.end)
+        } else {
+            s.serialize_str(&format!("{}..{}", r.start, r.end))
+        }
+    }
+
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Form {
+        Count(u64),
+        Range(String),
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<std::ops::Range<u64>, D::Error> {
+        match Form::deserialize(d)? {
+            Form::Count(0) => Err(serde::de::Error::custom(
+                "no calibration seeds: a ShiftSpec must be chosen on seeds of its own (DESIGN §3); give their count N (seeds 0..N) or a range A..B",
+            )),
+            Form::Count(n) => Ok(0..n),
+            Form::Range(text) => crate::protocol::config::parse_seed_range(&text)
+                .map_err(serde::de::Error::custom),
+        }
+    }
 }
 
 fn default_resamples() -> usize {
@@ -85,6 +141,9 @@ pub struct PaperNumbers {
     /// Where the paper reports it; protocols are listed and run in this order.
     pub order: u32,
     pub n_seeds: usize,
+    /// The paper does not state `n_seeds`; it is inferred (from the paper's neighbouring
+    /// protocols).
+    pub n_seeds_inferred: bool,
     /// Per arm, where reported.
     pub arms: BTreeMap<ArmKind, f64>,
     pub notes: String,
@@ -97,6 +156,7 @@ impl PaperNumbers {
         PaperNumbers {
             order: u32::MAX,
             n_seeds: 0,
+            n_seeds_inferred: false,
             arms: BTreeMap::new(),
             notes: "Not in the paper.".into(),
         }
@@ -106,6 +166,11 @@ impl PaperNumbers {
     pub fn seeds_phrase(&self) -> String {
         if self.order == u32::MAX {
             "not in the paper".into()
+        } else if self.n_seeds_inferred {
+            format!(
+                "{} in the paper, inferred: the paper does not state it",
+                self.n_seeds
+            )
         } else {
             format!("{} in the paper", self.n_seeds)
         }

@@ -6,9 +6,7 @@ use std::fmt::Write as _;
 use csa_core::{ArmKind, Factor};
 
 use super::Protocol;
-use crate::rules::{
-    self, CALIBRATION_MAX_ZERO_SHOT, CALIBRATION_MIN_OWN_INVERSE, MAX_GAP_TO_ORACLE, SingleScores,
-};
+use crate::rules::{self, MAX_GAP_TO_ORACLE, SingleScores};
 use crate::summary::{SingleArm, Summary, single_key};
 
 fn fmt_opt(x: Option<f64>) -> String {
@@ -110,12 +108,12 @@ pub(super) fn section(summary: &Summary, protocol: &Protocol) -> String {
     }
     let _ = writeln!(
         out,
-        "\nDecision: **{}** (per-seed GO rate {:.2}; paper: GO). Selected dynamics mix, mean over seeds: {}; ridge: {}. Residual improvement ratio (share of the one-step next-state mismatch removed by the action correction on validation probes): {}. Diverged episodes: {}.\n\nPaper: {}.\n",
-        if summary.go { "GO" } else { "NO-GO" },
+        "\nDecision: {} (per-seed GO rate {:.2}; paper: GO). Selected dynamics mix, mean over seeds: {}; ridge: {}. Residual improvement ratio (share of the one-step next-state mismatch removed by the action correction on validation probes): {}. Diverged episodes: {}.\n\nPaper: {}.\n",
+        decision_text(summary),
         summary.go_rate,
         fmt_opt(extra("mix")),
         extra("ridge").map_or("—".to_string(), |r| format!("{r:.0e}")),
-        fmt_opt(extra("residual_improvement_ratio")),
+        with_interval(summary, "residual_improvement_ratio"),
         summary.diverged_episodes,
         paper.notes
     );
@@ -128,66 +126,68 @@ pub(super) fn section(summary: &Summary, protocol: &Protocol) -> String {
     out
 }
 
-/// The calibration half of a section: the frozen ShiftSpec and the single-factor table, with
-/// a warning when the rule was not met on the calibration seeds.
+/// The calibration half of a section: the frozen ShiftSpec and the evaluation seeds'
+/// single-factor table (the calibration seeds' own table is the calibration record, which
+/// the document shows after the section, [`crate::calibration`]).
 pub(super) fn calibration_part(summary: &Summary, protocol: &Protocol) -> String {
     let common = &protocol.common;
     let mut out = String::new();
     let all = singles_over(summary, summary.n_seeds);
-    // Without recorded calibration seeds the rule is read on the whole run.
-    let calibration_seeds = match common.calibration_seeds.min(summary.n_seeds) {
-        0 => summary.n_seeds,
-        n => n,
-    };
-    let calibration = singles_over(summary, calibration_seeds);
-    let calibrated = rule_met(&calibration);
     let rule = rules::calibration_rule_text();
-    if !calibrated {
-        let _ = writeln!(
-            out,
-            "**Calibration rule not met** (see the single-factor table): DESIGN §3 requires every single to be hurt (≤ {CALIBRATION_MAX_ZERO_SHOT:.2}) and restored by its own inverse (≥ {CALIBRATION_MIN_OWN_INVERSE:.2}) before a ShiftSpec is frozen. This ShiftSpec was frozen anyway and the held-out results are reported as measured, but they do not carry the paper's claim.\n"
-        );
-    }
     let _ = writeln!(
         out,
-        "ShiftSpec (frozen from the single-factor table below):\n\n```toml\n{}```\n",
+        "ShiftSpec (frozen from the calibration seeds' single-factor table, the calibration record below):\n\n```toml\n{}```\n",
         shift_text(protocol)
     );
+    let calibration = &common.calibration_seeds;
     let _ = writeln!(
         out,
-        "### Single-factor table (the rule: {rule})\n\nMeans over seeds; the calibration seeds are the ones the ShiftSpec was chosen on, the whole run re-measures the singles after freezing.\n"
-    );
-    let _ = writeln!(
-        out,
-        "| single | zero shot, calibration seeds {first}–{last} | own inverse, calibration seeds | zero shot, all {n} seeds | own inverse, all seeds |\n|---|---|---|---|---|",
+        "### Single-factor table on the evaluation seeds (the rule: {rule})\n\nMeans over the evaluation seeds {first}–{last}, measured after freezing; the ShiftSpec was chosen on the calibration seeds {}–{} alone.\n",
+        calibration.start,
+        calibration.end - 1,
         first = common.first_seed,
-        last = common.first_seed + calibration_seeds as u64 - 1,
-        n = summary.n_seeds
+        last = common.first_seed + summary.n_seeds as u64 - 1,
     );
-    if common.calibration_seeds == 0 {
+    let _ = writeln!(out, "| single | zero shot | own inverse |\n|---|---|---|");
+    for (factor, zero, own) in &all {
         let _ = writeln!(
             out,
-            "\nThe config records no calibration seeds (`calibration_seeds`), so the first columns are the whole run too.\n"
+            "| {factor} | {} | {} |",
+            mark(*zero, true),
+            mark(*own, false)
         );
     }
-    for ((factor, cal_zero, cal_own), (_, all_zero, all_own)) in calibration.iter().zip(&all) {
+    if !rule_met(&all) {
         let _ = writeln!(
             out,
-            "| {factor} | {} | {} | {} | {} |",
-            mark(*cal_zero, true),
-            mark(*cal_own, false),
-            mark(*all_zero, true),
-            mark(*all_own, false),
+            "\nOn the evaluation seeds the rule does not hold everywhere (marked **bold**); the ShiftSpec was not changed after.",
         );
     }
-    if calibrated && !rule_met(&all) {
-        let _ = writeln!(
-            out,
-            "\nThe rule held on the calibration seeds but not over the whole run (marked **bold**); the ShiftSpec was not changed after.",
-        );
-    }
-
     out
+}
+
+/// The decision as a document states it: both decisions when the seeds keep their episodes
+/// (DESIGN §7), the paper's alone for older records.
+pub(super) fn decision_text(summary: &Summary) -> String {
+    let label = |g: bool| if g { "GO" } else { "NO-GO" };
+    match &summary.decisions {
+        Some(d) => format!(
+            "**{}** by the paper's decision (on means, with the commutator conjunct); **{}** by the interval decision (every paired difference's two-level 95% interval wholly clears its threshold)",
+            label(d.paper),
+            label(d.interval)
+        ),
+        None => format!("**{}** (the paper's decision, on means)", label(summary.go)),
+    }
+}
+
+/// A per-seed extra's mean with its 95% bootstrap interval over seeds, where the summary
+/// has one ([`crate::summary::INTERVAL_EXTRAS`]).
+pub(super) fn with_interval(summary: &Summary, key: &str) -> String {
+    match (summary.extras_mean.get(key), summary.extras_ci95.get(key)) {
+        (Some(m), Some(c)) => format!("{m:.2} [{:.2}, {:.2}]", c[0], c[1]),
+        (Some(m), None) => format!("{m:.2}"),
+        _ => "—".into(),
+    }
 }
 
 /// The held-out arms' table, the paper's number beside ours.
@@ -216,6 +216,7 @@ pub(super) fn arm_table(summary: &Summary, protocol: &Protocol) -> String {
             fmt_opt(paper.arms.get(name).copied())
         );
     }
+    out += &summary.episodes_markdown();
     out
 }
 

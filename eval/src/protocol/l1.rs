@@ -1,4 +1,4 @@
-//! The L1 kind (DESIGN §6 `pick-l1`, `pick-p1`; paper §V-D): PickCube with no privileged
+//! The L1 kind (DESIGN §6 `pick-l1`, `pick-p1`; paper §VI-D): PickCube with no privileged
 //! state in the control loop. The cube is localized from sensor cameras (RGB-D +
 //! segmentation), the green goal marker is made visible to them and localized as a sphere
 //! (agent camera first, then the configured fallbacks), and a grasp is decided from the
@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use super::config::ResidualConfig;
 use super::doc_parts::best_non_compositional;
-use super::doc_parts::{arm_table, calibration_part};
+use super::doc_parts::{arm_table, calibration_part, decision_text};
 use super::extras::{goal_key, localization_kept_key, localization_key, localized_from_key};
 use super::vision::{
     ARMS, OBS_FIT_ERROR, SOURCE_LOCALIZATION, SOURCE_SUCCESS, interval_text, run_seed_sensing,
@@ -69,6 +69,8 @@ fn l1_sensing(c: &L1Config) -> Sensing {
 
 /// The protocol that the ladder's first row (residual CSA on the state stack) reads.
 const RESIDUAL_PROTOCOL: &str = "pick-residual";
+/// The ladder's vision rung with the goal privileged (the vision kind on PickCube).
+const VISION_PROTOCOL: &str = "pick-vision";
 
 impl Kind for L1 {
     const NAME: &'static str = "l1";
@@ -182,23 +184,50 @@ fn ladder(
          |---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let fmt = |v: Option<f64>| v.map_or("—".to_string(), |v| format!("{v:.2}"));
-    let residual = results_root
-        .join(RESIDUAL_PROTOCOL)
-        .join("main")
-        .join("summary.json");
-    if let Ok(bytes) = std::fs::read(&residual) {
+    let paper_best = |p: &Protocol| {
+        fmt(NON_COMPOSITIONAL
+            .iter()
+            .filter_map(|a| p.paper.arms.get(a).copied())
+            .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v)))))
+    };
+    // The rungs below L1, from their own protocols (configs beside the L1 ones): every object
+    // from the simulator, then the cube from vision with the goal privileged.
+    let configs = protocols
+        .first()
+        .and_then(|(p, _)| p.path.parent())
+        .map(Path::to_path_buf)
+        .unwrap_or_default();
+    for (id, label, cube) in [
+        (RESIDUAL_PROTOCOL, "state `E`", "simulator"),
+        (
+            VISION_PROTOCOL,
+            "vision, goal privileged",
+            "`render base camera`",
+        ),
+    ] {
+        let path = results_root.join(id).join("main").join("summary.json");
+        let (Ok(bytes), Ok(rung)) = (
+            std::fs::read(&path),
+            Protocol::load(&configs.join(format!("{id}.toml"))),
+        ) else {
+            continue;
+        };
         let s: Summary = serde_json::from_slice(&bytes)
-            .map_err(EvalError::encode(&residual, "unreadable summary"))?;
+            .map_err(EvalError::encode(&path, "unreadable summary"))?;
         let compose = s.arms.get(&ArmKind::Compose);
+        let source_cube = s.extras_mean.get(SOURCE_LOCALIZATION).copied();
         let _ = writeln!(
             out,
-            "| {RESIDUAL_PROTOCOL} (state `E`) | panda | simulator | simulator | contact | {} | {} | {} | — | — | 1.00 | 0.33 |",
+            "| {id} ({label}) | panda | {cube} | simulator | contact | {} | {} | {} | {} / — | — | {} | {} |",
             compose.map_or("—".into(), |a| format!(
                 "{:.2} [{:.2}, {:.2}]",
                 a.success_mean, a.ci95_bootstrap[0], a.ci95_bootstrap[1]
             )),
             fmt(best_non_compositional(&s).map(|b| b.1)),
             fmt(s.arms.get(&ArmKind::OracleMixed).map(|a| a.success_mean)),
+            source_cube.map_or("—".into(), |e| format!("{e:.2}")),
+            fmt(rung.paper.arms.get(&ArmKind::Compose).copied()),
+            paper_best(&rung),
         );
     }
     for (p, summary) in protocols {
@@ -368,8 +397,8 @@ fn section(summary: &Summary, protocol: &Protocol, c: &L1Config) -> String {
     let best = best_non_compositional(summary);
     let _ = writeln!(
         out,
-        "Decision: **{}** (per-seed GO rate {:.2}; best non-compositional arm {}). Diverged episodes: {}.\n\nPaper: {}.\n",
-        if summary.go { "GO" } else { "NO-GO" },
+        "Decision: {} (per-seed GO rate {:.2}; best non-compositional arm {}). Diverged episodes: {}.\n\nPaper: {}.\n",
+        decision_text(summary),
         summary.go_rate,
         best.map_or("—".into(), |(a, v)| format!("{a} {v:.2}")),
         summary.diverged_episodes,

@@ -1,5 +1,5 @@
 //! The main-track document (`docs/CSA_MAINTRACK_UPGRADE.md`) the BC kinds and the peg kind
-//! report in: its file, its preamble, and Table V's rows across their protocols.
+//! report in: its file, its preamble, and Table IV's rows across their protocols.
 
 use std::fmt::Write as _;
 
@@ -10,14 +10,24 @@ use super::doc_parts::best_non_compositional;
 use super::extras::SOURCE_SUCCESS;
 use crate::summary::Summary;
 
-/// Table V's rows, ours beside the paper's: compose and the best non-compositional arm on
+/// A summary's two decisions in a table cell: the paper's (means) / on intervals; the
+/// paper's alone for older records.
+pub(super) fn decisions_cell(s: &Summary) -> String {
+    let label = |g: bool| if g { "GO" } else { "NO-GO" };
+    match &s.decisions {
+        Some(d) => format!("{} / {}", label(d.paper), label(d.interval)),
+        None => label(s.go).to_string(),
+    }
+}
+
+/// Table IV's rows, ours beside the paper's: compose and the best non-compositional arm on
 /// the held-out mixes, the oracle, and the policy's own source success.
 pub(super) fn overview(protocols: &[(&Protocol, Option<&Summary>)]) -> String {
     let mut out = String::from(
-        "## Table V, ours beside the paper (held-out mixes, means over seeds)\n\n\
+        "## Table IV, ours beside the paper (held-out mixes, means over seeds)\n\n\
          | protocol | compose (ours) | best non-comp (ours) | Δ | oracle (ours) | \
          target-mix finetune (ours, not deployable) | policy source success | paper compose | \
-         paper best non-comp | GO (ours) |\n|---|---|---|---|---|---|---|---|---|---|\n",
+         paper best non-comp | decision (ours): paper's / on intervals |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let fmt = |v: Option<f64>| v.map_or("—".to_string(), |v| format!("{v:.2}"));
     for (p, summary) in protocols {
@@ -55,7 +65,7 @@ pub(super) fn overview(protocols: &[(&Protocol, Option<&Summary>)]) -> String {
             fmt(mean(ArmKind::BcTargetFinetune)),
             fmt(s.extras_mean.get(SOURCE_SUCCESS).copied()),
             fmt(paper_best),
-            if s.go { "GO" } else { "NO-GO" },
+            decisions_cell(s),
         );
     }
     out.push('\n');

@@ -154,6 +154,12 @@ pub trait KindSettings:
     fn quick(&mut self) {
         self.residual_mut().quick();
     }
+
+    /// How many of the seed's first evaluation episodes the commutator stress replays in
+    /// open loop ([`crate::rules::COMMUTATOR_STRESS_EPISODES`] unless the kind sets it).
+    fn stress_episodes(&self) -> usize {
+        crate::rules::COMMUTATOR_STRESS_EPISODES
+    }
 }
 
 /// A protocol's settings with their kind's type erased; [`Registered`] gets the type back.
@@ -164,6 +170,8 @@ pub trait Settings: std::fmt::Debug + Send + Sync + 'static {
     fn residual_mut(&mut self) -> &mut ResidualConfig;
     /// The same settings for a smoke run.
     fn quick(&mut self);
+    /// [`KindSettings::stress_episodes`].
+    fn stress_episodes(&self) -> usize;
     fn clone_box(&self) -> Box<dyn Settings>;
     fn as_any(&self) -> &dyn Any;
 }
@@ -177,6 +185,9 @@ impl<T: KindSettings> Settings for T {
     }
     fn quick(&mut self) {
         KindSettings::quick(self)
+    }
+    fn stress_episodes(&self) -> usize {
+        KindSettings::stress_episodes(self)
     }
     fn clone_box(&self) -> Box<dyn Settings> {
         Box::new(self.clone())
@@ -401,10 +412,9 @@ impl Protocol {
         quick
     }
 
-    /// The same protocol on its first `n` seeds (the calibration seeds among them).
+    /// The same protocol on its first `n` evaluation seeds.
     pub fn with_seeds(mut self, n: usize) -> Protocol {
         self.common.n_seeds = n;
-        self.common.calibration_seeds = self.common.calibration_seeds.min(n);
         self
     }
 
@@ -497,6 +507,18 @@ pub fn profile_seed(
     Ok((result?, profile))
 }
 
+/// The summary of a run's seed results (in seed order): a pure function of them.
+pub fn summarize(protocol: &Protocol, seeds: &[SeedResult]) -> Summary {
+    Summary::from_seeds(
+        protocol.id(),
+        protocol.kind.held_out(),
+        seeds,
+        protocol.common.bootstrap_resamples,
+        protocol.common.first_seed,
+        protocol.kind.decision(),
+    )
+}
+
 /// Reads every seed file of a run back and writes `summary.json`, `table.md` and the
 /// figures. What a run computed and what it resumed give the same bytes.
 pub(crate) fn merge(protocol: &Protocol, dir: &ResultsDir) -> Result<Summary, EvalError> {
@@ -506,14 +528,7 @@ pub(crate) fn merge(protocol: &Protocol, dir: &ResultsDir) -> Result<Summary, Ev
         .iter()
         .map(|&s| dir.require_seed(s))
         .collect::<Result<_, _>>()?;
-    let summary = Summary::from_seeds(
-        protocol.id(),
-        kind.held_out(),
-        &seeds,
-        protocol.common.bootstrap_resamples,
-        protocol.common.first_seed,
-        kind.decision(),
-    );
+    let summary = summarize(protocol, &seeds);
     dir.write_summary(&summary)?;
     crate::figure::success_bars(&summary, &dir.path().join("success.png"))?;
     kind.outputs(protocol, &summary, dir.path())?;
@@ -531,17 +546,112 @@ mod tests {
             .join(name)
     }
 
+    /// Evaluation seeds never meet calibration seeds (DESIGN §3, §7), and a config without
+    /// calibration seeds is refused, each by the field's name.
     #[test]
-    fn calibration_seeds_must_be_among_the_run_and_follow_a_seed_override() {
+    fn evaluation_seeds_overlapping_calibration_seeds_or_no_calibration_seeds_are_refused() {
         let path = shipped("stack-residual.toml");
         let text = std::fs::read_to_string(&path).unwrap();
-        let bad = text.replace("calibration_seeds = 6", "calibration_seeds = 11");
-        let err = Protocol::from_toml(&bad, &path).unwrap_err().to_string();
-        assert!(err.contains("calibration_seeds"), "{err}");
         let protocol = Protocol::from_toml(&text, &path).unwrap();
-        assert_eq!(protocol.common.calibration_seeds, 6);
-        assert_eq!(protocol.clone().with_seeds(3).common.calibration_seeds, 3);
-        assert_eq!(protocol.quick().common.calibration_seeds, 2);
+        assert_eq!(protocol.common.calibration_seeds, 0..6);
+        assert!(protocol.common.first_seed >= 6);
+        for (from, to, field) in [
+            ("first_seed = 100", "first_seed = 5", "first_seed"),
+            (
+                "calibration_seeds = 6",
+                "calibration_seeds = \"95..101\"",
+                "first_seed",
+            ),
+            (
+                "calibration_seeds = 6",
+                "calibration_seeds = 0",
+                "calibration_seeds",
+            ),
+            (
+                "calibration_seeds = 6",
+                "calibration_seeds = \"6..6\"",
+                "calibration_seeds",
+            ),
+            ("calibration_seeds = 6\n", "", "calibration_seeds"),
+        ] {
+            let bad = text.replace(from, to);
+            assert_ne!(bad, text, "{from}");
+            let err = crate::error_chain(&Protocol::from_toml(&bad, &path).unwrap_err());
+            assert!(err.contains(field), "{from} -> {to}: {err}");
+        }
+        // A range reads as itself, and a seed override keeps the calibration seeds.
+        let ranged = text.replace("calibration_seeds = 6", "calibration_seeds = \"10..16\"");
+        let ranged = Protocol::from_toml(&ranged, &path).unwrap();
+        assert_eq!(ranged.common.calibration_seeds, 10..16);
+        assert_eq!(
+            protocol.clone().with_seeds(3).common.calibration_seeds,
+            0..6
+        );
+        assert_eq!(protocol.quick().common.calibration_seeds, 0..6);
+    }
+
+    /// Every committed summary is recomputed, to the byte, from its seed files alone; and a
+    /// run whose seeds keep their episodes reports the episode-level intervals, the paired
+    /// differences and both decisions.
+    #[test]
+    fn committed_summaries_are_recomputed_from_their_seed_files_alone() {
+        let results = Path::new(env!("CARGO_MANIFEST_DIR")).join("../results");
+        let mut checked = 0;
+        for protocol in load_all(&shipped("")).unwrap() {
+            let dir = ResultsDir::at(&results.join(protocol.id()).join("main"));
+            let Ok(config) = std::fs::read_to_string(dir.path().join("config.toml")) else {
+                continue;
+            };
+            if config != resolved_config(&protocol).unwrap() {
+                continue; // awaiting its rerun (the revision test reports it)
+            }
+            let seeds: Vec<SeedResult> = protocol
+                .seeds()
+                .iter()
+                .map(|&s| dir.require_seed(s).unwrap())
+                .collect();
+            let summary = summarize(&protocol, &seeds);
+            let mut json = serde_json::to_vec_pretty(&summary).unwrap();
+            json.push(b'\n');
+            let committed = std::fs::read(dir.path().join("summary.json")).unwrap();
+            assert!(
+                json == committed,
+                "{}: summary.json differs from its seeds'",
+                protocol.id()
+            );
+            if seeds.iter().all(|s| !s.episodes.is_empty()) {
+                assert!(summary.decisions.is_some(), "{}", protocol.id());
+                assert!(!summary.paired.is_empty(), "{}", protocol.id());
+                for (arm, a) in &summary.arms {
+                    let e = a.episodes.as_ref().unwrap();
+                    assert_eq!(
+                        e.episodes,
+                        seeds.len() * summary.held_out.len() * protocol.common.episodes_per_mix,
+                        "{}: {arm}",
+                        protocol.id()
+                    );
+                    assert!(e.effective_episodes <= e.episodes);
+                }
+            }
+            checked += 1;
+        }
+        eprintln!("{checked} committed summaries recomputed");
+    }
+
+    /// Every shipped config evaluates on seeds apart from its calibration seeds.
+    #[test]
+    fn no_shipped_config_evaluates_on_its_calibration_seeds() {
+        for p in load_all(&shipped("")).unwrap() {
+            let c = &p.common;
+            let evaluation = c.first_seed..c.first_seed + c.n_seeds as u64;
+            assert!(
+                evaluation.start >= c.calibration_seeds.end
+                    || evaluation.end <= c.calibration_seeds.start,
+                "{}: {evaluation:?} meets {:?}",
+                p.id(),
+                c.calibration_seeds
+            );
+        }
     }
 
     #[test]

@@ -1,4 +1,4 @@
-//! The Peg kind (DESIGN §6 `peg-joint8`, `peg-pose7`; paper §V-E, Table V): PegInsertionSide's
+//! The Peg kind (DESIGN §6 `peg-joint8`, `peg-pose7`; paper §VI-E, Table IV): PegInsertionSide's
 //! planner-based solver (`tasks`' `PegSolver`) under the residual protocols' operators. The
 //! probes, fits, arms and decision are the residual kind's (`pipeline::Fitted`); the CSA hooks
 //! act on the replayed commands, in the space the controller commands

@@ -8,11 +8,12 @@
 use std::cell::RefCell;
 use std::sync::Arc;
 
-use csa_core::arms::{self, Arm, OracleFit};
+use csa_core::arms::{self, Arm, CommandOrder, OracleFit};
 use csa_core::identify::{
     DynamicsFit, FewShotEstimate, estimate_coordinates, identify_dynamics, identify_oracle,
     identify_singles_per_stream,
 };
+use csa_core::ordered::command_distance;
 use csa_core::profile::span;
 use csa_core::{
     ArmKind, Correction, Deployment, Factor, Mask, ResolvedSpec, SingleFits, TrainMask,
@@ -27,8 +28,8 @@ use super::memo::Memo;
 pub(super) use super::scoring::{Scored, deployment_key, score};
 use super::streams::{Purpose, episode_seeds, rng};
 use crate::EvalError;
-use crate::deploy::{MakeController, Scripted, TaskProbes};
-use crate::perception::{Perception, PerceptionStats, Sensing, StatePerception, VisionPerception};
+use crate::deploy::{MakeController, Scripted, TaskProbes, open_loop_commands, record_source};
+use crate::perception::{Perception, Sensing, StatePerception, VisionPerception};
 use crate::rules::{SingleScores, SinglesTable};
 use crate::summary::{SeedResult, record_singles};
 
@@ -63,12 +64,24 @@ pub fn seed_fits(protocol: &Protocol, seed: u64) -> Result<(ResolvedSpec, Single
 }
 
 /// A kind's own arms on one mix: given the singles' fits and a scorer that runs a correction
-/// on the mix's deployment and episodes, their successes.
+/// on the mix's deployment and episodes, their scorings.
 pub(super) type MoreArms<'a> = dyn FnMut(
         &SingleFits,
-        &mut dyn FnMut(&Correction) -> Result<f64, EvalError>,
-    ) -> Result<Vec<(ArmKind, f64)>, EvalError>
+        &mut dyn FnMut(&Correction) -> Result<Arc<Scored>, EvalError>,
+    ) -> Result<Vec<(ArmKind, Arc<Scored>)>, EvalError>
     + 'a;
+
+/// The declared-commutative pair whose open-loop stress every kind measures
+/// ([`Fitted::open_loop_stress`]; the paper's decision requires it within
+/// [`crate::rules::MAX_COMMUTATIVE_DISTANCE`]): observation × policy.
+pub const COMMUTATIVE_PAIR: (&str, Mask) = ("commutative", Mask::OBS_POLICY);
+
+/// The extras key of a pair's open-loop stress: `stress_commutative_l2` (obs∘pol),
+/// `stress_delay_l2` (policy × delay) are the mean over steps and stress episodes of
+/// `‖c_dyn→pol − c_pol→dyn‖₂`; `..._max_l2` the largest step.
+pub fn stress_key(pair: &str, what: &str) -> String {
+    format!("stress_{pair}_{what}")
+}
 
 /// The perception a seed's closed loops use, and the matching observation probes.
 #[derive(Debug, Clone, PartialEq)]
@@ -248,6 +261,7 @@ impl Fitted {
             success: Default::default(),
             diverged: Vec::new(),
             extras: Default::default(),
+            episodes: Default::default(),
         };
         let choice = &self.fits.dynamics_choice;
         result.extras.insert("ridge".into(), choice.ridge);
@@ -262,7 +276,45 @@ impl Fitted {
             .insert("residual_improvement_ratio".into(), removed);
         let singles = self.singles(protocol, &mut result.diverged)?;
         record_singles(&mut result.extras, &singles);
+        let episodes = protocol.settings().stress_episodes();
+        self.open_loop_stress(protocol, &[COMMUTATIVE_PAIR], episodes, &mut result)?;
         Ok(result)
+    }
+
+    /// The commutator stress's open-loop half (DESIGN §7) for each named pair of factors: on
+    /// the seed's first `episodes` evaluation episodes as the source solver runs them, the
+    /// L2 distance per step between the command streams that the two orders of ordered
+    /// composition send on the pair's deployment. Recorded as [`stress_key`]`(pair, "l2")`
+    /// (mean over steps and episodes) and `(pair, "max_l2")` (the largest step).
+    pub(super) fn open_loop_stress(
+        &mut self,
+        protocol: &Protocol,
+        pairs: &[(&str, Mask)],
+        episodes: usize,
+        result: &mut SeedResult,
+    ) -> Result<(), EvalError> {
+        let _stress = span("commutator stress (open loop)");
+        let mut source = self.deployment(protocol, Mask::SOURCE)?;
+        let recorded = self.episodes[..episodes.min(self.episodes.len())]
+            .iter()
+            .map(|&e| record_source(source.env_mut(), e))
+            .collect::<Result<Vec<_>, _>>()?;
+        for &(pair, mask) in pairs {
+            let env = self.deployment(protocol, mask)?;
+            let (mut mean, mut max) = (0.0, 0.0f64);
+            for states in &recorded {
+                let [a, b] = [CommandOrder::DynThenPol, CommandOrder::PolThenDyn].map(|order| {
+                    arms::ordered_compose(&self.fits, mask, order)
+                        .and_then(|arm| open_loop_commands(&env, states, &arm.correction))
+                });
+                let d = command_distance(&a?, &b?);
+                mean += d.mean_command_l2 / recorded.len() as f64;
+                max = max.max(d.max_command_l2);
+            }
+            result.extras.insert(stress_key(pair, "l2"), mean);
+            result.extras.insert(stress_key(pair, "max_l2"), max);
+        }
+        Ok(())
     }
 
     /// Every residual arm on the held-out mix `mask`, then the kind's `more` arms on the same
@@ -278,12 +330,12 @@ impl Fitted {
         let mut env = self.deployment(protocol, mask)?;
         let episodes = self.episodes.clone();
         let diverged = &mut result.diverged;
-        // Every scoring's success and what the perception measured in it, in order.
-        let log: RefCell<Vec<(f64, PerceptionStats)>> = RefCell::new(Vec::new());
+        // Every scoring of the mix, in order.
+        let log: RefCell<Vec<Arc<Scored>>> = RefCell::new(Vec::new());
         let deployment = self.deployment_key(protocol, mask);
         let perception = &mut self.perception;
         let controller = self.controller.clone();
-        let mut score = |correction: &Correction| -> Result<f64, EvalError> {
+        let mut score = |correction: &Correction| -> Result<Arc<Scored>, EvalError> {
             let scored = score(
                 &deployment,
                 &mut env,
@@ -293,51 +345,48 @@ impl Fitted {
                 &episodes,
             )?;
             diverged.extend(scored.diverged.iter().cloned());
-            log.borrow_mut().push((scored.success, scored.stats));
-            Ok(scored.success)
+            log.borrow_mut().push(scored.clone());
+            Ok(scored)
         };
-        // Each arm's perception: the best of the scorings since the last arm (best single
-        // scores every candidate and keeps the best; the others score once).
+        // An arm's scoring: the best of the scorings since the last arm (best single scores
+        // every candidate and keeps the first best; the others score once).
         let mut seen = 0;
-        let mut sensed = |log: &RefCell<Vec<(f64, PerceptionStats)>>| -> PerceptionStats {
+        let mut chosen = |log: &RefCell<Vec<Arc<Scored>>>| -> Arc<Scored> {
             let log = log.borrow();
             let best = log[seen..]
                 .iter()
-                .fold(None::<&(f64, PerceptionStats)>, |best, e| match best {
-                    Some(b) if b.0 >= e.0 => Some(b),
+                .fold(None::<&Arc<Scored>>, |best, e| match best {
+                    Some(b) if b.success >= e.success => Some(b),
                     _ => Some(e),
                 })
-                .map(|e| e.1)
-                .unwrap_or_default();
+                .cloned()
+                .expect("every arm scores at least once");
             seen = log.len();
             best
         };
-        let mut success = Vec::new();
+        let mut scored: Vec<(ArmKind, Arc<Scored>)> = Vec::new();
         let looping = span(closed_loop(ArmKind::ZeroShot));
-        success.push((
-            ArmKind::ZeroShot,
-            score(&Correction::identity())?,
-            sensed(&log),
-        ));
+        score(&Correction::identity())?;
+        scored.push((ArmKind::ZeroShot, chosen(&log)));
         drop(looping);
         let looping = span(closed_loop(ArmKind::BestSingle));
-        let (_, scores) = arms::best_single(&self.fits, &mut |candidate: &Arm| {
-            score(&candidate.correction)
-        })?;
+        arms::best_single(
+            &self.fits,
+            &mut |candidate: &Arm| -> Result<f64, EvalError> {
+                Ok(score(&candidate.correction)?.success)
+            },
+        )?;
         drop(looping);
-        let best = scores.iter().copied().fold(0.0, f64::max);
-        success.push((ArmKind::BestSingle, best, sensed(&log)));
+        scored.push((ArmKind::BestSingle, chosen(&log)));
         let average = arms::param_average(&self.fits)?;
         let looping = span(closed_loop(ArmKind::ParamAverage));
-        success.push((
-            ArmKind::ParamAverage,
-            score(&average.correction)?,
-            sensed(&log),
-        ));
+        score(&average.correction)?;
+        scored.push((ArmKind::ParamAverage, chosen(&log)));
         drop(looping);
         let composed = arms::compose(&self.fits, mask)?;
         let looping = span(closed_loop(ArmKind::Compose));
-        success.push((ArmKind::Compose, score(&composed.correction)?, sensed(&log)));
+        score(&composed.correction)?;
+        scored.push((ArmKind::Compose, chosen(&log)));
         drop(looping);
 
         // The few-shot estimate and the oracle probe the deployed mix itself, each with its
@@ -345,11 +394,8 @@ impl Fitted {
         let estimate = fewshot_estimate(&mut self.probes, &self.fits, protocol, seed, mask)?;
         let fewshot = arms::compose_fewshot(&self.fits, estimate.theta)?;
         let looping = span(closed_loop(ArmKind::ComposeFewshot));
-        success.push((
-            ArmKind::ComposeFewshot,
-            score(&fewshot.correction)?,
-            sensed(&log),
-        ));
+        score(&fewshot.correction)?;
+        scored.push((ArmKind::ComposeFewshot, chosen(&log)));
         drop(looping);
         let oracle_fit = oracle_fit_once(
             &mut self.probes,
@@ -361,24 +407,17 @@ impl Fitted {
         let oracle_mix = oracle_fit.dynamics_choice.mix;
         let oracle = arms::oracle_mixed(&oracle_fit)?;
         let looping = span(closed_loop(ArmKind::OracleMixed));
-        success.push((
-            ArmKind::OracleMixed,
-            score(&oracle.correction)?,
-            sensed(&log),
-        ));
+        score(&oracle.correction)?;
+        scored.push((ArmKind::OracleMixed, chosen(&log)));
         drop(looping);
-        let own = {
+        {
             let _own = span("the kind's own arms (fits and closed loops)");
-            more(&self.fits, &mut score)?
-        };
-        // The kind's own arms score once each, in order.
-        let rest: Vec<PerceptionStats> = log.borrow()[seen..].iter().map(|e| e.1).collect();
-        for (k, (arm, value)) in own.into_iter().enumerate() {
-            success.push((arm, value, rest.get(k).copied().unwrap_or_default()));
+            scored.extend(more(&self.fits, &mut score)?);
         }
 
-        for (arm, value, stats) in success {
-            result.record(arm, mask, value);
+        for (arm, scored) in scored {
+            result.record(arm, mask, scored.success, &scored.episodes);
+            let stats = scored.stats;
             // Only a perception that estimates (vision) has anything to report.
             if let Some(error) = stats.mean_error() {
                 result

@@ -36,6 +36,9 @@ pub fn kind(name: &str) -> Option<&'static dyn ProtocolKind> {
 struct PaperTable {
     order: u32,
     n_seeds: usize,
+    /// The paper does not state the seed count; `n_seeds` is our reading of it.
+    #[serde(default)]
+    n_seeds_inferred: bool,
     #[serde(default)]
     arms: BTreeMap<String, f64>,
     #[serde(default)]
@@ -107,6 +110,7 @@ impl Protocol {
                 PaperNumbers {
                     order: paper.order,
                     n_seeds: paper.n_seeds,
+                    n_seeds_inferred: paper.n_seeds_inferred,
                     arms,
                     notes: paper.notes,
                 }
@@ -127,19 +131,8 @@ impl Protocol {
                         .map_err(|e: String| bad(&format!("{field}.set"), e))
                 })
                 .collect::<Result<Vec<crate::sweep::Axis>, _>>()?;
-            let seeds = t
-                .seeds
-                .split_once("..")
-                .and_then(|(a, b)| {
-                    Some(a.trim().parse::<u64>().ok()?..b.trim().parse::<u64>().ok()?)
-                })
-                .filter(|r| !r.is_empty())
-                .ok_or_else(|| {
-                    bad(
-                        &format!("{field}.seeds"),
-                        format!("{:?} is not a non-empty range A..B", t.seeds),
-                    )
-                })?;
+            let seeds = super::config::parse_seed_range(&t.seeds)
+                .map_err(|e| bad(&format!("{field}.seeds"), e))?;
             if sweeps.iter().any(|s: &PlannedSweep| s.name == t.name) {
                 return Err(bad(
                     &format!("{field}.name"),
@@ -210,12 +203,18 @@ impl Protocol {
                 return Err(bad(field, "must be at least 1".into()));
             }
         }
-        if common.calibration_seeds > common.n_seeds {
+        let evaluation = common.first_seed..common.first_seed + common.n_seeds as u64;
+        let calibration = &common.calibration_seeds;
+        if evaluation.start < calibration.end && calibration.start < evaluation.end {
             return Err(bad(
-                "calibration_seeds",
+                "first_seed",
                 format!(
-                    "{} calibration seeds, but the protocol runs only {}",
-                    common.calibration_seeds, common.n_seeds
+                    "the evaluation seeds {}..{} (first_seed .. first_seed + n_seeds) overlap the calibration seeds {}..{}: what chose the ShiftSpec must never score it (DESIGN §3, §7); start the evaluation at {} or later",
+                    evaluation.start,
+                    evaluation.end,
+                    calibration.start,
+                    calibration.end,
+                    calibration.end.max(100)
                 ),
             ));
         }

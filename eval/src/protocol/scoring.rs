@@ -22,12 +22,14 @@ use super::memo::Memo;
 use crate::EvalError;
 use crate::deploy::{MakeController, run_episode_by};
 use crate::perception::{Perception, PerceptionStats};
+use crate::summary::EpisodeRecord;
 
-/// One scoring's outcome: its success rate, what the perception measured, and the reasons
-/// of the episodes that diverged (failures).
+/// One scoring's outcome: its success rate, every episode's record, what the perception
+/// measured, and the reasons of the episodes that diverged (failures).
 #[derive(Debug, Clone, PartialEq)]
 pub(super) struct Scored {
     pub(super) success: f64,
+    pub(super) episodes: Vec<EpisodeRecord>,
     pub(super) stats: PerceptionStats,
     pub(super) diverged: Vec<String>,
 }
@@ -53,7 +55,7 @@ pub(super) fn score(
     };
     let mut run = || -> Result<Scored, EvalError> {
         let mut diverged = Vec::new();
-        let success = success_rate(
+        let records = run_episodes(
             env,
             perception,
             controller,
@@ -61,8 +63,10 @@ pub(super) fn score(
             episodes,
             &mut diverged,
         )?;
+        let wins = records.iter().filter(|e| e.success).count();
         Ok(Scored {
-            success,
+            success: wins as f64 / episodes.len() as f64,
+            episodes: records,
             stats: perception.take_stats(),
             diverged,
         })
@@ -83,23 +87,27 @@ pub(super) fn deployment_key(
     format!("{task}\n{options:?}\n{spec:?}")
 }
 
-/// Success rate of `correction` on a deployment over the seed's episodes; diverged episodes
-/// are failures and their reasons are kept.
-fn success_rate(
+/// Every episode of `correction` on a deployment over the seed's episodes, in order;
+/// diverged episodes are failures and their reasons are kept.
+fn run_episodes(
     env: &mut ShiftedEnv,
     perception: &mut dyn Perception,
     controller: &dyn MakeController,
     correction: &Correction,
     seeds: &[u64],
     diverged: &mut Vec<String>,
-) -> Result<f64, EvalError> {
-    let mut wins = 0;
+) -> Result<Vec<EpisodeRecord>, EvalError> {
+    let mut records = Vec::with_capacity(seeds.len());
     for &s in seeds {
         let episode = run_episode_by(env, perception, controller, correction, s)?;
         if let Some(reason) = episode.diverged {
             diverged.push(format!("episode {s}: {reason}"));
         }
-        wins += usize::from(episode.success);
+        records.push(EpisodeRecord {
+            start: s,
+            success: episode.success,
+            steps: episode.steps,
+        });
     }
-    Ok(wins as f64 / seeds.len() as f64)
+    Ok(records)
 }

@@ -34,6 +34,10 @@ pub enum Purpose {
     BcSourceEval,
     /// The scripted episodes one deployment's adaptation demonstrations come from (BC adapt).
     BcAdaptDemos(Mask),
+    /// A protocol seed's own source policy: the training seed it is trained with (its
+    /// initial weights and shuffles; its demonstrations and source evaluation then follow
+    /// from that training seed as for a shared policy).
+    BcTraining,
 }
 
 fn mask_index(mask: Mask) -> u64 {
@@ -64,6 +68,7 @@ impl Purpose {
             Purpose::BcDemos => 80,
             Purpose::BcSourceEval => 81,
             Purpose::BcAdaptDemos(mask) => 96 + mask_index(mask),
+            Purpose::BcTraining => 82,
         }
     }
 
@@ -75,7 +80,7 @@ impl Purpose {
         out.extend(Mask::EVERY.map(Purpose::Oracle));
         out.extend(Mask::EVERY.map(Purpose::GateTrain));
         out.extend(Mask::EVERY.map(Purpose::Gate));
-        out.extend([Purpose::BcDemos, Purpose::BcSourceEval]);
+        out.extend([Purpose::BcDemos, Purpose::BcSourceEval, Purpose::BcTraining]);
         out.extend(Mask::EVERY.map(Purpose::BcAdaptDemos));
         out
     }

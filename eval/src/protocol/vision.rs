@@ -13,7 +13,7 @@ use csa_core::{ArmKind, Correction, Factor, Mask, arms};
 use serde::{Deserialize, Serialize};
 
 use super::config::ResidualConfig;
-use super::doc_parts::{arm_table, calibration_part};
+use super::doc_parts::{arm_table, calibration_part, decision_text};
 use super::extras::{localization_kept_key, localization_key, perception_extras};
 use super::pipeline::{Fitted, Perceive};
 use super::probes::validate_probes;
@@ -232,7 +232,19 @@ fn section(summary: &Summary, protocol: &Protocol) -> String {
             mean(&localization_key(ArmKind::ZeroShot, mask)),
         ) && z > 0.0
         {
-            ratios.push(format!("{mask} {:.2}", c / z));
+            // The ratio of means over seeds, with a bootstrap of it (seeds resampled in
+            // pairs), where every seed measured both.
+            let per_seed = |a: ArmKind| summary.extras_per_seed.get(&localization_key(a, mask));
+            let interval = match (per_seed(ArmKind::Compose), per_seed(ArmKind::ZeroShot)) {
+                (Some(num), Some(den))
+                    if num.len() == summary.n_seeds && den.len() == summary.n_seeds =>
+                {
+                    let [lo, hi] = stats::ratio_interval(num, den, summary.bootstrap_resamples, 0);
+                    format!(" [{lo:.2}, {hi:.2}]")
+                }
+                _ => String::new(),
+            };
+            ratios.push(format!("{mask} {:.2}{interval}", c / z));
         }
     }
     let source = interval_text(summary, SOURCE_LOCALIZATION).map_or("—".into(), |(_, t)| t);
@@ -240,7 +252,7 @@ fn section(summary: &Summary, protocol: &Protocol) -> String {
     let source_success = mean(SOURCE_SUCCESS).map_or("—".into(), |v| format!("{v:.2}"));
     let _ = writeln!(
         out,
-        "\nPose-error ratio (compose / zero shot): {} (paper 0.33). Source localization error: {source} cm, source success from vision {source_success} (paper: about 2.0 cm). Observation fit's distance from the true shift: {fit} px.\n",
+        "\nPose-error ratio (compose / zero shot; ratio of means over seeds, 95% bootstrap over seeds): {} (paper 0.33). Source localization error: {source} cm, source success from vision {source_success} (paper: about 2.0 cm). Observation fit's distance from the true shift: {fit} px.\n",
         if ratios.is_empty() {
             "—".to_string()
         } else {
@@ -249,8 +261,8 @@ fn section(summary: &Summary, protocol: &Protocol) -> String {
     );
     let _ = writeln!(
         out,
-        "Decision: **{}** (per-seed GO rate {:.2}; paper 0.6). Diverged episodes: {}.\n\nPaper: {}.\n",
-        if summary.go { "GO" } else { "NO-GO" },
+        "Decision: {} (per-seed GO rate {:.2}; paper 0.6). Diverged episodes: {}.\n\nPaper: {}.\n",
+        decision_text(summary),
         summary.go_rate,
         summary.diverged_episodes,
         protocol.paper.notes

@@ -84,7 +84,6 @@ impl Sweep {
         let mut base = protocol;
         base.common.first_seed = seeds.start;
         base.common.n_seeds = (seeds.end - seeds.start) as usize;
-        base.common.calibration_seeds = base.common.calibration_seeds.min(base.common.n_seeds);
         let mut cells = Vec::new();
         let mut index = vec![0usize; axes.len()];
         loop {
