@@ -72,18 +72,20 @@ pub fn interval(per_seed: &[f64], resamples: usize, seed: u64) -> Interval {
 
 /// The exact (Clopper–Pearson) 95% interval of a success probability from `successes` of
 /// `trials` independent episodes: the Beta quantiles `B(0.025; k, n−k+1)` and
-/// `B(0.975; k+1, n−k)`, 0 and 1 at the ends. NaN for no trials.
-pub fn clopper_pearson(successes: usize, trials: usize) -> [f64; 2] {
+/// `B(0.975; k+1, n−k)`, 0 and 1 at the ends. `successes` may be fractional (an observed
+/// rate times an effective sample size); the Beta quantiles take it as it is. NaN for no
+/// trials.
+pub fn clopper_pearson(successes: f64, trials: usize) -> [f64; 2] {
     if trials == 0 {
         return [f64::NAN; 2];
     }
-    let (k, n) = (successes as f64, trials as f64);
-    let lower = if successes == 0 {
+    let (k, n) = (successes, trials as f64);
+    let lower = if k <= 0.0 {
         0.0
     } else {
         beta_quantile(0.025, k, n - k + 1.0)
     };
-    let upper = if successes >= trials {
+    let upper = if k >= n {
         1.0
     } else {
         beta_quantile(0.975, k + 1.0, n - k)
@@ -302,18 +304,23 @@ mod tests {
     #[test]
     fn clopper_pearson_matches_its_closed_forms_and_tables() {
         // All successes: the lower end is 0.025^(1/n); none: the upper end is 1 − 0.025^(1/n).
-        let [lo, hi] = clopper_pearson(40, 40);
+        let [lo, hi] = clopper_pearson(40.0, 40);
         assert!((lo - 0.025f64.powf(1.0 / 40.0)).abs() < 1e-9, "{lo}");
         assert!((lo - 0.9119).abs() < 1e-4 && hi == 1.0);
-        let [lo, hi] = clopper_pearson(0, 12);
+        let [lo, hi] = clopper_pearson(0.0, 12);
         assert!(lo == 0.0 && (hi - (1.0 - 0.025f64.powf(1.0 / 12.0))).abs() < 1e-9);
         // 5 of 10: [0.1871, 0.8129] (the standard table value).
-        let [lo, hi] = clopper_pearson(5, 10);
+        let [lo, hi] = clopper_pearson(5.0, 10);
         assert!(
             (lo - 0.1871).abs() < 1e-4 && (hi - 0.8129).abs() < 1e-4,
             "{lo} {hi}"
         );
-        assert!(clopper_pearson(1, 0)[0].is_nan() || clopper_pearson(0, 0)[0].is_nan());
+        // A fractional count lies between its integer neighbours' intervals and holds its rate.
+        let [lo55, hi55] = clopper_pearson(5.5, 10);
+        let [lo6, hi6] = clopper_pearson(6.0, 10);
+        assert!(lo < lo55 && lo55 < lo6 && hi < hi55 && hi55 < hi6);
+        assert!(lo55 < 0.55 && 0.55 < hi55);
+        assert!(clopper_pearson(1.0, 0)[0].is_nan() && clopper_pearson(0.0, 0)[1].is_nan());
     }
 
     #[test]

@@ -106,9 +106,13 @@ pub struct EpisodeStats {
     /// The distinct closed loops among them: identical (seed, start state, outcome) count once,
     /// so a start state whose outcome is the same on every mix counts once.
     pub effective_episodes: usize,
-    /// The successes among the distinct ones.
-    pub effective_successes: usize,
-    /// 95% exact (Clopper–Pearson) interval on the distinct episodes, as if independent.
+    /// The successes the exact interval counts: the arm's success rate over all its episodes
+    /// times the distinct episodes. Counting distinct successes instead would weigh a start
+    /// state whose mixes disagree (one success, one failure, whatever the split) against one
+    /// whose mixes agree (one outcome), and move the rate off the arm's mean.
+    pub effective_successes: f64,
+    /// 95% exact (Clopper–Pearson) interval at the arm's success rate, with the distinct
+    /// episodes as its independent trials (an effective sample size).
     pub ci95_exact: [f64; 2],
     /// 95% two-level bootstrap: seeds, then start states within a seed (each start state's
     /// outcome averaged over the mixes, so the mixes that share it are resampled together).
@@ -216,7 +220,7 @@ fn episode_stats(
     resamples: usize,
     stream: u64,
 ) -> EpisodeStats {
-    let (mut episodes, mut effective, mut wins, mut identical) = (0, 0, 0, 0);
+    let (mut episodes, mut effective, mut wins, mut identical) = (0, 0, 0usize, 0);
     let mut clusters = Vec::new();
     for seed in seeds {
         let by_start = outcomes_by_start(seed, arm, held_out);
@@ -226,17 +230,18 @@ fn episode_stats(
             let successes = outcomes.iter().any(|o| o.1);
             let failures = outcomes.iter().any(|o| !o.1);
             effective += usize::from(successes) + usize::from(failures);
-            wins += usize::from(successes);
+            wins += outcomes.iter().filter(|o| o.1).count();
             all_same &= !(successes && failures);
         }
         identical += usize::from(all_same && !by_start.is_empty());
         clusters.push(by_start.values().map(|o| rate(o)).collect::<Vec<f64>>());
     }
+    let effective_successes = wins as f64 / episodes.max(1) as f64 * effective as f64;
     EpisodeStats {
         episodes,
         effective_episodes: effective,
-        effective_successes: wins,
-        ci95_exact: stats::clopper_pearson(wins, effective),
+        effective_successes,
+        ci95_exact: stats::clopper_pearson(effective_successes, effective),
         ci95_hierarchical: stats::hierarchical_interval(&clusters, resamples, stream),
         identical_mixes_share: identical as f64 / seeds.len() as f64,
     }
@@ -507,7 +512,7 @@ impl Summary {
         for (name, a) in &self.arms {
             if let Some(e) = &a.episodes {
                 out += &format!(
-                    "| {name} | {} | {} ({} successes) | {} | {} | {:.2} |\n",
+                    "| {name} | {} | {} ({:.1} successes at the arm's rate) | {} | {} | {:.2} |\n",
                     e.episodes,
                     e.effective_episodes,
                     e.effective_successes,
@@ -618,7 +623,7 @@ mod tests {
         let s = Summary::from_seeds("p", &held, &seeds, 2000, 3, &ComposeVsOracle);
         let compose = s.arms[&ArmKind::Compose].episodes.as_ref().unwrap();
         assert_eq!((compose.episodes, compose.effective_episodes), (24, 12));
-        assert_eq!(compose.effective_successes, 12);
+        assert_eq!(compose.effective_successes, 12.0);
         assert_eq!(compose.identical_mixes_share, 1.0);
         assert_eq!(compose.ci95_exact[1], 1.0);
         assert!((compose.ci95_exact[0] - 0.025f64.powf(1.0 / 12.0)).abs() < 1e-9);
@@ -627,6 +632,11 @@ mod tests {
             (oracle.effective_episodes, oracle.identical_mixes_share),
             (18, 0.0)
         );
+        // Its rate is 0.75 (18 of 24 episodes), and so is the exact interval's: 13.5 of the 18
+        // distinct ones. Distinct successes (12 of 18) would have put it at 0.67.
+        assert_eq!(oracle.effective_successes, 13.5);
+        assert!(oracle.ci95_exact[0] < 0.75 && 0.75 < oracle.ci95_exact[1]);
+        assert_eq!(oracle.ci95_exact, stats::clopper_pearson(13.5, 18));
         // compose − oracle is +0.25 on every seed; compose − zero shot +1.
         assert_eq!(s.paired.len(), 2);
         assert_eq!(s.paired[0].against, ArmKind::OracleMixed);

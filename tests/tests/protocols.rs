@@ -476,7 +476,7 @@ fn an_arms_sweep_reports_every_arm_of_the_kind() {
     let p = small_stack();
     let kind = p.kind();
     let axes = vec!["dynamics.actuator_gain=0.98".parse().unwrap()];
-    let s = Sweep::new(p, axes, SweepMode::Arms, 0..1, None).unwrap();
+    let s = Sweep::new(p, axes, SweepMode::Arms, 100..101, None).unwrap();
     let root = scratch("sweep-arms");
     let report = sweep_with_threads(&s, &root, 2);
     let arms = report.summary.cells[0].arms.as_ref().unwrap();
@@ -666,12 +666,12 @@ fn a_work_spec_rebuilds_the_sweep_it_describes() {
         "policy.rotation_z_deg=0,22.5,90".parse().unwrap(),
         "dynamics.actuator_gain=0.1,0.97".parse().unwrap(),
     ];
-    let direct = Sweep::new(protocol, axes.clone(), SweepMode::Arms, 2..4, None).unwrap();
+    let direct = Sweep::new(protocol, axes.clone(), SweepMode::Arms, 102..104, None).unwrap();
     let spec = WorkSpec::Sweep {
         config: path,
         set: axes.iter().map(ToString::to_string).collect(),
         singles: false,
-        seeds: [2, 4],
+        seeds: [102, 104],
         name: None,
     };
     let Work::Sweep(rebuilt) = spec.build().unwrap() else {
@@ -682,5 +682,5 @@ fn a_work_spec_rebuilds_the_sweep_it_describes() {
     let sets = |s: &Sweep| s.cells.iter().map(|c| c.dir_name()).collect::<Vec<_>>();
     assert_eq!(sets(&rebuilt), sets(&direct));
     assert_eq!(sets(&direct).len(), 6);
-    assert_eq!(rebuilt.seeds(), vec![2, 3]);
+    assert_eq!(rebuilt.seeds(), vec![102, 103]);
 }

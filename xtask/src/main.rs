@@ -223,7 +223,10 @@ fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
         let run_started = Instant::now();
         // The calibration record (the single-factor table of the calibration seeds), which
         // the documents show: made when missing, remade with --fresh (not in a smoke run).
-        let record = root.join("results").join(id).join("calibration/singles.json");
+        let record = root
+            .join("results")
+            .join(id)
+            .join("calibration/singles.json");
         if !args.quick && (args.fresh || !record.is_file()) {
             run(Command::new(&csa)
                 .arg("calibrate")

@@ -92,8 +92,9 @@ mod seed_range_text {
                 "no calibration seeds: a ShiftSpec must be chosen on seeds of its own (DESIGN §3); give their count N (seeds 0..N) or a range A..B",
             )),
             Form::Count(n) => Ok(0..n),
-            Form::Range(text) => crate::protocol::config::parse_seed_range(&text)
-                .map_err(serde::de::Error::custom),
+            Form::Range(text) => {
+                crate::protocol::config::parse_seed_range(&text).map_err(serde::de::Error::custom)
+            }
         }
     }
 }
@@ -318,4 +319,25 @@ impl SlurmOptions {
     pub fn cpus_per_task(&self) -> usize {
         self.cpus_per_task.unwrap_or(1)
     }
+}
+
+/// Why a sweep of held-out arms on `seeds` would break the calibration rule, if it would: it
+/// scores held-out mixes, so it must not run on the seeds that chose the ShiftSpec (DESIGN
+/// §3). A singles sweep reads single-factor deployments only, as calibration does, and may.
+pub fn scores_calibration_seeds(
+    seeds: &std::ops::Range<u64>,
+    calibration: &std::ops::Range<u64>,
+) -> Option<String> {
+    (seeds.start < calibration.end && calibration.start < seeds.end).then(|| {
+        format!(
+            "a sweep of held-out arms on seeds {}..{} would score held-out mixes on the \
+             calibration seeds {}..{} (DESIGN §3); give seeds from {} on, or sweep the singles \
+             (`--singles`)",
+            seeds.start,
+            seeds.end,
+            calibration.start,
+            calibration.end,
+            calibration.end.max(100)
+        )
+    })
 }

@@ -573,6 +573,12 @@ mod tests {
                 "calibration_seeds",
             ),
             ("calibration_seeds = 6\n", "", "calibration_seeds"),
+            // The phase diagrams score held-out mixes: not on calibration seeds either.
+            (
+                "seeds = \"100..106\"",
+                "seeds = \"2..8\"",
+                "sweeps[4].seeds",
+            ),
         ] {
             let bad = text.replace(from, to);
             assert_ne!(bad, text, "{from}");
@@ -587,7 +593,19 @@ mod tests {
             protocol.clone().with_seeds(3).common.calibration_seeds,
             0..6
         );
-        assert_eq!(protocol.quick().common.calibration_seeds, 0..6);
+        assert_eq!(protocol.clone().quick().common.calibration_seeds, 0..6);
+        // From the command line too: held-out arms on calibration seeds are refused, a
+        // singles sweep (calibration's own kind of measurement) is not.
+        let axes = || vec!["dynamics.actuator_gain=0.98".parse().unwrap()];
+        let sweep =
+            |mode, seeds| crate::sweep::Sweep::new(protocol.clone(), axes(), mode, seeds, None);
+        let err = crate::error_chain(&sweep(crate::sweep::SweepMode::Arms, 5..7).unwrap_err());
+        assert!(
+            err.contains("--seeds") && err.contains("calibration seeds 0..6"),
+            "{err}"
+        );
+        assert!(sweep(crate::sweep::SweepMode::Arms, 6..8).is_ok());
+        assert!(sweep(crate::sweep::SweepMode::Singles, 0..2).is_ok());
     }
 
     /// Every committed summary is recomputed, to the byte, from its seed files alone; and a

@@ -218,6 +218,16 @@ impl Protocol {
                 ),
             ));
         }
+        for (i, planned) in sweeps.iter().enumerate() {
+            if planned.singles {
+                continue;
+            }
+            if let Some(reason) =
+                super::config::scores_calibration_seeds(&planned.seeds, calibration)
+            {
+                return Err(bad(&format!("sweeps[{i}].seeds"), reason));
+            }
+        }
         if common.bootstrap_resamples < MIN_BOOTSTRAP_RESAMPLES {
             return Err(bad(
                 "bootstrap_resamples",

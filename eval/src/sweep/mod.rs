@@ -81,6 +81,14 @@ impl Sweep {
         if seeds.is_empty() {
             return Err(protocol.bad("--seeds", "the seed range is empty"));
         }
+        if mode == SweepMode::Arms {
+            if let Some(reason) = crate::protocol::config::scores_calibration_seeds(
+                &seeds,
+                &protocol.common.calibration_seeds,
+            ) {
+                return Err(protocol.bad("--seeds", reason));
+            }
+        }
         let mut base = protocol;
         base.common.first_seed = seeds.start;
         base.common.n_seeds = (seeds.end - seeds.start) as usize;
