@@ -285,7 +285,7 @@ fn a_deployed_rollout_records_each_arm_as_the_protocol_runs_it() {
     let episode: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out_dir.join("episode.json")).unwrap()).unwrap();
     let seed: serde_json::Value = serde_json::from_slice(
-        &std::fs::read(root.join("results/stack-residual/main/seeds/0.json")).unwrap(),
+        &std::fs::read(root.join("results/stack-residual/main/seeds/100.json")).unwrap(),
     )
     .unwrap();
     let arms = episode["arms"].as_array().unwrap();
@@ -377,7 +377,7 @@ fn a_profile_computes_the_run_s_seed_and_its_phases_add_up_to_the_wall_time() {
     assert!(run.status.success(), "stderr: {}", text(&run.stderr));
     assert_eq!(
         std::fs::read(&profiled).unwrap(),
-        std::fs::read(dir.join("stack-residual/quick/seeds/0.json")).unwrap(),
+        std::fs::read(dir.join("stack-residual/quick/seeds/100.json")).unwrap(),
         "the profiled seed differs from the run's"
     );
 
@@ -471,7 +471,7 @@ fn reuse_changes_no_byte_and_happens() {
     }
     let mut compared = 0;
     for file in [
-        "iga/quick/seeds/0.json".to_string(),
+        "iga/quick/seeds/100.json".to_string(),
         "stack-residual/sweep-reuse/sweep.json".to_string(),
         "stack-residual/sweep-reuse/cells/dynamics.actuator_gain=0.97/seeds/0.json".to_string(),
         "stack-residual/sweep-reuse/cells/dynamics.actuator_gain=0.98/seeds/0.json".to_string(),
@@ -525,13 +525,23 @@ fn reuse_changes_no_byte_and_happens() {
 #[test]
 fn calibrate_records_the_calibration_seeds_and_only_those() {
     let dir = std::env::temp_dir().join(format!("csa-calibration-{}", std::process::id()));
-    let results = dir.to_str().unwrap();
+    std::fs::create_dir_all(&dir).unwrap();
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    // stack-residual with two calibration seeds, so the record is quick to make.
+    let shipped = std::fs::read_to_string(root.join("configs/stack-residual.toml")).unwrap();
+    let two = shipped.replace("calibration_seeds = 6", "calibration_seeds = 2");
+    assert_ne!(two, shipped);
+    let config = dir.join("stack-residual.toml");
+    std::fs::write(&config, two).unwrap();
+    let config = config.to_str().unwrap();
+    let results = dir.join("results");
+    let results = results.to_str().unwrap();
     let refused = csa(&[
         "calibrate",
         "--config",
-        "configs/stack-residual.toml",
+        config,
         "--seeds",
-        "0..2",
+        "0..3",
         "--record",
         "--results",
         results,
@@ -545,17 +555,17 @@ fn calibrate_records_the_calibration_seeds_and_only_those() {
     let out = csa(&[
         "calibrate",
         "--config",
-        "configs/stack-residual.toml",
+        config,
         "--record",
         "--results",
         results,
     ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
-    let path = dir.join("stack-residual/calibration/singles.json");
+    let path = dir.join("results/stack-residual/calibration/singles.json");
     let record: eval::calibration::CalibrationRecord =
         serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
     let seeds: Vec<u64> = record.seeds.iter().map(|s| s.seed).collect();
-    assert_eq!(seeds, (0..6).collect::<Vec<u64>>());
+    assert_eq!(seeds, vec![0, 1]);
     // One printed row per seed, with the rule's verdict.
     let printed = text(&out.stdout);
     assert_eq!(
@@ -563,8 +573,41 @@ fn calibrate_records_the_calibration_seeds_and_only_those() {
             .lines()
             .filter(|l| l.ends_with("met") || l.ends_with("NOT"))
             .count(),
-        6
+        2
     );
     assert!(record.markdown().contains("Calibration record"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The committed documents are what `csa docs` writes from the committed results, configs
+/// and `docs/src/` prose: an edit to any of them without `csa docs` (or `cargo xtask
+/// reproduce`) leaves a stale document, and fails here, naming it.
+#[test]
+fn the_committed_documents_are_regenerated_from_the_committed_results() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let dir = std::env::temp_dir().join(format!("csa-docs-{}", std::process::id()));
+    let out = csa(&[
+        "docs",
+        "--results",
+        root.join("results").to_str().unwrap(),
+        "--configs",
+        root.join("configs").to_str().unwrap(),
+        "--docs",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let mut compared = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let written = entry.unwrap().path();
+        let name = written.file_name().unwrap().to_owned();
+        let committed = root.join("docs").join(&name);
+        assert!(
+            std::fs::read(&written).unwrap() == std::fs::read(&committed).unwrap_or_default(),
+            "{} is stale: run `cargo run --release -p csa -- docs`",
+            committed.display()
+        );
+        compared += 1;
+    }
+    assert!(compared >= 7, "only {compared} documents written");
     std::fs::remove_dir_all(&dir).unwrap();
 }

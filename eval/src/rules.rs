@@ -187,10 +187,9 @@ pub trait DecisionRule: Sync {
         extra_of: &dyn Fn(&str) -> Option<f64>,
     ) -> bool {
         let arms = self.comparisons().iter().all(|c| {
-            let (Some(arm), Some(base)) = (
-                mean_of(c.arm),
-                c.baseline_arm(mean_of).and_then(|b| mean_of(b)),
-            ) else {
+            let (Some(arm), Some(base)) =
+                (mean_of(c.arm), c.baseline_arm(mean_of).and_then(mean_of))
+            else {
                 return false;
             };
             c.clears(arm - base)

@@ -94,13 +94,17 @@ fn check_pipeline(p: &Protocol) -> Summary {
         kind.arms().len(),
         "{id}: arms the kind does not declare"
     );
+    // The evaluation seeds, from the config's first_seed on (never its calibration seeds).
+    let first = p.common.first_seed;
+    assert!(first >= p.common.calibration_seeds.end, "{id}");
+    let second_seed = format!("seeds/{}.json", first + 1);
     for f in [
         "config.toml",
         "summary.json",
         "table.md",
         "success.png",
-        "seeds/0.json",
-        "seeds/1.json",
+        &format!("seeds/{first}.json"),
+        &second_seed,
     ] {
         assert!(dir.join(f).is_file(), "{id}: {f} missing");
     }
@@ -111,7 +115,7 @@ fn check_pipeline(p: &Protocol) -> Summary {
     // A resumed run (one seed lost) on one thread gives the same bytes, and says what it
     // resumed.
     let original = std::fs::read(dir.join("summary.json")).unwrap();
-    std::fs::remove_file(dir.join("seeds/1.json")).unwrap();
+    std::fs::remove_file(dir.join(&second_seed)).unwrap();
     recompute_from_here();
     let (again, _) = run_with_threads(p, &root, 1);
     assert_eq!((again.computed, again.resumed), (1, 1), "{id}");

@@ -63,9 +63,9 @@ struct ProfileArgs {
     /// protocol kind.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// The seed to profile.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    /// The seed to profile (default: each protocol's first evaluation seed).
+    #[arg(long)]
+    seed: Option<u64>,
     /// Profile the smoke settings (`csa run --quick`) with the test build: a check that the
     /// profile runs (what `cargo xtask test` does); its times mean little.
     #[arg(long)]
@@ -141,7 +141,7 @@ fn main() -> Result<()> {
                 &root,
                 &ProfileArgs {
                     config: Some(PathBuf::from("configs/stack-residual.toml")),
-                    seed: 0,
+                    seed: None,
                     quick: true,
                 },
             );
@@ -361,12 +361,10 @@ fn profile(root: &Path, args: &ProfileArgs) -> Result<()> {
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     for (name, config) in configs {
         let mut command = Command::new(&csa);
-        command
-            .arg("profile")
-            .arg("--config")
-            .arg(&config)
-            .arg("--seed")
-            .arg(args.seed.to_string());
+        command.arg("profile").arg("--config").arg(&config);
+        if let Some(seed) = args.seed {
+            command.arg("--seed").arg(seed.to_string());
+        }
         if args.quick {
             command.arg("--quick");
         }

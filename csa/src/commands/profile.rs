@@ -11,9 +11,10 @@ pub(crate) struct ProfileArgs {
     /// Protocol config file, e.g. configs/stack-residual.toml.
     #[arg(long)]
     pub(crate) config: PathBuf,
-    /// The seed to profile (computed exactly as `csa run` computes it).
-    #[arg(long, default_value_t = 0)]
-    pub(crate) seed: u64,
+    /// The seed to profile (computed exactly as `csa run` computes it; default: the
+    /// protocol's first evaluation seed).
+    #[arg(long)]
+    pub(crate) seed: Option<u64>,
     /// Profile the smoke configuration (`csa run --quick`'s settings).
     #[arg(long)]
     pub(crate) quick: bool,
@@ -32,13 +33,14 @@ pub(crate) fn run(args: ProfileArgs) -> anyhow::Result<()> {
     } else {
         protocol
     };
+    let seed = args.seed.unwrap_or(protocol.common.first_seed);
     eprintln!(
         "profiling seed {} of {} ({} kind) on one thread…",
-        args.seed,
+        seed,
         protocol.id(),
         protocol.kind().name()
     );
-    let (result, profile) = eval::protocol::profile_seed(&protocol, args.seed)?;
+    let (result, profile) = eval::protocol::profile_seed(&protocol, seed)?;
     if let Some(out) = &args.out {
         let json = serde_json::to_vec_pretty(&result).expect("seed records serialize");
         std::fs::write(out, json).with_context(|| format!("writing {}", out.display()))?;
@@ -49,7 +51,7 @@ pub(crate) fn run(args: ProfileArgs) -> anyhow::Result<()> {
             as_json(protocol.id(), protocol.kind().name(), &profile)
         );
     } else {
-        print!("{}", table(protocol.id(), args.seed, &profile));
+        print!("{}", table(protocol.id(), seed, &profile));
     }
     Ok(())
 }

@@ -81,13 +81,13 @@ impl Sweep {
         if seeds.is_empty() {
             return Err(protocol.bad("--seeds", "the seed range is empty"));
         }
-        if mode == SweepMode::Arms {
-            if let Some(reason) = crate::protocol::config::scores_calibration_seeds(
-                &seeds,
-                &protocol.common.calibration_seeds,
-            ) {
-                return Err(protocol.bad("--seeds", reason));
-            }
+        // Held-out arms score held-out mixes: never on the seeds that chose the ShiftSpec.
+        let calibration = &protocol.common.calibration_seeds;
+        if let (SweepMode::Arms, Some(reason)) = (
+            mode,
+            crate::protocol::config::scores_calibration_seeds(&seeds, calibration),
+        ) {
+            return Err(protocol.bad("--seeds", reason));
         }
         let mut base = protocol;
         base.common.first_seed = seeds.start;
