@@ -57,16 +57,94 @@ pub fn write_docs(
             text += &sweeps_section(results_root, p)?;
         }
         let out = docs_dir.join(doc.file);
+        let text = fill_measured(&text, results_root, &out)?;
         crate::results::write_atomic(&out, text.as_bytes())?;
         written.push(out);
     }
     let all: Vec<&Protocol> = by_kind.values().flatten().collect();
     if all.iter().any(|p| p.sweeps.iter().any(is_phase_diagram)) {
         let out = docs_dir.join(PHASE_DOC);
-        crate::results::write_atomic(&out, phase_doc(results_root, &all)?.as_bytes())?;
+        let text = fill_measured(&phase_doc(results_root, &all)?, results_root, &out)?;
+        crate::results::write_atomic(&out, text.as_bytes())?;
         written.push(out);
     }
     Ok(written)
+}
+
+/// The prose's measured numbers filled in from the results: each `{{PROTOCOL:PATH}}` (or
+/// `{{PROTOCOL:PATH:DIGITS}}`, default 2 decimals) in a document's text becomes the number at
+/// the dotted `PATH` of `results/PROTOCOL/main/summary.json` (object keys, or an array's
+/// index: `arms.compose.ci95_bootstrap.0`), so a rerun that moves a number moves the prose
+/// with it. A placeholder that names no number is an error naming the document and itself.
+fn fill_measured(text: &str, results_root: &Path, doc: &Path) -> Result<String, EvalError> {
+    let mut summaries = BTreeMap::new();
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text;
+    while let Some(start) = rest.find("{{") {
+        out.push_str(&rest[..start]);
+        let after = &rest[start + 2..];
+        let fail = |placeholder: &str, reason: String| EvalError::MeasuredNumber {
+            doc: doc.to_path_buf(),
+            placeholder: placeholder.to_string(),
+            reason,
+        };
+        let end = after
+            .find("}}")
+            .ok_or_else(|| fail(&after[..after.len().min(40)], "no closing `}}`".into()))?;
+        let placeholder = &after[..end];
+        let number = measured_number(placeholder, results_root, &mut summaries)
+            .map_err(|reason| fail(placeholder, reason))?;
+        out.push_str(&number);
+        rest = &after[end + 2..];
+    }
+    out.push_str(rest);
+    Ok(out)
+}
+
+/// One placeholder's number, formatted; `summaries` keeps each file read once.
+fn measured_number(
+    placeholder: &str,
+    results_root: &Path,
+    summaries: &mut BTreeMap<String, serde_json::Value>,
+) -> Result<String, String> {
+    let parts: Vec<&str> = placeholder.split(':').collect();
+    let (id, path, format) = match parts[..] {
+        [id, path] => (id, path, "2"),
+        [id, path, format] => (id, path, format),
+        _ => return Err("expected PROTOCOL:PATH or PROTOCOL:PATH:DIGITS".into()),
+    };
+    // `+2`: two decimals and a sign either way (a difference).
+    let (signed, digits) = match format.strip_prefix('+') {
+        Some(digits) => (true, digits),
+        None => (false, format),
+    };
+    let digits = digits
+        .parse::<usize>()
+        .map_err(|_| format!("{format:?} is not a count of decimals (`2`, or `+2` for a sign)"))?;
+    let file = results_root.join(id).join("main").join("summary.json");
+    if !summaries.contains_key(id) {
+        let bytes = std::fs::read(&file).map_err(|e| format!("{}: {e}", file.display()))?;
+        let value = serde_json::from_slice(&bytes)
+            .map_err(|e| format!("{}: unreadable: {e}", file.display()))?;
+        summaries.insert(id.to_string(), value);
+    }
+    let mut value = &summaries[id];
+    for key in path.split('.') {
+        value = match value {
+            serde_json::Value::Object(map) => map.get(key),
+            serde_json::Value::Array(items) => key.parse::<usize>().ok().and_then(|i| items.get(i)),
+            _ => None,
+        }
+        .ok_or_else(|| format!("{} has no `{path}` (at `{key}`)", file.display()))?;
+    }
+    let number = value
+        .as_f64()
+        .ok_or_else(|| format!("`{path}` of {} is not a number", file.display()))?;
+    Ok(if signed {
+        format!("{number:+.digits$}")
+    } else {
+        format!("{number:.digits$}")
+    })
 }
 
 /// How every document's numbers were measured: seeds, intervals, the two decisions.
@@ -345,4 +423,53 @@ fn sweeps_section(results_root: &Path, protocol: &Protocol) -> Result<String, Ev
         );
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A placeholder becomes the summary's number at its path, with the decimals asked; one
+    /// that names no file, key or number fails, naming the document and the placeholder.
+    #[test]
+    fn measured_numbers_come_from_the_summary_and_a_bad_one_is_named() {
+        let root = std::env::temp_dir().join(format!("csa-measured-{}", std::process::id()));
+        let dir = root.join("p/main");
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(
+            dir.join("summary.json"),
+            r#"{"arms": {"compose": {"success_mean": 0.9444444, "ci95": [0.83, 1.0]}}, "name": "x"}"#,
+        )
+        .unwrap();
+        let doc = Path::new("docs/CSA_TEST.md");
+        let filled = fill_measured(
+            "compose {{p:arms.compose.success_mean}} [{{p:arms.compose.ci95.0:+2}}, {{p:arms.compose.ci95.1:1}}] (1 of 3)",
+            &root,
+            doc,
+        )
+        .unwrap();
+        assert_eq!(filled, "compose 0.94 [+0.83, 1.0] (1 of 3)");
+        for (bad, says) in [
+            (
+                "{{p:arms.oracle.success_mean}}",
+                "has no `arms.oracle.success_mean` (at `oracle`)",
+            ),
+            ("{{p:name}}", "is not a number"),
+            ("{{q:arms}}", "summary.json"),
+            (
+                "{{p:arms.compose.success_mean:x}}",
+                "not a count of decimals",
+            ),
+            ("{{p}}", "expected PROTOCOL:PATH"),
+            ("{{p:arms", "no closing"),
+        ] {
+            let err = fill_measured(bad, &root, doc).unwrap_err().to_string();
+            assert!(
+                err.starts_with("docs/CSA_TEST.md: measured number {{"),
+                "{err}"
+            );
+            assert!(err.contains(says), "{bad}: {err}");
+        }
+        std::fs::remove_dir_all(&root).unwrap();
+    }
 }

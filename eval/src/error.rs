@@ -99,6 +99,13 @@ pub enum EvalError {
     /// A figure could not be drawn.
     #[error("figure {path}: {reason}")]
     Figure { path: PathBuf, reason: String },
+    /// A measured number a document's prose asks for (`{{PROTOCOL:PATH}}`) cannot be read.
+    #[error("{doc}: measured number {{{{{placeholder}}}}}: {reason}")]
+    MeasuredNumber {
+        doc: PathBuf,
+        placeholder: String,
+        reason: String,
+    },
 }
 
 impl EvalError {
