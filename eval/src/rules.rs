@@ -166,11 +166,11 @@ const ORDERED_COMPARISONS: [Comparison; 3] = [
 /// A decision rule: comparisons of arms, each `arm − baseline ≥ threshold`, and, for every
 /// kind, the commutator stress's conjunct: the declared-commutative pair's open-loop
 /// distance ([`COMMUTATIVE_DISTANCE_KEY`]) at most [`MAX_COMMUTATIVE_DISTANCE`]. Seed files
-/// written before method revision 7 carry no stress for the non-delay kinds; on those the
-/// conjunct is not applied (every kind measures it since).
+/// written before the evaluation revision (2026-12-23) carry no stress for the non-delay
+/// kinds; on those the conjunct is not applied (every kind measures it since).
 ///
 /// Two decisions read the same comparisons: the paper's on means ([`DecisionRule::go`]) and
-/// the interval one on paired intervals (`Summary`'s `decision_interval`).
+/// the interval one on paired intervals (`Summary::decisions`, `interval`).
 pub trait DecisionRule: Sync {
     /// The comparisons, in the order documents show them.
     fn comparisons(&self) -> Vec<Comparison>;
@@ -199,7 +199,7 @@ pub trait DecisionRule: Sync {
 }
 
 /// The commutator conjunct on a measured distance (or the upper end of its interval);
-/// unmeasured (records before method revision 7) is not held against a rule.
+/// unmeasured (records before the evaluation revision) is not held against a rule.
 pub fn commutes(distance: Option<f64>) -> bool {
     distance.is_none_or(|d| d <= MAX_COMMUTATIVE_DISTANCE)
 }
@@ -384,7 +384,7 @@ mod tests {
         );
         assert!(
             rule.go(&means(0.9, 0.5, 0.6), &|_| None),
-            "a record without the stress (before revision 7) is decided on its arms"
+            "a record without the stress (before the evaluation revision) is decided on its arms"
         );
     }
 }

@@ -6,11 +6,11 @@ use csa_core::{ArmKind, Factor, Mask};
 use serde::{Deserialize, Serialize};
 
 use crate::rules::{self, COMMUTATIVE_DISTANCE_KEY, DecisionRule, NON_COMPOSITIONAL, SinglesTable};
+use crate::stats::{self, Interval};
 
 /// Room for float error when an interval's end lands on a threshold (means of episode
 /// counts).
 const INTERVAL_EPS: f64 = 1e-9;
-use crate::stats::{self, Interval};
 
 /// What one seed (one independent fit + evaluation) measured.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -25,8 +25,8 @@ pub struct SeedResult {
     /// single-factor table under [`single_key`], ...).
     pub extras: BTreeMap<String, f64>,
     /// Every held-out episode per arm and mix, in the order run: any statistic over episodes
-    /// is recomputed from these alone. Absent from seed files written before method
-    /// revision 7, which kept only the rates.
+    /// is recomputed from these alone. Absent from seed files written before the evaluation
+    /// revision (2026-12-23), which kept only the rates.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub episodes: BTreeMap<ArmKind, BTreeMap<Mask, Vec<EpisodeRecord>>>,
 }
@@ -92,8 +92,8 @@ pub struct ArmSummary {
     pub ci95_t: [f64; 2],
     pub per_seed: Vec<f64>,
     pub per_mix: BTreeMap<Mask, f64>,
-    /// Episode-level statistics, from seed files that keep their episodes (method revision
-    /// 7 on).
+    /// Episode-level statistics, from seed files that keep their episodes (the evaluation
+    /// revision on).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub episodes: Option<EpisodeStats>,
 }
@@ -137,6 +137,13 @@ pub struct PairedDifference {
     /// 95% two-level bootstrap: seeds, then start states (the difference at each start
     /// state, averaged over the mixes).
     pub ci95_hierarchical: [f64; 2],
+}
+
+impl PairedDifference {
+    /// The interval decision's conjunct: the two-level interval wholly clears the threshold.
+    pub fn interval_clears(&self) -> bool {
+        self.ci95_hierarchical[0] >= self.min_difference - INTERVAL_EPS
+    }
 }
 
 /// The two decisions of DESIGN §7, side by side.
@@ -304,8 +311,8 @@ impl Summary {
             .collect::<std::collections::BTreeSet<_>>()
             .into_iter()
             .collect();
-        // Episode-level statistics need every seed's episodes (seed files written before
-        // method revision 7 have none; their summaries keep their bytes).
+        // Episode-level statistics need every seed's episodes (seed files written before the
+        // evaluation revision have none; their summaries keep their bytes).
         let with_episodes = !seeds.is_empty() && seeds.iter().all(|s| !s.episodes.is_empty());
         let mut arms = BTreeMap::new();
         for (k, &name) in arm_names.iter().enumerate() {
@@ -411,9 +418,7 @@ impl Summary {
             decisions = Some(Decisions {
                 paper: go,
                 interval: compared
-                    && paired
-                        .iter()
-                        .all(|p| p.ci95_hierarchical[0] >= p.min_difference - INTERVAL_EPS)
+                    && paired.iter().all(PairedDifference::interval_clears)
                     && rules::commutes(distance_ci.map(|c| c[1])),
                 commutator_distance: distance,
                 commutator_ci95: distance_ci,
@@ -532,11 +537,7 @@ impl Summary {
                 ci(p.ci95_bootstrap),
                 ci(p.ci95_hierarchical),
                 p.min_difference,
-                if p.ci95_hierarchical[0] >= p.min_difference - INTERVAL_EPS {
-                    "yes"
-                } else {
-                    "no"
-                }
+                if p.interval_clears() { "yes" } else { "no" }
             );
         }
         let stress = match (decisions.commutator_distance, decisions.commutator_ci95) {

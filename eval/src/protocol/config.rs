@@ -321,18 +321,21 @@ impl SlurmOptions {
     }
 }
 
-/// Why a sweep of held-out arms on `seeds` would break the calibration rule, if it would: it
-/// scores held-out mixes, so it must not run on the seeds that chose the ShiftSpec (DESIGN
-/// §3). A singles sweep reads single-factor deployments only, as calibration does, and may.
+/// Why scoring held-out mixes on `seeds` would break the calibration rule, if it would: they
+/// meet the seeds that chose the ShiftSpec (DESIGN §3). `what` names the seeds (the
+/// evaluation seeds, a sweep's), `remedy` ends the message. The one overlap test of the
+/// config loader and `csa sweep`; a singles sweep reads single-factor deployments only, as
+/// calibration does, and is not asked.
 pub fn scores_calibration_seeds(
+    what: &str,
     seeds: &std::ops::Range<u64>,
     calibration: &std::ops::Range<u64>,
+    remedy: &str,
 ) -> Option<String> {
     (seeds.start < calibration.end && calibration.start < seeds.end).then(|| {
         format!(
-            "a sweep of held-out arms on seeds {}..{} would score held-out mixes on the \
-             calibration seeds {}..{} (DESIGN §3); give seeds from {} on, or sweep the singles \
-             (`--singles`)",
+            "{what} {}..{} overlap the calibration seeds {}..{}: what chose the ShiftSpec must \
+             never score it (DESIGN §3, §7); {remedy} from {} on",
             seeds.start,
             seeds.end,
             calibration.start,

@@ -654,6 +654,7 @@ mod tests {
             checked += 1;
         }
         eprintln!("{checked} committed summaries recomputed");
+        assert!(checked > 0, "no committed summary was recomputed");
     }
 
     /// Every shipped config evaluates on seeds apart from its calibration seeds.
@@ -669,6 +670,16 @@ mod tests {
                 p.id(),
                 c.calibration_seeds
             );
+            for s in p.sweeps.iter().filter(|s| !s.singles) {
+                assert!(
+                    s.seeds.start >= c.calibration_seeds.end
+                        || s.seeds.end <= c.calibration_seeds.start,
+                    "{}: sweep {} on {:?}",
+                    p.id(),
+                    s.name,
+                    s.seeds
+                );
+            }
         }
     }
 

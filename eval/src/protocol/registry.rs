@@ -205,26 +205,21 @@ impl Protocol {
         }
         let evaluation = common.first_seed..common.first_seed + common.n_seeds as u64;
         let calibration = &common.calibration_seeds;
-        if evaluation.start < calibration.end && calibration.start < evaluation.end {
-            return Err(bad(
-                "first_seed",
-                format!(
-                    "the evaluation seeds {}..{} (first_seed .. first_seed + n_seeds) overlap the calibration seeds {}..{}: what chose the ShiftSpec must never score it (DESIGN §3, §7); start the evaluation at {} or later",
-                    evaluation.start,
-                    evaluation.end,
-                    calibration.start,
-                    calibration.end,
-                    calibration.end.max(100)
-                ),
-            ));
+        if let Some(reason) = super::config::scores_calibration_seeds(
+            "the evaluation seeds (first_seed .. first_seed + n_seeds)",
+            &evaluation,
+            calibration,
+            "start the evaluation",
+        ) {
+            return Err(bad("first_seed", reason));
         }
-        for (i, planned) in sweeps.iter().enumerate() {
-            if planned.singles {
-                continue;
-            }
-            if let Some(reason) =
-                super::config::scores_calibration_seeds(&planned.seeds, calibration)
-            {
+        for (i, planned) in sweeps.iter().enumerate().filter(|(_, p)| !p.singles) {
+            if let Some(reason) = super::config::scores_calibration_seeds(
+                "the seeds of a sweep of held-out arms",
+                &planned.seeds,
+                calibration,
+                "give its seeds",
+            ) {
                 return Err(bad(&format!("sweeps[{i}].seeds"), reason));
             }
         }

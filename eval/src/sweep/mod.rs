@@ -85,7 +85,12 @@ impl Sweep {
         let calibration = &protocol.common.calibration_seeds;
         if let (SweepMode::Arms, Some(reason)) = (
             mode,
-            crate::protocol::config::scores_calibration_seeds(&seeds, calibration),
+            crate::protocol::config::scores_calibration_seeds(
+                "the seeds of a sweep of held-out arms",
+                &seeds,
+                calibration,
+                "sweep the singles (`--singles`), or give seeds",
+            ),
         ) {
             return Err(protocol.bad("--seeds", reason));
         }
