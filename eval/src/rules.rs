@@ -198,6 +198,11 @@ pub trait DecisionRule: Sync {
     }
 }
 
+/// A decision as the documents write it.
+pub fn go_label(go: bool) -> &'static str {
+    if go { "GO" } else { "NO-GO" }
+}
+
 /// The commutator conjunct on a measured distance (or the upper end of its interval);
 /// unmeasured (records before the evaluation revision) is not held against a rule.
 pub fn commutes(distance: Option<f64>) -> bool {

@@ -509,7 +509,7 @@ impl Summary {
         let Some(decisions) = &self.decisions else {
             return String::new();
         };
-        let go = |g: bool| if g { "GO" } else { "NO-GO" };
+        let go = rules::go_label;
         let ci = |c: [f64; 2]| format!("[{:.2}, {:.2}]", c[0], c[1]);
         let mut out = String::from(
             "\n| arm | episodes | distinct | exact 95% CI (distinct) | two-level 95% CI | seeds with identical mixes |\n|---|---|---|---|---|---|\n",

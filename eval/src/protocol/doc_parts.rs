@@ -169,7 +169,7 @@ pub(super) fn calibration_part(summary: &Summary, protocol: &Protocol) -> String
 /// The decision as a document states it: both decisions when the seeds keep their episodes
 /// (DESIGN §7), the paper's alone for older records.
 pub(super) fn decision_text(summary: &Summary) -> String {
-    let label = |g: bool| if g { "GO" } else { "NO-GO" };
+    let label = crate::rules::go_label;
     match &summary.decisions {
         Some(d) => format!(
             "**{}** by the paper's decision (on means, with the commutator conjunct); **{}** by the interval decision (every paired difference's two-level 95% interval wholly clears its threshold)",

@@ -13,7 +13,7 @@ use crate::summary::Summary;
 /// A summary's two decisions in a table cell: the paper's (means) / on intervals; the
 /// paper's alone for older records.
 pub(super) fn decisions_cell(s: &Summary) -> String {
-    let label = |g: bool| if g { "GO" } else { "NO-GO" };
+    let label = crate::rules::go_label;
     match &s.decisions {
         Some(d) => format!("{} / {}", label(d.paper), label(d.interval)),
         None => label(s.go).to_string(),
