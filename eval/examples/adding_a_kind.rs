@@ -84,7 +84,8 @@ mod one_factor_first {
         fn doc(&self) -> KindDoc {
             KindDoc {
                 file: "CSA_ONE_FACTOR_FIRST.md",
-                preamble: "# One factor first\n\n".into(),
+                template: "# One factor first\n\n{{@at_a_glance}}{{@protocols}}",
+                parts: Vec::new(),
             }
         }
 

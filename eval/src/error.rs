@@ -106,6 +106,13 @@ pub enum EvalError {
         placeholder: String,
         reason: String,
     },
+    /// A document template names a part (`{{@NAME}}`) that nothing supplies.
+    #[error("{doc}: template part {{{{@{part}}}}}: {reason}")]
+    DocPart {
+        doc: PathBuf,
+        part: String,
+        reason: String,
+    },
 }
 
 impl EvalError {

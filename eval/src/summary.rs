@@ -294,6 +294,19 @@ fn paired_difference(
 }
 
 impl Summary {
+    /// The two decisions as a table cell: the paper's (means) / on intervals; the paper's
+    /// alone for records from before the evaluation revision.
+    pub fn decisions_cell(&self) -> String {
+        match &self.decisions {
+            Some(d) => format!(
+                "{} / {}",
+                rules::go_label(d.paper),
+                rules::go_label(d.interval)
+            ),
+            None => rules::go_label(self.go).to_string(),
+        }
+    }
+
     /// Aggregates seeds (in seed order) into the summary; `rule` decides GO per seed and
     /// over seeds. The bootstrap is seeded from `bootstrap_seed` and the arm's position among
     /// the arms present, so the summary is a pure function of the seeds.

@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 use super::config::ResidualConfig;
 use super::doc_parts::{arm_table, calibration_part};
 pub use super::extras::SOURCE_SUCCESS;
-use super::maintrack::{MAINTRACK_DOC, PREAMBLE, overview};
+use super::maintrack::{MAINTRACK_DOC, TEMPLATE, overview};
 use super::pipeline::{Fitted, Perceive};
 use super::probes::validate_probes;
 use super::streams::{Purpose, episode_seeds};
@@ -427,7 +427,8 @@ impl Kind for Bc {
     fn doc(&self) -> KindDoc {
         KindDoc {
             file: MAINTRACK_DOC,
-            preamble: PREAMBLE.to_string(),
+            template: TEMPLATE,
+            parts: Vec::new(),
         }
     }
 

@@ -268,7 +268,8 @@ impl Kind for BcAdapt {
     fn doc(&self) -> KindDoc {
         KindDoc {
             file: MAINTRACK_DOC,
-            preamble: super::maintrack::PREAMBLE.to_string(),
+            template: super::maintrack::TEMPLATE,
+            parts: Vec::new(),
         }
     }
 

@@ -127,7 +127,8 @@ impl Kind for L1 {
     fn doc(&self) -> KindDoc {
         KindDoc {
             file: "CSA_PICKCUBE_L1_FROZEN.md",
-            preamble: PREAMBLE.to_string(),
+            template: include_str!("../../../docs/src/CSA_PICKCUBE_L1_FROZEN.md"),
+            parts: Vec::new(),
         }
     }
 
@@ -143,8 +144,6 @@ impl Kind for L1 {
         section(summary, protocol, c)
     }
 }
-
-const PREAMBLE: &str = include_str!("../../../docs/src/l1/preamble.md");
 
 /// Mean over the held-out mixes of a per-(arm, mix) extra.
 fn over_mixes(summary: &Summary, key: impl Fn(Mask) -> String) -> Option<f64> {

@@ -10,16 +10,6 @@ use super::doc_parts::best_non_compositional;
 use super::extras::SOURCE_SUCCESS;
 use crate::summary::Summary;
 
-/// A summary's two decisions in a table cell: the paper's (means) / on intervals; the
-/// paper's alone for older records.
-pub(super) fn decisions_cell(s: &Summary) -> String {
-    let label = crate::rules::go_label;
-    match &s.decisions {
-        Some(d) => format!("{} / {}", label(d.paper), label(d.interval)),
-        None => label(s.go).to_string(),
-    }
-}
-
 /// Table IV's rows, ours beside the paper's: compose and the best non-compositional arm on
 /// the held-out mixes, the oracle, and the policy's own source success.
 pub(super) fn overview(protocols: &[(&Protocol, Option<&Summary>)]) -> String {
@@ -65,20 +55,15 @@ pub(super) fn overview(protocols: &[(&Protocol, Option<&Summary>)]) -> String {
             fmt(mean(ArmKind::BcTargetFinetune)),
             fmt(s.extras_mean.get(SOURCE_SUCCESS).copied()),
             fmt(paper_best),
-            decisions_cell(s),
+            s.decisions_cell(),
         );
     }
     out.push('\n');
-    out += DIFFERENCES;
     out
 }
-
-/// Why ours differ from the paper, and what the runs cost; every number in it was printed by
-/// the command it names.
-const DIFFERENCES: &str = include_str!("../../../docs/src/bc/differences.md");
 
 /// The document the BC kinds (and the other main-track upgrades) report in.
 pub(super) const MAINTRACK_DOC: &str = "CSA_MAINTRACK_UPGRADE.md";
 
-/// The document's opening, before the table.
-pub(super) const PREAMBLE: &str = include_str!("../../../docs/src/bc/preamble.md");
+/// The document's template.
+pub(super) const TEMPLATE: &str = include_str!("../../../docs/src/CSA_MAINTRACK_UPGRADE.md");

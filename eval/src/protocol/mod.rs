@@ -107,9 +107,10 @@ pub trait Kind: Sync + Send + std::fmt::Debug + 'static {
     /// One protocol's section of that document.
     fn doc_section(&self, summary: &Summary, protocol: &Protocol, config: &Self::Config) -> String;
 
-    /// What the document shows across the kind's protocols, after the preamble (their
-    /// summaries where they have run, in the paper's order); `results_root` for rows read from
-    /// other protocols.
+    /// What the kind's document shows across its protocols (`{{@overview}}`: their summaries
+    /// where they have run, in the paper's order; `results_root` for rows read from other
+    /// protocols); nothing by default, since every document may place the shared
+    /// `{{@at_a_glance}}` table instead.
     fn doc_overview(
         &self,
         _results_root: &Path,
@@ -343,11 +344,22 @@ impl<K: Kind> ProtocolKind for Registered<K> {
     }
 }
 
-/// A kind's frozen document: `docs/<file>`, a preamble, then one section per protocol.
+/// A kind's frozen document, `docs/<file>`, written from its Markdown template
+/// (`docs/src/<file>`, included by the kind). The template places the generated parts by name:
+/// `{{@overview}}` (the kind's [`Kind::doc_overview`]) or `{{@at_a_glance}}` (one row per
+/// protocol: the judged arm, the oracle, the best baseline, both decisions), `{{@protocols}}` (one section per
+/// protocol: its tables, calibration record and sweeps), `{{@evaluation}}` (how the numbers
+/// were measured), the decision rule's thresholds (`{{@max_gap_pp}}`, `{{@min_gain_pp}}`,
+/// `{{@max_commutative}}`) and the kind's own `parts`. Measured numbers in its prose are
+/// `{{SOURCE:PATH}}` placeholders (see `crate::docs`); numbers quoted from runs that left no
+/// result file (earlier revisions, calibration experiments) sit between `{{#quoted}}` and
+/// `{{/quoted}}`; a test fails on a number typed anywhere else.
 #[derive(Debug, Clone)]
 pub struct KindDoc {
     pub file: &'static str,
-    pub preamble: String,
+    pub template: &'static str,
+    /// Named text only this kind supplies (`{{@NAME}}`).
+    pub parts: Vec<(&'static str, String)>,
 }
 
 /// A config read from a file and validated ([`Protocol::load`], in [`registry`]). The

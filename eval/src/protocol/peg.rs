@@ -107,7 +107,8 @@ impl Kind for Peg {
     fn doc(&self) -> KindDoc {
         KindDoc {
             file: super::maintrack::MAINTRACK_DOC,
-            preamble: super::maintrack::PREAMBLE.to_string(),
+            template: super::maintrack::TEMPLATE,
+            parts: Vec::new(),
         }
     }
 
@@ -128,10 +129,8 @@ impl Kind for Peg {
         };
         let _ = writeln!(
             out,
-            "{PEG_PLANNER} {replay} Its source success is 1.00 on seeds 0–99 and 0–299 within the \
-             solver's budget of 200 control steps, which every arm's episodes get; within \
-             ManiSkill's `max_episode_steps` of 100 it is about 0.6 (`csa solve --task \
-             PegInsertionSide-v1 --controller {controller} --seeds 0..100`). {PEG_HOOKS}\n"
+            "{PEG_PLANNER} {replay} {} {PEG_HOOKS}\n",
+            SOURCE_SUCCESS.replace("CONTROLLER", &controller.to_string())
         );
         out
     }
@@ -145,6 +144,10 @@ const JOINT_REPLAY: &str = include_str!("../../../docs/src/peg/joint_replay.md")
 
 /// How pose7 replays the plan.
 const TCP_REPLAY: &str = include_str!("../../../docs/src/peg/tcp_replay.md");
+
+/// What the planner scores on the source (quoted from `csa solve`; `CONTROLLER` is the
+/// section's).
+const SOURCE_SUCCESS: &str = include_str!("../../../docs/src/peg/source_success.md");
 
 /// Where the hooks reach the planner.
 const PEG_HOOKS: &str = include_str!("../../../docs/src/peg/peg_hooks.md");

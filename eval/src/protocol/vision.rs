@@ -111,7 +111,8 @@ impl Kind for Vision {
     fn doc(&self) -> KindDoc {
         KindDoc {
             file: "CSA_VISION.md",
-            preamble: PREAMBLE.to_string(),
+            template: include_str!("../../../docs/src/CSA_VISION.md"),
+            parts: Vec::new(),
         }
     }
 
@@ -183,8 +184,6 @@ pub(super) fn run_seed_sensing(
     }
     Ok(result)
 }
-
-const PREAMBLE: &str = include_str!("../../../docs/src/vision/preamble.md");
 
 /// A per-seed extra's mean and its text with the 95% bootstrap interval.
 pub(super) fn interval_text(summary: &Summary, key: &str) -> Option<(f64, String)> {
