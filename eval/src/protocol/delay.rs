@@ -31,7 +31,7 @@ use super::pipeline::{COMMUTATIVE_PAIR, Fitted, stress_key};
 use super::probes::validate_probes;
 use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
-use crate::rules::{DecisionRule, NON_COMPOSITIONAL, OrderedNecessity, SinglesTable};
+use crate::rules::{DecisionRule, OrderedNecessity, SinglesTable};
 use crate::summary::{SeedResult, Summary};
 
 /// The delay kind.
@@ -198,10 +198,7 @@ impl Kind for Delay {
         KindDoc {
             file: "CSA_ORDERED_COMPOSE.md",
             template: include_str!("../../../docs/src/CSA_ORDERED_COMPOSE.md"),
-            parts: vec![(
-                "non_compositional",
-                NON_COMPOSITIONAL.map(ArmKind::key).join(", "),
-            )],
+            parts: Vec::new(),
         }
     }
 
