@@ -28,7 +28,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if let Some(dir) = out.parent() {
         std::fs::create_dir_all(dir)?;
     }
-    image::save_buffer(&out, &frame.rgb, 128, 128, image::ExtendedColorType::Rgb8)?;
+    image::save_buffer(&out, &frame.rgb, 128, 128, image::ColorType::Rgb8)?;
     let seen = frame.segmentation.iter().filter(|&&g| g >= 0).count();
     eprintln!(
         "smoke: {} steps to t = {:.3} s, {} contacts; wrote {} ({} of {} pixels on geoms, renderer {})",

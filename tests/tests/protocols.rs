@@ -142,6 +142,7 @@ fn every_protocol_passes_the_shared_pipeline_checks() {
     // camera variant) in what does not change the code path runs the same pipeline: it is
     // validated by loading, and the first of each such family runs.
     let mut families = std::collections::BTreeSet::new();
+    let mut first_of_each = Vec::new();
     for p in protocols {
         // What changes the code path: the kind, task, controller (its command space) and
         // robot, for a vision kind whether the goal is localized and how grasps are decided,
@@ -166,9 +167,25 @@ fn every_protocol_passes_the_shared_pipeline_checks() {
             );
             continue;
         }
-        let summary = check_pipeline(&small(p));
-        eprintln!("{}", summary.table_markdown());
+        first_of_each.push(small(p));
     }
+    // Two at a time: each run's pool has its own threads, and the one-thread rerun of one
+    // family would otherwise leave the second core idle. A rerun may then read back work
+    // another family computed identically (iga's fits are stack-residual's), which is reuse
+    // of the same inputs, not of the run it is compared with.
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    std::thread::scope(|scope| {
+        for _ in 0..2 {
+            scope.spawn(|| {
+                while let Some(p) =
+                    first_of_each.get(next.fetch_add(1, std::sync::atomic::Ordering::Relaxed))
+                {
+                    let summary = check_pipeline(p);
+                    eprintln!("{}\n{}", p.id(), summary.table_markdown());
+                }
+            });
+        }
+    });
 }
 
 /// The held-out guard: every kind evaluates only on held-out mixes, and no fit can be

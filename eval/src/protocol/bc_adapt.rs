@@ -30,7 +30,7 @@ use csa_core::{ArmKind, Correction, Factor, Mask, arms};
 use models::{Dataset, Policy, TrainConfig};
 use serde::{Deserialize, Serialize};
 
-use super::bc::{BcPolicyConfig, fitted_with, policy_text, record_policy, write_policy_for};
+use super::bc_policy::{BcPolicyConfig, fitted_with, policy_text, record_policy, write_policy_for};
 use super::config::ResidualConfig;
 use super::doc_parts::{arm_table, calibration_part};
 use super::maintrack::MAINTRACK_DOC;

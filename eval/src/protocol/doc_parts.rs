@@ -7,6 +7,7 @@ use csa_core::{ArmKind, Factor};
 
 use super::Protocol;
 use crate::rules::{self, MAX_GAP_TO_ORACLE, SingleScores};
+use crate::stats;
 use crate::summary::{SingleArm, Summary, single_key};
 
 fn fmt_opt(x: Option<f64>) -> String {
@@ -229,4 +230,20 @@ pub(super) fn best_non_compositional(summary: &Summary) -> Option<(ArmKind, f64)
             Some((_, b)) if b >= v => best,
             _ => Some((a, v)),
         })
+}
+
+/// A per-seed extra's mean and its text with the 95% bootstrap interval.
+pub(super) fn interval_text(summary: &Summary, key: &str) -> Option<(f64, String)> {
+    let per_seed = summary.extras_per_seed.get(key)?;
+    if per_seed.is_empty() {
+        return None;
+    }
+    let i = stats::interval(per_seed, summary.bootstrap_resamples, 0);
+    Some((
+        i.mean,
+        format!(
+            "{:.2} [{:.2}, {:.2}]",
+            i.mean, i.ci95_bootstrap[0], i.ci95_bootstrap[1]
+        ),
+    ))
 }

@@ -7,7 +7,7 @@
 //! names the cameras ([`crate::perception::Sensing`]); the ablations and the wrist-camera
 //! variants (P1) are configs of this kind that change it.
 //!
-//! Per seed it is the vision kind's run ([`super::vision::run_seed_sensing`]: the observation
+//! Per seed it is the vision kind's run ([`super::rendered::run_seed_sensing`]: the observation
 //! single fitted on rendered pairs, every closed loop perceiving from renders), on the
 //! residual protocols' three held-out mixes.
 
@@ -19,11 +19,11 @@ use serde::{Deserialize, Serialize};
 
 use super::config::ResidualConfig;
 use super::doc_parts::best_non_compositional;
-use super::doc_parts::{arm_table, calibration_part, decision_text};
+use super::doc_parts::{arm_table, calibration_part, decision_text, interval_text};
 use super::extras::{goal_key, localization_kept_key, localization_key, localized_from_key};
-use super::vision::{
-    ARMS, OBS_FIT_ERROR, SOURCE_LOCALIZATION, SOURCE_SUCCESS, interval_text, run_seed_sensing,
-    singles_sensing, validate_rendered,
+use super::rendered::{
+    ARMS, OBS_FIT_ERROR, SOURCE_LOCALIZATION, SOURCE_SUCCESS, run_seed_sensing, singles_sensing,
+    validate_rendered,
 };
 use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
@@ -276,12 +276,6 @@ fn ladder(
             paper(ArmKind::Compose),
         );
     }
-    out.push_str(
-        "\nThe paper's rows: residual CSA 1.00 vs 0.33; L1 0.95 [0.88, 1.02] vs 0.00 (oracle 0.95, \
-         source localization 2.4 cm cube / 2.2 cm goal); ablations (compose): privileged contact \
-         +0 pp, agent-only goal −67 pp (loc-fail 0.67), privileged goal +0 pp; P1 fusion 1.00 vs \
-         wrist-only 0.67 and shoulder-only 0.33 (loc-fail 0).\n\n",
-    );
     Ok(out)
 }
 

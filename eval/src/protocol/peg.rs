@@ -82,26 +82,26 @@ impl Kind for Peg {
     }
 
     fn arms(&self) -> &'static [ArmKind] {
-        super::residual::ARMS.as_slice()
+        super::pipeline::RESIDUAL_ARMS.as_slice()
     }
 
     fn run_seed(
         &self,
         protocol: &Protocol,
-        c: &PegConfig,
+        _: &PegConfig,
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
-        super::residual::Residual.run_seed(protocol, &c.residual, seed, mixes)
+        super::pipeline::residual_seed(protocol, seed, mixes)
     }
 
     fn singles(
         &self,
         protocol: &Protocol,
-        c: &PegConfig,
+        _: &PegConfig,
         seed: u64,
     ) -> Result<SinglesTable, EvalError> {
-        super::residual::Residual.singles(protocol, &c.residual, seed)
+        super::pipeline::residual_singles(protocol, seed)
     }
 
     fn doc(&self) -> KindDoc {

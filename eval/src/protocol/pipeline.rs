@@ -562,3 +562,39 @@ pub(super) fn oracle_fit(
 pub(super) fn closed_loop(arm: ArmKind) -> String {
     format!("closed loops: {arm}")
 }
+
+/// The residual kind's arms (paper Table I), which the kinds without arms of their own
+/// (residual, peg) report.
+pub const RESIDUAL_ARMS: [ArmKind; 6] = [
+    ArmKind::ZeroShot,
+    ArmKind::BestSingle,
+    ArmKind::ParamAverage,
+    ArmKind::Compose,
+    ArmKind::ComposeFewshot,
+    ArmKind::OracleMixed,
+];
+
+/// One seed with no hooks: the fits, then every residual arm on each mix of `mixes`.
+pub(super) fn residual_seed(
+    protocol: &Protocol,
+    seed: u64,
+    mixes: &[Mask],
+) -> Result<SeedResult, EvalError> {
+    let mut fitted = Fitted::new(protocol, seed)?;
+    let mut result = fitted.seed_result(protocol, seed)?;
+    for &mask in mixes {
+        fitted.run_mix(
+            protocol,
+            seed,
+            mask,
+            &mut result,
+            &mut |_, _| Ok(Vec::new()),
+        )?;
+    }
+    Ok(result)
+}
+
+/// One seed's single-factor table with no hooks.
+pub(super) fn residual_singles(protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
+    Fitted::new(protocol, seed)?.singles(protocol, &mut Vec::new())
+}

@@ -6,7 +6,7 @@ use csa_core::{ArmKind, Mask};
 
 use super::config::ResidualConfig;
 use super::doc_parts::section;
-use super::pipeline::Fitted;
+use super::pipeline::{residual_seed, residual_singles};
 use super::probes::validate_probes;
 use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
@@ -17,14 +17,7 @@ use crate::summary::{SeedResult, Summary};
 #[derive(Debug, Clone, Copy)]
 pub struct Residual;
 
-pub const ARMS: [ArmKind; 6] = [
-    ArmKind::ZeroShot,
-    ArmKind::BestSingle,
-    ArmKind::ParamAverage,
-    ArmKind::Compose,
-    ArmKind::ComposeFewshot,
-    ArmKind::OracleMixed,
-];
+pub use super::pipeline::RESIDUAL_ARMS as ARMS;
 
 impl KindSettings for ResidualConfig {
     fn residual(&self) -> &ResidualConfig {
@@ -55,18 +48,7 @@ impl Kind for Residual {
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
-        let mut fitted = Fitted::new(protocol, seed)?;
-        let mut result = fitted.seed_result(protocol, seed)?;
-        for &mask in mixes {
-            fitted.run_mix(
-                protocol,
-                seed,
-                mask,
-                &mut result,
-                &mut |_, _| Ok(Vec::new()),
-            )?;
-        }
-        Ok(result)
+        residual_seed(protocol, seed, mixes)
     }
 
     fn singles(
@@ -75,7 +57,7 @@ impl Kind for Residual {
         _: &ResidualConfig,
         seed: u64,
     ) -> Result<SinglesTable, EvalError> {
-        Fitted::new(protocol, seed)?.singles(protocol, &mut Vec::new())
+        residual_singles(protocol, seed)
     }
 
     fn doc(&self) -> KindDoc {

@@ -9,14 +9,16 @@
 
 use std::fmt::Write as _;
 
-use csa_core::{ArmKind, Correction, Factor, Mask, arms};
+use csa_core::{ArmKind, Mask};
 use serde::{Deserialize, Serialize};
 
 use super::config::ResidualConfig;
-use super::doc_parts::{arm_table, calibration_part, decision_text};
-use super::extras::{localization_kept_key, localization_key, perception_extras};
-use super::pipeline::{Fitted, Perceive};
-use super::probes::validate_probes;
+use super::doc_parts::{arm_table, calibration_part, decision_text, interval_text};
+use super::extras::{localization_kept_key, localization_key};
+use super::rendered::{
+    ARMS, OBS_FIT_ERROR, SOURCE_LOCALIZATION, SOURCE_SUCCESS, run_seed_sensing, singles_sensing,
+    validate_rendered,
+};
 use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
 use crate::perception::Sensing;
@@ -50,24 +52,8 @@ impl KindSettings for VisionConfig {
     }
 }
 
-pub(super) const ARMS: [ArmKind; 7] = [
-    ArmKind::ZeroShot,
-    ArmKind::BestSingle,
-    ArmKind::ParamAverage,
-    ArmKind::Compose,
-    ArmKind::ComposeFewshot,
-    ArmKind::VisionOracleObs,
-    ArmKind::OracleMixed,
-];
-
 /// The mixes with the observation factor: obs∘dyn and the triple.
 const HELD_OUT: [Mask; 2] = [Mask::OBS_DYNAMICS, Mask::ALL];
-
-/// Extras: the observation fit's distance from the true pixel shift (px), and the source
-/// deployment's localization (the solver under no shift, perceiving from renders).
-pub const OBS_FIT_ERROR: &str = "obs_fit_error_px";
-pub const SOURCE_LOCALIZATION: &str = "localization_error_cm_source";
-pub const SOURCE_SUCCESS: &str = "source_success";
 
 impl Kind for Vision {
     const NAME: &'static str = "vision";
@@ -121,86 +107,6 @@ impl Kind for Vision {
     }
 }
 
-/// The rules of a kind that perceives from renders: the residual probes' (their table is
-/// `table`), and an observation shift smaller than the sensor image.
-pub(super) fn validate_rendered(protocol: &Protocol, table: &str) -> Result<(), EvalError> {
-    validate_probes(protocol, table)?;
-    let size = tasks::shift::PERCEPTION_SIZE;
-    protocol
-        .spec
-        .check_image_size(size, size)
-        .map_err(|e| protocol.bad(&format!("shift.{}", e.field().unwrap_or("")), e.to_string()))
-}
-
-/// Zero shot and own inverse of each single, perceiving through `sensing`.
-pub(super) fn singles_sensing(
-    protocol: &Protocol,
-    seed: u64,
-    sensing: Sensing,
-) -> Result<SinglesTable, EvalError> {
-    Fitted::sensing(protocol, seed, Perceive::Vision(sensing))?.singles(protocol, &mut Vec::new())
-}
-
-/// One seed of a vision protocol whose perception reads `sensing`'s cameras (the vision and
-/// L1 kinds): the residual fits with the observation single fitted on renders, the source's
-/// success and localization from vision, then every residual arm and `vision_oracle_obs` on
-/// each mix of `mixes`.
-pub(super) fn run_seed_sensing(
-    protocol: &Protocol,
-    seed: u64,
-    mixes: &[Mask],
-    sensing: Sensing,
-) -> Result<SeedResult, EvalError> {
-    let mut fitted = Fitted::sensing(protocol, seed, Perceive::Vision(sensing))?;
-    let mut result = fitted.seed_result(protocol, seed)?;
-    let truth = fitted.true_pixel();
-    // The fitted translation is what the observation single's inverse undoes.
-    let fitted_offset = arms::single(&fitted.fits, Factor::Obs)?
-        .correction
-        .obs
-        .pixel_offset;
-    let error =
-        ((fitted_offset[0] + truth[0]).powi(2) + (fitted_offset[1] + truth[1]).powi(2)).sqrt();
-    result.extras.insert(OBS_FIT_ERROR.into(), error);
-
-    let scored = fitted.score_on(protocol, Mask::SOURCE, &Correction::identity())?;
-    result.diverged.extend(scored.diverged.iter().cloned());
-    let (success, sensed) = (scored.success, scored.stats);
-    result.extras.insert(SOURCE_SUCCESS.into(), success);
-    if let Some(e) = sensed.mean_error() {
-        result.extras.insert(SOURCE_LOCALIZATION.into(), 100.0 * e);
-    }
-    if let Some(sensing) = &fitted.sensing {
-        result
-            .extras
-            .extend(perception_extras(&sensed, sensing, "source"));
-    }
-
-    for &mask in mixes {
-        fitted.run_mix(protocol, seed, mask, &mut result, &mut |fits, score| {
-            let arm = arms::vision_oracle_obs(fits, mask, truth)?;
-            Ok(vec![(arm.kind, score(&arm.correction)?)])
-        })?;
-    }
-    Ok(result)
-}
-
-/// A per-seed extra's mean and its text with the 95% bootstrap interval.
-pub(super) fn interval_text(summary: &Summary, key: &str) -> Option<(f64, String)> {
-    let per_seed = summary.extras_per_seed.get(key)?;
-    if per_seed.is_empty() {
-        return None;
-    }
-    let i = stats::interval(per_seed, summary.bootstrap_resamples, 0);
-    Some((
-        i.mean,
-        format!(
-            "{:.2} [{:.2}, {:.2}]",
-            i.mean, i.ci95_bootstrap[0], i.ci95_bootstrap[1]
-        ),
-    ))
-}
-
 fn section(summary: &Summary, protocol: &Protocol) -> String {
     let mut out = String::new();
     let _ = writeln!(out, "## {}\n", summary.protocol);
@@ -251,7 +157,7 @@ fn section(summary: &Summary, protocol: &Protocol) -> String {
     let source_success = mean(SOURCE_SUCCESS).map_or("—".into(), |v| format!("{v:.2}"));
     let _ = writeln!(
         out,
-        "\nPose-error ratio (compose / zero shot; ratio of means over seeds, 95% bootstrap over seeds): {} (paper 0.33). Source localization error: {source} cm, source success from vision {source_success} (paper: about 2.0 cm). Observation fit's distance from the true shift: {fit} px.\n",
+        "\nPose-error ratio (compose / zero shot; ratio of means over seeds, 95% bootstrap over seeds): {}. Source localization error: {source} cm, source success from vision {source_success}. Observation fit's distance from the true shift: {fit} px.\n",
         if ratios.is_empty() {
             "—".to_string()
         } else {
@@ -260,7 +166,7 @@ fn section(summary: &Summary, protocol: &Protocol) -> String {
     );
     let _ = writeln!(
         out,
-        "Decision: {} (per-seed GO rate {:.2}; paper 0.6). Diverged episodes: {}.\n\nPaper: {}.\n",
+        "Decision: {} (per-seed GO rate {:.2}). Diverged episodes: {}.\n\nPaper: {}.\n",
         decision_text(summary),
         summary.go_rate,
         summary.diverged_episodes,

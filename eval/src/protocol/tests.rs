@@ -1,0 +1,326 @@
+//! The protocol module's own tests: configs, kinds and the seed file.
+
+use super::registry::{KINDS, load_all};
+use super::*;
+
+fn shipped(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../configs")
+        .join(name)
+}
+
+/// Evaluation seeds never meet calibration seeds (DESIGN §3, §7), and a config without
+/// calibration seeds is refused, each by the field's name.
+#[test]
+fn evaluation_seeds_overlapping_calibration_seeds_or_no_calibration_seeds_are_refused() {
+    let path = shipped("stack-residual.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let protocol = Protocol::from_toml(&text, &path).unwrap();
+    assert_eq!(protocol.common.calibration_seeds, 0..6);
+    assert!(protocol.common.first_seed >= 6);
+    for (from, to, field) in [
+        ("first_seed = 100", "first_seed = 5", "first_seed"),
+        (
+            "calibration_seeds = 6",
+            "calibration_seeds = \"95..101\"",
+            "first_seed",
+        ),
+        (
+            "calibration_seeds = 6",
+            "calibration_seeds = 0",
+            "calibration_seeds",
+        ),
+        (
+            "calibration_seeds = 6",
+            "calibration_seeds = \"6..6\"",
+            "calibration_seeds",
+        ),
+        ("calibration_seeds = 6\n", "", "calibration_seeds"),
+        // The phase diagrams score held-out mixes: not on calibration seeds either.
+        (
+            "seeds = \"100..106\"",
+            "seeds = \"2..8\"",
+            "sweeps[4].seeds",
+        ),
+    ] {
+        let bad = text.replace(from, to);
+        assert_ne!(bad, text, "{from}");
+        let err = crate::error_chain(&Protocol::from_toml(&bad, &path).unwrap_err());
+        assert!(err.contains(field), "{from} -> {to}: {err}");
+    }
+    // A range reads as itself, and a seed override keeps the calibration seeds.
+    let ranged = text.replace("calibration_seeds = 6", "calibration_seeds = \"10..16\"");
+    let ranged = Protocol::from_toml(&ranged, &path).unwrap();
+    assert_eq!(ranged.common.calibration_seeds, 10..16);
+    assert_eq!(
+        protocol.clone().with_seeds(3).common.calibration_seeds,
+        0..6
+    );
+    assert_eq!(protocol.clone().quick().common.calibration_seeds, 0..6);
+    // From the command line too: held-out arms on calibration seeds are refused, a
+    // singles sweep (calibration's own kind of measurement) is not.
+    let axes = || vec!["dynamics.actuator_gain=0.98".parse().unwrap()];
+    let sweep = |mode, seeds| crate::sweep::Sweep::new(protocol.clone(), axes(), mode, seeds, None);
+    let err = crate::error_chain(&sweep(crate::sweep::SweepMode::Arms, 5..7).unwrap_err());
+    assert!(
+        err.contains("--seeds") && err.contains("calibration seeds 0..6"),
+        "{err}"
+    );
+    assert!(sweep(crate::sweep::SweepMode::Arms, 6..8).is_ok());
+    assert!(sweep(crate::sweep::SweepMode::Singles, 0..2).is_ok());
+}
+
+/// Every committed summary is recomputed, to the byte, from its seed files alone; and a
+/// run whose seeds keep their episodes reports the episode-level intervals, the paired
+/// differences and both decisions.
+#[test]
+fn committed_summaries_are_recomputed_from_their_seed_files_alone() {
+    let results = Path::new(env!("CARGO_MANIFEST_DIR")).join("../results");
+    let mut checked = 0;
+    for protocol in load_all(&shipped("")).unwrap() {
+        let dir = ResultsDir::at(&results.join(protocol.id()).join("main"));
+        let Ok(config) = std::fs::read_to_string(dir.path().join("config.toml")) else {
+            continue;
+        };
+        if config != resolved_config(&protocol).unwrap() {
+            continue; // awaiting its rerun (the revision test reports it)
+        }
+        let seeds: Vec<SeedResult> = protocol
+            .seeds()
+            .iter()
+            .map(|&s| dir.require_seed(s).unwrap())
+            .collect();
+        let summary = summarize(&protocol, &seeds);
+        let mut json = serde_json::to_vec_pretty(&summary).unwrap();
+        json.push(b'\n');
+        let committed = std::fs::read(dir.path().join("summary.json")).unwrap();
+        assert!(
+            json == committed,
+            "{}: summary.json differs from its seeds'",
+            protocol.id()
+        );
+        if seeds.iter().all(|s| !s.episodes.is_empty()) {
+            assert!(summary.decisions.is_some(), "{}", protocol.id());
+            assert!(!summary.paired.is_empty(), "{}", protocol.id());
+            for (arm, a) in &summary.arms {
+                let e = a.episodes.as_ref().unwrap();
+                assert_eq!(
+                    e.episodes,
+                    seeds.len() * summary.held_out.len() * protocol.common.episodes_per_mix,
+                    "{}: {arm}",
+                    protocol.id()
+                );
+                assert!(e.effective_episodes <= e.episodes);
+            }
+        }
+        checked += 1;
+    }
+    eprintln!("{checked} committed summaries recomputed");
+    assert!(checked > 0, "no committed summary was recomputed");
+}
+
+/// Every shipped config evaluates on seeds apart from its calibration seeds.
+#[test]
+fn no_shipped_config_evaluates_on_its_calibration_seeds() {
+    for p in load_all(&shipped("")).unwrap() {
+        let c = &p.common;
+        let evaluation = c.first_seed..c.first_seed + c.n_seeds as u64;
+        assert!(
+            evaluation.start >= c.calibration_seeds.end
+                || evaluation.end <= c.calibration_seeds.start,
+            "{}: {evaluation:?} meets {:?}",
+            p.id(),
+            c.calibration_seeds
+        );
+        for s in p.sweeps.iter().filter(|s| !s.singles) {
+            assert!(
+                s.seeds.start >= c.calibration_seeds.end
+                    || s.seeds.end <= c.calibration_seeds.start,
+                "{}: sweep {} on {:?}",
+                p.id(),
+                s.name,
+                s.seeds
+            );
+        }
+    }
+}
+
+#[test]
+fn every_shipped_config_loads_names_a_registered_kind_and_every_kind_has_one() {
+    let protocols = load_all(&shipped("")).unwrap();
+    assert!(!protocols.is_empty());
+    for kind in KINDS {
+        assert!(
+            protocols.iter().any(|p| p.kind().name() == kind.name()),
+            "kind {} has no config in configs/",
+            kind.name()
+        );
+    }
+    let orders: Vec<u32> = protocols.iter().map(|p| p.paper.order).collect();
+    assert!(orders.is_sorted(), "{orders:?}");
+}
+
+#[test]
+fn a_config_without_a_paper_table_loads_and_is_listed_after_the_papers() {
+    let path = shipped("push-residual.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let start = text.find("[paper]").unwrap();
+    let end = text.find("[shift]").unwrap();
+    let without = format!("{}{}", &text[..start], &text[end..]);
+    let p = Protocol::from_toml(&without, &path).unwrap();
+    assert_eq!(p.paper, PaperNumbers::not_in_paper());
+    let with = Protocol::from_toml(&text, &path).unwrap();
+    assert!(with.paper.order < p.paper.order);
+    assert_eq!(p.paper.seeds_phrase(), "not in the paper");
+    assert_eq!(with.paper.seeds_phrase(), "9 in the paper");
+    assert_eq!(
+        resolved_config(&p).unwrap(),
+        resolved_config(&with).unwrap()
+    );
+}
+
+#[test]
+fn an_unknown_kind_or_field_is_an_error_naming_it() {
+    let path = shipped("stack-residual.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let err = Protocol::from_toml(
+        &text.replace("kind = \"residual\"", "kind = \"nope\""),
+        &path,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("nope") && err.contains("residual"), "{err}");
+    let err = Protocol::from_toml(&text.replace("probe_every", "probe_everyy"), &path).unwrap_err();
+    let chain = format!("{err}: {}", std::error::Error::source(&err).unwrap());
+    assert!(
+        chain.contains("probe_everyy") && chain.contains("residual"),
+        "{chain}"
+    );
+}
+
+#[test]
+fn a_delay_as_long_as_the_episode_or_negative_is_refused_naming_the_field() {
+    let path = shipped("stack-delay.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert!(Protocol::from_toml(&text, &path).is_ok());
+    let budget = tasks::task_entry("StackCube-v1").unwrap().solver_budget;
+    for delay in [budget as i64, -1] {
+        let bad = text.replace("delay = 2", &format!("delay = {delay}"));
+        assert_ne!(bad, text);
+        let err = Protocol::from_toml(&bad, &path).unwrap_err().to_string();
+        assert!(
+            err.contains("dynamics.delay") && err.contains("stack-delay.toml"),
+            "{err}"
+        );
+    }
+    // One step short of the budget is a (useless but) valid residual ShiftSpec; the
+    // delay kind also needs its identification to reach it.
+    let long = text.replace("delay = 2", &format!("delay = {}", budget - 1));
+    let err = Protocol::from_toml(&long, &path).unwrap_err().to_string();
+    assert!(err.contains("max_delay"), "{err}");
+}
+
+#[test]
+fn declared_sweeps_are_read_and_a_bad_one_names_its_entry() {
+    let path = shipped("stack-residual.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let protocol = Protocol::from_toml(&text, &path).unwrap();
+    let gain = protocol
+        .sweeps
+        .iter()
+        .find(|s| s.name == "dynamics.actuator_gain-singles")
+        .expect("the shipped config declares the gain sweep");
+    assert!(gain.singles);
+    assert_eq!(gain.axes[0].field, "dynamics.actuator_gain");
+    assert!(gain.axes[0].values.len() >= 5);
+    assert!(!gain.seeds.is_empty());
+    // Declared sweeps do not change the protocol's own results, so they are not part
+    // of the recorded config.
+    assert!(!resolved_config(&protocol).unwrap().contains("sweeps"));
+    for (from, to, field) in [
+        ("seeds = \"0..6\"", "seeds = \"6..0\"", "sweeps[0].seeds"),
+        (
+            "\"dynamics.actuator_gain=0.9,",
+            "\"dynamics.actuator_gain=x,",
+            "sweeps[0].set",
+        ),
+    ] {
+        let bad = text.replacen(from, to, 1);
+        assert_ne!(bad, text, "{from}");
+        let err = Protocol::from_toml(&bad, &path).unwrap_err().to_string();
+        assert!(err.contains(field), "{err}");
+    }
+}
+
+#[test]
+fn the_recorded_config_does_not_depend_on_where_the_checkout_lives() {
+    let source = shipped("stack-residual.toml");
+    let text = std::fs::read_to_string(&source).unwrap();
+    let elsewhere = std::env::temp_dir()
+        .join(format!("csa-elsewhere-{}", std::process::id()))
+        .join("configs");
+    std::fs::create_dir_all(&elsewhere).unwrap();
+    let copy = elsewhere.join("stack-residual.toml");
+    std::fs::write(&copy, &text).unwrap();
+    let here = resolved_config(&Protocol::load(&source).unwrap()).unwrap();
+    let there = resolved_config(&Protocol::load(&copy).unwrap()).unwrap();
+    std::fs::remove_dir_all(elsewhere.parent().unwrap()).unwrap();
+    assert_eq!(here, there);
+    assert!(here.starts_with("# resolved from stack-residual.toml"));
+    assert!(
+        here.lines()
+            .next()
+            .unwrap()
+            .ends_with(&format!("method revision {METHOD_REVISION}"))
+    );
+    // The recorded config reads back as the same protocol.
+    let body = here.split_once('\n').unwrap().1;
+    let reread: toml::Table = toml::from_str(body).unwrap();
+    assert_eq!(reread["kind"].as_str(), Some("residual"));
+    assert!(reread.contains_key("residual") && reread.contains_key("shift"));
+}
+
+/// Committed results resume only if they were written from the same config at the same
+/// method revision. A config edit without a rerun shows here; an older revision means
+/// the results await their rerun (`cargo xtask reproduce --fresh`).
+#[test]
+fn committed_results_are_from_this_config_or_an_older_revision() {
+    for protocol in load_all(&shipped("")).unwrap() {
+        let committed = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../results")
+            .join(protocol.id())
+            .join("main/config.toml");
+        let Ok(text) = std::fs::read_to_string(&committed) else {
+            eprintln!("{}: no committed results", protocol.id());
+            continue;
+        };
+        let first = text.lines().next().unwrap_or("");
+        let number = |label: &str| -> Option<u32> {
+            let (_, rest) = first.split_once(label)?;
+            rest.split(',').next()?.trim().parse().ok()
+        };
+        let revision =
+            number("method revision ").expect("the first line names the method revision");
+        let vision = number("vision revision ").unwrap_or(1);
+        assert!(revision <= METHOD_REVISION, "{}", committed.display());
+        let current_vision =
+            protocol.kind().sensing(&protocol).is_none() || vision == VISION_REVISION;
+        if revision == METHOD_REVISION && current_vision {
+            assert_eq!(
+                text,
+                resolved_config(&protocol).unwrap(),
+                "{} was written from another config; rerun `cargo xtask reproduce \
+                 --protocol {} --fresh`",
+                committed.display(),
+                protocol.id()
+            );
+        } else {
+            eprintln!(
+                "{}: committed results are method revision {revision} (vision {vision}), \
+                 this code is {METHOD_REVISION} (vision {VISION_REVISION}); rerun `cargo \
+                 xtask reproduce --fresh`",
+                protocol.id()
+            );
+        }
+    }
+}
