@@ -328,10 +328,12 @@ fn report_times(
 /// each table printed and written to `target/profile/<protocol>.md`.
 fn profile(root: &Path, args: &ProfileArgs) -> Result<()> {
     let csa = if args.quick {
-        // The test suite's build of the binary: `cargo test --workspace` builds it for csa's
-        // tests with the workspace's features, which `--workspace` keeps (`-p csa` alone
-        // would resolve other features and rebuild half the graph).
-        cargo(&["build", "--quiet", "--workspace", "--bins"])?;
+        // The test suite's build of the binary, asked for the way the suite asks (a no-op
+        // after it): `cargo test --workspace` builds it for csa's tests with the features the
+        // dev-dependencies add. `cargo build --workspace --bins` leaves those out, so it
+        // resolved other features and rebuilt candle and csa-core: about three of a clean
+        // CI run's 15.5 minutes (`bash .ci/run`, clean clone, 2 cores).
+        cargo(&["test", "--quiet", "--workspace", "--no-run"])?;
         root.join("target/debug/csa")
     } else {
         cargo(&["build", "--release", "-p", "csa"])?;
