@@ -301,6 +301,13 @@ impl<K: Kind> ProtocolKind for Registered<K> {
         })
     }
     fn validate(&self, protocol: &Protocol) -> Result<(), EvalError> {
+        // Every kind sees the objects through a sensor image of the perception size (the
+        // state kinds project their centres into it, the vision kinds render it): a shift as
+        // wide as the image moves every object out of it, whatever the kind.
+        let size = tasks::shift::PERCEPTION_SIZE;
+        protocol.spec.check_image_size(size, size).map_err(|e| {
+            protocol.bad(&format!("shift.{}", e.field().unwrap_or("")), e.to_string())
+        })?;
         self.0.validate(protocol, self.config(protocol))
     }
     fn arms(&self) -> &'static [ArmKind] {

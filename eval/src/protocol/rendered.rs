@@ -32,14 +32,10 @@ pub const SOURCE_LOCALIZATION: &str = "localization_error_cm_source";
 pub const SOURCE_SUCCESS: &str = "source_success";
 
 /// The rules of a kind that perceives from renders: the residual probes' (their table is
-/// `table`), and an observation shift smaller than the sensor image.
+/// `table`); the observation shift's bound, smaller than the sensor image, is every kind's
+/// (`ProtocolKind::validate`).
 pub(super) fn validate_rendered(protocol: &Protocol, table: &str) -> Result<(), EvalError> {
-    validate_probes(protocol, table)?;
-    let size = tasks::shift::PERCEPTION_SIZE;
-    protocol
-        .spec
-        .check_image_size(size, size)
-        .map_err(|e| protocol.bad(&format!("shift.{}", e.field().unwrap_or("")), e.to_string()))
+    validate_probes(protocol, table)
 }
 
 /// Zero shot and own inverse of each single, perceiving through `sensing`.

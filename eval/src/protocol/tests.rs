@@ -70,6 +70,32 @@ fn evaluation_seeds_overlapping_calibration_seeds_or_no_calibration_seeds_are_re
     assert!(sweep(crate::sweep::SweepMode::Singles, 0..2).is_ok());
 }
 
+/// A pixel shift as wide as the sensor image is refused by name in every kind: the state
+/// kinds project the objects' centres into that image as the vision kinds render it (before,
+/// a state protocol took `dx = 5000` and reported GO); a sweep cell is held to it too.
+#[test]
+fn a_pixel_shift_as_wide_as_the_image_is_refused_in_every_kind() {
+    for name in ["stack-residual.toml", "stack-delay.toml", "bc-thin.toml", "stack-vision.toml"] {
+        let path = shipped(name);
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.contains("dx = 6.0"), "{name}");
+        let bad = text.replace("dx = 6.0", "dx = 5000.0");
+        let err = crate::error_chain(&Protocol::from_toml(&bad, &path).unwrap_err());
+        assert!(
+            err.contains(name) && err.contains("shift.observation.pixel.dx") && err.contains("128"),
+            "{name}: {err}"
+        );
+    }
+    let path = shipped("stack-residual.toml");
+    let protocol = Protocol::load(&path).unwrap();
+    let axes = vec!["observation.pixel.dx=6,128".parse().unwrap()];
+    let err = crate::error_chain(
+        &crate::sweep::Sweep::new(protocol, axes, crate::sweep::SweepMode::Singles, 0..1, None)
+            .unwrap_err(),
+    );
+    assert!(err.contains("observation.pixel.dx"), "{err}");
+}
+
 /// Every committed summary is recomputed, to the byte, from its seed files alone; and a
 /// run whose seeds keep their episodes reports the episode-level intervals, the paired
 /// differences and both decisions.
