@@ -137,15 +137,7 @@ impl Kind for Bc {
         let (mut fitted, source) = fitted(protocol, c, seed)?;
         let mut result = fitted.seed_result(protocol, seed)?;
         record_policy(&mut result, &source);
-        for &mask in mixes {
-            fitted.run_mix(
-                protocol,
-                seed,
-                mask,
-                &mut result,
-                &mut |_, _| Ok(Vec::new()),
-            )?;
-        }
+        fitted.run_mixes(protocol, seed, mixes, &mut result)?;
         Ok(result)
     }
 

@@ -317,6 +317,20 @@ impl Fitted {
         Ok(())
     }
 
+    /// Every residual arm on each held-out mix of `mixes`, with no arms of the kind's own.
+    pub(super) fn run_mixes(
+        &mut self,
+        protocol: &Protocol,
+        seed: u64,
+        mixes: &[Mask],
+        result: &mut SeedResult,
+    ) -> Result<(), EvalError> {
+        for &mask in mixes {
+            self.run_mix(protocol, seed, mask, result, &mut |_, _| Ok(Vec::new()))?;
+        }
+        Ok(())
+    }
+
     /// Every residual arm on the held-out mix `mask`, then the kind's `more` arms on the same
     /// deployment and episodes, recorded into `result`.
     pub(super) fn run_mix(
@@ -582,15 +596,7 @@ pub(super) fn residual_seed(
 ) -> Result<SeedResult, EvalError> {
     let mut fitted = Fitted::new(protocol, seed)?;
     let mut result = fitted.seed_result(protocol, seed)?;
-    for &mask in mixes {
-        fitted.run_mix(
-            protocol,
-            seed,
-            mask,
-            &mut result,
-            &mut |_, _| Ok(Vec::new()),
-        )?;
-    }
+    fitted.run_mixes(protocol, seed, mixes, &mut result)?;
     Ok(result)
 }
 
