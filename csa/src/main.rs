@@ -139,12 +139,15 @@ fn main() -> ExitCode {
         Command::Unit(args) => unit::run(args),
         Command::Merge(args) => merge::run(args),
     };
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
+    let code = match result {
+        Ok(()) => 0,
         Err(e) => {
             // The cause chain on one line, without anyhow's backtrace.
             eprintln!("error: {e:#}");
-            ExitCode::FAILURE
+            1
         }
-    }
+    };
+    // Every result is written by now: leave without the renderer libraries' exit-time
+    // teardown, which has aborted finished vision runs (see the function).
+    eval::exit_without_teardown(code)
 }

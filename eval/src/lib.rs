@@ -25,3 +25,5 @@ pub mod summary;
 pub mod sweep;
 
 pub use error::{EvalError, error_chain};
+/// How a binary that rendered ends once its work is written (see the function).
+pub use mujoco::exit_without_teardown;

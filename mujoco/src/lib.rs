@@ -39,5 +39,5 @@ pub use model::{CameraIntrinsics, Model, SolverOptions};
 pub use render::{
     Frame, MISSING_DEPTH, RenderOptions, Renderer, SENSOR_TESSELLATION, Tessellation,
 };
-pub use runtime::{raise_error_for_test, version};
+pub use runtime::{exit_without_teardown, raise_error_for_test, version};
 pub use snapshot::Snapshot;

@@ -78,3 +78,24 @@ pub fn raise_error_for_test(message: &str) -> MjError {
         },
     }
 }
+
+unsafe extern "C" {
+    /// POSIX `_exit`: ends the process without running `atexit` handlers or static
+    /// destructors.
+    fn _exit(status: std::ffi::c_int) -> !;
+}
+
+/// Ends the process with `code` once standard output and error are flushed, without the C
+/// libraries' exit-time teardown. Mesa's software renderer (and the LLVM it links) tear down
+/// their own state at exit, and after vision runs that teardown has aborted the process
+/// (`corrupted size vs. prev_size in fastbins`, exit 134) once every result was already
+/// written; a binary that has finished its work calls this instead of returning from `main`.
+/// Files closed or flushed before the call are on disk; nothing else of Rust's is torn down.
+pub fn exit_without_teardown(code: i32) -> ! {
+    use std::io::Write as _;
+    let _ = std::io::stdout().flush();
+    let _ = std::io::stderr().flush();
+    // SAFETY: `_exit` takes any status and never returns; everything the caller wrote
+    // through Rust is flushed above, and the kernel closes the process's files.
+    unsafe { _exit(code) }
+}
