@@ -75,7 +75,12 @@ fn evaluation_seeds_overlapping_calibration_seeds_or_no_calibration_seeds_are_re
 /// a state protocol took `dx = 5000` and reported GO); a sweep cell is held to it too.
 #[test]
 fn a_pixel_shift_as_wide_as_the_image_is_refused_in_every_kind() {
-    for name in ["stack-residual.toml", "stack-delay.toml", "bc-thin.toml", "stack-vision.toml"] {
+    for name in [
+        "stack-residual.toml",
+        "stack-delay.toml",
+        "bc-thin.toml",
+        "stack-vision.toml",
+    ] {
         let path = shipped(name);
         let text = std::fs::read_to_string(&path).unwrap();
         assert!(text.contains("dx = 6.0"), "{name}");
