@@ -85,7 +85,6 @@ mod one_factor_first {
             KindDoc {
                 file: "CSA_ONE_FACTOR_FIRST.md",
                 template: "# One factor first\n\n{{@at_a_glance}}{{@protocols}}",
-                parts: Vec::new(),
             }
         }
 

@@ -294,6 +294,17 @@ fn paired_difference(
 }
 
 impl Summary {
+    /// The highest mean success among `arms` that this summary has, and which arm (the first
+    /// of equal ones).
+    pub fn best_of(&self, arms: &[ArmKind]) -> Option<(ArmKind, f64)> {
+        arms.iter()
+            .filter_map(|a| self.arms.get(a).map(|s| (*a, s.success_mean)))
+            .fold(None, |best, (a, v)| match best {
+                Some((_, b)) if b >= v => best,
+                _ => Some((a, v)),
+            })
+    }
+
     /// The two decisions as a table cell: the paper's (means) / on intervals; the paper's
     /// alone for records from before the evaluation revision.
     pub fn decisions_cell(&self) -> String {

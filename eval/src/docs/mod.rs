@@ -25,7 +25,7 @@ pub fn write_docs(
     docs_dir: &Path,
 ) -> Result<Vec<PathBuf>, EvalError> {
     // Kinds may share a document (the BC kinds): protocols are grouped by the file, and the
-    // first protocol's kind writes the preamble and the overview.
+    // first protocol's kind gives the template, its parts and the overview.
     let mut by_kind: BTreeMap<&'static str, Vec<Protocol>> = BTreeMap::new();
     for p in protocol::registry::load_all(configs_dir)? {
         by_kind.entry(p.kind().doc().file).or_default().push(p);
@@ -63,8 +63,8 @@ pub fn write_docs(
             sections += &sweeps_section(results_root, p)?;
         }
         let out = docs_dir.join(doc.file);
-        let mut parts = doc.parts;
-        parts.push(("overview", overview));
+        let baselines = kind.decision().method().1;
+        let mut parts = vec![("baselines", arm_list(baselines)), ("overview", overview)];
         parts.push(("at_a_glance", glance));
         parts.push(("protocols", sections));
         parts.extend(shared_parts());
@@ -102,8 +102,8 @@ fn at_a_glance(
          `{m}` (paper) | decision (ours): paper's / on intervals |\n|---|---|---|---|---|---|\n",
         m = method.key(),
     );
+    let fmt_opt = |x: Option<f64>| x.map_or("—".to_string(), |v| format!("{v:.2}"));
     for (p, summary) in protocols {
-        let fmt_opt = |x: Option<f64>| x.map_or("—".to_string(), |v| format!("{v:.2}"));
         let paper = fmt_opt(p.paper.arms.get(&method).copied());
         let Some(s) = summary else {
             let _ = writeln!(out, "| {} | not run | | | {paper} | |", p.id());
@@ -116,13 +116,8 @@ fn at_a_glance(
             )
         });
         let oracle = fmt_opt(s.arms.get(&ArmKind::OracleMixed).map(|a| a.success_mean));
-        let best = baselines
-            .iter()
-            .filter_map(|a| s.arms.get(a).map(|stats| (*a, stats.success_mean)))
-            .fold(None, |best: Option<(ArmKind, f64)>, (a, v)| match best {
-                Some((_, b)) if b >= v => best,
-                _ => Some((a, v)),
-            })
+        let best = s
+            .best_of(baselines)
             .map_or("—".into(), |(arm, v)| format!("{v:.2} (`{}`)", arm.key()));
         let _ = writeln!(
             out,
@@ -162,11 +157,7 @@ fn shared_parts() -> Vec<(&'static str, String)> {
         ),
         (
             "non_compositional",
-            crate::rules::NON_COMPOSITIONAL
-                .iter()
-                .map(|a| format!("`{}`", a.key()))
-                .collect::<Vec<_>>()
-                .join(", "),
+            arm_list(&crate::rules::NON_COMPOSITIONAL),
         ),
         (
             "max_zero_shot",
@@ -177,6 +168,14 @@ fn shared_parts() -> Vec<(&'static str, String)> {
             format!("{:.2}", crate::rules::CALIBRATION_MIN_OWN_INVERSE),
         ),
     ]
+}
+
+/// Arms as a document lists them: `zero_shot`, `best_single`, ...
+fn arm_list(arms: &[ArmKind]) -> String {
+    arms.iter()
+        .map(|a| format!("`{}`", a.key()))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// How every document's numbers were measured: seeds, intervals, the two decisions.

@@ -41,7 +41,7 @@ pub(super) fn fill_parts(
             let after = &rest[start + 3..];
             let end = after.find("}}").ok_or_else(|| EvalError::DocPart {
                 doc: doc.to_path_buf(),
-                part: after[..after.len().min(40)].to_string(),
+                part: opening(after),
                 reason: "no closing `}}`".into(),
             })?;
             let name = &after[..end];
@@ -55,6 +55,13 @@ pub(super) fn fill_parts(
         }
         out.push_str(rest);
         text = out;
+    }
+    if let Some(at) = text.find("{{@") {
+        return Err(EvalError::DocPart {
+            doc: doc.to_path_buf(),
+            part: opening(&text[at + 3..]),
+            reason: "parts placed inside parts more than four deep".into(),
+        });
     }
     let mut unmarked = String::with_capacity(text.len());
     for line in text.split_inclusive('\n') {
@@ -70,6 +77,11 @@ pub(super) fn fill_parts(
         text = text.replace("\n\n\n", "\n\n");
     }
     Ok(text)
+}
+
+/// What follows an unclosed `{{`, for its error: the first 40 characters.
+fn opening(after: &str) -> String {
+    after.chars().take(40).collect()
 }
 
 /// The numbers a template types where a measurement's placeholder belongs, each with its line:
@@ -163,18 +175,16 @@ pub fn typed_numbers(template: &str) -> Vec<(usize, String)> {
 
 /// The prose's measured numbers filled in from the results: each `{{SOURCE:PATH}}` (or
 /// `{{SOURCE:PATH:DIGITS}}`, default 2 decimals, `+2` for a sign, `e` scientific) in a
-/// document's text becomes the number at the dotted `PATH` (object keys, an array's index:
-/// `arms.compose.ci95_bootstrap.0`, or an array's `min` or `max`) of the result file `SOURCE`
-/// names ([`source_file`]), so a
-/// rerun that moves a number moves the prose with it. A placeholder that names no number is an
-/// error naming the document and itself.
+/// document's text becomes the number at the dotted `PATH` ([`number_at`]) of the result
+/// file `SOURCE` names ([`source_file`]), so a rerun that moves a number moves the prose with
+/// it. A placeholder that names no number is an error naming the document and itself.
 pub(super) fn fill_measured(
     text: &str,
     results_root: &Path,
     configs_dir: &Path,
     doc: &Path,
 ) -> Result<String, EvalError> {
-    let mut summaries = BTreeMap::new();
+    let mut files = BTreeMap::new();
     let mut out = String::with_capacity(text.len());
     let mut rest = text;
     while let Some(start) = rest.find("{{") {
@@ -187,9 +197,9 @@ pub(super) fn fill_measured(
         };
         let end = after
             .find("}}")
-            .ok_or_else(|| fail(&after[..after.len().min(40)], "no closing `}}`".into()))?;
+            .ok_or_else(|| fail(&opening(after), "no closing `}}`".into()))?;
         let placeholder = &after[..end];
-        let number = measured_number(placeholder, results_root, configs_dir, &mut summaries)
+        let number = measured_number(placeholder, results_root, configs_dir, &mut files)
             .map_err(|reason| fail(placeholder, reason))?;
         out.push_str(&number);
         rest = &after[end + 2..];
@@ -219,12 +229,12 @@ fn source_file(results_root: &Path, configs_dir: &Path, source: &str) -> Result<
     })
 }
 
-/// One placeholder's number, formatted; `summaries` keeps each file read once.
+/// One placeholder's number, formatted; `files` keeps each file read once.
 fn measured_number(
     placeholder: &str,
     results_root: &Path,
     configs_dir: &Path,
-    summaries: &mut BTreeMap<String, serde_json::Value>,
+    files: &mut BTreeMap<String, serde_json::Value>,
 ) -> Result<String, String> {
     // `paper:0.35`, a number the paper states that no `[paper]` table holds, and `fact:2.5`,
     // a property of a model, scene or setting (a radius, a mass): quoted as they are, and
@@ -254,7 +264,7 @@ fn measured_number(
         format!("{format:?} is not a count of decimals (`2`, `+2` for a sign, `e` for 1e-4)")
     })?;
     let file = source_file(results_root, configs_dir, id)?;
-    if !summaries.contains_key(id) {
+    if !files.contains_key(id) {
         let text =
             std::fs::read_to_string(&file).map_err(|e| format!("{}: {e}", file.display()))?;
         let value = if file.extension().is_some_and(|e| e == "toml") {
@@ -263,9 +273,9 @@ fn measured_number(
             serde_json::from_str(&text)
                 .map_err(|e| format!("{}: unreadable: {e}", file.display()))?
         };
-        summaries.insert(id.to_string(), value);
+        files.insert(id.to_string(), value);
     }
-    let mut value = &summaries[id];
+    let mut value = &files[id];
     if id.ends_with("/paper") {
         value = value
             .get("paper")
@@ -422,6 +432,8 @@ mod tests {
             ),
             ("{{p}}", "expected SOURCE:PATH"),
             ("{{p:arms", "no closing"),
+            // Cut at 40 characters, not bytes: a multi-byte character there is whole.
+            ("{{p::×××××××××××××××××××××××××××××", "no closing"),
         ] {
             let err = fill_measured(bad, &root, &root, doc)
                 .unwrap_err()

@@ -26,7 +26,7 @@ use super::config::ResidualConfig;
 use super::doc_parts::{arm_table, calibration_part};
 pub use super::extras::SOURCE_SUCCESS;
 use super::maintrack::{MAINTRACK_DOC, TEMPLATE, overview};
-use super::pipeline::{Fitted, Perceive};
+use super::pipeline::{Fitted, Perceive, RESIDUAL_ARMS};
 use super::probes::validate_probes;
 use super::rendered::validate_rendered;
 use super::{Kind, KindDoc, KindSettings, Protocol};
@@ -67,16 +67,6 @@ impl KindSettings for BcConfig {
         self.policy.quick();
     }
 }
-
-/// The residual arms, each around the policy.
-const ARMS: [ArmKind; 6] = [
-    ArmKind::ZeroShot,
-    ArmKind::BestSingle,
-    ArmKind::ParamAverage,
-    ArmKind::Compose,
-    ArmKind::ComposeFewshot,
-    ArmKind::OracleMixed,
-];
 
 fn perceive(c: &BcConfig) -> Perceive {
     match &c.sensing {
@@ -124,7 +114,8 @@ impl Kind for Bc {
     }
 
     fn arms(&self) -> &'static [ArmKind] {
-        &ARMS
+        // The residual arms, each around the policy.
+        &RESIDUAL_ARMS
     }
 
     fn run_seed(
@@ -155,7 +146,6 @@ impl Kind for Bc {
         KindDoc {
             file: MAINTRACK_DOC,
             template: TEMPLATE,
-            parts: Vec::new(),
         }
     }
 

@@ -269,7 +269,6 @@ impl Kind for BcAdapt {
         KindDoc {
             file: MAINTRACK_DOC,
             template: super::maintrack::TEMPLATE,
-            parts: Vec::new(),
         }
     }
 

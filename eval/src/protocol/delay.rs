@@ -198,7 +198,6 @@ impl Kind for Delay {
         KindDoc {
             file: "CSA_ORDERED_COMPOSE.md",
             template: include_str!("../../../docs/src/CSA_ORDERED_COMPOSE.md"),
-            parts: Vec::new(),
         }
     }
 

@@ -223,13 +223,7 @@ pub(super) fn arm_table(summary: &Summary, protocol: &Protocol) -> String {
 
 /// The best non-compositional arm's mean success, and which arm.
 pub(super) fn best_non_compositional(summary: &Summary) -> Option<(ArmKind, f64)> {
-    crate::rules::NON_COMPOSITIONAL
-        .iter()
-        .filter_map(|a| summary.arms.get(a).map(|s| (*a, s.success_mean)))
-        .fold(None, |best, (a, v)| match best {
-            Some((_, b)) if b >= v => best,
-            _ => Some((a, v)),
-        })
+    summary.best_of(&crate::rules::NON_COMPOSITIONAL)
 }
 
 /// A per-seed extra's mean and its text with the 95% bootstrap interval.

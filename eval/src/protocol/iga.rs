@@ -36,7 +36,7 @@ use super::probes::validate_probes;
 use super::streams::{Purpose, rng};
 use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
-use crate::rules::{DecisionRule, FIXED, GateVsOracle, SinglesTable};
+use crate::rules::{DecisionRule, GateVsOracle, SinglesTable};
 use crate::summary::{SeedResult, Summary};
 
 /// The IGA kind.
@@ -305,7 +305,6 @@ impl Kind for Iga {
         KindDoc {
             file: "CSA_IGA.md",
             template: include_str!("../../../docs/src/CSA_IGA.md"),
-            parts: vec![("fixed_arms", FIXED.map(ArmKind::key).join(", "))],
         }
     }
 

@@ -128,7 +128,6 @@ impl Kind for L1 {
         KindDoc {
             file: "CSA_PICKCUBE_L1_FROZEN.md",
             template: include_str!("../../../docs/src/CSA_PICKCUBE_L1_FROZEN.md"),
-            parts: Vec::new(),
         }
     }
 

@@ -359,7 +359,7 @@ impl<K: Kind> ProtocolKind for Registered<K> {
 /// protocol: the judged arm, the oracle, the best baseline, both decisions), `{{@protocols}}` (one section per
 /// protocol: its tables, calibration record and sweeps), `{{@evaluation}}` (how the numbers
 /// were measured), the decision rule's thresholds (`{{@max_gap_pp}}`, `{{@min_gain_pp}}`,
-/// `{{@max_commutative}}`) and the kind's own `parts`. Measured numbers in its prose are
+/// `{{@max_commutative}}`) and the baselines it names (`{{@baselines}}`). Measured numbers in its prose are
 /// `{{SOURCE:PATH}}` placeholders (see `crate::docs`); numbers quoted from runs that left no
 /// result file (earlier revisions, calibration experiments) sit between `{{#quoted}}` and
 /// `{{/quoted}}`; a test fails on a number typed anywhere else.
@@ -367,8 +367,6 @@ impl<K: Kind> ProtocolKind for Registered<K> {
 pub struct KindDoc {
     pub file: &'static str,
     pub template: &'static str,
-    /// Named text only this kind supplies (`{{@NAME}}`).
-    pub parts: Vec<(&'static str, String)>,
 }
 
 /// A config read from a file and validated ([`Protocol::load`], in [`registry`]). The

@@ -108,7 +108,6 @@ impl Kind for Peg {
         KindDoc {
             file: super::maintrack::MAINTRACK_DOC,
             template: super::maintrack::TEMPLATE,
-            parts: Vec::new(),
         }
     }
 

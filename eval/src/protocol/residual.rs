@@ -64,7 +64,6 @@ impl Kind for Residual {
         KindDoc {
             file: "CSA_RESIDUAL.md",
             template: include_str!("../../../docs/src/CSA_RESIDUAL.md"),
-            parts: Vec::new(),
         }
     }
 

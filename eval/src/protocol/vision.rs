@@ -98,7 +98,6 @@ impl Kind for Vision {
         KindDoc {
             file: "CSA_VISION.md",
             template: include_str!("../../../docs/src/CSA_VISION.md"),
-            parts: Vec::new(),
         }
     }
 
