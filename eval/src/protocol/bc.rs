@@ -28,7 +28,6 @@ pub use super::extras::SOURCE_SUCCESS;
 use super::maintrack::{MAINTRACK_DOC, TEMPLATE, overview};
 use super::pipeline::{Fitted, Perceive, RESIDUAL_ARMS};
 use super::probes::validate_probes;
-use super::rendered::validate_rendered;
 use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
 use crate::perception::Sensing;
@@ -93,15 +92,12 @@ impl Kind for Bc {
     type Config = BcConfig;
 
     fn validate(&self, protocol: &Protocol, c: &BcConfig) -> Result<(), EvalError> {
-        match &c.sensing {
-            Some(sensing) => {
-                validate_rendered(protocol, "bc.residual")?;
-                let scene = protocol.load_scene()?;
-                sensing
-                    .check(&scene)
-                    .map_err(|reason| protocol.bad("bc.sensing", reason))?;
-            }
-            None => validate_probes(protocol, "bc.residual")?,
+        validate_probes(protocol, "bc.residual")?;
+        if let Some(sensing) = &c.sensing {
+            let scene = protocol.load_scene()?;
+            sensing
+                .check(&scene)
+                .map_err(|reason| protocol.bad("bc.sensing", reason))?;
         }
         c.policy.validate(protocol, "bc.policy")
     }

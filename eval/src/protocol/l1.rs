@@ -21,9 +21,9 @@ use super::config::ResidualConfig;
 use super::doc_parts::best_non_compositional;
 use super::doc_parts::{arm_table, calibration_part, decision_text, interval_text};
 use super::extras::{goal_key, localization_kept_key, localization_key, localized_from_key};
+use super::probes::validate_probes;
 use super::rendered::{
     ARMS, OBS_FIT_ERROR, SOURCE_LOCALIZATION, SOURCE_SUCCESS, run_seed_sensing, singles_sensing,
-    validate_rendered,
 };
 use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
@@ -77,7 +77,7 @@ impl Kind for L1 {
     type Config = L1Config;
 
     fn validate(&self, protocol: &Protocol, c: &L1Config) -> Result<(), EvalError> {
-        validate_rendered(protocol, "l1.residual")?;
+        validate_probes(protocol, "l1.residual")?;
         let scene = protocol.load_scene()?;
         c.sensing
             .check(&scene)

@@ -1,5 +1,4 @@
-//! One seed of a protocol that perceives from rendered frames (the vision and L1 kinds, and
-//! the rules BC's vision configs share): the residual fits with the observation single fitted
+//! One seed of a protocol that perceives from rendered frames (the vision and L1 kinds): the residual fits with the observation single fitted
 //! on renders, the source's success and localization from vision, then every residual arm
 //! and `vision_oracle_obs` on each held-out mix.
 
@@ -8,7 +7,6 @@ use csa_core::{ArmKind, Correction, Factor, Mask, arms};
 use super::Protocol;
 use super::extras::perception_extras;
 use super::pipeline::{Fitted, Perceive};
-use super::probes::validate_probes;
 use crate::EvalError;
 use crate::perception::Sensing;
 use crate::rules::SinglesTable;
@@ -30,13 +28,6 @@ pub const ARMS: [ArmKind; 7] = [
 pub const OBS_FIT_ERROR: &str = "obs_fit_error_px";
 pub const SOURCE_LOCALIZATION: &str = "localization_error_cm_source";
 pub const SOURCE_SUCCESS: &str = "source_success";
-
-/// The rules of a kind that perceives from renders: the residual probes' (their table is
-/// `table`); the observation shift's bound, smaller than the sensor image, is every kind's
-/// (`ProtocolKind::validate`).
-pub(super) fn validate_rendered(protocol: &Protocol, table: &str) -> Result<(), EvalError> {
-    validate_probes(protocol, table)
-}
 
 /// Zero shot and own inverse of each single, perceiving through `sensing`.
 pub(super) fn singles_sensing(

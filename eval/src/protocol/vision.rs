@@ -15,9 +15,9 @@ use serde::{Deserialize, Serialize};
 use super::config::ResidualConfig;
 use super::doc_parts::{arm_table, calibration_part, decision_text, interval_text};
 use super::extras::{localization_kept_key, localization_key};
+use super::probes::validate_probes;
 use super::rendered::{
     ARMS, OBS_FIT_ERROR, SOURCE_LOCALIZATION, SOURCE_SUCCESS, run_seed_sensing, singles_sensing,
-    validate_rendered,
 };
 use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
@@ -60,7 +60,7 @@ impl Kind for Vision {
     type Config = VisionConfig;
 
     fn validate(&self, protocol: &Protocol, _: &VisionConfig) -> Result<(), EvalError> {
-        validate_rendered(protocol, "vision.residual")
+        validate_probes(protocol, "vision.residual")
     }
 
     fn sensing(&self, _: &Protocol, _: &VisionConfig) -> Option<Sensing> {
