@@ -15,6 +15,7 @@
 //! csa status    RUN_DIR [--json]
 //! csa list      [--configs configs]
 //! csa conformance [--reference tests/data/maniskill_pickcube_response.json] [--json]
+//! csa replay    --maniskill FILE.h5 [--json]
 //! ```
 //!
 //! `--seeds` is always a set of seeds (a half-open range `A..B` or a comma list); a count of
@@ -42,7 +43,8 @@ use clap::{Parser, Subcommand};
 use tracing_subscriber::EnvFilter;
 
 use commands::{
-    calibrate, conformance, docs, list, merge, profile, rollout, run, solve, status, sweep, unit,
+    calibrate, conformance, docs, list, merge, profile, replay, rollout, run, solve, status, sweep,
+    unit,
 };
 
 #[derive(Debug, Parser)]
@@ -98,6 +100,11 @@ enum Command {
     Docs(docs::DocsArgs),
     /// Replay recorded ManiSkill responses and report how far our robot ends up, per mode.
     Conformance(conformance::ConformanceArgs),
+    /// Replay ManiSkill's recorded episodes (trajectory.h5) open loop and report the gap.
+    #[command(
+        after_help = "Example:\n  csa replay --maniskill ../shared/reference/maniskill_demos/PickCube-v1/trajectory.h5"
+    )]
+    Replay(replay::ReplayArgs),
     /// List the protocols (one per config, in the paper's order): id, kind, config file,
     /// and how many sweeps it declares, tab-separated.
     List(list::ListArgs),
@@ -132,6 +139,7 @@ fn main() -> ExitCode {
         Command::Calibrate(args) => calibrate::run(args),
         Command::Sweep(args) => sweep::run(args),
         Command::Conformance(args) => conformance::run(args),
+        Command::Replay(args) => replay::run(args),
         Command::Docs(args) => docs::run(args),
         Command::Profile(args) => profile::run(args),
         Command::List(args) => list::run(args),

@@ -17,7 +17,9 @@
 //!   counter-clockwise about that axis. ManiSkill multiplies by its `rot_lower = −0.1` and so
 //!   turns the opposite way (mani-skill/ManiSkill#1469), and reads the three numbers as XYZ
 //!   Euler angles (#1138); for steps of at most 0.1 rad the Euler/rotation-vector difference is
-//!   second order.
+//!   second order. [`RotationConvention::ManiSkill`] (set with
+//!   [`Controller::with_rotation_convention`]) takes ManiSkill's sign, for its recorded
+//!   actions and policies; ours is the default.
 //! - the reference is the *current* TCP pose (ManiSkill's `use_target = False`); IK is damped
 //!   least squares from the current joints, and if it does not converge the arm target stays
 //!   at the current joints, as in ManiSkill.
@@ -125,6 +127,18 @@ pub fn ee_delta(action: &[f64]) -> (Vector3<f64>, Vector3<f64>) {
     (dp, r * EE_ROT_LIMIT)
 }
 
+/// Which way a positive `pd_ee_delta_pose` rotation entry turns the TCP.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum RotationConvention {
+    /// Counter-clockwise about its axis (the right-hand rule): ours, the default.
+    #[default]
+    CounterClockwise,
+    /// ManiSkill 3's: the rotation is scaled by `rot_lower = −0.1`, so a positive entry
+    /// turns clockwise (mani-skill/ManiSkill#1469). Only the sign; the entries are still
+    /// read as a rotation vector, not as ManiSkill's XYZ Euler angles.
+    ManiSkill,
+}
+
 /// Turns actions into joint targets.
 #[derive(Debug, Clone)]
 pub struct Controller {
@@ -132,6 +146,7 @@ pub struct Controller {
     chain: ArmChain,
     ik: IkConfig,
     ik_failures: usize,
+    rotation: RotationConvention,
 }
 
 impl Controller {
@@ -141,7 +156,18 @@ impl Controller {
             chain,
             ik: IkConfig::default(),
             ik_failures: 0,
+            rotation: RotationConvention::default(),
         }
+    }
+
+    /// The controller with `pd_ee_delta_pose` rotations read in `rotation`'s convention.
+    pub fn with_rotation_convention(mut self, rotation: RotationConvention) -> Controller {
+        self.rotation = rotation;
+        self
+    }
+
+    pub fn rotation_convention(&self) -> RotationConvention {
+        self.rotation
     }
 
     pub fn mode(&self) -> ControlMode {
@@ -193,7 +219,10 @@ impl Controller {
             }
             ControlMode::PdJointPos => arm.copy_from_slice(&action[..ARM_DOF]),
             ControlMode::PdEeDeltaPose => {
-                let (dp, dr) = ee_delta(action);
+                let (dp, mut dr) = ee_delta(action);
+                if self.rotation == RotationConvention::ManiSkill {
+                    dr = -dr;
+                }
                 let tcp = self.chain.fk(q);
                 // Root-frame axes, expressed in the world.
                 let base_rot = self.chain.base.rotation;
@@ -278,6 +307,36 @@ mod tests {
             "turned {turn:?}"
         );
         assert!((t.gripper - 0.015).abs() < 1e-15);
+    }
+
+    #[test]
+    fn maniskills_rotation_convention_turns_the_other_way_and_ours_is_the_default() {
+        let q = rest();
+        let action = [0.0, 0.0, 0.0, 0.3, -0.2, 1.0, 0.0];
+        let turn = |c: &mut Controller| {
+            let before = c.chain().fk(&q);
+            let target = c.targets(&action, &q).unwrap().arm;
+            let after = c.chain().fk(&target);
+            (after.rotation * before.rotation.inverse()).scaled_axis()
+        };
+        let mut ours = controller(ControlMode::PdEeDeltaPose);
+        assert_eq!(
+            ours.rotation_convention(),
+            RotationConvention::CounterClockwise
+        );
+        let mut maniskill = controller(ControlMode::PdEeDeltaPose)
+            .with_rotation_convention(RotationConvention::ManiSkill);
+        let (a, b) = (turn(&mut ours), turn(&mut maniskill));
+        // The same 0.1-rad-capped rotation vector, with the opposite sign: ManiSkill's
+        // `rot_lower` scaling of a (0.3, −0.2, 1.0) entry, norm 1.06 → unit → × −0.1.
+        let expected = Vector3::new(0.3, -0.2, 1.0).normalize() * 0.1;
+        assert!((a - expected).norm() < 2e-3, "ours turned {a:?}");
+        assert!((b + expected).norm() < 2e-3, "ManiSkill's turned {b:?}");
+        // The translation and the other modes are untouched.
+        let mut joint = controller(ControlMode::PdJointDeltaPos)
+            .with_rotation_convention(RotationConvention::ManiSkill);
+        let t = joint.targets(&[0.5; 8], &q).unwrap();
+        assert!((t.arm[0] - 0.05).abs() < 1e-12);
     }
 
     #[test]

@@ -57,4 +57,122 @@ pub enum TaskError {
     /// `step` was called before the first `reset`.
     #[error("step called before reset")]
     NotReset,
+
+    /// A ManiSkill trajectory file that cannot be read or does not fit the task or the
+    /// controller (boxed: it is large, and every other result carries this type).
+    #[error(transparent)]
+    Trajectory(Box<TrajectoryFileError>),
+}
+
+/// A ManiSkill trajectory file (`trajectory.h5` and its `trajectory.json`) that cannot be
+/// read, or does not fit the task or the controller: names the file, the episode (its HDF5
+/// group, `traj_<i>`) and the field, then the problem. Its source is the problem's own (the
+/// HDF5, JSON or IO error), so that a printed chain says each thing once.
+#[derive(Debug)]
+pub struct TrajectoryFileError {
+    pub file: PathBuf,
+    /// The episode's HDF5 group, when the problem is in one.
+    pub episode: Option<String>,
+    /// The dataset or group inside the episode (`env_states/actors/cube`), or the JSON key;
+    /// empty when the whole file is the problem.
+    pub field: String,
+    pub problem: TrajectoryProblem,
+}
+
+impl std::fmt::Display for TrajectoryFileError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{}{}{}: {}",
+            self.file.display(),
+            episode_label(&self.episode),
+            field_label(&self.field),
+            self.problem
+        )
+    }
+}
+
+impl std::error::Error for TrajectoryFileError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        std::error::Error::source(&self.problem)
+    }
+}
+
+impl From<TrajectoryFileError> for TaskError {
+    fn from(e: TrajectoryFileError) -> TaskError {
+        TaskError::Trajectory(Box::new(e))
+    }
+}
+
+fn field_label(field: &str) -> String {
+    if field.is_empty() {
+        String::new()
+    } else {
+        format!(", field `{field}`")
+    }
+}
+
+fn episode_label(episode: &Option<String>) -> String {
+    episode
+        .as_ref()
+        .map(|e| format!(", episode {e}"))
+        .unwrap_or_default()
+}
+
+/// What is wrong with one field of a ManiSkill trajectory file.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum TrajectoryProblem {
+    /// The file does not open as HDF5 (or its JSON as JSON).
+    #[error("not a readable HDF5 file")]
+    NotHdf5(#[source] hdf5_metno::Error),
+    /// The companion JSON file is missing or is not ManiSkill's format.
+    #[error("not ManiSkill's trajectory JSON")]
+    BadJson(#[source] serde_json::Error),
+    /// A file that cannot be read at all.
+    #[error("cannot be read")]
+    Io(#[source] std::io::Error),
+    /// The group or dataset is not there.
+    #[error("is missing")]
+    Missing,
+    /// A dataset that HDF5 cannot read as the expected type.
+    #[error("cannot be read as {expected}")]
+    Unreadable {
+        expected: &'static str,
+        #[source]
+        source: hdf5_metno::Error,
+    },
+    /// A dataset of the wrong shape.
+    #[error("has shape {actual:?}, expected {expected}")]
+    Shape {
+        expected: String,
+        actual: Vec<usize>,
+    },
+    /// The episode belongs to another task than the file's (or the one asked for).
+    #[error("belongs to another task: found {found}, but {task} has {expected}")]
+    OtherTask {
+        task: String,
+        expected: String,
+        found: String,
+    },
+    /// Actions of another width than the controller takes.
+    #[error("has {actual} entries per action, but {mode} takes {expected}")]
+    ActionWidth {
+        mode: &'static str,
+        expected: usize,
+        actual: usize,
+    },
+    /// A recorded number that is NaN or infinite.
+    #[error("entry ({row}, {column}) is not finite ({value})")]
+    NonFinite {
+        row: usize,
+        column: usize,
+        value: f64,
+    },
+    /// Two recorded values that should agree and do not.
+    #[error("is {found}, expected {expected}")]
+    Mismatch { expected: String, found: String },
+    /// A value that no task or controller here has (a control mode, a task name).
+    #[error("{value:?} is not supported here; supported: {supported}")]
+    Unsupported { value: String, supported: String },
 }

@@ -27,18 +27,26 @@
 //! - [`sensor`]: a deployment's perception camera, rendered with the observation shift applied
 //!   to its frames (RGB, depth and segmentation together), for the vision protocols.
 //!
+//! - [`reward`]: ManiSkill 3.0.1's `sparse`, `dense` and `normalized_dense` rewards of the
+//!   four tasks on a state of our simulation (the environment's own step reward stays the
+//!   success flag);
+//! - [`maniskill`]: ManiSkill's trajectory files (`trajectory.h5` + `.json`) read, and
+//!   replayed open loop from their recorded initial states, with the gap to ManiSkill's
+//!   recorded states and rewards in a typed report.
+//!
 //! What it does not do: fit or compose shift operators (`csa-core`), localize objects from
-//! images (`vision`), run protocols (`eval`). Reward shaping (ManiSkill's dense
-//! rewards) is not implemented; the sparse reward is the success flag.
+//! images (`vision`), run protocols (`eval`).
 
 pub mod controller;
 pub mod env;
 mod error;
 pub mod kinematics;
+pub mod maniskill;
 mod peg_insertion_side;
 mod pick_cube;
 mod push_cube;
 pub mod registry;
+pub mod reward;
 pub mod sensor;
 pub mod shift;
 pub mod sim;
@@ -47,9 +55,9 @@ mod stack_cube;
 pub mod state;
 pub mod task;
 
-pub use controller::{ControlMode, Controller, JointTargets};
+pub use controller::{ControlMode, Controller, JointTargets, RotationConvention};
 pub use env::{Env, EnvOptions, EpisodeResult, StepEvent, run_episode, run_episode_observed};
-pub use error::TaskError;
+pub use error::{TaskError, TrajectoryFileError, TrajectoryProblem};
 pub use mujoco::CameraProjection;
 pub use peg_insertion_side::{
     Limits, PegInsertionSide, PegSizes, PegSolver, Plan, Segment, TrajectoryError,

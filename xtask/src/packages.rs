@@ -35,6 +35,10 @@ const REQUIRED: &[(&str, &str)] = &[
     ),
     ("gcc", "the C compiler for the mujoco-sys shim"),
     (
+        "libhdf5-dev",
+        "libhdf5 1.10 for reading ManiSkill's trajectory files (hdf5-metno-sys)",
+    ),
+    (
         "fonts-dejavu-core",
         "the font that figure labels are drawn with",
     ),

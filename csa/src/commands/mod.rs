@@ -6,6 +6,7 @@ pub mod docs;
 pub mod list;
 pub mod merge;
 pub mod profile;
+pub mod replay;
 pub mod rollout;
 pub mod run;
 pub mod solve;
