@@ -13,9 +13,10 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{CsaError, Result};
+use crate::ident::actuator::AxisCurves;
 use crate::ident::appearance::Appearance;
 use crate::ident::dynamics::DynamicsModel;
-use crate::ident::policy::PolicyRemap;
+use crate::ident::policy::{InterfaceFit, PolicyInverse, PolicyRemap};
 use crate::mask::{Factor, Mask};
 
 /// Generator coordinates `θ = (θ_obs, θ_policy, θ_dyn)`.
@@ -90,6 +91,9 @@ pub struct Layout {
     pub channels: usize,
     /// Command entries the policy remap acts on.
     pub arm_dim: usize,
+    /// Knots of each arm entry's actuator curve (0: the paper's linear class alone).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub actuator_knots: usize,
     pub state_dim: usize,
     pub action_dim: usize,
 }
@@ -100,7 +104,7 @@ impl Layout {
     }
 
     fn policy_len(&self) -> usize {
-        self.arm_dim * self.arm_dim + self.arm_dim
+        self.arm_dim * self.arm_dim + self.arm_dim + self.arm_dim * self.actuator_knots
     }
 
     fn dynamics_len(&self) -> usize {
@@ -128,28 +132,54 @@ impl Layout {
     }
 }
 
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
 /// A full parameter set `M`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Params {
     pub obs: ObsParams,
     pub policy: PolicyRemap,
+    /// The actuator curves after the remap, in the policy block (none in the linear class).
+    pub actuator: AxisCurves,
     pub dynamics: DynamicsModel,
 }
 
 impl Params {
     /// The source parameters: no observation or policy shift, the fitted source model.
-    pub fn source(channels: usize, arm_dim: usize, source_dynamics: DynamicsModel) -> Params {
+    /// `actuator_knots` is 0 in the paper's linear class.
+    pub fn source(
+        channels: usize,
+        arm_dim: usize,
+        actuator_knots: usize,
+        source_dynamics: DynamicsModel,
+    ) -> Params {
         Params {
             obs: ObsParams::source(channels),
             policy: PolicyRemap::identity(arm_dim),
+            actuator: AxisCurves::identity(arm_dim, actuator_knots),
             dynamics: source_dynamics,
         }
+    }
+
+    /// The inverse of the policy block: the curves' inverse, then the remap's.
+    pub fn policy_inverse(&self, condition_limit: f64) -> Result<PolicyInverse> {
+        self.policy
+            .inverse(condition_limit)
+            .map(|inverse| inverse.after_curves(&self.actuator))
+    }
+
+    /// Whether the policy block is the source interface.
+    pub fn policy_is_identity(&self) -> bool {
+        self.policy == PolicyRemap::identity(self.policy.dim()) && self.actuator.is_identity()
     }
 
     pub fn layout(&self) -> Layout {
         Layout {
             channels: self.obs.appearance.channels(),
             arm_dim: self.policy.dim(),
+            actuator_knots: self.actuator.knots(),
             state_dim: self.dynamics.state_dim(),
             action_dim: self.dynamics.action_dim(),
         }
@@ -165,6 +195,7 @@ impl Params {
             flat.extend(row.iter());
         }
         flat.extend(self.policy.b.iter());
+        flat.extend(self.actuator.to_flat());
         for row in self.dynamics.matrix().row_iter() {
             flat.extend(row.iter());
         }
@@ -192,8 +223,9 @@ impl Params {
         let n = layout.arm_dim;
         let policy = PolicyRemap {
             a: DMatrix::from_row_slice(n, n, &p[..n * n]),
-            b: DVector::from_column_slice(&p[n * n..]),
+            b: DVector::from_column_slice(&p[n * n..n * n + n]),
         };
+        let actuator = AxisCurves::from_flat(n, layout.actuator_knots, &p[n * n + n..]);
         let d = &flat[layout.block(Factor::Dynamics)];
         let cols = layout.state_dim + layout.action_dim + 1;
         let dynamics = DynamicsModel::from_matrix(
@@ -204,6 +236,7 @@ impl Params {
         Ok(Params {
             obs,
             policy,
+            actuator,
             dynamics,
         })
     }
@@ -303,7 +336,7 @@ impl Generators {
     pub fn new(
         source: Params,
         obs: ObsParams,
-        policy: PolicyRemap,
+        policy: InterfaceFit,
         dynamics: DynamicsModel,
     ) -> Result<Generators> {
         let layout = source.layout();
@@ -326,7 +359,8 @@ impl Generators {
             ..source.clone()
         })?;
         let g_policy = single(Params {
-            policy,
+            policy: policy.remap,
+            actuator: policy.curves,
             ..source.clone()
         })?;
         let g_dyn = single(Params {

@@ -13,10 +13,11 @@ use serde::{Deserialize, Serialize};
 use crate::algebra::{Coords, Generators, Params};
 use crate::coords::{DynamicsChart, DynamicsCoords};
 use crate::error::{CsaError, Result};
+use crate::ident::actuator::AxisCurves;
 use crate::ident::appearance::Appearance;
 use crate::ident::delay::DelayEstimate;
 use crate::ident::dynamics::{ActionCorrector, DynamicsModel, RidgeMixChoice};
-use crate::ident::policy::{PolicyInverse, PolicyRemap};
+use crate::ident::policy::PolicyInverse;
 use crate::image::Image;
 use crate::mask::{Factor, Mask};
 
@@ -169,10 +170,10 @@ impl Correction {
     ) -> Result<Correction> {
         let appearance = &params.obs.appearance;
         let identity_appearance = Appearance::identity(appearance.channels());
-        let policy = if params.policy == PolicyRemap::identity(params.policy.dim()) {
+        let policy = if params.policy_is_identity() {
             None
         } else {
-            Some(params.policy.inverse(condition_limit)?)
+            Some(params.policy_inverse(condition_limit)?)
         };
         let dynamics = if &params.dynamics == source_dynamics {
             None
@@ -369,10 +370,13 @@ pub enum ArmKind {
     /// paper's "scratch"): held-out labels, so, like the finetune, a disclosed reference,
     /// never a baseline of a decision. Last, so the other arms keep their order.
     BcTargetScratch,
+    /// Composition with the policy block in the paper's linear class (the actuator curves
+    /// left out): what the paper's operators compose to on a family they cannot invert.
+    ComposeLinear,
 }
 
 impl ArmKind {
-    pub const ALL: [ArmKind; 18] = [
+    pub const ALL: [ArmKind; 19] = [
         ArmKind::ZeroShot,
         ArmKind::BestSingle,
         ArmKind::ParamAverage,
@@ -391,6 +395,7 @@ impl ArmKind {
         ArmKind::BcTargetFinetune,
         ArmKind::OracleMixed,
         ArmKind::BcTargetScratch,
+        ArmKind::ComposeLinear,
     ];
 
     /// The results key: `zero_shot`, `best_single`, ...
@@ -414,6 +419,7 @@ impl ArmKind {
             ArmKind::BcTargetFinetune => "bc_target_finetune",
             ArmKind::OracleMixed => "oracle_mixed",
             ArmKind::BcTargetScratch => "bc_target_scratch",
+            ArmKind::ComposeLinear => "compose_linear",
         }
     }
 }
@@ -473,9 +479,13 @@ pub struct SingleFits {
 impl SingleFits {
     /// The correction for `Φ_θ`, without delay lead.
     pub fn correction(&self, theta: Coords, order: CommandOrder) -> Result<Correction> {
-        let params = self.generators.phi(theta);
+        self.correction_of(&self.generators.phi(theta), order)
+    }
+
+    /// The correction that inverts `params` (fitted on this seed's source), without lead.
+    fn correction_of(&self, params: &Params, order: CommandOrder) -> Result<Correction> {
         Correction::from_params(
-            &params,
+            params,
             &self.generators.source().dynamics,
             self.dynamics_choice.ridge,
             self.dynamics_choice.mix,
@@ -555,6 +565,21 @@ pub fn param_average(fits: &SingleFits) -> Result<Arm> {
 /// `M_source + Σ m_i G_i` with the true mask.
 pub fn compose(fits: &SingleFits, mask: Mask) -> Result<Arm> {
     fits.arm(ArmKind::Compose, mask.into())
+}
+
+/// [`compose`] with the policy block's actuator curves replaced by the identity: the
+/// paper's linear class (its remap is fitted first and alone, so it is the one the linear
+/// class fits on the same probes). Without curves it is [`compose`].
+pub fn compose_linear(fits: &SingleFits, mask: Mask) -> Result<Arm> {
+    let theta: Coords = mask.into();
+    let mut params = fits.generators.phi(theta);
+    params.actuator = AxisCurves::identity(params.actuator.entries(), params.actuator.knots());
+    Ok(Arm {
+        kind: ArmKind::ComposeLinear,
+        theta: Some(theta),
+        single: None,
+        correction: fits.correction_of(&params, CommandOrder::DynThenPol)?,
+    })
 }
 
 /// Composition on `mask` with the observation inverse of the true pixel translation

@@ -14,11 +14,12 @@ use serde::{Deserialize, Serialize};
 use crate::algebra::{Coords, ObsParams, Params};
 use crate::arms::{OracleFit, SingleFits};
 use crate::error::{CsaError, Result};
+use crate::ident::actuator::AxisCurves;
 use crate::ident::appearance::Appearance;
 use crate::ident::delay::{CommandSequence, DelayEstimate, estimate_delay};
 use crate::ident::dynamics::{DynamicsModel, RidgeMixChoice, TransitionPair, select_ridge_mix};
 use crate::ident::pixel::{PhaseCorrelation, estimate_point_translation, estimate_translation};
-use crate::ident::policy::{DEFAULT_CONDITION_LIMIT, PolicyRemap};
+use crate::ident::policy::{DEFAULT_CONDITION_LIMIT, InterfaceFit, PolicyRemap};
 use crate::image::Image;
 use crate::mask::{Factor, Mask, TrainMask};
 use crate::probe::{DeployedProbe, Deployment, DynamicsCoords, ObsPair, ProbeSource};
@@ -56,6 +57,16 @@ pub struct IdentifyConfig {
     pub n_fewshot_obs: usize,
     /// Open-loop command sequences for few-shot coordinate estimation.
     pub n_fewshot_sequences: usize,
+    /// The policy operator's class: 0 is the paper's affine remap alone; `K` ≥ 2 adds a
+    /// monotone curve per arm entry at `K` knots on `[-1, 1]` after it
+    /// ([`crate::ident::actuator::AxisCurves`]), which an actuator deadzone or saturation
+    /// needs. Fitted on the same command probes, in singles, few-shot and oracle alike.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub actuator_knots: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 impl Default for IdentifyConfig {
@@ -76,6 +87,7 @@ impl Default for IdentifyConfig {
             n_fewshot_transitions: 8,
             n_fewshot_obs: 1,
             n_fewshot_sequences: 1,
+            actuator_knots: 0,
         }
     }
 }
@@ -148,18 +160,20 @@ fn observe(probe: &mut dyn DeployedProbe, config: &IdentifyConfig, n: usize) -> 
     Ok(mean)
 }
 
-/// Policy remap and delay from open-loop command sequences.
+/// Policy remap (with the actuator class, its curves) and delay from open-loop command
+/// sequences. The curves are fitted on the executed entries against the remap's output,
+/// after the remap itself, so the linear class's remap is the same with or without them.
 fn interface(
     probe: &mut dyn DeployedProbe,
     config: &IdentifyConfig,
     rng: &mut dyn RngCore,
-) -> Result<(PolicyRemap, DelayEstimate)> {
+) -> Result<(InterfaceFit, DelayEstimate)> {
     let _span = span("command-sequence probes and remap fit");
     let states = probe_states(probe.n_states(), config.n_command_sequences)?;
     let mut sequences = Vec::with_capacity(states.len());
     for &s in &states {
         let commanded: Vec<Vec<f64>> = (0..config.sequence_len)
-            .map(|_| probe.probe_action(s, rng))
+            .map(|_| probe.command_probe(s, rng))
             .collect();
         let executed = probe.execute_sequence(s, &commanded)?;
         sequences.push(CommandSequence {
@@ -176,7 +190,14 @@ fn interface(
             executed.push(seq.executed[t].clone());
         }
     }
-    Ok((PolicyRemap::fit(&commanded, &executed, dim)?, delay))
+    let remap = PolicyRemap::fit(&commanded, &executed, dim)?;
+    let curves = if config.actuator_knots > 0 {
+        let inputs: Vec<Vec<f64>> = commanded.iter().map(|u| remap.apply(u)).collect();
+        AxisCurves::fit(&inputs, &executed, dim, config.actuator_knots)?
+    } else {
+        AxisCurves::none()
+    };
+    Ok((InterfaceFit { remap, curves }, delay))
 }
 
 /// `n` transition pairs spread over the probe states: a probe action `a` in the source and
@@ -271,7 +292,7 @@ pub fn identify_policy<P: ProbeSource>(
     mask: TrainMask,
     config: &IdentifyConfig,
     rng: &mut dyn RngCore,
-) -> Result<(PolicyRemap, DelayEstimate)> {
+) -> Result<(InterfaceFit, DelayEstimate)> {
     interface(&mut Deployment::new(probe, mask.mask()), config, rng)
 }
 
@@ -404,10 +425,15 @@ fn single_fits<P: ProbeSource>(
     probe: &P,
     config: &IdentifyConfig,
     obs: ObsParams,
-    policy: PolicyRemap,
+    policy: InterfaceFit,
     dynamics: DynamicsFit,
 ) -> Result<SingleFits> {
-    let source = Params::source(obs.appearance.channels(), policy.dim(), dynamics.source);
+    let source = Params::source(
+        obs.appearance.channels(),
+        policy.remap.dim(),
+        policy.curves.knots(),
+        dynamics.source,
+    );
     let generators = crate::algebra::Generators::new(source, obs, policy, dynamics.shifted)?;
     Ok(SingleFits {
         generators,
@@ -438,11 +464,15 @@ pub fn identify_train_mix<P: ProbeSource>(
     let policy = if mask.mask().policy {
         interface(&mut deployed, config, rng)?.0
     } else {
-        source.policy.clone()
+        InterfaceFit {
+            remap: source.policy.clone(),
+            curves: source.actuator.clone(),
+        }
     };
     Ok(Params {
         obs,
-        policy,
+        policy: policy.remap,
+        actuator: policy.curves,
         ..source
     })
 }
@@ -483,7 +513,8 @@ pub fn identify_oracle(
     Ok(OracleFit {
         params: Params {
             obs,
-            policy,
+            policy: policy.remap,
+            actuator: policy.curves,
             dynamics: shifted,
         },
         source_dynamics: source,
@@ -584,7 +615,8 @@ pub fn estimate_coordinates(
         lag = delay.delay;
         block_rows(
             &Params {
-                policy,
+                policy: policy.remap,
+                actuator: policy.curves,
                 ..source.clone()
             },
             Factor::Policy,
@@ -682,6 +714,7 @@ mod tests {
             crate::spec::ResolvedSpec {
                 observation: None,
                 policy: None,
+                actuator: None,
                 dynamics: None,
             },
             crate::synthetic::ObsMode::Pixels,

@@ -64,6 +64,13 @@ pub trait ProbeSource {
     /// A random probe action at probe state `state`, e.g. the solver's action plus noise.
     fn probe_action(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64>;
 
+    /// A random command of the open-loop command sequences the policy block is fitted on; a
+    /// probe action unless the source spreads these wider (an actuator curve needs commands
+    /// over the whole range, which the executed readout allows at any state).
+    fn command_probe(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64> {
+        self.probe_action(state, rng)
+    }
+
     /// The action the source controller took at probe state `state` (no noise).
     fn nominal_action(&self, state: usize) -> Vec<f64>;
 
@@ -142,6 +149,10 @@ pub trait DeployedProbe {
     fn dynamics_coords(&self) -> DynamicsCoords;
     fn chart(&self) -> &dyn DynamicsChart;
     fn probe_action(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64>;
+    /// See [`ProbeSource::command_probe`].
+    fn command_probe(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64> {
+        self.probe_action(state, rng)
+    }
     fn nominal_action(&self, state: usize) -> Vec<f64>;
     fn observe_pair(&mut self, state: usize) -> Result<ObsPair>;
     fn execute_sequence(&mut self, state: usize, commands: &[Vec<f64>]) -> Result<Vec<Vec<f64>>>;
@@ -203,6 +214,9 @@ impl<P: ProbeSource> DeployedProbe for Deployment<'_, P> {
     }
     fn probe_action(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64> {
         self.probe.probe_action(state, rng)
+    }
+    fn command_probe(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64> {
+        self.probe.command_probe(state, rng)
     }
     fn nominal_action(&self, state: usize) -> Vec<f64> {
         self.probe.nominal_action(state)

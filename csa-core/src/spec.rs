@@ -9,6 +9,7 @@ use rand::{Rng, RngCore};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{CsaError, Result};
+use crate::ident::actuator::Actuator;
 use crate::ident::policy::PolicyRemap;
 use crate::mask::Mask;
 
@@ -199,6 +200,14 @@ pub struct PolicyShift {
     /// three translation entries. A convenience for sweeps over the angle.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rotation_z_deg: Option<Magnitude>,
+    /// The actuator family, after the remap: per arm entry, the width of a dead zone (an
+    /// entry up to it executes as zero, a larger one loses it; normalized command units;
+    /// [`crate::ident::actuator::Actuator`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub deadzone: Option<Vec<Magnitude>>,
+    /// Per arm entry, executed values are clipped to `±saturation` (large commands are cut).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub saturation: Option<Vec<Magnitude>>,
 }
 
 impl PolicyShift {
@@ -212,6 +221,8 @@ impl PolicyShift {
             .or(self.scale.as_ref().map(Vec::len))
             .or(self.rotation_z_deg.map(|_| 3))
             .or(self.bias.as_ref().map(Vec::len))
+            .or(self.deadzone.as_ref().map(Vec::len))
+            .or(self.saturation.as_ref().map(Vec::len))
             .unwrap_or(0)
     }
 }
@@ -268,6 +279,8 @@ const POLICY_KEYS: &[(&str, Schema)] = &[
     ("bias", Schema::List(&Schema::Magnitude)),
     ("matrix", Schema::List(&Schema::List(&Schema::Magnitude))),
     ("rotation_z_deg", Schema::Magnitude),
+    ("deadzone", Schema::List(&Schema::Magnitude)),
+    ("saturation", Schema::List(&Schema::Magnitude)),
 ];
 const DYNAMICS_KEYS: &[(&str, Schema)] = &[
     ("object_mass", Schema::Magnitude),
@@ -368,6 +381,7 @@ impl ShiftSpec {
         let mut keys = FACTOR_KEYS;
         let mut walked = String::new();
         let mut leaf_is_steps = false;
+        let mut leaf_is_list = false;
         for (i, segment) in segments.iter().enumerate() {
             let here = if walked.is_empty() {
                 segment.to_string()
@@ -389,6 +403,10 @@ impl ShiftSpec {
             match (schema, last) {
                 (Schema::Table(inner), false) => keys = inner,
                 (Schema::Magnitude, true) => leaf_is_steps = here == "dynamics.delay",
+                // A per-entry list takes the value on every entry (e.g. a deadzone width).
+                (Schema::List(Schema::Magnitude), true) if segments[0] == "policy" => {
+                    leaf_is_list = true
+                }
                 _ => {
                     return Err(CsaError::InvalidField {
                         field: here,
@@ -435,6 +453,20 @@ impl ShiftSpec {
                 at.remove(*other);
             }
         }
+        let leaf = if leaf_is_list {
+            let entries = self.policy.as_ref().map_or(0, PolicyShift::dim);
+            if entries == 0 {
+                return Err(CsaError::InvalidField {
+                    field: path.to_string(),
+                    reason: "a sweep sets every entry of this list; the spec must say how many \
+                             entries the policy shift has (e.g. give the list once)"
+                        .into(),
+                });
+            }
+            toml::Value::Array(vec![leaf; entries])
+        } else {
+            leaf
+        };
         at.insert(leaf_name.to_string(), leaf);
         ShiftSpec::from_toml_table(table)
     }
@@ -590,13 +622,28 @@ impl ShiftSpec {
             });
             ResolvedObservation { pixel, appearance }
         });
-        let policy = match &self.policy {
+        let (policy, actuator) = match &self.policy {
             Some(p) => {
                 let remap = policy_matrix(p, |m| m.sample(rng));
                 check_invertible(&remap, p)?;
-                Some(remap)
+                // Drawn after the remap, and only when given, so a spec without them draws
+                // exactly what it drew before they existed.
+                let actuator = (p.deadzone.is_some() || p.saturation.is_some()).then(|| {
+                    let dim = remap.dim();
+                    let mut draw = |m: &Option<Vec<Magnitude>>, none: f64| match m {
+                        Some(list) => list.iter().map(|m| m.sample(rng)).collect(),
+                        None => vec![none; dim],
+                    };
+                    let deadzone = draw(&p.deadzone, 0.0);
+                    let saturation = draw(&p.saturation, f64::INFINITY);
+                    Actuator {
+                        deadzone,
+                        saturation,
+                    }
+                });
+                (Some(remap), actuator)
             }
-            None => None,
+            None => (None, None),
         };
         let dynamics = self.dynamics.as_ref().map(|d| ResolvedDynamics {
             object_mass: d.object_mass.map_or(1.0, |m| m.sample(rng)),
@@ -609,6 +656,7 @@ impl ShiftSpec {
         Ok(ResolvedSpec {
             observation,
             policy,
+            actuator,
             dynamics,
         })
     }
@@ -633,6 +681,8 @@ fn validate_policy(policy: &PolicyShift) -> Result<()> {
         && policy.bias.is_none()
         && policy.matrix.is_none()
         && policy.rotation_z_deg.is_none()
+        && policy.deadzone.is_none()
+        && policy.saturation.is_none()
     {
         return Err(empty("policy"));
     }
@@ -701,6 +751,54 @@ fn validate_policy(policy: &PolicyShift) -> Result<()> {
             }
         }
     }
+    for (field, list) in [
+        ("deadzone", &policy.deadzone),
+        ("saturation", &policy.saturation),
+    ] {
+        let Some(list) = list else { continue };
+        if list.len() != dim {
+            return Err(CsaError::DimensionMismatch {
+                field: format!("policy.{field}"),
+                expected: dim,
+                found: list.len(),
+            });
+        }
+        for (i, m) in list.iter().enumerate() {
+            let field = format!("policy.{field}[{i}]");
+            m.check_finite_range(&field)?;
+            let (lo, hi) = m.bounds();
+            // Commands are normalized to [-1, 1]: a deadzone of 1 ignores every command, a
+            // saturation of 0 executes none.
+            let fine = if field.contains("deadzone") {
+                lo >= 0.0 && hi < 1.0
+            } else {
+                lo > 0.0
+            };
+            if !fine {
+                return Err(CsaError::InvalidField {
+                    field,
+                    reason: format!(
+                        "[{lo}, {hi}] is outside the normalized command range: a deadzone \
+                         must lie in [0, 1), a saturation above 0"
+                    ),
+                });
+            }
+        }
+    }
+    if let (Some(deadzone), Some(saturation)) = (&policy.deadzone, &policy.saturation) {
+        for (i, (d, s)) in deadzone.iter().zip(saturation).enumerate() {
+            if d.bounds().1 >= s.bounds().0 {
+                return Err(CsaError::InvalidField {
+                    field: format!("policy.saturation[{i}]"),
+                    reason: format!(
+                        "a saturation of {} at or below the deadzone {} executes nothing",
+                        s.bounds().0,
+                        d.bounds().1
+                    ),
+                });
+            }
+        }
+    }
     // Ranges are re-checked after sampling; the nominal remap catches typos early.
     let nominal = policy_matrix(policy, |m| m.nominal());
     check_invertible(&nominal, policy)
@@ -730,7 +828,8 @@ fn policy_matrix(policy: &PolicyShift, mut value: impl FnMut(&Magnitude) -> f64)
             scale.len(),
         )
     } else {
-        let dim = policy.bias.as_ref().map_or(0, Vec::len);
+        // Bias only, or the actuator family alone: the matrix is the identity.
+        let dim = policy.dim();
         (DMatrix::identity(dim, dim), dim)
     };
     let b = policy.bias.as_ref().map_or_else(
@@ -771,6 +870,10 @@ fn check_invertible(remap: &PolicyRemap, policy: &PolicyShift) -> Result<()> {
 pub struct ResolvedSpec {
     pub observation: Option<ResolvedObservation>,
     pub policy: Option<PolicyRemap>,
+    /// The actuator family of the policy factor, applied after `policy` (the identity
+    /// remap when the spec gives only a deadzone or saturation).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub actuator: Option<Actuator>,
     pub dynamics: Option<ResolvedDynamics>,
 }
 
@@ -819,6 +922,7 @@ impl ResolvedSpec {
         ResolvedSpec {
             observation: self.observation.clone().filter(|_| mask.obs),
             policy: self.policy.clone().filter(|_| mask.policy),
+            actuator: self.actuator.clone().filter(|_| mask.policy),
             dynamics: self.dynamics.clone().filter(|_| mask.dynamics),
         }
     }
@@ -1136,5 +1240,67 @@ delay = { min = 1, max = 2 }
         let err = parse_err("[observation.appearance]\ncolour_gain = []\n");
         assert!(matches!(err, CsaError::InvalidField { .. }), "{err:?}");
         assert_eq!(err.field(), Some("observation.appearance.colour_gain"));
+    }
+
+    #[test]
+    fn an_actuator_dead_zone_is_drawn_after_the_remap_and_masked_with_the_policy() {
+        let spec = ShiftSpec::from_toml_str(
+            "[policy]\ndeadzone = [0.2, { min = 0.1, max = 0.3 }, 0.0]\n\
+             saturation = [0.9, 0.9, 0.9]\n[dynamics]\nactuator_gain = 0.97\n",
+        )
+        .unwrap();
+        assert_eq!(spec.policy.as_ref().unwrap().dim(), 3);
+        let resolved = spec.sample(&mut ChaCha8Rng::seed_from_u64(3)).unwrap();
+        let actuator = resolved.actuator.clone().unwrap();
+        assert_eq!(actuator.deadzone[0], 0.2);
+        assert!((0.1..=0.3).contains(&actuator.deadzone[1]));
+        assert_eq!(actuator.saturation, vec![0.9; 3]);
+        // The remap of a dead zone alone is the identity on its entries.
+        assert_eq!(resolved.policy.as_ref().unwrap(), &PolicyRemap::identity(3));
+        assert!(resolved.masked(Mask::DYNAMICS).actuator.is_none());
+        assert!(resolved.masked(Mask::POLICY).actuator.is_some());
+        // A spec without them draws what it drew before they existed: no actuator, and the
+        // dynamics draws unmoved.
+        let plain = ShiftSpec::from_toml_str(FULL).unwrap();
+        assert!(
+            plain
+                .sample(&mut ChaCha8Rng::seed_from_u64(3))
+                .unwrap()
+                .actuator
+                .is_none()
+        );
+        // A sweep sets every entry of the list.
+        let swept = spec.with_value("policy.deadzone", 0.15).unwrap();
+        let list = swept.policy.unwrap().deadzone.unwrap();
+        assert_eq!(list, vec![Magnitude::Value(0.15); 3]);
+    }
+
+    #[test]
+    fn a_dead_zone_or_saturation_outside_the_command_range_is_refused_by_field() {
+        for (text, field) in [
+            (
+                "[policy]\ndeadzone = [1.0, 0.1, 0.1]\n",
+                "policy.deadzone[0]",
+            ),
+            (
+                "[policy]\ndeadzone = [0.1, -0.1, 0.1]\n",
+                "policy.deadzone[1]",
+            ),
+            (
+                "[policy]\nsaturation = [0.5, 0.0]\n",
+                "policy.saturation[1]",
+            ),
+            (
+                "[policy]\ndeadzone = [0.3, 0.3]\nsaturation = [0.5, 0.2]\n",
+                "policy.saturation[1]",
+            ),
+            (
+                "[policy]\nscale = [1.0, 1.0, 1.0]\ndeadzone = [0.1]\n",
+                "policy.deadzone",
+            ),
+        ] {
+            let err = parse_err(text);
+            assert_eq!(err.field(), Some(field), "{text}: {err}");
+        }
     }
 }

@@ -1,9 +1,10 @@
 //! Composition laws of additive generators, as properties.
 
 use csa_core::algebra::{AdditiveOp, Coords, Generators, ObsParams, Params, commutator};
+use csa_core::ident::actuator::AxisCurves;
 use csa_core::ident::appearance::Appearance;
 use csa_core::ident::dynamics::DynamicsModel;
-use csa_core::ident::policy::PolicyRemap;
+use csa_core::ident::policy::{InterfaceFit, PolicyRemap};
 use csa_core::synthetic::LinearSystem;
 use csa_core::{Factor, Mask};
 use nalgebra::{DMatrix, DVector};
@@ -32,7 +33,7 @@ fn close(a: &[f64], b: &[f64], tol: f64) -> bool {
 /// Generators from a fixed example, so the properties range over coordinates.
 fn generators() -> Generators {
     let system = LinearSystem::example();
-    let source = Params::source(3, 2, system.source.clone());
+    let source = Params::source(3, 2, 0, system.source.clone());
     let obs = ObsParams {
         translation: [4.5, -2.25],
         appearance: Appearance {
@@ -44,7 +45,47 @@ fn generators() -> Generators {
         a: DMatrix::from_row_slice(2, 2, &[1.3, 0.2, -0.1, 0.7]),
         b: DVector::from_vec(vec![0.1, -0.05]),
     };
+    let policy = InterfaceFit {
+        remap: policy,
+        curves: AxisCurves::none(),
+    };
     Generators::new(source, obs, policy, system.shifted).unwrap()
+}
+
+/// The actuator class's curves sit in the policy block: they round-trip through the flat
+/// vector, a coordinate blends them linearly towards the identity, and the linear class's
+/// layout is the one it had before curves existed.
+#[test]
+fn actuator_curves_take_part_in_the_policy_block() {
+    let system = LinearSystem::example();
+    let source = Params::source(3, 2, 5, system.source.clone());
+    let fitted = AxisCurves::from_flat(
+        2,
+        5,
+        &[-1.0, -0.5, 0.0, 0.25, 0.5, -0.5, -0.5, 0.0, 0.5, 1.0],
+    );
+    let g = Generators::new(
+        source.clone(),
+        source.obs.clone(),
+        InterfaceFit {
+            remap: source.policy.clone(),
+            curves: fitted.clone(),
+        },
+        system.shifted.clone(),
+    )
+    .unwrap();
+    assert_eq!(g.layout().len(), generators().layout().len() + 2 * 5);
+    let single = g.single(Factor::Policy);
+    assert_eq!(single.actuator, fitted);
+    assert_eq!(
+        Params::from_flat(g.layout(), &single.to_flat()).unwrap(),
+        single
+    );
+    let half = g.phi(Coords([0.0, 0.5, 0.0]));
+    let flat: Vec<f64> = half.actuator.to_flat().collect();
+    assert_eq!(flat[3], 0.5 * (0.5 + 0.25));
+    assert!(g.source().policy_is_identity());
+    assert!(!single.policy_is_identity());
 }
 
 proptest! {
@@ -149,7 +190,10 @@ fn mismatched_shapes_are_errors() {
         Generators::new(
             source.clone(),
             source.obs.clone(),
-            source.policy.clone(),
+            InterfaceFit {
+                remap: source.policy.clone(),
+                curves: source.actuator.clone(),
+            },
             wrong
         )
         .is_err()

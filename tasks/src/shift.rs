@@ -259,11 +259,16 @@ impl ShiftedEnv {
             .expect("the queue holds `delay` entries")
     }
 
-    /// `command` through the deployment's policy remap (on the arm part).
+    /// `command` through the deployment's policy remap (on the arm part), then its actuator
+    /// deadzone and saturation when the spec has them.
     fn remapped(&self, command: &[f64]) -> Vec<f64> {
-        match &self.spec.policy {
+        let remapped = match &self.spec.policy {
             Some(remap) => remap.apply(command),
             None => command.to_vec(),
+        };
+        match &self.spec.actuator {
+            Some(actuator) => actuator.apply(&remapped),
+            None => remapped,
         }
     }
 
@@ -288,6 +293,7 @@ mod tests {
                 a: nalgebra::DMatrix::from_row_slice(3, 3, &[0., -1., 0., 1., 0., 0., 0., 0., 1.]),
                 b: nalgebra::DVector::from_vec(vec![0.01, 0.0, 0.0]),
             }),
+            actuator: None,
             dynamics: Some(ResolvedDynamics {
                 object_mass: 1.0,
                 object_friction: 1.0,
@@ -399,5 +405,28 @@ mod tests {
             .unwrap();
         let first = env.step(&command(0)).unwrap().1;
         assert!(first.iter().all(|x| *x == 0.0));
+    }
+
+    /// The actuator family acts after the remap, on the executed command the probes read.
+    #[test]
+    fn an_actuator_dead_zone_acts_after_the_remap_on_the_executed_command() {
+        let options = EnvOptions {
+            control_mode: ControlMode::PdEeDeltaPose,
+            ..EnvOptions::default()
+        };
+        let mut spec = delayed(0);
+        spec.actuator = Some(csa_core::ident::actuator::Actuator {
+            deadzone: vec![0.2; 3],
+            saturation: vec![f64::INFINITY; 3],
+        });
+        let mut env = ShiftedEnv::make("StackCube-v1", options, &spec).unwrap();
+        env.reset(1).unwrap();
+        let (_, executed) = env.step(&[0.1, 0.5, -0.3, 0.0, 0.0, 0.0, 1.0]).unwrap();
+        // The remap turns (0.1, 0.5) to (-0.5 + 0.01, 0.1); the dead zone then takes 0.2 off
+        // every translation entry and zeroes what is within it.
+        let want = [-0.29, 0.0, -0.1, 0.0, 0.0, 0.0, 1.0];
+        for (got, want) in executed.iter().zip(want) {
+            assert!((got - want).abs() < 1e-12, "{executed:?}");
+        }
     }
 }

@@ -4,6 +4,7 @@
 //! masks; the protocol-level entry points that draw probes and enforce the holdout are in
 //! [`crate::identify`].
 
+pub mod actuator;
 pub mod appearance;
 pub mod delay;
 pub mod dynamics;

@@ -6,6 +6,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{CsaError, Result};
+use crate::ident::actuator::AxisCurves;
 
 /// Default bound on `cond(Â)` for an inverse: beyond it `Â⁻¹` amplifies probe noise into
 /// commands far outside anything the controller would ask for.
@@ -169,6 +170,7 @@ impl PolicyRemap {
         let b = -(&a_inv * &self.b);
         Ok(PolicyInverse {
             remap: PolicyRemap { a: a_inv, b },
+            curves: None,
         })
     }
 
@@ -180,21 +182,54 @@ impl PolicyRemap {
     }
 }
 
-/// The inverse of a [`PolicyRemap`], itself an affine map `A⁻¹ u − A⁻¹ b`.
+/// The inverse of a [`PolicyRemap`], itself an affine map `A⁻¹ u − A⁻¹ b`, and with the
+/// actuator class, of the curves that follow it ([`PolicyInverse::after_curves`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PolicyInverse {
     remap: PolicyRemap,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    curves: Option<AxisCurves>,
 }
 
 impl PolicyInverse {
-    /// `A⁻¹(u − b)` on the arm part of `u`.
+    /// `A⁻¹(c⁻¹(u) − b)` on the arm part of `u` (`c⁻¹` only with curves).
     pub fn apply(&self, u: &[f64]) -> Vec<f64> {
-        self.remap.apply(u)
+        match &self.curves {
+            Some(curves) => self.remap.apply(&curves.invert(u)),
+            None => self.remap.apply(u),
+        }
     }
 
-    /// The inverse as an affine remap.
+    /// The inverse of `c(A u + b)`: this one after inverting `curves` (left out when they
+    /// are the identity, so the linear class computes exactly what it did alone).
+    pub fn after_curves(self, curves: &AxisCurves) -> PolicyInverse {
+        PolicyInverse {
+            curves: (!curves.is_identity()).then(|| curves.clone()),
+            ..self
+        }
+    }
+
+    /// The affine part of the inverse (all of it without curves).
     pub fn as_remap(&self) -> &PolicyRemap {
         &self.remap
+    }
+}
+
+/// The policy block fitted from command probes: the affine remap and, in the actuator class,
+/// the curves that follow it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InterfaceFit {
+    pub remap: PolicyRemap,
+    pub curves: AxisCurves,
+}
+
+impl InterfaceFit {
+    /// The inverse of the whole block.
+    pub fn inverse(&self, condition_limit: f64) -> Result<PolicyInverse> {
+        Ok(self
+            .remap
+            .inverse(condition_limit)?
+            .after_curves(&self.curves))
     }
 }
 

@@ -160,6 +160,7 @@ mod tests {
     /// policy fit recovers a remap of the seven joint targets exactly (it is noise-free).
     #[test]
     fn joint_space_probes_recover_a_joint_target_remap() {
+        use csa_core::ident::policy::InterfaceFit;
         use csa_core::identify::{IdentifyConfig, identify_policy};
         use csa_core::{Factor, TrainMask};
         use rand::SeedableRng;
@@ -172,7 +173,7 @@ mod tests {
         assert_eq!(probes.state_dim(), JOINT_STATE_DIM);
         assert_eq!((probes.arm_dim(), probes.corrected_dim()), (7, 7));
         assert_eq!(probes.action_dim(), 8);
-        let (fit, delay) = identify_policy(
+        let (InterfaceFit { remap: fit, .. }, delay) = identify_policy(
             &mut probes,
             TrainMask::single(Factor::Policy),
             &IdentifyConfig::default(),

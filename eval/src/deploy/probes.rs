@@ -20,6 +20,7 @@ pub fn source_spec() -> ResolvedSpec {
     ResolvedSpec {
         observation: None,
         policy: None,
+        actuator: None,
         dynamics: None,
     }
 }
@@ -57,6 +58,9 @@ pub struct TaskProbes {
     states: Vec<ProbeState>,
     /// Standard deviation of the noise added to each entry of the solver's command.
     noise: f64,
+    /// The noise of the policy fit's command sequences, when wider than `noise`
+    /// ([`TaskProbes::with_command_noise`]).
+    command_noise: Option<f64>,
     /// With it, observation probes are rendered frames ([`TaskProbes::render_observations`]);
     /// without, projected pixels.
     camera: Option<SensorCamera>,
@@ -123,9 +127,34 @@ impl TaskProbes {
             deployments: BTreeMap::new(),
             states,
             noise,
+            command_noise: None,
             camera: None,
             coords: DynamicsCoords::Command,
         })
+    }
+
+    /// The solver's action at `state` plus uniform noise of standard deviation `noise` on
+    /// every entry, bounded as the controller bounds a command.
+    fn noisy_action(&self, state: usize, noise: f64, rng: &mut dyn RngCore) -> Vec<f64> {
+        let mut action = self.states[state].solver_action.clone();
+        // Every entry is excited, rotation and gripper included: an entry the probes never
+        // vary is collinear with the model's constant term, and the action solve would then
+        // move it freely.
+        for a in action.iter_mut() {
+            // Uniform noise with the configured standard deviation (half-width σ√3).
+            let half = noise * 3f64.sqrt();
+            *a += rng.random_range(-half..=half);
+        }
+        let entries = action.len();
+        bound_command(self.source.env(), &mut action, entries);
+        action
+    }
+
+    /// Spreads the policy fit's command sequences with noise `noise` instead of the probes'
+    /// own (an actuator curve needs commands over the whole range).
+    pub fn with_command_noise(mut self, noise: Option<f64>) -> TaskProbes {
+        self.command_noise = noise;
+        self
     }
 
     /// The ShiftSpec whose masks the deployments apply.
@@ -270,18 +299,12 @@ impl ProbeSource for TaskProbes {
     }
 
     fn probe_action(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64> {
-        let mut action = self.states[state].solver_action.clone();
-        // Every entry is excited, rotation and gripper included: an entry the probes never
-        // vary is collinear with the model's constant term, and the action solve would then
-        // move it freely.
-        for a in action.iter_mut() {
-            // Uniform noise with the configured standard deviation (half-width σ√3).
-            let half = self.noise * 3f64.sqrt();
-            *a += rng.random_range(-half..=half);
-        }
-        let entries = action.len();
-        bound_command(self.source.env(), &mut action, entries);
-        action
+        self.noisy_action(state, self.noise, rng)
+    }
+
+    fn command_probe(&mut self, state: usize, rng: &mut dyn RngCore) -> Vec<f64> {
+        let noise = self.command_noise.unwrap_or(self.noise);
+        self.noisy_action(state, noise, rng)
     }
 
     fn nominal_action(&self, state: usize) -> Vec<f64> {

@@ -202,6 +202,11 @@ pub struct ResidualConfig {
     pub probe_every: usize,
     /// Standard deviation of the noise on the solver's command in probes.
     pub probe_noise: f64,
+    /// The standard deviation for the policy fit's open-loop command sequences alone, when
+    /// wider than `probe_noise`: an actuator curve (`identify.actuator_knots`) is only fitted
+    /// where the commands reach. Default: `probe_noise`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command_probe_noise: Option<f64>,
     /// The coordinates the dynamics operator is fitted and solved in: `command` (the TCP
     /// commands and state; the default) or `drive` (the arm's joint targets and joint
     /// state, [`CommandSpace::TcpDrive`]). `drive` takes no delay.

@@ -109,14 +109,20 @@ pub(super) fn section(summary: &Summary, protocol: &Protocol) -> String {
     }
     let _ = writeln!(
         out,
-        "\nDecision: {} (per-seed GO rate {:.2}; paper: GO). Selected dynamics mix, mean over seeds: {}; ridge: {}. Residual improvement ratio (share of the one-step next-state mismatch removed by the action correction on validation probes): {}. Diverged episodes: {}.\n\nPaper: {}.\n",
+        "\nDecision: {} (per-seed GO rate {:.2}{}). Selected dynamics mix, mean over seeds: {}; ridge: {}. Residual improvement ratio (share of the one-step next-state mismatch removed by the action correction on validation probes): {}. Diverged episodes: {}.\n\nPaper: {}.\n",
         decision_text(summary),
         summary.go_rate,
+        // The paper's protocols are all GO in it; a protocol it lacks has no decision there.
+        if paper.order == u32::MAX {
+            ""
+        } else {
+            "; paper: GO"
+        },
         fmt_opt(extra("mix")),
         extra("ridge").map_or("—".to_string(), |r| format!("{r:.0e}")),
         with_interval(summary, "residual_improvement_ratio"),
         summary.diverged_episodes,
-        paper.notes
+        paper.notes.trim_end_matches('.')
     );
     let per_seed: Vec<String> = summary
         .extras_per_seed

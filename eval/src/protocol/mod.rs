@@ -34,6 +34,7 @@ pub mod bc;
 pub mod bc_adapt;
 pub mod delay;
 pub mod iga;
+pub mod interaction;
 pub mod l1;
 pub mod peg;
 pub mod residual;

@@ -117,6 +117,7 @@ impl Fitted {
             c.probe_every,
             c.probe_noise,
         )?
+        .with_command_noise(c.command_probe_noise)
         .in_coords(c.dynamics_coords);
         drop(collecting);
         let kept_sensing = match &perceive {

@@ -99,6 +99,34 @@ pub(super) fn validate_probes_in(protocol: &Protocol, table: &str) -> Result<(),
             ));
         }
     }
+    // The actuator class's curves live on the normalized command range [-1, 1], which only
+    // the delta controllers' commands are in; and a curve needs knots at both ends.
+    if identify.actuator_knots > 0 {
+        if identify.actuator_knots < 2 {
+            return Err(protocol.bad(
+                &format!("{table}.identify.actuator_knots"),
+                "is 1, but a curve needs at least 2 knots (0 keeps the linear class alone)",
+            ));
+        }
+        if space == CommandSpace::Joint {
+            return Err(protocol.bad(
+                &format!("{table}.identify.actuator_knots"),
+                format!(
+                    "the actuator curves span the normalized command range [-1, 1], and {} \
+                     commands are not normalized",
+                    protocol.common.controller
+                ),
+            ));
+        }
+    }
+    if let Some(noise) = c.command_probe_noise {
+        if !(noise.is_finite() && noise > 0.0) {
+            return Err(protocol.bad(
+                &format!("{table}.command_probe_noise"),
+                format!("must be a positive standard deviation, got {noise}"),
+            ));
+        }
+    }
     let needed = identify.max_delay + space.arm_dim() + 1;
     if identify.sequence_len < needed {
         return Err(protocol.bad(

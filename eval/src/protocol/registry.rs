@@ -9,7 +9,7 @@ use serde::Deserialize;
 
 use super::config::{CommonConfig, PaperNumbers, PlannedSweep, SlurmOptions};
 use super::{Protocol, ProtocolKind, Registered};
-use super::{bc, bc_adapt, delay, iga, l1, peg, residual, vision};
+use super::{bc, bc_adapt, delay, iga, interaction, l1, peg, residual, vision};
 use crate::EvalError;
 use crate::stats::MIN_BOOTSTRAP_RESAMPLES;
 
@@ -24,6 +24,7 @@ pub static KINDS: &[&dyn ProtocolKind] = &[
     &Registered(bc::Bc),
     &Registered(bc_adapt::BcAdapt),
     &Registered(peg::Peg),
+    &Registered(interaction::Interaction),
 ];
 
 /// The kind named `name`; the error lists the registered ones.

@@ -355,3 +355,41 @@ fn committed_results_are_from_this_config_or_an_older_revision() {
         }
     }
 }
+
+#[test]
+fn an_interaction_config_without_its_class_or_family_or_on_joint_commands_is_refused_by_name() {
+    let path = shipped("stack-actuator.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let refused = |edited: String, field: &str| {
+        let err = Protocol::from_toml(&edited, &path).unwrap_err().to_string();
+        assert!(
+            err.contains(field) && err.contains("stack-actuator.toml"),
+            "{field}: {err}"
+        );
+    };
+    refused(
+        text.replace("actuator_knots = 21", "actuator_knots = 0"),
+        "interaction.identify.actuator_knots",
+    );
+    refused(
+        text.replace("actuator_knots = 21", "actuator_knots = 1"),
+        "interaction.identify.actuator_knots",
+    );
+    refused(
+        text.replace("deadzone = [0.2, 0.2, 0.2]", "scale = [0.5, 0.5, 0.5]"),
+        "shift.policy",
+    );
+    refused(
+        text.replace("command_probe_noise = 0.5", "command_probe_noise = -1.0"),
+        "interaction.command_probe_noise",
+    );
+    refused(
+        text.replace("deadzone = [0.2, 0.2, 0.2]", "deadzone = [0.2, 0.2, 1.5]"),
+        "deadzone[2]",
+    );
+    // The same family in the residual kind is accepted: it is the linear class alone there.
+    let residual = text
+        .replace("kind = \"interaction\"", "kind = \"residual\"")
+        .replace("[interaction", "[residual");
+    assert!(Protocol::from_toml(&residual, &path).is_ok());
+}
