@@ -1,7 +1,7 @@
 //! Runs the built `csa replay --maniskill`, the README's command, on ManiSkill's own recorded
 //! demonstrations: the JSON report has one episode per recorded one, every episode that
 //! succeeded there succeeds here on PushCube, and a file that is not a trajectory fails
-//! naming it. (The replay's bounds are `tasks/tests/maniskill_replay.rs`'s.)
+//! naming it. (The replay's bounds are `tasks/tests/maniskill/replay.rs`'s.)
 
 use std::path::PathBuf;
 use std::process::Command;

@@ -5,7 +5,7 @@
 //! ManiSkill's `RecordEpisode` stores `rewards[t]` for the state action t led to, which is
 //! `env_states` row t + 1; the test checks that alignment against the one-row-early one.
 //!
-//! Tolerances are measured with `cargo test -p tasks --test maniskill_reward -- --nocapture`,
+//! Tolerances are measured with `cargo test -p tasks --test maniskill reward -- --nocapture`,
 //! which prints each task's largest error and where it is.
 
 #![allow(
@@ -13,24 +13,11 @@
     reason = "the tests print the measured tables their bounds come from"
 )]
 
-use std::path::PathBuf;
+use super::demo;
 
 use tasks::maniskill::{read_trajectories, rewards_on_recorded_states};
 use tasks::reward::{ManiskillReward, RewardMode};
 use tasks::{Env, EnvOptions};
-
-fn demo(task: &str) -> PathBuf {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/reference/maniskill_demos")
-        .join(task)
-        .join("trajectory.h5");
-    assert!(
-        path.is_file(),
-        "the reference demonstrations are missing: {} (shared/ must sit beside the repository)",
-        path.display()
-    );
-    path
-}
 
 /// Our rewards on one file's recorded states against the recorded ones.
 #[derive(Debug)]
@@ -94,7 +81,7 @@ fn agreement(task: &str) -> Agreement {
     a
 }
 
-// Measured with `cargo test -p tasks --test maniskill_reward -- --nocapture` (2 cores,
+// Measured with `cargo test -p tasks --test maniskill reward -- --nocapture` (2 cores,
 // 2026-12-24): max |error| PickCube 3.0e-7, StackCube 4.5e-7, PushCube 4.9e-7; the recorded
 // states and rewards are float32 (about 6e-8 relative), so 1e-5 is a tenth of the smallest
 // reward step that matters (tanh terms move ~1e-3 per mm) and far above rounding.

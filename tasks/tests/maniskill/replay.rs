@@ -4,31 +4,16 @@
 //! objects drift from ManiSkill's recorded states.
 //!
 //! The bounds are measured, not chosen: each says the value it was set from and the command
-//! (`cargo test -p tasks --test maniskill_replay -- --nocapture` prints every table).
+//! (`cargo test -p tasks --test maniskill replay -- --nocapture` prints every table).
 
 #![allow(
     clippy::print_stdout,
     reason = "the tests print the measured tables their bounds come from"
 )]
 
-use std::path::PathBuf;
+use super::demo;
 
 use tasks::maniskill::{ReplayReport, read_trajectories, replay};
-
-/// The reference demonstrations, beside the workspace (`../shared/reference/...` from the
-/// repository root).
-fn demo(task: &str) -> PathBuf {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/reference/maniskill_demos")
-        .join(task)
-        .join("trajectory.h5");
-    assert!(
-        path.is_file(),
-        "the reference demonstrations are missing: {} (shared/ must sit beside the repository)",
-        path.display()
-    );
-    path
-}
 
 fn replayed(task: &str) -> ReplayReport {
     let file = read_trajectories(&demo(task)).expect("the reference file reads");

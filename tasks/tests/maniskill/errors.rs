@@ -7,23 +7,12 @@
 
 use std::path::{Path, PathBuf};
 
+use super::demo;
+
 use hdf5_metno as hdf5;
 use tasks::TaskError;
 use tasks::TrajectoryProblem;
 use tasks::maniskill::{Episode, read_trajectories, replay};
-
-fn demo(task: &str) -> PathBuf {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/reference/maniskill_demos")
-        .join(task)
-        .join("trajectory.h5");
-    assert!(
-        path.is_file(),
-        "the reference demonstrations are missing: {}",
-        path.display()
-    );
-    path
-}
 
 /// A fresh folder for one test's files.
 fn scratch(name: &str) -> PathBuf {
