@@ -43,8 +43,8 @@ use clap::{Parser, Subcommand};
 use tracing_subscriber::EnvFilter;
 
 use commands::{
-    calibrate, conformance, docs, list, merge, profile, replay, rollout, run, solve, status, sweep,
-    unit,
+    calibrate, conformance, docs, export, list, merge, profile, replay, rollout, run, solve,
+    status, sweep, unit,
 };
 
 #[derive(Debug, Parser)]
@@ -105,6 +105,11 @@ enum Command {
         after_help = "Example:\n  csa replay --maniskill ../shared/reference/maniskill_demos/PickCube-v1/trajectory.h5"
     )]
     Replay(replay::ReplayArgs),
+    /// Write a protocol's source demonstrations as ManiSkill trajectories or a LeRobot dataset.
+    #[command(
+        after_help = "Example:\n  csa export --config configs/pick-residual.toml --format maniskill-h5 --out /tmp/pick-demos"
+    )]
+    Export(export::ExportArgs),
     /// List the protocols (one per config, in the paper's order): id, kind, config file,
     /// and how many sweeps it declares, tab-separated.
     List(list::ListArgs),
@@ -140,6 +145,7 @@ fn main() -> ExitCode {
         Command::Sweep(args) => sweep::run(args),
         Command::Conformance(args) => conformance::run(args),
         Command::Replay(args) => replay::run(args),
+        Command::Export(args) => export::run(args),
         Command::Docs(args) => docs::run(args),
         Command::Profile(args) => profile::run(args),
         Command::List(args) => list::run(args),

@@ -611,3 +611,143 @@ fn the_committed_documents_are_regenerated_from_the_committed_results() {
     assert!(compared >= 7, "only {compared} documents written");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Every file under `dir`, relative to it, with its bytes.
+fn files_under(dir: &std::path::Path) -> std::collections::BTreeMap<PathBuf, Vec<u8>> {
+    let mut files = std::collections::BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for entry in std::fs::read_dir(&d).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                stack.push(path);
+            } else {
+                let bytes = std::fs::read(&path).unwrap();
+                files.insert(path.strip_prefix(dir).unwrap().to_path_buf(), bytes);
+            }
+        }
+    }
+    files
+}
+
+/// `csa run` and `csa sweep --planned` resumed from a copy of the committed stack-residual
+/// results (what `cargo xtask reproduce` does without `--fresh`) compute nothing, change no
+/// committed byte, and write nothing the commit lacks: its `results.csv`, the figures' CSV
+/// and SVG are committed and current.
+#[test]
+fn a_resumed_run_rewrites_the_committed_results_and_their_csv_and_svg_byte_for_byte() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let committed = root.join("results/stack-residual");
+    let results = std::env::temp_dir().join(format!("csa-resume-csv-{}", std::process::id()));
+    let copy = results.join("stack-residual");
+    let _ = std::fs::remove_dir_all(&results);
+    let before = files_under(&committed);
+    for (rel, bytes) in &before {
+        let path = copy.join(rel);
+        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+        std::fs::write(path, bytes).unwrap();
+    }
+    let config = root.join("configs/stack-residual.toml");
+    for command in ["run", "sweep"] {
+        let mut args = vec![command, "--config", config.to_str().unwrap()];
+        if command == "sweep" {
+            args.push("--planned");
+        }
+        args.extend(["--results", results.to_str().unwrap()]);
+        let out = csa(&args);
+        assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+        let log = text(&out.stderr);
+        let counts: Vec<&str> = log.lines().filter(|l| l.contains(" computed, ")).collect();
+        assert!(!counts.is_empty(), "no unit counts in: {log}");
+        for line in counts {
+            assert!(
+                line.contains(" 0 computed, "),
+                "a resumed run computed units: {line}"
+            );
+        }
+    }
+    let after = files_under(&copy);
+    for (rel, bytes) in &after {
+        let name = rel.display();
+        assert!(
+            before.get(rel) == Some(bytes),
+            "{name} is stale or not committed: regenerate with `csa run` / `csa sweep --planned` \
+             on the committed seed files"
+        );
+    }
+    assert_eq!(after.len(), before.len());
+    for new in [
+        "main/results.csv",
+        "main/success.csv",
+        "main/success.svg",
+        "sweep-phase-pixel-gain/results.csv",
+        "sweep-phase-pixel-gain/sweep.svg",
+        "sweep-phase-pixel-gain/phase.csv",
+        "sweep-phase-pixel-gain/phase.svg",
+        "sweep-dynamics.actuator_gain-singles/sweep.csv",
+    ] {
+        assert!(after.contains_key(&PathBuf::from(new)), "{new} not written");
+    }
+    std::fs::remove_dir_all(&results).unwrap();
+}
+
+/// `csa export` writes ManiSkill's trajectory files, and `csa replay` reads them back and
+/// reproduces each exported episode's success at the same step.
+#[test]
+fn an_export_is_read_back_by_replay_with_its_own_successes() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let dir = std::env::temp_dir().join(format!("csa-export-cli-{}", std::process::id()));
+    let config = root.join("configs/push-residual.toml");
+    let out = csa(&[
+        "export",
+        "--config",
+        config.to_str().unwrap(),
+        "--format",
+        "maniskill-h5",
+        "--seeds",
+        "0..3",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    assert!(text(&out.stdout).contains("3 episodes of PushCube-v1"));
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("trajectory.json")).unwrap()).unwrap();
+    assert_eq!(json["csa"]["protocol"], "push-residual");
+    assert!(
+        json["csa"]["resolved_config"]
+            .as_str()
+            .unwrap()
+            .contains("[shift")
+    );
+    let h5 = dir.join("trajectory.h5");
+    let replayed = csa(&["replay", "--maniskill", h5.to_str().unwrap(), "--json"]);
+    assert!(
+        replayed.status.success(),
+        "stderr: {}",
+        text(&replayed.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&replayed.stdout).unwrap();
+    let episodes = report["episodes"].as_array().unwrap();
+    assert_eq!(episodes.len(), 3);
+    for e in episodes {
+        assert_eq!(e["success_there"], true, "{e}");
+        assert_eq!(e["success_step_here"], e["success_step_there"], "{e}");
+    }
+    let bad = csa(&[
+        "export",
+        "--config",
+        config.to_str().unwrap(),
+        "--format",
+        "parquet",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(!bad.status.success());
+    assert!(
+        text(&bad.stderr).contains("maniskill-h5"),
+        "{}",
+        text(&bad.stderr)
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

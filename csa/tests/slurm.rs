@@ -4,7 +4,8 @@
 //!
 //! One test, so the steps share the cluster in order: a 2-cell × 2-seed sweep through
 //! sbatch gives the bytes of the local run; a unit made to fail is named by `--wait` and by
-//! `csa status`; the rerun resubmits that unit alone and ends with the local run's bytes.
+//! `csa status`; the rerun resubmits that unit alone and ends with the local run's bytes;
+//! a protocol run through sbatch writes the local run's `summary.json` and `results.csv`.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -101,7 +102,16 @@ fn sweep_dir(results: &Path) -> PathBuf {
 /// Every file a merge or a unit writes, relative to the sweep folder, with its bytes.
 fn outputs(results: &Path) -> Vec<(String, Vec<u8>)> {
     let root = sweep_dir(results);
-    let mut files = vec!["sweep.json".to_string(), "sweep.md".to_string()];
+    // `results.csv` and the figure's CSV and SVG too (issue 36): from the seed files alone.
+    let mut files = [
+        "sweep.json",
+        "sweep.md",
+        "results.csv",
+        "sweep.csv",
+        "sweep.svg",
+    ]
+    .map(String::from)
+    .to_vec();
     for cell in ["dynamics.actuator_gain=0.97", "dynamics.actuator_gain=0.99"] {
         for f in ["config.toml", "seeds/0.json", "seeds/1.json"] {
             files.push(format!("cells/{cell}/{f}"));
@@ -211,5 +221,49 @@ fn a_sweep_on_slurm_matches_the_local_run_and_a_failed_unit_is_named_and_resubmi
     assert!(out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("nothing submitted"));
     assert!(!sweep_dir(&failing).join("slurm/3").exists());
+
+    // A protocol run's `results.csv` (every held-out episode), summary and figure files:
+    // the Slurm run's bytes are the local run's.
+    let run = |results: &Path, extra: &[&str]| {
+        let out = Command::new(CSA)
+            .args(["run", "--config"])
+            .arg(&config)
+            .args(["--n-seeds", "2", "--results"])
+            .arg(results)
+            .args(extra)
+            .output()
+            .unwrap();
+        eprintln!(
+            "csa run {extra:?}: {}\n{}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(out.status.success());
+        let main = results.join("stack-residual/main");
+        [
+            "summary.json",
+            "results.csv",
+            "success.csv",
+            "success.svg",
+            "table.md",
+        ]
+        .map(|f| {
+            (
+                f,
+                std::fs::read(main.join(f)).unwrap_or_else(|e| panic!("{f}: {e}")),
+            )
+        })
+    };
+    let local_run = run(&dir.join("run-local"), &[]);
+    let csv = String::from_utf8(local_run[1].1.clone()).unwrap();
+    assert!(
+        csv.starts_with("protocol,seed,arm,mix,episode,start,success,steps\nstack-residual,100,"),
+        "{csv}"
+    );
+    assert_eq!(
+        run(&dir.join("run-slurm"), &SLURM_WAIT),
+        local_run,
+        "the Slurm run's outputs differ from the local run's"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }

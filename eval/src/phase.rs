@@ -196,6 +196,53 @@ impl PhaseDiagram {
         }))
     }
 
+    /// The figure's CSV (`phase.csv`): a row per cell, its two fields' values, the method
+    /// arm and its mean, the oracle's mean, the best baseline and its mean, `gain` and `gap`
+    /// with their 95% bootstrap intervals, and the mark (`GO`, `NO-GO`, `undecided`).
+    pub fn table(&self) -> crate::csv::Table {
+        use crate::csv::float;
+        let mut header = self.fields.to_vec();
+        header.extend(
+            [
+                "method",
+                "method_mean",
+                "oracle_mean",
+                "best_baseline",
+                "best_baseline_mean",
+                "gain_mean",
+                "gain_ci95_lo",
+                "gain_ci95_hi",
+                "gap_mean",
+                "gap_ci95_lo",
+                "gap_ci95_hi",
+                "mark",
+            ]
+            .map(String::from),
+        );
+        let mut table = crate::csv::Table::new(header);
+        for c in &self.cells {
+            let [gain_lo, gain_hi] = c.gain.ci95_bootstrap;
+            let [gap_lo, gap_hi] = c.gap.ci95_bootstrap;
+            table.push(vec![
+                float(c.at[0]),
+                float(c.at[1]),
+                self.method.key().into(),
+                float(c.method),
+                float(c.oracle),
+                c.best_baseline.key().into(),
+                float(c.best_baseline_mean),
+                float(c.gain.mean),
+                float(gain_lo),
+                float(gain_hi),
+                float(c.gap.mean),
+                float(gap_lo),
+                float(gap_hi),
+                c.mark.label().into(),
+            ]);
+        }
+        table
+    }
+
     /// The cell at row value `y` and column value `x`.
     pub fn cell(&self, y: f64, x: f64) -> Option<&PhaseCell> {
         self.cells.iter().find(|c| c.at == [y, x])

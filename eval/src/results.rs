@@ -143,13 +143,48 @@ impl ResultsDir {
         write_atomic(&self.seed_path(seed), &json)
     }
 
+    /// Every seed file of the folder as a [`SeedResult`], seeds ascending.
+    pub fn seed_results(&self) -> Result<Vec<SeedResult>, EvalError> {
+        let seeds_dir = self.root.join("seeds");
+        let mut seeds: Vec<u64> = Vec::new();
+        for entry in std::fs::read_dir(&seeds_dir).map_err(EvalError::io(&seeds_dir))? {
+            let name = entry.map_err(EvalError::io(&seeds_dir))?.file_name();
+            // `<n>.json` only: not the temporary files of a write in progress.
+            if let Some(seed) = name
+                .to_str()
+                .and_then(|n| n.strip_suffix(".json"))
+                .and_then(|n| n.parse().ok())
+            {
+                seeds.push(seed);
+            }
+        }
+        seeds.sort_unstable();
+        seeds.into_iter().map(|s| self.require_seed(s)).collect()
+    }
+
+    /// Writes `summary.json`, `table.md` and `results.csv`, the summary's episodes in long
+    /// format ([`crate::csv::results_table`]), read from the folder's seed files: the
+    /// summary's own seeds, since a folder holds one configuration's seeds
+    /// ([`ResultsDir::prepare`]); a count that differs from the summary's is an error.
     pub fn write_summary(&self, summary: &Summary) -> Result<(), EvalError> {
+        let seeds = self.seed_results()?;
+        if seeds.len() != summary.n_seeds {
+            return Err(EvalError::StaleResults {
+                path: self.root.join("seeds"),
+            });
+        }
         let mut json = serde_json::to_vec_pretty(summary).expect("summaries serialize");
         json.push(b'\n');
         write_atomic(&self.root.join("summary.json"), &json)?;
         write_atomic(
             &self.root.join("table.md"),
             summary.table_markdown().as_bytes(),
+        )?;
+        write_atomic(
+            &self.root.join(crate::csv::RESULTS_CSV),
+            crate::csv::results_table(&summary.protocol, &seeds)
+                .to_text()
+                .as_bytes(),
         )
     }
 }

@@ -12,4 +12,4 @@ pub mod logistic;
 pub mod policy;
 
 pub use error::ModelError;
-pub use policy::{Architecture, Dataset, Policy, PolicyMeta, TrainConfig, TrainReport};
+pub use policy::{Architecture, Dataset, EpochLoss, Policy, PolicyMeta, TrainConfig, TrainReport};

@@ -294,6 +294,17 @@ pub struct TrainReport {
     pub validation_loss: f64,
 }
 
+/// One epoch of a training run (`Policy::train_logged`): the mean squared error over the
+/// epoch's batches as they were trained (weighted by batch size, standardized units), and
+/// the validation loss after the epoch.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EpochLoss {
+    /// 1-based, as [`TrainReport::best_epoch`].
+    pub epoch: usize,
+    pub train_loss: f64,
+    pub validation_loss: f64,
+}
+
 /// Everything a policy file says about itself.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PolicyMeta {
@@ -349,6 +360,17 @@ impl Policy {
         config: &TrainConfig,
         notes: &str,
     ) -> Result<(Policy, TrainReport), ModelError> {
+        Policy::train_logged(data, architecture, config, notes).map(|(p, r, _)| (p, r))
+    }
+
+    /// [`Policy::train`], also returning every epoch's losses (the same weights: logging
+    /// reads the losses the training computes anyway).
+    pub fn train_logged(
+        data: &Dataset,
+        architecture: &Architecture,
+        config: &TrainConfig,
+        notes: &str,
+    ) -> Result<(Policy, TrainReport, Vec<EpochLoss>), ModelError> {
         config.check()?;
         let (train_rows, val_rows) = split(data, config)?;
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
@@ -374,8 +396,9 @@ impl Policy {
             notes: notes.into(),
         };
         let mut policy = Policy::assemble(layers, meta)?;
-        let report = policy.fit(data, &train_rows, &val_rows, config, &mut rng)?;
-        Ok((policy, report))
+        let mut log = Vec::new();
+        let report = policy.fit(data, &train_rows, &val_rows, config, &mut rng, &mut log)?;
+        Ok((policy, report, log))
     }
 
     /// Continues training from this policy's weights on `data`, keeping its normalization
@@ -417,7 +440,14 @@ impl Policy {
         meta.training = config.clone();
         meta.dataset_hash = data.hash();
         let mut policy = Policy::assemble(layers, meta)?;
-        let report = policy.fit(data, &train_rows, &val_rows, config, &mut rng)?;
+        let report = policy.fit(
+            data,
+            &train_rows,
+            &val_rows,
+            config,
+            &mut rng,
+            &mut Vec::new(),
+        )?;
         Ok((policy, report))
     }
 
@@ -505,6 +535,7 @@ impl Policy {
         val_rows: &[usize],
         config: &TrainConfig,
         rng: &mut ChaCha8Rng,
+        log: &mut Vec<EpochLoss>,
     ) -> Result<TrainReport, ModelError> {
         let mut run = || -> candle_core::Result<TrainReport> {
             let mut optimizer = AdamW::new(
@@ -531,13 +562,20 @@ impl Policy {
             for epoch in 1..=config.max_epochs {
                 epochs = epoch;
                 order.shuffle(rng);
+                let mut summed = 0.0;
                 for batch in order.chunks(config.batch_size) {
                     let (x, y) = data.rows(batch);
                     let out = self.forward(&self.standardized(&x, batch.len())?)?;
                     let loss = candle_nn::loss::mse(&out, &self.targets(&y, batch.len())?)?;
+                    summed += f64::from(loss.to_scalar::<f32>()?) * batch.len() as f64;
                     optimizer.backward_step(&loss)?;
                 }
                 let val = self.loss_on(data, val_rows)?;
+                log.push(EpochLoss {
+                    epoch,
+                    train_loss: summed / order.len().max(1) as f64,
+                    validation_loss: val,
+                });
                 bar.inc(1);
                 bar.set_message(format!("validation loss {val:.4}"));
                 if val < best.0 {

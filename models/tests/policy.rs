@@ -224,3 +224,31 @@ fn bad_settings_and_data_are_named() {
     let one = dataset(1, 0);
     assert!(Policy::train(&one, &Architecture::thin(), &quick_config(0), "").is_err());
 }
+
+/// `train_logged`'s log (BC's `policy/train_log.csv`): one row per epoch run, the kept
+/// epoch's validation loss is the report's, and logging changes no weight.
+#[test]
+fn the_training_log_has_every_epoch_and_the_kept_one_is_the_best() {
+    let data = dataset(300, 5);
+    let config = TrainConfig {
+        max_epochs: 60,
+        patience: 5,
+        ..quick_config(2)
+    };
+    let (policy, report, log) =
+        Policy::train_logged(&data, &Architecture::thin(), &config, "").unwrap();
+    assert_eq!(log.len(), report.epochs);
+    assert!(log.iter().enumerate().all(|(i, e)| e.epoch == i + 1));
+    assert!(
+        log.iter()
+            .all(|e| e.train_loss.is_finite() && e.validation_loss > 0.0)
+    );
+    let best = &log[report.best_epoch - 1];
+    assert_eq!(best.validation_loss, report.validation_loss);
+    assert!(
+        log.iter()
+            .all(|e| e.validation_loss >= best.validation_loss)
+    );
+    let (plain, _) = Policy::train(&data, &Architecture::thin(), &config, "").unwrap();
+    assert_eq!(plain.weight_bits().unwrap(), policy.weight_bits().unwrap());
+}

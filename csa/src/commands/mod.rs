@@ -3,6 +3,7 @@
 pub mod calibrate;
 pub mod conformance;
 pub mod docs;
+pub mod export;
 pub mod list;
 pub mod merge;
 pub mod profile;

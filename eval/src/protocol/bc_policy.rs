@@ -127,6 +127,8 @@ pub struct SourcePolicy {
     pub phase_agreement: f64,
     /// The policy alone on the source deployment, over `source_eval_episodes`.
     pub source_success: f64,
+    /// Every training epoch's losses (`policy/train_log.csv`).
+    pub train_log: Vec<models::EpochLoss>,
 }
 
 /// Protocol seed `seed`'s policy ([`BcPolicyConfig::for_seed`]), trained once per process
@@ -172,7 +174,8 @@ pub fn source_policy(
             protocol.common.task, demos.kept, demos.episodes, config.phase_scaffold
         );
         let training = span("BC: training");
-        let (policy, _) = Policy::train(&data, &config.architecture, &config.training, &notes)?;
+        let (policy, _, train_log) =
+            Policy::train_logged(&data, &config.architecture, &config.training, &notes)?;
         drop(training);
         let _evaluating = span("BC: source evaluation");
         let controller = BcController::new(vec![policy.clone()], rule)?;
@@ -193,6 +196,7 @@ pub fn source_policy(
             demo_steps: demos.steps.len(),
             phase_agreement,
             source_success,
+            train_log,
         })
     })
 }
@@ -226,8 +230,10 @@ pub(super) fn record_policy(result: &mut SeedResult, source: &SourcePolicy) {
 /// [`write_policy`] for the first seed's policy (the shared one, or the first evaluation
 /// seed's: every seed's training is in its seed file's extras, and its weights are
 /// recomputed from the seed alone), unless `dir/policy/` already holds one trained with the
-/// same architecture and settings (a resumed run: the seeds' files were read back, and
-/// retraining would give the same bytes).
+/// same architecture and settings and its training log (a resumed run: the seeds' files
+/// were read back, and retraining would give the same bytes). A folder written before the
+/// training log existed gets the log alone, from a retraining whose policy is the saved
+/// one; a retraining that differs rewrites the folder.
 pub(super) fn write_policy_for(
     dir: &Path,
     protocol: &Protocol,
@@ -236,20 +242,50 @@ pub(super) fn write_policy_for(
     let first = protocol.common.first_seed;
     let trained = config.for_seed(first);
     let folder = dir.join("policy");
-    if folder.join("policy.json").is_file()
-        && let Ok(saved) = Policy::load(&folder.join("policy.safetensors"))
-        && saved.meta().architecture == trained.architecture
-        && saved.meta().training == trained.training
-        && saved.meta().notes.starts_with(&protocol.common.task)
-    {
+    let saved = Policy::load(&folder.join("policy.safetensors"))
+        .ok()
+        .filter(|saved| {
+            folder.join("policy.json").is_file()
+                && saved.meta().architecture == trained.architecture
+                && saved.meta().training == trained.training
+                && saved.meta().notes.starts_with(&protocol.common.task)
+        });
+    let Some(saved) = saved else {
+        return write_policy(dir, source_policy(protocol, config, first)?.as_ref());
+    };
+    if folder.join(TRAIN_LOG).is_file() {
         return Ok(());
     }
-    write_policy(dir, source_policy(protocol, config, first)?.as_ref())
+    let source = source_policy(protocol, config, first)?;
+    if saved.meta() == source.policy.meta() {
+        write_train_log(&folder, &source.train_log)
+    } else {
+        write_policy(dir, source.as_ref())
+    }
 }
 
-/// Writes the policy (`policy.safetensors`) and what it says of itself and its data
+/// BC training's per-epoch losses, in the policy folder.
+pub const TRAIN_LOG: &str = "train_log.csv";
+
+/// `train_log.csv`: `epoch,train_loss,validation_loss` ([`models::EpochLoss`]), a row per
+/// epoch run; the kept weights are the best validation epoch's (`policy.json`'s
+/// `report.best_epoch`).
+fn write_train_log(folder: &Path, log: &[models::EpochLoss]) -> Result<(), EvalError> {
+    use crate::csv::float;
+    let mut table = crate::csv::Table::new(["epoch", "train_loss", "validation_loss"]);
+    for e in log {
+        table.push(vec![
+            e.epoch.to_string(),
+            float(e.train_loss),
+            float(e.validation_loss),
+        ]);
+    }
+    crate::results::write_atomic(&folder.join(TRAIN_LOG), table.to_text().as_bytes())
+}
+
+/// Writes the policy (`policy.safetensors`), what it says of itself and its data
 /// (`policy.json`: sizes, normalization, training settings and report, the dataset's hash,
-/// the demonstrations' counts) into `dir/policy/`.
+/// the demonstrations' counts) and its training's losses ([`TRAIN_LOG`]) into `dir/policy/`.
 pub(super) fn write_policy(dir: &Path, source: &SourcePolicy) -> Result<(), EvalError> {
     let folder = dir.join("policy");
     std::fs::create_dir_all(&folder).map_err(EvalError::io(&folder))?;
@@ -266,7 +302,8 @@ pub(super) fn write_policy(dir: &Path, source: &SourcePolicy) -> Result<(), Eval
     });
     let path = folder.join("policy.json");
     let text = serde_json::to_string_pretty(&json).map_err(EvalError::encode(&path, "policy"))?;
-    crate::results::write_atomic(&path, format!("{text}\n").as_bytes())
+    crate::results::write_atomic(&path, format!("{text}\n").as_bytes())?;
+    write_train_log(&folder, &source.train_log)
 }
 
 /// One seed's fits, perceiving through `perceive`, with the source policy `config` describes

@@ -260,15 +260,25 @@ impl Sweep {
         let first_seed = self.protocol.common.first_seed;
         let mut cells = Vec::new();
         let mut bands = Vec::new();
+        // `results.csv`: the cell's values, then a run's columns.
+        let mut header: Vec<String> = self.axes.iter().map(|a| a.field.clone()).collect();
+        header.extend(crate::csv::EPISODE_COLUMNS.map(String::from));
+        let mut rows = crate::csv::Table::new(header);
         for cell in &self.cells {
             let out = self.cell_dir(results_root, cell);
             let set = cell.set.iter().cloned().collect();
+            let prefix: Vec<String> = cell
+                .set
+                .iter()
+                .map(|(_, v)| crate::csv::float(*v))
+                .collect();
             match self.mode {
                 SweepMode::Singles => {
                     let records: Vec<SinglesSeed> = seeds
                         .iter()
                         .map(|&s| out.require_seed(s))
                         .collect::<Result<_, _>>()?;
+                    push_singles_rows(&mut rows, &prefix, self.protocol.id(), &records);
                     let mut singles = BTreeMap::new();
                     let mut band = BTreeMap::new();
                     for factor in Factor::ALL {
@@ -318,6 +328,7 @@ impl Sweep {
                         kind.decision(),
                     );
                     out.write_summary(&summary)?;
+                    crate::csv::push_episode_rows(&mut rows, &prefix, cell.protocol.id(), &results);
                     let arms = summary
                         .arms
                         .iter()
@@ -349,6 +360,10 @@ impl Sweep {
         json.push(b'\n');
         write_atomic(&dir.join("sweep.json"), &json)?;
         write_atomic(
+            &dir.join(crate::csv::RESULTS_CSV),
+            rows.to_text().as_bytes(),
+        )?;
+        write_atomic(
             &dir.join("sweep.md"),
             table_markdown(self, &summary).as_bytes(),
         )?;
@@ -370,6 +385,42 @@ impl Sweep {
             crate::figure::phase_diagram(&diagram, &dir.join("phase.png"))?;
         }
         Ok(summary)
+    }
+}
+
+/// A singles sweep's rows of `results.csv`: its seed records keep each single's rates, so a
+/// row per seed, single and arm (`zero_shot`, `own_inverse`), the rate in `success`
+/// ([`crate::csv::EPISODE_COLUMNS`]).
+fn push_singles_rows(
+    table: &mut crate::csv::Table,
+    prefix: &[String],
+    protocol: &str,
+    records: &[SinglesSeed],
+) {
+    for record in records {
+        for factor in Factor::ALL {
+            let mix = factor.mask().to_string();
+            let Some(scores) = record.singles.get(&mix) else {
+                continue;
+            };
+            for (arm, rate) in [
+                (ArmKind::ZeroShot.key(), scores.zero_shot),
+                ("own_inverse", scores.own_inverse),
+            ] {
+                let mut row = prefix.to_vec();
+                row.extend([
+                    protocol.to_string(),
+                    record.seed.to_string(),
+                    arm.to_string(),
+                    mix.clone(),
+                    String::new(),
+                    String::new(),
+                    crate::csv::float(rate),
+                    String::new(),
+                ]);
+                table.push(row);
+            }
+        }
     }
 }
 
