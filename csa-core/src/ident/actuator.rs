@@ -55,9 +55,9 @@ pub struct AxisCurves {
 }
 
 /// The ridge that pulls a knot few probes reach to the identity. A knot's own weight is the
-/// sum of its squared hat weights over the probes (about 2 to 10 for a knot the policy
-/// single's 96 command steps cover), so this moves a covered knot by a few thousandths of a
-/// dead zone's width and keeps one that two or three probes graze from a wild value
+/// sum of its squared hat weights over the probes, so this barely moves a well-covered knot
+/// (7e-4 to 3.1e-3 of executed command with 400 probes, the test below) and keeps one that
+/// two or three probes graze from a wild value
 /// (revision 1 of stack-actuator: at 1e-6 such a knot took values past the command range on
 /// calibration seed 0, `eval/examples/actuator_fit.rs`).
 const CURVE_RIDGE: f64 = 0.05;
@@ -197,10 +197,10 @@ impl AxisCurves {
     /// interpolation; on a plateau at `v_i` (a deadzone at 0), the point of the plateau
     /// nearest `v_i` itself; below or above the curve's range, its end.
     pub fn invert(&self, v: &[f64]) -> Vec<f64> {
-        let grid = grid(self.knots);
+        // Called every control step: the knots are computed, not allocated.
         let mut out = v.to_vec();
         for (x, curve) in out.iter_mut().zip(&self.values) {
-            *x = invert_curve(&grid, curve, *x);
+            *x = invert_curve(self.knots, curve, *x);
         }
         out
     }
@@ -226,29 +226,30 @@ fn isotonic(values: &[f64], weights: &[f64]) -> Vec<f64> {
         .collect()
 }
 
-fn invert_curve(grid: &[f64], curve: &[f64], v: f64) -> f64 {
+fn invert_curve(knots: usize, curve: &[f64], v: f64) -> f64 {
+    let grid = |k: usize| knot(knots, k);
     let last = curve.len() - 1;
     if v <= curve[0] {
-        return plateau(grid, curve, 0, v);
+        return plateau(knots, curve, 0, v);
     }
     if v >= curve[last] {
-        return plateau(grid, curve, last, v);
+        return plateau(knots, curve, last, v);
     }
     for k in 0..last {
         let (lo, hi) = (curve[k], curve[k + 1]);
         if v == lo {
-            return plateau(grid, curve, k, v);
+            return plateau(knots, curve, k, v);
         }
         if lo < v && v < hi {
             let t = (v - lo) / (hi - lo);
-            return grid[k] + t * (grid[k + 1] - grid[k]);
+            return grid(k) + t * (grid(k + 1) - grid(k));
         }
     }
-    plateau(grid, curve, last, v)
+    plateau(knots, curve, last, v)
 }
 
 /// The point nearest `v` of the run of knots around `k` whose value equals `curve[k]`.
-fn plateau(grid: &[f64], curve: &[f64], k: usize, v: f64) -> f64 {
+fn plateau(knots: usize, curve: &[f64], k: usize, v: f64) -> f64 {
     let level = curve[k];
     let mut lo = k;
     while lo > 0 && curve[lo - 1] == level {
@@ -258,7 +259,7 @@ fn plateau(grid: &[f64], curve: &[f64], k: usize, v: f64) -> f64 {
     while hi + 1 < curve.len() && curve[hi + 1] == level {
         hi += 1;
     }
-    v.clamp(grid[lo], grid[hi])
+    v.clamp(knot(knots, lo), knot(knots, hi))
 }
 
 /// The knots `x_k = -1 + 2k / (knots - 1)`.
@@ -266,8 +267,13 @@ fn grid(knots: usize) -> Vec<f64> {
     if knots < 2 {
         return vec![0.0; knots];
     }
+    (0..knots).map(|k| knot(knots, k)).collect()
+}
+
+/// Knot `k` of [`grid`], the same arithmetic.
+fn knot(knots: usize, k: usize) -> f64 {
     let h = 2.0 / (knots - 1) as f64;
-    (0..knots).map(|k| -1.0 + h * k as f64).collect()
+    -1.0 + h * k as f64
 }
 
 /// The segment `[x_k, x_{k+1}]` holding `x` (clamped to the range) and the position in it.
