@@ -692,12 +692,14 @@ fn a_resumed_run_rewrites_the_committed_results_and_their_csv_and_svg_byte_for_b
 }
 
 /// `csa export` writes ManiSkill's trajectory files, and `csa replay` reads them back and
-/// reproduces each exported episode's success at the same step.
+/// reproduces each exported episode's success at the same step: StackCube's solver turns the
+/// gripper (`pd_ee_delta_pose` rotations), which the file carries in ManiSkill's sign and the
+/// replay reads in it.
 #[test]
 fn an_export_is_read_back_by_replay_with_its_own_successes() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
     let dir = std::env::temp_dir().join(format!("csa-export-cli-{}", std::process::id()));
-    let config = root.join("configs/push-residual.toml");
+    let config = root.join("configs/stack-residual.toml");
     let out = csa(&[
         "export",
         "--config",
@@ -710,10 +712,10 @@ fn an_export_is_read_back_by_replay_with_its_own_successes() {
         dir.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "stderr: {}", text(&out.stderr));
-    assert!(text(&out.stdout).contains("3 episodes of PushCube-v1"));
+    assert!(text(&out.stdout).contains("3 episodes of StackCube-v1"));
     let json: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("trajectory.json")).unwrap()).unwrap();
-    assert_eq!(json["csa"]["protocol"], "push-residual");
+    assert_eq!(json["csa"]["protocol"], "stack-residual");
     assert!(
         json["csa"]["resolved_config"]
             .as_str()
@@ -721,6 +723,20 @@ fn an_export_is_read_back_by_replay_with_its_own_successes() {
             .contains("[shift")
     );
     let h5 = dir.join("trajectory.h5");
+    let written = tasks::maniskill::read_trajectories(&h5).unwrap();
+    let yaw = written
+        .episodes
+        .iter()
+        .flat_map(|e| e.actions.iter().map(|a| a[5].abs()))
+        .fold(0.0_f64, f64::max);
+    // Measured: the solver's largest yaw entry is 0.96 to 1.00 on seeds 0..3.
+    assert!(yaw > 0.5, "the export commands no rotation ({yaw})");
+    assert_eq!(
+        json["csa"]["pd_ee_delta_pose_rotation"]
+            .as_str()
+            .map(|s| s.starts_with("ManiSkill's sign")),
+        Some(true)
+    );
     let replayed = csa(&["replay", "--maniskill", h5.to_str().unwrap(), "--json"]);
     assert!(
         replayed.status.success(),

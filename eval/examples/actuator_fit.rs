@@ -5,6 +5,8 @@
 //!
 //! `cargo run --release -p eval --example actuator_fit -- configs/stack-actuator.toml 100`
 
+#![allow(clippy::print_stdout)] // a diagnostic reports on the terminal
+
 use csa_core::Factor;
 use eval::protocol::Protocol;
 use eval::protocol::pipeline::seed_fits;

@@ -196,6 +196,12 @@ impl Model {
     }
 
     fn load(name: &CStr, vfs: *const sys::mjVFS, origin: PathBuf) -> Result<Model> {
+        // The XML parser and compiler go through one process-wide user model: one load at a
+        // time, whichever thread asks (a poisoned lock only means another load panicked).
+        static LOAD: std::sync::Mutex<()> = std::sync::Mutex::new(());
+        let _one_at_a_time = LOAD
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         let mut error = vec![0 as std::ffi::c_char; ERROR_LEN];
         let mut out: *mut sys::mjModel = std::ptr::null_mut();
         // SAFETY: valid C string, a null or initialised VFS, and an error buffer of the size

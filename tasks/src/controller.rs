@@ -18,8 +18,10 @@
 //!   turns the opposite way (mani-skill/ManiSkill#1469), and reads the three numbers as XYZ
 //!   Euler angles (#1138); for steps of at most 0.1 rad the Euler/rotation-vector difference is
 //!   second order. [`RotationConvention::ManiSkill`] (set with
-//!   [`Controller::with_rotation_convention`]) takes ManiSkill's sign, for its recorded
-//!   actions and policies; ours is the default.
+//!   [`Controller::with_rotation_convention`] or [`crate::Env::set_rotation_convention`])
+//!   takes ManiSkill's sign, for its recorded actions and policies: `csa replay` reads every
+//!   trajectory file in it and `csa export` writes in it ([`RotationConvention::rewrite`]);
+//!   ours is the default.
 //! - the reference is the *current* TCP pose (ManiSkill's `use_target = False`); IK is damped
 //!   least squares from the current joints, and if it does not converge the arm target stays
 //!   at the current joints, as in ManiSkill.
@@ -137,6 +139,20 @@ pub enum RotationConvention {
     /// turns clockwise (mani-skill/ManiSkill#1469). Only the sign; the entries are still
     /// read as a rotation vector, not as ManiSkill's XYZ Euler angles.
     ManiSkill,
+}
+
+impl RotationConvention {
+    /// Rewrites `action`, a `mode` command read in our convention, so that `self` turns the
+    /// TCP the same way (for ManiSkill's, `pd_ee_delta_pose`'s rotation entries negated; every
+    /// other mode and convention unchanged). Its own inverse: it also takes `self`'s commands
+    /// back to ours.
+    pub fn rewrite(self, mode: ControlMode, action: &mut [f64]) {
+        if self == RotationConvention::ManiSkill && mode == ControlMode::PdEeDeltaPose {
+            for entry in &mut action[3..6] {
+                *entry = -*entry;
+            }
+        }
+    }
 }
 
 /// Turns actions into joint targets.
@@ -337,6 +353,28 @@ mod tests {
             .with_rotation_convention(RotationConvention::ManiSkill);
         let t = joint.targets(&[0.5; 8], &q).unwrap();
         assert!((t.arm[0] - 0.05).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_command_rewritten_for_maniskills_convention_turns_there_as_ours_does_here() {
+        let q = rest();
+        let ours_action = [0.2, -0.1, 0.3, 0.3, -0.2, 1.0, 0.5];
+        let mut rewritten = ours_action;
+        RotationConvention::ManiSkill.rewrite(ControlMode::PdEeDeltaPose, &mut rewritten);
+        assert_eq!(rewritten, [0.2, -0.1, 0.3, -0.3, 0.2, -1.0, 0.5]);
+        let mut ours = controller(ControlMode::PdEeDeltaPose);
+        let mut maniskill = controller(ControlMode::PdEeDeltaPose)
+            .with_rotation_convention(RotationConvention::ManiSkill);
+        let a = ours.targets(&ours_action, &q).unwrap();
+        let b = maniskill.targets(&rewritten, &q).unwrap();
+        assert_eq!(a.arm, b.arm);
+        // Its own inverse; ours and the other modes are left alone.
+        RotationConvention::ManiSkill.rewrite(ControlMode::PdEeDeltaPose, &mut rewritten);
+        assert_eq!(rewritten, ours_action);
+        let mut joint = [0.5; 8];
+        RotationConvention::ManiSkill.rewrite(ControlMode::PdJointDeltaPos, &mut joint);
+        RotationConvention::CounterClockwise.rewrite(ControlMode::PdEeDeltaPose, &mut joint[..7]);
+        assert_eq!(joint, [0.5; 8]);
     }
 
     #[test]

@@ -123,6 +123,13 @@ impl Env {
         self.options.control_mode = mode;
     }
 
+    /// Reads `pd_ee_delta_pose` rotations in `rotation`'s convention from now on (ManiSkill's
+    /// for a policy or a recording made there; the scripted solver commands in ours, which
+    /// [`RotationConvention::rewrite`] converts).
+    pub fn set_rotation_convention(&mut self, rotation: crate::RotationConvention) {
+        self.controller = self.controller.clone().with_rotation_convention(rotation);
+    }
+
     /// The robot this environment runs: the options' override, else the task's default.
     pub fn robot_variant(&self) -> RobotVariant {
         self.options

@@ -205,6 +205,57 @@ fn bench_vision(root: &Path, scale: Scale) -> Result<Value> {
     Ok(Value::Object(out))
 }
 
+/// ManiSkill 3.0.1's own replay of its reference demonstrations, whole process
+/// (`python -m mani_skill.trajectory.replay_trajectory -b physx_cpu`, one process, on a
+/// 2-core machine of this kind; measured for issue 36), seconds per file of five episodes.
+const MANISKILL_REPLAY_S: &[(&str, f64)] = &[("PickCube-v1", 4.7), ("StackCube-v1", 5.5)];
+
+/// `csa replay --maniskill` of each task's reference demonstrations (`../shared/reference/
+/// maniskill_demos/`), whole process (reading the HDF5, building the scenes, replaying every
+/// episode and comparing it), median wall time over the rounds, against ManiSkill's own replay
+/// of the same file where it was measured.
+fn bench_replay(root: &Path, scale: Scale) -> Result<Value> {
+    let csa = root
+        .join("target")
+        .join(if scale.release { "release" } else { "debug" })
+        .join("csa");
+    let demos = root.join("../shared/reference/maniskill_demos");
+    let mut out = serde_json::Map::new();
+    for task in [
+        "PickCube-v1",
+        "StackCube-v1",
+        "PushCube-v1",
+        "PegInsertionSide-v1",
+    ] {
+        let file = demos.join(task).join("trajectory.h5");
+        let mut times = Vec::new();
+        for _ in 0..scale.rounds {
+            let start = std::time::Instant::now();
+            let status = Command::new(&csa)
+                .args(["replay", "--json", "--maniskill"])
+                .arg(&file)
+                .stdout(Stdio::null())
+                .status()
+                .with_context(|| format!("cannot run {}", csa.display()))?;
+            if !status.success() {
+                bail!(
+                    "csa replay --maniskill {} failed ({status})",
+                    file.display()
+                );
+            }
+            times.push(start.elapsed().as_secs_f64());
+        }
+        let replay_s = median(times);
+        let mut entry = json!({ "replay_s": replay_s });
+        if let Some((_, theirs)) = MANISKILL_REPLAY_S.iter().find(|(t, _)| *t == task) {
+            entry["maniskill_replay_s"] = json!(theirs);
+            entry["speedup_vs_maniskill"] = json!(theirs / replay_s);
+        }
+        out.insert(task.to_string(), entry);
+    }
+    Ok(Value::Object(out))
+}
+
 fn median(mut xs: Vec<f64>) -> f64 {
     xs.sort_by(f64::total_cmp);
     xs[xs.len() / 2]
@@ -226,6 +277,13 @@ pub fn check_report(report: &Value) -> Result<()> {
         .as_object()
         .filter(|t| !t.is_empty())
         .context("the bench report has no per_task entries")?;
+    let replays = report["replay"]
+        .as_object()
+        .filter(|t| !t.is_empty())
+        .context("the bench report has no replay entries")?;
+    for (task, entry) in replays {
+        finite(&entry["replay_s"], &format!("replay.{task}.replay_s"))?;
+    }
     for task in tasks.keys() {
         for key in TASK_KEYS {
             finite(
@@ -254,6 +312,7 @@ pub fn run(root: &Path, json_out: bool, scale: Scale) -> Result<()> {
                 example,
             ])?;
         }
+        crate::process::cargo(&["build", "--release", "--quiet", "-p", "csa"])?;
     } else {
         // The test build's examples, with the features `cargo test --workspace` unified
         // (building one package's example alone re-resolves them and recompiles candle and
@@ -300,6 +359,8 @@ pub fn run(root: &Path, json_out: bool, scale: Scale) -> Result<()> {
         "cpus": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
     });
     result["per_task"] = per_task.clone();
+    let replay = bench_replay(root, scale)?;
+    result["replay"] = replay.clone();
     let vision = bench_vision(root, scale)?;
     for (key, value) in vision.as_object().expect("built as an object") {
         result[key] = value.clone();
@@ -346,6 +407,20 @@ pub fn run(root: &Path, json_out: bool, scale: Scale) -> Result<()> {
                     num("c_steps_per_s"),
                     num("env_vs_raw"),
                     num("episode_ms"),
+                );
+            }
+            println!();
+            println!(
+                "| ManiSkill demos replayed (5 episodes) | csa replay s | ManiSkill's replay s | speed-up |"
+            );
+            println!("|---|---|---|---|");
+            for (task, t) in replay.as_object().expect("built as an object") {
+                let num = |k: &str| t[k].as_f64().map_or("–".to_string(), |x| format!("{x:.2}"));
+                println!(
+                    "| {task} | {} | {} | {} |",
+                    num("replay_s"),
+                    num("maniskill_replay_s"),
+                    num("speedup_vs_maniskill"),
                 );
             }
         }

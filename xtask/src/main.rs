@@ -270,6 +270,7 @@ fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
         times.push((id.as_str(), main_run, sweeps_started.elapsed()));
     }
     if !args.quick {
+        replay_maniskill_demos(root, &csa)?;
         run(Command::new(&csa).arg("docs"))?;
     }
     let rollout = root.join("results/rollouts/StackCube-v1-seed3");
@@ -278,6 +279,36 @@ fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
         .arg(&rollout))?;
     report_times(root, args, &times, started.elapsed())?;
     eprintln!("reproduce: done; see docs/CSA_*.md and results/");
+    Ok(())
+}
+
+/// ManiSkill's own demonstrations (`../shared/reference/maniskill_demos/<task>/`) replayed
+/// here, one report per task in `results/maniskill-replay/`, which `docs/SIM_TO_SIM.md` reads.
+/// Paths are relative to the root, so the reports name the same file on every machine.
+fn replay_maniskill_demos(root: &Path, csa: &Path) -> Result<()> {
+    let demos = Path::new("../shared/reference/maniskill_demos");
+    let mut tasks: Vec<String> = std::fs::read_dir(root.join(demos))
+        .with_context(|| {
+            format!(
+                "the reference demonstrations are missing: {}",
+                demos.display()
+            )
+        })?
+        .filter_map(|entry| entry.ok())
+        .filter(|entry| entry.path().join("trajectory.h5").is_file())
+        .map(|entry| entry.file_name().to_string_lossy().into_owned())
+        .collect();
+    tasks.sort();
+    for task in tasks {
+        run(Command::new(csa)
+            .current_dir(root)
+            .arg("replay")
+            .arg("--maniskill")
+            .arg(demos.join(&task).join("trajectory.h5"))
+            .arg("--out")
+            .arg(format!("results/maniskill-replay/{task}.json"))
+            .stdout(std::process::Stdio::null()))?;
+    }
     Ok(())
 }
 

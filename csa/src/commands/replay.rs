@@ -13,13 +13,24 @@ pub(crate) struct ReplayArgs {
     /// Print the whole report as JSON on stdout instead of the table.
     #[arg(long)]
     pub(crate) json: bool,
+    /// Also write the JSON report to this file (atomically: a whole report or none), as
+    /// `cargo xtask reproduce` does into `results/maniskill-replay/<task>.json`.
+    #[arg(long, value_name = "FILE.json")]
+    pub(crate) out: Option<PathBuf>,
+    /// Episodes replayed at once (default: one per core); the report does not depend on it.
+    #[arg(long)]
+    pub(crate) threads: Option<usize>,
 }
 
 pub(crate) fn run(args: ReplayArgs) -> anyhow::Result<()> {
     let file = tasks::maniskill::read_trajectories(&args.maniskill)?;
-    let report = tasks::maniskill::replay(&file)?;
+    let report = tasks::maniskill::replay(&file, args.threads.unwrap_or(0))?;
+    let json = report.to_json()?;
+    if let Some(out) = &args.out {
+        eval::results::write_atomic(out, format!("{json}\n").as_bytes())?;
+    }
     if args.json {
-        println!("{}", report.to_json()?);
+        println!("{json}");
     } else {
         print!("{}", report.table());
     }

@@ -1,8 +1,10 @@
 //! The frozen results documents (`docs/CSA_*.md`), one per template the kinds name (the BC
 //! kinds share one; `docs/src/<DOCUMENT>.md`), in the order the template gives: its results
 //! table, one section per protocol in the paper's order with the paper's number (from the
-//! config's `[paper]` table) beside ours on every row, then its prose; and the phase diagrams'.
+//! config's `[paper]` table) beside ours on every row, then its prose; the phase diagrams';
+//! and the sim-to-sim gap on ManiSkill's own demonstrations (`sim_to_sim`).
 
+mod sim_to_sim;
 mod template;
 
 use std::collections::BTreeMap;
@@ -10,6 +12,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use csa_core::ArmKind;
+pub use sim_to_sim::{REPLAY_DIR, TASKS as REPLAY_TASKS, report_path as replay_report_path};
 pub use template::typed_numbers;
 use template::{fill_measured, fill_parts};
 
@@ -83,6 +86,13 @@ pub fn write_docs(
         crate::results::write_atomic(&out, text.as_bytes())?;
         written.push(out);
     }
+    let out = docs_dir.join(sim_to_sim::DOC);
+    let mut parts = sim_to_sim::parts(results_root)?;
+    parts.extend(shared_parts());
+    let text = fill_parts(sim_to_sim::TEMPLATE, &parts, &out)?;
+    let text = fill_measured(&text, results_root, configs_dir, &out)?;
+    crate::results::write_atomic(&out, text.as_bytes())?;
+    written.push(out);
     Ok(written)
 }
 

@@ -174,7 +174,7 @@ pub fn typed_numbers(template: &str) -> Vec<(usize, String)> {
 }
 
 /// The prose's measured numbers filled in from the results: each `{{SOURCE:PATH}}` (or
-/// `{{SOURCE:PATH:DIGITS}}`, default 2 decimals, `+2` for a sign, `e` scientific) in a
+/// `{{SOURCE:PATH:DIGITS}}`, default 2 decimals, `+2` for a sign, `e` scientific, `e1` with one decimal) in a
 /// document's text becomes the number at the dotted `PATH` ([`number_at`]) of the result
 /// file `SOURCE` names ([`source_file`]), so a rerun that moves a number moves the prose with
 /// it. A placeholder that names no number is an error naming the document and itself.
@@ -212,7 +212,8 @@ pub(super) fn fill_measured(
 /// `main/summary.json`, `ID/config` its resolved settings (`main/config.toml`),
 /// `ID/calibration` its `calibration/singles.json` and `ID/sweep/NAME` its sweep's
 /// `sweep-NAME/sweep.json`; `ID/paper` is the paper's numbers, as the config's `[paper]`
-/// table in `configs_dir` quotes them (paths then start at `paper`).
+/// table in `configs_dir` quotes them (paths then start at `paper`); `maniskill/TASK` is
+/// the replay report of ManiSkill's demonstrations of TASK (`maniskill-replay/TASK.json`).
 fn source_file(results_root: &Path, configs_dir: &Path, source: &str) -> Result<PathBuf, String> {
     let parts: Vec<&str> = source.split('/').collect();
     Ok(match parts[..] {
@@ -221,9 +222,10 @@ fn source_file(results_root: &Path, configs_dir: &Path, source: &str) -> Result<
         [id, "calibration"] => results_root.join(format!("{id}/calibration/singles.json")),
         [id, "sweep", name] => results_root.join(format!("{id}/sweep-{name}/sweep.json")),
         [id, "paper"] => configs_dir.join(format!("{id}.toml")),
+        ["maniskill", task] => super::sim_to_sim::report_path(results_root, task),
         _ => {
             return Err(format!(
-                "`{source}` names no result file (ID, ID/config, ID/calibration, ID/sweep/NAME or ID/paper)"
+                "`{source}` names no result file (ID, ID/config, ID/calibration, ID/sweep/NAME, ID/paper or maniskill/TASK)"
             ));
         }
     })
@@ -254,11 +256,16 @@ fn measured_number(
         [id, path, format] => (id, path, format),
         _ => return Err("expected SOURCE:PATH or SOURCE:PATH:DIGITS".into()),
     };
-    // `+2`: two decimals and a sign either way (a difference); `e`: scientific (a ridge).
-    let scientific = format == "e";
+    // `+2`: two decimals and a sign either way (a difference); `e`: scientific (a ridge),
+    // `e1`: scientific with one decimal (a tolerance met: 4.5e-7).
+    let (scientific, exact, format) = match format.strip_prefix('e') {
+        Some("") => (true, true, "0"),
+        Some(digits) => (true, false, digits),
+        None => (false, false, format),
+    };
     let (signed, digits) = match format.strip_prefix('+') {
         Some(digits) => (true, digits),
-        None => (false, if scientific { "0" } else { format }),
+        None => (false, format),
     };
     let digits = digits.parse::<usize>().map_err(|_| {
         format!("{format:?} is not a count of decimals (`2`, `+2` for a sign, `e` for 1e-4)")
@@ -285,7 +292,8 @@ fn measured_number(
     let number = number_at(value, &keys)
         .map_err(|reason| format!("`{path}` of {}: {reason}", file.display()))?;
     Ok(match (scientific, signed) {
-        (true, _) => format!("{number:e}"),
+        (true, _) if exact => format!("{number:e}"),
+        (true, _) => format!("{number:.digits$e}"),
         (false, true) => format!("{number:+.digits$}"),
         (false, false) => format!("{number:.digits$}"),
     })

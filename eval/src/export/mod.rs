@@ -175,7 +175,8 @@ pub fn source_demonstrations(protocol: &Protocol, seeds: &[u64]) -> Result<Recor
     let mut env = Env::with_model(task, scene, protocol.env_options())?;
     // The task's own robot unless the config names one (StackCube's is panda_wristcam).
     let robot_name = env.robot_variant().name();
-    let control_mode = protocol.common.controller.name();
+    let mode = protocol.common.controller;
+    let control_mode = mode.name();
     let mut file = new_file(protocol);
     for (i, &seed) in seeds.iter().enumerate() {
         let mut episode = empty_episode(i, seed, control_mode, robot_name);
@@ -187,7 +188,7 @@ pub fn source_demonstrations(protocol: &Protocol, seeds: &[u64]) -> Result<Recor
             entry.solver_budget,
             &mut |event| {
                 if let Some(outcome) = event.outcome {
-                    episode.actions.push(event.action.to_vec());
+                    episode.actions.push(maniskill_command(mode, event.action));
                     episode.success.push(outcome.evaluation.success);
                 }
                 rows.push(event.env.sim(), &mut episode);
@@ -212,8 +213,16 @@ pub fn source_demonstrations(protocol: &Protocol, seeds: &[u64]) -> Result<Recor
     })
 }
 
-const ROTATION_NOTE: &str =
-    "ours (counter-clockwise for a positive entry; ManiSkill's turns the other way)";
+const ROTATION_NOTE: &str = "ManiSkill's sign (a positive entry turns clockwise, as there; \
+     the recorded commands are ours rewritten by tasks::RotationConvention::rewrite)";
+
+/// A command of ours as ManiSkill reads it: what its format means (`csa replay` reads a
+/// trajectory file in ManiSkill's convention).
+fn maniskill_command(mode: tasks::ControlMode, command: &[f64]) -> Vec<f64> {
+    let mut action = command.to_vec();
+    tasks::RotationConvention::ManiSkill.rewrite(mode, &mut action);
+    action
+}
 
 /// A perception that records the scene's state each time the loop perceives (once before
 /// every command), handing the perceiving on.
@@ -299,7 +308,10 @@ pub fn deployed_episodes(
             rows.push(&scratch, &mut episode);
         }
         rows.push(deployed.env.env().sim(), &mut episode);
-        episode.actions = steps.iter().map(|s| s.command.clone()).collect();
+        episode.actions = steps
+            .iter()
+            .map(|s| maniskill_command(protocol.common.controller, &s.command))
+            .collect();
         let n = episode.actions.len();
         episode.success = (0..n).map(|t| t + 1 == n && outcome.success).collect();
         file.episodes.push(episode);
@@ -394,7 +406,7 @@ mod tests {
             let file = tasks::maniskill::read_trajectories(&h5).unwrap();
             assert_eq!(file.env_id, recorded.file.env_id);
             assert_eq!(file.episodes.len(), 3);
-            let report = tasks::maniskill::replay(&file).unwrap();
+            let report = tasks::maniskill::replay(&file, 1).unwrap();
             for (e, ours) in report.episodes.iter().zip(&recorded.file.episodes) {
                 assert!(
                     e.success_there,

@@ -119,13 +119,13 @@ pub(super) fn validate_probes_in(protocol: &Protocol, table: &str) -> Result<(),
             ));
         }
     }
-    if let Some(noise) = c.command_probe_noise {
-        if !(noise.is_finite() && noise > 0.0) {
-            return Err(protocol.bad(
-                &format!("{table}.command_probe_noise"),
-                format!("must be a positive standard deviation, got {noise}"),
-            ));
-        }
+    if let Some(noise) = c.command_probe_noise
+        && !(noise.is_finite() && noise > 0.0)
+    {
+        return Err(protocol.bad(
+            &format!("{table}.command_probe_noise"),
+            format!("must be a positive standard deviation, got {noise}"),
+        ));
     }
     let needed = identify.max_delay + space.arm_dim() + 1;
     if identify.sequence_len < needed {

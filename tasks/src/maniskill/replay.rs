@@ -1,12 +1,13 @@
 //! Open-loop replay of recorded ManiSkill episodes on our scenes, and the typed report of
 //! how far ours ends up from ManiSkill's recorded states.
 
+use std::borrow::Cow;
 use std::path::PathBuf;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::TaskError;
-use crate::controller::{ControlMode, Controller, JointTargets};
+use crate::controller::{ControlMode, Controller, JointTargets, RotationConvention};
 use crate::error::{TrajectoryFileError, TrajectoryProblem};
 use crate::kinematics::{ARM_DOF, ArmChain};
 use crate::registry::task_entry;
@@ -27,7 +28,7 @@ pub const TCP_METHOD: &str = "ManiSkill's TCP is not recorded in env_states: it 
     compared as well (joints_max_rad).";
 
 /// One distance over an episode's steps 1..=T (mm).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Divergence {
     pub mean_mm: f64,
     pub max_mm: f64,
@@ -65,15 +66,15 @@ fn argmax(values: &[f64]) -> (usize, f64) {
 }
 
 /// One object's position divergence.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ObjectDivergence {
     /// The recorded actor's name (ours has the same).
-    pub name: &'static str,
+    pub name: Cow<'static, str>,
     pub divergence: Divergence,
 }
 
 /// Our ManiSkill 3.0.1 rewards on the recorded states against the recorded rewards.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RewardAgreement {
     pub mode: RewardMode,
     /// max_t |ours(state t + 1) − recorded reward t|: the recorded reward is that of the
@@ -88,6 +89,8 @@ pub struct RewardAgreement {
     /// the other flag matches. Our grasp test reads MuJoCo's contact forces on the recorded
     /// state, not PhysX's, which the state does not carry.
     pub grasp_flag_steps: usize,
+    /// max |ours − recorded| over the other steps (those the grasp flag does not explain).
+    pub max_abs_error_other_steps: f64,
 }
 
 /// The reward error below which a step counts as matching, for [`RewardAgreement`]'s
@@ -95,7 +98,7 @@ pub struct RewardAgreement {
 const GRASP_EXPLAINED: f64 = 1e-4;
 
 /// One episode's replay.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeReplay {
     /// The HDF5 group, `traj_<i>`.
     pub episode: String,
@@ -130,11 +133,11 @@ pub struct EpisodeReplay {
 }
 
 /// A whole file's replay.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ReplayReport {
     pub file: PathBuf,
     pub task: String,
-    pub tcp_method: &'static str,
+    pub tcp_method: Cow<'static, str>,
     /// Recorded fields with no counterpart here (from the first episode).
     pub unmapped: Vec<UnmappedField>,
     pub episodes: Vec<EpisodeReplay>,
@@ -193,18 +196,17 @@ impl ReplayReport {
     }
 }
 
-/// Replays every episode of `file` (see [`replay_episode`]).
-pub fn replay(file: &TrajectoryFile) -> Result<ReplayReport, TaskError> {
+/// Replays every episode of `file` (see [`replay_episode`]), on up to `threads` threads (each
+/// episode has its own scene, so the report is the same at any count; `0` is every core).
+pub fn replay(file: &TrajectoryFile, threads: usize) -> Result<ReplayReport, TaskError> {
     let map = TaskMap::of(file)?;
-    let episodes = file
-        .episodes
-        .iter()
-        .map(|e| replay_episode(file, e))
+    let episodes = in_parallel(&file.episodes, threads, |e| replay_episode(file, e))
+        .into_iter()
         .collect::<Result<Vec<_>, _>>()?;
     Ok(ReplayReport {
         file: file.path.clone(),
         task: map.name.to_string(),
-        tcp_method: TCP_METHOD,
+        tcp_method: TCP_METHOD.into(),
         unmapped: file
             .episodes
             .first()
@@ -212,6 +214,50 @@ pub fn replay(file: &TrajectoryFile) -> Result<ReplayReport, TaskError> {
             .unwrap_or_default(),
         episodes,
     })
+}
+
+/// `f` of every item, in the items' order, on up to `threads` scoped threads taking the next
+/// item as they finish one.
+fn in_parallel<T: Sync, R: Send>(
+    items: &[T],
+    threads: usize,
+    f: impl Fn(&T) -> R + Sync,
+) -> Vec<R> {
+    let cores = std::thread::available_parallelism().map_or(1, usize::from);
+    let threads = match threads {
+        0 => cores,
+        n => n,
+    }
+    .min(items.len());
+    if threads <= 1 {
+        return items.iter().map(f).collect();
+    }
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let mut done: Vec<(usize, R)> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads)
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut mine = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        let Some(item) = items.get(i) else {
+                            return mine;
+                        };
+                        mine.push((i, f(item)));
+                    }
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .flat_map(|w| {
+                w.join()
+                    .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+            })
+            .collect()
+    });
+    done.sort_by_key(|(i, _)| *i);
+    done.into_iter().map(|(_, r)| r).collect()
 }
 
 /// One episode's scene, ready to replay or to take recorded states.
@@ -272,7 +318,9 @@ impl EpisodeScene {
         let (model, sizes) = episode_model(entry, map, file, episode)?;
         let sim = Sim::new(model.clone())?;
         let task = (entry.build)(&model)?;
-        let controller = Controller::new(mode, sim.arm_chain());
+        // A ManiSkill file's actions mean what they meant there (ManiSkill's rotation sign).
+        let controller = Controller::new(mode, sim.arm_chain())
+            .with_rotation_convention(RotationConvention::ManiSkill);
         let reward = ManiskillReward::new(map.name, &model)?;
         let handles = SceneHandles::resolve(map, &model, sizes)?;
         let mut scene = EpisodeScene {
@@ -419,14 +467,17 @@ pub fn replay_episode(
     let early = (0..episode.len())
         .map(|t| (recorded[t].reward - episode.rewards[t]).abs())
         .fold(0.0_f64, f64::max);
-    let grasp_flag_steps = (0..episode.len())
-        .filter(|&t| {
-            let r = &recorded[t + 1];
-            let rec = episode.rewards[t];
-            (r.reward - rec).abs() > GRASP_EXPLAINED
-                && (r.reward_other_grasp - rec).abs() <= GRASP_EXPLAINED
-        })
-        .count();
+    let grasp_explains = |t: usize| {
+        let r = &recorded[t + 1];
+        let rec = episode.rewards[t];
+        (r.reward - rec).abs() > GRASP_EXPLAINED
+            && (r.reward_other_grasp - rec).abs() <= GRASP_EXPLAINED
+    };
+    let grasp_flag_steps = (0..episode.len()).filter(|&t| grasp_explains(t)).count();
+    let max_abs_error_other_steps = (0..episode.len())
+        .filter(|&t| !grasp_explains(t))
+        .map(|t| errors[t])
+        .fold(0.0_f64, f64::max);
     let (worst, max_abs_error) = argmax(&errors);
     let grasp_flag_mismatches = grasp_mismatches(file, episode, map)?;
     Ok(EpisodeReplay {
@@ -446,7 +497,7 @@ pub fn replay_episode(
             .iter()
             .zip(objects)
             .map(|(o, d)| ObjectDivergence {
-                name: o.0,
+                name: o.0.into(),
                 divergence: Divergence::of(d),
             })
             .collect(),
@@ -460,6 +511,7 @@ pub fn replay_episode(
             worst_step: worst,
             max_abs_error_one_row_early: early,
             grasp_flag_steps,
+            max_abs_error_other_steps,
         },
         grasp_flag_mismatches,
         peg_sizes: scene.handles.sizes,

@@ -140,10 +140,10 @@ impl TaskMap {
 }
 
 /// A recorded field that has no counterpart in our scene, and what is done instead.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct UnmappedField {
     pub field: String,
-    pub why: &'static str,
+    pub why: std::borrow::Cow<'static, str>,
 }
 
 /// The fields of `episode` that replay does not set.
@@ -159,7 +159,8 @@ pub(crate) fn unmapped_fields(map: &TaskMap, episode: &Episode) -> Vec<UnmappedF
                      ManiSkill's kinematic table actor is not set"
                 } else {
                     "no body of this name in our scene"
-                },
+                }
+                .into(),
             });
         }
     }
@@ -167,28 +168,29 @@ pub(crate) fn unmapped_fields(map: &TaskMap, episode: &Episode) -> Vec<UnmappedF
     out.push(UnmappedField {
         field: format!("{robot}[0..13] (root pose and velocity)"),
         why: "our base is fixed in the MJCF at (−0.615, 0, 0); replay checks the recorded \
-              root against it",
+              root against it"
+            .into(),
     });
     match map.goal {
         Goal::None => {}
         Goal::MocapPosition(a) => out.push(UnmappedField {
             field: format!("env_states/actors/{a}[3..13] (orientation, velocities)"),
-            why: "our goal is a mocap position; success and reward read the position only",
+            why: "our goal is a mocap position; success and reward read the position only".into(),
         }),
         Goal::PegBox(a) => out.push(UnmappedField {
             field: format!("env_states/actors/{a}[7..13] (velocities)"),
-            why: "the box is kinematic on both sides (zero velocity)",
+            why: "the box is kinematic on both sides (zero velocity)".into(),
         }),
     }
     out.push(UnmappedField {
         field: "obs".to_string(),
-        why: "derived from the state; only PegInsertionSide's sizes are read from it",
+        why: "derived from the state; only PegInsertionSide's sizes are read from it".into(),
     });
     out
 }
 
 /// PegInsertionSide's sizes of one episode, from its first observation.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 pub struct PegEpisodeSizes {
     /// Peg half-length L (m).
     pub half_length: f64,

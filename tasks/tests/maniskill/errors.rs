@@ -168,7 +168,7 @@ fn an_episode_of_another_task_is_an_error_naming_the_episode_and_its_actors() {
     write_episode(&h5, &pick_episode(), 8, true);
     write_json(&h5, "StackCube-v1");
     let file = read_trajectories(&h5).unwrap();
-    let err = replay(&file).unwrap_err();
+    let err = replay(&file, 1).unwrap_err();
     let (path, episode, field, message) = located(&err);
     assert_eq!(path, h5);
     assert_eq!(episode, Some("traj_0"));
@@ -186,7 +186,7 @@ fn actions_of_the_wrong_width_are_an_error_naming_the_controller() {
     write_episode(&h5, &pick_episode(), 7, true);
     write_json(&h5, "PickCube-v1");
     let file = read_trajectories(&h5).unwrap();
-    let err = replay(&file).unwrap_err();
+    let err = replay(&file, 1).unwrap_err();
     let (_, episode, field, message) = located(&err);
     assert_eq!((episode, field), (Some("traj_0"), "actions"));
     assert!(matches!(
@@ -220,7 +220,7 @@ fn an_unknown_task_is_an_error_naming_the_json_field() {
     write_episode(&h5, &pick_episode(), 8, true);
     write_json(&h5, "OpenCabinetDrawer-v1");
     let file = read_trajectories(&h5).unwrap();
-    let err = replay(&file).unwrap_err();
+    let err = replay(&file, 1).unwrap_err();
     let (path, _, field, _) = located(&err);
     assert_eq!(path, h5.with_extension("json"));
     assert_eq!(field, "env_info.env_id");

@@ -19,7 +19,7 @@ fn replayed(task: &str) -> ReplayReport {
     let file = read_trajectories(&demo(task)).expect("the reference file reads");
     assert_eq!(file.env_id, task);
     assert_eq!(file.episodes.len(), 5, "seeds 0–4");
-    let report = replay(&file).expect("the replay runs");
+    let report = replay(&file, 0).expect("the replay runs");
     println!("{}", report.table());
     report
 }
