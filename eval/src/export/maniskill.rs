@@ -7,7 +7,8 @@
 //! action led to, `tasks::reward`); `env_states/actors/<name>` (T + 1, 13) float32 (position,
 //! wxyz quaternion, linear and angular velocity, world frame) and
 //! `env_states/articulations/<robot>` (T + 1, 31) float32 (root pose and velocity, 9 joint
-//! positions, 9 joint velocities). The JSON has `env_info` (env id, control mode, reward
+//! positions, 9 joint velocities); for PegInsertionSide also `obs` (T + 1, 43) float32, its
+//! `state` observation, where ManiSkill keeps the episode's sizes. The JSON has `env_info` (env id, control mode, reward
 //! mode, max episode steps), one `episodes` entry per group (id, seed, control mode,
 //! elapsed steps, success) and our `csa` entry.
 //!
@@ -99,6 +100,13 @@ fn write_h5(recorded: &Recorded, path: &Path) -> hdf5::Result<()> {
             let rows: Vec<Vec<f32>> = rows.iter().map(actor_row).collect();
             matrix(&actors, name, &rows, tasks::maniskill::ACTOR_ROW)?;
         }
+        if let Some(obs) = &e.obs {
+            let rows: Vec<Vec<f32>> = obs
+                .iter()
+                .map(|r| r.iter().map(|&v| v as f32).collect())
+                .collect();
+            matrix(&traj, "obs", &rows, rows.first().map_or(0, Vec::len))?;
+        }
         let arts = states.create_group("articulations")?;
         let rows: Vec<Vec<f32>> = e.robot.iter().map(robot_row).collect();
         matrix(&arts, &e.robot_name, &rows, tasks::maniskill::PANDA_ROW)?;
@@ -127,7 +135,7 @@ fn json(recorded: &Recorded) -> serde_json::Value {
         "env_info": {
             "env_id": file.env_id,
             "env_kwargs": {
-                "obs_mode": "none",
+                "obs_mode": if file.episodes.iter().any(|e| e.obs.is_some()) { "state" } else { "none" },
                 "control_mode": control_mode,
                 "reward_mode": file.reward_mode,
             },

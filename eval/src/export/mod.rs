@@ -14,8 +14,9 @@
 //! under an arm instead (fitted as its runs fit them): the commands the corrected
 //! controller sent and the shifted simulation's states.
 //!
-//! Not here yet: PegInsertionSide (whose per-episode sizes ManiSkill keeps in the state
-//! observation), and observations (`obs`).
+//! Observations (`obs`) are written for PegInsertionSide alone: its state observation is
+//! where ManiSkill keeps each episode's sizes, which a replay needs. Not here yet: deployed
+//! PegInsertionSide episodes (refused by name), and the other tasks' observations.
 
 use std::collections::BTreeMap;
 
@@ -31,17 +32,26 @@ use crate::protocol::Protocol;
 pub mod lerobot;
 pub mod maniskill;
 
-/// Per task: the recorded actors and our free bodies (ManiSkill's names, as the reader's
-/// scene map has them), and the goal's kinematic actor, which ours stores as the mocap
-/// position.
 /// A task's recorded objects: (recorded actor, our body, its free joint).
 type Objects = &'static [(&'static str, &'static str, &'static str)];
 
-const TASK_ACTORS: [(&str, Objects, Option<&str>); 3] = [
+/// How a task's goal is recorded: ManiSkill's kinematic actor, from our mocap body.
+#[derive(Debug, Clone, Copy)]
+enum GoalActor {
+    /// At the mocap position (PickCube's `goal_site`, PushCube's `goal_region`).
+    Position(&'static str),
+    /// PegInsertionSide's box, whose centre is the hole frame (our mocap body) ∘
+    /// (0, −c_y, −c_z); the sizes go into the state observation, where ManiSkill keeps them.
+    HoleBox(&'static str),
+}
+
+/// Per task: the recorded actors and our free bodies (ManiSkill's names, as the reader's
+/// scene map has them), and the goal's kinematic actor.
+const TASK_ACTORS: [(&str, Objects, Option<GoalActor>); 4] = [
     (
         "PickCube-v1",
         &[("cube", "cube", "cube_joint")],
-        Some("goal_site"),
+        Some(GoalActor::Position("goal_site")),
     ),
     (
         "StackCube-v1",
@@ -54,7 +64,12 @@ const TASK_ACTORS: [(&str, Objects, Option<&str>); 3] = [
     (
         "PushCube-v1",
         &[("cube", "cube", "cube_joint")],
-        Some("goal_region"),
+        Some(GoalActor::Position("goal_region")),
+    ),
+    (
+        "PegInsertionSide-v1",
+        &[("peg", "peg", "peg_joint")],
+        Some(GoalActor::HoleBox("box_with_hole")),
     ),
 ];
 
@@ -69,25 +84,24 @@ pub struct Recorded {
 }
 
 /// The protocol's task's recorded objects and goal actor, or an error naming the task.
-fn task_actors(protocol: &Protocol) -> Result<(Objects, Option<&'static str>), EvalError> {
+fn task_actors(protocol: &Protocol) -> Result<(Objects, Option<GoalActor>), EvalError> {
     let task = protocol.common.task.as_str();
     let Some((_, objects, goal)) = TASK_ACTORS.iter().find(|t| t.0 == task) else {
         return Err(protocol.bad(
             "task",
-            format!(
-                "export writes {} (PegInsertionSide keeps its sizes in ManiSkill's state \
-                 observation, which is not written yet)",
-                TASK_ACTORS.map(|t| t.0).join(", ")
-            ),
+            format!("export writes {}", TASK_ACTORS.map(|t| t.0).join(", ")),
         ));
     };
     Ok((objects, *goal))
 }
 
-/// Records `env_states` rows of one scene: the robot's and each actor's.
+/// Records `env_states` rows of one scene: the robot's and each actor's (and for
+/// PegInsertionSide the state observation, which alone carries its sizes).
 struct StateRows {
     bodies: Vec<(&'static str, FreeBody)>,
-    goal: Option<&'static str>,
+    goal: Option<GoalActor>,
+    /// PegInsertionSide's sizes of the episode being recorded.
+    peg: Option<tasks::PegSizes>,
 }
 
 impl StateRows {
@@ -97,12 +111,24 @@ impl StateRows {
             .iter()
             .map(|&(actor, body, joint)| Ok((actor, FreeBody::resolve(model, body, joint)?)))
             .collect::<Result<_, EvalError>>()?;
-        Ok(StateRows { bodies, goal })
+        Ok(StateRows {
+            bodies,
+            goal,
+            peg: None,
+        })
+    }
+
+    /// Starts episode `seed`: PegInsertionSide's sizes are its seed's
+    /// ([`tasks::PegSizes::sample`], what `Task::configure` writes into the scene).
+    fn start(&mut self, seed: u64) {
+        if let Some(GoalActor::HoleBox(_)) = self.goal {
+            self.peg = Some(tasks::PegSizes::sample(seed));
+        }
     }
 
     /// Appends the state of `sim` to `episode`'s rows.
     fn push(&self, sim: &tasks::Sim, episode: &mut Episode) {
-        episode.robot.push(robot_row(sim));
+        let robot = robot_row(sim);
         for (actor, body) in &self.bodies {
             let row = actor_row(sim, body);
             episode
@@ -111,20 +137,77 @@ impl StateRows {
                 .or_default()
                 .push(row);
         }
-        if let Some(goal) = self.goal {
-            let pos = sim.data().mocap_pos()[0];
-            episode
+        let data = sim.data();
+        let still = |pos, quat| ActorState {
+            pos,
+            quat,
+            lin_vel: [0.0; 3],
+            ang_vel: [0.0; 3],
+        };
+        match self.goal {
+            None => {}
+            Some(GoalActor::Position(goal)) => episode
                 .actors
                 .entry(goal.to_string())
                 .or_default()
-                .push(ActorState {
-                    pos,
-                    quat: [1.0, 0.0, 0.0, 0.0],
-                    lin_vel: [0.0; 3],
-                    ang_vel: [0.0; 3],
-                });
+                .push(still(data.mocap_pos()[0], [1.0, 0.0, 0.0, 0.0])),
+            Some(GoalActor::HoleBox(actor)) => {
+                let sizes = self.peg.expect("StateRows::start sets the sizes first");
+                let hole = tasks::state::isometry(data.mocap_pos()[0], data.mocap_quat()[0]);
+                let [cy, cz] = sizes.hole_offset;
+                let centre = hole * nalgebra::Translation3::new(0.0, -cy, -cz);
+                episode
+                    .actors
+                    .entry(actor.to_string())
+                    .or_default()
+                    .push(still(
+                        centre.translation.vector.into(),
+                        data.mocap_quat()[0],
+                    ));
+                let peg = &self.bodies[0].1;
+                episode
+                    .obs
+                    .get_or_insert_with(Vec::new)
+                    .push(peg_state_obs(sim, &robot, peg, &hole, &sizes));
+            }
         }
+        episode.robot.push(robot);
     }
+}
+
+/// ManiSkill 3.0.1's PegInsertionSide `state` observation (43 wide): the Panda's 9 joint
+/// positions and 9 velocities, then `tcp_pose`, `peg_pose` (position, quaternion wxyz),
+/// `peg_half_size` (L, r, r), `box_hole_pose` and `box_hole_radius` (r + the clearance).
+fn peg_state_obs(
+    sim: &tasks::Sim,
+    robot: &RobotState,
+    peg: &FreeBody,
+    hole: &nalgebra::Isometry3<f64>,
+    sizes: &tasks::PegSizes,
+) -> Vec<f64> {
+    let pose = |p: &nalgebra::Isometry3<f64>| {
+        let q = p.rotation;
+        [
+            p.translation.x,
+            p.translation.y,
+            p.translation.z,
+            q.w,
+            q.i,
+            q.j,
+            q.k,
+        ]
+    };
+    let (peg_pos, peg_quat) = sim.free_body_pose(peg);
+    let mut obs = Vec::with_capacity(43);
+    obs.extend_from_slice(&robot.qpos);
+    obs.extend_from_slice(&robot.qvel);
+    obs.extend_from_slice(&pose(&sim.tcp_pose()));
+    obs.extend_from_slice(&peg_pos);
+    obs.extend_from_slice(&peg_quat);
+    obs.extend_from_slice(&[sizes.half_length, sizes.half_width, sizes.half_width]);
+    obs.extend_from_slice(&pose(hole));
+    obs.push(sizes.hole_half_width());
+    obs
 }
 
 fn empty_episode(i: usize, seed: u64, control_mode: &str, robot_name: &str) -> Episode {
@@ -170,7 +253,7 @@ fn new_file(protocol: &Protocol) -> TrajectoryFile {
 pub fn source_demonstrations(protocol: &Protocol, seeds: &[u64]) -> Result<Recorded, EvalError> {
     let task = protocol.common.task.as_str();
     let scene = protocol.load_scene()?;
-    let rows = StateRows::new(protocol, &scene)?;
+    let mut rows = StateRows::new(protocol, &scene)?;
     let entry = tasks::task_entry(task)?;
     let mut env = Env::with_model(task, scene, protocol.env_options())?;
     // The task's own robot unless the config names one (StackCube's is panda_wristcam).
@@ -180,6 +263,7 @@ pub fn source_demonstrations(protocol: &Protocol, seeds: &[u64]) -> Result<Recor
     let mut file = new_file(protocol);
     for (i, &seed) in seeds.iter().enumerate() {
         let mut episode = empty_episode(i, seed, control_mode, robot_name);
+        rows.start(seed);
         let mut solver = env.solver();
         tasks::run_episode_observed(
             &mut env,
@@ -268,6 +352,16 @@ pub fn deployed_episodes(
     mask: csa_core::Mask,
     arm: csa_core::ArmKind,
 ) -> Result<Recorded, EvalError> {
+    if let Some((_, _, Some(GoalActor::HoleBox(_)))) =
+        TASK_ACTORS.iter().find(|t| t.0 == protocol.common.task)
+    {
+        return Err(protocol.bad(
+            "task",
+            "deployed PegInsertionSide episodes are not written yet (each episode's sizes are \
+             edited into the deployment's own model, which the recorded states are replayed on \
+             without); its source demonstrations are (leave out --arm and --mix)",
+        ));
+    }
     let mut deployed = crate::protocol::deployed::deployed_arms(protocol, seed, mask, &[arm])?;
     let (_, correction) = deployed
         .corrections
@@ -399,7 +493,12 @@ mod tests {
     #[test]
     fn an_export_replayed_reproduces_its_own_episodes_success() {
         let dir = std::env::temp_dir().join(format!("csa-export-{}", std::process::id()));
-        for id in ["pick-residual", "push-residual", "stack-residual"] {
+        for id in [
+            "pick-residual",
+            "push-residual",
+            "stack-residual",
+            "peg-joint8",
+        ] {
             let recorded = source_demonstrations(&protocol(id), &[0, 1, 2]).unwrap();
             let out = dir.join(id);
             let h5 = maniskill::write(&recorded, &out).unwrap();
@@ -482,8 +581,43 @@ mod tests {
     }
 
     #[test]
-    fn peg_insertion_side_is_refused_naming_the_task() {
-        let err = source_demonstrations(&protocol("peg-joint8"), &[0]).unwrap_err();
+    fn deployed_peg_insertion_side_episodes_are_refused_naming_the_task() {
+        let err = deployed_episodes(
+            &protocol("peg-joint8"),
+            100,
+            "obs+dyn".parse::<csa_core::Mask>().unwrap(),
+            csa_core::ArmKind::Compose,
+        )
+        .unwrap_err();
         assert!(err.to_string().contains("field `task`"), "{err}");
+        assert!(
+            err.to_string().contains("source demonstrations are"),
+            "{err}"
+        );
+    }
+
+    /// PegInsertionSide's sizes travel in its state observation, as in ManiSkill: the export's
+    /// `obs` is 43 wide, and the reader takes back each episode's own sizes from it (seeds 0
+    /// and 1 differ), which the round trip above then replays on.
+    #[test]
+    fn a_peg_export_carries_each_episodes_sizes_in_its_state_observation() {
+        let recorded = source_demonstrations(&protocol("peg-joint8"), &[0, 1]).unwrap();
+        let dir = std::env::temp_dir().join(format!("csa-export-peg-{}", std::process::id()));
+        let h5 = maniskill::write(&recorded, &dir).unwrap();
+        let file = tasks::maniskill::read_trajectories(&h5).unwrap();
+        for (e, seed) in file.episodes.iter().zip([0, 1]) {
+            let obs = e.obs.as_ref().expect("PegInsertionSide writes obs");
+            assert_eq!((obs.len(), obs[0].len()), (e.len() + 1, 43));
+            let read = tasks::maniskill::PegEpisodeSizes::read(&file, e, "box_with_hole").unwrap();
+            let sampled = tasks::PegSizes::sample(seed);
+            // float32 storage: measured at most 4.8e-9 m on these seeds (`cargo test -p eval
+            // --lib a_peg_export`, printing the gaps); 1e-6 m leaves room for other seeds.
+            assert!((read.half_length - sampled.half_length).abs() < 1e-6);
+            assert!((read.half_width - sampled.half_width).abs() < 1e-6);
+            for k in 0..2 {
+                assert!((read.hole_offset[k] - sampled.hole_offset[k]).abs() < 1e-6);
+            }
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
