@@ -28,6 +28,7 @@ mod probes;
 pub mod registry;
 mod rendered;
 mod scoring;
+mod sensor_bounds;
 pub mod streams;
 
 pub mod bc;
@@ -309,7 +310,17 @@ impl<K: Kind> ProtocolKind for Registered<K> {
         protocol.spec.check_image_size(size, size).map_err(|e| {
             protocol.bad(&format!("shift.{}", e.field().unwrap_or("")), e.to_string())
         })?;
-        self.0.validate(protocol, self.config(protocol))
+        self.0.validate(protocol, self.config(protocol))?;
+        // ... and object by object: no start puts a centre out of it.
+        match sensor_bounds::off_image(
+            &protocol.common.task,
+            || protocol.load_scene(),
+            protocol.env_options(),
+            &protocol.spec,
+        )? {
+            Some((field, reason)) => Err(protocol.bad(&field, reason)),
+            None => Ok(()),
+        }
     }
     fn arms(&self) -> &'static [ArmKind] {
         self.0.arms()

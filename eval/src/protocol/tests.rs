@@ -101,6 +101,30 @@ fn a_pixel_shift_as_wide_as_the_image_is_refused_in_every_kind() {
     assert!(err.contains("observation.pixel.dx"), "{err}");
 }
 
+/// A pixel shift narrower than the image that still moves an object's projected centre out
+/// of it is refused by name too, naming the object and the episode: StackCube's cubeA starts
+/// at x = 84 px in its first episode (measured with `csa list --configs` on a copy of
+/// stack-residual at dx = 60), so 60 px puts it at 144 in a 128-px image, in every kind.
+#[test]
+fn a_pixel_shift_that_moves_an_object_off_the_image_is_refused_naming_the_object() {
+    for name in ["stack-residual.toml", "bc-thin.toml", "stack-vision.toml"] {
+        let path = shipped(name);
+        let text = std::fs::read_to_string(&path).unwrap();
+        let bad = text.replace("dx = 6.0", "dx = 60.0");
+        let err = crate::error_chain(&Protocol::from_toml(&bad, &path).unwrap_err());
+        assert!(
+            err.contains("shift.observation.pixel.dx")
+                && err.contains("projected centre")
+                && err.contains("episode"),
+            "{name}: {err}"
+        );
+        assert!(
+            Protocol::from_toml(&text.replace("dx = 6.0", "dx = 20.0"), &path).is_ok(),
+            "{name}: 20 px keeps every cube in the image"
+        );
+    }
+}
+
 /// Every committed summary is recomputed, to the byte, from its seed files alone; and a
 /// run whose seeds keep their episodes reports the episode-level intervals, the paired
 /// differences and both decisions.
