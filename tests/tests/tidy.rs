@@ -119,6 +119,7 @@ fn every_manifest_keeps_the_dependency_rules_of_design_section_2() {
             &["mujoco", "csa-core", "tasks", "vision", "models", "eval"],
         ),
         ("csa", &["csa-core", "tasks", "eval"]),
+        ("python", &["mujoco", "csa-core", "tasks", "eval"]),
         ("xtask", &[]),
     ];
     let listed: BTreeSet<&str> = may.iter().map(|(m, _)| *m).collect();

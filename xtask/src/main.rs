@@ -9,6 +9,9 @@
 //! - `profile [--config C] [--seed N] [--quick]`: where one seed's wall time goes, phase by
 //!   phase (`csa profile`), for one config or for the first config of every kind; the tables
 //!   also go to `target/profile/<protocol>.md`.
+//! - `python [--test]`: the `csa` Python package's wheel, installed into
+//!   `target/python/venv`; with `--test`, into a fresh environment, then its pytest suite and
+//!   `python -m csa.bench --quick` (what `test` runs).
 //! - `deps`: only the system-package check.
 //! - `bench-slurm`: the Slurm backend's overhead against the local one.
 //! - `slurm-up`, `slurm-down`, `slurm-status`: a real one-node Slurm on this machine
@@ -21,6 +24,7 @@
 mod bench;
 mod packages;
 mod process;
+mod python;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -95,6 +99,13 @@ enum Cmd {
     /// Time one seed phase by phase (probes, fits, each arm's closed loops, rendering, BC
     /// training): of one config, or of the first config of every kind.
     Profile(ProfileArgs),
+    /// Build the Python package's wheel and install it into target/python/venv.
+    Python {
+        /// Instead: the wheel into a fresh environment, then its pytest suite and the quick
+        /// bench (the step `test` runs).
+        #[arg(long)]
+        test: bool,
+    },
     /// Check the system packages the build needs (and install them as root).
     Deps,
     /// Install (as root) and start a one-node Slurm on localhost; returns once it is idle.
@@ -137,6 +148,7 @@ fn main() -> Result<()> {
             // The README's bench and profile, in their quick modes on what the tests just
             // built.
             let benched = bench::run(&root, false, bench::Scale::QUICK);
+            let pythoned = python::test(&root);
             let profiled = profile(
                 &root,
                 &ProfileArgs {
@@ -148,7 +160,16 @@ fn main() -> Result<()> {
             tested?;
             stopped?;
             benched?;
+            pythoned?;
             profiled
+        }
+        Cmd::Python { test } => {
+            packages::ensure()?;
+            if test {
+                python::test(&root)
+            } else {
+                python::python(&root)
+            }
         }
         Cmd::Profile(args) => {
             packages::ensure()?;

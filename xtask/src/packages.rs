@@ -39,6 +39,10 @@ const REQUIRED: &[(&str, &str)] = &[
         "libhdf5 1.10 for reading ManiSkill's trajectory files (hdf5-metno-sys)",
     ),
     (
+        "python3-venv",
+        "Debian's Python 3 with venv and pip, for the Python package's build and test environments",
+    ),
+    (
         "fonts-dejavu-core",
         "the font that figure labels are drawn with",
     ),

@@ -601,6 +601,23 @@ pub(super) fn residual_seed(
     Ok(result)
 }
 
+/// [`residual_seed`] with `controller` acting in every closed loop instead of the scripted
+/// solver, the probes and fits still the scripted solver's (the BC kinds' frozen-CSA rule):
+/// the hook through which the Python package's `csa.evaluate` puts a Python policy in the
+/// loop. With [`Scripted`] it computes what [`residual_seed`] does.
+pub fn residual_seed_by(
+    protocol: &Protocol,
+    seed: u64,
+    mixes: &[Mask],
+    controller: Arc<dyn MakeController>,
+) -> Result<SeedResult, EvalError> {
+    let mut fitted = Fitted::new(protocol, seed)?;
+    fitted.controller = controller;
+    let mut result = fitted.seed_result(protocol, seed)?;
+    fitted.run_mixes(protocol, seed, mixes, &mut result)?;
+    Ok(result)
+}
+
 /// One seed's single-factor table with no hooks.
 pub(super) fn residual_singles(protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
     Fitted::new(protocol, seed)?.singles(protocol, &mut Vec::new())
