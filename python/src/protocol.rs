@@ -222,10 +222,13 @@ impl PyFit {
 
     /// The correction of `arm` for the mix `mix` (`obs+pol`, ...): `compose` (the
     /// algebra's composition of the singles the mix has), `param_average`, `zero_shot`, or
-    /// one single's own operator (`single_obs`, `single_pol`, `single_dyn`). The arms that
-    /// score candidates in closed loop (`best_single`) or probe the held-out mix itself
-    /// (`compose_fewshot`, `oracle_mixed`) run only inside `csa.evaluate`.
-    fn correction(&self, arm: &str, mix: &str) -> PyResult<PyCorrection> {
+    /// one single's own operator (`single_obs`, `single_pol`, `single_dyn`); and the arms
+    /// that probe the held-out mix itself, `compose_fewshot` and `oracle_mixed` (and the
+    /// vision kinds' `vision_oracle_obs`), as the protocol run builds them on that seed
+    /// (`eval::protocol::deployed::deployed_arms`: the seed is fitted again, then the mix
+    /// probed). `best_single` picks its single by scoring each in closed loop, so it is a
+    /// result, not a correction: it runs inside `csa.evaluate`.
+    fn correction(&self, py: Python<'_>, arm: &str, mix: &str) -> PyResult<PyCorrection> {
         let mask: Mask = mix.parse().map_err(errors::core)?;
         use csa_core::arms;
         let built = match arm {
@@ -235,17 +238,32 @@ impl PyFit {
             "single_obs" => arms::single(&self.fits, Factor::Obs).map(|a| a.correction),
             "single_pol" => arms::single(&self.fits, Factor::Policy).map(|a| a.correction),
             "single_dyn" => arms::single(&self.fits, Factor::Dynamics).map(|a| a.correction),
-            "best_single" | "compose_fewshot" | "oracle_mixed" => {
-                return Err(errors::ConfigError::new_err(format!(
-                    "arm {arm:?} scores candidates in closed loop or probes the held-out mix: \
-                     it runs inside csa.evaluate; here: zero_shot, compose, param_average, \
-                     single_obs, single_pol, single_dyn"
-                )));
+            "compose_fewshot" | "oracle_mixed" | "vision_oracle_obs" => {
+                let kind: csa_core::ArmKind = arm.parse().map_err(errors::core)?;
+                let correction = py
+                    .detach(|| {
+                        eval::protocol::deployed::deployed_arms(
+                            &self.protocol,
+                            self.seed,
+                            mask,
+                            &[kind],
+                        )
+                        .map(|d| d.corrections[0].1.clone())
+                    })
+                    .map_err(errors::eval)?;
+                Ok(correction)
+            }
+            "best_single" => {
+                return Err(errors::ConfigError::new_err(
+                    "arm \"best_single\" picks its single by scoring each in closed loop: it \
+                     runs inside csa.evaluate; here: zero_shot, compose, param_average, \
+                     single_obs, single_pol, single_dyn, compose_fewshot, oracle_mixed",
+                ));
             }
             other => {
                 return Err(errors::ConfigError::new_err(format!(
                     "no arm named {other:?}; here: zero_shot, compose, param_average, \
-                     single_obs, single_pol, single_dyn"
+                     single_obs, single_pol, single_dyn, compose_fewshot, oracle_mixed"
                 )));
             }
         };

@@ -84,7 +84,14 @@ def test_the_fitted_composition_corrects_the_policy_it_wraps(root):
     shift = np.asarray(fit.true_pixel_shift)
     assert np.linalg.norm(np.asarray(compose.pixel_offset) + shift) < 0.5, (compose, shift)
     with pytest.raises(csa.ConfigError, match="csa.evaluate"):
-        fit.correction("oracle_mixed", "obs+dyn")
+        fit.correction("best_single", "obs+dyn")
+    # The arms that probe the mix itself come as the run builds them: the oracle, fitted on
+    # the mix's probes, also undoes the camera shift.
+    oracle = fit.correction("oracle_mixed", "obs+dyn")
+    assert oracle.has_dynamics
+    assert np.linalg.norm(np.asarray(oracle.pixel_offset) + shift) < 0.5, (oracle, shift)
+    fewshot = fit.correction("compose_fewshot", "obs+dyn")
+    assert fewshot.has_dynamics
     options = {"shift": str(root / CONFIG), "shift_seed": seed, "mask": ["obs", "pol", "dyn"]}
 
     def episode(env, seed):
