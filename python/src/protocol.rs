@@ -22,10 +22,6 @@ use tasks::{ControlMode, TaskState};
 use crate::errors;
 use crate::obs;
 
-/// The kinds whose seed is the residual pipeline with no hooks of its own, so a controller
-/// can replace the scripted solver in every closed loop ([`eval::protocol::pipeline::residual_seed_by`]).
-const EVALUATED_KINDS: [&str; 2] = ["residual", "peg"];
-
 /// A validated protocol config (`csa.load_protocol(path)`).
 #[pyclass(module = "csa._native", name = "Protocol", frozen)]
 #[derive(Debug)]
@@ -445,14 +441,6 @@ pub fn evaluate(
     run: String,
 ) -> PyResult<String> {
     let protocol = protocol.inner.clone();
-    let kind = protocol.kind().name();
-    if !EVALUATED_KINDS.contains(&kind) {
-        return Err(errors::ConfigError::new_err(format!(
-            "evaluate runs the kinds whose closed loops take any controller: {}; {} is a {kind} protocol",
-            EVALUATED_KINDS.join(", "),
-            protocol.id()
-        )));
-    }
     let failure = Arc::new(Mutex::new(None));
     let controller: Arc<dyn MakeController> = Arc::new(PyController {
         policy,
@@ -467,12 +455,20 @@ pub fn evaluate(
         work.prepare(&results, true)?;
         let dir = ResultsDir::new(&results, protocol.id(), &run);
         for seed in protocol.seeds() {
-            let result = eval::protocol::pipeline::residual_seed_by(
-                &protocol,
-                seed,
-                protocol.kind().held_out(),
-                controller.clone(),
-            )?;
+            let kind = protocol.kind();
+            let result = kind
+                .run_seed_by(&protocol, seed, kind.held_out(), controller.clone())
+                .ok_or_else(|| {
+                    protocol.bad(
+                        "kind",
+                        format!(
+                            "the {} kind's closed loops run a controller of its own (its \
+                             learned policy), so evaluate cannot put another in them; evaluate \
+                             a policy on a protocol of another kind",
+                            kind.name()
+                        ),
+                    )
+                })??;
             dir.write_seed(&result)?;
         }
         work.merge(&results)?;

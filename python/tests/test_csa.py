@@ -50,6 +50,10 @@ def test_a_random_policy_runs_every_arm_without_error(root, tmp_path):
     assert (tmp_path / protocol.id / "quick" / "summary.json").is_file()
     only = csa.evaluate(Random(), root / CONFIG, arms=["compose"], quick=True, seeds=1, results=tmp_path)
     assert list(only["arms"]) == ["compose"]
+    # Every kind whose closed loops take another controller runs it (Kind::run_seed_by):
+    # the interaction kind's own arm too.
+    interaction = csa.evaluate(Random(), root / "configs/stack-actuator.toml", quick=True, seeds=1, results=tmp_path)
+    assert "compose_linear" in interaction["arms"]
 
 
 def test_a_policy_error_ends_evaluate_with_that_error(root, tmp_path):
@@ -62,8 +66,8 @@ def test_a_policy_error_ends_evaluate_with_that_error(root, tmp_path):
         csa.evaluate(lambda s: np.zeros(3), root / CONFIG, quick=True, seeds=1, results=tmp_path)
     with pytest.raises(csa.ConfigError, match="no arm named"):
         csa.evaluate(broken, root / CONFIG, arms=["composed"], quick=True, results=tmp_path)
-    with pytest.raises(csa.ConfigError, match="residual, peg"):
-        csa.evaluate(broken, root / "configs/stack-vision.toml", quick=True, results=tmp_path)
+    with pytest.raises(csa.ConfigError, match="learned policy"):
+        csa.evaluate(broken, root / "configs/bc-thin.toml", quick=True, results=tmp_path)
 
 
 def test_a_bad_config_names_its_problem(tmp_path):

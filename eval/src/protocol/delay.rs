@@ -19,6 +19,7 @@
 
 use std::fmt::Write as _;
 use std::path::Path;
+use std::sync::Arc;
 
 use csa_core::algebra::commutator;
 use csa_core::arms::{self, CommandOrder};
@@ -31,6 +32,7 @@ use super::pipeline::{COMMUTATIVE_PAIR, Fitted, stress_key};
 use super::probes::validate_probes;
 use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
+use crate::deploy::{MakeController, Scripted};
 use crate::rules::{DecisionRule, OrderedNecessity, SinglesTable};
 use crate::summary::{SeedResult, Summary};
 
@@ -141,44 +143,18 @@ impl Kind for Delay {
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
-        let mut fitted = Fitted::new(protocol, seed)?;
-        let mut result = fitted.seed_result(protocol, seed)?;
-        result
-            .extras
-            .insert("delay".into(), fitted.fits.delay.delay as f64);
-        // The dynamics single without its lead: what the delay-aligned residual alone does.
-        let mut residual_only = arms::single(&fitted.fits, Factor::Dynamics)?.correction;
-        residual_only.delay_lead = None;
-        let scored = fitted.score_on(protocol, Mask::DYNAMICS, &residual_only)?;
-        result.diverged.extend(scored.diverged.iter().cloned());
-        result.extras.insert(RESIDUAL_ONLY.into(), scored.success);
+        delay_seed(protocol, c, seed, mixes, Arc::new(Scripted))
+    }
 
-        // The delay pair's open-loop stress (the commutative pair's is every kind's,
-        // measured by `seed_result`).
-        fitted.open_loop_stress(protocol, &[DELAY_PAIR], c.stress_episodes, &mut result)?;
-        let g = &fitted.fits.generators;
-        let mut additive = 0.0f64;
-        for (i, a) in Factor::ALL.iter().enumerate() {
-            for b in &Factor::ALL[i + 1..] {
-                additive = additive.max(commutator(g.generator(*a), g.generator(*b))?);
-            }
-        }
-        result.extras.insert(ADDITIVE_COMMUTATOR.into(), additive);
-
-        for &mask in mixes {
-            fitted.run_mix(protocol, seed, mask, &mut result, &mut |fits, score| {
-                let mut out = vec![(
-                    ArmKind::PolicyOnly,
-                    score(&arms::policy_only(fits)?.correction)?,
-                )];
-                for order in [CommandOrder::DynThenPol, CommandOrder::PolThenDyn] {
-                    let arm = arms::ordered_compose(fits, mask, order)?;
-                    out.push((arm.kind, score(&arm.correction)?));
-                }
-                Ok(out)
-            })?;
-        }
-        Ok(result)
+    fn run_seed_by(
+        &self,
+        protocol: &Protocol,
+        c: &DelayConfig,
+        seed: u64,
+        mixes: &[Mask],
+        controller: Arc<dyn MakeController>,
+    ) -> Option<Result<SeedResult, EvalError>> {
+        Some(delay_seed(protocol, c, seed, mixes, controller))
     }
 
     fn singles(
@@ -321,4 +297,54 @@ fn section(summary: &Summary, protocol: &Protocol) -> String {
         protocol.paper.notes
     );
     out
+}
+
+/// One seed with `controller` in its closed loops: the delay, the delay-aligned residual
+/// without its lead, the open-loop stress of the delay pair, the additive commutator, and on
+/// each mix the policy-only arm and both orders of the ordered composition.
+fn delay_seed(
+    protocol: &Protocol,
+    c: &DelayConfig,
+    seed: u64,
+    mixes: &[Mask],
+    controller: Arc<dyn MakeController>,
+) -> Result<SeedResult, EvalError> {
+    let mut fitted = Fitted::new_by(protocol, seed, controller)?;
+    let mut result = fitted.seed_result(protocol, seed)?;
+    result
+        .extras
+        .insert("delay".into(), fitted.fits.delay.delay as f64);
+    // The dynamics single without its lead: what the delay-aligned residual alone does.
+    let mut residual_only = arms::single(&fitted.fits, Factor::Dynamics)?.correction;
+    residual_only.delay_lead = None;
+    let scored = fitted.score_on(protocol, Mask::DYNAMICS, &residual_only)?;
+    result.diverged.extend(scored.diverged.iter().cloned());
+    result.extras.insert(RESIDUAL_ONLY.into(), scored.success);
+
+    // The delay pair's open-loop stress (the commutative pair's is every kind's,
+    // measured by `seed_result`).
+    fitted.open_loop_stress(protocol, &[DELAY_PAIR], c.stress_episodes, &mut result)?;
+    let g = &fitted.fits.generators;
+    let mut additive = 0.0f64;
+    for (i, a) in Factor::ALL.iter().enumerate() {
+        for b in &Factor::ALL[i + 1..] {
+            additive = additive.max(commutator(g.generator(*a), g.generator(*b))?);
+        }
+    }
+    result.extras.insert(ADDITIVE_COMMUTATOR.into(), additive);
+
+    for &mask in mixes {
+        fitted.run_mix(protocol, seed, mask, &mut result, &mut |fits, score| {
+            let mut out = vec![(
+                ArmKind::PolicyOnly,
+                score(&arms::policy_only(fits)?.correction)?,
+            )];
+            for order in [CommandOrder::DynThenPol, CommandOrder::PolThenDyn] {
+                let arm = arms::ordered_compose(fits, mask, order)?;
+                out.push((arm.kind, score(&arm.correction)?));
+            }
+            Ok(out)
+        })?;
+    }
+    Ok(result)
 }

@@ -19,6 +19,7 @@
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
+use std::sync::Arc;
 
 use csa_core::arms;
 use csa_core::gate::{
@@ -36,6 +37,7 @@ use super::probes::validate_probes;
 use super::streams::{Purpose, rng};
 use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
+use crate::deploy::{MakeController, Scripted};
 use crate::rules::{DecisionRule, GateVsOracle, SinglesTable};
 use crate::summary::{SeedResult, Summary};
 
@@ -186,106 +188,18 @@ impl Kind for Iga {
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
-        let identify = &c.residual.identify;
-        let mut fitted = Fitted::new(protocol, seed)?;
-        let mut result = fitted.seed_result(protocol, seed)?;
-        let source_model = fitted.fits.generators.source().dynamics.clone();
+        iga_seed(protocol, c, seed, mixes, Arc::new(Scripted))
+    }
 
-        let gating = span("IGA: gate training and scoring draws");
-        let mut train: Vec<GateSample> = Vec::new();
-        for mask in TRAINING {
-            train.extend(gate_samples(
-                &mut fitted.probes,
-                TrainMask::new(mask)?,
-                &source_model,
-                identify,
-                c.train_draws,
-                &mut rng(seed, Purpose::GateTrain(mask)),
-            )?);
-        }
-        let source: Vec<GateSample> = train
-            .iter()
-            .copied()
-            .filter(|s| s.mask() == Mask::SOURCE)
-            .collect();
-        let threshold = ThresholdGate::calibrate(&source, c.quantile, DynamicsReading::Raw)?;
-        let cancelled = ThresholdGate::calibrate(&source, c.quantile, DynamicsReading::Cancelled)?;
-        let learned = LearnedGate::fit(&train, c.l2)?;
-        let gates: [&dyn Gate; 3] = [&threshold, &cancelled, &learned];
-        for (name, gate) in [
-            ("threshold", &threshold),
-            ("threshold_cancelled", &cancelled),
-        ] {
-            for f in Factor::ALL {
-                result.extras.insert(
-                    format!("gate_{name}_{}_value", f.mask()),
-                    gate.thresholds[f.index()],
-                );
-            }
-        }
-
-        // Score every gate on fresh draws of every deployment; route on the first draw.
-        let mut routes: BTreeMap<Mask, [Mask; 3]> = BTreeMap::new();
-        let mut scores: BTreeMap<(usize, &str), [Confusion; 3]> = BTreeMap::new();
-        for mask in Mask::EVERY {
-            let mut stream = rng(seed, Purpose::Gate(mask));
-            for draw in 0..c.score_draws {
-                let residuals = measure_residuals(
-                    &mut Deployment::new(&mut fitted.probes, mask),
-                    &source_model,
-                    identify,
-                    &mut stream,
-                )?;
-                let flagged = gates.map(|g| g.infer(&residuals));
-                if draw == 0 {
-                    routes.insert(mask, flagged);
-                }
-                for (gi, flags) in flagged.iter().enumerate() {
-                    let table = scores.entry((gi, group(mask))).or_default();
-                    for f in Factor::ALL {
-                        table[f.index()].add(mask.contains(f), flags.contains(f));
-                    }
-                }
-            }
-        }
-        for ((gi, grp), table) in &scores {
-            for f in Factor::ALL {
-                let t = table[f.index()];
-                let key = |what| gate_key(GATES[*gi], f, grp, what);
-                if let Some(accuracy) = t.accuracy() {
-                    result.extras.insert(key("accuracy"), accuracy);
-                }
-                for (what, n) in [
-                    ("tp", t.true_positive),
-                    ("fp", t.false_positive),
-                    ("tn", t.true_negative),
-                    ("fn", t.false_negative),
-                ] {
-                    result.extras.insert(key(what), n as f64);
-                }
-            }
-        }
-
-        drop(gating);
-        for &mask in mixes {
-            let [by_threshold, _, by_learned] = routes[&mask];
-            fitted.run_mix(protocol, seed, mask, &mut result, &mut |fits, score| {
-                // A gated arm's correction depends only on the flagged mask; the mix's
-                // scorer runs each distinct correction once.
-                [
-                    (ArmKind::FullUpdate, Mask::ALL),
-                    (ArmKind::Iga, by_threshold),
-                    (ArmKind::IgaLearned, by_learned),
-                    (ArmKind::IgaOracleSparse, mask),
-                ]
-                .into_iter()
-                .map(|(kind, flagged)| {
-                    Ok((kind, score(&arms::gated(fits, flagged, kind)?.correction)?))
-                })
-                .collect()
-            })?;
-        }
-        Ok(result)
+    fn run_seed_by(
+        &self,
+        protocol: &Protocol,
+        c: &IgaConfig,
+        seed: u64,
+        mixes: &[Mask],
+        controller: Arc<dyn MakeController>,
+    ) -> Option<Result<SeedResult, EvalError>> {
+        Some(iga_seed(protocol, c, seed, mixes, controller))
     }
 
     fn singles(
@@ -385,4 +299,115 @@ fn section(summary: &Summary, protocol: &Protocol, c: &IgaConfig) -> String {
         protocol.paper.notes
     );
     out
+}
+
+/// One seed with `controller` in its closed loops: the gates trained on the training
+/// masks' draws, scored on fresh draws of every deployment, and on each mix the gated arms.
+fn iga_seed(
+    protocol: &Protocol,
+    c: &IgaConfig,
+    seed: u64,
+    mixes: &[Mask],
+    controller: Arc<dyn MakeController>,
+) -> Result<SeedResult, EvalError> {
+    let identify = &c.residual.identify;
+    let mut fitted = Fitted::new_by(protocol, seed, controller)?;
+    let mut result = fitted.seed_result(protocol, seed)?;
+    let source_model = fitted.fits.generators.source().dynamics.clone();
+
+    let gating = span("IGA: gate training and scoring draws");
+    let mut train: Vec<GateSample> = Vec::new();
+    for mask in TRAINING {
+        train.extend(gate_samples(
+            &mut fitted.probes,
+            TrainMask::new(mask)?,
+            &source_model,
+            identify,
+            c.train_draws,
+            &mut rng(seed, Purpose::GateTrain(mask)),
+        )?);
+    }
+    let source: Vec<GateSample> = train
+        .iter()
+        .copied()
+        .filter(|s| s.mask() == Mask::SOURCE)
+        .collect();
+    let threshold = ThresholdGate::calibrate(&source, c.quantile, DynamicsReading::Raw)?;
+    let cancelled = ThresholdGate::calibrate(&source, c.quantile, DynamicsReading::Cancelled)?;
+    let learned = LearnedGate::fit(&train, c.l2)?;
+    let gates: [&dyn Gate; 3] = [&threshold, &cancelled, &learned];
+    for (name, gate) in [
+        ("threshold", &threshold),
+        ("threshold_cancelled", &cancelled),
+    ] {
+        for f in Factor::ALL {
+            result.extras.insert(
+                format!("gate_{name}_{}_value", f.mask()),
+                gate.thresholds[f.index()],
+            );
+        }
+    }
+
+    // Score every gate on fresh draws of every deployment; route on the first draw.
+    let mut routes: BTreeMap<Mask, [Mask; 3]> = BTreeMap::new();
+    let mut scores: BTreeMap<(usize, &str), [Confusion; 3]> = BTreeMap::new();
+    for mask in Mask::EVERY {
+        let mut stream = rng(seed, Purpose::Gate(mask));
+        for draw in 0..c.score_draws {
+            let residuals = measure_residuals(
+                &mut Deployment::new(&mut fitted.probes, mask),
+                &source_model,
+                identify,
+                &mut stream,
+            )?;
+            let flagged = gates.map(|g| g.infer(&residuals));
+            if draw == 0 {
+                routes.insert(mask, flagged);
+            }
+            for (gi, flags) in flagged.iter().enumerate() {
+                let table = scores.entry((gi, group(mask))).or_default();
+                for f in Factor::ALL {
+                    table[f.index()].add(mask.contains(f), flags.contains(f));
+                }
+            }
+        }
+    }
+    for ((gi, grp), table) in &scores {
+        for f in Factor::ALL {
+            let t = table[f.index()];
+            let key = |what| gate_key(GATES[*gi], f, grp, what);
+            if let Some(accuracy) = t.accuracy() {
+                result.extras.insert(key("accuracy"), accuracy);
+            }
+            for (what, n) in [
+                ("tp", t.true_positive),
+                ("fp", t.false_positive),
+                ("tn", t.true_negative),
+                ("fn", t.false_negative),
+            ] {
+                result.extras.insert(key(what), n as f64);
+            }
+        }
+    }
+
+    drop(gating);
+    for &mask in mixes {
+        let [by_threshold, _, by_learned] = routes[&mask];
+        fitted.run_mix(protocol, seed, mask, &mut result, &mut |fits, score| {
+            // A gated arm's correction depends only on the flagged mask; the mix's
+            // scorer runs each distinct correction once.
+            [
+                (ArmKind::FullUpdate, Mask::ALL),
+                (ArmKind::Iga, by_threshold),
+                (ArmKind::IgaLearned, by_learned),
+                (ArmKind::IgaOracleSparse, mask),
+            ]
+            .into_iter()
+            .map(|(kind, flagged)| {
+                Ok((kind, score(&arms::gated(fits, flagged, kind)?.correction)?))
+            })
+            .collect()
+        })?;
+    }
+    Ok(result)
 }

@@ -7,6 +7,8 @@
 //! paper's linear class, so a reader sees what the class costs in a mix. `compose_linear`
 //! is compositional, so it is no baseline of the decision.
 
+use std::sync::Arc;
+
 use csa_core::{ArmKind, Mask, arms};
 
 use super::config::ResidualConfig;
@@ -15,6 +17,7 @@ use super::pipeline::{Fitted, RESIDUAL_ARMS, residual_singles};
 use super::probes::validate_probes;
 use super::{Kind, KindDoc, Protocol};
 use crate::EvalError;
+use crate::deploy::{MakeController, Scripted};
 use crate::rules::SinglesTable;
 use crate::summary::{SeedResult, Summary};
 
@@ -72,15 +75,18 @@ impl Kind for Interaction {
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
-        let mut fitted = Fitted::new(protocol, seed)?;
-        let mut result = fitted.seed_result(protocol, seed)?;
-        for &mask in mixes {
-            fitted.run_mix(protocol, seed, mask, &mut result, &mut |fits, score| {
-                let linear = arms::compose_linear(fits, mask)?;
-                Ok(vec![(ArmKind::ComposeLinear, score(&linear.correction)?)])
-            })?;
-        }
-        Ok(result)
+        interaction_seed(protocol, seed, mixes, Arc::new(Scripted))
+    }
+
+    fn run_seed_by(
+        &self,
+        protocol: &Protocol,
+        _: &ResidualConfig,
+        seed: u64,
+        mixes: &[Mask],
+        controller: Arc<dyn MakeController>,
+    ) -> Option<Result<SeedResult, EvalError>> {
+        Some(interaction_seed(protocol, seed, mixes, controller))
     }
 
     fn singles(
@@ -102,4 +108,23 @@ impl Kind for Interaction {
     fn doc_section(&self, summary: &Summary, protocol: &Protocol, _: &ResidualConfig) -> String {
         section(summary, protocol)
     }
+}
+
+/// One seed: the residual pipeline with `controller` in its closed loops, and on each mix
+/// the linear class's composition beside the arms.
+fn interaction_seed(
+    protocol: &Protocol,
+    seed: u64,
+    mixes: &[Mask],
+    controller: Arc<dyn MakeController>,
+) -> Result<SeedResult, EvalError> {
+    let mut fitted = Fitted::new_by(protocol, seed, controller)?;
+    let mut result = fitted.seed_result(protocol, seed)?;
+    for &mask in mixes {
+        fitted.run_mix(protocol, seed, mask, &mut result, &mut |fits, score| {
+            let linear = arms::compose_linear(fits, mask)?;
+            Ok(vec![(ArmKind::ComposeLinear, score(&linear.correction)?)])
+        })?;
+    }
+    Ok(result)
 }

@@ -13,6 +13,7 @@
 
 use std::fmt::Write as _;
 use std::path::Path;
+use std::sync::Arc;
 
 use csa_core::{ArmKind, Mask};
 use serde::{Deserialize, Serialize};
@@ -27,6 +28,7 @@ use super::rendered::{
 };
 use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
+use crate::deploy::{MakeController, Scripted};
 use crate::perception::{GraspSense, Sensing};
 use crate::rules::{NON_COMPOSITIONAL, SinglesTable};
 use crate::summary::{SeedResult, Summary};
@@ -112,7 +114,24 @@ impl Kind for L1 {
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
-        run_seed_sensing(protocol, seed, mixes, l1_sensing(c))
+        run_seed_sensing(protocol, seed, mixes, l1_sensing(c), Arc::new(Scripted))
+    }
+
+    fn run_seed_by(
+        &self,
+        protocol: &Protocol,
+        c: &L1Config,
+        seed: u64,
+        mixes: &[Mask],
+        controller: Arc<dyn MakeController>,
+    ) -> Option<Result<SeedResult, EvalError>> {
+        Some(run_seed_sensing(
+            protocol,
+            seed,
+            mixes,
+            l1_sensing(c),
+            controller,
+        ))
     }
 
     fn singles(

@@ -55,6 +55,7 @@ pub use config::{CommonConfig, PaperNumbers, PlannedSweep, ResidualConfig, Slurm
 pub use memo::{forget_reused, reuse_from_env, set_reuse};
 
 use crate::EvalError;
+use crate::deploy::MakeController;
 use crate::perception::Sensing;
 use crate::results::ResultsDir;
 use crate::rules::{ComposeVsOracle, DecisionRule, SinglesTable};
@@ -91,6 +92,23 @@ pub trait Kind: Sync + Send + std::fmt::Debug + 'static {
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError>;
+
+    /// [`Kind::run_seed`] with `controller` acting in every closed loop instead of the
+    /// scripted solver; the probes and fits stay the scripted solver's (the frozen-CSA rule).
+    /// How a controller from elsewhere is evaluated (the Python package's `csa.evaluate`).
+    /// `None` (the default) for a kind whose closed loops run a controller of its own (the
+    /// BC kinds' learned policy).
+    fn run_seed_by(
+        &self,
+        protocol: &Protocol,
+        config: &Self::Config,
+        seed: u64,
+        mixes: &[Mask],
+        controller: Arc<dyn MakeController>,
+    ) -> Option<Result<SeedResult, EvalError>> {
+        let _ = (protocol, config, seed, mixes, controller);
+        None
+    }
 
     /// The single-factor table of one seed, which the calibration rule reads.
     fn singles(
@@ -230,6 +248,14 @@ pub trait ProtocolKind: Sync + std::fmt::Debug {
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError>;
+    /// [`Kind::run_seed_by`].
+    fn run_seed_by(
+        &self,
+        protocol: &Protocol,
+        seed: u64,
+        mixes: &[Mask],
+        controller: Arc<dyn MakeController>,
+    ) -> Option<Result<SeedResult, EvalError>>;
     /// [`Kind::singles`].
     fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError>;
     /// [`Kind::decision`].
@@ -336,6 +362,16 @@ impl<K: Kind> ProtocolKind for Registered<K> {
     ) -> Result<SeedResult, EvalError> {
         self.0
             .run_seed(protocol, self.config(protocol), seed, mixes)
+    }
+    fn run_seed_by(
+        &self,
+        protocol: &Protocol,
+        seed: u64,
+        mixes: &[Mask],
+        controller: Arc<dyn MakeController>,
+    ) -> Option<Result<SeedResult, EvalError>> {
+        self.0
+            .run_seed_by(protocol, self.config(protocol), seed, mixes, controller)
     }
     fn singles(&self, protocol: &Protocol, seed: u64) -> Result<SinglesTable, EvalError> {
         self.0.singles(protocol, self.config(protocol), seed)

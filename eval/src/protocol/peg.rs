@@ -16,6 +16,7 @@
 
 use std::fmt::Write as _;
 use std::path::Path;
+use std::sync::Arc;
 
 use csa_core::{ArmKind, DynamicsCoords, Mask};
 use serde::{Deserialize, Serialize};
@@ -24,7 +25,7 @@ use super::config::ResidualConfig;
 use super::probes::validate_probes_in;
 use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
-use crate::deploy::CommandSpace;
+use crate::deploy::{CommandSpace, MakeController};
 use crate::rules::SinglesTable;
 use crate::summary::{SeedResult, Summary};
 
@@ -93,6 +94,19 @@ impl Kind for Peg {
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
         super::pipeline::residual_seed(protocol, seed, mixes)
+    }
+
+    fn run_seed_by(
+        &self,
+        protocol: &Protocol,
+        _: &PegConfig,
+        seed: u64,
+        mixes: &[Mask],
+        controller: Arc<dyn MakeController>,
+    ) -> Option<Result<SeedResult, EvalError>> {
+        Some(super::pipeline::residual_seed_by(
+            protocol, seed, mixes, controller,
+        ))
     }
 
     fn singles(

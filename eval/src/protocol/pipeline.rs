@@ -182,6 +182,17 @@ impl Fitted {
         })
     }
 
+    /// [`Fitted::new`] with `controller` acting in every closed loop of the seed.
+    pub(super) fn new_by(
+        protocol: &Protocol,
+        seed: u64,
+        controller: Arc<dyn MakeController>,
+    ) -> Result<Fitted, EvalError> {
+        let mut fitted = Fitted::new(protocol, seed)?;
+        fitted.controller = controller;
+        Ok(fitted)
+    }
+
     /// The pixel translation the seed's ShiftSpec applies (read for references and scoring,
     /// never for a fit).
     pub(super) fn true_pixel(&self) -> [f64; 2] {
@@ -602,17 +613,15 @@ pub(super) fn residual_seed(
 }
 
 /// [`residual_seed`] with `controller` acting in every closed loop instead of the scripted
-/// solver, the probes and fits still the scripted solver's (the BC kinds' frozen-CSA rule):
-/// the hook through which the Python package's `csa.evaluate` puts a Python policy in the
-/// loop. With [`Scripted`] it computes what [`residual_seed`] does.
+/// solver, the probes and fits still the scripted solver's (the BC kinds' frozen-CSA rule;
+/// `Kind::run_seed_by`). With [`Scripted`] it computes what [`residual_seed`] does.
 pub fn residual_seed_by(
     protocol: &Protocol,
     seed: u64,
     mixes: &[Mask],
     controller: Arc<dyn MakeController>,
 ) -> Result<SeedResult, EvalError> {
-    let mut fitted = Fitted::new(protocol, seed)?;
-    fitted.controller = controller;
+    let mut fitted = Fitted::new_by(protocol, seed, controller)?;
     let mut result = fitted.seed_result(protocol, seed)?;
     fitted.run_mixes(protocol, seed, mixes, &mut result)?;
     Ok(result)

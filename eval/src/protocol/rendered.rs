@@ -2,12 +2,15 @@
 //! on renders, the source's success and localization from vision, then every residual arm
 //! and `vision_oracle_obs` on each held-out mix.
 
+use std::sync::Arc;
+
 use csa_core::{ArmKind, Correction, Factor, Mask, arms};
 
 use super::Protocol;
 use super::extras::perception_extras;
 use super::pipeline::{Fitted, Perceive};
 use crate::EvalError;
+use crate::deploy::MakeController;
 use crate::perception::Sensing;
 use crate::rules::SinglesTable;
 use crate::summary::SeedResult;
@@ -47,8 +50,10 @@ pub(super) fn run_seed_sensing(
     seed: u64,
     mixes: &[Mask],
     sensing: Sensing,
+    controller: Arc<dyn MakeController>,
 ) -> Result<SeedResult, EvalError> {
     let mut fitted = Fitted::sensing(protocol, seed, Perceive::Vision(sensing))?;
+    fitted.controller = controller;
     let mut result = fitted.seed_result(protocol, seed)?;
     let truth = fitted.true_pixel();
     // The fitted translation is what the observation single's inverse undoes.

@@ -2,14 +2,17 @@
 //! ShiftSpec, collect exact-reset probes along source solver trajectories, fit the
 //! single-factor operators, and run every arm in closed loop on each held-out mix.
 
+use std::sync::Arc;
+
 use csa_core::{ArmKind, Mask};
 
 use super::config::ResidualConfig;
 use super::doc_parts::section;
-use super::pipeline::{residual_seed, residual_singles};
+use super::pipeline::{residual_seed, residual_seed_by, residual_singles};
 use super::probes::validate_probes;
 use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
+use crate::deploy::MakeController;
 use crate::rules::SinglesTable;
 use crate::summary::{SeedResult, Summary};
 
@@ -49,6 +52,17 @@ impl Kind for Residual {
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
         residual_seed(protocol, seed, mixes)
+    }
+
+    fn run_seed_by(
+        &self,
+        protocol: &Protocol,
+        _: &ResidualConfig,
+        seed: u64,
+        mixes: &[Mask],
+        controller: Arc<dyn MakeController>,
+    ) -> Option<Result<SeedResult, EvalError>> {
+        Some(residual_seed_by(protocol, seed, mixes, controller))
     }
 
     fn singles(

@@ -8,6 +8,7 @@
 //! `vision_oracle_obs`, composition with the true shift's observation inverse.
 
 use std::fmt::Write as _;
+use std::sync::Arc;
 
 use csa_core::{ArmKind, Mask};
 use serde::{Deserialize, Serialize};
@@ -21,6 +22,7 @@ use super::rendered::{
 };
 use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
+use crate::deploy::{MakeController, Scripted};
 use crate::perception::Sensing;
 use crate::rules::SinglesTable;
 use crate::stats;
@@ -82,7 +84,30 @@ impl Kind for Vision {
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
-        run_seed_sensing(protocol, seed, mixes, Sensing::default())
+        run_seed_sensing(
+            protocol,
+            seed,
+            mixes,
+            Sensing::default(),
+            Arc::new(Scripted),
+        )
+    }
+
+    fn run_seed_by(
+        &self,
+        protocol: &Protocol,
+        _: &VisionConfig,
+        seed: u64,
+        mixes: &[Mask],
+        controller: Arc<dyn MakeController>,
+    ) -> Option<Result<SeedResult, EvalError>> {
+        Some(run_seed_sensing(
+            protocol,
+            seed,
+            mixes,
+            Sensing::default(),
+            controller,
+        ))
     }
 
     fn singles(
