@@ -337,12 +337,22 @@ impl<K: Kind> ProtocolKind for Registered<K> {
             protocol.bad(&format!("shift.{}", e.field().unwrap_or("")), e.to_string())
         })?;
         self.0.validate(protocol, self.config(protocol))?;
-        // ... and object by object: no start puts a centre out of it.
+        // ... and object by object: no start puts a centre out of it, neither one of the
+        // episodes its seeds (evaluation and calibration) run nor one of the task's first.
+        let c = &protocol.common;
+        let seeds = protocol
+            .seeds()
+            .into_iter()
+            .chain(c.calibration_seeds.clone());
+        let episodes = seeds
+            .flat_map(|s| streams::episode_seeds(s, streams::Purpose::Episodes, c.episodes_per_mix))
+            .chain(0..sensor_bounds::SAMPLED_EPISODES);
         match sensor_bounds::off_image(
-            &protocol.common.task,
+            &c.task,
             || protocol.load_scene(),
             protocol.env_options(),
             &protocol.spec,
+            episodes,
         )? {
             Some((field, reason)) => Err(protocol.bad(&field, reason)),
             None => Ok(()),

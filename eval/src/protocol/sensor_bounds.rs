@@ -13,22 +13,23 @@ use tasks::{EnvOptions, ShiftedEnv};
 
 use crate::EvalError;
 
-/// Start states checked: the task's first episodes, a sample of its start distribution
-/// (the objects' spawn regions), not the protocol's own evaluation episodes. StackCube's
-/// widest start in its first 2,000 episodes is episode 32's cubeA at x = 98.4 px, so 200
-/// cover it (measured with the check at 2,000, `csa list --configs` on copies of
-/// stack-residual at dx = 24 to 48 and −28 to −40).
-const CHECKED_EPISODES: u64 = 200;
+/// Start states checked beside the protocol's own episodes: the task's first episodes, a
+/// sample of its start distribution (the objects' spawn regions). StackCube's widest start
+/// in its first 2,000 episodes is episode 32's cubeA at x = 98.4 px, so 200 cover it
+/// (measured with the check at 2,000, `csa list --configs` on copies of stack-residual at
+/// dx = 24 to 48 and −28 to −40).
+pub(super) const SAMPLED_EPISODES: u64 = 200;
 
 /// The field and the reason when any extreme of `spec`'s pixel shift (each end of a drawn
 /// range) moves an object's projected centre out of the `PERCEPTION_SIZE`² image at the
-/// start of one of `task`'s first [`CHECKED_EPISODES`] episodes, naming the object, the
-/// episode and where its centre lands; `None` when every centre stays in.
+/// start of one of `episodes` of `task`, naming the object, the episode and where its
+/// centre lands; `None` when every centre stays in.
 pub(super) fn off_image(
     task: &str,
     scene: impl FnOnce() -> Result<Arc<Model>, EvalError>,
     options: EnvOptions,
     spec: &ShiftSpec,
+    episodes: impl IntoIterator<Item = u64>,
 ) -> Result<Option<(String, String)>, EvalError> {
     let Some(pixel) = spec.observation.as_ref().and_then(|o| o.pixel.as_ref()) else {
         return Ok(None);
@@ -44,7 +45,7 @@ pub(super) fn off_image(
     };
     let mut env = ShiftedEnv::with_source(task, scene()?, options, &source)?;
     let size = PERCEPTION_SIZE as f64;
-    for episode in 0..CHECKED_EPISODES {
+    for episode in episodes {
         let state = env.reset(episode)?;
         for (object, px) in state.objects.iter().zip(env.object_pixels(&state)) {
             for (axis, field, (lo, hi)) in [(0, "dx", dx), (1, "dy", dy)] {
