@@ -247,3 +247,134 @@ pub(super) fn interval_text(summary: &Summary, key: &str) -> Option<(f64, String
         ),
     ))
 }
+
+/// Does composing cost anything? One protocol's held-out mixes against their singles, from
+/// its seed files: per mix, the worst of its singles' own inverses (each single alone,
+/// corrected by its own operator), `compose` on the mix, and their paired difference per seed
+/// with its 95% bootstrap interval over seeds; then success by composition depth (1: each
+/// single's own inverse, 2: the two-factor mixes, 3: the triple), compose and the oracle.
+pub(super) fn composition_cost(
+    results_root: &std::path::Path,
+    protocol: &Protocol,
+) -> Result<String, crate::EvalError> {
+    use csa_core::Mask;
+    let dir = crate::results::ResultsDir::new(results_root, protocol.id(), "main");
+    let seeds = dir.seed_results()?;
+    let own = |s: &crate::summary::SeedResult, f: Factor| {
+        s.extras.get(&single_key(f, SingleArm::OwnInverse)).copied()
+    };
+    let rate = |s: &crate::summary::SeedResult, arm: ArmKind, mask: Mask| {
+        s.success.get(&arm).and_then(|m| m.get(&mask)).copied()
+    };
+    let resamples = protocol.common.bootstrap_resamples;
+    let fmt = |i: &stats::Interval| {
+        format!(
+            "{:.2} [{:.2}, {:.2}]",
+            i.mean, i.ci95_bootstrap[0], i.ci95_bootstrap[1]
+        )
+    };
+    let signed = |i: &stats::Interval| {
+        format!(
+            "{:+.2} [{:+.2}, {:+.2}]",
+            i.mean, i.ci95_bootstrap[0], i.ci95_bootstrap[1]
+        )
+    };
+    let mut out = format!(
+        "### {}: does composing cost anything?\n\n\
+         Per held-out mix, over the {} evaluation seeds: the worst of its singles' own inverses \
+         (each single alone under its own operator), `compose` on the mix, and the paired \
+         difference per seed (95% bootstrap interval over seeds). A difference below zero is what \
+         the mix costs beyond its hardest single.\n\n\
+         | mix | worst single's own inverse | `compose` | `compose` − worst single | `oracle_mixed` |\n\
+         |---|---|---|---|---|\n",
+        protocol.id(),
+        seeds.len()
+    );
+    for &mask in protocol.kind().held_out() {
+        let mut worst = Vec::new();
+        let mut compose = Vec::new();
+        let mut oracle = Vec::new();
+        let mut diff = Vec::new();
+        for s in &seeds {
+            let singles: Option<Vec<f64>> = mask.factors().map(|f| own(s, f)).collect();
+            let (Some(singles), Some(c)) = (singles, rate(s, ArmKind::Compose, mask)) else {
+                continue;
+            };
+            let w = singles.iter().copied().fold(f64::INFINITY, f64::min);
+            worst.push(w);
+            compose.push(c);
+            diff.push(c - w);
+            oracle.extend(rate(s, ArmKind::OracleMixed, mask));
+        }
+        let iv = |xs: &[f64]| stats::interval(xs, resamples, 0);
+        let _ = writeln!(
+            out,
+            "| {mask} | {:.2} | {:.2} | {} | {:.2} |",
+            stats::mean(&worst),
+            stats::mean(&compose),
+            signed(&iv(&diff)),
+            stats::mean(&oracle),
+        );
+    }
+    let _ = writeln!(
+        out,
+        "\n| composition depth | what | `compose` [95%] | `oracle_mixed` [95%] |\n|---|---|---|---|"
+    );
+    for depth in 1..=3usize {
+        let (mut compose, mut oracle) = (Vec::new(), Vec::new());
+        for s in &seeds {
+            let (c, o): (Vec<f64>, Vec<f64>) = if depth == 1 {
+                let own: Vec<f64> = Factor::ALL.iter().filter_map(|&f| own(s, f)).collect();
+                (own.clone(), own)
+            } else {
+                let mixes = protocol
+                    .kind()
+                    .held_out()
+                    .iter()
+                    .filter(|m| m.count() == depth);
+                (
+                    mixes
+                        .clone()
+                        .filter_map(|&m| rate(s, ArmKind::Compose, m))
+                        .collect(),
+                    mixes
+                        .filter_map(|&m| rate(s, ArmKind::OracleMixed, m))
+                        .collect(),
+                )
+            };
+            if !c.is_empty() {
+                compose.push(stats::mean(&c));
+            }
+            if !o.is_empty() {
+                oracle.push(stats::mean(&o));
+            }
+        }
+        let what = match depth {
+            1 => "each single alone, under its own operator (the oracle of a single is that fit)"
+                .to_string(),
+            _ => protocol
+                .kind()
+                .held_out()
+                .iter()
+                .filter(|m| m.count() == depth)
+                .map(|m| format!("`{m}`"))
+                .collect::<Vec<_>>()
+                .join(", "),
+        };
+        let cell = |xs: &[f64]| {
+            if xs.is_empty() {
+                "—".to_string()
+            } else {
+                fmt(&stats::interval(xs, resamples, 0))
+            }
+        };
+        let _ = writeln!(
+            out,
+            "| {depth} | {what} | {} | {} |",
+            cell(&compose),
+            cell(&oracle)
+        );
+    }
+    out.push('\n');
+    Ok(out)
+}

@@ -12,7 +12,7 @@ use std::sync::Arc;
 use csa_core::{ArmKind, Mask, arms};
 
 use super::config::ResidualConfig;
-use super::doc_parts::section;
+use super::doc_parts::{composition_cost, section};
 use super::pipeline::{Fitted, RESIDUAL_ARMS, residual_singles};
 use super::probes::validate_probes;
 use super::{Kind, KindDoc, Protocol};
@@ -107,6 +107,24 @@ impl Kind for Interaction {
 
     fn doc_section(&self, summary: &Summary, protocol: &Protocol, _: &ResidualConfig) -> String {
         section(summary, protocol)
+    }
+
+    fn doc_overview(
+        &self,
+        results_root: &std::path::Path,
+        protocols: &[(&Protocol, Option<&Summary>)],
+    ) -> Result<String, EvalError> {
+        let mut out = String::from(
+            "## Composition against its singles
+
+",
+        );
+        for (protocol, summary) in protocols {
+            if summary.is_some() {
+                out += &composition_cost(results_root, protocol)?;
+            }
+        }
+        Ok(out)
     }
 }
 

@@ -417,3 +417,53 @@ fn an_interaction_config_without_its_class_or_family_or_on_joint_commands_is_ref
         .replace("[interaction", "[residual");
     assert!(Protocol::from_toml(&residual, &path).is_ok());
 }
+
+/// The composition-cost table reads the seed files: per mix, the worst of its singles' own
+/// inverses against compose on the mix, paired per seed (here seed 1's triple costs 0.5).
+#[test]
+fn the_composition_cost_table_pairs_each_mix_with_its_worst_single_per_seed() {
+    use crate::summary::{SeedResult, SingleArm, single_key};
+    use csa_core::Factor;
+    let protocol = Protocol::load(&shipped("stack-actuator.toml")).unwrap();
+    let root = std::env::temp_dir().join(format!("csa-cost-{}", std::process::id()));
+    let dir = crate::results::ResultsDir::new(&root, protocol.id(), "main");
+    for (seed, triple) in [(0u64, 1.0), (1, 0.25)] {
+        let mut result = SeedResult {
+            seed,
+            success: Default::default(),
+            diverged: Vec::new(),
+            extras: Default::default(),
+            episodes: Default::default(),
+        };
+        for (f, own) in [
+            (Factor::Obs, 1.0),
+            (Factor::Policy, 0.75),
+            (Factor::Dynamics, 1.0),
+        ] {
+            result
+                .extras
+                .insert(single_key(f, SingleArm::OwnInverse), own);
+        }
+        for &mask in protocol.kind().held_out() {
+            let rate = if mask == Mask::ALL { triple } else { 1.0 };
+            result
+                .success
+                .entry(ArmKind::Compose)
+                .or_default()
+                .insert(mask, rate);
+        }
+        dir.write_seed(&result).unwrap();
+    }
+    let table = super::doc_parts::composition_cost(&root, &protocol).unwrap();
+    // obs+dyn: worst single 1.00, compose 1.00; the triple: worst 0.75, compose 0.625.
+    assert!(
+        table.contains("| obs+dyn | 1.00 | 1.00 | +0.00 [+0.00, +0.00] |"),
+        "{table}"
+    );
+    assert!(
+        table.contains("| obs+pol+dyn | 0.75 | 0.62 | -0.12 ["),
+        "{table}"
+    );
+    assert!(table.contains("| 3 | `obs+pol+dyn` | 0.62 ["), "{table}");
+    std::fs::remove_dir_all(&root).unwrap();
+}
