@@ -79,6 +79,10 @@ pub struct PhaseCell {
     pub gain: Interval,
     /// method − oracle, per seed, as an interval.
     pub gap: Interval,
+    /// method − the worst single of each mix (its own inverse), mean over the mixes, per
+    /// seed, as an interval: what composing costs beyond the hardest single. `None` when the
+    /// cell's seeds kept no singles' table.
+    pub cost: Option<Interval>,
     pub mark: Mark,
 }
 
@@ -175,6 +179,10 @@ impl PhaseDiagram {
             };
             let gain = stats::interval(&paired(&best_summary.per_seed)?, resamples, bootstrap_seed);
             let gap = stats::interval(&paired(&oracle.per_seed)?, resamples, bootstrap_seed);
+            let cost = worst_singles(&s)
+                .map(|worst| paired(&worst))
+                .transpose()?
+                .map(|cost| stats::interval(&cost, resamples, bootstrap_seed));
             cells.push(PhaseCell {
                 at: [cell.set[*fy], cell.set[*fx]],
                 method: method.success_mean,
@@ -184,6 +192,7 @@ impl PhaseDiagram {
                 mark: Mark::of(gain.ci95_bootstrap, gap.ci95_bootstrap),
                 gain,
                 gap,
+                cost,
             });
         }
         Ok(Some(PhaseDiagram {
@@ -193,6 +202,21 @@ impl PhaseDiagram {
             values: [vy.clone(), vx.clone()],
             seeds: summary.seeds.len(),
             cells,
+        }))
+    }
+
+    /// [`PhaseDiagram::grid_markdown`] of the composition cost, `mean [lo, hi]` (`None` when a
+    /// cell has none).
+    pub fn cost_grid(&self) -> Option<String> {
+        if self.cells.iter().any(|c| c.cost.is_none()) {
+            return None;
+        }
+        Some(self.grid_markdown(|c| {
+            let q = c.cost.as_ref().expect("checked above");
+            format!(
+                "{:+.2} [{:+.2}, {:+.2}]",
+                q.mean, q.ci95_bootstrap[0], q.ci95_bootstrap[1]
+            )
         }))
     }
 
@@ -295,6 +319,37 @@ impl PhaseDiagram {
     }
 }
 
+/// Per seed, the mean over `summary`'s held-out mixes of the worst own inverse among each
+/// mix's singles (the seeds' singles' table in `extras_per_seed`); `None` without it.
+fn worst_singles(summary: &Summary) -> Option<Vec<f64>> {
+    use crate::summary::{SingleArm, single_key};
+    let n = summary.n_seeds;
+    let own = |f: csa_core::Factor| {
+        summary
+            .extras_per_seed
+            .get(&single_key(f, SingleArm::OwnInverse))
+            .filter(|v| v.len() == n)
+    };
+    if summary.held_out.is_empty() {
+        return None;
+    }
+    (0..n)
+        .map(|k| {
+            let mut sum = 0.0;
+            for mask in &summary.held_out {
+                let worst = mask
+                    .factors()
+                    .map(|f| own(f).map(|v| v[k]))
+                    .collect::<Option<Vec<f64>>>()?
+                    .into_iter()
+                    .fold(f64::INFINITY, f64::min);
+                sum += worst;
+            }
+            Some(sum / summary.held_out.len() as f64)
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -362,6 +417,43 @@ mod tests {
     }
 
     #[test]
+    fn the_cost_pairs_each_seed_with_the_worst_own_inverse_of_each_mixs_singles() {
+        use crate::summary::{SingleArm, single_key};
+        use csa_core::Factor;
+        let held = [Mask::OBS_DYNAMICS, Mask::POLICY_DYNAMICS];
+        // Per seed: own inverses (obs, pol, dyn), compose on both mixes.
+        let seeds = [([1.0, 0.5, 0.75], 0.75), ([1.0, 1.0, 1.0], 0.5)];
+        let results: Vec<SeedResult> = seeds
+            .iter()
+            .enumerate()
+            .map(|(k, (own, c))| SeedResult {
+                seed: k as u64,
+                success: BTreeMap::from([(
+                    ArmKind::Compose,
+                    held.iter().map(|&m| (m, *c)).collect(),
+                )]),
+                diverged: vec![],
+                extras: Factor::ALL
+                    .iter()
+                    .zip(own)
+                    .map(|(&f, &v)| (single_key(f, SingleArm::OwnInverse), v))
+                    .collect(),
+                episodes: BTreeMap::new(),
+            })
+            .collect();
+        let s = Summary::from_seeds("p", &held, &results, 100, 0, &ComposeVsOracle);
+        // Seed 0: worst of obs+dyn is dyn's 0.75, of pol+dyn pol's 0.5; seed 1: 1 and 1.
+        assert_eq!(worst_singles(&s), Some(vec![0.625, 1.0]));
+        // Without the singles' table there is no cost.
+        let bare = Summary::from_seeds("p", &held, &results[..0], 100, 0, &ComposeVsOracle);
+        assert_eq!(worst_singles(&bare), Some(vec![]));
+        let mut stripped = results.clone();
+        stripped[1].extras.clear();
+        let partial = Summary::from_seeds("p", &held, &stripped, 100, 0, &ComposeVsOracle);
+        assert_eq!(worst_singles(&partial), None);
+    }
+
+    #[test]
     fn a_diagram_pairs_seeds_picks_the_best_baseline_per_cell_and_lays_out_the_grid() {
         let dir = std::env::temp_dir().join(format!("csa-phase-test-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
@@ -403,6 +495,8 @@ mod tests {
         assert!((undecided.gain.mean - 2.0 / 3.0).abs() < 1e-12);
         assert_eq!(cell(5.0, 2.0).gap.mean, -1.0);
         assert_eq!(cell(5.0, 2.0).mark, Mark::NoGo);
+        // These seeds kept no singles' table: no cost, and no cost table.
+        assert!(d.cells.iter().all(|c| c.cost.is_none()) && d.cost_grid().is_none());
         assert_eq!(d.counts(), (1, 2, 1));
         let grid = d.interval_grid(|c| &c.gain, true);
         assert!(grid.starts_with("| `a` \\ `b` | 1 | 2 |"), "{grid}");

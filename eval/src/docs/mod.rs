@@ -285,6 +285,17 @@ fn phase_diagrams(results_root: &Path, protocols: &[&Protocol]) -> Result<String
                     c.best_baseline.key()
                 )
             });
+            if let Some(grid) = d.cost_grid() {
+                let _ = write!(
+                    out,
+                    "\n### cost: {m} − the worst single of each mix\n\nPer seed, {m} on each \
+                     held-out mix less the lowest own inverse among that mix's singles (each \
+                     single alone under its own operator, in the same cell), averaged over the \
+                     mixes: below zero is what composing costs beyond the hardest single, the \
+                     interaction; zero where the mix is only as hard as its hardest factor.\n\n{grid}",
+                    m = d.method.key(),
+                );
+            }
             let _ = writeln!(
                 out,
                 "\n![{}](../results/{}/sweep-{}/phase.png)\n",
