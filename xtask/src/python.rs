@@ -64,8 +64,48 @@ fn venv(dir: &Path, fresh: bool, packages: &[&str]) -> Result<PathBuf> {
     Ok(python)
 }
 
-/// Builds the wheel (dev profile) and returns its path.
-fn build_wheel(root: &Path) -> Result<PathBuf> {
+/// The crates a wheel build after the test build compiles: the extension and what only it
+/// uses. Anything else compiled means its features resolve otherwise than in the test build
+/// (maturin builds `csa-py` alone), so every crate above it compiles twice.
+const EXTENSION_ONLY: &[&str] = &[
+    "csa-py",
+    "numpy",
+    "pyo3",
+    "pyo3-build-config",
+    "pyo3-ffi",
+    "pyo3-macros",
+    "pyo3-macros-backend",
+    "target-lexicon",
+];
+
+/// Runs maturin, echoing its output, and returns the crates cargo compiled.
+fn run_maturin(command: &mut Command) -> Result<Vec<String>> {
+    use std::io::BufRead;
+    eprintln!("xtask: {command:?}");
+    let mut child = command
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .with_context(|| format!("cannot run {command:?}"))?;
+    let mut compiled = Vec::new();
+    if let Some(stderr) = child.stderr.take() {
+        for line in std::io::BufReader::new(stderr).lines() {
+            let line = line.context("cannot read maturin's output")?;
+            eprintln!("{line}");
+            if let Some(rest) = line.trim_start().strip_prefix("Compiling ") {
+                compiled.extend(rest.split_whitespace().next().map(str::to_string));
+            }
+        }
+    }
+    let status = child.wait().context("maturin did not finish")?;
+    if !status.success() {
+        bail!("{command:?} failed ({status})");
+    }
+    Ok(compiled)
+}
+
+/// Builds the wheel (dev profile) and returns its path. With `after_tests`, fails if the
+/// build compiled more than [`EXTENSION_ONLY`]: the test build's crates must be reused.
+fn build_wheel(root: &Path, after_tests: bool) -> Result<PathBuf> {
     let dir = target_dir(root).join("python");
     let python = venv(&dir.join("build-venv"), false, BUILD_PACKAGES)?;
     let wheels = dir.join("wheels");
@@ -74,20 +114,40 @@ fn build_wheel(root: &Path) -> Result<PathBuf> {
             .with_context(|| format!("cannot remove {}", wheels.display()))?;
     }
     let started = Instant::now();
-    run(Command::new(dir.join("build-venv/bin/maturin"))
-        .args(["build", "--profile", "dev", "--compatibility", "linux"])
-        // The wheel links the system's MuJoCo, EGL and HDF5, not copies of them.
-        .args(["--auditwheel", "skip"])
-        .arg("--manifest-path")
-        .arg(root.join("python/Cargo.toml"))
-        .arg("--interpreter")
-        .arg(&python)
-        .arg("--out")
-        .arg(&wheels))?;
+    let compiled = run_maturin(
+        Command::new(dir.join("build-venv/bin/maturin"))
+            .args(["build", "--profile", "dev", "--compatibility", "linux"])
+            // The wheel links the system's MuJoCo, EGL and HDF5, not copies of them.
+            .args(["--auditwheel", "skip"])
+            .arg("--manifest-path")
+            .arg(root.join("python/Cargo.toml"))
+            .arg("--interpreter")
+            .arg(&python)
+            .arg("--out")
+            .arg(&wheels),
+    )?;
     eprintln!(
         "xtask: python: wheel built in {:.1} s",
         started.elapsed().as_secs_f64()
     );
+    let twice: Vec<&String> = compiled
+        .iter()
+        .filter(|c| !EXTENSION_ONLY.contains(&c.as_str()))
+        .collect();
+    if after_tests && !twice.is_empty() {
+        bail!(
+            "the wheel build compiled {} again after the test build: csa-py alone resolves \
+             their features (or a dependency's) otherwise than the whole workspace does. Align \
+             them in python/Cargo.toml's feature list (compare the units of `cargo test \
+             --workspace --no-run --unit-graph` with `cargo rustc -p csa-py --lib --profile \
+             dev --unit-graph`, both with -Z unstable-options)",
+            twice
+                .iter()
+                .map(|c| c.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
     let wheel = std::fs::read_dir(&wheels)
         .with_context(|| format!("cannot read {}", wheels.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -133,7 +193,7 @@ fn check_import(python: &Path) -> Result<()> {
 
 /// `cargo xtask python`: builds the wheel and installs it into `target/python/venv`.
 pub fn python(root: &Path) -> Result<()> {
-    let wheel = build_wheel(root)?;
+    let wheel = build_wheel(root, false)?;
     let env = target_dir(root).join("python/venv");
     let python = venv(&env, false, &["gymnasium", "numpy"])?;
     install(&python, &wheel)?;
@@ -151,7 +211,7 @@ pub fn python(root: &Path) -> Result<()> {
 /// bench, with `CSA_BIN` at the test build's `csa`.
 pub fn test(root: &Path) -> Result<()> {
     let started = Instant::now();
-    let wheel = build_wheel(root)?;
+    let wheel = build_wheel(root, true)?;
     let python = venv(
         &target_dir(root).join("python/test-venv"),
         true,
