@@ -211,13 +211,7 @@ impl PhaseDiagram {
         if self.cells.iter().any(|c| c.cost.is_none()) {
             return None;
         }
-        Some(self.grid_markdown(|c| {
-            let q = c.cost.as_ref().expect("checked above");
-            format!(
-                "{:+.2} [{:+.2}, {:+.2}]",
-                q.mean, q.ci95_bootstrap[0], q.ci95_bootstrap[1]
-            )
-        }))
+        Some(self.interval_grid(|c| c.cost.as_ref().expect("checked above"), false))
     }
 
     /// The figure's CSV (`phase.csv`): a row per cell, its two fields' values, the method
@@ -311,10 +305,7 @@ impl PhaseDiagram {
             } else {
                 String::new()
             };
-            format!(
-                "{:+.2} [{:+.2}, {:+.2}]{mark}",
-                q.mean, q.ci95_bootstrap[0], q.ci95_bootstrap[1]
-            )
+            format!("{}{mark}", q.markdown(true))
         })
     }
 }
@@ -322,7 +313,7 @@ impl PhaseDiagram {
 /// Per seed, the mean over `summary`'s held-out mixes of the worst own inverse among each
 /// mix's singles (the seeds' singles' table in `extras_per_seed`); `None` without it.
 fn worst_singles(summary: &Summary) -> Option<Vec<f64>> {
-    use crate::summary::{SingleArm, single_key};
+    use crate::summary::{SingleArm, single_key, worst_own_inverse};
     let n = summary.n_seeds;
     let own = |f: csa_core::Factor| {
         summary
@@ -336,14 +327,8 @@ fn worst_singles(summary: &Summary) -> Option<Vec<f64>> {
     (0..n)
         .map(|k| {
             let mut sum = 0.0;
-            for mask in &summary.held_out {
-                let worst = mask
-                    .factors()
-                    .map(|f| own(f).map(|v| v[k]))
-                    .collect::<Option<Vec<f64>>>()?
-                    .into_iter()
-                    .fold(f64::INFINITY, f64::min);
-                sum += worst;
+            for &mask in &summary.held_out {
+                sum += worst_own_inverse(mask, |f| own(f).map(|v| v[k]))?;
             }
             Some(sum / summary.held_out.len() as f64)
         })

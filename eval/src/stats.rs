@@ -35,6 +35,18 @@ pub fn sample_sd(xs: &[f64]) -> f64 {
     (xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (xs.len() - 1) as f64).sqrt()
 }
 
+impl Interval {
+    /// `mean [lo, hi]` of the bootstrap interval, two decimals, signed (a difference) or not.
+    pub fn markdown(&self, signed: bool) -> String {
+        let [lo, hi] = self.ci95_bootstrap;
+        if signed {
+            format!("{:+.2} [{lo:+.2}, {hi:+.2}]", self.mean)
+        } else {
+            format!("{:.2} [{lo:.2}, {hi:.2}]", self.mean)
+        }
+    }
+}
+
 /// Mean, bootstrap and t intervals of `per_seed`. The bootstrap draws `resamples` resamples
 /// with replacement from a ChaCha8 stream seeded with `seed`, so it is reproducible.
 pub fn interval(per_seed: &[f64], resamples: usize, seed: u64) -> Interval {

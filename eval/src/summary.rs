@@ -56,6 +56,15 @@ pub fn single_key(factor: Factor, arm: SingleArm) -> String {
     format!("single_{}_{arm}", factor.mask())
 }
 
+/// The lowest own inverse among `mask`'s singles (each single alone under its own
+/// operator), given each factor's; `None` if one is missing. What composing on `mask` is
+/// measured against: its hardest factor.
+pub fn worst_own_inverse(mask: Mask, own: impl Fn(Factor) -> Option<f64>) -> Option<f64> {
+    mask.factors()
+        .map(own)
+        .try_fold(f64::INFINITY, |worst, v| Some(worst.min(v?)))
+}
+
 /// Writes a single-factor table into a seed's extras.
 pub fn record_singles(extras: &mut BTreeMap<String, f64>, table: &SinglesTable) {
     for (factor, scores) in table {

@@ -83,8 +83,7 @@ fn max_of(values: impl Iterator<Item = f64>) -> f64 {
 }
 
 fn mean_of(values: impl Iterator<Item = f64>) -> f64 {
-    let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
-    sum / n.max(1) as f64
+    crate::stats::mean(&values.collect::<Vec<_>>())
 }
 
 /// Per task: outcomes there and here, and how far our states end up from the recorded ones.

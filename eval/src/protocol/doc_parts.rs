@@ -8,7 +8,7 @@ use csa_core::{ArmKind, Factor};
 use super::Protocol;
 use crate::rules::{self, MAX_GAP_TO_ORACLE, SingleScores};
 use crate::stats;
-use crate::summary::{SingleArm, Summary, single_key};
+use crate::summary::{SingleArm, Summary, single_key, worst_own_inverse};
 
 fn fmt_opt(x: Option<f64>) -> String {
     x.map_or("—".to_string(), |v| format!("{v:.2}"))
@@ -267,18 +267,6 @@ pub(super) fn composition_cost(
         s.success.get(&arm).and_then(|m| m.get(&mask)).copied()
     };
     let resamples = protocol.common.bootstrap_resamples;
-    let fmt = |i: &stats::Interval| {
-        format!(
-            "{:.2} [{:.2}, {:.2}]",
-            i.mean, i.ci95_bootstrap[0], i.ci95_bootstrap[1]
-        )
-    };
-    let signed = |i: &stats::Interval| {
-        format!(
-            "{:+.2} [{:+.2}, {:+.2}]",
-            i.mean, i.ci95_bootstrap[0], i.ci95_bootstrap[1]
-        )
-    };
     let mut out = format!(
         "### {}: does composing cost anything?\n\n\
          Per held-out mix, over the {} evaluation seeds: the worst of its singles' own inverses \
@@ -296,11 +284,10 @@ pub(super) fn composition_cost(
         let mut oracle = Vec::new();
         let mut diff = Vec::new();
         for s in &seeds {
-            let singles: Option<Vec<f64>> = mask.factors().map(|f| own(s, f)).collect();
-            let (Some(singles), Some(c)) = (singles, rate(s, ArmKind::Compose, mask)) else {
+            let worst_single = worst_own_inverse(mask, |f| own(s, f));
+            let (Some(w), Some(c)) = (worst_single, rate(s, ArmKind::Compose, mask)) else {
                 continue;
             };
-            let w = singles.iter().copied().fold(f64::INFINITY, f64::min);
             worst.push(w);
             compose.push(c);
             diff.push(c - w);
@@ -312,7 +299,7 @@ pub(super) fn composition_cost(
             "| {mask} | {:.2} | {:.2} | {} | {:.2} |",
             stats::mean(&worst),
             stats::mean(&compose),
-            signed(&iv(&diff)),
+            iv(&diff).markdown(true),
             stats::mean(&oracle),
         );
     }
@@ -365,7 +352,7 @@ pub(super) fn composition_cost(
             if xs.is_empty() {
                 "—".to_string()
             } else {
-                fmt(&stats::interval(xs, resamples, 0))
+                stats::interval(xs, resamples, 0).markdown(false)
             }
         };
         let _ = writeln!(

@@ -25,7 +25,7 @@ use super::config::ResidualConfig;
 use super::probes::validate_probes_in;
 use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
-use crate::deploy::{CommandSpace, MakeController};
+use crate::deploy::{CommandSpace, MakeController, Scripted};
 use crate::rules::SinglesTable;
 use crate::summary::{SeedResult, Summary};
 
@@ -93,7 +93,7 @@ impl Kind for Peg {
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
-        super::pipeline::residual_seed(protocol, seed, mixes)
+        super::pipeline::residual_seed(protocol, seed, mixes, Arc::new(Scripted))
     }
 
     fn run_seed_by(
@@ -104,7 +104,7 @@ impl Kind for Peg {
         mixes: &[Mask],
         controller: Arc<dyn MakeController>,
     ) -> Option<Result<SeedResult, EvalError>> {
-        Some(super::pipeline::residual_seed_by(
+        Some(super::pipeline::residual_seed(
             protocol, seed, mixes, controller,
         ))
     }

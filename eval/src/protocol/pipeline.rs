@@ -600,22 +600,10 @@ pub const RESIDUAL_ARMS: [ArmKind; 6] = [
     ArmKind::OracleMixed,
 ];
 
-/// One seed with no hooks: the fits, then every residual arm on each mix of `mixes`.
+/// One seed with no hooks: the fits, then every residual arm on each mix of `mixes`, with
+/// `controller` acting in every closed loop ([`Scripted`] for the protocol's own run; the
+/// probes and fits are always the scripted solver's, `Kind::run_seed_by`).
 pub(super) fn residual_seed(
-    protocol: &Protocol,
-    seed: u64,
-    mixes: &[Mask],
-) -> Result<SeedResult, EvalError> {
-    let mut fitted = Fitted::new(protocol, seed)?;
-    let mut result = fitted.seed_result(protocol, seed)?;
-    fitted.run_mixes(protocol, seed, mixes, &mut result)?;
-    Ok(result)
-}
-
-/// [`residual_seed`] with `controller` acting in every closed loop instead of the scripted
-/// solver, the probes and fits still the scripted solver's (the BC kinds' frozen-CSA rule;
-/// `Kind::run_seed_by`). With [`Scripted`] it computes what [`residual_seed`] does.
-pub fn residual_seed_by(
     protocol: &Protocol,
     seed: u64,
     mixes: &[Mask],

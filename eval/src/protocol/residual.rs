@@ -8,11 +8,11 @@ use csa_core::{ArmKind, Mask};
 
 use super::config::ResidualConfig;
 use super::doc_parts::section;
-use super::pipeline::{residual_seed, residual_seed_by, residual_singles};
+use super::pipeline::{residual_seed, residual_singles};
 use super::probes::validate_probes;
 use super::{Kind, KindDoc, KindSettings, Protocol};
 use crate::EvalError;
-use crate::deploy::MakeController;
+use crate::deploy::{MakeController, Scripted};
 use crate::rules::SinglesTable;
 use crate::summary::{SeedResult, Summary};
 
@@ -51,7 +51,7 @@ impl Kind for Residual {
         seed: u64,
         mixes: &[Mask],
     ) -> Result<SeedResult, EvalError> {
-        residual_seed(protocol, seed, mixes)
+        residual_seed(protocol, seed, mixes, Arc::new(Scripted))
     }
 
     fn run_seed_by(
@@ -62,7 +62,7 @@ impl Kind for Residual {
         mixes: &[Mask],
         controller: Arc<dyn MakeController>,
     ) -> Option<Result<SeedResult, EvalError>> {
-        Some(residual_seed_by(protocol, seed, mixes, controller))
+        Some(residual_seed(protocol, seed, mixes, controller))
     }
 
     fn singles(

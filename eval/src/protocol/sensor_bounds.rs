@@ -14,10 +14,11 @@ use tasks::{EnvOptions, ShiftedEnv};
 use crate::EvalError;
 
 /// Start states checked beside the protocol's own episodes: the task's first episodes, a
-/// sample of its start distribution (the objects' spawn regions). StackCube's widest start
-/// in its first 2,000 episodes is episode 32's cubeA at x = 98.4 px, so 200 cover it
-/// (measured with the check at 2,000, `csa list --configs` on copies of stack-residual at
-/// dx = 24 to 48 and −28 to −40).
+/// sample of its start distribution (the objects' spawn regions). A sample can miss a rare
+/// start, which is why the protocol's own episodes are checked too: measured with this check
+/// at 2,000 episodes (`csa list --configs` on copies of stack-residual), a 32-px shift first
+/// leaves StackCube's image at episode 32 (cubeA at 98.4 px) and a −32-px one only at
+/// episode 436, while −28 px never does.
 pub(super) const SAMPLED_EPISODES: u64 = 200;
 
 /// The field and the reason when any extreme of `spec`'s pixel shift (each end of a drawn

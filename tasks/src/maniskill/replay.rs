@@ -200,9 +200,18 @@ impl ReplayReport {
 /// episode has its own scene, so the report is the same at any count; `0` is every core).
 pub fn replay(file: &TrajectoryFile, threads: usize) -> Result<ReplayReport, TaskError> {
     let map = TaskMap::of(file)?;
-    let episodes = in_parallel(&file.episodes, threads, |e| replay_episode(file, e))
-        .into_iter()
-        .collect::<Result<Vec<_>, _>>()?;
+    use rayon::prelude::*;
+    let replay_all = || {
+        file.episodes
+            .par_iter()
+            .map(|e| replay_episode(file, e))
+            .collect::<Result<Vec<_>, _>>()
+    };
+    // A pool of `threads` (rayon's 0 is one per core); without one, the caller's pool.
+    let episodes = match rayon::ThreadPoolBuilder::new().num_threads(threads).build() {
+        Ok(pool) => pool.install(replay_all),
+        Err(_) => replay_all(),
+    }?;
     Ok(ReplayReport {
         file: file.path.clone(),
         task: map.name.to_string(),
@@ -214,50 +223,6 @@ pub fn replay(file: &TrajectoryFile, threads: usize) -> Result<ReplayReport, Tas
             .unwrap_or_default(),
         episodes,
     })
-}
-
-/// `f` of every item, in the items' order, on up to `threads` scoped threads taking the next
-/// item as they finish one.
-fn in_parallel<T: Sync, R: Send>(
-    items: &[T],
-    threads: usize,
-    f: impl Fn(&T) -> R + Sync,
-) -> Vec<R> {
-    let cores = std::thread::available_parallelism().map_or(1, usize::from);
-    let threads = match threads {
-        0 => cores,
-        n => n,
-    }
-    .min(items.len());
-    if threads <= 1 {
-        return items.iter().map(f).collect();
-    }
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let mut done: Vec<(usize, R)> = std::thread::scope(|scope| {
-        let workers: Vec<_> = (0..threads)
-            .map(|_| {
-                scope.spawn(|| {
-                    let mut mine = Vec::new();
-                    loop {
-                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        let Some(item) = items.get(i) else {
-                            return mine;
-                        };
-                        mine.push((i, f(item)));
-                    }
-                })
-            })
-            .collect();
-        workers
-            .into_iter()
-            .flat_map(|w| {
-                w.join()
-                    .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
-            })
-            .collect()
-    });
-    done.sort_by_key(|(i, _)| *i);
-    done.into_iter().map(|(_, r)| r).collect()
 }
 
 /// One episode's scene, ready to replay or to take recorded states.
