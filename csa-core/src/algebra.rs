@@ -17,37 +17,65 @@ use crate::ident::actuator::AxisCurves;
 use crate::ident::appearance::Appearance;
 use crate::ident::dynamics::DynamicsModel;
 use crate::ident::policy::{InterfaceFit, PolicyInverse, PolicyRemap};
-use crate::mask::{Factor, Mask};
+use crate::mask::{Factor, Mask, Module};
 
-/// Generator coordinates `θ = (θ_obs, θ_policy, θ_dyn)`.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-pub struct Coords(pub [f64; 3]);
+/// Generator coordinates `θ`, one per factor ([`Factor`]; the paper's three are
+/// `(θ_obs, θ_policy, θ_dyn)`). A factor a protocol does not use has coordinate 0.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Coords([f64; Factor::UNIVERSE.len()]);
 
 impl Coords {
-    pub const ZERO: Coords = Coords([0.0; 3]);
+    pub const ZERO: Coords = Coords([0.0; Factor::UNIVERSE.len()]);
+
+    /// Coordinates of the paper's three factors, `(θ_obs, θ_policy, θ_dyn)`.
+    pub fn paper(theta: [f64; 3]) -> Coords {
+        let mut c = Coords::ZERO;
+        for (f, t) in Factor::ALL.into_iter().zip(theta) {
+            c.set(f, t);
+        }
+        c
+    }
+
+    /// `θ = 1 / n` on each of `factors` (the parameter average of their singles).
+    pub fn average(factors: &[Factor]) -> Coords {
+        let mut c = Coords::ZERO;
+        let share = 1.0 / factors.len() as f64;
+        for &f in factors {
+            c.set(f, share);
+        }
+        c
+    }
 
     pub fn get(self, factor: Factor) -> f64 {
-        self.0[factor.index()]
+        self.0[factor as usize]
+    }
+
+    pub fn set(&mut self, factor: Factor, theta: f64) {
+        self.0[factor as usize] = theta;
     }
 }
 
 impl From<Mask> for Coords {
     fn from(mask: Mask) -> Coords {
-        Coords(mask.coords())
+        let mut c = Coords::ZERO;
+        for f in mask.factors() {
+            c.set(f, 1.0);
+        }
+        c
     }
 }
 
 impl Add for Coords {
     type Output = Coords;
     fn add(self, rhs: Coords) -> Coords {
-        Coords([0, 1, 2].map(|i| self.0[i] + rhs.0[i]))
+        Coords(std::array::from_fn(|i| self.0[i] + rhs.0[i]))
     }
 }
 
 impl Sub for Coords {
     type Output = Coords;
     fn sub(self, rhs: Coords) -> Coords {
-        Coords([0, 1, 2].map(|i| self.0[i] - rhs.0[i]))
+        Coords(std::array::from_fn(|i| self.0[i] - rhs.0[i]))
     }
 }
 
@@ -121,13 +149,14 @@ impl Layout {
         self.len() == 0
     }
 
-    /// Where `factor`'s parameters live in a flat vector.
-    pub fn block(&self, factor: Factor) -> Range<usize> {
+    /// Where `module`'s parameters live in a flat vector (every factor of a module shares
+    /// its block).
+    pub fn block(&self, module: Module) -> Range<usize> {
         let (o, p) = (self.obs_len(), self.policy_len());
-        match factor {
-            Factor::Obs => 0..o,
-            Factor::Policy => o..o + p,
-            Factor::Dynamics => o + p..self.len(),
+        match module {
+            Module::Obs => 0..o,
+            Module::Policy => o..o + p,
+            Module::Dynamics => o + p..self.len(),
         }
     }
 }
@@ -219,14 +248,14 @@ impl Params {
                 offset: flat[2 + c..2 + 2 * c].to_vec(),
             },
         };
-        let p = &flat[layout.block(Factor::Policy)];
+        let p = &flat[layout.block(Module::Policy)];
         let n = layout.arm_dim;
         let policy = PolicyRemap {
             a: DMatrix::from_row_slice(n, n, &p[..n * n]),
             b: DVector::from_column_slice(&p[n * n..n * n + n]),
         };
         let actuator = AxisCurves::from_flat(n, layout.actuator_knots, &p[n * n + n..]);
-        let d = &flat[layout.block(Factor::Dynamics)];
+        let d = &flat[layout.block(Module::Dynamics)];
         let cols = layout.state_dim + layout.action_dim + 1;
         let dynamics = DynamicsModel::from_matrix(
             DMatrix::from_row_slice(layout.state_dim, cols, d),
@@ -322,26 +351,114 @@ pub fn commutator(a: &AdditiveOp, b: &AdditiveOp) -> Result<f64> {
         .fold(0.0, f64::max))
 }
 
+/// One single's fitted parameters: its module's block of a parameter set.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SingleBlock {
+    Obs(ObsParams),
+    Policy(InterfaceFit),
+    /// The single's shifted model and the source model fitted on the same probes (the
+    /// generator is their difference, so the errors they share cancel).
+    Dynamics {
+        shifted: DynamicsModel,
+        source: DynamicsModel,
+    },
+}
+
+impl SingleBlock {
+    fn module(&self) -> Module {
+        match self {
+            SingleBlock::Obs(_) => Module::Obs,
+            SingleBlock::Policy(_) => Module::Policy,
+            SingleBlock::Dynamics { .. } => Module::Dynamics,
+        }
+    }
+}
+
 /// The source parameters and one generator per factor.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Generators {
     source: Params,
     source_flat: Vec<f64>,
-    generators: [AdditiveOp; 3],
+    /// In the protocol's factor order.
+    generators: Vec<(Factor, AdditiveOp)>,
 }
 
 impl Generators {
-    /// Builds `G_i = M_i − M_source` from each single-factor fit, where `M_i` is the source
-    /// with only factor `i`'s block replaced.
+    /// Builds `G_i = M_i − M_source` from each single-factor fit of the paper's three
+    /// factors, where `M_i` is the source with only factor `i`'s block replaced.
     pub fn new(
         source: Params,
         obs: ObsParams,
         policy: InterfaceFit,
         dynamics: DynamicsModel,
     ) -> Result<Generators> {
+        let source_dynamics = source.dynamics.clone();
+        Generators::of_singles(
+            source,
+            vec![
+                (Factor::Obs, SingleBlock::Obs(obs)),
+                (Factor::Policy, SingleBlock::Policy(policy)),
+                (
+                    Factor::Dynamics,
+                    SingleBlock::Dynamics {
+                        shifted: dynamics,
+                        source: source_dynamics,
+                    },
+                ),
+            ],
+        )
+    }
+
+    /// Builds one generator per single, in the given order: `G_i = M_i − M_source`, where
+    /// `M_i` is the source with factor `i`'s block replaced by its fit. A dynamics single's
+    /// generator is its shifted model less the source model fitted beside it.
+    pub fn of_singles(source: Params, singles: Vec<(Factor, SingleBlock)>) -> Result<Generators> {
         let layout = source.layout();
         let source_flat = source.to_flat();
-        let single = |params: Params| -> Result<AdditiveOp> {
+        let mut generators = Vec::with_capacity(singles.len());
+        for (factor, block) in singles {
+            if block.module() != factor.module() {
+                return Err(CsaError::InvalidArgument {
+                    name: format!("single `{factor}`"),
+                    reason: format!("its fit is of the {} block", block.module().table()),
+                });
+            }
+            let (params, base) = match block {
+                SingleBlock::Obs(obs) => (
+                    Params {
+                        obs,
+                        ..source.clone()
+                    },
+                    None,
+                ),
+                SingleBlock::Policy(policy) => (
+                    Params {
+                        policy: policy.remap,
+                        actuator: policy.curves,
+                        ..source.clone()
+                    },
+                    None,
+                ),
+                SingleBlock::Dynamics {
+                    shifted,
+                    source: own,
+                } => {
+                    let base = (own != source.dynamics).then(|| {
+                        Params {
+                            dynamics: own,
+                            ..source.clone()
+                        }
+                        .to_flat()
+                    });
+                    (
+                        Params {
+                            dynamics: shifted,
+                            ..source.clone()
+                        },
+                        base,
+                    )
+                }
+            };
             if params.layout() != layout {
                 return Err(CsaError::ShapeMismatch {
                     what: "single-factor parameters".into(),
@@ -350,27 +467,16 @@ impl Generators {
                 });
             }
             let flat = params.to_flat();
-            Ok(AdditiveOp::from_delta(
-                flat.iter().zip(&source_flat).map(|(m, s)| m - s).collect(),
-            ))
-        };
-        let g_obs = single(Params {
-            obs,
-            ..source.clone()
-        })?;
-        let g_policy = single(Params {
-            policy: policy.remap,
-            actuator: policy.curves,
-            ..source.clone()
-        })?;
-        let g_dyn = single(Params {
-            dynamics,
-            ..source.clone()
-        })?;
+            let base = base.as_ref().unwrap_or(&source_flat);
+            generators.push((
+                factor,
+                AdditiveOp::from_delta(flat.iter().zip(base).map(|(m, s)| m - s).collect()),
+            ));
+        }
         Ok(Generators {
             source,
             source_flat,
-            generators: [g_obs, g_policy, g_dyn],
+            generators,
         })
     }
 
@@ -382,15 +488,24 @@ impl Generators {
         self.source.layout()
     }
 
-    pub fn generator(&self, factor: Factor) -> &AdditiveOp {
-        &self.generators[factor.index()]
+    /// The factors with a generator, in the protocol's order.
+    pub fn factors(&self) -> Vec<Factor> {
+        self.generators.iter().map(|(f, _)| *f).collect()
+    }
+
+    /// `G_factor`; a factor the protocol does not use has none.
+    pub fn generator(&self, factor: Factor) -> Option<&AdditiveOp> {
+        self.generators
+            .iter()
+            .find(|(f, _)| *f == factor)
+            .map(|(_, g)| g)
     }
 
     /// `Σ θ_i G_i` as one operator.
     pub fn operator(&self, theta: Coords) -> AdditiveOp {
         let mut op = AdditiveOp::identity(self.source_flat.len());
-        for factor in Factor::ALL {
-            let term = self.generator(factor).scaled(theta.get(factor));
+        for (factor, generator) in &self.generators {
+            let term = generator.scaled(theta.get(*factor));
             op = op.compose(&term).expect("generators share the layout");
         }
         op
@@ -410,9 +525,9 @@ impl Generators {
         self.phi(factor.mask().into())
     }
 
-    /// The average of the three single-factor parameter sets, whatever the deployment.
+    /// The average of the single-factor parameter sets, whatever the deployment.
     pub fn param_average(&self) -> Params {
-        self.phi(Coords([1.0 / 3.0; 3]))
+        self.phi(Coords::average(&self.factors()))
     }
 
     /// Relative distance between parameters fitted directly on a training mix (obs∘policy)

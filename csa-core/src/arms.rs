@@ -8,6 +8,7 @@ use std::collections::VecDeque;
 use std::fmt;
 use std::str::FromStr;
 
+use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 use crate::algebra::{Coords, Generators, Params};
@@ -19,7 +20,7 @@ use crate::ident::delay::DelayEstimate;
 use crate::ident::dynamics::{ActionCorrector, DynamicsModel, RidgeMixChoice};
 use crate::ident::policy::PolicyInverse;
 use crate::image::Image;
-use crate::mask::{Factor, Mask};
+use crate::mask::{Factor, Mask, Module};
 
 /// A controller in the closed loop: the plant's perceived state and the (delay-led) `z` in,
 /// a command out.
@@ -461,10 +462,19 @@ pub struct Arm {
 #[derive(Debug, Clone, PartialEq)]
 pub struct SingleFits {
     pub generators: Generators,
+    /// Per actuator family fitted as curves alone (its remap the identity), the remap the
+    /// paper's linear class fits on the same probes: what [`compose_linear`] puts in place of
+    /// its curves. Empty for the paper's three factors, whose policy single's remap is the
+    /// linear class's already.
+    pub linear_policy: Vec<(Factor, crate::ident::policy::PolicyRemap)>,
     /// `(ridge, mix)` chosen on the dynamics single's validation probes.
     pub dynamics_choice: RidgeMixChoice,
-    /// Action delay found in the dynamics single.
+    /// Action delay found in the dynamics single (with the dynamics split into families, in
+    /// the single of [`SingleFits::delay_factor`]).
     pub delay: DelayEstimate,
+    /// The dynamics family whose single measured `delay`, when the dynamics module is split
+    /// into families and one of them measured a delay; `None` for the whole module.
+    pub delay_factor: Option<Factor>,
     /// The model its lead predicts with (`crate::identify::lead_model`); fitted exactly when
     /// `delay` is above 0.
     pub lead_model: Option<DynamicsModel>,
@@ -494,6 +504,15 @@ impl SingleFits {
             order,
             self.coords,
         )
+    }
+
+    /// Whether a correction on `mask` carries the delay lead: when the mask has the factor
+    /// whose single measured the delay (the dynamics module, or its delay family).
+    pub fn leads(&self, mask: Mask) -> bool {
+        match self.delay_factor {
+            Some(factor) => mask.contains(factor),
+            None => mask.touches(Module::Dynamics),
+        }
     }
 
     /// The lead that compensates the dynamics single's measured delay; `None` without one.
@@ -530,7 +549,7 @@ pub fn zero_shot() -> Arm {
 pub fn single(fits: &SingleFits, factor: Factor) -> Result<Arm> {
     let mut arm = fits.arm(ArmKind::BestSingle, factor.mask().into())?;
     arm.single = Some(factor);
-    if factor == Factor::Dynamics {
+    if fits.leads(factor.mask()) {
         arm.correction.delay_lead = fits.delay_lead();
     }
     Ok(arm)
@@ -538,28 +557,32 @@ pub fn single(fits: &SingleFits, factor: Factor) -> Result<Arm> {
 
 /// The single-factor operator that scores best on the deployed mix (an optimistic
 /// baseline: the choice looks at the mix). `score` runs an arm and returns its success;
-/// ties go to the earlier factor in obs, policy, dynamics order. The scorer's error type is
-/// the caller's, so its errors come back unchanged.
+/// ties go to the earlier factor in the protocol's order (obs, policy, dynamics for the
+/// paper's three). The scores come back per factor, in that order. The scorer's error type
+/// is the caller's, so its errors come back unchanged.
 pub fn best_single<E: From<CsaError>>(
     fits: &SingleFits,
     score: &mut dyn FnMut(&Arm) -> std::result::Result<f64, E>,
-) -> std::result::Result<(Arm, [f64; 3]), E> {
-    let mut scores = [0.0; 3];
+) -> std::result::Result<(Arm, Vec<(Factor, f64)>), E> {
+    let mut scores = Vec::new();
     let mut best: Option<(Arm, f64)> = None;
-    for factor in Factor::ALL {
+    for factor in fits.generators.factors() {
         let arm = single(fits, factor)?;
         let s = score(&arm)?;
-        scores[factor.index()] = s;
+        scores.push((factor, s));
         if best.as_ref().is_none_or(|(_, b)| s > *b) {
             best = Some((arm, s));
         }
     }
-    Ok((best.expect("three candidates").0, scores))
+    Ok((best.expect("a protocol has factors").0, scores))
 }
 
 /// The average of the single-factor parameter sets, whatever the mix.
 pub fn param_average(fits: &SingleFits) -> Result<Arm> {
-    fits.arm(ArmKind::ParamAverage, Coords([1.0 / 3.0; 3]))
+    fits.arm(
+        ArmKind::ParamAverage,
+        Coords::average(&fits.generators.factors()),
+    )
 }
 
 /// `M_source + Σ m_i G_i` with the true mask.
@@ -574,6 +597,13 @@ pub fn compose_linear(fits: &SingleFits, mask: Mask) -> Result<Arm> {
     let theta: Coords = mask.into();
     let mut params = fits.generators.phi(theta);
     params.actuator = AxisCurves::identity(params.actuator.entries(), params.actuator.knots());
+    // An actuator family fitted as curves alone takes the linear class's remap instead.
+    for (factor, linear) in &fits.linear_policy {
+        if mask.contains(*factor) {
+            params.policy.a += &linear.a - DMatrix::<f64>::identity(linear.dim(), linear.dim());
+            params.policy.b += &linear.b;
+        }
+    }
     Ok(Arm {
         kind: ArmKind::ComposeLinear,
         theta: Some(theta),
@@ -588,7 +618,7 @@ pub fn compose_linear(fits: &SingleFits, mask: Mask) -> Result<Arm> {
 /// observation factor in `mask` it is [`compose`].
 pub fn vision_oracle_obs(fits: &SingleFits, mask: Mask, true_pixel: [f64; 2]) -> Result<Arm> {
     let mut arm = fits.arm(ArmKind::VisionOracleObs, mask.into())?;
-    if mask.contains(Factor::Obs) {
+    if mask.touches(Module::Obs) {
         arm.correction.obs = ObsCorrection {
             pixel_offset: [-true_pixel[0], -true_pixel[1]],
             appearance: None,
@@ -623,7 +653,7 @@ pub fn compose_fewshot(fits: &SingleFits, theta: Coords) -> Result<Arm> {
 pub fn ordered_compose(fits: &SingleFits, mask: Mask, order: CommandOrder) -> Result<Arm> {
     let theta: Coords = mask.into();
     let mut correction = fits.correction(theta, order)?;
-    if mask.dynamics {
+    if fits.leads(mask) {
         correction.delay_lead = fits.delay_lead();
     }
     Ok(Arm {

@@ -11,7 +11,7 @@ use nalgebra::DVector;
 use rand::RngCore;
 use serde::{Deserialize, Serialize};
 
-use crate::algebra::{Coords, ObsParams, Params};
+use crate::algebra::{Coords, ObsParams, Params, SingleBlock};
 use crate::arms::{OracleFit, SingleFits};
 use crate::error::{CsaError, Result};
 use crate::ident::actuator::AxisCurves;
@@ -21,7 +21,7 @@ use crate::ident::dynamics::{DynamicsModel, RidgeMixChoice, TransitionPair, sele
 use crate::ident::pixel::{PhaseCorrelation, estimate_point_translation, estimate_translation};
 use crate::ident::policy::{DEFAULT_CONDITION_LIMIT, InterfaceFit, PolicyRemap};
 use crate::image::Image;
-use crate::mask::{Factor, Mask, TrainMask};
+use crate::mask::{Factor, Mask, Module, TrainMask};
 use crate::probe::{DeployedProbe, Deployment, DynamicsCoords, ObsPair, ProbeSource};
 
 /// Probe counts and fit settings, one value per protocol config (serde, so it can live in
@@ -168,6 +168,43 @@ fn interface(
     config: &IdentifyConfig,
     rng: &mut dyn RngCore,
 ) -> Result<(InterfaceFit, DelayEstimate)> {
+    interface_in(probe, config, rng, InterfaceClass::Whole).map(|(fit, _, delay)| (fit, delay))
+}
+
+/// Which parameters of the policy block an interface fit may use: a factor's operator lives
+/// in its own family's parameters, so two families of the module add without one counting the
+/// other's shift.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InterfaceClass {
+    /// The whole module (the paper's policy factor): the remap, then (with knots) curves
+    /// fitted on the remap's output.
+    Whole,
+    /// The remap family: the remap alone, the curves at the identity.
+    Remap,
+    /// The actuator families (dead zone, saturation): the curves alone, on the commands as
+    /// sent, the remap at the identity. Without knots (the paper's linear class) there are no
+    /// curves, and the remap is the class's approximation of the family.
+    Curves,
+}
+
+impl InterfaceClass {
+    /// The class a factor's single is fitted in.
+    pub fn of(factor: Factor) -> InterfaceClass {
+        match factor {
+            Factor::Remap => InterfaceClass::Remap,
+            Factor::Deadzone | Factor::Saturation => InterfaceClass::Curves,
+            _ => InterfaceClass::Whole,
+        }
+    }
+}
+
+/// Open-loop command sequences from spread probe states: each command paired with the arm
+/// command executed when it took effect (aligned by the delay they measure), and the delay.
+fn command_pairs(
+    probe: &mut dyn DeployedProbe,
+    config: &IdentifyConfig,
+    rng: &mut dyn RngCore,
+) -> Result<(Vec<Vec<f64>>, Vec<Vec<f64>>, DelayEstimate)> {
     let _span = span("command-sequence probes and remap fit");
     let states = probe_states(probe.n_states(), config.n_command_sequences)?;
     let mut sequences = Vec::with_capacity(states.len());
@@ -190,14 +227,106 @@ fn interface(
             executed.push(seq.executed[t].clone());
         }
     }
-    let remap = PolicyRemap::fit(&commanded, &executed, dim)?;
-    let curves = if config.actuator_knots > 0 {
-        let inputs: Vec<Vec<f64>> = commanded.iter().map(|u| remap.apply(u)).collect();
-        AxisCurves::fit(&inputs, &executed, dim, config.actuator_knots)?
-    } else {
-        AxisCurves::none()
+    Ok((commanded, executed, delay))
+}
+
+/// The policy coordinates of `factors` whose composed interface (each family's curves after
+/// the remaps, [`Generators::phi`]) best reproduces what the deployment executed, by
+/// Gauss-Newton from zero on the executed entries, and the rows of its last linearization
+/// (`(∂e/∂θ_f.., measured deviation)`, whose least-squares solution is the estimate).
+fn interface_coordinates(
+    generators: &crate::algebra::Generators,
+    factors: &[Factor],
+    commanded: &[Vec<f64>],
+    executed: &[Vec<f64>],
+) -> (Vec<f64>, Vec<(Vec<f64>, f64)>) {
+    let predict = |theta: &[f64]| -> Vec<Vec<f64>> {
+        let mut coords = Coords::ZERO;
+        for (f, t) in factors.iter().zip(theta) {
+            coords.set(*f, *t);
+        }
+        let params = generators.phi(coords);
+        commanded
+            .iter()
+            .map(|u| params.actuator.apply(&params.policy.apply(u)))
+            .collect()
     };
-    Ok((InterfaceFit { remap, curves }, delay))
+    const STEP: f64 = 1e-4;
+    let k = factors.len();
+    let mut theta = vec![0.0; k];
+    let mut rows = Vec::new();
+    for _ in 0..20 {
+        let at = predict(&theta);
+        let columns: Vec<Vec<Vec<f64>>> = (0..k)
+            .map(|f| {
+                let mut moved = theta.clone();
+                moved[f] += STEP;
+                predict(&moved)
+            })
+            .collect();
+        rows.clear();
+        for (i, e) in executed.iter().enumerate() {
+            for (j, &y) in e.iter().enumerate().take(at[i].len()) {
+                let g: Vec<f64> = (0..k)
+                    .map(|f| (columns[f][i][j] - at[i][j]) / STEP)
+                    .collect();
+                let linear: f64 = g.iter().zip(&theta).map(|(gi, t)| gi * t).sum();
+                rows.push((g, y - at[i][j] + linear));
+            }
+        }
+        let next = block_coordinates(&rows, k);
+        let moved = next
+            .iter()
+            .zip(&theta)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        theta = next;
+        if moved < 1e-9 {
+            break;
+        }
+    }
+    (theta, rows)
+}
+
+/// [`interface`] in `class`, with the remap the paper's linear class fits on the same
+/// sequences (what `compose_linear` deploys for an actuator family) and the delay.
+fn interface_in(
+    probe: &mut dyn DeployedProbe,
+    config: &IdentifyConfig,
+    rng: &mut dyn RngCore,
+    class: InterfaceClass,
+) -> Result<(InterfaceFit, PolicyRemap, DelayEstimate)> {
+    let (commanded, executed, delay) = command_pairs(probe, config, rng)?;
+    let dim = probe.arm_dim();
+    let linear = PolicyRemap::fit(&commanded, &executed, dim)?;
+    let knots = config.actuator_knots;
+    let fit = match class {
+        InterfaceClass::Whole => {
+            let curves = if knots > 0 {
+                let inputs: Vec<Vec<f64>> = commanded.iter().map(|u| linear.apply(u)).collect();
+                AxisCurves::fit(&inputs, &executed, dim, knots)?
+            } else {
+                AxisCurves::none()
+            };
+            InterfaceFit {
+                remap: linear.clone(),
+                curves,
+            }
+        }
+        InterfaceClass::Remap => InterfaceFit {
+            remap: linear.clone(),
+            curves: AxisCurves::identity(dim, knots),
+        },
+        InterfaceClass::Curves if knots > 0 => InterfaceFit {
+            remap: PolicyRemap::identity(dim),
+            curves: AxisCurves::fit(&commanded, &executed, dim, knots)?,
+        },
+        InterfaceClass::Curves => InterfaceFit {
+            remap: linear.clone(),
+            curves: AxisCurves::none(),
+        },
+    };
+    Ok((fit, linear, delay))
 }
 
 /// `n` transition pairs spread over the probe states: a probe action `a` in the source and
@@ -428,21 +557,196 @@ fn single_fits<P: ProbeSource>(
     policy: InterfaceFit,
     dynamics: DynamicsFit,
 ) -> Result<SingleFits> {
-    let source = Params::source(
-        obs.appearance.channels(),
-        policy.remap.dim(),
-        policy.curves.knots(),
-        dynamics.source,
-    );
-    let generators = crate::algebra::Generators::new(source, obs, policy, dynamics.shifted)?;
+    assemble_singles(
+        probe,
+        config,
+        vec![
+            (Factor::Obs, SingleFit::Obs(obs)),
+            (
+                Factor::Policy,
+                SingleFit::Policy {
+                    linear: policy.remap.clone(),
+                    fit: policy,
+                },
+            ),
+            (Factor::Dynamics, SingleFit::Dynamics(dynamics)),
+        ],
+    )
+}
+
+/// What one single-factor deployment's probes fit: its module's block.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SingleFit {
+    Obs(ObsParams),
+    /// The interface in the factor's class, and the paper's linear remap on the same probes.
+    Policy {
+        fit: InterfaceFit,
+        linear: PolicyRemap,
+    },
+    Dynamics(DynamicsFit),
+}
+
+/// Fits `factor`'s operator on its single-factor deployment, in its module's class
+/// ([`identify_observation`], [`identify_policy`], [`identify_dynamics`]).
+pub fn identify_single<P: ProbeSource>(
+    probe: &mut P,
+    factor: Factor,
+    config: &IdentifyConfig,
+    rng: &mut dyn RngCore,
+) -> Result<SingleFit> {
+    let mask = TrainMask::single(factor);
+    Ok(match factor.module() {
+        Module::Obs => SingleFit::Obs(identify_observation(probe, mask, config)?),
+        Module::Policy => {
+            let (fit, linear, _) = interface_in(
+                &mut Deployment::new(probe, mask.mask()),
+                config,
+                rng,
+                InterfaceClass::of(factor),
+            )?;
+            SingleFit::Policy { fit, linear }
+        }
+        Module::Dynamics => SingleFit::Dynamics(identify_dynamics(probe, mask, config, rng)?),
+    })
+}
+
+/// The generators and the dynamics correction's settings from each factor's single fit, in
+/// the protocol's factor order.
+///
+/// The source parameters are the identity in perception and the interface, and the first
+/// dynamics single's source model. With one dynamics factor, its `(ridge, mix)` choice, delay
+/// and lead are the fits'; with the dynamics split into families, `(ridge, mix)` is the grid
+/// point with the least validation error summed over their singles (each single's own
+/// validation probes; ties to the earlier grid point), and the delay is the one a family's
+/// single measured (the delay family's), else none. A protocol needs a dynamics factor.
+pub fn assemble_singles<P: ProbeSource>(
+    probe: &P,
+    config: &IdentifyConfig,
+    singles: Vec<(Factor, SingleFit)>,
+) -> Result<SingleFits> {
+    let dynamics: Vec<(Factor, &DynamicsFit)> = singles
+        .iter()
+        .filter_map(|(f, s)| match s {
+            SingleFit::Dynamics(d) => Some((*f, d)),
+            _ => None,
+        })
+        .collect();
+    let Some(&(_, first)) = dynamics.first() else {
+        return Err(CsaError::InvalidArgument {
+            name: "factors".into(),
+            reason: "the correction's dynamics block needs a dynamics factor (the module or \
+                     one of its families)"
+                .into(),
+        });
+    };
+    let channels = singles
+        .iter()
+        .find_map(|(_, s)| match s {
+            SingleFit::Obs(o) => Some(o.appearance.channels()),
+            _ => None,
+        })
+        .unwrap_or(0);
+    let (arm_dim, knots) = singles
+        .iter()
+        .find_map(|(_, s)| match s {
+            SingleFit::Policy { fit, .. } => Some((fit.remap.dim(), fit.curves.knots())),
+            _ => None,
+        })
+        .unwrap_or((probe.arm_dim(), 0));
+    let source = Params::source(channels, arm_dim, knots, first.source.clone());
+    let choice = if dynamics.len() == 1 {
+        first.choice.clone()
+    } else {
+        joint_choice(&dynamics)?
+    };
+    let (delay_factor, delay_fit) = match dynamics.iter().find(|(_, d)| d.delay.delay > 0) {
+        Some(&(f, d)) if dynamics.len() > 1 => (Some(f), d),
+        Some(&(_, d)) => (None, d),
+        None => (None, first),
+    };
+    let (delay, lead_model) = (delay_fit.delay.clone(), delay_fit.lead_model.clone());
+    // The linear class's remap of each family whose own class has none (the actuator
+    // families' curves), for `compose_linear`.
+    let linear_policy = singles
+        .iter()
+        .filter_map(|(f, s)| match s {
+            SingleFit::Policy { fit, linear }
+                if fit.remap == PolicyRemap::identity(fit.remap.dim()) && f.is_family() =>
+            {
+                Some((*f, linear.clone()))
+            }
+            _ => None,
+        })
+        .collect();
+    let blocks = singles
+        .into_iter()
+        .map(|(f, s)| {
+            let block = match s {
+                SingleFit::Obs(o) => SingleBlock::Obs(o),
+                SingleFit::Policy { fit, .. } => SingleBlock::Policy(fit),
+                SingleFit::Dynamics(d) => SingleBlock::Dynamics {
+                    shifted: d.shifted,
+                    source: d.source,
+                },
+            };
+            (f, block)
+        })
+        .collect();
+    let generators = crate::algebra::Generators::of_singles(source, blocks)?;
     Ok(SingleFits {
+        linear_policy,
         generators,
-        dynamics_choice: dynamics.choice,
-        delay: dynamics.delay,
-        lead_model: dynamics.lead_model,
+        dynamics_choice: choice,
+        delay,
+        delay_factor,
+        lead_model,
         corrected_dim: probe.corrected_dim(),
         condition_limit: config.condition_limit,
         coords: probe.dynamics_coords(),
+    })
+}
+
+/// The `(ridge, mix)` grid point with the least validation error summed over several
+/// dynamics singles' grids (the same grid in each; ties to the earlier point).
+fn joint_choice(dynamics: &[(Factor, &DynamicsFit)]) -> Result<RidgeMixChoice> {
+    let grid = &dynamics[0].1.choice.grid;
+    let mut best: Option<(usize, f64)> = None;
+    for (i, &(ridge, mix, _)) in grid.iter().enumerate() {
+        let mut total = 0.0;
+        for (factor, d) in dynamics {
+            match d.choice.grid.get(i) {
+                Some(&(r, m, e)) if r == ridge && m == mix => total += e,
+                _ => {
+                    return Err(CsaError::InvalidArgument {
+                        name: format!("single `{factor}`"),
+                        reason: "its (ridge, mix) grid differs from the other dynamics \
+                                 singles'"
+                            .into(),
+                    });
+                }
+            }
+        }
+        if best.is_none_or(|(_, e)| total < e) {
+            best = Some((i, total));
+        }
+    }
+    let (i, _) = best.ok_or_else(|| CsaError::InvalidArgument {
+        name: "ridges".into(),
+        reason: "the selection grid is empty".into(),
+    })?;
+    let n = dynamics.len() as f64;
+    let mean =
+        |pick: &dyn Fn(&DynamicsFit) -> f64| dynamics.iter().map(|(_, d)| pick(d)).sum::<f64>() / n;
+    Ok(RidgeMixChoice {
+        ridge: grid[i].0,
+        mix: grid[i].1,
+        val_error: mean(&|d| d.choice.grid[i].2),
+        uncorrected_error: mean(&|d| d.choice.uncorrected_error),
+        grid: grid
+            .iter()
+            .enumerate()
+            .map(|(j, &(r, m, _))| (r, m, mean(&|d| d.choice.grid[j].2)))
+            .collect(),
     })
 }
 
@@ -456,12 +760,12 @@ pub fn identify_train_mix<P: ProbeSource>(
 ) -> Result<Params> {
     let mut deployed = Deployment::new(probe, mask.mask());
     let source = fits.generators.source().clone();
-    let obs = if mask.mask().obs {
+    let obs = if mask.mask().touches(Module::Obs) {
         observe(&mut deployed, config, config.n_obs_probes)?
     } else {
         source.obs.clone()
     };
-    let policy = if mask.mask().policy {
+    let policy = if mask.mask().touches(Module::Policy) {
         interface(&mut deployed, config, rng)?.0
     } else {
         InterfaceFit {
@@ -569,34 +873,50 @@ pub fn estimate_coordinates(
                 .into(),
         });
     }
-    // `(generator entry, measured deviation)` rows, one block per factor.
-    let block_rows = |measured: &Params, factor: Factor| -> Result<Vec<(f64, f64)>> {
+    // `(generator entries, measured deviation)` rows, one block per module: a row has one
+    // generator entry per factor of that module the protocol uses.
+    let factors = generators.factors();
+    let of_module = |m: Module| -> Vec<Factor> {
+        factors
+            .iter()
+            .copied()
+            .filter(|f| f.module() == m)
+            .collect()
+    };
+    let block_rows = |measured: &Params, module: Module| -> Result<Vec<(Vec<f64>, f64)>> {
         let found = measured.layout();
         if found != layout {
             return Err(CsaError::ShapeMismatch {
-                what: format!("few-shot {} parameters", factor.short_name()),
+                what: format!("few-shot {} parameters", module.table()),
                 expected: layout.len(),
                 found: found.len(),
             });
         }
-        let range = layout.block(factor);
-        let g = &generators.generator(factor).delta()[range.clone()];
+        let range = layout.block(module);
+        let gs: Vec<&[f64]> = of_module(module)
+            .into_iter()
+            .map(|f| {
+                &generators
+                    .generator(f)
+                    .expect("a factor of the set")
+                    .delta()[range.clone()]
+            })
+            .collect();
         let m = &measured.to_flat()[range.clone()];
         let s0 = &source.to_flat()[range];
-        Ok(g.iter()
-            .zip(m.iter().zip(s0))
-            .map(|(gi, (mi, si))| (*gi, mi - si))
+        Ok((0..m.len())
+            .map(|i| (gs.iter().map(|g| g[i]).collect(), m[i] - s0[i]))
             .collect())
     };
 
-    let obs_rows = if config.n_fewshot_obs > 0 {
+    let obs_rows = if config.n_fewshot_obs > 0 && !of_module(Module::Obs).is_empty() {
         let obs = observe(deployed, config, config.n_fewshot_obs)?;
         block_rows(
             &Params {
                 obs,
                 ..source.clone()
             },
-            Factor::Obs,
+            Module::Obs,
         )?
     } else {
         Vec::new()
@@ -605,7 +925,32 @@ pub fn estimate_coordinates(
     let mut cancel = None;
     // The delay the command probe measured aligns the transitions, as in the single's fit.
     let mut lag = 0;
-    let pol_rows = if config.n_fewshot_sequences > 0 {
+    let policy_factors = of_module(Module::Policy);
+    // With the interface split into families, each family's coordinate is read in its own
+    // parameters: the coordinates whose composed interface reproduces what the mix executed.
+    let mut policy_theta = None;
+    let pol_rows = if config.n_fewshot_sequences > 0 && policy_factors.iter().any(|f| f.is_family())
+    {
+        let few = IdentifyConfig {
+            n_command_sequences: config.n_fewshot_sequences,
+            ..config.clone()
+        };
+        let (commanded, executed, delay) = command_pairs(deployed, &few, rng)?;
+        lag = delay.delay;
+        let (theta, rows) =
+            interface_coordinates(generators, &policy_factors, &commanded, &executed);
+        let mut coords = Coords::ZERO;
+        for (f, t) in policy_factors.iter().zip(&theta) {
+            coords.set(*f, *t);
+        }
+        cancel = Some(
+            generators
+                .phi(coords)
+                .policy_inverse(fits.condition_limit)?,
+        );
+        policy_theta = Some(theta);
+        rows
+    } else if config.n_fewshot_sequences > 0 && !policy_factors.is_empty() {
         let few = IdentifyConfig {
             n_command_sequences: config.n_fewshot_sequences,
             ..config.clone()
@@ -619,16 +964,21 @@ pub fn estimate_coordinates(
                 actuator: policy.curves,
                 ..source.clone()
             },
-            Factor::Policy,
+            Module::Policy,
         )?
     } else {
         Vec::new()
     };
 
-    let g_dyn = generators
-        .single(Factor::Dynamics)
-        .dynamics
-        .generator_from(&source.dynamics)?;
+    let g_dyn = of_module(Module::Dynamics)
+        .into_iter()
+        .map(|f| {
+            generators
+                .single(f)
+                .dynamics
+                .generator_from(&source.dynamics)
+        })
+        .collect::<Result<Vec<_>>>()?;
     let pairs = transitions(
         deployed,
         config.n_fewshot_transitions,
@@ -646,33 +996,81 @@ pub fn estimate_coordinates(
             p.z.len() + p.action.len() + 1,
             p.z.iter().chain(&p.action).copied().chain([1.0]),
         );
-        let predicted = &g_dyn * x;
+        let predicted: Vec<DVector<f64>> = g_dyn.iter().map(|g| g * &x).collect();
         for i in 0..p.z.len() {
-            dyn_rows.push((predicted[i], p.z_next_shifted[i] - p.z_next_source[i]));
+            dyn_rows.push((
+                predicted.iter().map(|q| q[i]).collect(),
+                p.z_next_shifted[i] - p.z_next_source[i],
+            ));
         }
     }
 
-    // Each block's least-squares coordinate; the residual is over all blocks, each scaled
-    // by its generator's norm so pixels, remap entries and state units count alike.
+    // Each block's least-squares coordinates; the residual is over all blocks, each scaled
+    // by its generators' norm so pixels, remap entries and state units count alike.
     let (mut res, mut norm) = (0.0, 0.0);
-    let theta = [&obs_rows, &pol_rows, &dyn_rows].map(|rows| {
-        let gg: f64 = rows.iter().map(|(g, _)| g * g).sum();
+    let mut theta = Coords::ZERO;
+    for (module, rows) in [
+        (Module::Obs, &obs_rows),
+        (Module::Policy, &pol_rows),
+        (Module::Dynamics, &dyn_rows),
+    ] {
+        let cols = of_module(module);
+        let fitted = match (&policy_theta, module) {
+            (Some(theta), Module::Policy) => theta.clone(),
+            _ => block_coordinates(rows, cols.len()),
+        };
+        let w = weight(rows.iter().flat_map(|(g, _)| g.iter().copied()));
+        for (g, y) in rows.iter() {
+            let predicted: f64 = g.iter().zip(&fitted).map(|(gi, t)| t * gi).sum();
+            res += ((y - predicted) * w).powi(2);
+            norm += (y * w).powi(2);
+        }
+        for (f, t) in cols.into_iter().zip(fitted) {
+            theta.set(f, t);
+        }
+    }
+    Ok(FewShotEstimate {
+        theta,
+        relative_residual: if norm > 0.0 { (res / norm).sqrt() } else { 0.0 },
+    })
+}
+
+/// Least-squares coordinates of `k` generator columns against the measured deviations (a
+/// column with no signal, or no rows at all, gets 0). One column is `Σ g y / Σ g g`.
+fn block_coordinates(rows: &[(Vec<f64>, f64)], k: usize) -> Vec<f64> {
+    if k == 1 {
+        let gg: f64 = rows.iter().map(|(g, _)| g[0] * g[0]).sum();
         let theta = if gg > 0.0 {
-            rows.iter().map(|(g, y)| g * y).sum::<f64>() / gg
+            rows.iter().map(|(g, y)| g[0] * y).sum::<f64>() / gg
         } else {
             0.0
         };
-        let w = weight(rows.iter().map(|(g, _)| *g));
-        for (g, y) in rows.iter() {
-            res += ((y - theta * g) * w).powi(2);
-            norm += (y * w).powi(2);
+        return vec![theta];
+    }
+    let mut gram = nalgebra::DMatrix::<f64>::zeros(k, k);
+    let mut rhs = DVector::<f64>::zeros(k);
+    for (g, y) in rows {
+        for i in 0..k {
+            rhs[i] += g[i] * y;
+            for j in 0..k {
+                gram[(i, j)] += g[i] * g[j];
+            }
         }
-        theta
-    });
-    Ok(FewShotEstimate {
-        theta: Coords(theta),
-        relative_residual: if norm > 0.0 { (res / norm).sqrt() } else { 0.0 },
-    })
+    }
+    // Columns without signal are left at 0 and out of the solve.
+    let live: Vec<usize> = (0..k).filter(|&i| gram[(i, i)] > 0.0).collect();
+    let mut out = vec![0.0; k];
+    if live.is_empty() {
+        return out;
+    }
+    let sub = nalgebra::DMatrix::from_fn(live.len(), live.len(), |i, j| gram[(live[i], live[j])]);
+    let b = DVector::from_fn(live.len(), |i, _| rhs[live[i]]);
+    if let Some(solved) = sub.svd(true, true).solve(&b, 1e-12).ok() {
+        for (i, &c) in live.iter().enumerate() {
+            out[c] = solved[i];
+        }
+    }
+    out
 }
 
 /// `1 / ‖column entries‖` of a row block, 1 for an empty or zero block.

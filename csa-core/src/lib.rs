@@ -75,11 +75,11 @@ pub mod profile;
 pub mod spec;
 pub mod synthetic;
 
-pub use algebra::{AdditiveOp, Coords, Generators, Layout, ObsParams, Params};
+pub use algebra::{AdditiveOp, Coords, Generators, Layout, ObsParams, Params, SingleBlock};
 pub use arms::{Arm, ArmKind, CommandOrder, Corrected, Correction, ObsCorrection, SingleFits};
 pub use error::{CsaError, Result};
 pub use image::Image;
-pub use mask::{Factor, Holdout, Mask, TrainMask};
+pub use mask::{Factor, FactorSet, Holdout, Mask, Module, TrainMask};
 pub use probe::{
     ClosedLoopPlant, CommandChart, DeployedProbe, Deployment, DynamicsChart, DynamicsCoords,
     ObsPair, ProbeSource,

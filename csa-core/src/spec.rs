@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{CsaError, Result};
 use crate::ident::actuator::Actuator;
 use crate::ident::policy::PolicyRemap;
-use crate::mask::Mask;
+use crate::mask::{Factor, Mask, Module};
 
 /// Policy remaps in a spec must be at least this well conditioned: a worse one cannot be
 /// inverted reliably from probes, so it is almost certainly a typo.
@@ -599,6 +599,34 @@ impl ShiftSpec {
         Ok(())
     }
 
+    /// Whether the spec shifts `factor`: its module's table for a whole module, the
+    /// family's own fields for a family.
+    pub fn shifts(&self, factor: Factor) -> bool {
+        let obs = self.observation.as_ref();
+        let pol = self.policy.as_ref();
+        let dynamics = self.dynamics.as_ref();
+        match factor {
+            Factor::Obs => obs.is_some(),
+            Factor::Policy => pol.is_some(),
+            Factor::Dynamics => dynamics.is_some(),
+            Factor::Pixel => obs.is_some_and(|o| o.pixel.is_some()),
+            Factor::Appearance => obs.is_some_and(|o| o.appearance.is_some()),
+            Factor::Remap => pol.is_some_and(|p| {
+                p.scale.is_some()
+                    || p.matrix.is_some()
+                    || p.rotation_z_deg.is_some()
+                    || p.bias.is_some()
+            }),
+            Factor::Deadzone => pol.is_some_and(|p| p.deadzone.is_some()),
+            Factor::Saturation => pol.is_some_and(|p| p.saturation.is_some()),
+            Factor::Gain => dynamics.is_some_and(|d| d.actuator_gain.is_some()),
+            Factor::Damping => dynamics.is_some_and(|d| d.joint_damping.is_some()),
+            Factor::Mass => dynamics.is_some_and(|d| d.object_mass.is_some()),
+            Factor::Friction => dynamics.is_some_and(|d| d.object_friction.is_some()),
+            Factor::Delay => dynamics.is_some_and(|d| d.delay.is_some()),
+        }
+    }
+
     /// Draws the concrete magnitudes for one seed.
     ///
     /// Fields are drawn in declaration order (observation, policy, dynamics; within each,
@@ -917,13 +945,74 @@ pub struct ResolvedDynamics {
 }
 
 impl ResolvedSpec {
-    /// The same shift with the factors outside `mask` switched off.
+    /// The same shift with the factors outside `mask` switched off: a whole module's factor
+    /// keeps everything of its module, a family keeps its own fields and leaves the rest of
+    /// its module at the source's values (no pixel shift, the identity remap, no dead zone,
+    /// multipliers of 1, no delay).
     pub fn masked(&self, mask: Mask) -> ResolvedSpec {
+        let on = |f: Factor| mask.contains(f) || mask.contains(f.module().factor());
+        let observation = self
+            .observation
+            .as_ref()
+            .filter(|_| mask.touches(Module::Obs))
+            .map(|o| ResolvedObservation {
+                pixel: if on(Factor::Pixel) {
+                    o.pixel
+                } else {
+                    [0.0, 0.0]
+                },
+                appearance: o.appearance.clone().filter(|_| on(Factor::Appearance)),
+            });
+        let policy = self
+            .policy
+            .as_ref()
+            .filter(|_| mask.touches(Module::Policy))
+            .map(|p| {
+                if on(Factor::Remap) {
+                    p.clone()
+                } else {
+                    PolicyRemap::identity(p.dim())
+                }
+            });
+        let actuator = self
+            .actuator
+            .as_ref()
+            .filter(|_| mask.touches(Module::Policy))
+            .and_then(|a| {
+                let deadzone = on(Factor::Deadzone);
+                let saturation = on(Factor::Saturation);
+                (deadzone || saturation).then(|| Actuator {
+                    deadzone: if deadzone {
+                        a.deadzone.clone()
+                    } else {
+                        vec![0.0; a.deadzone.len()]
+                    },
+                    saturation: if saturation {
+                        a.saturation.clone()
+                    } else {
+                        vec![f64::INFINITY; a.saturation.len()]
+                    },
+                })
+            });
+        let dynamics = self
+            .dynamics
+            .as_ref()
+            .filter(|_| mask.touches(Module::Dynamics))
+            .map(|d| {
+                let pick = |f: Factor, v: f64| if on(f) { v } else { 1.0 };
+                ResolvedDynamics {
+                    object_mass: pick(Factor::Mass, d.object_mass),
+                    object_friction: pick(Factor::Friction, d.object_friction),
+                    joint_damping: pick(Factor::Damping, d.joint_damping),
+                    actuator_gain: pick(Factor::Gain, d.actuator_gain),
+                    delay: if on(Factor::Delay) { d.delay } else { 0 },
+                }
+            });
         ResolvedSpec {
-            observation: self.observation.clone().filter(|_| mask.obs),
-            policy: self.policy.clone().filter(|_| mask.policy),
-            actuator: self.actuator.clone().filter(|_| mask.policy),
-            dynamics: self.dynamics.clone().filter(|_| mask.dynamics),
+            observation,
+            policy,
+            actuator,
+            dynamics,
         }
     }
 
@@ -1004,7 +1093,7 @@ delay = { min = 1, max = 2 }
         );
         let only_obs = ShiftSpec::from_toml_str("[observation.pixel]\ndx = 1.0\n").unwrap();
         let added = only_obs.with_value("dynamics.joint_damping", 2.0).unwrap();
-        assert!(added.mask().dynamics);
+        assert!(added.mask().contains(Factor::Dynamics));
         let delay = spec.with_value("dynamics.delay", 3.0).unwrap();
         assert_eq!(delay.dynamics.unwrap().delay, Some(StepMagnitude::Value(3)));
     }

@@ -243,30 +243,27 @@ impl ReachWorld {
     }
 
     fn pixel_shift(&self, mask: Mask) -> [f64; 2] {
-        match (&self.spec.observation, mask.obs) {
-            (Some(obs), true) => obs.pixel,
-            _ => [0.0, 0.0],
-        }
+        self.spec
+            .masked(mask)
+            .observation
+            .map_or([0.0, 0.0], |obs| obs.pixel)
     }
 
     fn remap(&self, mask: Mask, u: &[f64]) -> Vec<f64> {
-        match (&self.spec.policy, mask.policy) {
-            (Some(remap), true) => remap.apply(u),
-            _ => u.to_vec(),
+        match self.spec.masked(mask).policy {
+            Some(remap) => remap.apply(u),
+            None => u.to_vec(),
         }
     }
 
     fn delay(&self, mask: Mask) -> usize {
-        match (&self.spec.dynamics, mask.dynamics) {
-            (Some(d), true) => d.delay,
-            _ => 0,
-        }
+        self.spec.masked(mask).dynamics.map_or(0, |d| d.delay)
     }
 
     /// One physics step with an executed action.
     fn physics(&self, mask: Mask, z: &[f64], executed: &[f64]) -> Vec<f64> {
-        let (gain, drift) = match (&self.spec.dynamics, mask.dynamics) {
-            (Some(d), true) => (
+        let (gain, drift) = match self.spec.masked(mask).dynamics {
+            Some(d) => (
                 d.actuator_gain / d.object_mass,
                 [
                     0.05 * (d.object_friction - 1.0),
@@ -292,8 +289,8 @@ impl ReachWorld {
             z[2] * self.pixels_per_unit + d[0],
             z[3] * self.pixels_per_unit + d[1],
         );
-        match (&self.spec.observation, mask.obs) {
-            (Some(obs), true) => match &obs.appearance {
+        match self.spec.masked(mask).observation {
+            Some(obs) => match &obs.appearance {
                 Some(app) => Appearance {
                     gain: (0..3).map(|c| app.gain(c)).collect(),
                     offset: vec![app.brightness; 3],

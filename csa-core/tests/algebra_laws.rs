@@ -6,7 +6,7 @@ use csa_core::ident::appearance::Appearance;
 use csa_core::ident::dynamics::DynamicsModel;
 use csa_core::ident::policy::{InterfaceFit, PolicyRemap};
 use csa_core::synthetic::LinearSystem;
-use csa_core::{Factor, Mask};
+use csa_core::{Factor, Mask, Module};
 use nalgebra::{DMatrix, DVector};
 use proptest::prelude::*;
 
@@ -21,7 +21,7 @@ fn params() -> impl Strategy<Value = Vec<f64>> {
 }
 
 fn coords() -> impl Strategy<Value = Coords> {
-    (-2.0..2.0f64, -2.0..2.0f64, -2.0..2.0f64).prop_map(|(a, b, c)| Coords([a, b, c]))
+    (-2.0..2.0f64, -2.0..2.0f64, -2.0..2.0f64).prop_map(|(a, b, c)| Coords::paper([a, b, c]))
 }
 
 fn close(a: &[f64], b: &[f64], tol: f64) -> bool {
@@ -81,7 +81,7 @@ fn actuator_curves_take_part_in_the_policy_block() {
         Params::from_flat(g.layout(), &single.to_flat()).unwrap(),
         single
     );
-    let half = g.phi(Coords([0.0, 0.5, 0.0]));
+    let half = g.phi(Coords::paper([0.0, 0.5, 0.0]));
     let flat: Vec<f64> = half.actuator.to_flat().collect();
     assert_eq!(flat[3], 0.5 * (0.5 + 0.25));
     assert!(g.source().policy_is_identity());
@@ -132,7 +132,7 @@ proptest! {
         let phi = g.phi(t).to_flat();
         let src = g.source().to_flat();
         for factor in Factor::ALL {
-            let range = layout.block(factor);
+            let range = layout.block(factor.module());
             if t.get(factor) == 0.0 {
                 prop_assert_eq!(&phi[range.clone()], &src[range]);
             }
@@ -149,14 +149,14 @@ fn flat_round_trip_and_block_layout() {
     let layout = g.layout();
     assert_eq!(layout.len(), 2 + 6 + 6 + 4 * 7);
     // G_obs is zero outside the observation block.
-    let delta = g.generator(Factor::Obs).delta();
+    let delta = g.generator(Factor::Obs).unwrap().delta();
     assert!(
-        delta[layout.block(Factor::Policy)]
+        delta[layout.block(Module::Policy)]
             .iter()
             .all(|x| *x == 0.0)
     );
     assert!(
-        delta[layout.block(Factor::Dynamics)]
+        delta[layout.block(Module::Dynamics)]
             .iter()
             .all(|x| *x == 0.0)
     );

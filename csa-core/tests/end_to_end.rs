@@ -126,7 +126,7 @@ fn compose_recovers_every_held_out_mix_in_closed_loop() {
         })
         .unwrap();
         assert!(
-            scores.iter().all(|s| *s < 1.0),
+            scores.iter().all(|(_, s)| *s < 1.0),
             "{mask}: a single should not suffice: {scores:?}"
         );
         assert_eq!(best.kind.key(), "best_single");
@@ -135,7 +135,12 @@ fn compose_recovers_every_held_out_mix_in_closed_loop() {
 
         let estimate =
             identify::estimate_coordinates_on(&mut w, mask, &fits, &config, &mut rng).unwrap();
-        for (got, want) in estimate.theta.0.iter().zip(mask.coords()) {
+        for (got, want) in Factor::ALL.map(|f| {
+            (
+                estimate.theta.get(f),
+                if mask.contains(f) { 1.0 } else { 0.0 },
+            )
+        }) {
             assert!(
                 (got - want).abs() < 0.05,
                 "{mask}: θ̂ = {:?}",
@@ -286,7 +291,11 @@ fn the_orders_commute_for_obs_and_policy_and_not_for_policy_and_delay() {
             // What the mix's perception shows of a recorded state, then the correction.
             let mut perceive = |t: usize, obs: &csa_core::ObsCorrection| {
                 let z: &Vec<f64> = &recorded[t];
-                let d = if mask.obs { shift } else { [0.0, 0.0] };
+                let d = if mask.contains(Factor::Obs) {
+                    shift
+                } else {
+                    [0.0, 0.0]
+                };
                 let px = obs.correct_pixel([100.0 * z[2] + d[0], 100.0 * z[3] + d[1]]);
                 Ok::<_, CsaError>((vec![z[0], z[1], px[0] / 100.0, px[1] / 100.0], ()))
             };
@@ -319,4 +328,86 @@ fn the_orders_commute_for_obs_and_policy_and_not_for_policy_and_delay() {
     );
     assert_eq!(dyn_pol, 1.0);
     assert!(pol_dyn < dyn_pol, "pol→dyn {pol_dyn}");
+}
+
+/// Each factor's single fitted on its own stream, gathered into the generators.
+fn family_fits(
+    w: &mut ReachWorld,
+    factors: &[Factor],
+    config: &IdentifyConfig,
+) -> csa_core::SingleFits {
+    let singles = factors
+        .iter()
+        .map(|&f| {
+            let mut rng = ChaCha8Rng::seed_from_u64(10 + f as u64);
+            identify::identify_single(w, f, config, &mut rng).map(|s| (f, s))
+        })
+        .collect::<Result<Vec<_>, _>>()
+        .unwrap();
+    identify::assemble_singles(w, config, singles).unwrap()
+}
+
+/// Two families of one module as separate factors: the drive's gain and the object's
+/// friction each fitted on its own single, their generators added in the dynamics block.
+/// In the reaching world the gain scales the action block and the friction adds a constant
+/// drift, two different entries of the linear model, so the composed model is the mixed
+/// deployment's: compose solves every mix, and the few-shot coordinates find each factor.
+#[test]
+fn families_of_one_module_compose_where_their_generators_are_additive() {
+    let spec = r#"
+[observation.pixel]
+dx = 7.3
+dy = -4.5
+
+[dynamics]
+actuator_gain = 0.6
+object_friction = 1.4
+"#;
+    let mut w = world(spec, ObsMode::Pixels, 5);
+    let config = IdentifyConfig::default();
+    let factors = [Factor::Pixel, Factor::Gain, Factor::Friction];
+    let fits = family_fits(&mut w, &factors, &config);
+    assert_eq!(fits.generators.factors(), factors);
+    let set = csa_core::FactorSet::new(factors.to_vec()).unwrap();
+    for mask in set.mixes() {
+        assert!(TrainMask::new(mask).is_err(), "{mask} is held out");
+        let zero = success_rate(&mut w, mask, &arms::zero_shot());
+        let compose = success_rate(&mut w, mask, &arms::compose(&fits, mask).unwrap());
+        assert!(zero < 1.0, "{mask}: zero shot {zero}");
+        assert_eq!(compose, 1.0, "{mask}");
+        let mut rng = ChaCha8Rng::seed_from_u64(99);
+        let estimate =
+            identify::estimate_coordinates_on(&mut w, mask, &fits, &config, &mut rng).unwrap();
+        for f in factors {
+            let want = if mask.contains(f) { 1.0 } else { 0.0 };
+            assert!(
+                (estimate.theta.get(f) - want).abs() < 0.1,
+                "{mask}: θ̂_{f} = {}",
+                estimate.theta.get(f)
+            );
+        }
+    }
+}
+
+/// Where two families of a module act multiplicatively, additive generators cannot be
+/// exact: the reaching world's action gain is `gain / mass`, so with gain ×0.6 and mass ×1.5
+/// the mixed deployment's action block is 0.4 of the source's while the sum of the two
+/// singles' generators gives `1 + (0.6 − 1) + (1/1.5 − 1) ≈ 0.27`. The composed model is off
+/// by that, which a closed loop or an oracle comparison then has to show.
+#[test]
+fn families_that_multiply_compose_with_a_measurable_error() {
+    let spec = r#"
+[dynamics]
+actuator_gain = 0.6
+object_mass = 1.5
+"#;
+    let mut w = world(spec, ObsMode::Pixels, 5);
+    let config = IdentifyConfig::default();
+    let fits = family_fits(&mut w, &[Factor::Gain, Factor::Mass], &config);
+    let both = Mask::of(&[Factor::Gain, Factor::Mass]);
+    let source = fits.generators.source().dynamics.action_block()[(0, 0)];
+    let composed = fits.generators.phi(both.into()).dynamics.action_block()[(0, 0)];
+    let ratio = composed / source;
+    assert!((ratio - (0.6 + 1.0 / 1.5 - 1.0)).abs() < 1e-2, "{ratio}");
+    assert!((ratio - 0.4).abs() > 0.1, "{ratio}");
 }

@@ -43,7 +43,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     println!("|---|---|---|---|---|---|");
     for arm in arms {
-        for &mix in protocol.kind().held_out() {
+        for &mix in &protocol.held_out() {
             let (mut steps, mut bound, mut episodes, mut successes) = (0, 0, 0, 0);
             for seed in seeds.clone() {
                 let recorded = eval::export::deployed_episodes(&protocol, seed, mix, arm)?;

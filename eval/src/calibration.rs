@@ -89,7 +89,7 @@ impl CalibrationRecord {
 
     /// Means over the calibration seeds, per factor.
     pub fn means(&self) -> Vec<(Factor, SingleScores)> {
-        Factor::ALL
+        Factor::UNIVERSE
             .into_iter()
             .filter_map(|f| {
                 let of = |pick: fn(&SingleScores) -> f64| -> Vec<f64> {

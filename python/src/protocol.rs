@@ -65,12 +65,7 @@ impl PyProtocol {
     /// The held-out mixes, by name (`obs+pol`, ...).
     #[getter]
     fn held_out(&self) -> Vec<String> {
-        self.inner
-            .kind()
-            .held_out()
-            .iter()
-            .map(|m| m.name())
-            .collect()
+        self.inner.held_out().iter().map(|m| m.name()).collect()
     }
 
     /// The arms the kind reports.
@@ -457,7 +452,7 @@ pub fn evaluate(
         for seed in protocol.seeds() {
             let kind = protocol.kind();
             let result = kind
-                .run_seed_by(&protocol, seed, kind.held_out(), controller.clone())
+                .run_seed_by(&protocol, seed, &protocol.held_out(), controller.clone())
                 .ok_or_else(|| {
                     protocol.bad(
                         "kind",

@@ -29,6 +29,23 @@ fn configs_dir() -> PathBuf {
 fn small(p: Protocol) -> Protocol {
     let mut p = p.quick();
     p.settings_mut().residual_mut().identify.n_transition_probes = 48;
+    // A protocol of families evaluates on three of its mixes here: the first pair, the
+    // first pair of two factors of one module, and all of its factors (a listed `held_out`).
+    if !p.factors().is_paper() {
+        let mixes = p.factors().mixes();
+        let within = mixes
+            .iter()
+            .find(|m| {
+                m.count() == 2
+                    && m.factors()
+                        .all(|f| Some(f.module()) == m.factors().next().map(|g| g.module()))
+            })
+            .copied();
+        let mut listed = vec![mixes[0]];
+        listed.extend(within.filter(|m| *m != mixes[0]));
+        listed.push(p.factors().all());
+        p.common.held_out = Some(listed);
+    }
     p
 }
 
@@ -66,14 +83,14 @@ fn check_pipeline(p: &Protocol) -> Summary {
     assert_eq!((report.computed, report.resumed), (2, 0), "{id}");
     let dir = root.join(&id).join("main");
 
-    assert_eq!(summary.held_out, kind.held_out(), "{id}");
+    assert_eq!(summary.held_out, p.held_out(), "{id}");
     for &arm in kind.arms() {
         let a = summary
             .arms
             .get(&arm)
             .unwrap_or_else(|| panic!("{id}: arm {arm} missing"));
         assert_eq!(a.per_seed.len(), 2, "{id}: {arm} per seed");
-        for mix in kind.held_out() {
+        for mix in &p.held_out() {
             assert!(
                 a.per_mix[mix].is_finite(),
                 "{id}: {arm} not evaluated on {mix}"
@@ -156,6 +173,8 @@ fn every_protocol_passes_the_shared_pipeline_checks() {
             sensing
                 .as_ref()
                 .map(|s| (s.goal_cameras.is_empty(), s.grasp == GraspSense::Geometry)),
+            // Whether it names its own factors (families), which changes every fit's loop.
+            p.factors().is_paper(),
             // For a BC kind, the policy's input (phase scaffold or not) and layers.
             p.settings_as::<BcConfig>()
                 .map(|c| (c.policy.phase_scaffold, c.policy.architecture.layer_norm)),
@@ -206,6 +225,13 @@ fn every_kind_evaluates_only_held_out_mixes_and_fitting_on_one_is_refused() {
     }
     assert!(TrainMask::new(Mask::OBS).is_ok());
     assert_eq!(Holdout::HELD_OUT.len(), 3);
+    // Every shipped protocol's mixes, the ones that name families included.
+    for p in load_all(&configs_dir()).unwrap() {
+        for mask in p.held_out() {
+            assert!(mask.is_held_out(), "{}: {mask} is not held out", p.id());
+            assert!(TrainMask::new(mask).is_err(), "{}: {mask}", p.id());
+        }
+    }
 }
 
 /// Regression (revision 3): one random stream ran on from the singles' fits through each

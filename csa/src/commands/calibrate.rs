@@ -32,7 +32,7 @@ pub(crate) fn run(args: CalibrateArgs) -> anyhow::Result<()> {
         eval::rules::calibration_rule_text()
     );
     let mut header = format!("{:>6}", "seed");
-    for factor in csa_core::Factor::ALL {
+    for &factor in protocol.factors().factors() {
         header += &format!(
             " {:>10} {:>10}",
             format!("{factor} zero"),
@@ -51,7 +51,7 @@ pub(crate) fn run(args: CalibrateArgs) -> anyhow::Result<()> {
     let record = eval::calibration::CalibrationRecord::compute(&protocol, &seeds)?;
     for s in &record.seeds {
         let mut row = format!("{:>6}", s.seed);
-        for factor in csa_core::Factor::ALL {
+        for &factor in protocol.factors().factors() {
             let scores = &s.singles[&factor.mask().to_string()];
             row += &format!(" {:>10.2} {:>10.2}", scores.zero_shot, scores.own_inverse);
         }

@@ -43,6 +43,15 @@ pub struct CommonConfig {
     /// (`results/<protocol>/calibration/singles.json`), shown beside the run's.
     #[serde(with = "seed_range_text")]
     pub calibration_seeds: std::ops::Range<u64>,
+    /// The shift factors, by ShiftSpec path (`observation.pixel`, `dynamics.actuator_gain`,
+    /// ...; `csa_core::Factor::spec_path`), each with its own single, operator and generator;
+    /// absent: the paper's three, one per module.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub factors: Option<Vec<String>>,
+    /// The held-out mixes, by mask name (`pixel+gain`, ...); absent: the kind's, or with
+    /// `factors`, every mix of two or more of them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub held_out: Option<Vec<csa_core::Mask>>,
 }
 
 /// `A..B`, half-open and non-empty: the one parser of a seed range in a config or a flag.

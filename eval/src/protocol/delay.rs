@@ -326,9 +326,13 @@ fn delay_seed(
     fitted.open_loop_stress(protocol, &[DELAY_PAIR], c.stress_episodes, &mut result)?;
     let g = &fitted.fits.generators;
     let mut additive = 0.0f64;
-    for (i, a) in Factor::ALL.iter().enumerate() {
-        for b in &Factor::ALL[i + 1..] {
-            additive = additive.max(commutator(g.generator(*a), g.generator(*b))?);
+    let factors = g.factors();
+    for (i, a) in factors.iter().enumerate() {
+        for b in &factors[i + 1..] {
+            let (Some(ga), Some(gb)) = (g.generator(*a), g.generator(*b)) else {
+                continue;
+            };
+            additive = additive.max(commutator(ga, gb)?);
         }
     }
     result.extras.insert(ADDITIVE_COMMUTATOR.into(), additive);

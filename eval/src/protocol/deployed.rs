@@ -41,12 +41,13 @@ pub fn deployed_arms(
     arms_wanted: &[ArmKind],
 ) -> Result<DeployedArms, EvalError> {
     let kind = protocol.kind();
-    if !kind.held_out().contains(&mask) {
+    if !protocol.held_out().contains(&mask) {
         return Err(protocol.bad(
             "mix",
             format!(
                 "{mask} is not one of this protocol's held-out mixes ({})",
-                kind.held_out()
+                protocol
+                    .held_out()
                     .iter()
                     .map(Mask::to_string)
                     .collect::<Vec<_>>()

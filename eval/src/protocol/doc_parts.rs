@@ -15,7 +15,11 @@ fn fmt_opt(x: Option<f64>) -> String {
 }
 
 /// Single-factor means over the first `n` seeds, per factor (`None` where a seed lacks one).
-fn singles_over(summary: &Summary, n: usize) -> Vec<(Factor, Option<f64>, Option<f64>)> {
+fn singles_over(
+    summary: &Summary,
+    n: usize,
+    factors: &[Factor],
+) -> Vec<(Factor, Option<f64>, Option<f64>)> {
     let mean = |key: String| {
         summary
             .extras_per_seed
@@ -23,9 +27,9 @@ fn singles_over(summary: &Summary, n: usize) -> Vec<(Factor, Option<f64>, Option
             .filter(|v| n > 0 && v.len() >= n)
             .map(|v| v[..n].iter().sum::<f64>() / n as f64)
     };
-    Factor::ALL
-        .into_iter()
-        .map(|f| {
+    factors
+        .iter()
+        .map(|&f| {
             (
                 f,
                 mean(single_key(f, SingleArm::ZeroShot)),
@@ -139,7 +143,7 @@ pub(super) fn section(summary: &Summary, protocol: &Protocol) -> String {
 pub(super) fn calibration_part(summary: &Summary, protocol: &Protocol) -> String {
     let common = &protocol.common;
     let mut out = String::new();
-    let all = singles_over(summary, summary.n_seeds);
+    let all = singles_over(summary, summary.n_seeds, protocol.factors().factors());
     let rule = rules::calibration_rule_text();
     let _ = writeln!(
         out,
@@ -278,7 +282,7 @@ pub(super) fn composition_cost(
         protocol.id(),
         seeds.len()
     );
-    for &mask in protocol.kind().held_out() {
+    for &mask in &protocol.held_out() {
         let mut worst = Vec::new();
         let mut compose = Vec::new();
         let mut oracle = Vec::new();
@@ -307,18 +311,23 @@ pub(super) fn composition_cost(
         out,
         "\n| composition depth | what | `compose` [95%] | `oracle_mixed` [95%] |\n|---|---|---|---|"
     );
-    for depth in 1..=3usize {
+    let held_out = protocol.held_out();
+    for depth in 1..=protocol.factors().factors().len() {
+        if depth > 1 && !held_out.iter().any(|m| m.count() == depth) {
+            continue;
+        }
         let (mut compose, mut oracle) = (Vec::new(), Vec::new());
         for s in &seeds {
             let (c, o): (Vec<f64>, Vec<f64>) = if depth == 1 {
-                let own: Vec<f64> = Factor::ALL.iter().filter_map(|&f| own(s, f)).collect();
+                let own: Vec<f64> = protocol
+                    .factors()
+                    .factors()
+                    .iter()
+                    .filter_map(|&f| own(s, f))
+                    .collect();
                 (own.clone(), own)
             } else {
-                let mixes = protocol
-                    .kind()
-                    .held_out()
-                    .iter()
-                    .filter(|m| m.count() == depth);
+                let mixes = held_out.iter().filter(|m| m.count() == depth);
                 (
                     mixes
                         .clone()
@@ -340,7 +349,6 @@ pub(super) fn composition_cost(
             1 => "each single alone, under its own operator (the oracle of a single is that fit)"
                 .to_string(),
             _ => protocol
-                .kind()
                 .held_out()
                 .iter()
                 .filter(|m| m.count() == depth)

@@ -64,6 +64,10 @@ impl Kind for Interaction {
         validate_probes(protocol, Self::NAME)
     }
 
+    fn splits_factors(&self) -> bool {
+        true
+    }
+
     fn arms(&self) -> &'static [ArmKind] {
         &ARMS
     }

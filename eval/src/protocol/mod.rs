@@ -45,7 +45,7 @@ use std::any::Any;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use csa_core::{ArmKind, Holdout, Mask, ShiftSpec};
+use csa_core::{ArmKind, FactorSet, Holdout, Mask, ShiftSpec};
 use mujoco::Model;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
@@ -78,9 +78,17 @@ pub trait Kind: Sync + Send + std::fmt::Debug + 'static {
     /// The arms it reports, each on every held-out mix.
     fn arms(&self) -> &'static [ArmKind];
 
-    /// The mixes it evaluates on, in a fixed order; all of them held out.
+    /// The mixes it evaluates on with the paper's three factors, in a fixed order; all of
+    /// them held out ([`Protocol::held_out`] is what a protocol evaluates on).
     fn held_out(&self) -> &'static [Mask] {
         &Holdout::HELD_OUT
+    }
+
+    /// Whether its protocols may name their own factors (`factors`: a module's families as
+    /// separate factors). Kinds built on the paper's three modules alone (a gate over three
+    /// modules, an ordered delay, BC over three singles) say no.
+    fn splits_factors(&self) -> bool {
+        false
     }
 
     /// One seed on the given mixes (a subset of [`Kind::held_out`]): its fits and every arm
@@ -241,6 +249,8 @@ pub trait ProtocolKind: Sync + std::fmt::Debug {
     fn arms(&self) -> &'static [ArmKind];
     /// [`Kind::held_out`].
     fn held_out(&self) -> &'static [Mask];
+    /// [`Kind::splits_factors`].
+    fn splits_factors(&self) -> bool;
     /// [`Kind::run_seed`].
     fn run_seed(
         &self,
@@ -364,6 +374,9 @@ impl<K: Kind> ProtocolKind for Registered<K> {
     fn held_out(&self) -> &'static [Mask] {
         self.0.held_out()
     }
+    fn splits_factors(&self) -> bool {
+        self.0.splits_factors()
+    }
     fn run_seed(
         &self,
         protocol: &Protocol,
@@ -443,6 +456,8 @@ pub struct Protocol {
     pub slurm: SlurmOptions,
     pub path: PathBuf,
     kind: &'static dyn ProtocolKind,
+    /// The factors, read from `common.factors` (the paper's three without it).
+    factors: FactorSet,
 }
 
 impl Protocol {
@@ -473,6 +488,22 @@ impl Protocol {
 
     pub fn kind(&self) -> &'static dyn ProtocolKind {
         self.kind
+    }
+
+    /// The protocol's factors, in the order their singles are fitted and reported.
+    pub fn factors(&self) -> &FactorSet {
+        &self.factors
+    }
+
+    /// The mixes the protocol evaluates on, in a fixed order; all of them held out: the
+    /// config's `held_out`, else the kind's for the paper's three factors, else every mix of
+    /// two or more factors.
+    pub fn held_out(&self) -> Vec<Mask> {
+        match &self.common.held_out {
+            Some(mixes) => mixes.clone(),
+            None if self.factors.is_paper() => self.kind.held_out().to_vec(),
+            None => self.factors.mixes(),
+        }
     }
 
     pub fn id(&self) -> &str {
@@ -566,7 +597,7 @@ pub(crate) fn compute_seed(
     seed: u64,
 ) -> Result<(), EvalError> {
     let kind = protocol.kind;
-    let result = kind.run_seed(protocol, seed, kind.held_out())?;
+    let result = kind.run_seed(protocol, seed, &protocol.held_out())?;
     dir.write_seed(&result)
 }
 
@@ -579,7 +610,7 @@ pub fn profile_seed(
 ) -> Result<(SeedResult, csa_core::profile::Profile), EvalError> {
     let kind = protocol.kind;
     csa_core::profile::start();
-    let result = kind.run_seed(protocol, seed, kind.held_out());
+    let result = kind.run_seed(protocol, seed, &protocol.held_out());
     let profile = csa_core::profile::finish();
     Ok((result?, profile))
 }
@@ -588,7 +619,7 @@ pub fn profile_seed(
 pub fn summarize(protocol: &Protocol, seeds: &[SeedResult]) -> Summary {
     Summary::from_seeds(
         protocol.id(),
-        protocol.kind.held_out(),
+        &protocol.held_out(),
         seeds,
         protocol.common.bootstrap_resamples,
         protocol.common.first_seed,

@@ -10,13 +10,13 @@ use std::sync::Arc;
 
 use csa_core::arms::{self, Arm, CommandOrder, OracleFit};
 use csa_core::identify::{
-    DynamicsFit, FewShotEstimate, estimate_coordinates, identify_dynamics, identify_oracle,
-    identify_singles_per_stream,
+    DynamicsFit, FewShotEstimate, SingleFit, assemble_singles, estimate_coordinates,
+    identify_dynamics, identify_oracle, identify_single, identify_singles_per_stream,
 };
 use csa_core::ordered::command_distance;
 use csa_core::profile::span;
 use csa_core::{
-    ArmKind, Correction, Deployment, Factor, Mask, ResolvedSpec, SingleFits, TrainMask,
+    ArmKind, Correction, Deployment, Factor, Mask, Module, ResolvedSpec, SingleFits, TrainMask,
 };
 use mujoco::Model;
 use tasks::ShiftedEnv;
@@ -145,30 +145,66 @@ impl Fitted {
         };
         // The dynamics single's fit (the costly one) is made once per process for its inputs.
         let fitting = span("single-factor fits");
-        let key = fit_key(
-            protocol,
-            &resolved,
-            kept_sensing.as_ref(),
-            seed,
-            Factor::Dynamics.mask(),
-            "dynamics single",
-        );
-        let fits = identify_singles_per_stream(
-            &mut probes,
-            &c.identify,
-            &mut rng(seed, Purpose::Fit(Factor::Policy)),
-            |probes| {
-                let fit = DYNAMICS_FITS.get_or_compute(&key, || {
-                    identify_dynamics(
-                        probes,
-                        TrainMask::single(Factor::Dynamics),
+        let fits = if protocol.factors().is_paper() {
+            let key = fit_key(
+                protocol,
+                &resolved,
+                kept_sensing.as_ref(),
+                seed,
+                Factor::Dynamics.mask(),
+                "dynamics single",
+            );
+            identify_singles_per_stream(
+                &mut probes,
+                &c.identify,
+                &mut rng(seed, Purpose::Fit(Factor::Policy)),
+                |probes| {
+                    let fit = DYNAMICS_FITS.get_or_compute(&key, || {
+                        identify_dynamics(
+                            probes,
+                            TrainMask::single(Factor::Dynamics),
+                            &c.identify,
+                            &mut rng(seed, Purpose::Fit(Factor::Dynamics)),
+                        )
+                    })?;
+                    Ok((*fit).clone())
+                },
+            )?
+        } else {
+            // One single per factor, each on its own stream; a module's families each fit
+            // their own operator of the module's class.
+            let mut singles = Vec::new();
+            for &factor in protocol.factors().factors() {
+                let fit = if factor.module() == Module::Dynamics {
+                    let key = fit_key(
+                        protocol,
+                        &resolved,
+                        kept_sensing.as_ref(),
+                        seed,
+                        factor.mask(),
+                        "dynamics single",
+                    );
+                    let fit = DYNAMICS_FITS.get_or_compute(&key, || {
+                        identify_dynamics(
+                            &mut probes,
+                            TrainMask::single(factor),
+                            &c.identify,
+                            &mut rng(seed, Purpose::Fit(factor)),
+                        )
+                    })?;
+                    SingleFit::Dynamics((*fit).clone())
+                } else {
+                    identify_single(
+                        &mut probes,
+                        factor,
                         &c.identify,
-                        &mut rng(seed, Purpose::Fit(Factor::Dynamics)),
-                    )
-                })?;
-                Ok((*fit).clone())
-            },
-        )?;
+                        &mut rng(seed, Purpose::Fit(factor)),
+                    )?
+                };
+                singles.push((factor, fit));
+            }
+            assemble_singles(&probes, &c.identify, singles)?
+        };
         drop(fitting);
         Ok(Fitted {
             scene,
@@ -289,7 +325,18 @@ impl Fitted {
         let singles = self.singles(protocol, &mut result.diverged)?;
         record_singles(&mut result.extras, &singles);
         let episodes = protocol.settings().stress_episodes();
-        self.open_loop_stress(protocol, &[COMMUTATIVE_PAIR], episodes, &mut result)?;
+        // The pair is the perception and interface factors: the paper's obs∘policy, or
+        // with families, every family of those two modules.
+        let factors = protocol.factors();
+        let pair = if factors.is_paper() {
+            COMMUTATIVE_PAIR
+        } else {
+            let of = |m| factors.of_module(m).collect::<Vec<_>>();
+            let mut both = of(Module::Obs);
+            both.extend(of(Module::Policy));
+            (COMMUTATIVE_PAIR.0, Mask::of(&both))
+        };
+        self.open_loop_stress(protocol, &[pair], episodes, &mut result)?;
         Ok(result)
     }
 
@@ -460,10 +507,10 @@ impl Fitted {
                     .extend(perception_extras(&stats, sensing, &format!("{arm}_{mask}")));
             }
         }
-        for factor in Factor::ALL {
+        for factor in self.fits.generators.factors() {
             result.extras.insert(
                 format!("fewshot_theta_{factor}_{mask}"),
-                estimate.theta.0[factor.index()],
+                estimate.theta.get(factor),
             );
         }
         result
@@ -480,7 +527,7 @@ impl Fitted {
     ) -> Result<SinglesTable, EvalError> {
         let _singles = span("closed loops: singles (zero shot, own inverse)");
         let mut table = Vec::new();
-        for factor in Factor::ALL {
+        for &factor in protocol.factors().factors() {
             let mut env = self.deployment(protocol, factor.mask())?;
             let deployment = self.deployment_key(protocol, factor.mask());
             let own = arms::single(&self.fits, factor)?;

@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use csa_core::{ArmKind, ShiftSpec};
+use csa_core::{ArmKind, Factor, FactorSet, Module, ShiftSpec};
 use serde::Deserialize;
 
 use super::config::{CommonConfig, PaperNumbers, PlannedSweep, SlurmOptions};
@@ -230,6 +230,7 @@ impl Protocol {
                 format!("DESIGN §7 asks for at least {MIN_BOOTSTRAP_RESAMPLES}"),
             ));
         }
+        let factors = factor_set(&common, &spec, kind, &bad)?;
         let protocol = Protocol {
             common,
             settings,
@@ -239,10 +240,107 @@ impl Protocol {
             slurm,
             path: path.to_path_buf(),
             kind,
+            factors,
         };
         kind.validate(&protocol)?;
         Ok(protocol)
     }
+}
+
+/// The protocol's factors and held-out mixes, checked: each factor a known module or family
+/// (a family under the wrong module is refused naming the right one), none named twice, a
+/// module never beside its own family, each family's field in the ShiftSpec, a kind that
+/// splits factors, a dynamics factor for the correction's dynamics block; each held-out mix
+/// two or more of those factors, none listed twice.
+fn factor_set(
+    common: &CommonConfig,
+    spec: &ShiftSpec,
+    kind: &'static dyn ProtocolKind,
+    bad: &dyn Fn(&str, String) -> EvalError,
+) -> Result<FactorSet, EvalError> {
+    let core = |e: csa_core::CsaError| match e {
+        csa_core::CsaError::InvalidField { field, reason } => bad(&field, reason),
+        other => bad("factors", other.to_string()),
+    };
+    let factors = match &common.factors {
+        None => FactorSet::default(),
+        Some(paths) => {
+            if !kind.splits_factors() {
+                return Err(bad(
+                    "factors",
+                    format!(
+                        "the {} kind runs the paper's three factors (observation, policy, \
+                         dynamics); naming families is for the residual and interaction kinds",
+                        kind.name()
+                    ),
+                ));
+            }
+            let list = paths
+                .iter()
+                .map(|p| Factor::from_spec_path(p))
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(core)?;
+            let set = FactorSet::new(list).map_err(core)?;
+            for &f in set.factors() {
+                if !spec.shifts(f) {
+                    return Err(bad(
+                        &format!("factors: `{}`", f.spec_path()),
+                        format!(
+                            "the ShiftSpec does not shift it: give shift.{}",
+                            match f {
+                                Factor::Remap => "policy.scale, matrix, rotation_z_deg or bias",
+                                _ => f.spec_path(),
+                            }
+                        ),
+                    ));
+                }
+            }
+            if set.of_module(Module::Dynamics).next().is_none() {
+                return Err(bad(
+                    "factors",
+                    "the correction's dynamics block needs a dynamics factor (the module or \
+                     one of its families)"
+                        .into(),
+                ));
+            }
+            set
+        }
+    };
+    if let Some(mixes) = &common.held_out {
+        if mixes.is_empty() {
+            return Err(bad(
+                "held_out",
+                "lists no mix; leave it out for the default".into(),
+            ));
+        }
+        for (i, mix) in mixes.iter().enumerate() {
+            let field = format!("held_out[{i}]");
+            if let Some(unknown) = mix.factors().find(|f| !factors.factors().contains(f)) {
+                return Err(bad(
+                    &field,
+                    format!(
+                        "`{mix}` names `{unknown}`, which is not one of the protocol's factors ({})",
+                        factors
+                            .factors()
+                            .iter()
+                            .map(|f| f.short_name())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                ));
+            }
+            if !mix.is_held_out() {
+                return Err(bad(
+                    &field,
+                    format!("`{mix}` is not a mix of two or more factors, so it is trained on"),
+                ));
+            }
+            if mixes[..i].contains(mix) {
+                return Err(bad(&field, format!("`{mix}` is listed twice")));
+            }
+        }
+    }
+    Ok(factors)
 }
 
 fn kind_names() -> String {

@@ -40,6 +40,10 @@ impl Kind for Residual {
         validate_probes(protocol, "residual")
     }
 
+    fn splits_factors(&self) -> bool {
+        true
+    }
+
     fn arms(&self) -> &'static [ArmKind] {
         &ARMS
     }

@@ -40,12 +40,16 @@ pub enum Purpose {
     BcTraining,
 }
 
-fn mask_index(mask: Mask) -> u64 {
-    mask.bits()
-        .iter()
-        .enumerate()
-        .map(|(i, &b)| u64::from(b) << i)
-        .sum()
+/// A per-mix purpose's tag: `base` plus the mask's index for the masks of the paper's three
+/// factors (their tags as they were), and past every such tag, one slot per mask and base,
+/// for masks that name families.
+fn mask_tag(base: u64, mask: Mask) -> u64 {
+    let index = mask.index();
+    if index < 8 {
+        base + index
+    } else {
+        (1 << 20) + (index << 4) + base / 16
+    }
 }
 
 impl Purpose {
@@ -61,13 +65,15 @@ impl Purpose {
             Purpose::Episodes => 4,
             Purpose::Fit(Factor::Obs) => 5,
             Purpose::Fit(Factor::Dynamics) => 6,
-            Purpose::FewShot(mask) => 16 + mask_index(mask),
-            Purpose::Oracle(mask) => 32 + mask_index(mask),
-            Purpose::GateTrain(mask) => 48 + mask_index(mask),
-            Purpose::Gate(mask) => 64 + mask_index(mask),
+            // A family's single: past the fixed tags, below the per-mask ones.
+            Purpose::Fit(family) => 200 + family as u64,
+            Purpose::FewShot(mask) => mask_tag(16, mask),
+            Purpose::Oracle(mask) => mask_tag(32, mask),
+            Purpose::GateTrain(mask) => mask_tag(48, mask),
+            Purpose::Gate(mask) => mask_tag(64, mask),
             Purpose::BcDemos => 80,
             Purpose::BcSourceEval => 81,
-            Purpose::BcAdaptDemos(mask) => 96 + mask_index(mask),
+            Purpose::BcAdaptDemos(mask) => mask_tag(96, mask),
             Purpose::BcTraining => 82,
         }
     }
@@ -75,13 +81,29 @@ impl Purpose {
     /// Every purpose, for tests.
     pub fn all() -> Vec<Purpose> {
         let mut out = vec![Purpose::Spec, Purpose::ProbeEpisodes, Purpose::Episodes];
-        out.extend(Factor::ALL.map(Purpose::Fit));
+        out.extend(Factor::UNIVERSE.map(Purpose::Fit));
         out.extend(Mask::EVERY.map(Purpose::FewShot));
         out.extend(Mask::EVERY.map(Purpose::Oracle));
         out.extend(Mask::EVERY.map(Purpose::GateTrain));
         out.extend(Mask::EVERY.map(Purpose::Gate));
         out.extend([Purpose::BcDemos, Purpose::BcSourceEval, Purpose::BcTraining]);
         out.extend(Mask::EVERY.map(Purpose::BcAdaptDemos));
+        let families = csa_core::FactorSet::new(vec![
+            Factor::Pixel,
+            Factor::Deadzone,
+            Factor::Gain,
+            Factor::Damping,
+        ])
+        .expect("distinct families");
+        for mask in families.mixes() {
+            out.extend([
+                Purpose::FewShot(mask),
+                Purpose::Oracle(mask),
+                Purpose::GateTrain(mask),
+                Purpose::Gate(mask),
+                Purpose::BcAdaptDemos(mask),
+            ]);
+        }
         out
     }
 }

@@ -418,6 +418,105 @@ fn an_interaction_config_without_its_class_or_family_or_on_joint_commands_is_ref
     assert!(Protocol::from_toml(&residual, &path).is_ok());
 }
 
+/// A config's factors and held-out mixes: each bad input is refused naming the file, the
+/// field and what to write instead.
+#[test]
+fn a_bad_factor_list_or_held_out_mix_is_refused_by_name() {
+    let path = shipped("push-families.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let protocol = Protocol::from_toml(&text, &path).unwrap();
+    assert_eq!(protocol.factors().factors().len(), 5);
+    // Without a list every mix of two or more of the five factors is held out.
+    assert_eq!(protocol.held_out().len(), 26);
+    let refused = |edited: String, field: &str, reason: &str| {
+        let err = Protocol::from_toml(&edited, &path).unwrap_err().to_string();
+        assert!(
+            err.contains(field) && err.contains(reason) && err.contains("push-families.toml"),
+            "{field} / {reason}: {err}"
+        );
+    };
+    let list = "    \"dynamics.joint_damping\",\n]";
+    refused(
+        text.replace(
+            list,
+            "    \"dynamics.joint_damping\",\n    \"policy.remap\",\n]",
+        ),
+        "policy.remap",
+        "named twice",
+    );
+    refused(
+        text.replace(
+            list,
+            "    \"dynamics.joint_damping\",\n    \"dynamics\",\n]",
+        ),
+        "dynamics",
+        "overlap",
+    );
+    refused(
+        text.replace(
+            "\"dynamics.joint_damping\"",
+            "\"observation.joint_damping\"",
+        ),
+        "observation.joint_damping",
+        "write `dynamics.joint_damping`",
+    );
+    refused(
+        text.replace("\"dynamics.joint_damping\"", "\"dynamics.object_mass\""),
+        "dynamics.object_mass",
+        "does not shift it",
+    );
+    refused(
+        text.replace("factors = [", "held_out = [\"pixel+mass\"]\nfactors = ["),
+        "held_out[0]",
+        "names `mass`",
+    );
+    refused(
+        text.replace("factors = [", "held_out = [\"gain\"]\nfactors = ["),
+        "held_out[0]",
+        "trained on",
+    );
+    refused(
+        text.replace(
+            "factors = [",
+            "held_out = [\"pixel+gain\", \"gain+pixel\"]\nfactors = [",
+        ),
+        "held_out[1]",
+        "listed twice",
+    );
+    let listed = Protocol::from_toml(
+        &text.replace(
+            "factors = [",
+            "held_out = [\"gain+damping\", \"pixel+remap\"]\nfactors = [",
+        ),
+        &path,
+    )
+    .unwrap();
+    assert_eq!(
+        listed
+            .held_out()
+            .iter()
+            .map(|m| m.name())
+            .collect::<Vec<_>>(),
+        ["gain+damping", "pixel+remap"]
+    );
+    // A kind built on the paper's three modules refuses a factor list.
+    let iga = shipped("iga.toml");
+    let iga_text = std::fs::read_to_string(&iga).unwrap();
+    let err = Protocol::from_toml(
+        &iga_text.replace(
+            "calibration_seeds = 6",
+            "calibration_seeds = 6\nfactors = [\"observation.pixel\", \"dynamics.actuator_gain\"]",
+        ),
+        &iga,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("factors") && err.contains("paper's three"),
+        "{err}"
+    );
+}
+
 /// The composition-cost table reads the seed files: per mix, the worst of its singles' own
 /// inverses against compose on the mix, paired per seed (here seed 1's triple costs 0.5).
 #[test]
@@ -444,7 +543,7 @@ fn the_composition_cost_table_pairs_each_mix_with_its_worst_single_per_seed() {
                 .extras
                 .insert(single_key(f, SingleArm::OwnInverse), own);
         }
-        for &mask in protocol.kind().held_out() {
+        for &mask in &protocol.held_out() {
             let rate = if mask == Mask::ALL { triple } else { 1.0 };
             result
                 .success

@@ -59,7 +59,7 @@ pub type SingleBands = Vec<BTreeMap<String, [[f64; 2]; 2]>>;
 /// The singles a singles-mode summary holds, in factor order (obs, pol, dyn).
 pub fn single_names(summary: &SweepSummary) -> Vec<String> {
     let present = summary.cells.first().and_then(|c| c.singles.as_ref());
-    Factor::ALL
+    Factor::UNIVERSE
         .iter()
         .map(|f| f.mask().to_string())
         .filter(|k| present.is_some_and(|s| s.contains_key(k)))

@@ -243,7 +243,7 @@ impl Sweep {
                 out.write_seed_as(seed, &record)
             }
             SweepMode::Arms => {
-                let r = kind.run_seed(&cell.protocol, seed, kind.held_out())?;
+                let r = kind.run_seed(&cell.protocol, seed, &cell.protocol.held_out())?;
                 out.write_seed(&r)
             }
         }
@@ -281,7 +281,7 @@ impl Sweep {
                     push_singles_rows(&mut rows, &prefix, self.protocol.id(), &records);
                     let mut singles = BTreeMap::new();
                     let mut band = BTreeMap::new();
-                    for factor in Factor::ALL {
+                    for factor in Factor::UNIVERSE {
                         let key = factor.mask().to_string();
                         let scores: Vec<&SingleScores> =
                             records.iter().filter_map(|r| r.singles.get(&key)).collect();
@@ -321,7 +321,7 @@ impl Sweep {
                     let kind = cell.protocol.kind();
                     let summary = Summary::from_seeds(
                         cell.protocol.id(),
-                        kind.held_out(),
+                        &cell.protocol.held_out(),
                         &results,
                         cell.protocol.common.bootstrap_resamples,
                         cell.protocol.common.first_seed,
@@ -398,7 +398,7 @@ fn push_singles_rows(
     records: &[SinglesSeed],
 ) {
     for record in records {
-        for factor in Factor::ALL {
+        for factor in Factor::UNIVERSE {
             let mix = factor.mask().to_string();
             let Some(scores) = record.singles.get(&mix) else {
                 continue;
