@@ -145,30 +145,33 @@ impl Fitted {
         };
         // The dynamics single's fit (the costly one) is made once per process for its inputs.
         let fitting = span("single-factor fits");
-        let fits = if protocol.factors().is_paper() {
+        // A dynamics single's fit, on its own stream, once per process for its inputs.
+        let dynamics_single = |probes: &mut TaskProbes, factor: Factor| {
             let key = fit_key(
                 protocol,
                 &resolved,
                 kept_sensing.as_ref(),
                 seed,
-                Factor::Dynamics.mask(),
+                factor.mask(),
                 "dynamics single",
             );
+            let fit = DYNAMICS_FITS.get_or_compute(&key, || {
+                identify_dynamics(
+                    probes,
+                    TrainMask::single(factor),
+                    &c.identify,
+                    &mut rng(seed, Purpose::Fit(factor)),
+                )
+            })?;
+            Ok::<DynamicsFit, csa_core::CsaError>((*fit).clone())
+        };
+        let fits = if protocol.factors().is_paper() {
+            // The paper's three: the observation and interface fits share one stream.
             identify_singles_per_stream(
                 &mut probes,
                 &c.identify,
                 &mut rng(seed, Purpose::Fit(Factor::Policy)),
-                |probes| {
-                    let fit = DYNAMICS_FITS.get_or_compute(&key, || {
-                        identify_dynamics(
-                            probes,
-                            TrainMask::single(Factor::Dynamics),
-                            &c.identify,
-                            &mut rng(seed, Purpose::Fit(Factor::Dynamics)),
-                        )
-                    })?;
-                    Ok((*fit).clone())
-                },
+                |probes| dynamics_single(probes, Factor::Dynamics),
             )?
         } else {
             // One single per factor, each on its own stream; a module's families each fit
@@ -176,23 +179,7 @@ impl Fitted {
             let mut singles = Vec::new();
             for &factor in protocol.factors().factors() {
                 let fit = if factor.module() == Module::Dynamics {
-                    let key = fit_key(
-                        protocol,
-                        &resolved,
-                        kept_sensing.as_ref(),
-                        seed,
-                        factor.mask(),
-                        "dynamics single",
-                    );
-                    let fit = DYNAMICS_FITS.get_or_compute(&key, || {
-                        identify_dynamics(
-                            &mut probes,
-                            TrainMask::single(factor),
-                            &c.identify,
-                            &mut rng(seed, Purpose::Fit(factor)),
-                        )
-                    })?;
-                    SingleFit::Dynamics((*fit).clone())
+                    SingleFit::Dynamics(dynamics_single(&mut probes, factor)?)
                 } else {
                     identify_single(
                         &mut probes,
