@@ -198,13 +198,16 @@ impl InterfaceClass {
     }
 }
 
+/// Commands and the arm commands executed when each took effect.
+type CommandPairs = (Vec<Vec<f64>>, Vec<Vec<f64>>);
+
 /// Open-loop command sequences from spread probe states: each command paired with the arm
 /// command executed when it took effect (aligned by the delay they measure), and the delay.
 fn command_pairs(
     probe: &mut dyn DeployedProbe,
     config: &IdentifyConfig,
     rng: &mut dyn RngCore,
-) -> Result<(Vec<Vec<f64>>, Vec<Vec<f64>>, DelayEstimate)> {
+) -> Result<(CommandPairs, DelayEstimate)> {
     let _span = span("command-sequence probes and remap fit");
     let states = probe_states(probe.n_states(), config.n_command_sequences)?;
     let mut sequences = Vec::with_capacity(states.len());
@@ -227,7 +230,7 @@ fn command_pairs(
             executed.push(seq.executed[t].clone());
         }
     }
-    Ok((commanded, executed, delay))
+    Ok(((commanded, executed), delay))
 }
 
 /// The policy coordinates of `factors` whose composed interface (each family's curves after
@@ -296,7 +299,7 @@ fn interface_in(
     rng: &mut dyn RngCore,
     class: InterfaceClass,
 ) -> Result<(InterfaceFit, PolicyRemap, DelayEstimate)> {
-    let (commanded, executed, delay) = command_pairs(probe, config, rng)?;
+    let ((commanded, executed), delay) = command_pairs(probe, config, rng)?;
     let dim = probe.arm_dim();
     let linear = PolicyRemap::fit(&commanded, &executed, dim)?;
     let knots = config.actuator_knots;
@@ -935,7 +938,7 @@ pub fn estimate_coordinates(
             n_command_sequences: config.n_fewshot_sequences,
             ..config.clone()
         };
-        let (commanded, executed, delay) = command_pairs(deployed, &few, rng)?;
+        let ((commanded, executed), delay) = command_pairs(deployed, &few, rng)?;
         lag = delay.delay;
         let (theta, rows) =
             interface_coordinates(generators, &policy_factors, &commanded, &executed);
@@ -1065,7 +1068,7 @@ fn block_coordinates(rows: &[(Vec<f64>, f64)], k: usize) -> Vec<f64> {
     }
     let sub = nalgebra::DMatrix::from_fn(live.len(), live.len(), |i, j| gram[(live[i], live[j])]);
     let b = DVector::from_fn(live.len(), |i, _| rhs[live[i]]);
-    if let Some(solved) = sub.svd(true, true).solve(&b, 1e-12).ok() {
+    if let Ok(solved) = sub.svd(true, true).solve(&b, 1e-12) {
         for (i, &c) in live.iter().enumerate() {
             out[c] = solved[i];
         }
