@@ -674,7 +674,7 @@ pub fn assemble_singles<P: ProbeSource>(
         .iter()
         .filter_map(|(f, s)| match s {
             SingleFit::Policy { fit, linear }
-                if fit.remap == PolicyRemap::identity(fit.remap.dim()) && f.is_family() =>
+                if InterfaceClass::of(*f) == InterfaceClass::Curves && fit.curves.knots() > 0 =>
             {
                 Some((*f, linear.clone()))
             }

@@ -315,14 +315,11 @@ impl Fitted {
         // The pair is the perception and interface factors: the paper's obs∘policy, or
         // with families, every family of those two modules.
         let factors = protocol.factors();
-        let pair = if factors.is_paper() {
-            COMMUTATIVE_PAIR
-        } else {
-            let of = |m| factors.of_module(m).collect::<Vec<_>>();
-            let mut both = of(Module::Obs);
-            both.extend(of(Module::Policy));
-            (COMMUTATIVE_PAIR.0, Mask::of(&both))
-        };
+        let both: Vec<Factor> = factors
+            .of_module(Module::Obs)
+            .chain(factors.of_module(Module::Policy))
+            .collect();
+        let pair = (COMMUTATIVE_PAIR.0, Mask::of(&both));
         self.open_loop_stress(protocol, &[pair], episodes, &mut result)?;
         Ok(result)
     }
