@@ -17,6 +17,7 @@ use crate::ident::actuator::AxisCurves;
 use crate::ident::appearance::Appearance;
 use crate::ident::dynamics::DynamicsModel;
 use crate::ident::policy::{InterfaceFit, PolicyInverse, PolicyRemap};
+use crate::ident::view::Rigid;
 use crate::mask::{Factor, Mask, Module};
 
 /// Generator coordinates `θ`, one per factor ([`Factor`]; the paper's three are
@@ -100,14 +101,19 @@ impl Mul<f64> for Coords {
 pub struct ObsParams {
     pub translation: [f64; 2],
     pub appearance: Appearance,
+    /// The motion of perceived points after the translation (a moved camera;
+    /// [`crate::ident::view`]); `None` when the class has none (the paper's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rigid: Option<Rigid>,
 }
 
 impl ObsParams {
-    /// No shift, for `channels` appearance channels.
+    /// No shift, for `channels` appearance channels, without a motion.
     pub fn source(channels: usize) -> ObsParams {
         ObsParams {
             translation: [0.0, 0.0],
             appearance: Appearance::identity(channels),
+            rigid: None,
         }
     }
 }
@@ -122,13 +128,16 @@ pub struct Layout {
     /// Knots of each arm entry's actuator curve (0: the paper's linear class alone).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub actuator_knots: usize,
+    /// Whether the observation block holds a motion (six entries after the appearance).
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub rigid: bool,
     pub state_dim: usize,
     pub action_dim: usize,
 }
 
 impl Layout {
     fn obs_len(&self) -> usize {
-        2 + 2 * self.channels
+        2 + 2 * self.channels + if self.rigid { 6 } else { 0 }
     }
 
     fn policy_len(&self) -> usize {
@@ -163,6 +172,10 @@ impl Layout {
 
 fn is_zero(n: &usize) -> bool {
     *n == 0
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 /// A full parameter set `M`.
@@ -209,6 +222,7 @@ impl Params {
             channels: self.obs.appearance.channels(),
             arm_dim: self.policy.dim(),
             actuator_knots: self.actuator.knots(),
+            rigid: self.obs.rigid.is_some(),
             state_dim: self.dynamics.state_dim(),
             action_dim: self.dynamics.action_dim(),
         }
@@ -220,6 +234,9 @@ impl Params {
         flat.extend_from_slice(&self.obs.translation);
         flat.extend_from_slice(&self.obs.appearance.gain);
         flat.extend_from_slice(&self.obs.appearance.offset);
+        if let Some(rigid) = self.obs.rigid {
+            flat.extend_from_slice(&rigid.to_flat());
+        }
         for row in self.policy.a.row_iter() {
             flat.extend(row.iter());
         }
@@ -247,6 +264,9 @@ impl Params {
                 gain: flat[2..2 + c].to_vec(),
                 offset: flat[2 + c..2 + 2 * c].to_vec(),
             },
+            rigid: layout
+                .rigid
+                .then(|| Rigid::from_flat(&flat[2 + 2 * c..2 + 2 * c + 6])),
         };
         let p = &flat[layout.block(Module::Policy)];
         let n = layout.arm_dim;

@@ -19,6 +19,7 @@ use crate::ident::appearance::Appearance;
 use crate::ident::delay::DelayEstimate;
 use crate::ident::dynamics::{ActionCorrector, DynamicsModel, RidgeMixChoice};
 use crate::ident::policy::PolicyInverse;
+use crate::ident::view::Rigid;
 use crate::image::Image;
 use crate::mask::{Factor, Mask, Module};
 
@@ -34,6 +35,9 @@ pub struct ObsCorrection {
     /// The estimated appearance map, undone on images before translating; `None` to leave
     /// pixel values alone.
     pub appearance: Option<Appearance>,
+    /// The estimated motion of perceived points (a moved camera), undone on each point
+    /// after the pixel offset and back-projection; `None` to leave points alone.
+    pub motion: Option<Rigid>,
 }
 
 impl ObsCorrection {
@@ -41,7 +45,23 @@ impl ObsCorrection {
         ObsCorrection {
             pixel_offset: [0.0, 0.0],
             appearance: None,
+            motion: None,
         }
+    }
+
+    /// Undoes the motion on a perceived point (after [`ObsCorrection::correct_pixel`] and
+    /// back-projection).
+    pub fn correct_point(&self, point: [f64; 3]) -> [f64; 3] {
+        self.motion.map_or(point, |m| m.invert(point))
+    }
+
+    /// Undoes the motion's turn about the vertical on a perceived yaw (an object seen
+    /// through a turned camera turns with it).
+    pub fn correct_yaw(&self, yaw: f64) -> f64 {
+        self.motion.map_or(yaw, |m| {
+            let r = m.matrix();
+            yaw - r[(1, 0)].atan2(r[(0, 0)])
+        })
     }
 
     /// Undoes the translation on a perceived pixel.
@@ -191,6 +211,7 @@ impl Correction {
             obs: ObsCorrection {
                 pixel_offset: [-params.obs.translation[0], -params.obs.translation[1]],
                 appearance: (appearance != &identity_appearance).then(|| appearance.clone()),
+                motion: params.obs.rigid.filter(|r| !r.is_identity()),
             },
             policy,
             dynamics,
@@ -371,8 +392,8 @@ pub enum ArmKind {
     /// paper's "scratch"): held-out labels, so, like the finetune, a disclosed reference,
     /// never a baseline of a decision. Last, so the other arms keep their order.
     BcTargetScratch,
-    /// Composition with the policy block in the paper's linear class (the actuator curves
-    /// left out): what the paper's operators compose to on a family they cannot invert.
+    /// Composition in the paper's classes (the actuator curves and the camera motion left
+    /// out): what the paper's operators compose to on a family they cannot invert.
     ComposeLinear,
 }
 
@@ -467,6 +488,10 @@ pub struct SingleFits {
     /// its curves. Empty for the paper's three factors, whose policy single's remap is the
     /// linear class's already.
     pub linear_policy: Vec<(Factor, crate::ident::policy::PolicyRemap)>,
+    /// Per observation factor fitted with the camera's motion (`identify.camera_motion`),
+    /// what the paper's pixel translation on the same probes adds to its translation: what
+    /// [`compose_linear`] deploys in place of its motion. Empty in the paper's class.
+    pub paper_obs: Vec<(Factor, [f64; 2])>,
     /// `(ridge, mix)` chosen on the dynamics single's validation probes.
     pub dynamics_choice: RidgeMixChoice,
     /// Action delay found in the dynamics single (with the dynamics split into families, in
@@ -590,13 +615,24 @@ pub fn compose(fits: &SingleFits, mask: Mask) -> Result<Arm> {
     fits.arm(ArmKind::Compose, mask.into())
 }
 
-/// [`compose`] with the policy block's actuator curves replaced by the identity: the
-/// paper's linear class (its remap is fitted first and alone, so it is the one the linear
-/// class fits on the same probes). Without curves it is [`compose`].
+/// [`compose`] in the paper's classes: the policy block's actuator curves replaced by the
+/// identity (its remap is fitted first and alone, so it is the one the linear class fits on
+/// the same probes), and the observation block's camera motion by the pixel translation the
+/// paper's class fits on the same probes. Without curves or a motion it is [`compose`].
 pub fn compose_linear(fits: &SingleFits, mask: Mask) -> Result<Arm> {
     let theta: Coords = mask.into();
     let mut params = fits.generators.phi(theta);
     params.actuator = AxisCurves::identity(params.actuator.entries(), params.actuator.knots());
+    // An observation factor fitted with a camera motion takes the paper's translation.
+    if params.obs.rigid.is_some() {
+        params.obs.rigid = Some(Rigid::IDENTITY);
+    }
+    for (factor, extra) in &fits.paper_obs {
+        if mask.contains(*factor) {
+            params.obs.translation[0] += extra[0];
+            params.obs.translation[1] += extra[1];
+        }
+    }
     // An actuator family fitted as curves alone takes the linear class's remap instead.
     for (factor, linear) in &fits.linear_policy {
         if mask.contains(*factor) {
@@ -619,9 +655,11 @@ pub fn compose_linear(fits: &SingleFits, mask: Mask) -> Result<Arm> {
 pub fn vision_oracle_obs(fits: &SingleFits, mask: Mask, true_pixel: [f64; 2]) -> Result<Arm> {
     let mut arm = fits.arm(ArmKind::VisionOracleObs, mask.into())?;
     if mask.touches(Module::Obs) {
+        // A moved camera's fitted motion stays: only the translation is the true one.
         arm.correction.obs = ObsCorrection {
             pixel_offset: [-true_pixel[0], -true_pixel[1]],
             appearance: None,
+            motion: arm.correction.obs.motion,
         };
     }
     Ok(arm)

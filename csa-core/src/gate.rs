@@ -86,14 +86,18 @@ fn mean(values: &[f64]) -> f64 {
 
 fn observation_residual(pair: &ObsPair) -> f64 {
     match pair {
-        ObsPair::Pixels { source, shifted } => mean(
+        ObsPair::Pixels {
+            source, shifted, ..
+        } => mean(
             &source
                 .iter()
                 .zip(shifted)
                 .map(|(s, t)| distance(s, t))
                 .collect::<Vec<_>>(),
         ),
-        ObsPair::Images { source, shifted } => mean(
+        ObsPair::Images {
+            source, shifted, ..
+        } => mean(
             &source
                 .data()
                 .iter()

@@ -20,6 +20,7 @@ use crate::ident::delay::{CommandSequence, DelayEstimate, estimate_delay};
 use crate::ident::dynamics::{DynamicsModel, RidgeMixChoice, TransitionPair, select_ridge_mix};
 use crate::ident::pixel::{PhaseCorrelation, estimate_point_translation, estimate_translation};
 use crate::ident::policy::{DEFAULT_CONDITION_LIMIT, InterfaceFit, PolicyRemap};
+use crate::ident::view::{Rigid, ViewParams, ViewPoint, fit_view};
 use crate::image::Image;
 use crate::mask::{Factor, Mask, Module, TrainMask};
 use crate::probe::{DeployedProbe, Deployment, DynamicsCoords, ObsPair, ProbeSource};
@@ -63,10 +64,20 @@ pub struct IdentifyConfig {
     /// needs. Fitted on the same command probes, in singles, few-shot and oracle alike.
     #[serde(skip_serializing_if = "is_zero")]
     pub actuator_knots: usize,
+    /// The observation operator's class: `false` is the paper's pixel translation alone;
+    /// `true` adds a rigid motion of the perceived points after it
+    /// ([`crate::ident::view`]), which a moved camera (`observation.extrinsic`) needs.
+    /// Fitted on the same observation probes, in singles, few-shot and oracle alike.
+    #[serde(skip_serializing_if = "is_false")]
+    pub camera_motion: bool,
 }
 
 fn is_zero(n: &usize) -> bool {
     *n == 0
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 impl Default for IdentifyConfig {
@@ -88,6 +99,7 @@ impl Default for IdentifyConfig {
             n_fewshot_obs: 1,
             n_fewshot_sequences: 1,
             actuator_knots: 0,
+            camera_motion: false,
         }
     }
 }
@@ -96,11 +108,16 @@ impl Default for IdentifyConfig {
 /// appearance fit, and a margin as wide as the shift is skipped).
 pub fn fit_observation(pair: &ObsPair, config: &IdentifyConfig) -> Result<ObsParams> {
     match pair {
-        ObsPair::Pixels { source, shifted } => Ok(ObsParams {
+        ObsPair::Pixels {
+            source, shifted, ..
+        } => Ok(ObsParams {
             translation: estimate_point_translation(source, shifted)?,
             appearance: Appearance::identity(0),
+            rigid: None,
         }),
-        ObsPair::Images { source, shifted } => fit_image_pair(source, shifted, config),
+        ObsPair::Images {
+            source, shifted, ..
+        } => fit_image_pair(source, shifted, config),
     }
 }
 
@@ -123,6 +140,7 @@ fn fit_image_pair(source: &Image, shifted: &Image, config: &IdentifyConfig) -> R
     Ok(ObsParams {
         translation: [t.dx, t.dy],
         appearance,
+        rigid: None,
     })
 }
 
@@ -138,16 +156,32 @@ fn probe_states(n_states: usize, n: usize) -> Result<Vec<usize>> {
     Ok((0..n).map(|i| i * n_states / n.max(1) % n_states).collect())
 }
 
-fn observe(probe: &mut dyn DeployedProbe, config: &IdentifyConfig, n: usize) -> Result<ObsParams> {
+fn observe(
+    probe: &mut dyn DeployedProbe,
+    config: &IdentifyConfig,
+    n: usize,
+    class: ViewClass,
+) -> Result<ObsParams> {
+    observe_both(probe, config, n, class).map(|(fit, _)| fit)
+}
+
+/// The observation fit in `class`, and the paper's (the pixel translation and appearance
+/// on the same probes). Without `camera_motion` both are the paper's.
+fn observe_both(
+    probe: &mut dyn DeployedProbe,
+    config: &IdentifyConfig,
+    n: usize,
+    class: ViewClass,
+) -> Result<(ObsParams, ObsParams)> {
     let _span = span("observation probes and fit");
     let states = probe_states(probe.n_states(), n.max(1))?;
-    let fits = states
+    let pairs = states
         .iter()
-        .map(|&s| {
-            probe
-                .observe_pair(s)
-                .and_then(|pair| fit_observation(&pair, config))
-        })
+        .map(|&s| probe.observe_pair(s))
+        .collect::<Result<Vec<_>>>()?;
+    let fits = pairs
+        .iter()
+        .map(|pair| fit_observation(pair, config))
         .collect::<Result<Vec<_>>>()?;
     // Averaging probe fits is the least-squares estimate of a constant shift.
     let k = fits.len() as f64;
@@ -157,7 +191,62 @@ fn observe(probe: &mut dyn DeployedProbe, config: &IdentifyConfig, n: usize) -> 
         mean.appearance.gain[c] = fits.iter().map(|f| f.appearance.gain[c]).sum::<f64>() / k;
         mean.appearance.offset[c] = fits.iter().map(|f| f.appearance.offset[c]).sum::<f64>() / k;
     }
-    Ok(mean)
+    if !config.camera_motion {
+        return Ok((mean.clone(), mean));
+    }
+    let paper = ObsParams {
+        rigid: Some(Rigid::IDENTITY),
+        ..mean
+    };
+    let points: Vec<ViewPoint> = pairs
+        .iter()
+        .flat_map(|pair| match pair {
+            ObsPair::Pixels { points, .. } | ObsPair::Images { points, .. } => points.clone(),
+        })
+        .collect();
+    let fit = match class {
+        ViewClass::Pixel => paper.clone(),
+        ViewClass::Motion | ViewClass::Whole => {
+            let (translation, rigid) = fit_view(
+                &points,
+                ViewParams {
+                    translation: class == ViewClass::Whole,
+                    rigid: true,
+                },
+            )?;
+            ObsParams {
+                translation,
+                rigid: Some(rigid),
+                ..paper.clone()
+            }
+        }
+    };
+    Ok((fit, paper))
+}
+
+/// Which parameters of the observation block a fit may use, as [`InterfaceClass`] for the
+/// policy: each family in its own parameters, so two families of the module add without
+/// one counting the other's shift. Only with `camera_motion`; otherwise every observation
+/// fit is the paper's translation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ViewClass {
+    /// The whole module: the pixel translation and the motion together.
+    Whole,
+    /// The pixel family: the translation alone (the paper's fit), the motion the identity.
+    Pixel,
+    /// The extrinsic family: the motion alone, the translation zero.
+    Motion,
+}
+
+impl ViewClass {
+    /// The class a factor's single is fitted in.
+    pub fn of(factor: Factor) -> ViewClass {
+        match factor {
+            Factor::Pixel | Factor::Appearance => ViewClass::Pixel,
+            Factor::Extrinsic => ViewClass::Motion,
+            _ => ViewClass::Whole,
+        }
+    }
 }
 
 /// Policy remap (with the actuator class, its curves) and delay from open-loop command
@@ -405,7 +494,7 @@ fn dynamics(
     Ok((source, shifted, choice))
 }
 
-/// Observation parameters from a training mask's probes.
+/// Observation parameters from a training mask's probes, in the whole module's class.
 pub fn identify_observation<P: ProbeSource>(
     probe: &mut P,
     mask: TrainMask,
@@ -415,6 +504,7 @@ pub fn identify_observation<P: ProbeSource>(
         &mut Deployment::new(probe, mask.mask()),
         config,
         config.n_obs_probes,
+        ViewClass::Whole,
     )
 }
 
@@ -564,7 +654,13 @@ fn single_fits<P: ProbeSource>(
         probe,
         config,
         vec![
-            (Factor::Obs, SingleFit::Obs(obs)),
+            (
+                Factor::Obs,
+                SingleFit::Obs {
+                    paper: obs.clone(),
+                    fit: obs,
+                },
+            ),
             (
                 Factor::Policy,
                 SingleFit::Policy {
@@ -580,7 +676,11 @@ fn single_fits<P: ProbeSource>(
 /// What one single-factor deployment's probes fit: its module's block.
 #[derive(Debug, Clone, PartialEq)]
 pub enum SingleFit {
-    Obs(ObsParams),
+    /// The perception in the factor's class, and the paper's translation on the same probes.
+    Obs {
+        fit: ObsParams,
+        paper: ObsParams,
+    },
     /// The interface in the factor's class, and the paper's linear remap on the same probes.
     Policy {
         fit: InterfaceFit,
@@ -599,7 +699,15 @@ pub fn identify_single<P: ProbeSource>(
 ) -> Result<SingleFit> {
     let mask = TrainMask::single(factor);
     Ok(match factor.module() {
-        Module::Obs => SingleFit::Obs(identify_observation(probe, mask, config)?),
+        Module::Obs => {
+            let (fit, paper) = observe_both(
+                &mut Deployment::new(probe, mask.mask()),
+                config,
+                config.n_obs_probes,
+                ViewClass::of(factor),
+            )?;
+            SingleFit::Obs { fit, paper }
+        }
         Module::Policy => {
             let (fit, linear, _) = interface_in(
                 &mut Deployment::new(probe, mask.mask()),
@@ -645,7 +753,7 @@ pub fn assemble_singles<P: ProbeSource>(
     let channels = singles
         .iter()
         .find_map(|(_, s)| match s {
-            SingleFit::Obs(o) => Some(o.appearance.channels()),
+            SingleFit::Obs { fit, .. } => Some(fit.appearance.channels()),
             _ => None,
         })
         .unwrap_or(0);
@@ -656,7 +764,14 @@ pub fn assemble_singles<P: ProbeSource>(
             _ => None,
         })
         .unwrap_or((probe.arm_dim(), 0));
-    let source = Params::source(channels, arm_dim, knots, first.source.clone());
+    let mut source = Params::source(channels, arm_dim, knots, first.source.clone());
+    // With the camera's motion in the class, every observation fit carries one.
+    if singles
+        .iter()
+        .any(|(_, s)| matches!(s, SingleFit::Obs { fit, .. } if fit.rigid.is_some()))
+    {
+        source.obs.rigid = Some(Rigid::IDENTITY);
+    }
     let choice = if dynamics.len() == 1 {
         first.choice.clone()
     } else {
@@ -681,11 +796,22 @@ pub fn assemble_singles<P: ProbeSource>(
             _ => None,
         })
         .collect();
+    // What the paper's translation adds in place of each observation fit with a motion.
+    let paper_obs = singles
+        .iter()
+        .filter_map(|(f, s)| match s {
+            SingleFit::Obs { fit, paper } if fit != paper => Some((
+                *f,
+                [0, 1].map(|i| paper.translation[i] - fit.translation[i]),
+            )),
+            _ => None,
+        })
+        .collect();
     let blocks = singles
         .into_iter()
         .map(|(f, s)| {
             let block = match s {
-                SingleFit::Obs(o) => SingleBlock::Obs(o),
+                SingleFit::Obs { fit, .. } => SingleBlock::Obs(fit),
                 SingleFit::Policy { fit, .. } => SingleBlock::Policy(fit),
                 SingleFit::Dynamics(d) => SingleBlock::Dynamics {
                     shifted: d.shifted,
@@ -698,6 +824,7 @@ pub fn assemble_singles<P: ProbeSource>(
     let generators = crate::algebra::Generators::of_singles(source, blocks)?;
     Ok(SingleFits {
         linear_policy,
+        paper_obs,
         generators,
         dynamics_choice: choice,
         delay,
@@ -764,7 +891,7 @@ pub fn identify_train_mix<P: ProbeSource>(
     let mut deployed = Deployment::new(probe, mask.mask());
     let source = fits.generators.source().clone();
     let obs = if mask.mask().touches(Module::Obs) {
-        observe(&mut deployed, config, config.n_obs_probes)?
+        observe(&mut deployed, config, config.n_obs_probes, ViewClass::Whole)?
     } else {
         source.obs.clone()
     };
@@ -798,7 +925,7 @@ pub fn identify_oracle(
     config: &IdentifyConfig,
     rng: &mut dyn RngCore,
 ) -> Result<OracleFit> {
-    let obs = observe(deployed, config, config.n_obs_probes)?;
+    let obs = observe(deployed, config, config.n_obs_probes, ViewClass::Whole)?;
     let (policy, delay) = interface(deployed, config, rng)?;
     let inverse = policy.inverse(config.condition_limit)?;
     let lag = delay.delay;
@@ -913,7 +1040,7 @@ pub fn estimate_coordinates(
     };
 
     let obs_rows = if config.n_fewshot_obs > 0 && !of_module(Module::Obs).is_empty() {
-        let obs = observe(deployed, config, config.n_fewshot_obs)?;
+        let obs = observe(deployed, config, config.n_fewshot_obs, ViewClass::Whole)?;
         block_rows(
             &Params {
                 obs,

@@ -89,6 +89,9 @@ pub enum Factor {
     Friction,
     /// `dynamics.delay` alone.
     Delay,
+    /// `observation.extrinsic` alone: the sensor camera moved and turned (declared last so
+    /// every earlier factor keeps its bit).
+    Extrinsic,
 }
 
 impl Factor {
@@ -97,10 +100,11 @@ impl Factor {
     pub const ALL: [Factor; 3] = [Factor::Obs, Factor::Policy, Factor::Dynamics];
 
     /// Every factor there is, in mask-name order (by module, the whole module first).
-    pub const UNIVERSE: [Factor; 13] = [
+    pub const UNIVERSE: [Factor; 14] = [
         Factor::Obs,
         Factor::Pixel,
         Factor::Appearance,
+        Factor::Extrinsic,
         Factor::Policy,
         Factor::Remap,
         Factor::Deadzone,
@@ -122,6 +126,7 @@ impl Factor {
             Factor::Dynamics => "dyn",
             Factor::Pixel => "pixel",
             Factor::Appearance => "appearance",
+            Factor::Extrinsic => "extrinsic",
             Factor::Remap => "remap",
             Factor::Deadzone => "deadzone",
             Factor::Saturation => "saturation",
@@ -143,6 +148,7 @@ impl Factor {
             Factor::Dynamics => "dynamics",
             Factor::Pixel => "observation.pixel",
             Factor::Appearance => "observation.appearance",
+            Factor::Extrinsic => "observation.extrinsic",
             Factor::Remap => "policy.remap",
             Factor::Deadzone => "policy.deadzone",
             Factor::Saturation => "policy.saturation",
@@ -190,7 +196,7 @@ impl Factor {
     /// The module this factor's shift acts in.
     pub fn module(self) -> Module {
         match self {
-            Factor::Obs | Factor::Pixel | Factor::Appearance => Module::Obs,
+            Factor::Obs | Factor::Pixel | Factor::Appearance | Factor::Extrinsic => Module::Obs,
             Factor::Policy | Factor::Remap | Factor::Deadzone | Factor::Saturation => {
                 Module::Policy
             }

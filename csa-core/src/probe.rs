@@ -11,19 +11,27 @@ use crate::arms::{Correction, ObsCorrection};
 pub use crate::coords::{CommandChart, DynamicsChart, DynamicsCoords};
 use crate::error::{CsaError, Result};
 use crate::ident::dynamics::TransitionPair;
+use crate::ident::view::ViewPoint;
 use crate::image::Image;
 use crate::mask::Mask;
 
 /// One observation probe: the same state seen in the source and in the shifted deployment.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ObsPair {
-    /// Rendered images (vision protocols).
-    Images { source: Image, shifted: Image },
+    /// Rendered images (vision protocols), and the objects as points (as for `Pixels`).
+    Images {
+        source: Image,
+        shifted: Image,
+        points: Vec<ViewPoint>,
+    },
     /// Projected pixels of the same points (state protocols, where the shift acts on the
     /// projected object centre).
     Pixels {
         source: Vec<[f64; 2]>,
         shifted: Vec<[f64; 2]>,
+        /// The same objects as points: true, perceived, and the perceived point's
+        /// derivative in the pixel (what a view fit needs, [`crate::ident::view`]).
+        points: Vec<ViewPoint>,
     },
 }
 

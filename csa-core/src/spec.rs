@@ -154,7 +154,50 @@ pub struct ObservationShift {
     pub pixel: Option<PixelShift>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub appearance: Option<AppearanceShift>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub extrinsic: Option<ExtrinsicShift>,
 }
+
+/// Camera extrinsics: the sensor camera itself moved by `(x, y, z)` metres in the world
+/// frame and turned about its own axes (`pan_deg` about its up axis, counter-clockwise seen
+/// from above the camera; `tilt_deg` about its right axis, up positive; `roll_deg` about its
+/// optical axis), in that order. Perception still believes the camera is where it was, so
+/// a point is seen where the moved camera's pixel and depth put it through the nominal
+/// camera: a rigid motion of every perceived point, with parallax, which no pixel
+/// translation undoes exactly.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExtrinsicShift {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub x: Option<Magnitude>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub y: Option<Magnitude>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub z: Option<Magnitude>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pan_deg: Option<Magnitude>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tilt_deg: Option<Magnitude>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub roll_deg: Option<Magnitude>,
+}
+
+impl ExtrinsicShift {
+    fn fields(&self) -> [(&'static str, &Option<Magnitude>); 6] {
+        [
+            ("x", &self.x),
+            ("y", &self.y),
+            ("z", &self.z),
+            ("pan_deg", &self.pan_deg),
+            ("tilt_deg", &self.tilt_deg),
+            ("roll_deg", &self.roll_deg),
+        ]
+    }
+}
+
+/// The widest turn an extrinsic shift may give the camera about any of its axes: beyond it
+/// the camera looks somewhere else rather than at the workspace from another pose.
+pub const MAX_EXTRINSIC_TURN_DEG: f64 = 45.0;
 
 /// Pixel translation: image content moves by `(dx, dy)` pixels (x right, y down).
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
@@ -270,9 +313,18 @@ const APPEARANCE_KEYS: &[(&str, Schema)] = &[
     ("contrast", Schema::Magnitude),
     ("colour_gain", Schema::List(&Schema::Magnitude)),
 ];
+const EXTRINSIC_KEYS: &[(&str, Schema)] = &[
+    ("x", Schema::Magnitude),
+    ("y", Schema::Magnitude),
+    ("z", Schema::Magnitude),
+    ("pan_deg", Schema::Magnitude),
+    ("tilt_deg", Schema::Magnitude),
+    ("roll_deg", Schema::Magnitude),
+];
 const OBSERVATION_KEYS: &[(&str, Schema)] = &[
     ("pixel", Schema::Table(PIXEL_KEYS)),
     ("appearance", Schema::Table(APPEARANCE_KEYS)),
+    ("extrinsic", Schema::Table(EXTRINSIC_KEYS)),
 ];
 const POLICY_KEYS: &[(&str, Schema)] = &[
     ("scale", Schema::List(&Schema::Magnitude)),
@@ -518,8 +570,28 @@ impl ShiftSpec {
     /// Checks every field; [`ShiftSpec::from_toml_str`] already calls this.
     pub fn validate(&self) -> Result<()> {
         if let Some(obs) = &self.observation {
-            if obs.pixel.is_none() && obs.appearance.is_none() {
+            if obs.pixel.is_none() && obs.appearance.is_none() && obs.extrinsic.is_none() {
                 return Err(empty("observation"));
+            }
+            if let Some(extrinsic) = &obs.extrinsic {
+                if extrinsic.fields().iter().all(|(_, m)| m.is_none()) {
+                    return Err(empty("observation.extrinsic"));
+                }
+                for (name, magnitude) in extrinsic.fields() {
+                    let field = format!("observation.extrinsic.{name}");
+                    check_opt(magnitude, &field, Magnitude::check_finite_range)?;
+                    let (lo, hi) = magnitude.map_or((0.0, 0.0), |m| m.bounds());
+                    let widest = lo.abs().max(hi.abs());
+                    if name.ends_with("_deg") && widest > MAX_EXTRINSIC_TURN_DEG {
+                        return Err(CsaError::InvalidField {
+                            field,
+                            reason: format!(
+                                "a turn of {widest} degrees points the camera away from the \
+                                 workspace; at most {MAX_EXTRINSIC_TURN_DEG} degrees"
+                            ),
+                        });
+                    }
+                }
             }
             if let Some(pixel) = &obs.pixel {
                 if pixel.dx.is_none() && pixel.dy.is_none() {
@@ -611,6 +683,7 @@ impl ShiftSpec {
             Factor::Dynamics => dynamics.is_some(),
             Factor::Pixel => obs.is_some_and(|o| o.pixel.is_some()),
             Factor::Appearance => obs.is_some_and(|o| o.appearance.is_some()),
+            Factor::Extrinsic => obs.is_some_and(|o| o.extrinsic.is_some()),
             Factor::Remap => pol.is_some_and(|p| {
                 p.scale.is_some()
                     || p.matrix.is_some()
@@ -648,7 +721,21 @@ impl ShiftSpec {
                     .as_ref()
                     .map_or_else(|| vec![1.0], |g| g.iter().map(|m| m.sample(rng)).collect()),
             });
-            ResolvedObservation { pixel, appearance }
+            // Drawn last, and only when given, so a spec without it draws what it drew
+            // before it existed.
+            let extrinsic = obs.extrinsic.as_ref().map(|e| {
+                let [x, y, z, pan, tilt, roll] =
+                    e.fields().map(|(_, m)| m.map_or(0.0, |m| m.sample(rng)));
+                ResolvedExtrinsic {
+                    translation: [x, y, z],
+                    rotation_deg: [pan, tilt, roll],
+                }
+            });
+            ResolvedObservation {
+                pixel,
+                appearance,
+                extrinsic,
+            }
         });
         let (policy, actuator) = match &self.policy {
             Some(p) => {
@@ -911,6 +998,31 @@ pub struct ResolvedObservation {
     /// Content translation `(dx, dy)` in pixels.
     pub pixel: [f64; 2],
     pub appearance: Option<ResolvedAppearance>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub extrinsic: Option<ResolvedExtrinsic>,
+}
+
+/// Concrete camera extrinsics ([`ExtrinsicShift`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ResolvedExtrinsic {
+    /// Where the camera moved, metres in the world frame.
+    pub translation: [f64; 3],
+    /// `(pan, tilt, roll)` in degrees, about the camera's up, right and optical axes.
+    pub rotation_deg: [f64; 3],
+}
+
+impl ResolvedExtrinsic {
+    /// The turn in the camera's own frame (MuJoCo's: x right, y up, looking along −z):
+    /// `R = R_y(pan) · R_x(tilt) · R_z(−roll)`, so the moved camera's axes are the nominal
+    /// axes times `R` (row-major).
+    pub fn local_rotation(&self) -> [[f64; 3]; 3] {
+        let [pan, tilt, roll] = self.rotation_deg.map(f64::to_radians);
+        let r = nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::y_axis(), pan)
+            * nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::x_axis(), tilt)
+            * nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::z_axis(), -roll);
+        let m = r.matrix();
+        std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))
+    }
 }
 
 /// Concrete appearance shift: `out_c = contrast · colour_gain_c · in_c + brightness`.
@@ -962,6 +1074,7 @@ impl ResolvedSpec {
                     [0.0, 0.0]
                 },
                 appearance: o.appearance.clone().filter(|_| on(Factor::Appearance)),
+                extrinsic: o.extrinsic.filter(|_| on(Factor::Extrinsic)),
             });
         let policy = self
             .policy
@@ -1391,5 +1504,75 @@ delay = { min = 1, max = 2 }
             let err = parse_err(text);
             assert_eq!(err.field(), Some(field), "{text}: {err}");
         }
+    }
+
+    #[test]
+    fn a_camera_shift_is_drawn_last_masked_as_its_family_and_refused_when_empty_or_turned_away() {
+        let spec = ShiftSpec::from_toml_str(
+            "[observation.pixel]\ndx = 6.0\n[observation.extrinsic]\nx = 0.03\n\
+             roll_deg = { min = 4.0, max = 8.0 }\n[dynamics]\nactuator_gain = 0.97\n",
+        )
+        .unwrap();
+        assert!(spec.shifts(Factor::Extrinsic) && spec.shifts(Factor::Pixel));
+        let resolved = spec.sample(&mut ChaCha8Rng::seed_from_u64(3)).unwrap();
+        let e = resolved.observation.as_ref().unwrap().extrinsic.unwrap();
+        assert_eq!(e.translation, [0.03, 0.0, 0.0]);
+        assert!((4.0..=8.0).contains(&e.rotation_deg[2]) && e.rotation_deg[..2] == [0.0; 2]);
+        // The pixel family keeps its shift and drops the camera's, and the other way round.
+        let pixel = resolved.masked(Factor::Pixel.mask());
+        assert!(pixel.observation.as_ref().unwrap().extrinsic.is_none());
+        let camera = resolved.masked(Factor::Extrinsic.mask());
+        assert_eq!(camera.observation.as_ref().unwrap().pixel, [0.0; 2]);
+        assert_eq!(camera.observation.unwrap().extrinsic, Some(e));
+        // A roll alone turns the camera's axes about its optical axis (z, backwards).
+        let roll = ResolvedExtrinsic {
+            translation: [0.0; 3],
+            rotation_deg: [0.0, 0.0, 90.0],
+        };
+        let r = roll.local_rotation();
+        assert!((r[2][2] - 1.0).abs() < 1e-12 && r[0][0].abs() < 1e-12);
+        // Drawn last: the pixel shift draws what it drew without a camera shift.
+        let without =
+            ShiftSpec::from_toml_str("[observation.pixel]\ndx = { min = 1.0, max = 9.0 }\n")
+                .unwrap();
+        let mut with = without.clone();
+        with.observation.as_mut().unwrap().extrinsic = Some(ExtrinsicShift {
+            z: Some(Magnitude::Value(0.01)),
+            ..ExtrinsicShift::default()
+        });
+        let draw = |s: &ShiftSpec| {
+            s.sample(&mut ChaCha8Rng::seed_from_u64(9))
+                .unwrap()
+                .observation
+                .unwrap()
+                .pixel
+        };
+        assert_eq!(draw(&without), draw(&with));
+        for (text, field) in [
+            ("[observation.extrinsic]\n", "observation.extrinsic"),
+            (
+                "[observation.extrinsic]\npan_deg = 60.0\n",
+                "observation.extrinsic.pan_deg",
+            ),
+            (
+                "[observation.extrinsic]\ntilt_deg = { min = -50.0, max = 0.0 }\n",
+                "observation.extrinsic.tilt_deg",
+            ),
+            (
+                "[observation.extrinsic]\nyaw = 3.0\n",
+                "observation.extrinsic.yaw",
+            ),
+        ] {
+            let err = parse_err(text);
+            assert_eq!(err.field(), Some(field), "{text}: {err}");
+        }
+        // A sweep sets one of its scalars.
+        let swept = spec
+            .with_value("observation.extrinsic.roll_deg", 2.0)
+            .unwrap();
+        assert_eq!(
+            swept.observation.unwrap().extrinsic.unwrap().roll_deg,
+            Some(Magnitude::Value(2.0))
+        );
     }
 }

@@ -342,6 +342,7 @@ impl ProbeSource for ReachWorld {
             ObsMode::Images => ObsPair::Images {
                 source: self.render(&z, Mask::SOURCE),
                 shifted: self.render(&z, mask),
+                points: Vec::new(),
             },
             ObsMode::Pixels => {
                 let px = [z[2] * self.pixels_per_unit, z[3] * self.pixels_per_unit];
@@ -350,6 +351,8 @@ impl ProbeSource for ReachWorld {
                 ObsPair::Pixels {
                     source: vec![px],
                     shifted: vec![[shifted[0], shifted[1]]],
+                    // The synthetic worlds perceive no camera.
+                    points: Vec::new(),
                 }
             }
         })

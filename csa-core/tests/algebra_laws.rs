@@ -40,6 +40,7 @@ fn generators() -> Generators {
             gain: vec![1.1, 0.9, 1.0],
             offset: vec![0.05, 0.0, -0.02],
         },
+        rigid: None,
     };
     let policy = PolicyRemap {
         a: DMatrix::from_row_slice(2, 2, &[1.3, 0.2, -0.1, 0.7]),

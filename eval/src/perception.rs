@@ -125,7 +125,7 @@ impl Perception for StatePerception {
         env: &ShiftedEnv,
         correction: &ObsCorrection,
     ) -> Result<TaskState, TaskError> {
-        Ok(env.perceive(correction.pixel_offset))
+        Ok(env.perceive(correction))
     }
 }
 
@@ -509,15 +509,31 @@ impl Views {
     fn ask(
         &mut self,
         env: &ShiftedEnv,
-        offset: [f64; 2],
+        correction: &ObsCorrection,
         cameras: &[usize],
         localize: impl Fn(&Frame, &Camera) -> vision::Result<(([f64; 3], f64), usize)>,
     ) -> Result<Asked, TaskError> {
         let mut asked: Option<Asked> = None;
+        // A moved camera is the perception camera; what it localizes is corrected for the
+        // motion the correction estimated (the other cameras did not move).
+        let perception_camera = env.env().sim().model().camera_id(PERCEPTION_CAMERA).ok();
         for &c in cameras {
-            let (frame, camera) = self.view(c, env, offset)?;
+            let moved = Some(self.sensors[c].camera()) == perception_camera;
+            let (frame, camera) = self.view(c, env, correction.pixel_offset)?;
             let localizing = csa_core::profile::span("localization");
-            let found = localize(frame, &camera);
+            let found = localize(frame, &camera).map(|((centre, yaw), occluded)| {
+                if moved {
+                    (
+                        (
+                            correction.correct_point(centre),
+                            correction.correct_yaw(yaw),
+                        ),
+                        occluded,
+                    )
+                } else {
+                    ((centre, yaw), occluded)
+                }
+            });
             drop(localizing);
             let a = asked.get_or_insert(Asked {
                 whole: None,
@@ -575,7 +591,6 @@ impl Perception for VisionPerception {
         env: &ShiftedEnv,
         correction: &ObsCorrection,
     ) -> Result<TaskState, TaskError> {
-        let offset = correction.pixel_offset;
         self.views.next_step();
         let mut state = env.true_state();
         let tcp = (state.tcp_pos, state.tcp_yaw);
@@ -591,12 +606,12 @@ impl Perception for VisionPerception {
             let Some(index) = state.objects.iter().position(|o| o.name == object.name) else {
                 continue;
             };
-            let asked = self
-                .views
-                .ask(env, offset, &self.object_cameras, |frame, camera| {
-                    localize_box(frame, camera, &object.geoms, object.half_size, object.name)
-                        .map(|e| ((e.centre, e.yaw), e.occluded_pixels))
-                })?;
+            let asked =
+                self.views
+                    .ask(env, correction, &self.object_cameras, |frame, camera| {
+                        localize_box(frame, camera, &object.geoms, object.half_size, object.name)
+                            .map(|e| ((e.centre, e.yaw), e.occluded_pixels))
+                    })?;
             let half_size = object.half_size;
             self.failed[k] = asked.failure.clone();
             let held = match self.grasp {
@@ -655,7 +670,7 @@ impl Perception for VisionPerception {
                 seen.touching = holds;
             }
         }
-        self.perceive_goal(env, offset, &mut state)?;
+        self.perceive_goal(env, correction, &mut state)?;
         Ok(state)
     }
 
@@ -670,7 +685,7 @@ impl VisionPerception {
     fn perceive_goal(
         &mut self,
         env: &ShiftedEnv,
-        offset: [f64; 2],
+        correction: &ObsCorrection,
         state: &mut TaskState,
     ) -> Result<(), TaskError> {
         let Some(goal) = &self.goal else {
@@ -680,7 +695,7 @@ impl VisionPerception {
         let truth = state.goal;
         let asked = self
             .views
-            .ask(env, offset, &self.goal_cameras, |frame, camera| {
+            .ask(env, correction, &self.goal_cameras, |frame, camera| {
                 localize_sphere(frame, camera, &goal.geoms, radius, "goal")
                     .map(|e| ((e.centre, 0.0), e.occluded_pixels))
             })?;

@@ -438,7 +438,7 @@ impl Recorder<'_> {
         let mut view =
             image::imageops::resize(&sensor, VIEW, VIEW, image::imageops::FilterType::Nearest);
         let truth = env.true_state();
-        let camera = env.camera();
+        let camera = env.sensor();
         let mut errors = Vec::new();
         for (s, t) in seen.objects.iter().zip(&truth.objects) {
             // Where the controller's image shows the true centre: its projection moved by the

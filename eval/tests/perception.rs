@@ -234,6 +234,7 @@ fn every_sensor_camera_sees_the_same_shift() {
     spec.observation = Some(csa_core::spec::ResolvedObservation {
         pixel: [6.0, -4.0],
         appearance: None,
+        extrinsic: None,
     });
     let wristcam = EnvOptions {
         robot: Some(tasks::RobotVariant::PandaWristcam),

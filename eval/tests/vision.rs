@@ -100,6 +100,7 @@ fn a_shifted_then_corrected_frame_localizes_like_the_source() {
     spec.observation = Some(csa_core::spec::ResolvedObservation {
         pixel: [6.0, -4.0],
         appearance: None,
+        extrinsic: None,
     });
     let options = EnvOptions {
         control_mode: ControlMode::PdEeDeltaPose,
@@ -190,4 +191,65 @@ fn a_scene_without_the_sensor_camera_is_an_error_that_names_it() {
     );
     let err = SensorCamera::new(model, false).unwrap_err();
     assert!(err.to_string().contains(PERCEPTION_CAMERA), "{err}");
+}
+
+/// A moved camera renders from where it is: a cube localized in its frame through the camera
+/// where perception believes it is lands where the state kinds' projected-centre model puts it
+/// (the rigid motion of its true centre), and undoing the motion fitted on the probe points
+/// brings it back. Measured over these 4 starts (`cargo test -p eval --test vision
+/// moved_camera -- --nocapture`, 8 cubes): uncorrected a cube is up to 59.7 mm off, the
+/// localized centre is within 1.6 mm of the model (the box fit on the faces the turned camera
+/// sees), and so is the corrected one of the truth; the bounds are three times that, for starts
+/// these do not visit.
+#[test]
+fn a_moved_camera_renders_from_where_it_is_and_its_motion_is_undone() {
+    let mut spec = source_spec();
+    spec.observation = Some(csa_core::spec::ResolvedObservation {
+        pixel: [0.0, 0.0],
+        appearance: None,
+        extrinsic: Some(csa_core::spec::ResolvedExtrinsic {
+            translation: [0.03, 0.03, 0.0],
+            rotation_deg: [3.0, 3.0, 8.0],
+        }),
+    });
+    let options = EnvOptions {
+        control_mode: ControlMode::PdEeDeltaPose,
+        ..EnvOptions::default()
+    };
+    let mut deployed = ShiftedEnv::make("StackCube-v1", options, &spec).unwrap();
+    let model = deployed.env().sim().data().model().clone();
+    let mut sensor = SensorCamera::new(model.clone(), false).unwrap();
+    let camera_id = model.camera_id(PERCEPTION_CAMERA).unwrap();
+    let mut points = Vec::new();
+    let mut localized = Vec::new();
+    for episode in 0..4 {
+        let state = deployed.reset(episode).unwrap();
+        let objects = VisionPerception::task_objects(&deployed).unwrap();
+        let frame = sensor.capture(&deployed).unwrap().clone();
+        let camera = Camera::of(deployed.env().sim().data(), camera_id, N, N);
+        let seen = deployed.view_points(&state);
+        for (o, p) in objects.iter().zip(&seen) {
+            let e = localize_box(&frame, &camera, &o.geoms, o.half_size, o.name).unwrap();
+            localized.push((e.centre, *p));
+        }
+        points.extend(seen);
+    }
+    let motion_only = csa_core::ident::view::ViewParams {
+        translation: false,
+        rigid: true,
+    };
+    let (_, motion) = csa_core::ident::view::fit_view(&points, motion_only).unwrap();
+    let correction = csa_core::ObsCorrection {
+        motion: Some(motion),
+        ..csa_core::ObsCorrection::identity()
+    };
+    let (mut model_gap, mut corrected_gap, mut moved_by) = (0.0f64, 0.0f64, 0.0f64);
+    for (centre, p) in &localized {
+        model_gap = model_gap.max(distance(*centre, p.perceived));
+        corrected_gap = corrected_gap.max(distance(correction.correct_point(*centre), p.truth));
+        moved_by = moved_by.max(distance(*centre, p.truth));
+    }
+    assert!(moved_by > 0.02, "uncorrected, a cube is {moved_by} m off");
+    assert!(model_gap < 0.005, "localized vs the model: {model_gap} m");
+    assert!(corrected_gap < 0.005, "corrected: {corrected_gap} m");
 }

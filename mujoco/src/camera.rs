@@ -35,6 +35,17 @@ impl CameraProjection {
         }
     }
 
+    /// The same camera moved by `translation` (world frame) and turned by `local` (row-major,
+    /// in the camera's own frame: the moved axes are `axes · local`).
+    pub fn moved(&self, translation: [f64; 3], local: [[f64; 3]; 3]) -> CameraProjection {
+        let turn = Matrix3::from_fn(|i, j| local[i][j]);
+        CameraProjection {
+            pos: self.pos + Vector3::from(translation),
+            axes: self.axes * turn,
+            ..self.clone()
+        }
+    }
+
     /// Pixel (column, row from the top) and depth along the optical axis of a world point.
     pub fn project(&self, world: [f64; 3]) -> ([f64; 2], f64) {
         let local = self.axes.transpose() * (Vector3::from(world) - self.pos);

@@ -12,7 +12,7 @@ use mujoco_sys as sys;
 
 use crate::ids::{CameraId, GeomId};
 use crate::runtime::{check, ensure_init};
-use crate::{Data, MjError, Model, Result};
+use crate::{CameraProjection, Data, MjError, Model, Result};
 
 const EGL_ERROR_LEN: usize = 512;
 /// Room in the scene beyond the model's own geoms, for decor geoms MuJoCo may add.
@@ -273,6 +273,20 @@ impl Renderer {
         options: &RenderOptions,
         frame: &mut Frame,
     ) -> Result<()> {
+        self.render_from(data, camera, None, options, frame)
+    }
+
+    /// [`Renderer::render`] from `pose` instead of where `camera` is in `data` (its
+    /// intrinsics and clip planes stay the camera's): a sensor camera moved and turned, while
+    /// the scene and the data are left as they are.
+    pub fn render_from(
+        &mut self,
+        data: &Data,
+        camera: CameraId,
+        pose: Option<&CameraProjection>,
+        options: &RenderOptions,
+        frame: &mut Frame,
+    ) -> Result<()> {
         let model = data.model();
         // The scene was allocated for the renderer's model; MuJoCo fills it from the data's
         // model, so every size it indexes by must agree (an edited copy qualifies).
@@ -338,6 +352,16 @@ impl Renderer {
             )
         };
         check("mjv_updateScene", rc)?;
+        if let Some(pose) = pose {
+            // The OpenGL camera looks along the MuJoCo camera's −z with its y up.
+            for gl in &mut self.scene.camera {
+                for k in 0..3 {
+                    gl.pos[k] = pose.pos[k] as f32;
+                    gl.forward[k] = -pose.axes[(k, 2)] as f32;
+                    gl.up[k] = pose.axes[(k, 1)] as f32;
+                }
+            }
+        }
         let viewport = sys::mjrRect {
             left: 0,
             bottom: 0,

@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use csa_core::arms::EpisodeState;
 use csa_core::probe::DynamicsChart;
-use csa_core::{Correction, Mask, ResolvedSpec, ShiftSpec};
+use csa_core::{Correction, Mask, ObsCorrection, ResolvedSpec, ShiftSpec};
 use eval::deploy::{CommandSpace, unflatten};
 use mujoco::{Frame, Model, RenderOptions, Renderer};
 use numpy::{PyArray1, PyArrayMethods};
@@ -117,14 +117,14 @@ impl NativeEnv {
     /// and uncorrected (exactly the Rust env's), else the projected-pixel perception with
     /// the correction's offset, led through a correction's delay.
     fn perceive(&mut self) {
-        let offset = self
+        let correction = self
             .deployed
             .as_ref()
-            .map_or([0.0; 2], |d| d.correction.obs.pixel_offset);
-        let state = if self.spec.observation.is_none() && offset == [0.0; 2] {
+            .map_or_else(ObsCorrection::identity, |d| d.correction.obs.clone());
+        let state = if self.spec.observation.is_none() && correction == ObsCorrection::identity() {
             self.env.true_state()
         } else {
-            self.env.perceive(offset)
+            self.env.perceive(&correction)
         };
         self.seen = match &mut self.deployed {
             Some(d) => {

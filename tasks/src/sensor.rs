@@ -140,11 +140,19 @@ impl SensorCamera {
         })
     }
 
-    /// What the deployment's camera delivers now: its render under its observation shift.
+    /// What the deployment's camera delivers now: its render under its observation shift,
+    /// from where the camera is (the perception camera moved by an extrinsic shift).
     pub fn capture(&mut self, env: &ShiftedEnv) -> Result<&Frame, TaskError> {
-        self.renderer.render(
+        let moved = env
+            .spec()
+            .observation
+            .as_ref()
+            .is_some_and(|o| o.extrinsic.is_some())
+            && env.env().sim().model().camera_id(PERCEPTION_CAMERA).ok() == Some(self.camera);
+        self.renderer.render_from(
             env.env().sim().data(),
             self.camera,
+            moved.then(|| env.sensor()),
             &self.options,
             &mut self.raw,
         )?;

@@ -9,7 +9,8 @@
 use std::collections::VecDeque;
 use std::sync::Arc;
 
-use csa_core::ResolvedSpec;
+use csa_core::ident::view::ViewPoint;
+use csa_core::{ObsCorrection, ResolvedSpec};
 use mujoco::{CameraProjection, Model, Snapshot};
 
 use crate::TaskError;
@@ -21,13 +22,20 @@ use crate::state::{StepOutcome, TaskState};
 pub const PERCEPTION_CAMERA: &str = "base_camera";
 /// The image size of that camera (ManiSkill's 128 × 128).
 pub const PERCEPTION_SIZE: usize = 128;
+/// Height of the table's top, the `table_top` plane of every scene (`assets/table_scene.xml`):
+/// a camera moved to or below it would be inside the table.
+pub const TABLE_TOP_Z: f64 = 0.0;
 
 /// One deployment of a task under a resolved ShiftSpec.
 #[derive(Debug)]
 pub struct ShiftedEnv {
     env: Env,
     spec: ResolvedSpec,
+    /// The perception camera where perception believes it is (the scene's).
     camera: CameraProjection,
+    /// Where it really is: `camera` moved by the observation's extrinsic shift, else
+    /// `camera` itself.
+    sensor: CameraProjection,
     /// Remapped commands still in flight (delay), the next to execute first: part of the
     /// deployment's state, captured and restored with the simulation
     /// ([`ShiftedEnv::capture`]). An episode starts with zero actions in it.
@@ -115,10 +123,15 @@ impl ShiftedEnv {
             PERCEPTION_SIZE,
             PERCEPTION_SIZE,
         );
+        let sensor = match spec.observation.as_ref().and_then(|o| o.extrinsic) {
+            Some(e) => camera.moved(e.translation, e.local_rotation()),
+            None => camera.clone(),
+        };
         let mut shifted = ShiftedEnv {
             env,
             spec: spec.clone(),
             camera,
+            sensor,
             queue: VecDeque::new(),
         };
         shifted.clear_queue();
@@ -137,8 +150,15 @@ impl ShiftedEnv {
         &self.spec
     }
 
+    /// The perception camera where perception believes it is.
     pub fn camera(&self) -> &CameraProjection {
         &self.camera
+    }
+
+    /// The perception camera where it is: moved by an extrinsic shift, else
+    /// [`ShiftedEnv::camera`].
+    pub fn sensor(&self) -> &CameraProjection {
+        &self.sensor
     }
 
     /// The deployment's action delay in control steps.
@@ -211,39 +231,68 @@ impl ShiftedEnv {
         self.env.state()
     }
 
-    /// Pixel of each object's true centre in the perception camera, after the deployment's
-    /// observation shift (the content moves by `(dx, dy)`).
+    /// Pixel of each object's true centre in the perception camera where it is, after the
+    /// deployment's observation shift (the content moves by `(dx, dy)`).
     pub fn object_pixels(&self, state: &TaskState) -> Vec<[f64; 2]> {
-        let shift = self.spec.observation.as_ref().map_or([0.0; 2], |o| o.pixel);
+        let shift = self.pixel_shift();
         state
             .objects
             .iter()
             .map(|o| {
-                let (px, _) = self.camera.project(o.pos);
+                let (px, _) = self.sensor.project(o.pos);
                 [px[0] + shift[0], px[1] + shift[1]]
             })
             .collect()
     }
 
+    fn pixel_shift(&self) -> [f64; 2] {
+        self.spec.observation.as_ref().map_or([0.0; 2], |o| o.pixel)
+    }
+
     /// The state the controller perceives (DESIGN §3, state protocols): each object's true
-    /// centre is projected into the perception camera, moved by the observation shift and by
-    /// `pixel_correction`, and back-projected at its true depth. Proprioception is unshifted.
-    pub fn perceive(&self, pixel_correction: [f64; 2]) -> TaskState {
-        self.perceive_state(self.env.state(), pixel_correction)
+    /// centre is projected into the perception camera where it is, moved by the observation
+    /// shift and by the correction's pixel offset, back-projected at the depth measured
+    /// there through the camera where perception believes it is, and then corrected for
+    /// the camera's motion ([`ObsCorrection::correct_point`]). Proprioception is unshifted.
+    pub fn perceive(&self, correction: &ObsCorrection) -> TaskState {
+        self.perceive_state(self.env.state(), correction)
     }
 
     /// [`ShiftedEnv::perceive`] of a given true state (one recorded elsewhere, say).
-    pub fn perceive_state(&self, mut state: TaskState, pixel_correction: [f64; 2]) -> TaskState {
-        let shift = self.spec.observation.as_ref().map_or([0.0; 2], |o| o.pixel);
+    pub fn perceive_state(&self, mut state: TaskState, correction: &ObsCorrection) -> TaskState {
+        let shift = self.pixel_shift();
+        let offset = correction.pixel_offset;
         for object in &mut state.objects {
-            let (px, depth) = self.camera.project(object.pos);
-            let moved = [
-                px[0] + shift[0] + pixel_correction[0],
-                px[1] + shift[1] + pixel_correction[1],
-            ];
-            object.pos = self.camera.back_project(moved, depth);
+            let (px, depth) = self.sensor.project(object.pos);
+            let moved = [px[0] + shift[0] + offset[0], px[1] + shift[1] + offset[1]];
+            object.pos = correction.correct_point(self.camera.back_project(moved, depth));
         }
         state
+    }
+
+    /// Each object of `state` as an observation probe sees it ([`ViewPoint`]): its true
+    /// centre, where this deployment perceives it uncorrected, and that point's derivative
+    /// in the pixel (the back-projection is linear in the pixel at a held depth, so a unit
+    /// step is exact).
+    pub fn view_points(&self, state: &TaskState) -> Vec<ViewPoint> {
+        let shift = self.pixel_shift();
+        state
+            .objects
+            .iter()
+            .map(|o| {
+                let (px, depth) = self.sensor.project(o.pos);
+                let at = |du: f64, dv: f64| {
+                    self.camera
+                        .back_project([px[0] + shift[0] + du, px[1] + shift[1] + dv], depth)
+                };
+                let (q, qu, qv) = (at(0.0, 0.0), at(1.0, 0.0), at(0.0, 1.0));
+                ViewPoint {
+                    truth: o.pos,
+                    perceived: q,
+                    pixel_jacobian: std::array::from_fn(|k| [qu[k] - q[k], qv[k] - q[k]]),
+                }
+            })
+            .collect()
     }
 
     /// The command the actuators execute for controller command `command` this step: the

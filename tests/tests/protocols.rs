@@ -173,8 +173,12 @@ fn every_protocol_passes_the_shared_pipeline_checks() {
             sensing
                 .as_ref()
                 .map(|s| (s.goal_cameras.is_empty(), s.grasp == GraspSense::Geometry)),
-            // Whether it names its own factors (families), which changes every fit's loop.
+            // Whether it names its own factors (families), which changes every fit's loop, and
+            // whether a state kind's observation block holds a camera motion (the view class's
+            // fits; a rendered kind's camera adds rendering from the moved pose and undoing the
+            // motion on what it localizes, which `eval/tests/vision.rs` checks on real frames).
             p.factors().is_paper(),
+            p.settings().residual().identify.camera_motion && sensing.is_none(),
             // For a BC kind, the policy's input (phase scaffold or not) and layers.
             p.settings_as::<BcConfig>()
                 .map(|c| (c.policy.phase_scaffold, c.policy.architecture.layer_norm)),

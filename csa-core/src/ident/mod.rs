@@ -10,3 +10,4 @@ pub mod delay;
 pub mod dynamics;
 pub mod pixel;
 pub mod policy;
+pub mod view;

@@ -57,7 +57,10 @@ impl ClosedLoopPlant for TaskPlant<'_> {
         let state = self.perception.perceive(self.env, correction)?;
         if self.record.is_some() {
             // The deployment's own observation, whatever perception the loop uses.
-            self.raw = Some(self.env.perceive_state(self.env.env().state(), [0.0, 0.0]));
+            self.raw = Some(
+                self.env
+                    .perceive_state(self.env.env().state(), &ObsCorrection::identity()),
+            );
         }
         Ok((self.space.flatten(&state), state))
     }

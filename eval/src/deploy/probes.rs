@@ -251,8 +251,14 @@ impl TaskProbes {
     /// The source's and the deployment `mask`'s RGB at the state both were restored to.
     fn render_pair(&mut self, camera: &mut SensorCamera, mask: Mask) -> Result<ObsPair, TaskError> {
         let source = rgb_image(camera.capture(&self.source)?);
-        let shifted = rgb_image(camera.capture(self.deployment(mask)?)?);
-        Ok(ObsPair::Images { source, shifted })
+        let deployed = self.deployment(mask)?;
+        let shifted = rgb_image(camera.capture(deployed)?);
+        let points = deployed.view_points(&deployed.true_state());
+        Ok(ObsPair::Images {
+            source,
+            shifted,
+            points,
+        })
     }
 }
 
@@ -320,8 +326,14 @@ impl ProbeSource for TaskProbes {
         }
         let source = self.source.object_pixels(&self.source.true_state());
         let deployed = self.deployment(mask)?;
-        let shifted = deployed.object_pixels(&deployed.true_state());
-        Ok(ObsPair::Pixels { source, shifted })
+        let truth = deployed.true_state();
+        let shifted = deployed.object_pixels(&truth);
+        let points = deployed.view_points(&truth);
+        Ok(ObsPair::Pixels {
+            source,
+            shifted,
+            points,
+        })
     }
 
     fn execute_sequence(

@@ -36,7 +36,7 @@ pub fn open_loop_commands(
     let space = CommandSpace::of(env.env().control_mode(), correction.coords);
     let mut controller = |seen: &TaskState, led: &[f64]| act_led(solver.as_mut(), space, seen, led);
     let mut perceive = |t: usize, obs: &ObsCorrection| -> Result<(Vec<f64>, TaskState), CsaError> {
-        let seen = env.perceive_state(recorded[t].clone(), obs.pixel_offset);
+        let seen = env.perceive_state(recorded[t].clone(), obs);
         Ok((space.flatten(&seen), seen))
     };
     csa_core::ordered::open_loop_commands(

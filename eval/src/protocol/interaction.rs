@@ -2,10 +2,12 @@
 //! classes cannot invert exactly, with the richer class the family needs fitted on its
 //! single like any other operator. Probes, fits, arms and decision are the residual kind's
 //! (`pipeline::Fitted`); the policy block is fitted in the actuator class
-//! (`identify.actuator_knots`, [`csa_core::ident::actuator::AxisCurves`]), and each mix
-//! also scores `compose_linear`: the same composition with the policy block left in the
-//! paper's linear class, so a reader sees what the class costs in a mix. `compose_linear`
-//! is compositional, so it is no baseline of the decision.
+//! (`identify.actuator_knots`, [`csa_core::ident::actuator::AxisCurves`]), with
+//! `identify.camera_motion` the observation block in the view class
+//! ([`csa_core::ident::view`]), and each mix also scores `compose_linear`: the same
+//! composition with both blocks left in the paper's classes (the linear remap, the pixel
+//! translation), so a reader sees what the classes cost in a mix. `compose_linear` is
+//! compositional, so it is no baseline of the decision.
 
 use std::sync::Arc;
 

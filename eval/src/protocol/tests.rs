@@ -125,6 +125,44 @@ fn a_pixel_shift_that_moves_an_object_off_the_image_is_refused_naming_the_object
     }
 }
 
+/// A camera shift that puts the camera inside the table, or points it away so that an
+/// object leaves the sensor image, is refused by name, in a state kind and in a kind that
+/// renders.
+#[test]
+fn a_camera_inside_the_table_or_turned_away_is_refused_by_name() {
+    let path = shipped("stack-camera.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert!(Protocol::from_toml(&text, &path).is_ok());
+    let vision = shipped("stack-vision.toml");
+    let rendered = std::fs::read_to_string(&vision).unwrap().replace(
+        "[shift.observation.pixel]",
+        "[shift.observation.extrinsic]\nx = 0.03\npan_deg = 3.0\n\n[shift.observation.pixel]",
+    );
+    assert!(Protocol::from_toml(&rendered, &vision).is_ok());
+    for (path, text) in [(&path, &text), (&vision, &rendered)] {
+        for (from, to, field, says) in [
+            // The base camera is 0.6 m above the table top.
+            (
+                "x = 0.03\n",
+                "x = 0.03\nz = -0.7\n",
+                "shift.observation.extrinsic.z",
+                "table",
+            ),
+            (
+                "pan_deg = 3.0",
+                "pan_deg = 45.0",
+                "shift.observation.extrinsic",
+                "sensor image",
+            ),
+        ] {
+            assert!(text.contains(from), "{from}");
+            let bad = text.replacen(from, to, 1);
+            let err = crate::error_chain(&Protocol::from_toml(&bad, path).unwrap_err());
+            assert!(err.contains(field) && err.contains(says), "{to}: {err}");
+        }
+    }
+}
+
 /// Every committed summary is recomputed, to the byte, from its seed files alone; and a
 /// run whose seeds keep their episodes reports the episode-level intervals, the paired
 /// differences and both decisions.
