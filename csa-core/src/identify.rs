@@ -216,8 +216,14 @@ fn observe_both(
             )?;
             ObsParams {
                 translation,
+                // The camera family's single keeps no appearance: images from a moved camera
+                // differ in content, not in light.
+                appearance: if class == ViewClass::Motion {
+                    Appearance::identity(paper.appearance.channels())
+                } else {
+                    paper.appearance.clone()
+                },
                 rigid: Some(rigid),
-                ..paper.clone()
             }
         }
     };
@@ -620,7 +626,7 @@ pub fn identify_singles<P: ProbeSource>(
     config: &IdentifyConfig,
     rng: &mut dyn RngCore,
 ) -> Result<SingleFits> {
-    let obs = identify_observation(probe, TrainMask::single(Factor::Obs), config)?;
+    let obs = observe_single_obs(probe, config)?;
     let (policy, _) = identify_policy(probe, TrainMask::single(Factor::Policy), config, rng)?;
     let dynamics = identify_dynamics(probe, TrainMask::single(Factor::Dynamics), config, rng)?;
     single_fits(probe, config, obs, policy, dynamics)
@@ -636,17 +642,30 @@ pub fn identify_singles_per_stream<P: ProbeSource>(
     policy_rng: &mut dyn RngCore,
     dynamics: impl FnOnce(&mut P) -> Result<DynamicsFit>,
 ) -> Result<SingleFits> {
-    let obs = identify_observation(probe, TrainMask::single(Factor::Obs), config)?;
+    let obs = observe_single_obs(probe, config)?;
     let (policy, _) =
         identify_policy(probe, TrainMask::single(Factor::Policy), config, policy_rng)?;
     let dynamics = dynamics(probe)?;
     single_fits(probe, config, obs, policy, dynamics)
 }
 
+/// The observation module's single in its class, and the paper's on the same probes.
+fn observe_single_obs<P: ProbeSource>(
+    probe: &mut P,
+    config: &IdentifyConfig,
+) -> Result<(ObsParams, ObsParams)> {
+    observe_both(
+        &mut Deployment::new(probe, Factor::Obs.mask()),
+        config,
+        config.n_obs_probes,
+        ViewClass::Whole,
+    )
+}
+
 fn single_fits<P: ProbeSource>(
     probe: &P,
     config: &IdentifyConfig,
-    obs: ObsParams,
+    (fit, paper): (ObsParams, ObsParams),
     policy: InterfaceFit,
     dynamics: DynamicsFit,
 ) -> Result<SingleFits> {
@@ -654,13 +673,7 @@ fn single_fits<P: ProbeSource>(
         probe,
         config,
         vec![
-            (
-                Factor::Obs,
-                SingleFit::Obs {
-                    paper: obs.clone(),
-                    fit: obs,
-                },
-            ),
+            (Factor::Obs, SingleFit::Obs { fit, paper }),
             (
                 Factor::Policy,
                 SingleFit::Policy {

@@ -92,7 +92,8 @@ const ITERATIONS: usize = 30;
 
 /// `(s, T)` with `q_i ≈ T(p_i) + J_i s` over the points, least squares, using the parameters
 /// `which` allows (the others stay at zero and the identity). Needs three points for a
-/// motion, one for a translation alone.
+/// motion, one for a translation alone, and points that determine every parameter allowed
+/// (refused by name otherwise).
 pub fn fit_view(points: &[ViewPoint], which: ViewParams) -> Result<([f64; 2], Rigid)> {
     let needed = if which.rigid { 3 } else { 1 };
     if points.len() < needed {
@@ -114,7 +115,7 @@ pub fn fit_view(points: &[ViewPoint], which: ViewParams) -> Result<([f64; 2], Ri
     if n == 0 {
         return Ok((s, Rigid::IDENTITY));
     }
-    for _ in 0..ITERATIONS {
+    for iteration in 0..ITERATIONS {
         let mut jac = DMatrix::<f64>::zeros(3 * points.len(), n);
         let mut res = DVector::<f64>::zeros(3 * points.len());
         for (i, p) in points.iter().enumerate() {
@@ -142,9 +143,21 @@ pub fn fit_view(points: &[ViewPoint], which: ViewParams) -> Result<([f64; 2], Ri
                 }
             }
         }
-        let step = jac
-            .clone()
-            .svd(true, true)
+        let svd = jac.svd(true, true);
+        // Points that do not fix every parameter (all on one line, or with a translation and
+        // a pixel shift all at one depth) would give the minimum-norm answer silently.
+        let largest = svd.singular_values.max();
+        if iteration == 0 && svd.rank(1e-9 * largest.max(f64::MIN_POSITIVE)) < n {
+            return Err(CsaError::SingularSystem {
+                what: format!(
+                    "view fit: the {} probe points do not determine the camera's motion (they \
+                     lie on a line, or at one depth with a pixel shift besides); spread them \
+                     with more observation probes (identify.n_obs_probes, n_fewshot_obs)",
+                    points.len()
+                ),
+            });
+        }
+        let step = svd
             .solve(&(-&res), 1e-12)
             .map_err(|_| CsaError::SingularSystem {
                 what: "view fit".into(),
@@ -237,5 +250,18 @@ mod tests {
         // Inverting undoes applying.
         let back = t.invert(t.apply(p));
         assert!((0..3).all(|k| (back[k] - p[k]).abs() < 1e-12));
+        // Points on one line leave the turn about that line free: refused, not guessed.
+        let line: Vec<ViewPoint> = (0..5)
+            .map(|i| {
+                let truth = [0.1 * i as f64, 0.0, 0.0];
+                ViewPoint {
+                    truth,
+                    perceived: truth_motion.apply(truth),
+                    pixel_jacobian: jac(0.6),
+                }
+            })
+            .collect();
+        let err = fit_view(&line, rigid_only).unwrap_err();
+        assert!(err.to_string().contains("n_obs_probes"), "{err}");
     }
 }

@@ -78,11 +78,12 @@ pub(super) fn off_image(
             v
         })
         .collect();
-    // The field a failure names: the pixel shift's axis when the camera does not move,
-    // else the camera's shift, whose fields act together.
-    let blame = |axis: Option<usize>| -> String {
-        match (obs.extrinsic.is_some(), axis) {
-            (false, Some(a)) => fields[a].0.clone(),
+    // The field a failure names: the pixel shift's axis when that shift alone, from the
+    // unmoved camera, already leaves the image; else the camera's shift, whose fields act
+    // together.
+    let blame = |axis: Option<usize>, pixel_alone_leaves: bool| -> String {
+        match axis {
+            Some(a) if pixel_alone_leaves || obs.extrinsic.is_none() => fields[a].0.clone(),
             _ => "shift.observation.extrinsic".to_owned(),
         }
     };
@@ -115,7 +116,7 @@ pub(super) fn off_image(
                 let (px, depth) = sensor.project(object.pos);
                 if depth <= 0.0 {
                     return Ok(Some((
-                        blame(None),
+                        blame(None, false),
                         format!(
                             "the camera moved and turned by {:?} has {} behind it at the start of episode \
                              {episode}: it points away from the workspace",
@@ -127,6 +128,8 @@ pub(super) fn off_image(
                 for axis in 0..2 {
                     let moved = px[axis] + v[axis];
                     if !(0.0..size).contains(&moved) {
+                        let unmoved = env.camera().project(object.pos).0[axis] + v[axis];
+                        let pixel_alone_leaves = !(0.0..size).contains(&unmoved);
                         let what = if v[2..].iter().all(|x| *x == 0.0) {
                             format!("a shift of {} px", v[axis])
                         } else {
@@ -138,7 +141,7 @@ pub(super) fn off_image(
                             )
                         };
                         return Ok(Some((
-                            blame(Some(axis)),
+                            blame(Some(axis), pixel_alone_leaves),
                             format!(
                                 "{what} moves {}'s projected centre to {moved:.1} px, out of the \
                                  {PERCEPTION_SIZE}x{PERCEPTION_SIZE} sensor image, at the start \

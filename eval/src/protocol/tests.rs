@@ -154,6 +154,13 @@ fn a_camera_inside_the_table_or_turned_away_is_refused_by_name() {
                 "shift.observation.extrinsic",
                 "sensor image",
             ),
+            // The pixel shift alone leaves the image from the unmoved camera: it is named.
+            (
+                "dx = 6.0",
+                "dx = 60.0",
+                "shift.observation.pixel.dx",
+                "projected centre",
+            ),
         ] {
             assert!(text.contains(from), "{from}");
             let bad = text.replacen(from, to, 1);
