@@ -183,7 +183,8 @@ pub struct ExtrinsicShift {
 }
 
 impl ExtrinsicShift {
-    fn fields(&self) -> [(&'static str, &Option<Magnitude>); 6] {
+    /// Each field's name and magnitude, in declaration (and drawing) order.
+    pub fn fields(&self) -> [(&'static str, &Option<Magnitude>); 6] {
         [
             ("x", &self.x),
             ("y", &self.y),

@@ -514,11 +514,10 @@ impl Views {
         localize: impl Fn(&Frame, &Camera) -> vision::Result<(([f64; 3], f64), usize)>,
     ) -> Result<Asked, TaskError> {
         let mut asked: Option<Asked> = None;
-        // A moved camera is the perception camera; what it localizes is corrected for the
-        // motion the correction estimated (the other cameras did not move).
-        let perception_camera = env.env().sim().model().camera_id(PERCEPTION_CAMERA).ok();
         for &c in cameras {
-            let moved = Some(self.sensors[c].camera()) == perception_camera;
+            // A moved camera is the perception camera; what it localizes is corrected for the
+            // motion the correction estimated (the other cameras did not move).
+            let moved = self.sensors[c].is_perception_camera();
             let (frame, camera) = self.view(c, env, correction.pixel_offset)?;
             let localizing = csa_core::profile::span("localization");
             let found = localize(frame, &camera).map(|((centre, yaw), occluded)| {

@@ -102,6 +102,8 @@ pub fn shift_frame(raw: &Frame, observation: Option<&ResolvedObservation>, out: 
 pub struct SensorCamera {
     renderer: Renderer,
     camera: CameraId,
+    /// Whether `camera` is the perception camera, the one an extrinsic shift moves.
+    perception: bool,
     options: RenderOptions,
     raw: Frame,
     shifted: Frame,
@@ -125,6 +127,7 @@ impl SensorCamera {
         show_markers: bool,
     ) -> Result<SensorCamera, TaskError> {
         let camera = scene.camera_id(camera)?;
+        let perception = scene.camera_id(PERCEPTION_CAMERA).ok() == Some(camera);
         let renderer = Renderer::sensor(scene, PERCEPTION_SIZE, PERCEPTION_SIZE)?;
         let mut options = RenderOptions {
             rgb,
@@ -134,6 +137,7 @@ impl SensorCamera {
         Ok(SensorCamera {
             renderer,
             camera,
+            perception,
             options,
             raw: Frame::new(PERCEPTION_SIZE, PERCEPTION_SIZE),
             shifted: Frame::new(PERCEPTION_SIZE, PERCEPTION_SIZE),
@@ -143,12 +147,12 @@ impl SensorCamera {
     /// What the deployment's camera delivers now: its render under its observation shift,
     /// from where the camera is (the perception camera moved by an extrinsic shift).
     pub fn capture(&mut self, env: &ShiftedEnv) -> Result<&Frame, TaskError> {
-        let moved = env
-            .spec()
-            .observation
-            .as_ref()
-            .is_some_and(|o| o.extrinsic.is_some())
-            && env.env().sim().model().camera_id(PERCEPTION_CAMERA).ok() == Some(self.camera);
+        let moved = self.perception
+            && env
+                .spec()
+                .observation
+                .as_ref()
+                .is_some_and(|o| o.extrinsic.is_some());
         self.renderer.render_from(
             env.env().sim().data(),
             self.camera,
@@ -167,6 +171,12 @@ impl SensorCamera {
     /// The scene camera it renders.
     pub fn camera(&self) -> CameraId {
         self.camera
+    }
+
+    /// Whether it is the perception camera ([`PERCEPTION_CAMERA`]), which an extrinsic shift
+    /// moves.
+    pub fn is_perception_camera(&self) -> bool {
+        self.perception
     }
 
     /// The last render before the observation shift (what the source would have seen).

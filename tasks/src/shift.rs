@@ -260,14 +260,22 @@ impl ShiftedEnv {
 
     /// [`ShiftedEnv::perceive`] of a given true state (one recorded elsewhere, say).
     pub fn perceive_state(&self, mut state: TaskState, correction: &ObsCorrection) -> TaskState {
-        let shift = self.pixel_shift();
-        let offset = correction.pixel_offset;
         for object in &mut state.objects {
-            let (px, depth) = self.sensor.project(object.pos);
-            let moved = [px[0] + shift[0] + offset[0], px[1] + shift[1] + offset[1]];
-            object.pos = correction.correct_point(self.camera.back_project(moved, depth));
+            let seen = self.seen_at(object.pos, correction.pixel_offset);
+            object.pos = correction.correct_point(seen);
         }
         state
+    }
+
+    /// Where perception puts a point at `world` with `offset` added to its pixel: projected
+    /// into the camera where it is, moved by the observation shift and `offset`, and
+    /// back-projected at the depth measured there through the camera where perception
+    /// believes it is.
+    fn seen_at(&self, world: [f64; 3], offset: [f64; 2]) -> [f64; 3] {
+        let shift = self.pixel_shift();
+        let (px, depth) = self.sensor.project(world);
+        let moved = [px[0] + shift[0] + offset[0], px[1] + shift[1] + offset[1]];
+        self.camera.back_project(moved, depth)
     }
 
     /// Each object of `state` as an observation probe sees it ([`ViewPoint`]): its true
@@ -275,16 +283,11 @@ impl ShiftedEnv {
     /// in the pixel (the back-projection is linear in the pixel at a held depth, so a unit
     /// step is exact).
     pub fn view_points(&self, state: &TaskState) -> Vec<ViewPoint> {
-        let shift = self.pixel_shift();
         state
             .objects
             .iter()
             .map(|o| {
-                let (px, depth) = self.sensor.project(o.pos);
-                let at = |du: f64, dv: f64| {
-                    self.camera
-                        .back_project([px[0] + shift[0] + du, px[1] + shift[1] + dv], depth)
-                };
+                let at = |du: f64, dv: f64| self.seen_at(o.pos, [du, dv]);
                 let (q, qu, qv) = (at(0.0, 0.0), at(1.0, 0.0), at(0.0, 1.0));
                 ViewPoint {
                     truth: o.pos,

@@ -44,17 +44,15 @@ pub(super) fn off_image(
     let pixel = obs.pixel.clone().unwrap_or_default();
     let extrinsic = obs.extrinsic.clone().unwrap_or_default();
     // Every field's ends: the pixel shift's two, then the extrinsics' six.
-    let fields: Vec<(String, (f64, f64))> = [("pixel.dx", &pixel.dx), ("pixel.dy", &pixel.dy)]
+    let fields: Vec<(String, (f64, f64))> = [("dx", &pixel.dx), ("dy", &pixel.dy)]
         .into_iter()
-        .chain([
-            ("extrinsic.x", &extrinsic.x),
-            ("extrinsic.y", &extrinsic.y),
-            ("extrinsic.z", &extrinsic.z),
-            ("extrinsic.pan_deg", &extrinsic.pan_deg),
-            ("extrinsic.tilt_deg", &extrinsic.tilt_deg),
-            ("extrinsic.roll_deg", &extrinsic.roll_deg),
-        ])
-        .map(|(name, m)| (format!("shift.observation.{name}"), ends(m)))
+        .map(|(name, m)| (format!("shift.observation.pixel.{name}"), ends(m)))
+        .chain(
+            extrinsic
+                .fields()
+                .into_iter()
+                .map(|(name, m)| (format!("shift.observation.extrinsic.{name}"), ends(m))),
+        )
         .collect();
     let live: Vec<usize> = (0..fields.len())
         .filter(|&i| fields[i].1 != (0.0, 0.0))
