@@ -131,6 +131,9 @@ pub struct Layout {
     /// Whether the observation block holds a motion (six entries after the appearance).
     #[serde(default, skip_serializing_if = "is_false")]
     pub rigid: bool,
+    /// Whether the policy block holds a frame weight (one entry after the curves).
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub frame: bool,
     pub state_dim: usize,
     pub action_dim: usize,
 }
@@ -141,7 +144,10 @@ impl Layout {
     }
 
     fn policy_len(&self) -> usize {
-        self.arm_dim * self.arm_dim + self.arm_dim + self.arm_dim * self.actuator_knots
+        self.arm_dim * self.arm_dim
+            + self.arm_dim
+            + self.arm_dim * self.actuator_knots
+            + usize::from(self.frame)
     }
 
     fn dynamics_len(&self) -> usize {
@@ -185,6 +191,9 @@ pub struct Params {
     pub policy: PolicyRemap,
     /// The actuator curves after the remap, in the policy block (none in the linear class).
     pub actuator: AxisCurves,
+    /// The weight of the frame the policy block's output is read in, after the curves
+    /// ([`crate::ident::frame`]); `None` when the class has none (the paper's).
+    pub frame: Option<f64>,
     pub dynamics: DynamicsModel,
 }
 
@@ -201,20 +210,26 @@ impl Params {
             obs: ObsParams::source(channels),
             policy: PolicyRemap::identity(arm_dim),
             actuator: AxisCurves::identity(arm_dim, actuator_knots),
+            frame: None,
             dynamics: source_dynamics,
         }
     }
 
-    /// The inverse of the policy block: the curves' inverse, then the remap's.
+    /// The inverse of the policy block: the frame's inverse, then the curves', then the
+    /// remap's.
     pub fn policy_inverse(&self, condition_limit: f64) -> Result<PolicyInverse> {
-        self.policy
-            .inverse(condition_limit)
-            .map(|inverse| inverse.after_curves(&self.actuator))
+        self.policy.inverse(condition_limit).map(|inverse| {
+            inverse
+                .after_curves(&self.actuator)
+                .after_frame(self.frame, condition_limit)
+        })
     }
 
     /// Whether the policy block is the source interface.
     pub fn policy_is_identity(&self) -> bool {
-        self.policy == PolicyRemap::identity(self.policy.dim()) && self.actuator.is_identity()
+        self.policy == PolicyRemap::identity(self.policy.dim())
+            && self.actuator.is_identity()
+            && self.frame.is_none_or(|w| w == 0.0)
     }
 
     pub fn layout(&self) -> Layout {
@@ -223,6 +238,7 @@ impl Params {
             arm_dim: self.policy.dim(),
             actuator_knots: self.actuator.knots(),
             rigid: self.obs.rigid.is_some(),
+            frame: self.frame.is_some(),
             state_dim: self.dynamics.state_dim(),
             action_dim: self.dynamics.action_dim(),
         }
@@ -242,6 +258,7 @@ impl Params {
         }
         flat.extend(self.policy.b.iter());
         flat.extend(self.actuator.to_flat());
+        flat.extend(self.frame);
         for row in self.dynamics.matrix().row_iter() {
             flat.extend(row.iter());
         }
@@ -274,7 +291,9 @@ impl Params {
             a: DMatrix::from_row_slice(n, n, &p[..n * n]),
             b: DVector::from_column_slice(&p[n * n..n * n + n]),
         };
-        let actuator = AxisCurves::from_flat(n, layout.actuator_knots, &p[n * n + n..]);
+        let curves_end = p.len() - usize::from(layout.frame);
+        let actuator = AxisCurves::from_flat(n, layout.actuator_knots, &p[n * n + n..curves_end]);
+        let frame = layout.frame.then(|| p[curves_end]);
         let d = &flat[layout.block(Module::Dynamics)];
         let cols = layout.state_dim + layout.action_dim + 1;
         let dynamics = DynamicsModel::from_matrix(
@@ -286,6 +305,7 @@ impl Params {
             obs,
             policy,
             actuator,
+            frame,
             dynamics,
         })
     }
@@ -455,6 +475,7 @@ impl Generators {
                     Params {
                         policy: policy.remap,
                         actuator: policy.curves,
+                        frame: policy.frame,
                         ..source.clone()
                     },
                     None,

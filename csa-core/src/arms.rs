@@ -18,6 +18,7 @@ use crate::ident::actuator::AxisCurves;
 use crate::ident::appearance::Appearance;
 use crate::ident::delay::DelayEstimate;
 use crate::ident::dynamics::{ActionCorrector, DynamicsModel, RidgeMixChoice};
+use crate::ident::frame::Frame;
 use crate::ident::policy::PolicyInverse;
 use crate::ident::view::Rigid;
 use crate::image::Image;
@@ -282,7 +283,7 @@ impl Correction {
             // block saw.
             let seen = match self.order {
                 CommandOrder::DynThenPol => u.to_vec(),
-                CommandOrder::PolThenDyn => self.pol_invert(u),
+                CommandOrder::PolThenDyn => self.pol_invert(u, at, chart),
             };
             episode.in_flight.pop_front();
             episode.in_flight.push_back(seen);
@@ -290,9 +291,11 @@ impl Correction {
         corrected
     }
 
-    fn pol_invert(&self, a: &[f64]) -> Vec<f64> {
+    /// The policy inverse of `a`, sent at `z` (whose command frame a frame class undoes).
+    fn pol_invert(&self, a: &[f64], z: &[f64], chart: &dyn DynamicsChart) -> Vec<f64> {
         match &self.policy {
-            Some(inverse) => inverse.apply(a),
+            Some(inverse) if inverse.reads_frame() => inverse.apply(a, &chart.command_frame(z)),
+            Some(inverse) => inverse.apply(a, &Frame::identity()),
             None => a.to_vec(),
         }
     }
@@ -324,9 +327,9 @@ impl Correction {
         let (command, action_correction) = match order {
             CommandOrder::DynThenPol => {
                 let (a, delta) = dyn_correct(u);
-                (self.pol_invert(&a), delta)
+                (self.pol_invert(&a, z, chart), delta)
             }
-            CommandOrder::PolThenDyn => dyn_correct(&self.pol_invert(u)),
+            CommandOrder::PolThenDyn => dyn_correct(&self.pol_invert(u, z, chart)),
         };
         Corrected {
             pixel_offset: self.obs.pixel_offset,
@@ -483,9 +486,9 @@ pub struct Arm {
 #[derive(Debug, Clone, PartialEq)]
 pub struct SingleFits {
     pub generators: Generators,
-    /// Per actuator family fitted as curves alone (its remap the identity), the remap the
-    /// paper's linear class fits on the same probes: what [`compose_linear`] puts in place of
-    /// its curves. Empty for the paper's three factors, whose policy single's remap is the
+    /// Per actuator family fitted as curves alone and per frame family fitted as a weight
+    /// alone (its remap the identity), the remap the paper's linear class fits on the same
+    /// probes: what [`compose_linear`] puts in place of its curves or weight. Empty for the paper's three factors, whose policy single's remap is the
     /// linear class's already.
     pub linear_policy: Vec<(Factor, crate::ident::policy::PolicyRemap)>,
     /// Per observation factor fitted with the camera's motion (`identify.camera_motion`),
@@ -617,12 +620,14 @@ pub fn compose(fits: &SingleFits, mask: Mask) -> Result<Arm> {
 
 /// [`compose`] in the paper's classes: the policy block's actuator curves replaced by the
 /// identity (its remap is fitted first and alone, so it is the one the linear class fits on
-/// the same probes), and the observation block's camera motion by the pixel translation the
+/// the same probes), its frame weight by the root's frame, and the observation block's camera motion by the pixel translation the
 /// paper's class fits on the same probes. Without curves or a motion it is [`compose`].
 pub fn compose_linear(fits: &SingleFits, mask: Mask) -> Result<Arm> {
     let theta: Coords = mask.into();
     let mut params = fits.generators.phi(theta);
     params.actuator = AxisCurves::identity(params.actuator.entries(), params.actuator.knots());
+    // A frame family takes the linear class's remap (below) in place of its weight.
+    params.frame = params.frame.map(|_| 0.0);
     // An observation factor fitted with a camera motion takes the paper's translation.
     if params.obs.rigid.is_some() {
         params.obs.rigid = Some(Rigid::IDENTITY);
@@ -633,7 +638,8 @@ pub fn compose_linear(fits: &SingleFits, mask: Mask) -> Result<Arm> {
             params.obs.translation[1] += extra[1];
         }
     }
-    // An actuator family fitted as curves alone takes the linear class's remap instead.
+    // An actuator family fitted as curves alone, or a frame family as a weight, takes the
+    // linear class's remap instead.
     for (factor, linear) in &fits.linear_policy {
         if mask.contains(*factor) {
             params.policy.a += &linear.a - DMatrix::<f64>::identity(linear.dim(), linear.dim());

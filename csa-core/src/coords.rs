@@ -4,6 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::ident::frame::Frame;
+
 /// The coordinates a dynamics operator is fitted and solved in, which a probe source
 /// declares and a correction carries to its plant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash, Serialize, Deserialize)]
@@ -34,6 +36,14 @@ pub trait DynamicsChart {
     fn command_of(&self, z: &[f64], action: &[f64]) -> Vec<f64> {
         let _ = z;
         action.to_vec()
+    }
+    /// The frame a command sent at `z` would be read in if the deployment read it in its
+    /// tool's frame (the TCP's rotation relative to the root;
+    /// [`crate::ident::frame`]): what the frame class fits against and undoes. The root's
+    /// (the identity) for a plant without one.
+    fn command_frame(&self, z: &[f64]) -> Frame {
+        let _ = z;
+        Frame::identity()
     }
 }
 

@@ -148,7 +148,7 @@ pub fn measure_residuals(
         let commanded: Vec<Vec<f64>> = (0..config.sequence_len)
             .map(|_| deployed.probe_action(state, rng))
             .collect();
-        let executed = deployed.execute_sequence(state, &commanded)?;
+        let executed = deployed.execute_sequence(state, &commanded)?.commands;
         for (c, e) in commanded.iter().zip(&executed) {
             pol.push(distance(&c[..arm], &e[..arm]));
         }
@@ -165,7 +165,11 @@ pub fn measure_residuals(
         let pair = deployed.step_pair_commanded(state, &action, &action, 0)?;
         let predicted = source_dynamics.predict(&pair.z, &pair.action);
         raw.push(distance(&pair.z_next_shifted, &predicted));
-        let next = deployed.step_shifted(state, &cancel.apply(&action), 0)?;
+        let next = deployed.step_shifted(
+            state,
+            &cancel.apply(&action, &deployed.command_frame(state)),
+            0,
+        )?;
         cancelled.push(distance(&next, &predicted));
     }
     Ok(Residuals {

@@ -18,6 +18,7 @@ use crate::ident::actuator::AxisCurves;
 use crate::ident::appearance::Appearance;
 use crate::ident::delay::{CommandSequence, DelayEstimate, estimate_delay};
 use crate::ident::dynamics::{DynamicsModel, RidgeMixChoice, TransitionPair, select_ridge_mix};
+use crate::ident::frame::{self, Frame};
 use crate::ident::pixel::{PhaseCorrelation, estimate_point_translation, estimate_translation};
 use crate::ident::policy::{DEFAULT_CONDITION_LIMIT, InterfaceFit, PolicyRemap};
 use crate::ident::view::{Rigid, ViewParams, ViewPoint, fit_view};
@@ -70,6 +71,13 @@ pub struct IdentifyConfig {
     /// Fitted on the same observation probes, in singles, few-shot and oracle alike.
     #[serde(skip_serializing_if = "is_false")]
     pub camera_motion: bool,
+    /// The frame class of the policy operator: `false` is the paper's (commands read in one
+    /// frame); `true` adds a weight on the frame the interface's output is read in, the
+    /// TCP's at the state each command is sent in ([`crate::ident::frame`]), which a
+    /// deployment that reads commands in the TCP's frame (`policy.frame`) needs. Fitted on
+    /// the same command probes, in singles, few-shot and oracle alike.
+    #[serde(skip_serializing_if = "is_false")]
+    pub command_frame: bool,
 }
 
 fn is_zero(n: &usize) -> bool {
@@ -100,6 +108,7 @@ impl Default for IdentifyConfig {
             n_fewshot_sequences: 1,
             actuator_knots: 0,
             camera_motion: false,
+            command_frame: false,
         }
     }
 }
@@ -280,6 +289,10 @@ pub enum InterfaceClass {
     /// sent, the remap at the identity. Without knots (the paper's linear class) there are no
     /// curves, and the remap is the class's approximation of the family.
     Curves,
+    /// The frame family: the frame's weight alone, the remap and curves at the identity.
+    /// Without `command_frame` (the paper's class) the remap is the class's approximation of
+    /// it, the average turn over the probe states.
+    Frame,
 }
 
 impl InterfaceClass {
@@ -288,13 +301,19 @@ impl InterfaceClass {
         match factor {
             Factor::Remap => InterfaceClass::Remap,
             Factor::Deadzone | Factor::Saturation => InterfaceClass::Curves,
+            Factor::Frame => InterfaceClass::Frame,
             _ => InterfaceClass::Whole,
         }
     }
 }
 
-/// Commands and the arm commands executed when each took effect.
-type CommandPairs = (Vec<Vec<f64>>, Vec<Vec<f64>>);
+/// Commands, the arm commands executed when each took effect, and the command frame of the
+/// state each was sent in.
+struct CommandPairs {
+    commanded: Vec<Vec<f64>>,
+    executed: Vec<Vec<f64>>,
+    frames: Vec<Frame>,
+}
 
 /// Open-loop command sequences from spread probe states: each command paired with the arm
 /// command executed when it took effect (aligned by the delay they measure), and the delay.
@@ -306,6 +325,7 @@ fn command_pairs(
     let _span = span("command-sequence probes and remap fit");
     let states = probe_states(probe.n_states(), config.n_command_sequences)?;
     let mut sequences = Vec::with_capacity(states.len());
+    let mut sent_in = Vec::with_capacity(states.len());
     for &s in &states {
         let commanded: Vec<Vec<f64>> = (0..config.sequence_len)
             .map(|_| probe.command_probe(s, rng))
@@ -313,19 +333,26 @@ fn command_pairs(
         let executed = probe.execute_sequence(s, &commanded)?;
         sequences.push(CommandSequence {
             commanded,
-            executed,
+            executed: executed.commands,
         });
+        sent_in.push(executed.frames);
     }
     let dim = probe.arm_dim();
     let delay = estimate_delay(&sequences, dim, config.max_delay)?;
-    let (mut commanded, mut executed) = (Vec::new(), Vec::new());
-    for seq in &sequences {
+    let (mut commanded, mut executed, mut frames) = (Vec::new(), Vec::new(), Vec::new());
+    for (seq, seq_frames) in sequences.iter().zip(&sent_in) {
         for t in delay.delay..seq.commanded.len() {
             commanded.push(seq.commanded[t - delay.delay].clone());
             executed.push(seq.executed[t].clone());
+            frames.push(seq_frames[t - delay.delay]);
         }
     }
-    Ok(((commanded, executed), delay))
+    let pairs = CommandPairs {
+        commanded,
+        executed,
+        frames,
+    };
+    Ok((pairs, delay))
 }
 
 /// The policy coordinates of `factors` whose composed interface (each family's curves after
@@ -335,9 +362,13 @@ fn command_pairs(
 fn interface_coordinates(
     generators: &crate::algebra::Generators,
     factors: &[Factor],
-    commanded: &[Vec<f64>],
-    executed: &[Vec<f64>],
+    pairs: &CommandPairs,
 ) -> (Vec<f64>, Vec<(Vec<f64>, f64)>) {
+    let CommandPairs {
+        commanded,
+        executed,
+        frames,
+    } = pairs;
     let predict = |theta: &[f64]| -> Vec<Vec<f64>> {
         let mut coords = Coords::ZERO;
         for (f, t) in factors.iter().zip(theta) {
@@ -346,7 +377,14 @@ fn interface_coordinates(
         let params = generators.phi(coords);
         commanded
             .iter()
-            .map(|u| params.actuator.apply(&params.policy.apply(u)))
+            .zip(frames)
+            .map(|(u, r)| {
+                let passed = params.actuator.apply(&params.policy.apply(u));
+                match params.frame {
+                    Some(w) => frame::apply(w, r, &passed),
+                    None => passed,
+                }
+            })
             .collect()
     };
     const STEP: f64 = 1e-4;
@@ -387,44 +425,140 @@ fn interface_coordinates(
 }
 
 /// [`interface`] in `class`, with the remap the paper's linear class fits on the same
-/// sequences (what `compose_linear` deploys for an actuator family) and the delay.
+/// sequences (what `compose_linear` deploys for an actuator or frame family) and the delay.
+/// With `command_frame` every fit carries a frame weight (0 for the families that turn
+/// nothing, so the blocks share one layout).
 fn interface_in(
     probe: &mut dyn DeployedProbe,
     config: &IdentifyConfig,
     rng: &mut dyn RngCore,
     class: InterfaceClass,
 ) -> Result<(InterfaceFit, PolicyRemap, DelayEstimate)> {
-    let ((commanded, executed), delay) = command_pairs(probe, config, rng)?;
+    let (pairs, delay) = command_pairs(probe, config, rng)?;
+    let CommandPairs {
+        commanded,
+        executed,
+        frames,
+    } = &pairs;
     let dim = probe.arm_dim();
-    let linear = PolicyRemap::fit(&commanded, &executed, dim)?;
+    let linear = PolicyRemap::fit(commanded, executed, dim)?;
     let knots = config.actuator_knots;
+    let unframed = config.command_frame.then_some(0.0);
     let fit = match class {
+        InterfaceClass::Whole if config.command_frame => {
+            framed_interface(&pairs, dim, knots, config.condition_limit)?
+        }
         InterfaceClass::Whole => {
             let curves = if knots > 0 {
                 let inputs: Vec<Vec<f64>> = commanded.iter().map(|u| linear.apply(u)).collect();
-                AxisCurves::fit(&inputs, &executed, dim, knots)?
+                AxisCurves::fit(&inputs, executed, dim, knots)?
             } else {
                 AxisCurves::none()
             };
             InterfaceFit {
                 remap: linear.clone(),
                 curves,
+                frame: None,
             }
         }
         InterfaceClass::Remap => InterfaceFit {
             remap: linear.clone(),
             curves: AxisCurves::identity(dim, knots),
+            frame: unframed,
         },
         InterfaceClass::Curves if knots > 0 => InterfaceFit {
             remap: PolicyRemap::identity(dim),
-            curves: AxisCurves::fit(&commanded, &executed, dim, knots)?,
+            curves: AxisCurves::fit(commanded, executed, dim, knots)?,
+            frame: unframed,
         },
-        InterfaceClass::Curves => InterfaceFit {
+        InterfaceClass::Frame if config.command_frame => InterfaceFit {
+            remap: PolicyRemap::identity(dim),
+            curves: AxisCurves::identity(dim, knots),
+            frame: Some(frame::fit_weight(commanded, executed, frames)?),
+        },
+        InterfaceClass::Curves | InterfaceClass::Frame => InterfaceFit {
             remap: linear.clone(),
-            curves: AxisCurves::none(),
+            curves: AxisCurves::identity(dim, knots),
+            frame: unframed,
         },
     };
     Ok((fit, linear, delay))
+}
+
+/// The whole policy block in the frame class: for each candidate weight `w`, the executed
+/// translations are turned back by `B_w` and the remap (and with knots the curves after it)
+/// fitted on them; the weight whose block best reproduces what was executed wins. A grid
+/// over `[0, 1]` in steps of 0.05, then a golden-section search within one step of the best
+/// point (ties go to the smaller weight, the root's frame).
+fn framed_interface(
+    pairs: &CommandPairs,
+    dim: usize,
+    knots: usize,
+    condition_limit: f64,
+) -> Result<InterfaceFit> {
+    let CommandPairs {
+        commanded,
+        executed,
+        frames,
+    } = pairs;
+    let fit_at = |w: f64| -> Result<(InterfaceFit, f64)> {
+        let unturned: Vec<Vec<f64>> = executed
+            .iter()
+            .zip(frames)
+            .map(|(e, r)| frame::invert(w, r, e, condition_limit))
+            .collect();
+        let remap = PolicyRemap::fit(commanded, &unturned, dim)?;
+        let curves = if knots > 0 {
+            let inputs: Vec<Vec<f64>> = commanded.iter().map(|u| remap.apply(u)).collect();
+            AxisCurves::fit(&inputs, &unturned, dim, knots)?
+        } else {
+            AxisCurves::none()
+        };
+        let mut residual = 0.0;
+        for ((u, e), r) in commanded.iter().zip(executed).zip(frames) {
+            let predicted = frame::apply(w, r, &curves.apply(&remap.apply(u)));
+            residual += (0..dim).map(|j| (predicted[j] - e[j]).powi(2)).sum::<f64>();
+        }
+        let fit = InterfaceFit {
+            remap,
+            curves,
+            frame: Some(w),
+        };
+        Ok((fit, residual))
+    };
+    const STEP: f64 = 0.05;
+    let mut best: Option<(f64, f64)> = None;
+    for i in 0..=20 {
+        let w = i as f64 * STEP;
+        let (_, r) = fit_at(w)?;
+        if best.is_none_or(|(_, b)| r < b) {
+            best = Some((w, r));
+        }
+    }
+    let (w0, r0) = best.expect("the grid has points");
+    // Golden section on [w0 − STEP, w0 + STEP], keeping the grid point unless it is beaten.
+    let ratio = (5f64.sqrt() - 1.0) / 2.0;
+    let (mut a, mut b) = (w0 - STEP, w0 + STEP);
+    let (mut c, mut d) = (b - ratio * (b - a), a + ratio * (b - a));
+    let (mut fc, mut fd) = (fit_at(c)?.1, fit_at(d)?.1);
+    for _ in 0..40 {
+        if fc <= fd {
+            b = d;
+            d = c;
+            fd = fc;
+            c = b - ratio * (b - a);
+            fc = fit_at(c)?.1;
+        } else {
+            a = c;
+            c = d;
+            fc = fd;
+            d = a + ratio * (b - a);
+            fd = fit_at(d)?.1;
+        }
+    }
+    let refined = 0.5 * (a + b);
+    let w = if fit_at(refined)?.1 < r0 { refined } else { w0 };
+    Ok(fit_at(w)?.0)
 }
 
 /// `n` transition pairs spread over the probe states: a probe action `a` in the source and
@@ -435,7 +569,7 @@ fn transitions(
     probe: &mut dyn DeployedProbe,
     n: usize,
     rng: &mut dyn RngCore,
-    to_command: &dyn Fn(&[f64]) -> Vec<f64>,
+    to_command: &dyn Fn(&[f64], &Frame) -> Vec<f64>,
     lag: usize,
 ) -> Result<Vec<TransitionPair>> {
     let _span = span("transition probes");
@@ -444,7 +578,8 @@ fn transitions(
         .iter()
         .map(|&s| {
             let action = probe.probe_action(s, rng);
-            probe.step_pair_commanded(s, &action, &to_command(&action), lag)
+            let command = to_command(&action, &probe.command_frame(s));
+            probe.step_pair_commanded(s, &action, &command, lag)
         })
         .collect()
 }
@@ -456,7 +591,7 @@ fn dynamics(
     probe: &mut dyn DeployedProbe,
     pairs: Vec<TransitionPair>,
     config: &IdentifyConfig,
-    to_command: &dyn Fn(&[f64]) -> Vec<f64>,
+    to_command: &dyn Fn(&[f64], &Frame) -> Vec<f64>,
     lag: usize,
 ) -> Result<(DynamicsModel, DynamicsModel, RidgeMixChoice)> {
     let _span = span("dynamics models and (ridge, mix) selection");
@@ -494,7 +629,8 @@ fn dynamics(
             // The corrected action is in the pairs' coordinates; the deployment is sent the
             // command that realizes it.
             let command = probe.chart().command_of(&pair.z, action);
-            probe.step_shifted(pair.state, &to_command(&command), lag)
+            let command = to_command(&command, &probe.command_frame(pair.state));
+            probe.step_shifted(pair.state, &command, lag)
         },
     )?;
     Ok((source, shifted, choice))
@@ -599,7 +735,7 @@ pub fn identify_dynamics<P: ProbeSource>(
         &mut deployed,
         config.n_transition_probes,
         rng,
-        &|a| a.to_vec(),
+        &|a, _| a.to_vec(),
         lag,
     )?;
     let lead_model = if lag > 0 {
@@ -607,7 +743,8 @@ pub fn identify_dynamics<P: ProbeSource>(
     } else {
         None
     };
-    let (source, shifted, choice) = dynamics(&mut deployed, pairs, config, &|a| a.to_vec(), lag)?;
+    let (source, shifted, choice) =
+        dynamics(&mut deployed, pairs, config, &|a, _| a.to_vec(), lag)?;
     Ok(DynamicsFit {
         source,
         shifted,
@@ -785,6 +922,13 @@ pub fn assemble_singles<P: ProbeSource>(
     {
         source.obs.rigid = Some(Rigid::IDENTITY);
     }
+    // With the frame in the class, every policy fit carries a weight.
+    if singles
+        .iter()
+        .any(|(_, s)| matches!(s, SingleFit::Policy { fit, .. } if fit.frame.is_some()))
+    {
+        source.frame = Some(0.0);
+    }
     let choice = if dynamics.len() == 1 {
         first.choice.clone()
     } else {
@@ -797,12 +941,13 @@ pub fn assemble_singles<P: ProbeSource>(
     };
     let (delay, lead_model) = (delay_fit.delay.clone(), delay_fit.lead_model.clone());
     // The linear class's remap of each family whose own class has none (the actuator
-    // families' curves), for `compose_linear`.
+    // families' curves, the frame family's weight), for `compose_linear`.
     let linear_policy = singles
         .iter()
         .filter_map(|(f, s)| match s {
             SingleFit::Policy { fit, linear }
-                if InterfaceClass::of(*f) == InterfaceClass::Curves && fit.curves.knots() > 0 =>
+                if (InterfaceClass::of(*f) == InterfaceClass::Curves && fit.curves.knots() > 0)
+                    || (InterfaceClass::of(*f) == InterfaceClass::Frame && fit.frame.is_some()) =>
             {
                 Some((*f, linear.clone()))
             }
@@ -914,12 +1059,14 @@ pub fn identify_train_mix<P: ProbeSource>(
         InterfaceFit {
             remap: source.policy.clone(),
             curves: source.actuator.clone(),
+            frame: source.frame,
         }
     };
     Ok(Params {
         obs,
         policy: policy.remap,
         actuator: policy.curves,
+        frame: policy.frame,
         ..source
     })
 }
@@ -947,7 +1094,7 @@ pub fn identify_oracle(
         deployed,
         config.n_transition_probes,
         rng,
-        &|a| inverse.apply(a),
+        &|a, r| inverse.apply(a, r),
         lag,
     )?;
     // Validation steps must send the command that executes the corrected action.
@@ -956,12 +1103,14 @@ pub fn identify_oracle(
     } else {
         None
     };
-    let (source, shifted, choice) = dynamics(deployed, pairs, config, &|a| inverse.apply(a), lag)?;
+    let (source, shifted, choice) =
+        dynamics(deployed, pairs, config, &|a, r| inverse.apply(a, r), lag)?;
     Ok(OracleFit {
         params: Params {
             obs,
             policy: policy.remap,
             actuator: policy.curves,
+            frame: policy.frame,
             dynamics: shifted,
         },
         source_dynamics: source,
@@ -1078,10 +1227,9 @@ pub fn estimate_coordinates(
             n_command_sequences: config.n_fewshot_sequences,
             ..config.clone()
         };
-        let ((commanded, executed), delay) = command_pairs(deployed, &few, rng)?;
+        let (pairs, delay) = command_pairs(deployed, &few, rng)?;
         lag = delay.delay;
-        let (theta, rows) =
-            interface_coordinates(generators, &policy_factors, &commanded, &executed);
+        let (theta, rows) = interface_coordinates(generators, &policy_factors, &pairs);
         let mut coords = Coords::ZERO;
         for (f, t) in policy_factors.iter().zip(&theta) {
             coords.set(*f, *t);
@@ -1105,6 +1253,7 @@ pub fn estimate_coordinates(
             &Params {
                 policy: policy.remap,
                 actuator: policy.curves,
+                frame: policy.frame,
                 ..source.clone()
             },
             Module::Policy,
@@ -1126,10 +1275,10 @@ pub fn estimate_coordinates(
         deployed,
         config.n_fewshot_transitions,
         rng,
-        &|a| {
+        &|a, r| {
             cancel
                 .as_ref()
-                .map_or_else(|| a.to_vec(), |inv| inv.apply(a))
+                .map_or_else(|| a.to_vec(), |inv| inv.apply(a, r))
         },
         lag,
     )?;
@@ -1256,6 +1405,7 @@ mod tests {
                 observation: None,
                 policy: None,
                 actuator: None,
+                frame: None,
                 dynamics: None,
             },
             crate::synthetic::ObsMode::Pixels,

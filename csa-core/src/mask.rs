@@ -92,6 +92,10 @@ pub enum Factor {
     /// `observation.extrinsic` alone: the sensor camera moved and turned (declared last so
     /// every earlier factor keeps its bit).
     Extrinsic,
+    /// `policy.frame` alone: the TCP translation commands read in the TCP's own frame
+    /// instead of the robot root's (a state-dependent turn; declared after the camera, for
+    /// the same reason).
+    Frame,
 }
 
 impl Factor {
@@ -100,7 +104,7 @@ impl Factor {
     pub const ALL: [Factor; 3] = [Factor::Obs, Factor::Policy, Factor::Dynamics];
 
     /// Every factor there is, in mask-name order (by module, the whole module first).
-    pub const UNIVERSE: [Factor; 14] = [
+    pub const UNIVERSE: [Factor; 15] = [
         Factor::Obs,
         Factor::Pixel,
         Factor::Appearance,
@@ -109,6 +113,7 @@ impl Factor {
         Factor::Remap,
         Factor::Deadzone,
         Factor::Saturation,
+        Factor::Frame,
         Factor::Dynamics,
         Factor::Gain,
         Factor::Damping,
@@ -130,6 +135,7 @@ impl Factor {
             Factor::Remap => "remap",
             Factor::Deadzone => "deadzone",
             Factor::Saturation => "saturation",
+            Factor::Frame => "frame",
             Factor::Gain => "gain",
             Factor::Damping => "damping",
             Factor::Mass => "mass",
@@ -152,6 +158,7 @@ impl Factor {
             Factor::Remap => "policy.remap",
             Factor::Deadzone => "policy.deadzone",
             Factor::Saturation => "policy.saturation",
+            Factor::Frame => "policy.frame",
             Factor::Gain => "dynamics.actuator_gain",
             Factor::Damping => "dynamics.joint_damping",
             Factor::Mass => "dynamics.object_mass",
@@ -197,9 +204,11 @@ impl Factor {
     pub fn module(self) -> Module {
         match self {
             Factor::Obs | Factor::Pixel | Factor::Appearance | Factor::Extrinsic => Module::Obs,
-            Factor::Policy | Factor::Remap | Factor::Deadzone | Factor::Saturation => {
-                Module::Policy
-            }
+            Factor::Policy
+            | Factor::Remap
+            | Factor::Deadzone
+            | Factor::Saturation
+            | Factor::Frame => Module::Policy,
             Factor::Dynamics
             | Factor::Gain
             | Factor::Damping

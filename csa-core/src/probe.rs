@@ -11,6 +11,7 @@ use crate::arms::{Correction, ObsCorrection};
 pub use crate::coords::{CommandChart, DynamicsChart, DynamicsCoords};
 use crate::error::{CsaError, Result};
 use crate::ident::dynamics::TransitionPair;
+use crate::ident::frame::Frame;
 use crate::ident::view::ViewPoint;
 use crate::image::Image;
 use crate::mask::Mask;
@@ -33,6 +34,17 @@ pub enum ObsPair {
         /// derivative in the pixel (what a view fit needs, [`crate::ident::view`]).
         points: Vec<ViewPoint>,
     },
+}
+
+/// What an open-loop command sequence executed ([`ProbeSource::execute_sequence`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Executed {
+    /// The arm commands the actuators executed on each step, after the action interface
+    /// and any delay queue.
+    pub commands: Vec<Vec<f64>>,
+    /// The command frame of the state each step's command was sent in
+    /// ([`DynamicsChart::command_frame`]): what a frame fit pairs it with.
+    pub frames: Vec<Frame>,
 }
 
 /// Exact-reset probes: restore probe state `state` into the source and into a simulation
@@ -87,7 +99,8 @@ pub trait ProbeSource {
 
     /// Sends `commands` on consecutive control steps from `state` in the simulation shifted
     /// by `mask`, and returns the arm commands the actuators executed on each step (after
-    /// the action interface and any delay queue). A restored state includes what is in
+    /// the action interface and any delay queue), with the command frame of each step's
+    /// state ([`Executed`]). A restored state includes what is in
     /// flight: a delayed deployment's queue holds what it would have been sent on the steps
     /// before `state` (a source without that history: zero actions).
     fn execute_sequence(
@@ -95,7 +108,15 @@ pub trait ProbeSource {
         state: usize,
         commands: &[Vec<f64>],
         mask: Mask,
-    ) -> Result<Vec<Vec<f64>>, Self::Error>;
+    ) -> Result<Executed, Self::Error>;
+
+    /// The command frame at probe state `state` ([`DynamicsChart::command_frame`] of its
+    /// `z`; the same in every deployment, which all restore the same state): what a
+    /// transition probe undoes a fitted frame with. The root's without one.
+    fn command_frame(&self, state: usize) -> Frame {
+        let _ = state;
+        Frame::identity()
+    }
 
     /// One control step: `action` in the source and `command` under `mask`. The pair
     /// records `action`, and its states, in the source's [`ProbeSource::dynamics_coords`]
@@ -163,7 +184,9 @@ pub trait DeployedProbe {
     }
     fn nominal_action(&self, state: usize) -> Vec<f64>;
     fn observe_pair(&mut self, state: usize) -> Result<ObsPair>;
-    fn execute_sequence(&mut self, state: usize, commands: &[Vec<f64>]) -> Result<Vec<Vec<f64>>>;
+    fn execute_sequence(&mut self, state: usize, commands: &[Vec<f64>]) -> Result<Executed>;
+    /// See [`ProbeSource::command_frame`].
+    fn command_frame(&self, state: usize) -> Frame;
     /// `action` in the source, `command` in the deployment, `lag` steps aligned (see
     /// [`ProbeSource::step_pair_commanded`]).
     fn step_pair_commanded(
@@ -234,10 +257,13 @@ impl<P: ProbeSource> DeployedProbe for Deployment<'_, P> {
             .observe_pair(state, self.mask)
             .map_err(|e| CsaError::probe("observation probe", e))
     }
-    fn execute_sequence(&mut self, state: usize, commands: &[Vec<f64>]) -> Result<Vec<Vec<f64>>> {
+    fn execute_sequence(&mut self, state: usize, commands: &[Vec<f64>]) -> Result<Executed> {
         self.probe
             .execute_sequence(state, commands, self.mask)
             .map_err(|e| CsaError::probe("command probe", e))
+    }
+    fn command_frame(&self, state: usize) -> Frame {
+        self.probe.command_frame(state)
     }
     fn step_pair_commanded(
         &mut self,
@@ -403,7 +429,7 @@ mod tests {
             _: usize,
             _: &[Vec<f64>],
             _: Mask,
-        ) -> Result<Vec<Vec<f64>>, Diverged> {
+        ) -> Result<Executed, Diverged> {
             Err(Diverged)
         }
         fn step_pair_commanded(

@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{CsaError, Result};
 use crate::ident::actuator::Actuator;
+use crate::ident::frame::{CommandFrame, FRAME_DIM};
 use crate::ident::policy::PolicyRemap;
 use crate::mask::{Factor, Mask, Module};
 
@@ -252,6 +253,11 @@ pub struct PolicyShift {
     /// Per arm entry, executed values are clipped to `±saturation` (large commands are cut).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub saturation: Option<Vec<Magnitude>>,
+    /// The frame the deployment reads the TCP translation in, after the remap and the
+    /// actuator: `"tcp"` turns it with the gripper (ManiSkill's `body_translation`), a
+    /// state-dependent turn ([`crate::ident::frame`]); `"root"` is the source's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frame: Option<CommandFrame>,
 }
 
 impl PolicyShift {
@@ -267,7 +273,13 @@ impl PolicyShift {
             .or(self.bias.as_ref().map(Vec::len))
             .or(self.deadzone.as_ref().map(Vec::len))
             .or(self.saturation.as_ref().map(Vec::len))
+            .or(self.turns_frame().then_some(FRAME_DIM))
             .unwrap_or(0)
+    }
+
+    /// Whether the spec reads the translation in the TCP's frame.
+    pub fn turns_frame(&self) -> bool {
+        self.frame == Some(CommandFrame::Tcp)
     }
 }
 
@@ -306,6 +318,8 @@ enum Schema {
     List(&'static Schema),
     /// A table with exactly these optional keys.
     Table(&'static [(&'static str, Schema)]),
+    /// A single value serde checks (a word such as a frame's name).
+    Word,
 }
 
 const PIXEL_KEYS: &[(&str, Schema)] = &[("dx", Schema::Magnitude), ("dy", Schema::Magnitude)];
@@ -334,6 +348,7 @@ const POLICY_KEYS: &[(&str, Schema)] = &[
     ("rotation_z_deg", Schema::Magnitude),
     ("deadzone", Schema::List(&Schema::Magnitude)),
     ("saturation", Schema::List(&Schema::Magnitude)),
+    ("frame", Schema::Word),
 ];
 const DYNAMICS_KEYS: &[(&str, Schema)] = &[
     ("object_mass", Schema::Magnitude),
@@ -693,6 +708,7 @@ impl ShiftSpec {
             }),
             Factor::Deadzone => pol.is_some_and(|p| p.deadzone.is_some()),
             Factor::Saturation => pol.is_some_and(|p| p.saturation.is_some()),
+            Factor::Frame => pol.is_some_and(PolicyShift::turns_frame),
             Factor::Gain => dynamics.is_some_and(|d| d.actuator_gain.is_some()),
             Factor::Damping => dynamics.is_some_and(|d| d.joint_damping.is_some()),
             Factor::Mass => dynamics.is_some_and(|d| d.object_mass.is_some()),
@@ -738,6 +754,11 @@ impl ShiftSpec {
                 extrinsic,
             }
         });
+        let frame = self
+            .policy
+            .as_ref()
+            .filter(|p| p.turns_frame())
+            .map(|_| CommandFrame::Tcp);
         let (policy, actuator) = match &self.policy {
             Some(p) => {
                 let remap = policy_matrix(p, |m| m.sample(rng));
@@ -773,6 +794,7 @@ impl ShiftSpec {
             observation,
             policy,
             actuator,
+            frame,
             dynamics,
         })
     }
@@ -799,6 +821,7 @@ fn validate_policy(policy: &PolicyShift) -> Result<()> {
         && policy.rotation_z_deg.is_none()
         && policy.deadzone.is_none()
         && policy.saturation.is_none()
+        && !policy.turns_frame()
     {
         return Err(empty("policy"));
     }
@@ -990,6 +1013,10 @@ pub struct ResolvedSpec {
     /// remap when the spec gives only a deadzone or saturation).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub actuator: Option<Actuator>,
+    /// The frame of the policy factor, after the actuator: `Some(Tcp)` when the TCP
+    /// translation is read in the TCP's frame ([`crate::ident::frame`]), else `None`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frame: Option<CommandFrame>,
     pub dynamics: Option<ResolvedDynamics>,
 }
 
@@ -1122,10 +1149,14 @@ impl ResolvedSpec {
                     delay: if on(Factor::Delay) { d.delay } else { 0 },
                 }
             });
+        let frame = self
+            .frame
+            .filter(|_| mask.touches(Module::Policy) && on(Factor::Frame));
         ResolvedSpec {
             observation,
             policy,
             actuator,
+            frame,
             dynamics,
         }
     }

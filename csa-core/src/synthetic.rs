@@ -15,10 +15,11 @@ use crate::arms::ObsCorrection;
 use crate::error::CsaError;
 use crate::ident::appearance::Appearance;
 use crate::ident::dynamics::{DynamicsModel, TransitionPair};
+use crate::ident::frame::Frame;
 use crate::ident::policy::PolicyRemap;
 use crate::image::Image;
 use crate::mask::Mask;
-use crate::probe::{ClosedLoopPlant, ObsPair, PlantStatus, ProbeSource};
+use crate::probe::{ClosedLoopPlant, Executed, ObsPair, PlantStatus, ProbeSource};
 use crate::spec::ResolvedSpec;
 
 /// A standard normal draw (Box–Muller), so tests need no extra distribution crate.
@@ -363,7 +364,7 @@ impl ProbeSource for ReachWorld {
         _state: usize,
         commands: &[Vec<f64>],
         mask: Mask,
-    ) -> Result<Vec<Vec<f64>>, SyntheticError> {
+    ) -> Result<Executed, SyntheticError> {
         let k = self.delay(mask);
         let mut queue: VecDeque<Vec<f64>> = std::iter::repeat_n(vec![0.0; 2], k).collect();
         let mut executed = Vec::with_capacity(commands.len());
@@ -372,7 +373,11 @@ impl ProbeSource for ReachWorld {
             let e = queue.pop_front().expect("queue is non-empty");
             executed.push(self.noisy(e));
         }
-        Ok(executed)
+        // The synthetic worlds read every command in one frame.
+        Ok(Executed {
+            frames: vec![Frame::identity(); executed.len()],
+            commands: executed,
+        })
     }
 
     fn step_pair_commanded(

@@ -49,6 +49,7 @@ fn generators() -> Generators {
     let policy = InterfaceFit {
         remap: policy,
         curves: AxisCurves::none(),
+        frame: None,
     };
     Generators::new(source, obs, policy, system.shifted).unwrap()
 }
@@ -71,6 +72,7 @@ fn actuator_curves_take_part_in_the_policy_block() {
         InterfaceFit {
             remap: source.policy.clone(),
             curves: fitted.clone(),
+            frame: None,
         },
         system.shifted.clone(),
     )
@@ -194,6 +196,7 @@ fn mismatched_shapes_are_errors() {
             InterfaceFit {
                 remap: source.policy.clone(),
                 curves: source.actuator.clone(),
+                frame: None,
             },
             wrong
         )

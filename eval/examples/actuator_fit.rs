@@ -8,6 +8,7 @@
 #![allow(clippy::print_stdout)] // a diagnostic reports on the terminal
 
 use csa_core::Factor;
+use csa_core::ident::frame::Frame;
 use eval::protocol::Protocol;
 use eval::protocol::pipeline::seed_fits;
 
@@ -43,7 +44,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let fitted_out = single.actuator.apply(&single.policy.apply(&u))[entry];
             model_gap = model_gap.max((true_out - fitted_out).abs());
             // What the inverse sends for a wanted executed `x`, through the true interface.
-            let got = actuator.apply(&truth.apply(&inverse.apply(&u)))[entry];
+            let got = actuator.apply(&truth.apply(&inverse.apply(&u, &Frame::identity())))[entry];
             if (got - x).abs() > inverse_gap {
                 inverse_gap = (got - x).abs();
                 worst_at = x;

@@ -58,6 +58,10 @@ pub enum TaskError {
     #[error("step called before reset")]
     NotReset,
 
+    /// A ShiftSpec field this deployment cannot carry (say, a TCP frame under joint control).
+    #[error("shift field {field}: {reason}")]
+    UnsupportedShift { field: String, reason: String },
+
     /// A ManiSkill trajectory file that cannot be read or does not fit the task or the
     /// controller (boxed: it is large, and every other result carries this type).
     #[error(transparent)]

@@ -124,6 +124,14 @@ impl ArmChain {
         pose * self.tool
     }
 
+    /// The TCP's rotation relative to the base (the robot root) at `q`: the frame a
+    /// deployment that reads commands in the TCP's frame turns their translation by.
+    pub fn tcp_rotation_in_base(&self, q: &[f64; ARM_DOF]) -> nalgebra::Matrix3<f64> {
+        (self.base.rotation.inverse() * self.fk(q).rotation)
+            .to_rotation_matrix()
+            .into_inner()
+    }
+
     /// World pose of the TCP and its geometric Jacobian.
     pub fn fk_jacobian(&self, q: &[f64; ARM_DOF]) -> (Isometry3<f64>, Jacobian) {
         let mut pose = self.base;

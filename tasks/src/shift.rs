@@ -9,11 +9,13 @@
 use std::collections::VecDeque;
 use std::sync::Arc;
 
+use csa_core::ident::frame::{self, CommandFrame, Frame};
 use csa_core::ident::view::ViewPoint;
 use csa_core::{ObsCorrection, ResolvedSpec};
 use mujoco::{CameraProjection, Model, Snapshot};
 
 use crate::TaskError;
+use crate::controller::ControlMode;
 use crate::env::{Env, EnvOptions};
 use crate::registry::task_entry;
 use crate::state::{StepOutcome, TaskState};
@@ -114,6 +116,17 @@ impl ShiftedEnv {
             source
         };
         let mut env = Env::with_model(name, model.clone(), options)?;
+        if spec.frame == Some(CommandFrame::Tcp) && env.control_mode() != ControlMode::PdEeDeltaPose
+        {
+            return Err(TaskError::UnsupportedShift {
+                field: "policy.frame".into(),
+                reason: format!(
+                    "a TCP frame turns the TCP translation of pd_ee_delta_pose commands; {} \
+                     commands have none",
+                    env.control_mode().name()
+                ),
+            });
+        }
         shift_drive(env.sim_mut().drive_mut(), spec);
         // Poses are derived quantities: an episode start computes them.
         env.reset(0)?;
@@ -312,16 +325,30 @@ impl ShiftedEnv {
     }
 
     /// `command` through the deployment's policy remap (on the arm part), then its actuator
-    /// deadzone and saturation when the spec has them.
+    /// deadzone and saturation when the spec has them, then, with a TCP frame, its
+    /// translation turned from the TCP's frame into the root's at the current state (what
+    /// the controller moves along).
     fn remapped(&self, command: &[f64]) -> Vec<f64> {
         let remapped = match &self.spec.policy {
             Some(remap) => remap.apply(command),
             None => command.to_vec(),
         };
-        match &self.spec.actuator {
+        let actuated = match &self.spec.actuator {
             Some(actuator) => actuator.apply(&remapped),
             None => remapped,
+        };
+        match self.spec.frame {
+            Some(CommandFrame::Tcp) => frame::apply(1.0, &self.command_frame(), &actuated),
+            _ => actuated,
         }
+    }
+
+    /// The TCP's rotation relative to the robot root at the current joints: the frame a
+    /// deployment with a TCP frame reads the translation in (forward kinematics, as the
+    /// controller's own IK computes the TCP pose).
+    pub fn command_frame(&self) -> Frame {
+        let sim = self.env.sim();
+        sim.arm_chain().tcp_rotation_in_base(&sim.arm_qpos())
     }
 
     /// One control step of the deployment; returns the outcome and the executed command.
@@ -346,6 +373,7 @@ mod tests {
                 b: nalgebra::DVector::from_vec(vec![0.01, 0.0, 0.0]),
             }),
             actuator: None,
+            frame: None,
             dynamics: Some(ResolvedDynamics {
                 object_mass: 1.0,
                 object_friction: 1.0,
@@ -480,5 +508,46 @@ mod tests {
         for (got, want) in executed.iter().zip(want) {
             assert!((got - want).abs() < 1e-12, "{executed:?}");
         }
+    }
+
+    /// With a TCP frame the controller moves along the translation read in the TCP's frame:
+    /// the executed translation is the command turned by the TCP's rotation relative to the
+    /// root where it was sent (after the remap), which turns as the gripper turns. Joint
+    /// commands have no TCP translation, so a frame there is refused by name.
+    #[test]
+    fn a_tcp_frame_turns_the_translation_with_the_gripper() {
+        let options = EnvOptions {
+            control_mode: ControlMode::PdEeDeltaPose,
+            ..EnvOptions::default()
+        };
+        let mut spec = delayed(0);
+        spec.policy = None;
+        spec.frame = Some(CommandFrame::Tcp);
+        let mut env = ShiftedEnv::make("StackCube-v1", options, &spec).unwrap();
+        env.reset(1).unwrap();
+        // Turn the gripper about its axis for a few steps, then compare two frames.
+        let turn = [0.0, 0.0, 0.0, 0.0, 0.0, 0.8, 1.0];
+        let first = env.command_frame();
+        for _ in 0..4 {
+            env.step(&turn).unwrap();
+        }
+        let turned = env.command_frame();
+        assert!((first - turned).abs().max() > 0.1, "{first} {turned}");
+        let command = [0.3, -0.2, 0.1, 0.0, 0.0, 0.0, 1.0];
+        let (_, executed) = env.step(&command).unwrap();
+        let want = turned * nalgebra::Vector3::new(0.3, -0.2, 0.1);
+        for i in 0..3 {
+            assert!((executed[i] - want[i]).abs() < 1e-12, "{executed:?} {want}");
+        }
+        assert_eq!(executed[3..], command[3..]);
+        // A gripper pointing down reads the vertical reversed.
+        assert!(turned[(2, 2)] < -0.9, "{turned}");
+
+        let joints = EnvOptions {
+            control_mode: ControlMode::PdJointPos,
+            ..EnvOptions::default()
+        };
+        let err = ShiftedEnv::make("StackCube-v1", joints, &spec).unwrap_err();
+        assert!(err.to_string().contains("policy.frame"), "{err}");
     }
 }

@@ -176,9 +176,11 @@ fn every_protocol_passes_the_shared_pipeline_checks() {
             // Whether it names its own factors (families), which changes every fit's loop, and
             // whether a state kind's observation block holds a camera motion (the view class's
             // fits; a rendered kind's camera adds rendering from the moved pose and undoing the
-            // motion on what it localizes, which `eval/tests/vision.rs` checks on real frames).
+            // motion on what it localizes, which `eval/tests/vision.rs` checks on real frames),
+            // and whether the policy block holds a frame weight (the frame class's fits).
             p.factors().is_paper(),
             p.settings().residual().identify.camera_motion && sensing.is_none(),
+            p.settings().residual().identify.command_frame,
             // For a BC kind, the policy's input (phase scaffold or not) and layers.
             p.settings_as::<BcConfig>()
                 .map(|c| (c.policy.phase_scaffold, c.policy.architecture.layer_norm)),

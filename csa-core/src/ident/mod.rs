@@ -8,6 +8,7 @@ pub mod actuator;
 pub mod appearance;
 pub mod delay;
 pub mod dynamics;
+pub mod frame;
 pub mod pixel;
 pub mod policy;
 pub mod view;

@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{CsaError, Result};
 use crate::ident::actuator::AxisCurves;
+use crate::ident::frame::{self, Frame};
 
 /// Default bound on `cond(Â)` for an inverse: beyond it `Â⁻¹` amplifies probe noise into
 /// commands far outside anything the controller would ask for.
@@ -171,6 +172,7 @@ impl PolicyRemap {
         Ok(PolicyInverse {
             remap: PolicyRemap { a: a_inv, b },
             curves: None,
+            frame: None,
         })
     }
 
@@ -183,17 +185,37 @@ impl PolicyRemap {
 }
 
 /// The inverse of a [`PolicyRemap`], itself an affine map `A⁻¹ u − A⁻¹ b`, and with the
-/// actuator class, of the curves that follow it ([`PolicyInverse::after_curves`]).
+/// actuator class, of the curves that follow it ([`PolicyInverse::after_curves`]), and with
+/// the frame class, of the frame they are read in ([`PolicyInverse::after_frame`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PolicyInverse {
     remap: PolicyRemap,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     curves: Option<AxisCurves>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    frame: Option<FrameInverse>,
+}
+
+/// The frame block's part of an inverse: its weight and the condition limit of its solve.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FrameInverse {
+    pub weight: f64,
+    pub condition_limit: f64,
 }
 
 impl PolicyInverse {
-    /// `A⁻¹(c⁻¹(u) − b)` on the arm part of `u` (`c⁻¹` only with curves).
-    pub fn apply(&self, u: &[f64]) -> Vec<f64> {
+    /// `A⁻¹(c⁻¹(B_w(z)⁻¹ u) − b)` on the arm part of `u` (`c⁻¹` only with curves, `B_w⁻¹`
+    /// only with a frame weight, read at `frame`, the command frame of the state the command
+    /// is sent in; [`crate::coords::DynamicsChart::command_frame`]).
+    pub fn apply(&self, u: &[f64], frame: &Frame) -> Vec<f64> {
+        let unframed;
+        let u = match &self.frame {
+            Some(f) => {
+                unframed = frame::invert(f.weight, frame, u, f.condition_limit);
+                &unframed[..]
+            }
+            None => u,
+        };
         match &self.curves {
             Some(curves) => self.remap.apply(&curves.invert(u)),
             None => self.remap.apply(u),
@@ -209,18 +231,39 @@ impl PolicyInverse {
         }
     }
 
-    /// The affine part of the inverse (all of it without curves).
+    /// The inverse of `B_w(z) c(A u + b)`: this one after undoing the frame block's weight
+    /// (left out at weight 0, the root's frame, so a block without a frame computes exactly
+    /// what it did before the class existed).
+    pub fn after_frame(self, weight: Option<f64>, condition_limit: f64) -> PolicyInverse {
+        PolicyInverse {
+            frame: weight.filter(|w| *w != 0.0).map(|weight| FrameInverse {
+                weight,
+                condition_limit,
+            }),
+            ..self
+        }
+    }
+
+    /// Whether [`PolicyInverse::apply`] reads the command frame it is given (only with a
+    /// frame weight other than 0; otherwise any frame will do).
+    pub fn reads_frame(&self) -> bool {
+        self.frame.is_some()
+    }
+
+    /// The affine part of the inverse (all of it without curves or a frame).
     pub fn as_remap(&self) -> &PolicyRemap {
         &self.remap
     }
 }
 
-/// The policy block fitted from command probes: the affine remap and, in the actuator class,
-/// the curves that follow it.
+/// The policy block fitted from command probes: the affine remap, in the actuator class the
+/// curves that follow it, and in the frame class the weight of the frame they are read in
+/// ([`crate::ident::frame`]; `None` outside that class).
 #[derive(Debug, Clone, PartialEq)]
 pub struct InterfaceFit {
     pub remap: PolicyRemap,
     pub curves: AxisCurves,
+    pub frame: Option<f64>,
 }
 
 impl InterfaceFit {
@@ -229,7 +272,8 @@ impl InterfaceFit {
         Ok(self
             .remap
             .inverse(condition_limit)?
-            .after_curves(&self.curves))
+            .after_curves(&self.curves)
+            .after_frame(self.frame, condition_limit))
     }
 }
 
@@ -282,7 +326,7 @@ mod tests {
         let truth = true_remap();
         let inv = truth.inverse(DEFAULT_CONDITION_LIMIT).unwrap();
         let u = [0.3, -0.7, 0.2, 0.9];
-        let back = inv.apply(&truth.apply(&u));
+        let back = inv.apply(&truth.apply(&u), &Frame::identity());
         for (x, y) in back.iter().zip(u) {
             assert!((x - y).abs() < 1e-12);
         }

@@ -3,6 +3,7 @@
 //! and [`run_episode`] and its variants, every one through csa-core's closed loop and
 //! [`record_episode`], which can also keep each step (the BC kinds' demonstrations).
 
+use csa_core::ident::frame::Frame;
 use csa_core::probe::{ClosedLoopPlant, DynamicsChart, DynamicsCoords, PlantStatus};
 use csa_core::{Correction, CsaError, ObsCorrection};
 use rand::Rng;
@@ -122,6 +123,10 @@ impl DynamicsChart for TaskPlant<'_> {
         self.space
             .command_of(self.env.env().controller(), z, action)
     }
+
+    fn command_frame(&self, z: &[f64]) -> Frame {
+        self.space.command_frame(self.env.env().controller(), z)
+    }
 }
 
 /// The chart of a space at a controller, for loops that have no plant.
@@ -137,6 +142,10 @@ impl DynamicsChart for SpaceChart<'_> {
 
     fn command_of(&self, z: &[f64], action: &[f64]) -> Vec<f64> {
         self.space.command_of(self.controller, z, action)
+    }
+
+    fn command_frame(&self, z: &[f64]) -> Frame {
+        self.space.command_frame(self.controller, z)
     }
 }
 

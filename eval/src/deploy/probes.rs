@@ -7,8 +7,9 @@ use std::collections::BTreeMap;
 use super::space::{CommandSpace, bound_command};
 use csa_core::ResolvedSpec;
 use csa_core::ident::dynamics::TransitionPair;
+use csa_core::ident::frame::Frame;
 use csa_core::mask::Mask;
-use csa_core::probe::{DynamicsChart, DynamicsCoords, ObsPair, ProbeSource};
+use csa_core::probe::{DynamicsChart, DynamicsCoords, Executed, ObsPair, ProbeSource};
 use mujoco::{Model, Snapshot};
 use rand::{Rng, RngCore};
 use std::sync::Arc;
@@ -21,6 +22,7 @@ pub fn source_spec() -> ResolvedSpec {
         observation: None,
         policy: None,
         actuator: None,
+        frame: None,
         dynamics: None,
     }
 }
@@ -38,6 +40,9 @@ struct ProbeState {
     /// The solver's commands on the steps before this state, oldest first (at most
     /// [`HISTORY`]): what a delayed deployment restored here has in flight.
     history: Vec<Vec<f64>>,
+    /// The TCP's rotation relative to the root here, the command frame of a deployment that
+    /// reads commands in the TCP's frame (the same in every deployment restored here).
+    frame: Frame,
 }
 
 /// How many of the solver's earlier commands a probe state keeps; longer than any delay
@@ -112,6 +117,11 @@ impl TaskProbes {
                             elapsed_steps: event.step,
                             solver_action: Vec::new(),
                             history: sent[sent.len().saturating_sub(HISTORY)..].to_vec(),
+                            frame: event
+                                .env
+                                .sim()
+                                .arm_chain()
+                                .tcp_rotation_in_base(&event.env.sim().arm_qpos()),
                         });
                     }
                     Ok(())
@@ -341,13 +351,31 @@ impl ProbeSource for TaskProbes {
         state: usize,
         commands: &[Vec<f64>],
         mask: Mask,
-    ) -> Result<Vec<Vec<f64>>, TaskError> {
+    ) -> Result<Executed, TaskError> {
         self.restore_both(state, mask)?;
+        let reads_frames = self.space().reads_frames();
         let deployed = self.deployment(mask)?;
-        commands
-            .iter()
-            .map(|c| deployed.step(c).map(|(_, executed)| executed))
-            .collect()
+        let (mut executed, mut frames) = (Vec::new(), Vec::new());
+        for c in commands {
+            frames.push(if reads_frames {
+                deployed.command_frame()
+            } else {
+                Frame::identity()
+            });
+            executed.push(deployed.step(c)?.1);
+        }
+        Ok(Executed {
+            commands: executed,
+            frames,
+        })
+    }
+
+    fn command_frame(&self, state: usize) -> Frame {
+        if self.space().reads_frames() {
+            self.states[state].frame
+        } else {
+            Frame::identity()
+        }
     }
 
     fn step_pair_commanded(
@@ -402,5 +430,10 @@ impl DynamicsChart for TaskProbes {
     fn command_of(&self, z: &[f64], action: &[f64]) -> Vec<f64> {
         self.space()
             .command_of(self.source.env().controller(), z, action)
+    }
+
+    fn command_frame(&self, z: &[f64]) -> Frame {
+        self.space()
+            .command_frame(self.source.env().controller(), z)
     }
 }

@@ -2,6 +2,7 @@
 //! with the dynamics in the drive's coordinates), and the task state `z` of each
 //! ([`flatten`], [`flatten_joints`], [`unflatten`]).
 
+use csa_core::ident::frame::Frame;
 use csa_core::probe::DynamicsCoords;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use tasks::controller::{Controller, EE_POS_LIMIT, EE_ROT_LIMIT};
@@ -120,6 +121,25 @@ impl CommandSpace {
         let mut action = targets.arm.to_vec();
         action.push(command[CORRECTED_DIM].clamp(-1.0, 1.0));
         action
+    }
+
+    /// Whether this space's `z` carries the TCP's orientation exactly, so that a command
+    /// frame ([`CommandSpace::command_frame`]) can be read from it: `TcpDrive`, whose `z`
+    /// holds the joints (forward kinematics gives the TCP's rotation bit for bit as the
+    /// deployment computes it). `Tcp`'s `z` holds the approach axis and the yaw, from which
+    /// the rotation is only approximate, and `Joint` commands have no TCP translation.
+    pub fn reads_frames(self) -> bool {
+        self == CommandSpace::TcpDrive
+    }
+
+    /// The command frame at `z` ([`csa_core::probe::DynamicsChart::command_frame`]): the
+    /// TCP's rotation relative to the root at the joints in `z` where the space reads frames
+    /// ([`CommandSpace::reads_frames`]), the root's elsewhere.
+    pub fn command_frame(self, controller: &Controller, z: &[f64]) -> Frame {
+        if !self.reads_frames() {
+            return Frame::identity();
+        }
+        controller.chain().tcp_rotation_in_base(&joints_of(z))
     }
 
     /// The command that realizes the dynamics action `action` at `z`: the action itself,

@@ -67,6 +67,22 @@ pub(super) fn validate_probes_in(protocol: &Protocol, table: &str) -> Result<(),
             ));
         }
     }
+    if protocol
+        .spec
+        .policy
+        .as_ref()
+        .is_some_and(|p| p.turns_frame())
+        && !space.reads_frames()
+    {
+        return Err(protocol.bad(
+            "shift.policy.frame",
+            format!(
+                "a TCP frame is undone at the TCP's rotation when each command is sent, which \
+                 only the drive's coordinates carry exactly (their z holds the joints): set \
+                 {table}.dynamics_coords = \"drive\""
+            ),
+        ));
+    }
     let identify = &c.identify;
     if space != CommandSpace::Tcp {
         let delayed = protocol

@@ -61,6 +61,7 @@ pub(super) fn off_image(
         observation: None,
         policy: None,
         actuator: None,
+        frame: None,
         dynamics: None,
     };
     let mut env = ShiftedEnv::with_source(task, scene()?, options, &source)?;

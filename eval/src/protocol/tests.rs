@@ -170,6 +170,25 @@ fn a_camera_inside_the_table_or_turned_away_is_refused_by_name() {
     }
 }
 
+/// A TCP frame is undone at the TCP's rotation when each command is sent, which only the
+/// drive's coordinates carry exactly: in the command coordinates it is refused by name, and an
+/// unknown frame's word by the spec, which lists the words it knows.
+#[test]
+fn a_tcp_frame_outside_the_drives_coordinates_is_refused_by_name() {
+    let path = shipped("stack-frame.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert!(Protocol::from_toml(&text, &path).is_ok());
+    let command = text.replace("dynamics_coords = \"drive\"\n", "");
+    let err = crate::error_chain(&Protocol::from_toml(&command, &path).unwrap_err());
+    assert!(
+        err.contains("shift.policy.frame") && err.contains("dynamics_coords"),
+        "{err}"
+    );
+    let unknown = text.replace("frame = \"tcp\"", "frame = \"camera\"");
+    let err = crate::error_chain(&Protocol::from_toml(&unknown, &path).unwrap_err());
+    assert!(err.contains("camera") && err.contains("tcp"), "{err}");
+}
+
 /// Every committed summary is recomputed, to the byte, from its seed files alone; and a
 /// run whose seeds keep their episodes reports the episode-level intervals, the paired
 /// differences and both decisions.
