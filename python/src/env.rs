@@ -73,6 +73,10 @@ impl DynamicsChart for Chart<'_> {
     fn command_of(&self, z: &[f64], action: &[f64]) -> Vec<f64> {
         self.space.command_of(self.controller, z, action)
     }
+
+    fn command_frame(&self, z: &[f64]) -> csa_core::ident::frame::Frame {
+        self.space.command_frame(self.controller, z)
+    }
 }
 
 /// A deployment's exact state: the simulation, the commands in flight and the deployed
