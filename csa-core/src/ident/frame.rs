@@ -94,7 +94,7 @@ pub fn fit_weight(passed: &[Vec<f64>], executed: &[Vec<f64>], frames: &[Frame]) 
         den += turn.norm_squared();
         scale += c.norm_squared();
     }
-    if !(den > 1e-12 * scale.max(f64::MIN_POSITIVE)) {
+    if den.is_nan() || den <= 1e-12 * scale.max(f64::MIN_POSITIVE) {
         return Err(CsaError::SingularSystem {
             what: "frame fit: the probes' command frames never turn their commands (the TCP's \
                    frame is the root's at every probe state), so no frame weight is determined"

@@ -1,0 +1,74 @@
+//! How far the TCP's frame turns over the command sequences a fit reads: per seed, the
+//! largest angle between the frames one few-shot sequence is sent in (it starts at probe
+//! state 0, `csa_core::identify`'s spread of one sequence over the probe states), and the
+//! largest angle between the frames of all probe states (which the singles' sequences are
+//! spread over). A frame weight and a remap are told apart only by frames that differ.
+//!
+//! `cargo run --release -p eval --example frame_spread -- configs/stack-frame.toml 100..110`
+
+#![allow(clippy::print_stdout)] // a diagnostic reports on the terminal
+
+use csa_core::ident::frame::Frame;
+use csa_core::probe::ProbeSource;
+use csa_core::{Factor, Mask};
+use eval::deploy::TaskProbes;
+use eval::protocol::Protocol;
+use eval::protocol::streams::{Purpose, episode_seeds, rng};
+
+/// The angle of the rotation between two frames, in degrees.
+fn angle(a: &Frame, b: &Frame) -> f64 {
+    let cos = (((a.transpose() * b).trace() - 1.0) / 2.0).clamp(-1.0, 1.0);
+    cos.acos().to_degrees()
+}
+
+fn spread(frames: &[Frame]) -> f64 {
+    let mut widest: f64 = 0.0;
+    for (i, a) in frames.iter().enumerate() {
+        for b in &frames[i + 1..] {
+            widest = widest.max(angle(a, b));
+        }
+    }
+    widest
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().collect();
+    let (config, seeds) = match args.as_slice() {
+        [_, config, seeds] => (config, seeds),
+        _ => return Err("usage: frame_spread CONFIG FIRST..END".into()),
+    };
+    let (first, end) = seeds.split_once("..").ok_or("seeds are FIRST..END")?;
+    let protocol = Protocol::load(std::path::Path::new(config))?;
+    let c = protocol.settings().residual().clone();
+    let mix = Mask::of(&[Factor::Remap, Factor::Frame]);
+    println!("seed  one sequence from state 0 (deg)  all probe states (deg)");
+    for seed in first.parse::<u64>()?..end.parse::<u64>()? {
+        let resolved = protocol.spec.sample(&mut rng(seed, Purpose::Spec))?;
+        let mut probes = TaskProbes::collect(
+            &protocol.common.task,
+            protocol.load_scene()?,
+            protocol.env_options(),
+            &resolved,
+            &episode_seeds(seed, Purpose::ProbeEpisodes, c.probe_episodes),
+            c.probe_every,
+            c.probe_noise,
+        )?
+        .with_command_noise(c.command_probe_noise)
+        .in_coords(c.dynamics_coords);
+        // Commands drawn as few-shot draws them (its own stream is not replayed here).
+        let mut noise = rng(seed, Purpose::FewShot(mix));
+        let commands: Vec<Vec<f64>> = (0..c.identify.sequence_len)
+            .map(|_| probes.command_probe(0, &mut noise))
+            .collect();
+        let sequence = probes.execute_sequence(0, &commands, mix)?;
+        let states: Vec<Frame> = (0..probes.n_states())
+            .map(|s| probes.command_frame(s))
+            .collect();
+        println!(
+            "{seed}  {:.1}  {:.1}",
+            spread(&sequence.frames),
+            spread(&states)
+        );
+    }
+    Ok(())
+}
