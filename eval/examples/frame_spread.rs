@@ -2,17 +2,21 @@
 //! largest angle between the frames one few-shot sequence is sent in (it starts at probe
 //! state 0, `csa_core::identify`'s spread of one sequence over the probe states), and the
 //! largest angle between the frames of all probe states (which the singles' sequences are
-//! spread over). A frame weight and a remap are told apart only by frames that differ.
+//! spread over). Then few-shot's estimate on `remap+frame` itself, from its own stream as a
+//! run draws it: its coordinates and relative residual (`csa_core::identify::FewShotEstimate`),
+//! which tell a search that stopped at a worse minimum from one that explains the probes.
 //!
 //! `cargo run --release -p eval --example frame_spread -- configs/stack-frame.toml 100..110`
 
 #![allow(clippy::print_stdout)] // a diagnostic reports on the terminal
 
 use csa_core::ident::frame::Frame;
-use csa_core::probe::ProbeSource;
+use csa_core::identify::estimate_coordinates;
+use csa_core::probe::{Deployment, ProbeSource};
 use csa_core::{Factor, Mask};
 use eval::deploy::TaskProbes;
 use eval::protocol::Protocol;
+use eval::protocol::pipeline::seed_fits;
 use eval::protocol::streams::{Purpose, episode_seeds, rng};
 
 /// The angle of the rotation between two frames, in degrees.
@@ -41,7 +45,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let protocol = Protocol::load(std::path::Path::new(config))?;
     let c = protocol.settings().residual().clone();
     let mix = Mask::of(&[Factor::Remap, Factor::Frame]);
-    println!("seed  one sequence from state 0 (deg)  all probe states (deg)");
+    println!(
+        "seed  one sequence from state 0 (deg)  all probe states (deg)  \
+         few-shot on remap+frame: theta remap, deadzone, frame; relative residual"
+    );
     for seed in first.parse::<u64>()?..end.parse::<u64>()? {
         let resolved = protocol.spec.sample(&mut rng(seed, Purpose::Spec))?;
         let mut probes = TaskProbes::collect(
@@ -64,10 +71,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let states: Vec<Frame> = (0..probes.n_states())
             .map(|s| probes.command_frame(s))
             .collect();
+        let (_, fits) = seed_fits(&protocol, seed)?;
+        let estimate = estimate_coordinates(
+            &mut Deployment::new(&mut probes, mix),
+            &fits,
+            &c.identify,
+            &mut rng(seed, Purpose::FewShot(mix)),
+        )?;
+        let theta = |f: Factor| estimate.theta.get(f);
         println!(
-            "{seed}  {:.1}  {:.1}",
+            "{seed}  {:.1}  {:.1}  {:+.3} {:+.3} {:+.3}  {:.4}",
             spread(&sequence.frames),
-            spread(&states)
+            spread(&states),
+            theta(Factor::Remap),
+            theta(Factor::Deadzone),
+            theta(Factor::Frame),
+            estimate.relative_residual,
         );
     }
     Ok(())

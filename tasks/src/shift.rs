@@ -127,6 +127,19 @@ impl ShiftedEnv {
                 ),
             });
         }
+        if spec.frame == Some(CommandFrame::Tcp)
+            && spec.dynamics.as_ref().is_some_and(|d| d.delay > 0)
+        {
+            // A delayed command is turned where it was sent; a restored queue would need the
+            // frames of the states before the restore, which no snapshot keeps.
+            return Err(TaskError::UnsupportedShift {
+                field: "policy.frame".into(),
+                reason: "a TCP frame under an action delay (dynamics.delay) is not supported: \
+                         the commands in flight at a restored state would be turned by the \
+                         wrong frame"
+                    .into(),
+            });
+        }
         shift_drive(env.sim_mut().drive_mut(), spec);
         // Poses are derived quantities: an episode start computes them.
         env.reset(0)?;
@@ -513,7 +526,8 @@ mod tests {
     /// With a TCP frame the controller moves along the translation read in the TCP's frame:
     /// the executed translation is the command turned by the TCP's rotation relative to the
     /// root where it was sent (after the remap), which turns as the gripper turns. Joint
-    /// commands have no TCP translation, so a frame there is refused by name.
+    /// commands have no TCP translation, so a frame there is refused by name, as is a frame
+    /// under a delay.
     #[test]
     fn a_tcp_frame_turns_the_translation_with_the_gripper() {
         let options = EnvOptions {
@@ -549,5 +563,13 @@ mod tests {
         };
         let err = ShiftedEnv::make("StackCube-v1", joints, &spec).unwrap_err();
         assert!(err.to_string().contains("policy.frame"), "{err}");
+        let mut delayed_frame = delayed(2);
+        delayed_frame.frame = Some(CommandFrame::Tcp);
+        let ee = EnvOptions {
+            control_mode: ControlMode::PdEeDeltaPose,
+            ..EnvOptions::default()
+        };
+        let err = ShiftedEnv::make("StackCube-v1", ee, &delayed_frame).unwrap_err();
+        assert!(err.to_string().contains("dynamics.delay"), "{err}");
     }
 }

@@ -85,6 +85,19 @@ pub fn fit_weight(passed: &[Vec<f64>], executed: &[Vec<f64>], frames: &[Frame]) 
             found: executed.len().min(frames.len()),
         });
     }
+    if let Some((i, short)) = passed
+        .iter()
+        .chain(executed)
+        .map(Vec::len)
+        .enumerate()
+        .find(|(_, n)| *n < FRAME_DIM)
+    {
+        return Err(CsaError::ShapeMismatch {
+            what: format!("frame fit: command {i} has no TCP translation"),
+            expected: FRAME_DIM,
+            found: short,
+        });
+    }
     let (mut num, mut den, mut scale) = (0.0, 0.0, 0.0);
     for ((c, e), frame) in passed.iter().zip(executed).zip(frames) {
         let c = Vector3::new(c[0], c[1], c[2]);
@@ -101,7 +114,13 @@ pub fn fit_weight(passed: &[Vec<f64>], executed: &[Vec<f64>], frames: &[Frame]) 
                 .into(),
         });
     }
-    Ok(num / den)
+    let weight = num / den;
+    if !weight.is_finite() {
+        return Err(CsaError::SingularSystem {
+            what: "frame fit: a command or an executed command is not finite".into(),
+        });
+    }
+    Ok(weight)
 }
 
 #[cfg(test)]

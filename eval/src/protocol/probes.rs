@@ -1,7 +1,7 @@
 //! The probe rules every kind built on the residual probes checks: its controller and
 //! command space, and probe settings that give probe states.
 
-use csa_core::{DynamicsCoords, Mask};
+use csa_core::{DynamicsCoords, Factor, Mask};
 use tasks::ControlMode;
 
 use super::Protocol;
@@ -51,6 +51,28 @@ pub(super) fn validate_probes_in(protocol: &Protocol, table: &str) -> Result<(),
         ));
     }
     let space = CommandSpace::of(protocol.common.controller, c.dynamics_coords);
+    let turns_frame = protocol
+        .spec
+        .policy
+        .as_ref()
+        .is_some_and(|p| p.turns_frame());
+    if turns_frame && protocol.common.controller != ControlMode::PdEeDeltaPose {
+        return Err(protocol.bad(
+            "shift.policy.frame",
+            format!(
+                "a TCP frame turns the TCP translation of pd_ee_delta_pose commands; {} \
+                 commands have none",
+                protocol.common.controller
+            ),
+        ));
+    }
+    if c.identify.command_frame && !protocol.factors().factors().contains(&Factor::Frame) {
+        return Err(protocol.bad(
+            &format!("{table}.identify.command_frame"),
+            "the frame class fits the frame family's weight on its own single, so it needs \
+             \"policy.frame\" among the factors (and shift.policy.frame = \"tcp\")",
+        ));
+    }
     if let Some(policy) = &protocol.spec.policy {
         let dim = policy.dim();
         if dim != space.arm_dim() {
@@ -67,19 +89,13 @@ pub(super) fn validate_probes_in(protocol: &Protocol, table: &str) -> Result<(),
             ));
         }
     }
-    if protocol
-        .spec
-        .policy
-        .as_ref()
-        .is_some_and(|p| p.turns_frame())
-        && !space.reads_frames()
-    {
+    if turns_frame && c.identify.command_frame && !space.reads_frames() {
         return Err(protocol.bad(
             "shift.policy.frame",
             format!(
-                "a TCP frame is undone at the TCP's rotation when each command is sent, which \
-                 only the drive's coordinates carry exactly (their z holds the joints): set \
-                 {table}.dynamics_coords = \"drive\""
+                "the frame class undoes a TCP frame at the TCP's rotation when each command is \
+                 sent, which only the drive's coordinates carry exactly (their z holds the \
+                 joints): set {table}.dynamics_coords = \"drive\""
             ),
         ));
     }

@@ -171,8 +171,10 @@ fn a_camera_inside_the_table_or_turned_away_is_refused_by_name() {
 }
 
 /// A TCP frame is undone at the TCP's rotation when each command is sent, which only the
-/// drive's coordinates carry exactly: in the command coordinates it is refused by name, and an
-/// unknown frame's word by the spec, which lists the words it knows.
+/// drive's coordinates carry exactly: in the command coordinates the frame class is refused by
+/// name (the paper's class, which never reads it, is not), the frame class without the frame
+/// family among the factors too, and an unknown frame's word by the spec, which lists the
+/// words it knows.
 #[test]
 fn a_tcp_frame_outside_the_drives_coordinates_is_refused_by_name() {
     let path = shipped("stack-frame.toml");
@@ -184,6 +186,13 @@ fn a_tcp_frame_outside_the_drives_coordinates_is_refused_by_name() {
         err.contains("shift.policy.frame") && err.contains("dynamics_coords"),
         "{err}"
     );
+    // The paper's class never reads the frame, so it may run in the command coordinates.
+    let paper = command.replace("command_frame = true", "command_frame = false");
+    assert!(Protocol::from_toml(&paper, &path).is_ok());
+    // The frame class fits the frame family's own weight: without the family it is refused.
+    let no_family = text.replace("    \"policy.frame\",\n", "");
+    let err = crate::error_chain(&Protocol::from_toml(&no_family, &path).unwrap_err());
+    assert!(err.contains("identify.command_frame"), "{err}");
     let unknown = text.replace("frame = \"tcp\"", "frame = \"camera\"");
     let err = crate::error_chain(&Protocol::from_toml(&unknown, &path).unwrap_err());
     assert!(err.contains("camera") && err.contains("tcp"), "{err}");
