@@ -375,16 +375,15 @@ fn interface_coordinates(
             coords.set(*f, *t);
         }
         let params = generators.phi(coords);
+        let block = InterfaceFit {
+            remap: params.policy,
+            curves: params.actuator,
+            frame: params.frame,
+        };
         commanded
             .iter()
             .zip(frames)
-            .map(|(u, r)| {
-                let passed = params.actuator.apply(&params.policy.apply(u));
-                match params.frame {
-                    Some(w) => frame::apply(w, r, &passed),
-                    None => passed,
-                }
-            })
+            .map(|(u, r)| block.execute(u, r))
             .collect()
     };
     const STEP: f64 = 1e-4;
@@ -514,28 +513,28 @@ fn framed_interface(
         } else {
             AxisCurves::none()
         };
-        let mut residual = 0.0;
-        for ((u, e), r) in commanded.iter().zip(executed).zip(frames) {
-            let predicted = frame::apply(w, r, &curves.apply(&remap.apply(u)));
-            residual += (0..dim).map(|j| (predicted[j] - e[j]).powi(2)).sum::<f64>();
-        }
         let fit = InterfaceFit {
             remap,
             curves,
             frame: Some(w),
         };
+        let mut residual = 0.0;
+        for ((u, e), r) in commanded.iter().zip(executed).zip(frames) {
+            let predicted = fit.execute(u, r);
+            residual += (0..dim).map(|j| (predicted[j] - e[j]).powi(2)).sum::<f64>();
+        }
         Ok((fit, residual))
     };
     const STEP: f64 = 0.05;
-    let mut best: Option<(f64, f64)> = None;
+    let mut best: Option<(f64, InterfaceFit, f64)> = None;
     for i in 0..=20 {
         let w = i as f64 * STEP;
-        let (_, r) = fit_at(w)?;
-        if best.is_none_or(|(_, b)| r < b) {
-            best = Some((w, r));
+        let (fit, r) = fit_at(w)?;
+        if best.as_ref().is_none_or(|(_, _, b)| r < *b) {
+            best = Some((w, fit, r));
         }
     }
-    let (w0, r0) = best.expect("the grid has points");
+    let (w0, grid_fit, r0) = best.expect("the grid has points");
     // Golden section on [w0 − STEP, w0 + STEP], keeping the grid point unless it is beaten.
     let ratio = (5f64.sqrt() - 1.0) / 2.0;
     let (mut a, mut b) = (w0 - STEP, w0 + STEP);
@@ -556,9 +555,8 @@ fn framed_interface(
             fd = fit_at(d)?.1;
         }
     }
-    let refined = 0.5 * (a + b);
-    let w = if fit_at(refined)?.1 < r0 { refined } else { w0 };
-    Ok(fit_at(w)?.0)
+    let (refined, r) = fit_at(0.5 * (a + b))?;
+    Ok(if r < r0 { refined } else { grid_fit })
 }
 
 /// `n` transition pairs spread over the probe states: a probe action `a` in the source and

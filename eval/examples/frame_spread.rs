@@ -14,10 +14,9 @@ use csa_core::ident::frame::Frame;
 use csa_core::identify::estimate_coordinates;
 use csa_core::probe::{Deployment, ProbeSource};
 use csa_core::{Factor, Mask};
-use eval::deploy::TaskProbes;
 use eval::protocol::Protocol;
-use eval::protocol::pipeline::seed_fits;
-use eval::protocol::streams::{Purpose, episode_seeds, rng};
+use eval::protocol::pipeline::seed_probes;
+use eval::protocol::streams::{Purpose, rng};
 
 /// The angle of the rotation between two frames, in degrees.
 fn angle(a: &Frame, b: &Frame) -> f64 {
@@ -50,18 +49,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
          few-shot on remap+frame: theta remap, deadzone, frame; relative residual"
     );
     for seed in first.parse::<u64>()?..end.parse::<u64>()? {
-        let resolved = protocol.spec.sample(&mut rng(seed, Purpose::Spec))?;
-        let mut probes = TaskProbes::collect(
-            &protocol.common.task,
-            protocol.load_scene()?,
-            protocol.env_options(),
-            &resolved,
-            &episode_seeds(seed, Purpose::ProbeEpisodes, c.probe_episodes),
-            c.probe_every,
-            c.probe_noise,
-        )?
-        .with_command_noise(c.command_probe_noise)
-        .in_coords(c.dynamics_coords);
+        let (mut probes, fits) = seed_probes(&protocol, seed)?;
         // Commands drawn as few-shot draws them (its own stream is not replayed here).
         let mut noise = rng(seed, Purpose::FewShot(mix));
         let commands: Vec<Vec<f64>> = (0..c.identify.sequence_len)
@@ -71,7 +59,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let states: Vec<Frame> = (0..probes.n_states())
             .map(|s| probes.command_frame(s))
             .collect();
-        let (_, fits) = seed_fits(&protocol, seed)?;
         let estimate = estimate_coordinates(
             &mut Deployment::new(&mut probes, mix),
             &fits,

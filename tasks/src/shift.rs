@@ -360,8 +360,7 @@ impl ShiftedEnv {
     /// deployment with a TCP frame reads the translation in (forward kinematics, as the
     /// controller's own IK computes the TCP pose).
     pub fn command_frame(&self) -> Frame {
-        let sim = self.env.sim();
-        sim.arm_chain().tcp_rotation_in_base(&sim.arm_qpos())
+        self.env.sim().tcp_rotation_in_base()
     }
 
     /// One control step of the deployment; returns the outcome and the executed command.
@@ -537,7 +536,7 @@ mod tests {
         let mut spec = delayed(0);
         spec.policy = None;
         spec.frame = Some(CommandFrame::Tcp);
-        let mut env = ShiftedEnv::make("StackCube-v1", options, &spec).unwrap();
+        let mut env = ShiftedEnv::make("StackCube-v1", options.clone(), &spec).unwrap();
         env.reset(1).unwrap();
         // Turn the gripper about its axis for a few steps, then compare two frames.
         let turn = [0.0, 0.0, 0.0, 0.0, 0.0, 0.8, 1.0];
@@ -565,11 +564,7 @@ mod tests {
         assert!(err.to_string().contains("policy.frame"), "{err}");
         let mut delayed_frame = delayed(2);
         delayed_frame.frame = Some(CommandFrame::Tcp);
-        let ee = EnvOptions {
-            control_mode: ControlMode::PdEeDeltaPose,
-            ..EnvOptions::default()
-        };
-        let err = ShiftedEnv::make("StackCube-v1", ee, &delayed_frame).unwrap_err();
+        let err = ShiftedEnv::make("StackCube-v1", options, &delayed_frame).unwrap_err();
         assert!(err.to_string().contains("dynamics.delay"), "{err}");
     }
 }

@@ -530,6 +530,13 @@ impl Sim {
         self.arm_chain().fk(&self.arm_qpos())
     }
 
+    /// The TCP's rotation relative to the robot root at the current joints
+    /// ([`ArmChain::tcp_rotation_in_base`]): the frame a deployment that reads commands in
+    /// the TCP's frame turns their translation by.
+    pub fn tcp_rotation_in_base(&self) -> nalgebra::Matrix3<f64> {
+        self.arm_chain().tcp_rotation_in_base(&self.arm_qpos())
+    }
+
     /// Writes a full robot configuration (7 arm + 2 fingers) and zero robot velocity.
     pub fn set_robot_qpos(&mut self, q: &[f64; ARM_DOF + 2]) {
         let robot = self.robot.clone();

@@ -267,6 +267,16 @@ pub struct InterfaceFit {
 }
 
 impl InterfaceFit {
+    /// What the block executes for `u` sent in `frame`: `B_w(z) c(A u + b)` on the arm part
+    /// (`c` only with curves, `B_w` only with a frame weight).
+    pub fn execute(&self, u: &[f64], frame: &Frame) -> Vec<f64> {
+        let passed = self.curves.apply(&self.remap.apply(u));
+        match self.frame {
+            Some(w) => frame::apply(w, frame, &passed),
+            None => passed,
+        }
+    }
+
     /// The inverse of the whole block.
     pub fn inverse(&self, condition_limit: f64) -> Result<PolicyInverse> {
         Ok(self

@@ -117,11 +117,7 @@ impl TaskProbes {
                             elapsed_steps: event.step,
                             solver_action: Vec::new(),
                             history: sent[sent.len().saturating_sub(HISTORY)..].to_vec(),
-                            frame: event
-                                .env
-                                .sim()
-                                .arm_chain()
-                                .tcp_rotation_in_base(&event.env.sim().arm_qpos()),
+                            frame: event.env.sim().tcp_rotation_in_base(),
                         });
                     }
                     Ok(())

@@ -63,6 +63,13 @@ pub fn seed_fits(protocol: &Protocol, seed: u64) -> Result<(ResolvedSpec, Single
     Ok((fitted.resolved, fitted.fits))
 }
 
+/// [`seed_fits`] with the seed's probes they were fitted on, for diagnostics that probe the
+/// seed's deployments further (`eval/examples/frame_spread.rs`).
+pub fn seed_probes(protocol: &Protocol, seed: u64) -> Result<(TaskProbes, SingleFits), EvalError> {
+    let fitted = Fitted::new(protocol, seed)?;
+    Ok((fitted.probes, fitted.fits))
+}
+
 /// A kind's own arms on one mix: given the singles' fits and a scorer that runs a correction
 /// on the mix's deployment and episodes, their scorings.
 pub(super) type MoreArms<'a> = dyn FnMut(
