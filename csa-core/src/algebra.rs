@@ -185,7 +185,7 @@ fn is_false(b: &bool) -> bool {
 }
 
 /// A full parameter set `M`.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Params {
     pub obs: ObsParams,
     pub policy: PolicyRemap,

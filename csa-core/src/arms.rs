@@ -719,7 +719,7 @@ pub fn policy_only(fits: &SingleFits) -> Result<Arm> {
 }
 
 /// Inverses fitted directly on a mixed deployment ([`crate::identify::identify_oracle`]).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct OracleFit {
     pub params: Params,
     pub source_dynamics: DynamicsModel,

@@ -660,7 +660,7 @@ pub fn identify_policy<P: ProbeSource>(
 
 /// The dynamics single: source and shifted models, the `(ridge, mix)` choice, the delay,
 /// and with a delay, the lead's model.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DynamicsFit {
     pub source: DynamicsModel,
     pub shifted: DynamicsModel,

@@ -25,7 +25,10 @@
 //!
 //! Logs go to stderr (`RUST_LOG`, default `warn`), as does progress. `CSA_REUSE=off`
 //! recomputes closed loops and fits that an identical earlier one already gave (the results
-//! are the same bytes; it is slower, and checks exactly that).
+//! are the same bytes; it is slower, and checks exactly that). `CSA_CACHE=DIR` shares them
+//! with the other processes that name the same folder (`cargo xtask reproduce` gives each
+//! of its runs an empty one); `run`, `calibrate` and `sweep` end with a line saying how
+//! many were computed and how many reused.
 
 #![allow(
     clippy::print_stdout,
@@ -137,6 +140,10 @@ fn main() -> ExitCode {
         eprintln!("error: {e}");
         return ExitCode::FAILURE;
     }
+    let reports_reuse = matches!(
+        cli.command,
+        Command::Run(_) | Command::Calibrate(_) | Command::Sweep(_)
+    );
     let result = match cli.command {
         Command::Solve(args) => solve::run(args),
         Command::Rollout(args) => rollout::run(args),
@@ -153,6 +160,12 @@ fn main() -> ExitCode {
         Command::Unit(args) => unit::run(args),
         Command::Merge(args) => merge::run(args),
     };
+    if reports_reuse
+        && result.is_ok()
+        && let Some(line) = eval::protocol::reuse::reuse_line()
+    {
+        eprintln!("{line}");
+    }
     let code = match result {
         Ok(()) => 0,
         Err(e) => {

@@ -4,7 +4,7 @@
 //! hidden from the help, progress reaches a stderr that is not a terminal, and `profile`
 //! computes the seed `run` computes.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use image::AnimationDecoder;
@@ -517,6 +517,111 @@ fn reuse_changes_no_byte_and_happens() {
         "{}",
         text(&bad.stderr)
     );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Results shared across processes (`CSA_CACHE`) change no byte: a quick IGA seed and a
+/// two-cell singles sweep, run once with an empty cache folder and again in a second
+/// process with the folder the first one filled, give the files a run without the folder
+/// gives; the second process computes nothing it can read, and says so on its last line.
+#[test]
+fn a_second_process_reads_the_first_ones_results_and_writes_the_same_bytes() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let dir = std::env::temp_dir().join(format!("csa-shared-{}", std::process::id()));
+    let cache = dir.join("cache");
+    let iga = root.join("configs/iga.toml");
+    let stack = root.join("configs/stack-residual.toml");
+    let run = |results: &str, cache: Option<&Path>| -> Vec<String> {
+        let results = dir.join(results);
+        let results = results.to_str().unwrap();
+        let commands: [&[&str]; 2] = [
+            &[
+                "run",
+                "--config",
+                iga.to_str().unwrap(),
+                "--quick",
+                "--n-seeds",
+                "1",
+                "--fresh",
+                "--results",
+                results,
+            ],
+            &[
+                "sweep",
+                "--config",
+                stack.to_str().unwrap(),
+                "--set",
+                "dynamics.actuator_gain=0.97,0.98",
+                "--singles",
+                "--seeds",
+                "0..1",
+                "--name",
+                "shared",
+                "--fresh",
+                "--results",
+                results,
+            ],
+        ];
+        commands
+            .iter()
+            .map(|args| {
+                let mut command = Command::new(env!("CARGO_BIN_EXE_csa"));
+                command.args(*args).env_remove("CSA_CACHE");
+                if let Some(cache) = cache {
+                    command.env("CSA_CACHE", cache);
+                }
+                let out = command.output().expect("the csa binary runs");
+                assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+                let stderr = text(&out.stderr);
+                stderr
+                    .lines()
+                    .rfind(|l| l.starts_with("work done once"))
+                    .unwrap_or_else(|| panic!("no reuse line in: {stderr}"))
+                    .to_string()
+            })
+            .collect()
+    };
+    run("alone", None);
+    let first = run("first", Some(&cache));
+    let second = run("second", Some(&cache));
+    for file in [
+        "iga/quick/seeds/100.json",
+        "stack-residual/sweep-shared/sweep.json",
+        "stack-residual/sweep-shared/cells/dynamics.actuator_gain=0.97/seeds/0.json",
+        "stack-residual/sweep-shared/cells/dynamics.actuator_gain=0.98/seeds/0.json",
+    ] {
+        let alone = std::fs::read(dir.join("alone").join(file)).unwrap();
+        for shared in ["first", "second"] {
+            let bytes = std::fs::read(dir.join(shared).join(file)).unwrap();
+            assert!(
+                bytes == alone,
+                "{file} of the {shared} run with CSA_CACHE differs"
+            );
+        }
+    }
+    // The reuse line: "work done once (scorings in closed loop, fits, BC source policies):
+    // L, F and P computed; ... reused ...; L', F' and P' read from other processes of the
+    // run (CSA_CACHE)".
+    let numbers = |line: &str| -> Vec<u64> {
+        line.split(|c: char| !c.is_ascii_digit())
+            .filter(|w| !w.is_empty())
+            .map(|w| w.parse().unwrap())
+            .collect()
+    };
+    for (first, second) in first.iter().zip(&second) {
+        let (f, s) = (numbers(first), numbers(second));
+        assert_eq!(f.len(), 9, "{first}");
+        assert!(f[0] + f[1] > 0, "the first process computed: {first}");
+        assert_eq!(
+            &s[..3],
+            &[0, 0, 0],
+            "the second process computed nothing: {second}"
+        );
+        assert!(
+            s[6] + s[7] > 0,
+            "the second process read from the first: {second}"
+        );
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -22,7 +22,7 @@ pub const MAX_CAMERAS: usize = 3;
 /// What a perception measured over the steps since it was last asked: how often it kept a
 /// belief rather than a fresh localization, and how far what the controller got was from the
 /// true object centres and goal (read from the simulator for scoring only).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PerceptionStats {
     /// Object estimates made (objects × steps).
     pub estimates: usize,

@@ -734,7 +734,9 @@ impl Policy {
         })
     }
 
-    fn from_bytes(bytes: &[u8]) -> Result<Policy, String> {
+    /// A policy from the bytes [`Policy::to_bytes`] gave; any other bytes are an error saying
+    /// what is wrong with them.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Policy, String> {
         let (_, header) = safetensors::SafeTensors::read_metadata(bytes)
             .map_err(|e| format!("not a safetensors file: {e}"))?;
         let meta_json = header

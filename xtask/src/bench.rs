@@ -22,6 +22,8 @@ pub struct Scale {
     task_episodes: usize,
     /// Source episodes of the vision bench per round.
     vision_episodes: usize,
+    /// Episodes of random actions per task and round in the side-by-side with ManiSkill.
+    random_episodes: usize,
     /// The cargo profile of the examples (`release`, or the test suite's `dev`).
     release: bool,
 }
@@ -33,6 +35,7 @@ impl Scale {
         rounds: 5,
         task_episodes: 20,
         vision_episodes: 8,
+        random_episodes: 20,
         release: true,
     };
     /// A check that every measurement runs and reports every key, with the test suite's
@@ -42,6 +45,7 @@ impl Scale {
         rounds: 1,
         task_episodes: 2,
         vision_episodes: 1,
+        random_episodes: 1,
         release: false,
     };
 
@@ -256,6 +260,75 @@ fn bench_replay(root: &Path, scale: Scale) -> Result<Value> {
     Ok(Value::Object(out))
 }
 
+/// The tasks of the side-by-side with ManiSkill, all with `pd_ee_delta_pose`.
+const SIDE_BY_SIDE_TASKS: &[&str] = &[
+    "StackCube-v1",
+    "PickCube-v1",
+    "PushCube-v1",
+    "PegInsertionSide-v1",
+];
+
+/// Control steps of each random-action episode in the side-by-side.
+const RANDOM_EPISODE_STEPS: usize = 100;
+
+/// The environment variable naming a Python that has ManiSkill 3.0.1 (not something the
+/// project installs: it brings torch and SAPIEN, several GiB).
+pub const MANISKILL_PYTHON: &str = "CSA_MANISKILL_PYTHON";
+
+/// The same random-action loop on our env (`tasks/examples/random_steps.rs`) and, when
+/// [`MANISKILL_PYTHON`] names a Python with ManiSkill, on ManiSkill's CPU PhysX
+/// (`xtask/maniskill_speed.py`), one after the other in each round so that load from
+/// other processes hits both; medians over the rounds, per task.
+fn bench_side_by_side(root: &Path, scale: Scale) -> Result<Value> {
+    let python = std::env::var_os(MANISKILL_PYTHON);
+    let episodes = scale.random_episodes.to_string();
+    let steps = RANDOM_EPISODE_STEPS.to_string();
+    let args = |task: &'static str| [task, "pd_ee_delta_pose", &episodes, &steps];
+    let steps_per_s = |out: &Value, who: &str| -> Result<f64> {
+        out["steps_per_s"]
+            .as_f64()
+            .with_context(|| format!("{who}'s random-action run printed no steps_per_s: {out}"))
+    };
+    let mut out = serde_json::Map::new();
+    for &task in SIDE_BY_SIDE_TASKS {
+        let (mut ours, mut theirs) = (Vec::new(), Vec::new());
+        for _ in 0..scale.rounds {
+            let r = example_json(root, scale, "random_steps", &args(task))?;
+            ours.push(steps_per_s(&r, "random_steps")?);
+            if let Some(python) = &python {
+                let output = Command::new(python)
+                    .arg(root.join("xtask/maniskill_speed.py"))
+                    .args(args(task))
+                    .stderr(Stdio::null())
+                    .output()
+                    .with_context(|| format!("cannot run {MANISKILL_PYTHON}={python:?}"))?;
+                if !output.status.success() {
+                    bail!(
+                        "xtask/maniskill_speed.py {task} failed under {MANISKILL_PYTHON}={python:?} \
+                         ({}); that Python needs mani_skill 3.0.1",
+                        output.status
+                    );
+                }
+                let text = String::from_utf8_lossy(&output.stdout);
+                let last = text.lines().last().unwrap_or("");
+                let r: Value = serde_json::from_str(last).with_context(|| {
+                    format!("xtask/maniskill_speed.py {task} printed {last:?}, not JSON")
+                })?;
+                theirs.push(steps_per_s(&r, "ManiSkill")?);
+            }
+        }
+        let ours = median(ours);
+        let mut entry = json!({ "steps_per_s": ours });
+        if !theirs.is_empty() {
+            let theirs = median(theirs);
+            entry["maniskill_steps_per_s"] = json!(theirs);
+            entry["speedup_vs_maniskill"] = json!(ours / theirs);
+        }
+        out.insert(task.to_string(), entry);
+    }
+    Ok(Value::Object(out))
+}
+
 fn median(mut xs: Vec<f64>) -> f64 {
     xs.sort_by(f64::total_cmp);
     xs[xs.len() / 2]
@@ -284,6 +357,12 @@ pub fn check_report(report: &Value) -> Result<()> {
     for (task, entry) in replays {
         finite(&entry["replay_s"], &format!("replay.{task}.replay_s"))?;
     }
+    for task in SIDE_BY_SIDE_TASKS {
+        finite(
+            &report["side_by_side"][task]["steps_per_s"],
+            &format!("side_by_side.{task}.steps_per_s"),
+        )?;
+    }
     for task in tasks.keys() {
         for key in TASK_KEYS {
             finite(
@@ -300,6 +379,7 @@ pub fn run(root: &Path, json_out: bool, scale: Scale) -> Result<()> {
         for (package, example) in [
             ("mujoco", "bench_core"),
             ("tasks", "bench_tasks"),
+            ("tasks", "random_steps"),
             ("eval", "bench_vision"),
         ] {
             crate::process::cargo(&[
@@ -361,6 +441,8 @@ pub fn run(root: &Path, json_out: bool, scale: Scale) -> Result<()> {
     result["per_task"] = per_task.clone();
     let replay = bench_replay(root, scale)?;
     result["replay"] = replay.clone();
+    let side_by_side = bench_side_by_side(root, scale)?;
+    result["side_by_side"] = side_by_side.clone();
     let vision = bench_vision(root, scale)?;
     for (key, value) in vision.as_object().expect("built as an object") {
         result[key] = value.clone();
@@ -421,6 +503,29 @@ pub fn run(root: &Path, json_out: bool, scale: Scale) -> Result<()> {
                     num("replay_s"),
                     num("maniskill_replay_s"),
                     num("speedup_vs_maniskill"),
+                );
+            }
+            println!();
+            println!(
+                "| random actions, pd_ee_delta_pose, side by side | env steps/s | ManiSkill CPU steps/s | speed-up |"
+            );
+            println!("|---|---|---|---|");
+            for (task, t) in side_by_side.as_object().expect("built as an object") {
+                let num = |k: &str, digits: usize| {
+                    t[k].as_f64()
+                        .map_or("–".to_string(), |x| format!("{x:.digits$}"))
+                };
+                println!(
+                    "| {task} | {} | {} | {} |",
+                    num("steps_per_s", 0),
+                    num("maniskill_steps_per_s", 0),
+                    num("speedup_vs_maniskill", 1),
+                );
+            }
+            if std::env::var_os(MANISKILL_PYTHON).is_none() {
+                println!(
+                    "(ManiSkill not measured: set {MANISKILL_PYTHON} to a Python that has \
+                     mani_skill 3.0.1 to run its half)"
                 );
             }
         }

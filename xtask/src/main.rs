@@ -236,6 +236,17 @@ fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
              it resumed and computed); pass --fresh to recompute every seed"
         );
     }
+    // Fits and closed loops one process computed, the next ones read instead of computing
+    // again (`eval::protocol::memo`: `CSA_CACHE`, keyed by every input and by the build);
+    // emptied first, so nothing is shared across runs of reproduce.
+    let cache = root.join("target/reproduce-cache");
+    if cache.exists() {
+        std::fs::remove_dir_all(&cache)
+            .with_context(|| format!("cannot empty {}", cache.display()))?;
+    }
+    let shared = |command: &mut Command| {
+        command.env("CSA_CACHE", &cache);
+    };
     let mut times = Vec::new();
     for Listed {
         id, config, sweeps, ..
@@ -249,13 +260,17 @@ fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
             .join(id)
             .join("calibration/singles.json");
         if !args.quick && (args.fresh || !record.is_file()) {
-            run(Command::new(&csa)
+            let mut command = Command::new(&csa);
+            command
                 .arg("calibrate")
                 .arg("--config")
                 .arg(config)
-                .arg("--record"))?;
+                .arg("--record");
+            shared(&mut command);
+            run(&mut command)?;
         }
         let mut command = Command::new(&csa);
+        shared(&mut command);
         command.arg("run").arg("--config").arg(config);
         if let Some(n) = args.n_seeds {
             command.arg("--n-seeds").arg(n.to_string());
@@ -275,6 +290,7 @@ fn reproduce(root: &Path, args: &ReproduceArgs) -> Result<()> {
         // The robustness sweeps the config declares (its own seeds; not in a smoke run).
         if *sweeps > 0 && !args.quick {
             let mut command = Command::new(&csa);
+            shared(&mut command);
             command
                 .arg("sweep")
                 .arg("--config")

@@ -22,11 +22,52 @@ pub struct TransitionPair {
 }
 
 /// `z' = M [z; a; 1]` with `M` of shape `state_dim × (state_dim + action_dim + 1)`.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "ModelRows", into = "ModelRows")]
 pub struct DynamicsModel {
     m: DMatrix<f64>,
     state_dim: usize,
     action_dim: usize,
+}
+
+/// A model's serialized form: its dimensions and `M` row by row.
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ModelRows {
+    state_dim: usize,
+    action_dim: usize,
+    m: Vec<Vec<f64>>,
+}
+
+impl From<DynamicsModel> for ModelRows {
+    fn from(model: DynamicsModel) -> Self {
+        ModelRows {
+            state_dim: model.state_dim,
+            action_dim: model.action_dim,
+            m: model
+                .m
+                .row_iter()
+                .map(|row| row.iter().copied().collect())
+                .collect(),
+        }
+    }
+}
+
+impl TryFrom<ModelRows> for DynamicsModel {
+    type Error = CsaError;
+
+    fn try_from(rows: ModelRows) -> Result<Self> {
+        let cols = rows.state_dim + rows.action_dim + 1;
+        if let Some((r, row)) = rows.m.iter().enumerate().find(|(_, row)| row.len() != cols) {
+            return Err(CsaError::DimensionMismatch {
+                field: format!("m[{r}]"),
+                expected: cols,
+                found: row.len(),
+            });
+        }
+        let m = DMatrix::from_fn(rows.m.len(), cols, |i, j| rows.m[i][j]);
+        DynamicsModel::from_matrix(m, rows.state_dim, rows.action_dim)
+    }
 }
 
 impl DynamicsModel {

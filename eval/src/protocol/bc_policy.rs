@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use super::Protocol;
 pub use super::extras::SOURCE_SUCCESS;
+use super::memo::Memo;
 use super::pipeline::{Fitted, Perceive};
 use super::streams::{Purpose, episode_seeds};
 use crate::EvalError;
@@ -132,7 +133,8 @@ pub struct SourcePolicy {
 }
 
 /// Protocol seed `seed`'s policy ([`BcPolicyConfig::for_seed`]), trained once per process
-/// and settings ([`bc::memoized`]): demonstrations of the scripted solver on the source
+/// and settings ([`bc::memoized`]), and once per run where the run shares its results
+/// across processes ([`super::memo`]): demonstrations of the scripted solver on the source
 /// deployment (episodes from the training seed's own stream), the successful ones kept.
 pub fn source_policy(
     protocol: &Protocol,
@@ -140,65 +142,107 @@ pub fn source_policy(
     seed: u64,
 ) -> Result<Arc<SourcePolicy>, EvalError> {
     let config = &config.for_seed(seed);
+    // Every input of the training: the scene (task and robot), the environment's options,
+    // the controller and the settings.
     let key = serde_json::to_string(&(
         &protocol.common.task,
         protocol.common.robot.map(tasks::RobotVariant::name),
         protocol.common.controller.name(),
+        format!("{:?}", protocol.env_options()),
         config,
     ))
     .map_err(|e| EvalError::Bc(e.to_string()))?;
+    let rule = config.rule(protocol);
     bc::memoized(&key, || {
-        let scene = protocol.load_scene()?;
-        let mut env = tasks::ShiftedEnv::with_source(
-            &protocol.common.task,
-            scene,
-            protocol.env_options(),
-            &crate::deploy::source_spec(),
-        )?;
-        let seed = config.training.seed;
-        let collecting = span("BC: source demonstrations");
-        let demos = bc::collect(
-            &mut env,
-            &crate::deploy::Scripted,
-            &Correction::identity(),
-            &episode_seeds(seed, Purpose::BcDemos, config.demo_episodes),
-            config.demo_noise,
-            super::streams::stream_seed(seed, Purpose::BcDemos),
-        )?;
-        drop(collecting);
-        let rule = config.rule(protocol);
-        let data = demos.dataset(rule)?;
-        let notes = format!(
-            "{} source demonstrations ({} of {} episodes kept); inputs: eval::bc::input, \
-             phase scaffold {}",
-            protocol.common.task, demos.kept, demos.episodes, config.phase_scaffold
-        );
-        let training = span("BC: training");
-        let (policy, _, train_log) =
-            Policy::train_logged(&data, &config.architecture, &config.training, &notes)?;
-        drop(training);
-        let _evaluating = span("BC: source evaluation");
-        let controller = BcController::new(vec![policy.clone()], rule)?;
-        let source_success = bc::success(
-            &mut env,
-            &controller,
-            &episode_seeds(seed, Purpose::BcSourceEval, config.source_eval_episodes),
-        )?;
-        let phase_agreement = tasks::task_entry(&protocol.common.task)
-            .ok()
-            .and_then(|e| e.phase_rule)
-            .map_or(f64::NAN, |r| demos.phase_agreement(r));
+        let stored = SOURCE_POLICIES.get_or_compute(&key, || {
+            let scene = protocol.load_scene()?;
+            let mut env = tasks::ShiftedEnv::with_source(
+                &protocol.common.task,
+                scene,
+                protocol.env_options(),
+                &crate::deploy::source_spec(),
+            )?;
+            let seed = config.training.seed;
+            let collecting = span("BC: source demonstrations");
+            let demos = bc::collect(
+                &mut env,
+                &crate::deploy::Scripted,
+                &Correction::identity(),
+                &episode_seeds(seed, Purpose::BcDemos, config.demo_episodes),
+                config.demo_noise,
+                super::streams::stream_seed(seed, Purpose::BcDemos),
+            )?;
+            drop(collecting);
+            let data = demos.dataset(rule)?;
+            let notes = format!(
+                "{} source demonstrations ({} of {} episodes kept); inputs: eval::bc::input, \
+                 phase scaffold {}",
+                protocol.common.task, demos.kept, demos.episodes, config.phase_scaffold
+            );
+            let training = span("BC: training");
+            let (policy, _, train_log) =
+                Policy::train_logged(&data, &config.architecture, &config.training, &notes)?;
+            drop(training);
+            let _evaluating = span("BC: source evaluation");
+            let controller = BcController::new(vec![policy.clone()], rule)?;
+            let source_success = bc::success(
+                &mut env,
+                &controller,
+                &episode_seeds(seed, Purpose::BcSourceEval, config.source_eval_episodes),
+            )?;
+            let phase_agreement = tasks::task_entry(&protocol.common.task)
+                .ok()
+                .and_then(|e| e.phase_rule)
+                .map_or(f64::NAN, |r| demos.phase_agreement(r));
+            Ok::<_, EvalError>(StoredPolicy {
+                policy: policy.to_bytes()?,
+                demo_episodes: demos.episodes,
+                demos_kept: demos.kept,
+                demo_steps: demos.steps.len(),
+                phase_agreement,
+                source_success,
+                train_log,
+            })
+        })?;
+        let policy = Policy::from_bytes(&stored.policy).map_err(EvalError::Bc)?;
         Ok(SourcePolicy {
+            controller: BcController::new(vec![policy.clone()], rule)?,
             policy,
-            controller,
-            demo_episodes: demos.episodes,
-            demos_kept: demos.kept,
-            demo_steps: demos.steps.len(),
-            phase_agreement,
-            source_success,
-            train_log,
+            demo_episodes: stored.demo_episodes,
+            demos_kept: stored.demos_kept,
+            demo_steps: stored.demo_steps,
+            phase_agreement: stored.phase_agreement,
+            source_success: stored.source_success,
+            train_log: stored.train_log.clone(),
         })
     })
+}
+
+/// A source policy as the processes of a run share it ([`super::memo`]): the policy's
+/// safetensors bytes ([`Policy::to_bytes`]) and what its training saw and did. The
+/// controller is made from the bytes whether they were trained here or read, so a policy
+/// read from another process is the one this process would have trained.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct StoredPolicy {
+    policy: Vec<u8>,
+    demo_episodes: usize,
+    demos_kept: usize,
+    demo_steps: usize,
+    phase_agreement: f64,
+    source_success: f64,
+    train_log: Vec<models::EpochLoss>,
+}
+
+/// The source policies this process trained or read, by their settings.
+static SOURCE_POLICIES: Memo<StoredPolicy> = Memo::new(
+    "bc-source-policies",
+    "BC source policy reused",
+    "BC source policy read from another process",
+);
+
+/// What [`SOURCE_POLICIES`] did so far.
+pub(super) fn counts() -> super::memo::ReuseCounts {
+    SOURCE_POLICIES.counts()
 }
 
 /// Extras every seed of a BC protocol carries about its source policy: [`SOURCE_SUCCESS`]

@@ -39,6 +39,7 @@ pub mod interaction;
 pub mod l1;
 pub mod peg;
 pub mod residual;
+pub mod reuse;
 pub mod vision;
 
 use std::any::Any;
@@ -52,7 +53,7 @@ use serde::de::DeserializeOwned;
 use tasks::EnvOptions;
 
 pub use config::{CommonConfig, PaperNumbers, PlannedSweep, ResidualConfig, SlurmOptions};
-pub use memo::{forget_reused, reuse_from_env, set_reuse};
+pub use memo::{CACHE_ENV, ReuseCounts, forget_reused, reuse_from_env, set_reuse};
 
 use crate::EvalError;
 use crate::deploy::MakeController;

@@ -566,10 +566,28 @@ pub(super) fn fewshot_estimate(
 }
 
 /// The dynamics single's fits this process made.
-static DYNAMICS_FITS: Memo<DynamicsFit> = Memo::new("dynamics single's fit reused");
+static DYNAMICS_FITS: Memo<DynamicsFit> = Memo::new(
+    "dynamics-fits",
+    "dynamics single's fit reused",
+    "dynamics single's fit read from another process",
+);
 
 /// The oracle's fits this process made.
-static ORACLE_FITS: Memo<OracleFit> = Memo::new("oracle's fit reused");
+static ORACLE_FITS: Memo<OracleFit> = Memo::new(
+    "oracle-fits",
+    "oracle's fit reused",
+    "oracle's fit read from another process",
+);
+
+/// What [`DYNAMICS_FITS`] and [`ORACLE_FITS`] did so far, added up.
+pub(super) fn fit_counts() -> super::memo::ReuseCounts {
+    let (d, o) = (DYNAMICS_FITS.counts(), ORACLE_FITS.counts());
+    super::memo::ReuseCounts {
+        computed: d.computed + o.computed,
+        reused: d.reused + o.reused,
+        shared: d.shared + o.shared,
+    }
+}
 
 /// What decides a fit on the deployment `mask` of `spec` for `protocol`'s seed `seed`:
 /// that deployment, the probe and identification settings (which fix the probe states along

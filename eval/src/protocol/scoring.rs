@@ -26,7 +26,7 @@ use crate::summary::EpisodeRecord;
 
 /// One scoring's outcome: its success rate, every episode's record, what the perception
 /// measured, and the reasons of the episodes that diverged (failures).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub(super) struct Scored {
     pub(super) success: f64,
     pub(super) episodes: Vec<EpisodeRecord>,
@@ -35,7 +35,16 @@ pub(super) struct Scored {
 }
 
 /// Every scoring this process ran with a perception and controller that have keys.
-static SCORED: Memo<Scored> = Memo::new("closed loops reused (the same inputs scored before)");
+static SCORED: Memo<Scored> = Memo::new(
+    "closed-loops",
+    "closed loops reused (the same inputs scored before)",
+    "closed loops read from another process",
+);
+
+/// What [`SCORED`] did so far.
+pub(super) fn counts() -> super::memo::ReuseCounts {
+    SCORED.counts()
+}
 
 /// Scores `correction` on `env` (the deployment `deployment` describes, see
 /// [`deployment_key`]) over `episodes`, or reuses an identical earlier scoring.
