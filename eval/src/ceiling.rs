@@ -17,6 +17,8 @@
 //! `docs/CSA_RESIDUAL.md` reports it beside the robustness sweeps, and
 //! `eval/examples/dynamics_gap.rs` compares the fitted correction with it step by step.
 
+pub mod search;
+
 use crate::deploy::{CORRECTED_DIM, tcp_delta_between};
 use tasks::ControlMode;
 use tasks::kinematics::ARM_DOF;

@@ -46,7 +46,7 @@ pub struct ShiftedEnv {
 
 /// The whole state of a deployment at one control step: the simulation and the commands
 /// still in flight. Restoring it and sending the same commands replays bit for bit.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct DeploymentSnapshot {
     pub sim: Snapshot,
     pub elapsed_steps: usize,

@@ -75,6 +75,13 @@ pub trait Solver: Send + std::fmt::Debug {
     fn phase(&self) -> Phase;
     /// The action space the solver emits.
     fn mode(&self) -> ControlMode;
+    /// A copy in the same phase, which acts as this one would from here on: for rolling the
+    /// controller forward on another simulation (`eval::ceiling`'s bounded search) without
+    /// moving this one. `None` for a solver that cannot be copied (a learned policy behind
+    /// a foreign runtime).
+    fn fork(&self) -> Option<Box<dyn Solver>> {
+        None
+    }
 }
 
 /// Gripper command for "open".

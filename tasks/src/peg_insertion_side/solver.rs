@@ -406,6 +406,10 @@ impl PegSolver {
 }
 
 impl Solver for PegSolver {
+    fn fork(&self) -> Option<Box<dyn Solver>> {
+        Some(Box::new(self.clone()))
+    }
+
     fn reset(&mut self) {
         *self = PegSolver::with_limits(self.mode, self.chain.clone(), self.limits);
     }

@@ -97,6 +97,10 @@ impl PickCubeSolver {
 }
 
 impl Solver for PickCubeSolver {
+    fn fork(&self) -> Option<Box<dyn Solver>> {
+        Some(Box::new(self.clone()))
+    }
+
     fn reset(&mut self) {
         self.enter(Phase::Approach);
         self.grasp = None;

@@ -56,6 +56,10 @@ impl PushCubeSolver {
 }
 
 impl Solver for PushCubeSolver {
+    fn fork(&self) -> Option<Box<dyn Solver>> {
+        Some(Box::new(self.clone()))
+    }
+
     fn reset(&mut self) {
         self.enter(Phase::Grasp);
     }

@@ -49,6 +49,10 @@ impl StackCubeSolver {
 }
 
 impl Solver for StackCubeSolver {
+    fn fork(&self) -> Option<Box<dyn Solver>> {
+        Some(Box::new(self.clone()))
+    }
+
     fn reset(&mut self) {
         self.enter(Phase::Approach);
         self.grasp = None;
