@@ -5,7 +5,8 @@
 //! (`eval::ceiling::search`), on the same episodes as the protocol's dynamics single.
 //!
 //! `cargo run --release -p eval --example bounded_ceiling -- CONFIG GAIN DAMPING
-//!  [--seeds A..B] [--horizon H[,H...]] [--samples N] [--iterations N] [--threads N]`
+//!  [--seeds A..B] [--horizon H[,H...]] [--samples N] [--iterations N] [--tracked tcp|tcp-motion|drive]
+//!  [--threads N]`
 //!
 //! Seeds default to the calibration seeds (0..6). Prints one line per ceiling: successes
 //! out of episodes, the share of steps whose exact inverse was past the bound, and for the
@@ -17,7 +18,9 @@ use std::path::Path;
 use std::sync::Arc;
 
 use csa_core::Mask;
-use eval::ceiling::search::{BoundedSearch, CeilingEpisode, SearchSettings, ceiling_episode};
+use eval::ceiling::search::{
+    BoundedSearch, CeilingEpisode, SearchSettings, Tracked, ceiling_episode,
+};
 use eval::deploy::source_spec;
 use eval::protocol::Protocol;
 use eval::protocol::streams::{Purpose, episode_seeds, rng};
@@ -29,7 +32,7 @@ type Failure = Box<dyn std::error::Error + Send + Sync>;
 fn main() -> Result<(), Failure> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let usage = "usage: bounded_ceiling CONFIG GAIN DAMPING [--seeds A..B] [--horizon H[,H...]] \
-                 [--samples N] [--iterations N] [--threads N]";
+                 [--samples N] [--iterations N] [--tracked tcp|tcp-motion|drive] [--threads N]";
     if args.len() < 3 {
         return Err(usage.into());
     }
@@ -51,6 +54,18 @@ fn main() -> Result<(), Failure> {
             }
             "--horizon" => horizons = value.split(',').map(str::parse).collect::<Result<_, _>>()?,
             "--samples" => settings.samples = value.parse()?,
+            "--tracked" => {
+                settings.tracked = match value.as_str() {
+                    "tcp" => Tracked::Tcp,
+                    "drive" => Tracked::Drive,
+                    "tcp-motion" => Tracked::TcpMotion,
+                    _ => {
+                        return Err(
+                            format!("--tracked {value}: write tcp, tcp-motion or drive").into()
+                        );
+                    }
+                }
+            }
             "--iterations" => settings.iterations = value.parse()?,
             "--threads" => threads = value.parse()?,
             _ => return Err(format!("unknown flag {flag}; {usage}").into()),
@@ -75,9 +90,10 @@ fn main() -> Result<(), Failure> {
         }
     }
     println!(
-        "{task} gain {gain} damping {damping}, seeds {seeds:?}, {} episodes; search: {} samples, \
-         {} iterations, {} elites",
+        "{task} gain {gain} damping {damping}, seeds {seeds:?}, {} episodes; search: {:?} tracked, \
+         {} samples, {} iterations, {} elites",
         jobs.len(),
+        settings.tracked,
         settings.samples,
         settings.iterations,
         settings.elites

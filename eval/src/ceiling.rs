@@ -16,6 +16,8 @@
 //! success is a floor under the ceiling, not the ceiling.
 //! `docs/CSA_RESIDUAL.md` reports it beside the robustness sweeps, and
 //! `eval/examples/dynamics_gap.rs` compares the fitted correction with it step by step.
+//! [`search`] looks past one step: the best bounded action sequence it finds on the exact
+//! shifted simulator (`eval/examples/bounded_ceiling.rs` runs both on a dynamics single).
 
 pub mod search;
 

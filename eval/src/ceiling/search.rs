@@ -11,8 +11,8 @@
 //!    controller intends, the poses the TCP should reach;
 //! 2. searches the bounded TCP deltas of the next `horizon` steps of the *shifted* deployment.
 //!    The search restores the state exactly before each candidate, and the cost is the summed
-//!    squared distance of the shifted TCP poses from the intended ones, in units of the bound:
-//!    `(|Δp| / EE_POS_LIMIT)² + (|Δθ| / EE_ROT_LIMIT)²`;
+//!    squared distance of the shifted states from the intended ones ([`Tracked`]): of the TCP
+//!    pose in units of the bound, or of the drive's state, the joint positions and velocities;
 //! 3. sends the first action of the best sequence found, and plans again at the next step.
 //!
 //! The search is the cross-entropy method. It starts from the best of three sequences:
@@ -31,6 +31,8 @@ use nalgebra::{Quaternion, UnitQuaternion};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tasks::controller::{EE_POS_LIMIT, EE_ROT_LIMIT};
+use tasks::kinematics::ARM_DOF;
+use tasks::sim::CONTROL_DT;
 use tasks::solver::Solver;
 use tasks::{ControlMode, ShiftedEnv, TaskError, TaskState};
 
@@ -43,9 +45,26 @@ const ARM: usize = 6;
 /// One arm command of a sequence.
 type Step = [f64; ARM];
 
+/// What the search makes the shifted deployment track of the intended trajectory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Tracked {
+    /// The TCP pose: `(|Δp| / EE_POS_LIMIT)² + (|Δθ| / EE_ROT_LIMIT)²` per step.
+    Tcp,
+    /// The TCP pose and its velocity times the control step, both in units of the bound:
+    /// the pose's cost plus `(|Δv|·dt / EE_POS_LIMIT)² + (|Δω|·dt / EE_ROT_LIMIT)²`. What the
+    /// commands move, with the speed it carries into the next step.
+    TcpMotion,
+    /// The drive's state, the one the dynamics operator's drive coordinates read: the arm's
+    /// joint positions and its joint velocities times the control step, `Σ (Δq)² +
+    /// (Δq̇·dt)²` in rad² per step. Unlike the pose it carries the speed into the next step.
+    Drive,
+}
+
 /// How hard the search looks. Larger is slower and never worse on the planning cost.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SearchSettings {
+    /// What the cost tracks.
+    pub tracked: Tracked,
     /// Control steps planned ahead. At 1 the search is the best bounded *one-step* action.
     pub horizon: usize,
     /// Sequences drawn per iteration of the cross-entropy method.
@@ -61,6 +80,7 @@ pub struct SearchSettings {
 impl Default for SearchSettings {
     fn default() -> Self {
         SearchSettings {
+            tracked: Tracked::Tcp,
             horizon: 5,
             samples: 24,
             iterations: 3,
@@ -169,7 +189,7 @@ impl BoundedSearch {
             let (outcome, _) = self.source.step(&action)?;
             seen = self.source.true_state();
             nominal.push(action);
-            intended.push(Pose::of(&seen));
+            intended.push(Target::of(&seen, self.settings.tracked));
             if outcome.terminated {
                 break;
             }
@@ -269,7 +289,7 @@ fn consider(cost: f64, seq: &[Step], best: &mut (f64, Vec<Step>)) {
 struct Rollout<'a> {
     shifted: &'a mut ShiftedEnv,
     start: &'a tasks::DeploymentSnapshot,
-    intended: &'a [Pose],
+    intended: &'a [Target],
     gripper: &'a [f64],
 }
 
@@ -290,30 +310,83 @@ impl Rollout<'_> {
     }
 }
 
-/// A TCP pose to track.
+/// One step of the intended trajectory, as [`Tracked`] reads it.
 #[derive(Debug, Clone, Copy)]
-struct Pose {
-    position: [f64; 3],
-    rotation: UnitQuaternion<f64>,
+enum Target {
+    Tcp {
+        position: [f64; 3],
+        rotation: UnitQuaternion<f64>,
+        /// With [`Tracked::TcpMotion`], the TCP velocity.
+        velocity: Option<[f64; 6]>,
+    },
+    Drive {
+        qpos: [f64; ARM_DOF],
+        qvel: [f64; ARM_DOF],
+    },
 }
 
-impl Pose {
-    fn of(state: &TaskState) -> Pose {
-        let [w, x, y, z] = state.tcp_quat;
-        Pose {
-            position: state.tcp_pos,
-            rotation: UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)),
+impl Target {
+    fn of(state: &TaskState, tracked: Tracked) -> Target {
+        match tracked {
+            Tracked::Tcp | Tracked::TcpMotion => {
+                let [w, x, y, z] = state.tcp_quat;
+                Target::Tcp {
+                    position: state.tcp_pos,
+                    rotation: UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)),
+                    velocity: (tracked == Tracked::TcpMotion).then_some(state.tcp_vel),
+                }
+            }
+            Tracked::Drive => Target::Drive {
+                qpos: state.arm_qpos,
+                qvel: state.arm_qvel,
+            },
         }
     }
 
-    /// `state`'s squared distance from this pose, in units of the action bound.
+    /// `state`'s squared distance from this target (see [`Tracked`]).
     fn cost(&self, state: &TaskState) -> f64 {
-        let other = Pose::of(state);
-        let position: f64 = (0..3)
-            .map(|i| (other.position[i] - self.position[i]).powi(2))
-            .sum();
-        let angle = self.rotation.angle_to(&other.rotation);
-        position / EE_POS_LIMIT.powi(2) + (angle / EE_ROT_LIMIT).powi(2)
+        match (self, Target::of(state, self.tracked())) {
+            (
+                Target::Tcp {
+                    position,
+                    rotation,
+                    velocity,
+                },
+                Target::Tcp {
+                    position: p,
+                    rotation: r,
+                    velocity: v,
+                },
+            ) => {
+                let d: f64 = (0..3).map(|i| (p[i] - position[i]).powi(2)).sum();
+                let angle = rotation.angle_to(&r);
+                let pose = d / EE_POS_LIMIT.powi(2) + (angle / EE_ROT_LIMIT).powi(2);
+                let motion = match (velocity, v) {
+                    (Some(want), Some(got)) => (0..6)
+                        .map(|i| {
+                            let limit = if i < 3 { EE_POS_LIMIT } else { EE_ROT_LIMIT };
+                            (CONTROL_DT * (got[i] - want[i]) / limit).powi(2)
+                        })
+                        .sum(),
+                    _ => 0.0,
+                };
+                pose + motion
+            }
+            (Target::Drive { qpos, qvel }, Target::Drive { qpos: q, qvel: v }) => (0..ARM_DOF)
+                .map(|j| (q[j] - qpos[j]).powi(2) + (CONTROL_DT * (v[j] - qvel[j])).powi(2))
+                .sum(),
+            _ => unreachable!("a target and a state read the same way"),
+        }
+    }
+
+    fn tracked(&self) -> Tracked {
+        match self {
+            Target::Tcp { velocity: None, .. } => Tracked::Tcp,
+            Target::Tcp {
+                velocity: Some(_), ..
+            } => Tracked::TcpMotion,
+            Target::Drive { .. } => Tracked::Drive,
+        }
     }
 }
 
@@ -438,6 +511,7 @@ mod tests {
     }
 
     const QUICK: SearchSettings = SearchSettings {
+        tracked: Tracked::Tcp,
         horizon: 3,
         samples: 8,
         iterations: 2,
@@ -450,9 +524,16 @@ mod tests {
     /// each other, and the search sends the nominal action.
     #[test]
     fn without_a_shift_the_intended_poses_are_met_exactly() {
+        for tracked in [Tracked::Tcp, Tracked::TcpMotion, Tracked::Drive] {
+            without_a_shift(tracked);
+        }
+    }
+
+    fn without_a_shift(tracked: Tracked) {
         let mut shifted = env(&source_spec(), ControlMode::PdEeDeltaPose);
         let source = env(&source_spec(), ControlMode::PdEeDeltaPose);
-        let mut search = BoundedSearch::new(source, 1.0, 1.0, QUICK, 7).unwrap();
+        let settings = SearchSettings { tracked, ..QUICK };
+        let mut search = BoundedSearch::new(source, 1.0, 1.0, settings, 7).unwrap();
         search.reset(3).unwrap();
         let mut state = shifted.reset(3).unwrap();
         let mut solver = shifted.env().solver();
@@ -462,8 +543,12 @@ mod tests {
             // action only to about 1e-9 in cost (measured 1.1e-9 on the first step); the
             // nominal candidate meets the intended poses exactly, up to the rounding of the
             // angle between two equal rotations (measured 3.4e-31 in cost, 6e-17 rad).
-            assert!(planned.one_step_cost < 1e-6, "{}", planned.one_step_cost);
-            assert!(planned.cost < 1e-20, "{}", planned.cost);
+            assert!(
+                planned.one_step_cost < 1e-6,
+                "{tracked:?} {}",
+                planned.one_step_cost
+            );
+            assert!(planned.cost < 1e-20, "{tracked:?} {}", planned.cost);
             let nominal = solver.act(&state);
             assert_eq!(
                 planned.action, nominal,
