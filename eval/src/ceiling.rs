@@ -95,7 +95,9 @@ mod tests {
     use mujoco::Snapshot;
     use tasks::EnvOptions;
 
-    fn dynamics(gain: f64, damping: f64) -> ResolvedSpec {
+    /// The source with a setpoint gain `gain` and a damping factor `damping` (also
+    /// [`search`]'s tests).
+    pub(super) fn dynamics(gain: f64, damping: f64) -> ResolvedSpec {
         ResolvedSpec {
             dynamics: Some(ResolvedDynamics {
                 object_mass: 1.0,

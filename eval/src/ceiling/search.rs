@@ -484,23 +484,10 @@ pub fn ceiling_episode(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ceiling::tests::dynamics;
     use crate::deploy::source_spec;
     use csa_core::ResolvedSpec;
-    use csa_core::spec::ResolvedDynamics;
     use tasks::EnvOptions;
-
-    fn dynamics(gain: f64, damping: f64) -> ResolvedSpec {
-        ResolvedSpec {
-            dynamics: Some(ResolvedDynamics {
-                object_mass: 1.0,
-                object_friction: 1.0,
-                joint_damping: damping,
-                actuator_gain: gain,
-                delay: 0,
-            }),
-            ..source_spec()
-        }
-    }
 
     fn env(spec: &ResolvedSpec, mode: ControlMode) -> ShiftedEnv {
         let options = EnvOptions {
