@@ -122,10 +122,33 @@ impl CommandOrder {
 /// with the actions still in flight (as the dynamics block saw them; [`CommandOrder`]). The
 /// residual action correction then acts at that predicted state, where its action will
 /// execute.
+///
+/// With `direct` the model predicts the state after all the actions in flight at once, its
+/// action being them one after the other (`crate::identify::IdentifyConfig::direct_lead`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct DelayLead {
     pub steps: usize,
     pub model: DynamicsModel,
+    pub direct: bool,
+}
+
+impl DelayLead {
+    fn new(steps: usize, lead: &crate::identify::LeadModel) -> DelayLead {
+        DelayLead {
+            steps,
+            model: lead.model.clone(),
+            direct: lead.direct,
+        }
+    }
+
+    /// Entries of one action in flight.
+    fn action_dim(&self) -> usize {
+        if self.direct {
+            self.model.action_dim() / self.steps.max(1)
+        } else {
+            self.model.action_dim()
+        }
+    }
 }
 
 /// A deployable correction.
@@ -226,9 +249,7 @@ impl Correction {
     /// deployment's does at an episode's start.
     pub fn start_episode(&self) -> EpisodeState {
         let in_flight = match &self.delay_lead {
-            Some(lead) => {
-                std::iter::repeat_n(vec![0.0; lead.model.action_dim()], lead.steps).collect()
-            }
+            Some(lead) => std::iter::repeat_n(vec![0.0; lead.action_dim()], lead.steps).collect(),
             None => VecDeque::new(),
         };
         EpisodeState { in_flight }
@@ -238,6 +259,12 @@ impl Correction {
     /// forward through the actions still in flight.
     pub fn lead_state(&self, episode: &EpisodeState, z: &[f64]) -> Vec<f64> {
         let mut state = z.to_vec();
+        if let Some(lead) = self.delay_lead.as_ref().filter(|l| l.direct) {
+            let in_flight: Vec<f64> = episode.in_flight.iter().flatten().copied().collect();
+            let mut next = lead.model.predict(&state, &in_flight);
+            next.extend_from_slice(&state[next.len().min(state.len())..]);
+            return next;
+        }
         if let Some(lead) = &self.delay_lead {
             for action in &episode.in_flight {
                 let mut next = lead.model.predict(&state, action);
@@ -505,7 +532,7 @@ pub struct SingleFits {
     pub delay_factor: Option<Factor>,
     /// The model its lead predicts with (`crate::identify::lead_model`); fitted exactly when
     /// `delay` is above 0.
-    pub lead_model: Option<DynamicsModel>,
+    pub lead_model: Option<crate::identify::LeadModel>,
     /// Leading action entries the dynamics correction may change.
     pub corrected_dim: usize,
     /// Condition-number limit for policy inverses.
@@ -545,10 +572,9 @@ impl SingleFits {
 
     /// The lead that compensates the dynamics single's measured delay; `None` without one.
     pub fn delay_lead(&self) -> Option<DelayLead> {
-        self.lead_model.clone().map(|model| DelayLead {
-            steps: self.delay.delay,
-            model,
-        })
+        self.lead_model
+            .as_ref()
+            .map(|lead| DelayLead::new(self.delay.delay, lead))
     }
 
     fn arm(&self, kind: ArmKind, theta: Coords) -> Result<Arm> {
@@ -726,7 +752,7 @@ pub struct OracleFit {
     pub dynamics_choice: RidgeMixChoice,
     pub delay: DelayEstimate,
     /// The model its lead predicts with; fitted exactly when `delay` is above 0.
-    pub lead_model: Option<DynamicsModel>,
+    pub lead_model: Option<crate::identify::LeadModel>,
     pub corrected_dim: usize,
     pub condition_limit: f64,
     pub coords: DynamicsCoords,
@@ -748,11 +774,8 @@ pub fn oracle_mixed(fit: &OracleFit) -> Result<Arm> {
         CommandOrder::DynThenPol,
         fit.coords,
     )?;
-    if let Some(model) = &fit.lead_model {
-        correction.delay_lead = Some(DelayLead {
-            steps: fit.delay.delay,
-            model: model.clone(),
-        });
+    if let Some(lead) = &fit.lead_model {
+        correction.delay_lead = Some(DelayLead::new(fit.delay.delay, lead));
     }
     Ok(Arm {
         kind: ArmKind::OracleMixed,

@@ -78,6 +78,12 @@ pub struct IdentifyConfig {
     /// the same command probes, in singles, few-shot and oracle alike.
     #[serde(skip_serializing_if = "is_false")]
     pub command_frame: bool,
+    /// The delay lead's form: `false` rolls a one-step source model through the commands in
+    /// flight ([`lead_model`]); `true` fits one prediction from `z` and all of them together
+    /// on command windows of the source's own episodes ([`ProbeSource::lead_window`]), so
+    /// no one-step error compounds. Shared by singles, few-shot and oracle alike.
+    #[serde(skip_serializing_if = "is_false")]
+    pub direct_lead: bool,
 }
 
 fn is_zero(n: &usize) -> bool {
@@ -109,6 +115,7 @@ impl Default for IdentifyConfig {
             actuator_knots: 0,
             camera_motion: false,
             command_frame: false,
+            direct_lead: false,
         }
     }
 }
@@ -667,7 +674,16 @@ pub struct DynamicsFit {
     pub choice: RidgeMixChoice,
     pub delay: DelayEstimate,
     /// The model a delay lead predicts with ([`lead_model`]); `None` without a delay.
-    pub lead_model: Option<DynamicsModel>,
+    pub lead_model: Option<LeadModel>,
+}
+
+/// The model a delay lead predicts with, and how.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LeadModel {
+    /// A one-step source model, or with `direct` a model whose action is the commands in
+    /// flight one after the other and whose next state is the state after all of them.
+    pub model: DynamicsModel,
+    pub direct: bool,
 }
 
 /// The source model a delay lead predicts with: fitted on the source's response to the
@@ -679,10 +695,42 @@ pub struct DynamicsFit {
 /// it will be used, on the controller's own actions, which a delay-led controller keeps
 /// sending; the probed transitions vary the action where the controller's own would be a
 /// function of the state. Its ridge is [`LEAD_RIDGE`], not the configs' `model_ridge`.
+///
+/// With `config.direct_lead` it is instead fitted for the whole prediction through `lag`
+/// commands at once, on [`LEAD_WINDOWS_PER_STATE`] noisy command windows from each probe
+/// state ([`ProbeSource::lead_window`]).
 pub fn lead_model(
     probe: &mut dyn DeployedProbe,
     probed: &[TransitionPair],
-) -> Result<DynamicsModel> {
+    config: &IdentifyConfig,
+    lag: usize,
+    rng: &mut dyn RngCore,
+) -> Result<LeadModel> {
+    if config.direct_lead {
+        let mut windows = Vec::new();
+        for s in 0..probe.n_states() {
+            for _ in 0..LEAD_WINDOWS_PER_STATE {
+                if let Some(window) = probe.lead_window(s, lag, rng)? {
+                    windows.push(window);
+                }
+            }
+        }
+        // An affine map of `z` and `lag` commands, with room to spare.
+        let needed = 2 * (probe.state_dim() + lag * probe.action_dim() + 1);
+        if windows.len() < needed {
+            return Err(CsaError::NotEnoughData {
+                what: format!(
+                    "identify.direct_lead: command windows of {lag} steps from the probe states"
+                ),
+                needed,
+                found: windows.len(),
+            });
+        }
+        return Ok(LeadModel {
+            model: DynamicsModel::fit_source(&windows, LEAD_RIDGE)?,
+            direct: true,
+        });
+    }
     let mut pairs = (0..probe.n_states())
         .map(|s| {
             let action = probe.nominal_action(s);
@@ -690,8 +738,16 @@ pub fn lead_model(
         })
         .collect::<Result<Vec<_>>>()?;
     pairs.extend_from_slice(probed);
-    DynamicsModel::fit_source(&pairs, LEAD_RIDGE)
+    Ok(LeadModel {
+        model: DynamicsModel::fit_source(&pairs, LEAD_RIDGE)?,
+        direct: false,
+    })
 }
+
+/// Noisy command windows a direct lead draws from each probe state: the probe states are
+/// every few steps of a handful of episodes, too few rows alone for an affine map of `z` and
+/// several commands.
+pub const LEAD_WINDOWS_PER_STATE: usize = 8;
 
 /// The lead model's ridge: only enough to keep the Gram matrix definite. The ridge is on
 /// unscaled features, and the velocity entries of `z` are millimetres per step, so a firmer
@@ -737,7 +793,7 @@ pub fn identify_dynamics<P: ProbeSource>(
         lag,
     )?;
     let lead_model = if lag > 0 {
-        Some(lead_model(&mut deployed, &pairs)?)
+        Some(lead_model(&mut deployed, &pairs, config, lag, rng)?)
     } else {
         None
     };
@@ -1097,7 +1153,7 @@ pub fn identify_oracle(
     )?;
     // Validation steps must send the command that executes the corrected action.
     let lead_model = if lag > 0 {
-        Some(lead_model(deployed, &pairs)?)
+        Some(lead_model(deployed, &pairs, config, lag, rng)?)
     } else {
         None
     };

@@ -147,6 +147,22 @@ pub trait ProbeSource {
         self.step_pair_commanded(state, action, action, 0, mask)
     }
 
+    /// The source from `state` through the `steps` commands the source's controller sent
+    /// from there on, each with the probes' command noise: a pair whose `action` is those
+    /// commands one after the other and whose `z_next_source` is the state after the last
+    /// (`z_next_shifted` the same). What a direct delay lead is fitted on
+    /// ([`crate::identify::IdentifyConfig::direct_lead`]). `None` where fewer than `steps`
+    /// commands follow `state`, and by default: a source that keeps no commands has no
+    /// windows.
+    fn lead_window(
+        &mut self,
+        _state: usize,
+        _steps: usize,
+        _rng: &mut dyn RngCore,
+    ) -> Result<Option<TransitionPair>, Self::Error> {
+        Ok(None)
+    }
+
     /// The next state under `mask` after `command` (sent `lag` steps earlier too, as in
     /// [`ProbeSource::step_pair_commanded`]) from `state`, without stepping the source: what
     /// a validation step needs. Must equal the `z_next_shifted` of
@@ -199,6 +215,13 @@ pub trait DeployedProbe {
     fn step_pair(&mut self, state: usize, action: &[f64]) -> Result<TransitionPair> {
         self.step_pair_commanded(state, action, action, 0)
     }
+    /// See [`ProbeSource::lead_window`].
+    fn lead_window(
+        &mut self,
+        state: usize,
+        steps: usize,
+        rng: &mut dyn RngCore,
+    ) -> Result<Option<TransitionPair>>;
     /// The deployment's next state only (see [`ProbeSource::step_shifted`]).
     fn step_shifted(&mut self, state: usize, command: &[f64], lag: usize) -> Result<Vec<f64>> {
         Ok(self
@@ -280,6 +303,16 @@ impl<P: ProbeSource> DeployedProbe for Deployment<'_, P> {
         self.probe
             .step_shifted(state, command, lag, self.mask)
             .map_err(|e| CsaError::probe("transition probe", e))
+    }
+    fn lead_window(
+        &mut self,
+        state: usize,
+        steps: usize,
+        rng: &mut dyn RngCore,
+    ) -> Result<Option<TransitionPair>> {
+        self.probe
+            .lead_window(state, steps, rng)
+            .map_err(|e| CsaError::probe("lead window", e))
     }
 }
 

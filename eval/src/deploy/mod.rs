@@ -130,6 +130,68 @@ mod tests {
         }
     }
 
+    /// A direct lead is fitted for the whole prediction through the commands in flight
+    /// (`identify.direct_lead`); on fresh noise draws of the windows, its TCP prediction
+    /// beats the one-step lead model rolled through the same commands.
+    ///
+    /// Measured (`cargo test -p eval --lib direct_lead -- --nocapture`, StackCube episode 5,
+    /// delay 3, 13 windows): direct 1.38 mm, rolled 20.49 mm. The bound, half the rolled
+    /// model's error, leaves room for another probe episode and fails if the direct fit
+    /// stops predicting through the whole window.
+    #[test]
+    fn a_direct_lead_predicts_through_the_commands_in_flight_better_than_a_rolled_one() {
+        use csa_core::identify::{IdentifyConfig, identify_dynamics};
+        use csa_core::{Factor, TrainMask};
+        use rand::SeedableRng;
+        let mut probes = stack_probes(1.0, 3, 3);
+        let mut fit = |direct_lead| {
+            let config = IdentifyConfig {
+                n_transition_probes: 32,
+                direct_lead,
+                ..IdentifyConfig::default()
+            };
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+            identify_dynamics(
+                &mut probes,
+                TrainMask::single(Factor::Dynamics),
+                &config,
+                &mut rng,
+            )
+            .unwrap()
+            .lead_model
+            .expect("a delay gets a lead model")
+        };
+        let (direct, rolled) = (fit(true), fit(false));
+        assert!(direct.direct && !rolled.direct);
+        assert_eq!(direct.model.action_dim(), 3 * 7);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(99);
+        let tcp = |a: &[f64], b: &[f64]| (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>().sqrt();
+        let (mut e_direct, mut e_rolled, mut n) = (0.0, 0.0, 0);
+        for s in 0..probes.n_states() {
+            let Some(w) = probes.lead_window(s, 3, &mut rng).unwrap() else {
+                continue;
+            };
+            e_direct += tcp(&direct.model.predict(&w.z, &w.action), &w.z_next_source);
+            let mut z = w.z.clone();
+            for a in w.action.chunks(7) {
+                z = rolled.model.predict(&z, a);
+            }
+            e_rolled += tcp(&z, &w.z_next_source);
+            n += 1;
+        }
+        let n = f64::from(n);
+        eprintln!(
+            "mean TCP error over 3 commands in flight: direct {:.2} mm, rolled {:.2} mm ({n} windows)",
+            1e3 * e_direct / n,
+            1e3 * e_rolled / n
+        );
+        assert!(n >= 10.0);
+        assert!(
+            e_direct < 0.5 * e_rolled,
+            "direct {e_direct}, rolled {e_rolled}"
+        );
+    }
+
     /// PegInsertionSide probes in `pd_joint_pos` (joint space) along one source episode,
     /// under a spec with `policy` and `gain`.
     fn peg_joint_probes(

@@ -40,6 +40,9 @@ struct ProbeState {
     /// The solver's commands on the steps before this state, oldest first (at most
     /// [`HISTORY`]): what a delayed deployment restored here has in flight.
     history: Vec<Vec<f64>>,
+    /// The solver's commands from this state on, its own first (at most [`HISTORY`]): the
+    /// command windows a direct delay lead is fitted on.
+    next: Vec<Vec<f64>>,
     /// The TCP's rotation relative to the root here, the command frame of a deployment that
     /// reads commands in the TCP's frame (the same in every deployment restored here).
     frame: Frame,
@@ -97,6 +100,7 @@ impl TaskProbes {
             // step's action when the next event brings it.
             let mut pending: Option<ProbeState> = None;
             let mut sent: Vec<Vec<f64>> = Vec::new();
+            let first = states.len();
             tasks::run_episode_observed(
                 source.env_mut(),
                 solver.as_mut(),
@@ -117,12 +121,22 @@ impl TaskProbes {
                             elapsed_steps: event.step,
                             solver_action: Vec::new(),
                             history: sent[sent.len().saturating_sub(HISTORY)..].to_vec(),
+                            next: Vec::new(),
                             frame: event.env.sim().tcp_rotation_in_base(),
                         });
                     }
                     Ok(())
                 },
             )?;
+            // `sent[k]` is the command of step `k`.
+            for state in &mut states[first..] {
+                let from = state.elapsed_steps.min(sent.len());
+                state.next = sent[from..(from + HISTORY).min(sent.len())].to_vec();
+                debug_assert!(
+                    state.next.first().is_none_or(|a| *a == state.solver_action),
+                    "a state's first next command is its own"
+                );
+            }
         }
         Ok(TaskProbes {
             task: task.to_string(),
@@ -142,7 +156,11 @@ impl TaskProbes {
     /// The solver's action at `state` plus uniform noise of standard deviation `noise` on
     /// every entry, bounded as the controller bounds a command.
     fn noisy_action(&self, state: usize, noise: f64, rng: &mut dyn RngCore) -> Vec<f64> {
-        let mut action = self.states[state].solver_action.clone();
+        self.noisy(self.states[state].solver_action.clone(), noise, rng)
+    }
+
+    /// `action` plus uniform noise of standard deviation `noise` on every entry, bounded.
+    fn noisy(&self, mut action: Vec<f64>, noise: f64, rng: &mut dyn RngCore) -> Vec<f64> {
         // Every entry is excited, rotation and gripper included: an entry the probes never
         // vary is collinear with the model's constant term, and the action solve would then
         // move it freely.
@@ -398,6 +416,40 @@ impl ProbeSource for TaskProbes {
             z_next_source,
             z_next_shifted,
         })
+    }
+
+    fn lead_window(
+        &mut self,
+        state: usize,
+        steps: usize,
+        rng: &mut dyn RngCore,
+    ) -> Result<Option<TransitionPair>, TaskError> {
+        if self.states[state].next.len() < steps {
+            return Ok(None);
+        }
+        let commands: Vec<Vec<f64>> = self.states[state].next[..steps]
+            .iter()
+            .map(|a| self.noisy(a.clone(), self.noise, rng))
+            .collect();
+        let (episode, snapshot, elapsed) = {
+            let probe = &self.states[state];
+            (probe.episode, probe.snapshot.clone(), probe.elapsed_steps)
+        };
+        self.source.env_mut().configure(episode)?;
+        self.source.restore(&snapshot, elapsed)?;
+        let space = self.space();
+        let z = space.flatten(&self.source.true_state());
+        for command in &commands {
+            self.source.step(command)?;
+        }
+        let after = space.flatten(&self.source.true_state());
+        Ok(Some(TransitionPair {
+            state,
+            z,
+            action: commands.concat(),
+            z_next_source: after.clone(),
+            z_next_shifted: after,
+        }))
     }
 
     fn step_shifted(
