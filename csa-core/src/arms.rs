@@ -124,7 +124,7 @@ impl CommandOrder {
 /// execute.
 ///
 /// With `direct` the model predicts the state after all the actions in flight at once, its
-/// action being them one after the other (`crate::identify::IdentifyConfig::direct_lead`).
+/// action being them one after the other (`identify.direct_lead`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct DelayLead {
     pub steps: usize,
@@ -133,7 +133,7 @@ pub struct DelayLead {
 }
 
 impl DelayLead {
-    fn new(steps: usize, lead: &crate::identify::LeadModel) -> DelayLead {
+    fn new(steps: usize, lead: &crate::ident::dynamics::LeadModel) -> DelayLead {
         DelayLead {
             steps,
             model: lead.model.clone(),
@@ -532,7 +532,7 @@ pub struct SingleFits {
     pub delay_factor: Option<Factor>,
     /// The model its lead predicts with (`crate::identify::lead_model`); fitted exactly when
     /// `delay` is above 0.
-    pub lead_model: Option<crate::identify::LeadModel>,
+    pub lead_model: Option<crate::ident::dynamics::LeadModel>,
     /// Leading action entries the dynamics correction may change.
     pub corrected_dim: usize,
     /// Condition-number limit for policy inverses.
@@ -752,7 +752,7 @@ pub struct OracleFit {
     pub dynamics_choice: RidgeMixChoice,
     pub delay: DelayEstimate,
     /// The model its lead predicts with; fitted exactly when `delay` is above 0.
-    pub lead_model: Option<crate::identify::LeadModel>,
+    pub lead_model: Option<crate::ident::dynamics::LeadModel>,
     pub corrected_dim: usize,
     pub condition_limit: f64,
     pub coords: DynamicsCoords,

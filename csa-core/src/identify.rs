@@ -17,6 +17,7 @@ use crate::error::{CsaError, Result};
 use crate::ident::actuator::AxisCurves;
 use crate::ident::appearance::Appearance;
 use crate::ident::delay::{CommandSequence, DelayEstimate, estimate_delay};
+pub use crate::ident::dynamics::LeadModel;
 use crate::ident::dynamics::{DynamicsModel, RidgeMixChoice, TransitionPair, select_ridge_mix};
 use crate::ident::frame::{self, Frame};
 use crate::ident::pixel::{PhaseCorrelation, estimate_point_translation, estimate_translation};
@@ -675,15 +676,6 @@ pub struct DynamicsFit {
     pub delay: DelayEstimate,
     /// The model a delay lead predicts with ([`lead_model`]); `None` without a delay.
     pub lead_model: Option<LeadModel>,
-}
-
-/// The model a delay lead predicts with, and how.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct LeadModel {
-    /// A one-step source model, or with `direct` a model whose action is the commands in
-    /// flight one after the other and whose next state is the state after all of them.
-    pub model: DynamicsModel,
-    pub direct: bool,
 }
 
 /// The source model a delay lead predicts with: fitted on the source's response to the

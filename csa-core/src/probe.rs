@@ -151,7 +151,7 @@ pub trait ProbeSource {
     /// from there on, each with the probes' command noise: a pair whose `action` is those
     /// commands one after the other and whose `z_next_source` is the state after the last
     /// (`z_next_shifted` the same). What a direct delay lead is fitted on
-    /// ([`crate::identify::IdentifyConfig::direct_lead`]). `None` where fewer than `steps`
+    /// (the config's `identify.direct_lead`). `None` where fewer than `steps`
     /// commands follow `state`, and by default: a source that keeps no commands has no
     /// windows.
     fn lead_window(

@@ -21,6 +21,15 @@ pub struct TransitionPair {
     pub z_next_shifted: Vec<f64>,
 }
 
+/// The model a delay lead predicts with, and how (`crate::identify::lead_model` fits it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LeadModel {
+    /// A one-step source model, or with `direct` a model whose action is the commands in
+    /// flight one after the other and whose next state is the state after all of them.
+    pub model: DynamicsModel,
+    pub direct: bool,
+}
+
 /// `z' = M [z; a; 1]` with `M` of shape `state_dim × (state_dim + action_dim + 1)`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(try_from = "ModelRows", into = "ModelRows")]

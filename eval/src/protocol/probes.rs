@@ -73,6 +73,18 @@ pub(super) fn validate_probes_in(protocol: &Protocol, table: &str) -> Result<(),
              \"policy.frame\" among the factors (and shift.policy.frame = \"tcp\")",
         ));
     }
+    let delayed = protocol
+        .spec
+        .dynamics
+        .as_ref()
+        .is_some_and(|d| d.delay.is_some());
+    if c.identify.direct_lead && !delayed {
+        return Err(protocol.bad(
+            &format!("{table}.identify.direct_lead"),
+            "the direct lead predicts through the commands a delay keeps in flight, so it \
+             needs shift.dynamics.delay",
+        ));
+    }
     if let Some(policy) = &protocol.spec.policy {
         let dim = policy.dim();
         if dim != space.arm_dim() {

@@ -198,6 +198,26 @@ fn a_tcp_frame_outside_the_drives_coordinates_is_refused_by_name() {
     assert!(err.contains("camera") && err.contains("tcp"), "{err}");
 }
 
+/// A direct lead predicts through the commands a delay keeps in flight: stack-delay's runs,
+/// and one asked for without a delay is refused by name.
+#[test]
+fn a_direct_lead_without_a_delay_is_refused_by_name() {
+    let delay = shipped("stack-delay.toml");
+    let text = std::fs::read_to_string(&delay).unwrap();
+    assert!(text.contains("direct_lead = true"));
+    assert!(Protocol::from_toml(&text, &delay).is_ok());
+    let path = shipped("stack-residual.toml");
+    let text = std::fs::read_to_string(&path).unwrap().replace(
+        "[residual.identify]\n",
+        "[residual.identify]\ndirect_lead = true\n",
+    );
+    let err = crate::error_chain(&Protocol::from_toml(&text, &path).unwrap_err());
+    assert!(
+        err.contains("residual.identify.direct_lead") && err.contains("shift.dynamics.delay"),
+        "{err}"
+    );
+}
+
 /// Every committed summary is recomputed, to the byte, from its seed files alone; and a
 /// run whose seeds keep their episodes reports the episode-level intervals, the paired
 /// differences and both decisions.
