@@ -3,9 +3,9 @@
 //! correction, the lead alone, the lead with the single's residual (its own inverse), and
 //! the lead with a perfect predictor (the deployment itself, stepped ahead on a copy through
 //! the commands in flight): the ceiling of any lead. Also the lead's mean prediction error
-//! of the TCP position (mm) against that perfect prediction. Then a lead fitted for the whole
-//! prediction through the commands in flight at once (no one-step model compounded), on
-//! noisy source solver episodes of other seeds, with its success and TCP error.
+//! of the TCP position (mm) against that perfect prediction. The own inverse's lead is the
+//! config's: rolled, or with `identify.direct_lead` one prediction through all the commands in
+//! flight.
 //!
 //! `cargo run --release -p eval --example delay_lead -- CONFIG SEED`
 
@@ -17,7 +17,6 @@ use csa_core::{Correction, Factor, Mask};
 use eval::deploy::{flatten, run_episode, unflatten};
 use eval::protocol::Protocol;
 use eval::protocol::streams::{Purpose, episode_seeds};
-use rand::{Rng, SeedableRng};
 use tasks::ShiftedEnv;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -165,89 +164,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     println!(
         "own inverse: {wins} / {}, its lead's TCP error {:.2} mm",
-        episodes.len(),
-        1e3 * err / n as f64
-    );
-    // A lead fitted for the whole prediction (issue 34): `z` after the commands in flight,
-    // from `z` and those commands together, on source solver episodes with the probes'
-    // command noise (other seeds), so that no one-step model is compounded.
-    let d = lead.steps;
-    let mut rows: Vec<(Vec<f64>, Vec<f64>, Vec<f64>)> = Vec::new();
-    {
-        let mut source = ShiftedEnv::with_source(
-            task,
-            scene.clone(),
-            protocol.env_options(),
-            &eval::deploy::source_spec(),
-        )?;
-        let mut noise = rand_chacha::ChaCha8Rng::seed_from_u64(2000 + seed);
-        for e in 2000..2016u64 {
-            let mut solver = source.env().solver();
-            let mut state = source.reset(e)?;
-            let (mut zs, mut sent) = (vec![flatten(&state)], Vec::new());
-            for _ in 0..source.env().entry().solver_budget {
-                let mut action = solver.act(&state);
-                for x in &mut action[..6] {
-                    *x += 0.1 * (2.0 * noise.random::<f64>() - 1.0);
-                }
-                let (outcome, _) = source.step(&action)?;
-                state = source.true_state();
-                sent.push(action);
-                zs.push(flatten(&state));
-                if outcome.terminated {
-                    break;
-                }
-            }
-            for t in 0..sent.len() {
-                if t + d < zs.len() {
-                    rows.push((zs[t].clone(), sent[t..t + d].concat(), zs[t + d].clone()));
-                }
-            }
-        }
-    }
-    let direct = csa_core::ident::dynamics::DynamicsModel::fit_ridge(
-        rows.iter().map(|(z, a, n)| (&z[..], &a[..], &n[..])),
-        13,
-        7 * d,
-        1e-6,
-    )?;
-    let (mut wins, mut err, mut n) = (0, 0.0, 0usize);
-    for &e in &episodes {
-        let mut solver = env.env().solver();
-        let mut state = env.reset(e)?;
-        let mut twin = ShiftedEnv::with_source(
-            task,
-            scene.clone(),
-            protocol.env_options(),
-            &resolved.masked(Mask::DYNAMICS),
-        )?;
-        twin.reset(e)?;
-        for _ in 0..env.env().entry().solver_budget {
-            let snapshot = env.capture();
-            let z = flatten(&state);
-            let predicted = direct.predict(&z, &snapshot.in_flight.concat());
-            twin.restore_deployment(&snapshot)?;
-            for _ in 0..d {
-                twin.step(&[0.0; 7])?;
-            }
-            let tz = flatten(&twin.true_state());
-            err += (0..3)
-                .map(|i| (predicted[i] - tz[i]).powi(2))
-                .sum::<f64>()
-                .sqrt();
-            n += 1;
-            let action = solver.act(&unflatten(&state, &predicted));
-            let (outcome, _) = env.step(&action)?;
-            state = env.true_state();
-            if outcome.terminated {
-                wins += usize::from(outcome.evaluation.success);
-                break;
-            }
-        }
-    }
-    println!(
-        "direct {d}-step lead ({} rows): {wins} / {}, its TCP error {:.2} mm",
-        rows.len(),
         episodes.len(),
         1e3 * err / n as f64
     );
