@@ -17,7 +17,7 @@ use crate::error::{CsaError, Result};
 use crate::ident::actuator::AxisCurves;
 use crate::ident::appearance::Appearance;
 use crate::ident::delay::DelayEstimate;
-use crate::ident::dynamics::{ActionCorrector, DynamicsModel, RidgeMixChoice};
+use crate::ident::dynamics::{ActionCorrector, DynamicsModel, LeadModel, RidgeMixChoice};
 use crate::ident::frame::Frame;
 use crate::ident::policy::PolicyInverse;
 use crate::ident::view::Rigid;
@@ -118,35 +118,30 @@ impl CommandOrder {
     }
 }
 
-/// Delay compensation: act on the state predicted `steps` steps ahead by `model`, rolled
-/// with the actions still in flight (as the dynamics block saw them; [`CommandOrder`]). The
+/// Delay compensation: act on the state predicted `steps` steps ahead by `model`, through
+/// the actions still in flight (as the dynamics block saw them; [`CommandOrder`]). The
 /// residual action correction then acts at that predicted state, where its action will
 /// execute.
-///
-/// With `direct` the model predicts the state after all the actions in flight at once, its
-/// action being them one after the other (`identify.direct_lead`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct DelayLead {
     pub steps: usize,
-    pub model: DynamicsModel,
-    pub direct: bool,
+    pub model: LeadModel,
 }
 
 impl DelayLead {
-    fn new(steps: usize, lead: &crate::ident::dynamics::LeadModel) -> DelayLead {
+    fn new(steps: usize, model: &LeadModel) -> DelayLead {
         DelayLead {
             steps,
-            model: lead.model.clone(),
-            direct: lead.direct,
+            model: model.clone(),
         }
     }
 
     /// Entries of one action in flight.
-    fn action_dim(&self) -> usize {
-        if self.direct {
-            self.model.action_dim() / self.steps.max(1)
-        } else {
-            self.model.action_dim()
+    fn action_dim(&self) -> Option<usize> {
+        match &self.model {
+            LeadModel::Rolled(model) => Some(model.action_dim()),
+            LeadModel::Direct(model) => Some(model.action_dim() / self.steps.max(1)),
+            LeadModel::Simulator => None,
         }
     }
 }
@@ -171,6 +166,13 @@ pub struct Correction {
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeState {
     in_flight: VecDeque<Vec<f64>>,
+}
+
+impl EpisodeState {
+    /// The actions in flight, the next to execute first.
+    pub fn in_flight(&self) -> Vec<Vec<f64>> {
+        self.in_flight.iter().cloned().collect()
+    }
 }
 
 /// What a correction produces for one control step.
@@ -246,40 +248,68 @@ impl Correction {
     }
 
     /// Fresh per-episode state; the in-flight queue starts with zero actions, as a
-    /// deployment's does at an episode's start.
+    /// deployment's does at an episode's start. A simulator lead's starts with empty ones,
+    /// commands not sent yet, which the plant steps as the zero command
+    /// ([`crate::probe::ClosedLoopPlant::simulate_lead`]): only the plant knows a command's
+    /// length.
     pub fn start_episode(&self) -> EpisodeState {
         let in_flight = match &self.delay_lead {
-            Some(lead) => std::iter::repeat_n(vec![0.0; lead.action_dim()], lead.steps).collect(),
+            Some(lead) => {
+                std::iter::repeat_n(vec![0.0; lead.action_dim().unwrap_or(0)], lead.steps).collect()
+            }
             None => VecDeque::new(),
         };
         EpisodeState { in_flight }
     }
 
+    /// Whether the lead is the source simulator ([`LeadModel::Simulator`]): then the loop
+    /// asks the plant for the led state ([`crate::probe::ClosedLoopPlant::simulate_lead`])
+    /// and acts on it with [`Correction::act_on`].
+    pub fn simulates_lead(&self) -> bool {
+        self.delay_lead
+            .as_ref()
+            .is_some_and(|l| l.model == LeadModel::Simulator)
+    }
+
     /// The state the controller should act on: `z` itself, or with a delay lead, `z` rolled
-    /// forward through the actions still in flight.
-    pub fn lead_state(&self, episode: &EpisodeState, z: &[f64]) -> Vec<f64> {
+    /// forward through the actions still in flight. A simulator lead has no model to roll:
+    /// it is refused here (the loops ask the plant instead, [`Correction::simulates_lead`]).
+    pub fn lead_state(&self, episode: &EpisodeState, z: &[f64]) -> Result<Vec<f64>> {
         let mut state = z.to_vec();
-        if let Some(lead) = self.delay_lead.as_ref().filter(|l| l.direct) {
-            let in_flight: Vec<f64> = episode.in_flight.iter().flatten().copied().collect();
-            let mut next = lead.model.predict(&state, &in_flight);
-            next.extend_from_slice(&state[next.len().min(state.len())..]);
-            return next;
-        }
-        if let Some(lead) = &self.delay_lead {
-            for action in &episode.in_flight {
-                let mut next = lead.model.predict(&state, action);
-                // Entries beyond the model (if any) are carried unchanged.
+        match self.delay_lead.as_ref().map(|l| &l.model) {
+            None => {}
+            Some(LeadModel::Direct(model)) => {
+                let in_flight: Vec<f64> = episode.in_flight.iter().flatten().copied().collect();
+                let mut next = model.predict(&state, &in_flight);
                 next.extend_from_slice(&state[next.len().min(state.len())..]);
                 state = next;
             }
+            Some(LeadModel::Rolled(model)) => {
+                for action in &episode.in_flight {
+                    let mut next = model.predict(&state, action);
+                    // Entries beyond the model (if any) are carried unchanged.
+                    next.extend_from_slice(&state[next.len().min(state.len())..]);
+                    state = next;
+                }
+            }
+            Some(LeadModel::Simulator) => {
+                return Err(CsaError::InvalidArgument {
+                    name: "identify.simulator_lead".into(),
+                    reason: "a simulator lead steps the source simulator, which this \
+                             deployment does not have: deploy it through a plant that \
+                             simulates the lead (the Rust closed loop)"
+                        .into(),
+                });
+            }
         }
-        state
+        Ok(state)
     }
 
     /// One control step of the correction: the controller acts on the perceived state led
     /// through what is in flight ([`Correction::lead_state`]; `z` itself without a lead),
     /// and its command is corrected at that state ([`Correction::step`]). The closed loop
-    /// and the open-loop replay both run this.
+    /// and the open-loop replay both run this, or with a simulator lead
+    /// [`Correction::act_on`] on the state the plant simulated.
     pub fn act<S>(
         &self,
         episode: &mut EpisodeState,
@@ -287,10 +317,23 @@ impl Correction {
         perceived: &S,
         controller: &mut Controller<'_, S>,
         chart: &dyn DynamicsChart,
+    ) -> Result<Corrected> {
+        let led = self.lead_state(episode, z)?;
+        Ok(self.act_on(episode, &led, perceived, controller, chart))
+    }
+
+    /// One control step at a led state given whole: the controller acts on `seen` (whose
+    /// flat form is `led`), and its command is corrected at `led` ([`Correction::step`]).
+    pub fn act_on<S>(
+        &self,
+        episode: &mut EpisodeState,
+        led: &[f64],
+        seen: &S,
+        controller: &mut Controller<'_, S>,
+        chart: &dyn DynamicsChart,
     ) -> Corrected {
-        let led = self.lead_state(episode, z);
-        let command = controller(perceived, &led);
-        self.step(episode, &led, &command, chart)
+        let command = controller(seen, led);
+        self.step(episode, led, &command, chart)
     }
 
     /// Corrects the controller's command `u` at state `at`, the one the command will execute
@@ -532,7 +575,7 @@ pub struct SingleFits {
     pub delay_factor: Option<Factor>,
     /// The model its lead predicts with (`crate::identify::lead_model`); fitted exactly when
     /// `delay` is above 0.
-    pub lead_model: Option<crate::ident::dynamics::LeadModel>,
+    pub lead_model: Option<LeadModel>,
     /// Leading action entries the dynamics correction may change.
     pub corrected_dim: usize,
     /// Condition-number limit for policy inverses.
@@ -752,7 +795,7 @@ pub struct OracleFit {
     pub dynamics_choice: RidgeMixChoice,
     pub delay: DelayEstimate,
     /// The model its lead predicts with; fitted exactly when `delay` is above 0.
-    pub lead_model: Option<crate::ident::dynamics::LeadModel>,
+    pub lead_model: Option<LeadModel>,
     pub corrected_dim: usize,
     pub condition_limit: f64,
     pub coords: DynamicsCoords,

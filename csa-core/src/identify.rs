@@ -85,6 +85,14 @@ pub struct IdentifyConfig {
     /// no one-step error compounds. Shared by singles, few-shot and oracle alike.
     #[serde(skip_serializing_if = "is_false")]
     pub direct_lead: bool,
+    /// The delay lead as the source simulator itself ([`LeadModel::Simulator`]): restored
+    /// at what the deployment perceives (the robot's own state, each object at rest where it
+    /// is perceived) and stepped through the commands in flight, so that it leads the
+    /// objects the robot is about to touch as well as the robot; nothing is fitted, and it
+    /// leads in any coordinates. Excludes `direct_lead`. Shared by singles, few-shot and
+    /// oracle alike.
+    #[serde(skip_serializing_if = "is_false")]
+    pub simulator_lead: bool,
 }
 
 fn is_zero(n: &usize) -> bool {
@@ -117,6 +125,7 @@ impl Default for IdentifyConfig {
             camera_motion: false,
             command_frame: false,
             direct_lead: false,
+            simulator_lead: false,
         }
     }
 }
@@ -688,6 +697,9 @@ pub struct DynamicsFit {
 /// sending; the probed transitions vary the action where the controller's own would be a
 /// function of the state. Its ridge is [`LEAD_RIDGE`], not the configs' `model_ridge`.
 ///
+/// With `config.simulator_lead` nothing is fitted: the lead is the source simulator
+/// ([`LeadModel::Simulator`]).
+///
 /// With `config.direct_lead` it is instead fitted for the whole prediction through `lag`
 /// commands at once, on [`LEAD_WINDOWS_PER_STATE`] noisy command windows from each probe
 /// state ([`ProbeSource::lead_window`]).
@@ -698,6 +710,9 @@ pub fn lead_model(
     lag: usize,
     rng: &mut dyn RngCore,
 ) -> Result<LeadModel> {
+    if config.simulator_lead {
+        return Ok(LeadModel::Simulator);
+    }
     if config.direct_lead {
         let mut windows = Vec::new();
         for s in 0..probe.n_states() {
@@ -718,10 +733,9 @@ pub fn lead_model(
                 found: windows.len(),
             });
         }
-        return Ok(LeadModel {
-            model: DynamicsModel::fit_source(&windows, LEAD_RIDGE)?,
-            direct: true,
-        });
+        return Ok(LeadModel::Direct(DynamicsModel::fit_source(
+            &windows, LEAD_RIDGE,
+        )?));
     }
     let mut pairs = (0..probe.n_states())
         .map(|s| {
@@ -730,10 +744,9 @@ pub fn lead_model(
         })
         .collect::<Result<Vec<_>>>()?;
     pairs.extend_from_slice(probed);
-    Ok(LeadModel {
-        model: DynamicsModel::fit_source(&pairs, LEAD_RIDGE)?,
-        direct: false,
-    })
+    Ok(LeadModel::Rolled(DynamicsModel::fit_source(
+        &pairs, LEAD_RIDGE,
+    )?))
 }
 
 /// Noisy command windows a direct lead draws from each probe state: the probe states are
@@ -749,16 +762,22 @@ pub const LEAD_WINDOWS_PER_STATE: usize = 8;
 /// the delay single's own inverse 4 / 4 against 2 / 4.
 pub const LEAD_RIDGE: f64 = 1e-6;
 
-/// A delay lead rolls the perceived `z` forward through the commands in flight with a source
-/// model of commands; in the drive's coordinates the pairs' actions are the drive's, so no
-/// lead model can be fitted from them.
-fn no_lead_in_drive_coordinates(probe: &dyn DeployedProbe, lag: usize) -> Result<()> {
-    if lag > 0 && probe.dynamics_coords() == DynamicsCoords::Drive {
+/// A fitted delay lead rolls the perceived `z` forward through the commands in flight with a
+/// source model of commands; in the drive's coordinates the pairs' actions are the drive's,
+/// so no lead model can be fitted from them. The simulator lead steps the commands
+/// themselves, in any coordinates.
+fn no_lead_in_drive_coordinates(
+    probe: &dyn DeployedProbe,
+    lag: usize,
+    config: &IdentifyConfig,
+) -> Result<()> {
+    if lag > 0 && probe.dynamics_coords() == DynamicsCoords::Drive && !config.simulator_lead {
         return Err(CsaError::InvalidArgument {
             name: "delay".into(),
             reason: format!(
-                "a delay of {lag} steps was measured, and a delay lead needs the dynamics in \
-                 command coordinates, not the drive's"
+                "a delay of {lag} steps was measured, and a fitted delay lead needs the \
+                 dynamics in command coordinates, not the drive's (or set \
+                 identify.simulator_lead = true)"
             ),
         });
     }
@@ -776,7 +795,7 @@ pub fn identify_dynamics<P: ProbeSource>(
     let (_, delay) = interface(&mut deployed, config, rng)?;
     // With a delay, each transition is probed where its command executes.
     let lag = delay.delay;
-    no_lead_in_drive_coordinates(&deployed, lag)?;
+    no_lead_in_drive_coordinates(&deployed, lag, config)?;
     let pairs = transitions(
         &mut deployed,
         config.n_transition_probes,
@@ -1135,7 +1154,7 @@ pub fn identify_oracle(
     let (policy, delay) = interface(deployed, config, rng)?;
     let inverse = policy.inverse(config.condition_limit)?;
     let lag = delay.delay;
-    no_lead_in_drive_coordinates(deployed, lag)?;
+    no_lead_in_drive_coordinates(deployed, lag, config)?;
     let pairs = transitions(
         deployed,
         config.n_transition_probes,

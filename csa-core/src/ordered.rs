@@ -224,17 +224,24 @@ pub fn command_distance(x: &[Vec<f64>], y: &[Vec<f64>]) -> StreamDistance {
 pub type RecordedPerception<'a, S, E> =
     dyn FnMut(usize, &ObsCorrection) -> std::result::Result<(Vec<f64>, S), E> + 'a;
 
+/// A simulator lead along a recording: at recorded step `t`, the source simulator restored
+/// there with what was perceived and stepped through the commands in flight
+/// ([`crate::probe::ClosedLoopPlant::simulate_lead`]); `None` where there is none.
+pub type RecordedLead<'a, S, E> =
+    dyn FnMut(usize, &S, &[Vec<f64>]) -> std::result::Result<Option<crate::probe::Led<S>>, E> + 'a;
+
 /// The commands `correction` sends along a recorded trajectory, in open loop: at each of
 /// `steps` recorded steps, `perceive(t, obs)` gives what the deployment's perception shows
 /// of recorded state `t` through the correction's observation part, the controller acts on
-/// it (led through the correction's in-flight actions, as in closed loop), and the
-/// correction turns its command into the one sent. Nothing is stepped, so two corrections
-/// replayed on the same recording see the same states, and their command streams differ
-/// only by what the corrections do: the open-loop half of the commutator stress (give each
-/// replay a fresh controller).
-pub fn open_loop_commands<S, E>(
+/// it (led through the correction's in-flight actions, as in closed loop; a simulator lead
+/// by `lead`), and the correction turns its command into the one sent. Nothing is stepped
+/// on the deployment, so two corrections replayed on the same recording see the same
+/// states, and their command streams differ only by what the corrections do: the
+/// open-loop half of the commutator stress (give each replay a fresh controller).
+pub fn open_loop_commands<S, E: From<crate::CsaError>>(
     steps: usize,
     perceive: &mut RecordedPerception<'_, S, E>,
+    lead: &mut RecordedLead<'_, S, E>,
     controller: &mut Controller<'_, S>,
     correction: &Correction,
     chart: &dyn DynamicsChart,
@@ -243,9 +250,14 @@ pub fn open_loop_commands<S, E>(
     (0..steps)
         .map(|t| {
             let (z, perceived) = perceive(t, &correction.obs)?;
-            Ok(correction
-                .act(&mut episode, &z, &perceived, controller, chart)
-                .command)
+            let corrected = if correction.simulates_lead() {
+                let (led, seen) = lead(t, &perceived, &episode.in_flight())?
+                    .ok_or_else(crate::probe::no_lead_simulator)?;
+                correction.act_on(&mut episode, &led, &seen, controller, chart)
+            } else {
+                correction.act(&mut episode, &z, &perceived, controller, chart)?
+            };
+            Ok(corrected.command)
         })
         .collect()
 }

@@ -357,6 +357,32 @@ pub trait ClosedLoopPlant {
     fn dynamics_coords(&self) -> DynamicsCoords {
         DynamicsCoords::Command
     }
+
+    /// A simulator lead's prediction ([`crate::ident::dynamics::LeadModel::Simulator`]): the
+    /// source simulator restored at what was perceived (`perceived`, with the robot's own
+    /// state) and stepped through `in_flight` (the next to execute first; an empty one is a
+    /// command not sent yet, which the deployment executes as the zero command). Returns the
+    /// led state flat, as `z`, and in the plant's own form. `None` (the default): this plant
+    /// has no source simulator, and [`run_episode`] refuses a simulator lead.
+    fn simulate_lead(
+        &mut self,
+        perceived: &Self::State,
+        in_flight: &[Vec<f64>],
+    ) -> std::result::Result<Option<Led<Self::State>>, Self::Error> {
+        let _ = (perceived, in_flight);
+        Ok(None)
+    }
+}
+
+/// A led state: flat, as `z`, and in the plant's own form.
+pub type Led<S> = (Vec<f64>, S);
+
+/// The error of a simulator lead on a plant that has no source simulator.
+pub(crate) fn no_lead_simulator() -> CsaError {
+    CsaError::InvalidArgument {
+        name: "identify.simulator_lead".into(),
+        reason: "this plant has no source simulator to step the lead in".into(),
+    }
 }
 
 /// Result of [`run_episode`].
@@ -398,7 +424,15 @@ pub fn run_episode<P: ClosedLoopPlant>(
         let (z, perceived) = plant
             .perceive(&correction.obs)
             .map_err(|e| CsaError::probe("plant perception", e))?;
-        let corrected = correction.act(&mut episode, &z, &perceived, controller, plant.chart());
+        let corrected = if correction.simulates_lead() {
+            let (led, seen) = plant
+                .simulate_lead(&perceived, &episode.in_flight())
+                .map_err(|e| CsaError::probe("simulator lead", e))?
+                .ok_or_else(no_lead_simulator)?;
+            correction.act_on(&mut episode, &led, &seen, controller, plant.chart())
+        } else {
+            correction.act(&mut episode, &z, &perceived, controller, plant.chart())?
+        };
         total_correction += corrected
             .action_correction
             .iter()

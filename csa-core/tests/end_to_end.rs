@@ -302,6 +302,7 @@ fn the_orders_commute_for_obs_and_policy_and_not_for_policy_and_delay() {
             open_loop_commands(
                 recorded.len(),
                 &mut perceive,
+                &mut |_, _, _| Ok(None),
                 &mut |_, z| ReachWorld::controller(z),
                 &arm.correction,
                 &csa_core::CommandChart,

@@ -5,7 +5,8 @@
 //! the commands in flight): the ceiling of any lead. Also the lead's mean prediction error
 //! of the TCP position (mm) against that perfect prediction. The own inverse's lead is the
 //! config's: rolled, or with `identify.direct_lead` one prediction through all the commands in
-//! flight.
+//! flight, or with `identify.simulator_lead` the source simulator (then only the closed-loop
+//! lines are printed).
 //!
 //! `cargo run --release -p eval --example delay_lead -- CONFIG SEED`
 
@@ -13,6 +14,7 @@
 
 use std::path::Path;
 
+use csa_core::identify::LeadModel;
 use csa_core::{Correction, Factor, Mask};
 use eval::deploy::{flatten, run_episode, unflatten};
 use eval::protocol::Protocol;
@@ -59,6 +61,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     // The perfect lead: step a copy of the deployment through what is in flight.
     let lead = lead_only.delay_lead.clone().ok_or("no delay measured")?;
+    if lead.model == LeadModel::Simulator {
+        println!("the lead is the source simulator (identify.simulator_lead): no model to compare");
+        return Ok(());
+    }
     for full in [false, true] {
         let mut wins = 0;
         let (mut err, mut n) = (0.0, 0usize);
@@ -81,15 +87,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 twin.step(&[0.0; 7])?;
                 let one = flatten(&twin.true_state());
                 let z0 = flatten(&state);
-                let p1 = lead.model.predict(&z0, &first);
-                one_err += (0..3).map(|i| (p1[i] - one[i]).powi(2)).sum::<f64>().sqrt();
+                if let LeadModel::Rolled(model) = &lead.model {
+                    let p1 = model.predict(&z0, &first);
+                    one_err += (0..3).map(|i| (p1[i] - one[i]).powi(2)).sum::<f64>().sqrt();
+                }
                 moved += (0..3).map(|i| (z0[i] - one[i]).powi(2)).sum::<f64>().sqrt();
                 for _ in 1..lead.steps {
                     twin.step(&[0.0; 7])?;
                 }
                 let truth = twin.true_state();
                 let z = flatten(&state);
-                let predicted = lead_only.lead_state(&episode, &z);
+                let predicted = lead_only.lead_state(&episode, &z)?;
                 let tz = flatten(&truth);
                 err += (0..3)
                     .map(|i| (predicted[i] - tz[i]).powi(2))
@@ -144,7 +152,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
             let tz = flatten(&twin.true_state());
             let z = flatten(&state);
-            let predicted = own.lead_state(&episode, &z);
+            let predicted = own.lead_state(&episode, &z)?;
             err += (0..3)
                 .map(|i| (predicted[i] - tz[i]).powi(2))
                 .sum::<f64>()
@@ -212,7 +220,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         for _ in 0..source.env().entry().solver_budget {
             let action = solver.act(&state);
             let z = flatten(&state);
-            let p = lead.model.predict(&z, &action);
+            let Some(p) = lead.model.fitted().map(|m| m.predict(&z, &action)) else {
+                break;
+            };
             let q = clean.predict(&z, &action);
             let (outcome, _) = source.step(&action)?;
             state = source.true_state();

@@ -133,7 +133,9 @@ impl NativeEnv {
         self.seen = match &mut self.deployed {
             Some(d) => {
                 let z = d.space.flatten(&state);
-                d.led = d.correction.lead_state(&d.episode, &z);
+                // A simulator lead is refused when deployed (`set_correction`), so every
+                // lead here has a model.
+                d.led = d.correction.lead_state(&d.episode, &z).unwrap_or(z.clone());
                 if d.led == z {
                     state
                 } else {
@@ -476,8 +478,19 @@ impl NativeEnv {
     }
 
     /// Deploys `correction` around the policy from the next reset on (None removes it).
+    /// A correction whose delay lead is the source simulator (`identify.simulator_lead`) is
+    /// refused: this env has no source simulator to step it in.
     #[pyo3(signature = (correction=None))]
-    fn set_correction(&mut self, correction: Option<&crate::protocol::PyCorrection>) {
+    fn set_correction(
+        &mut self,
+        correction: Option<&crate::protocol::PyCorrection>,
+    ) -> PyResult<()> {
+        if correction.is_some_and(|c| c.inner.simulates_lead()) {
+            return Err(pyo3::exceptions::PyValueError::new_err(
+                "this correction's delay lead is the source simulator (identify.simulator_lead), \
+                 which the Python env does not step; deploy it through `csa run`",
+            ));
+        }
         self.deployed = correction.map(|c| {
             let correction = c.inner.clone();
             let space = CommandSpace::of(self.env.env().control_mode(), correction.coords);
@@ -489,6 +502,7 @@ impl NativeEnv {
             }
         });
         self.perceive();
+        Ok(())
     }
 
     /// The workspace camera's RGB image (H×W×3 uint8), for `render_mode="rgb_array"`.

@@ -12,7 +12,7 @@ use crate::kinematics::ARM_DOF;
 use crate::registry::task_entry;
 use crate::sim::Sim;
 use crate::solver::{Phase, Solver};
-use crate::state::{Evaluation, StepOutcome, TaskState};
+use crate::state::{Evaluation, ObjectState, StepOutcome, TaskState};
 use crate::task::{EpisodeRng, RobotVariant, Task, TaskEntry};
 
 /// Options for [`Env::make`].
@@ -95,6 +95,11 @@ impl Env {
 
     pub fn entry(&self) -> &'static TaskEntry {
         self.entry
+    }
+
+    /// The options the task was made with.
+    pub fn options(&self) -> &EnvOptions {
+        &self.options
     }
 
     pub fn sim(&self) -> &Sim {
@@ -253,30 +258,59 @@ impl Env {
             return Err(TaskError::NotReset);
         }
         let (objects, _) = self.task.objects(&self.sim);
-        for (i, object) in objects.iter().enumerate() {
-            let model = self.sim.model().clone();
-            let body = model.body_id(object.name)?;
-            if model.body_mocapid()[body.index()] >= 0 {
-                // A kinematic object (PegInsertionSide's box) stays where the task put it.
-                continue;
+        for (i, (object, free)) in objects.iter().zip(self.free_bodies()?).enumerate() {
+            if let Some(free) = free {
+                let z = object.pos[2];
+                self.sim
+                    .set_free_body_pose(&free, [0.2, 0.8 + 0.1 * i as f64, z], object.quat);
             }
-            let joint = (0..model.njnt())
-                .find(|&j| model.jnt_bodyid()[j] as usize == body.index())
-                .ok_or_else(|| TaskError::BadScene {
-                    file: model.origin().to_path_buf(),
-                    reason: format!("object `{}` has no joint", object.name),
-                })?;
-            let free = crate::sim::FreeBody {
-                body,
-                qpos_adr: model.jnt_qposadr()[joint] as usize,
-                dof_adr: model.jnt_dofadr()[joint] as usize,
-            };
-            let z = object.pos[2];
-            self.sim
-                .set_free_body_pose(&free, [0.2, 0.8 + 0.1 * i as f64, z], object.quat);
         }
         self.sim.data_mut().forward()?;
         Ok(())
+    }
+
+    /// Puts every free object of the task at rest at the pose `objects` gives it (the
+    /// task's objects in their order, as a perceived [`TaskState`] holds them), leaving the
+    /// robot as it is: a simulator restored from what a deployment perceives. Kinematic
+    /// (mocap) objects stay where the task put them.
+    pub fn place_objects(&mut self, objects: &[ObjectState]) -> Result<(), TaskError> {
+        if self.seed.is_none() {
+            return Err(TaskError::NotReset);
+        }
+        for (object, free) in objects.iter().zip(self.free_bodies()?) {
+            if let Some(free) = free {
+                self.sim.set_free_body_pose(&free, object.pos, object.quat);
+            }
+        }
+        self.sim.data_mut().forward()?;
+        Ok(())
+    }
+
+    /// The free joint of each of the task's objects, in the task's order; `None` for a
+    /// kinematic (mocap) object.
+    fn free_bodies(&self) -> Result<Vec<Option<crate::sim::FreeBody>>, TaskError> {
+        let model = self.sim.model();
+        let (objects, _) = self.task.objects(&self.sim);
+        objects
+            .iter()
+            .map(|object| {
+                let body = model.body_id(object.name)?;
+                if model.body_mocapid()[body.index()] >= 0 {
+                    return Ok(None);
+                }
+                let joint = (0..model.njnt())
+                    .find(|&j| model.jnt_bodyid()[j] as usize == body.index())
+                    .ok_or_else(|| TaskError::BadScene {
+                        file: model.origin().to_path_buf(),
+                        reason: format!("object `{}` has no joint", object.name),
+                    })?;
+                Ok(Some(crate::sim::FreeBody {
+                    body,
+                    qpos_adr: model.jnt_qposadr()[joint] as usize,
+                    dof_adr: model.jnt_dofadr()[joint] as usize,
+                }))
+            })
+            .collect()
     }
 
     /// The TCP's world-frame twist (linear, angular) from the arm joints' velocities.

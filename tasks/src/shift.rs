@@ -42,6 +42,8 @@ pub struct ShiftedEnv {
     /// deployment's state, captured and restored with the simulation
     /// ([`ShiftedEnv::capture`]). An episode starts with zero actions in it.
     queue: VecDeque<Vec<f64>>,
+    /// The scene before any dynamics shift edited a copy of it, for [`ShiftedEnv::source_env`].
+    source: Arc<Model>,
 }
 
 /// The whole state of a deployment at one control step: the simulation and the commands
@@ -113,7 +115,7 @@ impl ShiftedEnv {
         let model = if spec.dynamics.is_some() {
             Arc::new(shifted_model(&source, &source_env, spec)?)
         } else {
-            source
+            source.clone()
         };
         let mut env = Env::with_model(name, model.clone(), options)?;
         if spec.frame == Some(CommandFrame::Tcp) && env.control_mode() != ControlMode::PdEeDeltaPose
@@ -159,6 +161,7 @@ impl ShiftedEnv {
             camera,
             sensor,
             queue: VecDeque::new(),
+            source,
         };
         shifted.clear_queue();
         Ok(shifted)
@@ -166,6 +169,19 @@ impl ShiftedEnv {
 
     pub fn env(&self) -> &Env {
         &self.env
+    }
+
+    /// The task on the source scene with this deployment's options, unshifted and reset:
+    /// the source simulator that a simulator delay lead restores at a deployment's state
+    /// ([`Env::restore`], [`Env::place_objects`]) and steps.
+    pub fn source_env(&self) -> Result<Env, TaskError> {
+        let mut env = Env::with_model(
+            self.env.name(),
+            self.source.clone(),
+            self.env.options().clone(),
+        )?;
+        env.reset(0)?;
+        Ok(env)
     }
 
     pub fn env_mut(&mut self) -> &mut Env {

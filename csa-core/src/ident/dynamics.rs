@@ -21,13 +21,30 @@ pub struct TransitionPair {
     pub z_next_shifted: Vec<f64>,
 }
 
-/// The model a delay lead predicts with, and how (`crate::identify::lead_model` fits it).
+/// What a delay lead predicts the state after the commands in flight with
+/// (`crate::identify::lead_model` fits the models; `identify.direct_lead`,
+/// `identify.simulator_lead` choose the form).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct LeadModel {
-    /// A one-step source model, or with `direct` a model whose action is the commands in
-    /// flight one after the other and whose next state is the state after all of them.
-    pub model: DynamicsModel,
-    pub direct: bool,
+pub enum LeadModel {
+    /// A one-step source model, rolled through the commands in flight one by one.
+    Rolled(DynamicsModel),
+    /// A model whose action is the commands in flight one after the other and whose next
+    /// state is the state after all of them.
+    Direct(DynamicsModel),
+    /// The source simulator itself, restored at what the deployment perceives and stepped
+    /// through the commands in flight (the plant's [`crate::probe::ClosedLoopPlant::simulate_lead`]):
+    /// it leads the objects too. Nothing is fitted.
+    Simulator,
+}
+
+impl LeadModel {
+    /// The fitted model, `None` for the simulator.
+    pub fn fitted(&self) -> Option<&DynamicsModel> {
+        match self {
+            LeadModel::Rolled(model) | LeadModel::Direct(model) => Some(model),
+            LeadModel::Simulator => None,
+        }
+    }
 }
 
 /// `z' = M [z; a; 1]` with `M` of shape `state_dim × (state_dim + action_dim + 1)`.

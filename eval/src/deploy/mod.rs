@@ -130,6 +130,102 @@ mod tests {
         }
     }
 
+    /// The simulator lead (`identify.simulator_lead`) leads the objects, not only the TCP:
+    /// on PushCube under a delay of 2 alone, the source simulator restored at what the
+    /// deployment perceives (each object at rest) and stepped through the commands in
+    /// flight puts the cube close to where the deployment will have it when the command
+    /// executes, where the unled cube is two centimetres off during the push; and the
+    /// solver, acting on that led state, pushes the cube home.
+    ///
+    /// Measured (`cargo test -p eval --lib simulator_lead -- --nocapture`): worst led cube
+    /// error 1.39 and 0.50 mm on seeds 0 and 1, unled 19.8 and 19.3 mm, led TCP 0.18 mm
+    /// at most (the objects put at rest are the only difference from the deployment). The
+    /// bounds, 3 mm and a fifth of the unled error, leave twice the worst measured.
+    #[test]
+    fn a_simulator_lead_leads_the_cube_the_tcp_is_about_to_push() {
+        let options = EnvOptions {
+            control_mode: ControlMode::PdEeDeltaPose,
+            ..EnvOptions::default()
+        };
+        let spec = ResolvedSpec {
+            dynamics: Some(csa_core::spec::ResolvedDynamics {
+                object_mass: 1.0,
+                object_friction: 1.0,
+                joint_damping: 1.0,
+                actuator_gain: 1.0,
+                delay: 2,
+            }),
+            ..source_spec()
+        };
+        let mut env = ShiftedEnv::make("PushCube-v1", options.clone(), &spec).unwrap();
+        let mut ahead = ShiftedEnv::make("PushCube-v1", options, &spec).unwrap();
+        let mut perception = crate::perception::StatePerception;
+        let mut lead_twin = None;
+        let distance =
+            |a: [f64; 3], b: [f64; 3]| (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>().sqrt();
+        for seed in 0..2 {
+            let mut solver = env.env().solver();
+            let mut state = env.reset(seed).unwrap();
+            ahead.reset(seed).unwrap();
+            let (mut led_cube, mut unled_cube, mut led_tcp) = (0.0f64, 0.0f64, 0.0f64);
+            let mut success = false;
+            for _ in 0..env.env().entry().solver_budget {
+                // Where the deployment will be when the next command executes.
+                let now = env.capture();
+                ahead.restore_deployment(&now).unwrap();
+                for _ in 0..2 {
+                    ahead.step(&[0.0; 7]).unwrap();
+                }
+                let truth = ahead.true_state();
+                let mut plant = TaskPlant {
+                    env: &mut env,
+                    space: CommandSpace::Tcp,
+                    coords: DynamicsCoords::Command,
+                    perception: &mut perception,
+                    diverged: None,
+                    record: None,
+                    raw: None,
+                    noise: 0.0,
+                    noise_rng: None,
+                    lead_twin: lead_twin.take(),
+                };
+                let (z, led) = csa_core::probe::ClosedLoopPlant::simulate_lead(
+                    &mut plant,
+                    &state,
+                    &now.in_flight,
+                )
+                .unwrap()
+                .unwrap();
+                lead_twin = plant.lead_twin.take();
+                assert_eq!(z, flatten(&led));
+                led_cube = led_cube.max(distance(led.objects[0].pos, truth.objects[0].pos));
+                unled_cube = unled_cube.max(distance(state.objects[0].pos, truth.objects[0].pos));
+                led_tcp = led_tcp.max(distance(led.tcp_pos, truth.tcp_pos));
+                let (outcome, _) = env.step(&solver.act(&led)).unwrap();
+                state = env.true_state();
+                if outcome.terminated {
+                    success = outcome.evaluation.success;
+                    break;
+                }
+            }
+            eprintln!(
+                "seed {seed}: led cube within {:.3} mm, unled {:.2} mm, led TCP {:.4} mm",
+                1e3 * led_cube,
+                1e3 * unled_cube,
+                1e3 * led_tcp
+            );
+            assert!(
+                led_cube < 3e-3 && led_cube < 0.2 * unled_cube,
+                "seed {seed}"
+            );
+            assert!(led_tcp < 1e-3, "seed {seed}: led TCP {led_tcp} m off");
+            assert!(
+                success,
+                "seed {seed}: the led solver did not push the cube home"
+            );
+        }
+    }
+
     /// A direct lead is fitted for the whole prediction through the commands in flight
     /// (`identify.direct_lead`); on fresh noise draws of the windows, its TCP prediction
     /// beats the one-step lead model rolled through the same commands.
@@ -161,9 +257,14 @@ mod tests {
             .lead_model
             .expect("a delay gets a lead model")
         };
-        let (direct, rolled) = (fit(true), fit(false));
-        assert!(direct.direct && !rolled.direct);
-        assert_eq!(direct.model.action_dim(), 3 * 7);
+        let (
+            csa_core::identify::LeadModel::Direct(direct),
+            csa_core::identify::LeadModel::Rolled(rolled),
+        ) = (fit(true), fit(false))
+        else {
+            panic!("direct_lead chooses the direct form, its absence the rolled one");
+        };
+        assert_eq!(direct.action_dim(), 3 * 7);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(99);
         let tcp = |a: &[f64], b: &[f64]| (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>().sqrt();
         let (mut e_direct, mut e_rolled, mut n) = (0.0, 0.0, 0);
@@ -171,10 +272,10 @@ mod tests {
             let Some(w) = probes.lead_window(s, 3, &mut rng).unwrap() else {
                 continue;
             };
-            e_direct += tcp(&direct.model.predict(&w.z, &w.action), &w.z_next_source);
+            e_direct += tcp(&direct.predict(&w.z, &w.action), &w.z_next_source);
             let mut z = w.z.clone();
             for a in w.action.chunks(7) {
-                z = rolled.model.predict(&z, a);
+                z = rolled.predict(&z, a);
             }
             e_rolled += tcp(&z, &w.z_next_source);
             n += 1;

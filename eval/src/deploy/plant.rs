@@ -43,6 +43,9 @@ pub(super) struct TaskPlant<'a> {
     /// Execution noise ([`Recording::noise`]) and its stream.
     pub(super) noise: f64,
     pub(super) noise_rng: Option<rand_chacha::ChaCha8Rng>,
+    /// The source simulator a simulator lead steps ([`ClosedLoopPlant::simulate_lead`]),
+    /// made at its first use.
+    pub(super) lead_twin: Option<tasks::Env>,
 }
 
 impl ClosedLoopPlant for TaskPlant<'_> {
@@ -111,6 +114,46 @@ impl ClosedLoopPlant for TaskPlant<'_> {
     fn dynamics_coords(&self) -> DynamicsCoords {
         self.coords
     }
+
+    /// The source simulator restored at the deployment's robot (its own state, which the
+    /// controller reads unshifted) with each object at rest where it was perceived, then
+    /// stepped through the commands in flight: the led state, objects included. Nothing the
+    /// deployment hides is read: not the objects' true poses or velocities, nor the
+    /// commands in its queue (the correction's own record of what it sent is stepped).
+    fn simulate_lead(
+        &mut self,
+        perceived: &TaskState,
+        in_flight: &[Vec<f64>],
+    ) -> Result<Option<(Vec<f64>, TaskState)>, TaskError> {
+        let twin = match &mut self.lead_twin {
+            Some(twin) => twin,
+            None => self.lead_twin.insert(self.env.source_env()?),
+        };
+        let now = self.env.capture();
+        lead_through(twin, &now.sim, now.elapsed_steps, perceived, in_flight)?;
+        let led = twin.state();
+        Ok(Some((self.space.flatten(&led), led)))
+    }
+}
+
+/// Puts `twin` (a source simulator) at `sim` with the objects of `perceived` at rest, and
+/// steps it through `in_flight`, an empty command (not sent yet) as the zero command: a
+/// simulator lead, in closed loop ([`TaskPlant`]) and along a recording
+/// ([`super::record::open_loop_commands`]).
+pub(super) fn lead_through(
+    twin: &mut tasks::Env,
+    sim: &mujoco::Snapshot,
+    elapsed_steps: usize,
+    perceived: &TaskState,
+    in_flight: &[Vec<f64>],
+) -> Result<(), TaskError> {
+    twin.restore(sim, elapsed_steps)?;
+    twin.place_objects(&perceived.objects)?;
+    let zero = vec![0.0; twin.control_mode().action_dim()];
+    for command in in_flight {
+        twin.step(if command.is_empty() { &zero } else { command })?;
+    }
+    Ok(())
 }
 
 impl DynamicsChart for TaskPlant<'_> {
@@ -262,6 +305,7 @@ pub fn record_episode(
         raw: None,
         noise,
         noise_rng,
+        lead_twin: None,
     };
     let phases = std::cell::RefCell::new(Vec::new());
     let mut controller = |seen: &TaskState, led: &[f64]| {
@@ -300,12 +344,13 @@ pub fn record_episode(
     })
 }
 
-/// The solver's command at a perceived state: a led `z` (a delay lead) moves the TCP state
-/// the solver sees ([`unflatten`]); otherwise it acts on what was perceived.
+/// The solver's command at a perceived state: a led `z` (a fitted delay lead) moves the TCP
+/// state the solver sees ([`unflatten`]); otherwise it acts on what was perceived, or on
+/// what a simulator lead simulated, whose `z` is its own.
 ///
-/// Only the TCP space has a lead: the protocols in joint space and in the drive's
-/// coordinates refuse a delay (`protocol::probes::validate_probes_in`, and csa-core's
-/// identification), so no lead model is ever fitted there.
+/// Only the TCP space has a fitted lead: the protocols in joint space and in the drive's
+/// coordinates refuse a delay without the simulator lead (`protocol::probes::validate_probes_in`,
+/// and csa-core's identification), so no lead model is ever fitted there.
 pub(super) fn act_led(
     solver: &mut dyn tasks::solver::Solver,
     space: CommandSpace,
@@ -318,7 +363,7 @@ pub(super) fn act_led(
     assert_eq!(
         space,
         CommandSpace::Tcp,
-        "a delay lead on a joint-state z: validation refuses a delay there"
+        "a fitted delay lead on a joint-state z: validation refuses one there"
     );
     solver.act(&unflatten(seen, led))
 }

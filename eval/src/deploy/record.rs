@@ -4,44 +4,71 @@
 //! [`super::plant::record_episode`].
 
 use csa_core::{Correction, CsaError, ObsCorrection};
+use mujoco::Snapshot;
 use tasks::{ShiftedEnv, TaskError, TaskState};
 
-use super::plant::{SpaceChart, act_led};
+use super::plant::{SpaceChart, act_led, lead_through};
 use super::space::CommandSpace;
 
-/// The true states of one source solver episode from `seed` (`tasks::run_episode_observed`,
-/// the one scripted episode loop): the state before each of its steps.
-pub fn record_source(env: &mut tasks::Env, seed: u64) -> Result<Vec<TaskState>, TaskError> {
+/// One step of a recorded source episode: the true state before it, and the simulation
+/// there, which a simulator lead restores ([`open_loop_commands`]).
+#[derive(Debug, Clone)]
+pub struct SourceStep {
+    pub state: TaskState,
+    pub sim: Snapshot,
+    pub elapsed_steps: usize,
+}
+
+/// One source solver episode from `seed` (`tasks::run_episode_observed`, the one scripted
+/// episode loop), step by step: the state before each of its steps.
+pub fn record_source(env: &mut tasks::Env, seed: u64) -> Result<Vec<SourceStep>, TaskError> {
     let mut solver = env.solver();
     let budget = env.entry().solver_budget;
-    let mut states = Vec::new();
+    let mut steps = Vec::new();
     tasks::run_episode_observed(env, solver.as_mut(), seed, budget, &mut |event| {
-        states.push(event.env.state());
+        steps.push(SourceStep {
+            state: event.env.state(),
+            sim: Snapshot::capture(event.env.sim().data()),
+            elapsed_steps: event.env.elapsed_steps(),
+        });
         Ok(())
     })?;
     // The last observation is the state after the last step, which no step starts from.
-    states.pop();
-    Ok(states)
+    steps.pop();
+    Ok(steps)
 }
 
-/// The commands `correction` sends along `recorded` states, seen through `env`'s
+/// The commands `correction` sends along `recorded` steps, seen through `env`'s
 /// perception (its observation shift, then the correction's), with a fresh solver in the
-/// loop and nothing stepped ([`csa_core::ordered::open_loop_commands`]).
+/// loop and nothing stepped on the deployment ([`csa_core::ordered::open_loop_commands`]).
+/// A simulator lead restores a source simulator at each recorded step, as in closed loop.
 pub fn open_loop_commands(
     env: &ShiftedEnv,
-    recorded: &[TaskState],
+    recorded: &[SourceStep],
     correction: &Correction,
 ) -> Result<Vec<Vec<f64>>, CsaError> {
     let mut solver = env.env().solver();
     let space = CommandSpace::of(env.env().control_mode(), correction.coords);
     let mut controller = |seen: &TaskState, led: &[f64]| act_led(solver.as_mut(), space, seen, led);
     let mut perceive = |t: usize, obs: &ObsCorrection| -> Result<(Vec<f64>, TaskState), CsaError> {
-        let seen = env.perceive_state(recorded[t].clone(), obs);
+        let seen = env.perceive_state(recorded[t].state.clone(), obs);
         Ok((space.flatten(&seen), seen))
+    };
+    let mut twin = None;
+    let mut lead = |t: usize, seen: &TaskState, in_flight: &[Vec<f64>]| {
+        let twin = match &mut twin {
+            Some(twin) => twin,
+            None => twin.insert(env.source_env().map_err(probe_error)?),
+        };
+        let step = &recorded[t];
+        lead_through(twin, &step.sim, step.elapsed_steps, seen, in_flight).map_err(probe_error)?;
+        let led = twin.state();
+        Ok(Some((space.flatten(&led), led)))
     };
     csa_core::ordered::open_loop_commands(
         recorded.len(),
         &mut perceive,
+        &mut lead,
         &mut controller,
         correction,
         &SpaceChart {
@@ -49,4 +76,8 @@ pub fn open_loop_commands(
             controller: env.env().controller(),
         },
     )
+}
+
+fn probe_error(e: TaskError) -> CsaError {
+    CsaError::probe("simulator lead", e)
 }

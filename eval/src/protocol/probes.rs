@@ -85,6 +85,20 @@ pub(super) fn validate_probes_in(protocol: &Protocol, table: &str) -> Result<(),
              needs shift.dynamics.delay",
         ));
     }
+    if c.identify.simulator_lead && !delayed {
+        return Err(protocol.bad(
+            &format!("{table}.identify.simulator_lead"),
+            "the simulator lead steps the source simulator through the commands a delay \
+             keeps in flight, so it needs shift.dynamics.delay",
+        ));
+    }
+    if c.identify.simulator_lead && c.identify.direct_lead {
+        return Err(protocol.bad(
+            &format!("{table}.identify.simulator_lead"),
+            "the lead is either the source simulator or a fitted direct model: set one of \
+             simulator_lead and direct_lead, not both",
+        ));
+    }
     if let Some(policy) = &protocol.spec.policy {
         let dim = policy.dim();
         if dim != space.arm_dim() {

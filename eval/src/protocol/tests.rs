@@ -218,6 +218,32 @@ fn a_direct_lead_without_a_delay_is_refused_by_name() {
     );
 }
 
+/// A simulator lead steps the commands a delay keeps in flight: one asked for without a
+/// delay, or beside a direct lead, is refused by name.
+#[test]
+fn a_simulator_lead_without_a_delay_or_beside_a_direct_lead_is_refused_by_name() {
+    let path = shipped("stack-residual.toml");
+    let text = std::fs::read_to_string(&path).unwrap().replace(
+        "[residual.identify]\n",
+        "[residual.identify]\nsimulator_lead = true\n",
+    );
+    let err = crate::error_chain(&Protocol::from_toml(&text, &path).unwrap_err());
+    assert!(
+        err.contains("residual.identify.simulator_lead") && err.contains("shift.dynamics.delay"),
+        "{err}"
+    );
+    let delay = shipped("stack-delay.toml");
+    let text = std::fs::read_to_string(&delay).unwrap().replace(
+        "direct_lead = true",
+        "direct_lead = true\nsimulator_lead = true",
+    );
+    let err = crate::error_chain(&Protocol::from_toml(&text, &delay).unwrap_err());
+    assert!(
+        err.contains("delay.residual.identify.simulator_lead") && err.contains("direct_lead"),
+        "{err}"
+    );
+}
+
 /// Every committed summary is recomputed, to the byte, from its seed files alone; and a
 /// run whose seeds keep their episodes reports the episode-level intervals, the paired
 /// differences and both decisions.
