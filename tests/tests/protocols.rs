@@ -383,11 +383,12 @@ fn a_peg_config_on_another_task_or_with_a_remap_of_the_wrong_space_is_refused_by
     );
 }
 
-/// The drive's coordinates (`dynamics_coords = "drive"`) have a joint-state `z`, so, as in
-/// joint space, a delay, configured or estimated, is refused by name; a value that is not a
+/// The drive's coordinates (`dynamics_coords = "drive"`) have a joint-state `z`, over which no
+/// lead model is fitted, so, as in joint space, a delay, configured or estimated, is refused
+/// by name unless the lead is the simulator, which is accepted there; a value that is not a
 /// coordinate system is refused with the field.
 #[test]
-fn drive_coordinates_with_a_delay_are_refused_by_name() {
+fn drive_coordinates_with_a_delay_need_the_simulator_lead() {
     let stack = std::fs::read_to_string(configs_dir().join("stack-residual.toml")).unwrap();
     let delay = std::fs::read_to_string(configs_dir().join("stack-delay.toml")).unwrap();
     let chain = |toml: &str| {
@@ -414,9 +415,18 @@ fn drive_coordinates_with_a_delay_are_refused_by_name() {
         "probe_noise = 0.1\ndynamics_coords = \"drive\"",
     ));
     assert!(
-        delayed.contains("shift.dynamics.delay") && delayed.contains("dynamics_coords"),
+        delayed.contains("shift.dynamics.delay")
+            && delayed.contains("dynamics_coords")
+            && delayed.contains("simulator_lead"),
         "{delayed}"
     );
+    let simulated = delay
+        .replace(
+            "probe_noise = 0.1",
+            "probe_noise = 0.1\ndynamics_coords = \"drive\"",
+        )
+        .replace("direct_lead = true", "simulator_lead = true");
+    Protocol::from_toml(&simulated, Path::new("configs/ok.toml")).unwrap();
     let unknown = chain(&stack.replace(
         "dynamics_coords = \"drive\"",
         "dynamics_coords = \"joints\"",

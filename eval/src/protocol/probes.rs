@@ -33,8 +33,9 @@ fn joint_state_reason(protocol: &Protocol, table: &str) -> String {
 /// [`validate_probes`] for a kind whose operators work in whichever space its controller
 /// commands ([`CommandSpace::of`]; the peg kind): the policy remap must cover that space's
 /// arm entries; the joint space and the drive's coordinates (`dynamics_coords = "drive"`,
-/// for `pd_ee_delta_pose` only) have no delay, configured or estimated (their `z` is the
-/// joint state, which has no lead model, and a delay needs one); and each command sequence
+/// for `pd_ee_delta_pose` only) have no delay, configured or estimated, unless the lead is
+/// the simulator (their `z` is the joint state, over which no lead model is fitted, and a
+/// delay needs a lead); and each command sequence
 /// is long enough to fit the remap at every lag the delay estimate tries.
 pub(super) fn validate_probes_in(protocol: &Protocol, table: &str) -> Result<(), EvalError> {
     let c = settings(protocol);
@@ -126,7 +127,9 @@ pub(super) fn validate_probes_in(protocol: &Protocol, table: &str) -> Result<(),
         ));
     }
     let identify = &c.identify;
-    if space != CommandSpace::Tcp {
+    // Outside the TCP space `z` is the joint state, which no lead model is fitted over; the
+    // simulator lead steps the commands themselves, so it leads there as well.
+    if space != CommandSpace::Tcp && !identify.simulator_lead {
         let delayed = protocol
             .spec
             .dynamics
@@ -137,7 +140,8 @@ pub(super) fn validate_probes_in(protocol: &Protocol, table: &str) -> Result<(),
             return Err(protocol.bad(
                 "shift.dynamics.delay",
                 format!(
-                    "a delay needs a lead model of the TCP state, and {} has none",
+                    "a fitted delay lead needs a model of the TCP state, and {} has none: \
+                     set {table}.identify.simulator_lead = true",
                     joint_state_reason(protocol, table)
                 ),
             ));
@@ -149,8 +153,8 @@ pub(super) fn validate_probes_in(protocol: &Protocol, table: &str) -> Result<(),
             return Err(protocol.bad(
                 &format!("{table}.identify.max_delay"),
                 format!(
-                    "must be 0 because {} has no delay lead, so no delay may be estimated \
-                     either (it is {})",
+                    "must be 0 because {} has no fitted delay lead, so no delay may be \
+                     estimated either (it is {}; or set {table}.identify.simulator_lead = true)",
                     joint_state_reason(protocol, table),
                     identify.max_delay
                 ),
