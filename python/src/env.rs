@@ -110,6 +110,9 @@ pub struct NativeEnv {
     render: Option<(Renderer, Frame)>,
     /// The flat state in float64, reused between steps.
     flat: Vec<f64>,
+    /// The source simulator a simulator delay lead steps (`identify.simulator_lead`), made
+    /// at its first use.
+    lead_twin: Option<tasks::Env>,
 }
 
 fn source_spec() -> ResolvedSpec {
@@ -119,8 +122,9 @@ fn source_spec() -> ResolvedSpec {
 impl NativeEnv {
     /// What the policy sees: the true state on a deployment whose observation is unshifted
     /// and uncorrected (exactly the Rust env's), else the projected-pixel perception with
-    /// the correction's offset, led through a correction's delay.
-    fn perceive(&mut self) {
+    /// the correction's offset, led through a correction's delay (by its model, or with a
+    /// simulator lead by the source simulator, as the Rust closed loop leads).
+    fn perceive(&mut self) -> PyResult<()> {
         let correction = self
             .deployed
             .as_ref()
@@ -131,11 +135,32 @@ impl NativeEnv {
             self.env.perceive(&correction)
         };
         self.seen = match &mut self.deployed {
+            Some(d) if d.correction.simulates_lead() => {
+                let twin = match &mut self.lead_twin {
+                    Some(twin) => twin,
+                    None => self
+                        .lead_twin
+                        .insert(self.env.source_env().map_err(errors::task)?),
+                };
+                let now = self.env.capture();
+                eval::deploy::lead_through(
+                    twin,
+                    &now.sim,
+                    now.elapsed_steps,
+                    &state,
+                    &d.episode.in_flight(),
+                )
+                .map_err(errors::task)?;
+                let led = twin.state();
+                d.led = d.space.flatten(&led);
+                led
+            }
             Some(d) => {
                 let z = d.space.flatten(&state);
-                // A simulator lead is refused when deployed (`set_correction`), so every
-                // lead here has a model.
-                d.led = d.correction.lead_state(&d.episode, &z).unwrap_or(z.clone());
+                d.led = d
+                    .correction
+                    .lead_state(&d.episode, &z)
+                    .map_err(errors::core)?;
                 if d.led == z {
                     state
                 } else {
@@ -144,6 +169,7 @@ impl NativeEnv {
             }
             None => state,
         };
+        Ok(())
     }
 
     fn observation<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
@@ -336,6 +362,7 @@ impl NativeEnv {
             frames,
             render,
             flat: Vec::new(),
+            lead_twin: None,
         })
     }
 
@@ -385,7 +412,7 @@ impl NativeEnv {
         if let Some(d) = &mut self.deployed {
             d.episode = d.correction.start_episode();
         }
-        self.perceive();
+        self.perceive()?;
         let obs = self.observation(py)?;
         Ok((obs, self.info(py, None)?))
     }
@@ -415,7 +442,7 @@ impl NativeEnv {
         };
         let env = &mut self.env;
         let (outcome, _) = py.detach(|| env.step(&command)).map_err(errors::task)?;
-        self.perceive();
+        self.perceive()?;
         let obs = self.observation(py)?;
         let info = self.info(py, Some(&outcome))?;
         Ok((
@@ -478,19 +505,11 @@ impl NativeEnv {
     }
 
     /// Deploys `correction` around the policy from the next reset on (None removes it).
-    /// A correction whose delay lead is the source simulator (`identify.simulator_lead`) is
-    /// refused: this env has no source simulator to step it in.
     #[pyo3(signature = (correction=None))]
     fn set_correction(
         &mut self,
         correction: Option<&crate::protocol::PyCorrection>,
     ) -> PyResult<()> {
-        if correction.is_some_and(|c| c.inner.simulates_lead()) {
-            return Err(pyo3::exceptions::PyValueError::new_err(
-                "this correction's delay lead is the source simulator (identify.simulator_lead), \
-                 which the Python env does not step; deploy it through `csa run`",
-            ));
-        }
         self.deployed = correction.map(|c| {
             let correction = c.inner.clone();
             let space = CommandSpace::of(self.env.env().control_mode(), correction.coords);
@@ -501,8 +520,7 @@ impl NativeEnv {
                 led: Vec::new(),
             }
         });
-        self.perceive();
-        Ok(())
+        self.perceive()
     }
 
     /// The workspace camera's RGB image (H×W×3 uint8), for `render_mode="rgb_array"`.

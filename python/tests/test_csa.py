@@ -113,3 +113,32 @@ def test_the_fitted_composition_corrects_the_policy_it_wraps(root):
     corrected = sum(episode(wrapped, s) for s in seeds)
     # The protocol's own record for this mix: zero shot fails, compose succeeds.
     assert corrected > zero_shot, (corrected, zero_shot)
+
+
+def test_a_simulator_lead_is_stepped_as_the_rust_loop_steps_it(root):
+    """push-hard's delay lead is the source simulator (`identify.simulator_lead`): the env
+    steps it too, so the delay single's correction pushes the cube home where the bare
+    solver does not (the protocol's calibration record: zero shot 0.00, own inverse 1.00)."""
+    config = root / "configs/push-hard.toml"
+    # The config's own probe settings: the quick ones fit too few probes for this single's
+    # residual (seed 0: 1 of 3 episodes quick, 3 of 3 with the config's).
+    protocol = csa.load_protocol(config)
+    seed = protocol.seeds[0]
+    single = csa.fit(protocol, seed).correction("single_dyn", "dyn")
+    assert single.delay_lead == 2 and single.has_dynamics
+    options = {"shift": str(config), "shift_seed": seed, "mask": ["dyn"]}
+
+    def episode(env, seed):
+        env.reset(seed=seed, options=options)
+        for _ in range(env.unwrapped.solver_budget):
+            *_, info = env.step(env.unwrapped.solver_action())
+            if info["success"]:
+                return True
+        return False
+
+    bare = csa.CsaEnv(protocol.task, control_mode=protocol.control_mode)
+    wrapped = csa.CorrectionWrapper(csa.CsaEnv(protocol.task, control_mode=protocol.control_mode), single)
+    seeds = range(3)
+    zero_shot = sum(episode(bare, s) for s in seeds)
+    corrected = sum(episode(wrapped, s) for s in seeds)
+    assert zero_shot == 0 and corrected == len(seeds), (zero_shot, corrected)

@@ -138,9 +138,9 @@ impl ClosedLoopPlant for TaskPlant<'_> {
 
 /// Puts `twin` (a source simulator) at `sim` with the objects of `perceived` at rest, and
 /// steps it through `in_flight`, an empty command (not sent yet) as the zero command: a
-/// simulator lead, in closed loop ([`TaskPlant`]) and along a recording
-/// ([`super::record::open_loop_commands`]).
-pub(super) fn lead_through(
+/// simulator lead, in closed loop ([`TaskPlant`]), along a recording
+/// ([`super::record::open_loop_commands`]) and in the Python env.
+pub fn lead_through(
     twin: &mut tasks::Env,
     sim: &mujoco::Snapshot,
     elapsed_steps: usize,
