@@ -412,3 +412,31 @@ object_mass = 1.5
     assert!((ratio - (0.6 + 1.0 / 1.5 - 1.0)).abs() < 1e-2, "{ratio}");
     assert!((ratio - 0.4).abs() > 0.1, "{ratio}");
 }
+
+/// A simulator lead (`identify.simulator_lead`) is stepped by the plant: on a plant that
+/// has no source simulator the closed loop refuses it by name, and so does a caller that
+/// asks the correction itself for the led state.
+#[test]
+fn a_simulator_lead_on_a_plant_without_a_source_simulator_is_refused_by_name() {
+    use csa_core::arms::DelayLead;
+    use csa_core::identify::LeadModel;
+    let mut w = world(SPEC, ObsMode::Pixels, 1);
+    let mut correction = csa_core::Correction::identity();
+    correction.delay_lead = Some(DelayLead {
+        steps: 2,
+        model: LeadModel::Simulator,
+    });
+    assert!(correction.simulates_lead());
+    let err = run_episode(
+        &mut w,
+        &mut |_, z| ReachWorld::controller(z),
+        &correction,
+        0,
+        10,
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("identify.simulator_lead"), "{err}");
+    let episode = correction.start_episode();
+    let err = correction.lead_state(&episode, &[0.0; 4]).unwrap_err();
+    assert!(err.to_string().contains("identify.simulator_lead"), "{err}");
+}
