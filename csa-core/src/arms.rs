@@ -4,7 +4,6 @@
 //! pixel offset to apply to perception, the corrected command, and the dynamics action
 //! correction it contains. An [`Arm`] is a correction with its key and coordinates.
 
-use std::collections::VecDeque;
 use std::fmt;
 use std::str::FromStr;
 
@@ -165,13 +164,15 @@ pub struct Correction {
 /// Per-episode state of a correction: the intended actions still in flight.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeState {
-    in_flight: VecDeque<Vec<f64>>,
+    /// A handful of actions (the delay's steps): a `Vec` whose front is removed is as cheap
+    /// as a ring, and it lends them out as one slice.
+    in_flight: Vec<Vec<f64>>,
 }
 
 impl EpisodeState {
     /// The actions in flight, the next to execute first.
-    pub fn in_flight(&self) -> Vec<Vec<f64>> {
-        self.in_flight.iter().cloned().collect()
+    pub fn in_flight(&self) -> &[Vec<f64>] {
+        &self.in_flight
     }
 }
 
@@ -257,7 +258,7 @@ impl Correction {
             Some(lead) => {
                 std::iter::repeat_n(vec![0.0; lead.action_dim().unwrap_or(0)], lead.steps).collect()
             }
-            None => VecDeque::new(),
+            None => Vec::new(),
         };
         EpisodeState { in_flight }
     }
@@ -355,8 +356,8 @@ impl Correction {
                 CommandOrder::DynThenPol => u.to_vec(),
                 CommandOrder::PolThenDyn => self.pol_invert(u, at, chart),
             };
-            episode.in_flight.pop_front();
-            episode.in_flight.push_back(seen);
+            episode.in_flight.remove(0);
+            episode.in_flight.push(seen);
         }
         corrected
     }

@@ -251,7 +251,7 @@ pub fn open_loop_commands<S, E: From<crate::CsaError>>(
         .map(|t| {
             let (z, perceived) = perceive(t, &correction.obs)?;
             let corrected = if correction.simulates_lead() {
-                let (led, seen) = lead(t, &perceived, &episode.in_flight())?
+                let (led, seen) = lead(t, &perceived, episode.in_flight())?
                     .ok_or_else(crate::probe::no_lead_simulator)?;
                 correction.act_on(&mut episode, &led, &seen, controller, chart)
             } else {

@@ -426,7 +426,7 @@ pub fn run_episode<P: ClosedLoopPlant>(
             .map_err(|e| CsaError::probe("plant perception", e))?;
         let corrected = if correction.simulates_lead() {
             let (led, seen) = plant
-                .simulate_lead(&perceived, &episode.in_flight())
+                .simulate_lead(&perceived, episode.in_flight())
                 .map_err(|e| CsaError::probe("simulator lead", e))?
                 .ok_or_else(no_lead_simulator)?;
             correction.act_on(&mut episode, &led, &seen, controller, plant.chart())

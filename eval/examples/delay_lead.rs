@@ -65,6 +65,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         println!("the lead is the source simulator (identify.simulator_lead): no model to compare");
         return Ok(());
     }
+    // A rolled lead's one-step model; a direct lead has none, so its one-step lines are left
+    // out rather than printed as zero.
+    let one_step = match &lead.model {
+        LeadModel::Rolled(model) => Some(model),
+        _ => None,
+    };
     for full in [false, true] {
         let mut wins = 0;
         let (mut err, mut n) = (0.0, 0usize);
@@ -87,7 +93,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 twin.step(&[0.0; 7])?;
                 let one = flatten(&twin.true_state());
                 let z0 = flatten(&state);
-                if let LeadModel::Rolled(model) = &lead.model {
+                if let Some(model) = one_step {
                     let p1 = model.predict(&z0, &first);
                     one_err += (0..3).map(|i| (p1[i] - one[i]).powi(2)).sum::<f64>().sqrt();
                 }
@@ -123,12 +129,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             if full { "whole state" } else { "TCP only" },
             episodes.len()
         );
-        println!(
-            "source-model lead TCP error vs truth: {:.2} mm; one step: {:.2} mm of {:.2} mm moved",
-            1e3 * err / n as f64,
-            1e3 * one_err / n as f64,
-            1e3 * moved / n as f64
+        print!(
+            "source-model lead TCP error vs truth: {:.2} mm",
+            1e3 * err / n as f64
         );
+        match one_step {
+            Some(_) => println!(
+                "; one step: {:.2} mm of {:.2} mm moved",
+                1e3 * one_err / n as f64,
+                1e3 * moved / n as f64
+            ),
+            None => println!(),
+        }
     }
     // The deployed own inverse, with its lead's prediction error against the deployment
     // stepped ahead on a copy through what is really in flight.
@@ -175,6 +187,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         episodes.len(),
         1e3 * err / n as f64
     );
+    let Some(one_step) = one_step else {
+        return Ok(());
+    };
     // An affine model fitted on noise-free source solver episodes (other seeds), for comparison.
     let mut samples: Vec<(Vec<f64>, Vec<f64>, Vec<f64>)> = Vec::new();
     {
@@ -220,9 +235,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         for _ in 0..source.env().entry().solver_budget {
             let action = solver.act(&state);
             let z = flatten(&state);
-            let Some(p) = lead.model.fitted().map(|m| m.predict(&z, &action)) else {
-                break;
-            };
+            let p = one_step.predict(&z, &action);
             let q = clean.predict(&z, &action);
             let (outcome, _) = source.step(&action)?;
             state = source.true_state();

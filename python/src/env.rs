@@ -110,9 +110,8 @@ pub struct NativeEnv {
     render: Option<(Renderer, Frame)>,
     /// The flat state in float64, reused between steps.
     flat: Vec<f64>,
-    /// The source simulator a simulator delay lead steps (`identify.simulator_lead`), made
-    /// at its first use.
-    lead_twin: Option<tasks::Env>,
+    /// The source simulator a simulator delay lead steps (`identify.simulator_lead`).
+    source_lead: eval::deploy::SourceLead,
 }
 
 fn source_spec() -> ResolvedSpec {
@@ -136,22 +135,12 @@ impl NativeEnv {
         };
         self.seen = match &mut self.deployed {
             Some(d) if d.correction.simulates_lead() => {
-                let twin = match &mut self.lead_twin {
-                    Some(twin) => twin,
-                    None => self
-                        .lead_twin
-                        .insert(self.env.source_env().map_err(errors::task)?),
-                };
-                let now = self.env.capture();
-                eval::deploy::lead_through(
-                    twin,
-                    &now.sim,
-                    now.elapsed_steps,
-                    &state,
-                    &d.episode.in_flight(),
-                )
-                .map_err(errors::task)?;
-                let led = twin.state();
+                let sim = mujoco::Snapshot::capture(self.env.env().sim().data());
+                let elapsed = self.env.env().elapsed_steps();
+                let led = self
+                    .source_lead
+                    .lead(&self.env, &sim, elapsed, &state, d.episode.in_flight())
+                    .map_err(errors::task)?;
                 d.led = d.space.flatten(&led);
                 led
             }
@@ -362,7 +351,7 @@ impl NativeEnv {
             frames,
             render,
             flat: Vec::new(),
-            lead_twin: None,
+            source_lead: Default::default(),
         })
     }
 

@@ -98,19 +98,11 @@ def test_the_fitted_composition_corrects_the_policy_it_wraps(root):
     assert fewshot.has_dynamics
     options = {"shift": str(root / CONFIG), "shift_seed": seed, "mask": ["obs", "pol", "dyn"]}
 
-    def episode(env, seed):
-        env.reset(seed=seed, options=options)
-        for _ in range(env.unwrapped.solver_budget):
-            *_, info = env.step(env.unwrapped.solver_action())
-            if info["success"]:
-                return True
-        return False
-
     bare = csa.CsaEnv(protocol.task, control_mode=protocol.control_mode)
     wrapped = csa.CorrectionWrapper(csa.CsaEnv(protocol.task, control_mode=protocol.control_mode), compose)
     seeds = range(4)
-    zero_shot = sum(episode(bare, s) for s in seeds)
-    corrected = sum(episode(wrapped, s) for s in seeds)
+    zero_shot = sum(solver_episode(bare, s, options) for s in seeds)
+    corrected = sum(solver_episode(wrapped, s, options) for s in seeds)
     # The protocol's own record for this mix: zero shot fails, compose succeeds.
     assert corrected > zero_shot, (corrected, zero_shot)
 
@@ -128,17 +120,19 @@ def test_a_simulator_lead_is_stepped_as_the_rust_loop_steps_it(root):
     assert single.delay_lead == 2 and single.has_dynamics
     options = {"shift": str(config), "shift_seed": seed, "mask": ["dyn"]}
 
-    def episode(env, seed):
-        env.reset(seed=seed, options=options)
-        for _ in range(env.unwrapped.solver_budget):
-            *_, info = env.step(env.unwrapped.solver_action())
-            if info["success"]:
-                return True
-        return False
-
     bare = csa.CsaEnv(protocol.task, control_mode=protocol.control_mode)
     wrapped = csa.CorrectionWrapper(csa.CsaEnv(protocol.task, control_mode=protocol.control_mode), single)
     seeds = range(3)
-    zero_shot = sum(episode(bare, s) for s in seeds)
-    corrected = sum(episode(wrapped, s) for s in seeds)
+    zero_shot = sum(solver_episode(bare, s, options) for s in seeds)
+    corrected = sum(solver_episode(wrapped, s, options) for s in seeds)
     assert zero_shot == 0 and corrected == len(seeds), (zero_shot, corrected)
+
+
+def solver_episode(env, seed, options):
+    """One episode of the scripted solver through `env` (wrapped or bare): whether it succeeds."""
+    env.reset(seed=seed, options=options)
+    for _ in range(env.unwrapped.solver_budget):
+        *_, info = env.step(env.unwrapped.solver_action())
+        if info["success"]:
+            return True
+    return False

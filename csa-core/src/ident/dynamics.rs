@@ -37,16 +37,6 @@ pub enum LeadModel {
     Simulator,
 }
 
-impl LeadModel {
-    /// The fitted model, `None` for the simulator.
-    pub fn fitted(&self) -> Option<&DynamicsModel> {
-        match self {
-            LeadModel::Rolled(model) | LeadModel::Direct(model) => Some(model),
-            LeadModel::Simulator => None,
-        }
-    }
-}
-
 /// `z' = M [z; a; 1]` with `M` of shape `state_dim × (state_dim + action_dim + 1)`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(try_from = "ModelRows", into = "ModelRows")]

@@ -160,7 +160,7 @@ mod tests {
         let mut env = ShiftedEnv::make("PushCube-v1", options.clone(), &spec).unwrap();
         let mut ahead = ShiftedEnv::make("PushCube-v1", options, &spec).unwrap();
         let mut perception = crate::perception::StatePerception;
-        let mut lead_twin = None;
+        let mut source_lead = SourceLead::default();
         let distance =
             |a: [f64; 3], b: [f64; 3]| (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>().sqrt();
         for seed in 0..2 {
@@ -187,7 +187,7 @@ mod tests {
                     raw: None,
                     noise: 0.0,
                     noise_rng: None,
-                    lead_twin: lead_twin.take(),
+                    source_lead: std::mem::take(&mut source_lead),
                 };
                 let (z, led) = csa_core::probe::ClosedLoopPlant::simulate_lead(
                     &mut plant,
@@ -196,7 +196,7 @@ mod tests {
                 )
                 .unwrap()
                 .unwrap();
-                lead_twin = plant.lead_twin.take();
+                source_lead = std::mem::take(&mut plant.source_lead);
                 assert_eq!(z, flatten(&led));
                 led_cube = led_cube.max(distance(led.objects[0].pos, truth.objects[0].pos));
                 unled_cube = unled_cube.max(distance(state.objects[0].pos, truth.objects[0].pos));

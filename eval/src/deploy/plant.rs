@@ -43,9 +43,8 @@ pub(super) struct TaskPlant<'a> {
     /// Execution noise ([`Recording::noise`]) and its stream.
     pub(super) noise: f64,
     pub(super) noise_rng: Option<rand_chacha::ChaCha8Rng>,
-    /// The source simulator a simulator lead steps ([`ClosedLoopPlant::simulate_lead`]),
-    /// made at its first use.
-    pub(super) lead_twin: Option<tasks::Env>,
+    /// The source simulator a simulator lead steps ([`ClosedLoopPlant::simulate_lead`]).
+    pub(super) source_lead: SourceLead,
 }
 
 impl ClosedLoopPlant for TaskPlant<'_> {
@@ -115,45 +114,58 @@ impl ClosedLoopPlant for TaskPlant<'_> {
         self.coords
     }
 
-    /// The source simulator restored at the deployment's robot (its own state, which the
-    /// controller reads unshifted) with each object at rest where it was perceived, then
-    /// stepped through the commands in flight: the led state, objects included. Nothing the
-    /// deployment hides is read: not the objects' true poses or velocities, nor the
-    /// commands in its queue (the correction's own record of what it sent is stepped).
+    /// [`SourceLead::lead`] at the deployment's current state.
     fn simulate_lead(
         &mut self,
         perceived: &TaskState,
         in_flight: &[Vec<f64>],
     ) -> Result<Option<(Vec<f64>, TaskState)>, TaskError> {
-        let twin = match &mut self.lead_twin {
-            Some(twin) => twin,
-            None => self.lead_twin.insert(self.env.source_env()?),
-        };
-        let now = self.env.capture();
-        lead_through(twin, &now.sim, now.elapsed_steps, perceived, in_flight)?;
-        let led = twin.state();
+        let sim = mujoco::Snapshot::capture(self.env.env().sim().data());
+        let elapsed = self.env.env().elapsed_steps();
+        let led = self
+            .source_lead
+            .lead(self.env, &sim, elapsed, perceived, in_flight)?;
         Ok(Some((self.space.flatten(&led), led)))
     }
 }
 
-/// Puts `twin` (a source simulator) at `sim` with the objects of `perceived` at rest, and
-/// steps it through `in_flight`, an empty command (not sent yet) as the zero command: a
-/// simulator lead, in closed loop ([`TaskPlant`]), along a recording
-/// ([`super::record::open_loop_commands`]) and in the Python env.
-pub fn lead_through(
-    twin: &mut tasks::Env,
-    sim: &mujoco::Snapshot,
-    elapsed_steps: usize,
-    perceived: &TaskState,
-    in_flight: &[Vec<f64>],
-) -> Result<(), TaskError> {
-    twin.restore(sim, elapsed_steps)?;
-    twin.place_objects(&perceived.objects)?;
-    let zero = vec![0.0; twin.control_mode().action_dim()];
-    for command in in_flight {
-        twin.step(if command.is_empty() { &zero } else { command })?;
+/// A simulator lead (`identify.simulator_lead`): a source simulator, made from a
+/// deployment's scene at its first use ([`ShiftedEnv::source_env`]), restored at the
+/// deployment's robot with each object at rest where it was perceived, then stepped through
+/// the commands in flight. Nothing the deployment hides is read: not the objects' true
+/// poses or velocities, nor the commands in its queue (the correction's own record of what
+/// it sent is stepped). The closed loop ([`TaskPlant`]), a recording's replay
+/// ([`super::record::open_loop_commands`]) and the Python env lead through it.
+#[derive(Debug, Default)]
+pub struct SourceLead {
+    twin: Option<tasks::Env>,
+}
+
+impl SourceLead {
+    /// The led state from simulation state `sim` (the robot's own state; objects as
+    /// `perceived` has them, at rest) after `in_flight`, the next to execute first; an empty
+    /// command is one not sent yet, stepped as the zero command, as the deployment's queue
+    /// starts.
+    pub fn lead(
+        &mut self,
+        deployment: &ShiftedEnv,
+        sim: &mujoco::Snapshot,
+        elapsed_steps: usize,
+        perceived: &TaskState,
+        in_flight: &[Vec<f64>],
+    ) -> Result<TaskState, TaskError> {
+        let twin = match &mut self.twin {
+            Some(twin) => twin,
+            None => self.twin.insert(deployment.source_env()?),
+        };
+        twin.restore(sim, elapsed_steps)?;
+        twin.place_objects(&perceived.objects)?;
+        let zero = vec![0.0; twin.control_mode().action_dim()];
+        for command in in_flight {
+            twin.step(if command.is_empty() { &zero } else { command })?;
+        }
+        Ok(twin.state())
     }
-    Ok(())
 }
 
 impl DynamicsChart for TaskPlant<'_> {
@@ -305,7 +317,7 @@ pub fn record_episode(
         raw: None,
         noise,
         noise_rng,
-        lead_twin: None,
+        source_lead: SourceLead::default(),
     };
     let phases = std::cell::RefCell::new(Vec::new());
     let mut controller = |seen: &TaskState, led: &[f64]| {

@@ -7,7 +7,7 @@ use csa_core::{Correction, CsaError, ObsCorrection};
 use mujoco::Snapshot;
 use tasks::{ShiftedEnv, TaskError, TaskState};
 
-use super::plant::{SpaceChart, act_led, lead_through};
+use super::plant::{SourceLead, SpaceChart, act_led};
 use super::space::CommandSpace;
 
 /// One step of a recorded source episode: the true state before it, and the simulation
@@ -54,15 +54,12 @@ pub fn open_loop_commands(
         let seen = env.perceive_state(recorded[t].state.clone(), obs);
         Ok((space.flatten(&seen), seen))
     };
-    let mut twin = None;
+    let mut source_lead = SourceLead::default();
     let mut lead = |t: usize, seen: &TaskState, in_flight: &[Vec<f64>]| {
-        let twin = match &mut twin {
-            Some(twin) => twin,
-            None => twin.insert(env.source_env().map_err(probe_error)?),
-        };
         let step = &recorded[t];
-        lead_through(twin, &step.sim, step.elapsed_steps, seen, in_flight).map_err(probe_error)?;
-        let led = twin.state();
+        let led = source_lead
+            .lead(env, &step.sim, step.elapsed_steps, seen, in_flight)
+            .map_err(|e| CsaError::probe("simulator lead", e))?;
         Ok(Some((space.flatten(&led), led)))
     };
     csa_core::ordered::open_loop_commands(
@@ -76,8 +73,4 @@ pub fn open_loop_commands(
             controller: env.env().controller(),
         },
     )
-}
-
-fn probe_error(e: TaskError) -> CsaError {
-    CsaError::probe("simulator lead", e)
 }
