@@ -85,6 +85,45 @@ fn dynamics_fit(c: &mut Criterion) {
     });
 }
 
+/// One step of the horizon correction (`csa_core::ident::horizon`) at the drive's
+/// coordinates' sizes: `z` of 15, actions of 8 (7 free), 6 bounded command entries mapped to
+/// the free entries by a fixed linear chart, 13 tracked rows; horizon 5. A deployment's
+/// chart adds its own calls (an IK per call in the drive's coordinates) on top: the plan
+/// asks it `6·2 + 15 + 1 + 5` times.
+fn horizon_plan(c: &mut Criterion) {
+    use csa_core::ident::horizon::{self, CommandMap};
+    let pairs = linear_pairs(15, 8, 400, 5);
+    let source = DynamicsModel::fit_source(&pairs, 1e-6).unwrap();
+    let shifted = DynamicsModel::fit_shifted(&pairs, 1e-6).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    let chart = DMatrix::<f64>::from_fn(7, 6, |_, _| rng.random_range(-0.5..0.5));
+    let tracked: Vec<Vec<f64>> = (0..13)
+        .map(|_| (0..15).map(|_| rng.random_range(-1.0..1.0)).collect())
+        .collect();
+    let dynamics_action = |z: &[f64], c: &[f64]| -> Vec<f64> {
+        let mut a: Vec<f64> = (0..7)
+            .map(|r| z[r] + (0..6).map(|i| chart[(r, i)] * c[i]).sum::<f64>())
+            .collect();
+        a.push(c[6]);
+        a
+    };
+    let bound = [1.0; 6];
+    let map = CommandMap {
+        dynamics_action: &dynamics_action,
+        bound: &bound,
+        tracked: &tracked,
+    };
+    let corrector = ActionCorrector::with_free(source, shifted, 1e-4, 1.0, 7)
+        .unwrap()
+        .with_horizon(5)
+        .unwrap();
+    let z = pairs[0].z.clone();
+    let u = [0.9, -0.4, 0.2, 0.1, 0.0, -0.7, 1.0];
+    c.bench_function("horizon_plan_step_H5_(15+8)", |b| {
+        b.iter(|| horizon::correct(&corrector, black_box(&z), black_box(&u), &map))
+    });
+}
+
 fn identify_singles(c: &mut Criterion) {
     let spec = ShiftSpec::from_toml_str(
         "[observation.pixel]\ndx = 4.5\n[policy]\nscale = [1.2, 0.8]\nbias = [0.1, 0.0]\n\
@@ -126,6 +165,7 @@ criterion_group!(
     phase_correlation,
     policy_fit,
     dynamics_fit,
+    horizon_plan,
     identify_singles
 );
 criterion_main!(benches);

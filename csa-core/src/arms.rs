@@ -18,6 +18,7 @@ use crate::ident::appearance::Appearance;
 use crate::ident::delay::DelayEstimate;
 use crate::ident::dynamics::{ActionCorrector, DynamicsModel, LeadModel, RidgeMixChoice};
 use crate::ident::frame::Frame;
+use crate::ident::horizon::{self, CommandMap};
 use crate::ident::policy::PolicyInverse;
 use crate::ident::view::Rigid;
 use crate::image::Image;
@@ -145,6 +146,36 @@ impl DelayLead {
     }
 }
 
+/// The command the dynamics corrector makes of the command `u` sent at `z`: with a horizon
+/// above 1, the first command of its plan within the chart's bound ([`horizon::correct`]);
+/// else `u` in the operator's coordinates (`chart`), corrected there by the one-step
+/// solve, and back, where an unchanged action leaves the command as it was sent.
+pub fn dynamics_command(
+    corrector: &ActionCorrector,
+    z: &[f64],
+    u: &[f64],
+    chart: &dyn DynamicsChart,
+) -> Vec<f64> {
+    if corrector.horizon() > 1 {
+        let (bound, tracked) = (chart.command_bound(), chart.tracked_rows(z));
+        let map = CommandMap {
+            dynamics_action: &|at, c| chart.dynamics_action(at, c),
+            bound: &bound,
+            tracked: &tracked,
+        };
+        if let Some(command) = horizon::correct(corrector, z, u, &map) {
+            return command;
+        }
+    }
+    let action = chart.dynamics_action(z, u);
+    let solved = corrector.correct(z, &action);
+    if solved == action {
+        u.to_vec()
+    } else {
+        chart.command_of(z, &solved)
+    }
+}
+
 /// A deployable correction.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Correction {
@@ -204,13 +235,12 @@ impl Correction {
     ///
     /// `source_dynamics` is the source model whose behaviour the action correction restores;
     /// no dynamics correction is built when `params.dynamics` equals it. Both models live in
-    /// `coords`.
+    /// `coords`. `choice` gives the correction's ridge, mix and horizon.
     #[allow(clippy::too_many_arguments)]
     pub fn from_params(
         params: &Params,
         source_dynamics: &DynamicsModel,
-        ridge: f64,
-        mix: f64,
+        choice: &RidgeMixChoice,
         corrected_dim: usize,
         condition_limit: f64,
         order: CommandOrder,
@@ -226,13 +256,16 @@ impl Correction {
         let dynamics = if &params.dynamics == source_dynamics {
             None
         } else {
-            Some(ActionCorrector::with_free(
-                source_dynamics.clone(),
-                params.dynamics.clone(),
-                ridge,
-                mix,
-                corrected_dim,
-            )?)
+            Some(
+                ActionCorrector::with_free(
+                    source_dynamics.clone(),
+                    params.dynamics.clone(),
+                    choice.ridge,
+                    choice.mix,
+                    corrected_dim,
+                )?
+                .with_horizon(choice.horizon)?,
+            )
         };
         Ok(Correction {
             obs: ObsCorrection {
@@ -381,14 +414,7 @@ impl Correction {
         let dyn_correct = |a: &[f64]| -> (Vec<f64>, Vec<f64>) {
             match &self.dynamics {
                 Some(corrector) => {
-                    let action = chart.dynamics_action(z, a);
-                    let solved = corrector.correct(z, &action);
-                    // An unchanged action leaves the command as it was sent.
-                    let corrected = if solved == action {
-                        a.to_vec()
-                    } else {
-                        chart.command_of(z, &solved)
-                    };
+                    let corrected = dynamics_command(corrector, z, a, chart);
                     let delta = corrected.iter().zip(a).map(|(c, x)| c - x).collect();
                     (corrected, delta)
                 }
@@ -596,8 +622,7 @@ impl SingleFits {
         Correction::from_params(
             params,
             &self.generators.source().dynamics,
-            self.dynamics_choice.ridge,
-            self.dynamics_choice.mix,
+            &self.dynamics_choice,
             self.corrected_dim,
             self.condition_limit,
             order,
@@ -811,8 +836,7 @@ pub fn oracle_mixed(fit: &OracleFit) -> Result<Arm> {
     let mut correction = Correction::from_params(
         &fit.params,
         &fit.source_dynamics,
-        fit.dynamics_choice.ridge,
-        fit.dynamics_choice.mix,
+        &fit.dynamics_choice,
         fit.corrected_dim,
         fit.condition_limit,
         CommandOrder::DynThenPol,

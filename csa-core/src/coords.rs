@@ -37,6 +37,19 @@ pub trait DynamicsChart {
         let _ = z;
         action.to_vec()
     }
+    /// The bound on each leading command entry, `|cᵢ| ≤ bound[i]`, that the deployment
+    /// clips a command to: what a horizon correction plans within
+    /// ([`crate::ident::horizon`]). Empty (the default) for a deployment that bounds none.
+    fn command_bound(&self) -> Vec<f64> {
+        Vec::new()
+    }
+    /// The rows of a linear map of `z` (at `z`) whose values a horizon correction tracks
+    /// ([`crate::ident::horizon`]): what the deployment's commands move. Empty (the
+    /// default) to track `z` itself.
+    fn tracked_rows(&self, z: &[f64]) -> Vec<Vec<f64>> {
+        let _ = z;
+        Vec::new()
+    }
     /// The frame a command sent at `z` would be read in if the deployment read it in its
     /// tool's frame (the TCP's rotation relative to the root;
     /// [`crate::ident::frame`]): what the frame class fits against and undoes. The root's

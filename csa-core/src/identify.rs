@@ -12,20 +12,24 @@ use rand::RngCore;
 use serde::{Deserialize, Serialize};
 
 use crate::algebra::{Coords, ObsParams, Params, SingleBlock};
-use crate::arms::{OracleFit, SingleFits};
+use crate::arms::{OracleFit, SingleFits, dynamics_command};
 use crate::error::{CsaError, Result};
 use crate::ident::actuator::AxisCurves;
 use crate::ident::appearance::Appearance;
 use crate::ident::delay::{CommandSequence, DelayEstimate, estimate_delay};
 pub use crate::ident::dynamics::LeadModel;
-use crate::ident::dynamics::{DynamicsModel, RidgeMixChoice, TransitionPair, select_ridge_mix};
+use crate::ident::dynamics::{
+    ActionCorrector, DynamicsModel, RidgeMixChoice, TransitionPair, select_ridge_mix,
+};
 use crate::ident::frame::{self, Frame};
 use crate::ident::pixel::{PhaseCorrelation, estimate_point_translation, estimate_translation};
 use crate::ident::policy::{DEFAULT_CONDITION_LIMIT, InterfaceFit, PolicyRemap};
 use crate::ident::view::{Rigid, ViewParams, ViewPoint, fit_view};
 use crate::image::Image;
 use crate::mask::{Factor, Mask, Module, TrainMask};
-use crate::probe::{DeployedProbe, Deployment, DynamicsCoords, ObsPair, ProbeSource};
+use crate::probe::{
+    DeployedProbe, Deployment, DynamicsChart, DynamicsCoords, ObsPair, ProbeSource,
+};
 
 /// Probe counts and fit settings, one value per protocol config (serde, so it can live in
 /// a protocol's TOML; missing keys take the defaults).
@@ -93,6 +97,18 @@ pub struct IdentifyConfig {
     /// oracle alike.
     #[serde(skip_serializing_if = "is_false")]
     pub simulator_lead: bool,
+    /// The dynamics operator's horizon candidates ([`crate::ident::horizon`]): `[1]`, the
+    /// one-step operator, by default. With more, the correction plans that many steps
+    /// within the deployment's bound, and the horizon is chosen after `(ridge, mix)` on
+    /// tracking probes from the validation states ([`ProbeSource::track`]), each as long as
+    /// the longest candidate; ties go to the earlier candidate, so list 1 first to prefer
+    /// doing less. Shared by singles, few-shot and oracle alike.
+    #[serde(skip_serializing_if = "is_one_step")]
+    pub horizons: Vec<usize>,
+}
+
+fn is_one_step(horizons: &Vec<usize>) -> bool {
+    horizons.as_slice() == [1]
 }
 
 fn is_zero(n: &usize) -> bool {
@@ -126,6 +142,7 @@ impl Default for IdentifyConfig {
             command_frame: false,
             direct_lead: false,
             simulator_lead: false,
+            horizons: vec![1],
         }
     }
 }
@@ -633,7 +650,7 @@ fn dynamics(
     }
     let source = DynamicsModel::fit_source(&train, config.model_ridge)?;
     let shifted = DynamicsModel::fit_shifted(&train, config.model_ridge)?;
-    let (_, choice) = select_ridge_mix(
+    let (_, mut choice) = select_ridge_mix(
         &source,
         &shifted,
         probe.corrected_dim(),
@@ -648,7 +665,104 @@ fn dynamics(
             probe.step_shifted(pair.state, &command, lag)
         },
     )?;
+    if !is_one_step(&config.horizons) {
+        let states: Vec<usize> = val.iter().map(|p| p.state).collect();
+        choose_horizon(
+            probe,
+            &source,
+            &shifted,
+            &mut choice,
+            &states,
+            config,
+            to_command,
+            lag,
+        )?;
+    }
     Ok((source, shifted, choice))
+}
+
+/// Tracking probes a horizon is chosen on must cover at least this many validation states.
+pub const MIN_TRACKED_STATES: usize = 4;
+
+/// Chooses the horizon among `config.horizons` at the chosen `(ridge, mix)`: from each
+/// validation state, the deployment is sent the source controller's own next commands,
+/// each corrected at the deployment's state as a correction of that horizon corrects it,
+/// and the summed squared distance of its states from the source's, which is sent the
+/// same commands uncorrected, is averaged over the states ([`ProbeSource::track`]). Every
+/// candidate is tracked over the longest candidate's steps.
+#[allow(clippy::too_many_arguments)]
+fn choose_horizon(
+    probe: &mut dyn DeployedProbe,
+    source: &DynamicsModel,
+    shifted: &DynamicsModel,
+    choice: &mut RidgeMixChoice,
+    states: &[usize],
+    config: &IdentifyConfig,
+    to_command: &dyn Fn(&[f64], &Frame) -> Vec<f64>,
+    lag: usize,
+) -> Result<()> {
+    let _span = span("horizon selection");
+    for &h in &config.horizons {
+        crate::ident::dynamics::check_horizon(h)?;
+    }
+    if lag > 0 {
+        return Err(CsaError::InvalidArgument {
+            name: "identify.horizons".into(),
+            reason: format!(
+                "a delay of {lag} steps was measured, and a horizon correction with a delay                  lead is not built (its plan would start at the led state, which the                  tracking probes do not lead); list only 1"
+            ),
+        });
+    }
+    let steps = config.horizons.iter().copied().max().unwrap_or(1);
+    let mut states = states.to_vec();
+    states.dedup();
+    let mut grid = Vec::with_capacity(config.horizons.len());
+    for &horizon in &config.horizons {
+        let corrector = ActionCorrector::with_free(
+            source.clone(),
+            shifted.clone(),
+            choice.ridge,
+            choice.mix,
+            probe.corrected_dim(),
+        )?
+        .with_horizon(horizon)?;
+        let (mut total, mut tracked) = (0.0, 0usize);
+        for &state in &states {
+            let mut correct = |chart: &dyn DynamicsChart, z: &[f64], u: &[f64]| {
+                let command = dynamics_command(&corrector, z, u, chart);
+                to_command(&command, &chart.command_frame(z))
+            };
+            if let Some(run) = probe.track(state, steps, &mut correct)? {
+                total += run
+                    .source
+                    .iter()
+                    .zip(&run.shifted)
+                    .map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>())
+                    .sum::<f64>();
+                tracked += 1;
+            }
+        }
+        if tracked < MIN_TRACKED_STATES {
+            return Err(CsaError::NotEnoughData {
+                what: format!(
+                    "identify.horizons: validation states followed by {steps} source commands                      to track"
+                ),
+                needed: MIN_TRACKED_STATES,
+                found: tracked,
+            });
+        }
+        grid.push((horizon, total / tracked as f64));
+    }
+    let best = grid
+        .iter()
+        .fold(None::<(usize, f64)>, |best, &(h, e)| match best {
+            Some((_, b)) if b <= e => best,
+            _ => Some((h, e)),
+        })
+        .expect("horizons are non-empty");
+    choice.horizon = best.0;
+    choice.horizon_grid = grid;
+    Ok(())
 }
 
 /// Observation parameters from a training mask's probes, in the whole module's class.
@@ -1090,6 +1204,33 @@ fn joint_choice(dynamics: &[(Factor, &DynamicsFit)]) -> Result<RidgeMixChoice> {
     let n = dynamics.len() as f64;
     let mean =
         |pick: &dyn Fn(&DynamicsFit) -> f64| dynamics.iter().map(|(_, d)| pick(d)).sum::<f64>() / n;
+    // The horizon with the least tracking error summed over the singles' horizon grids
+    // (each tracked at its own single's `(ridge, mix)`; the same candidates in each).
+    let horizons = &dynamics[0].1.choice.horizon_grid;
+    if dynamics.iter().any(|(_, d)| {
+        d.choice
+            .horizon_grid
+            .iter()
+            .map(|g| g.0)
+            .ne(horizons.iter().map(|g| g.0))
+    }) {
+        return Err(CsaError::InvalidArgument {
+            name: "identify.horizons".into(),
+            reason: "the dynamics singles' horizon candidates differ".into(),
+        });
+    }
+    let horizon_grid: Vec<(usize, f64)> = horizons
+        .iter()
+        .enumerate()
+        .map(|(j, &(h, _))| (h, mean(&|d| d.choice.horizon_grid[j].1)))
+        .collect();
+    let horizon = horizon_grid
+        .iter()
+        .fold(None::<(usize, f64)>, |best, &(h, e)| match best {
+            Some((_, b)) if b <= e => best,
+            _ => Some((h, e)),
+        })
+        .map_or(1, |(h, _)| h);
     Ok(RidgeMixChoice {
         ridge: grid[i].0,
         mix: grid[i].1,
@@ -1100,6 +1241,8 @@ fn joint_choice(dynamics: &[(Factor, &DynamicsFit)]) -> Result<RidgeMixChoice> {
             .enumerate()
             .map(|(j, &(r, m, _))| (r, m, mean(&|d| d.choice.grid[j].2)))
             .collect(),
+        horizon,
+        horizon_grid,
     })
 }
 

@@ -47,6 +47,19 @@ pub struct Executed {
     pub frames: Vec<Frame>,
 }
 
+/// What a tracking probe recorded ([`ProbeSource::track`]): the state after each step, in
+/// the source and in the deployment.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tracked {
+    pub source: Vec<Vec<f64>>,
+    pub shifted: Vec<Vec<f64>>,
+}
+
+/// A correction a tracking probe applies at each step ([`ProbeSource::track`]): given the
+/// source's chart, the deployment's state `z` and the controller's command, the command
+/// to send.
+pub type TrackCorrection<'a> = dyn FnMut(&dyn DynamicsChart, &[f64], &[f64]) -> Vec<f64> + 'a;
+
 /// Exact-reset probes: restore probe state `state` into the source and into a simulation
 /// shifted by `mask`, apply the same input, return both results.
 ///
@@ -163,6 +176,22 @@ pub trait ProbeSource {
         Ok(None)
     }
 
+    /// From `state`, the source through the `steps` commands its controller sent from
+    /// there on, and the deployment under `mask` through the same commands, each passed
+    /// through `correct` at the deployment's own state: the states after each step of both
+    /// ([`Tracked`]), what a horizon correction's horizon is chosen on
+    /// (`identify.horizons`). `None` where fewer than `steps` commands follow `state`, and
+    /// by default: a source that keeps no commands cannot be tracked.
+    fn track(
+        &mut self,
+        _state: usize,
+        _steps: usize,
+        _correct: &mut TrackCorrection<'_>,
+        _mask: Mask,
+    ) -> Result<Option<Tracked>, Self::Error> {
+        Ok(None)
+    }
+
     /// The next state under `mask` after `command` (sent `lag` steps earlier too, as in
     /// [`ProbeSource::step_pair_commanded`]) from `state`, without stepping the source: what
     /// a validation step needs. Must equal the `z_next_shifted` of
@@ -228,6 +257,13 @@ pub trait DeployedProbe {
             .step_pair_commanded(state, command, command, lag)?
             .z_next_shifted)
     }
+    /// See [`ProbeSource::track`].
+    fn track(
+        &mut self,
+        state: usize,
+        steps: usize,
+        correct: &mut TrackCorrection<'_>,
+    ) -> Result<Option<Tracked>>;
 }
 
 /// A [`ProbeSource`] bound to a deployment mask.
@@ -313,6 +349,16 @@ impl<P: ProbeSource> DeployedProbe for Deployment<'_, P> {
         self.probe
             .lead_window(state, steps, rng)
             .map_err(|e| CsaError::probe("lead window", e))
+    }
+    fn track(
+        &mut self,
+        state: usize,
+        steps: usize,
+        correct: &mut TrackCorrection<'_>,
+    ) -> Result<Option<Tracked>> {
+        self.probe
+            .track(state, steps, correct, self.mask)
+            .map_err(|e| CsaError::probe("tracking probe", e))
     }
 }
 

@@ -5,6 +5,7 @@
 use csa_core::algebra::{Coords, Generators, ObsParams, Params, SingleBlock};
 use csa_core::arms::{CommandOrder, Correction};
 use csa_core::ident::appearance::Appearance;
+use csa_core::ident::dynamics::RidgeMixChoice;
 use csa_core::ident::policy::DEFAULT_CONDITION_LIMIT;
 use csa_core::ident::view::{Rigid, ViewParams, ViewPoint, fit_view};
 use csa_core::spec::ResolvedExtrinsic;
@@ -160,8 +161,7 @@ fn a_pixel_shift_and_a_moved_camera_compose_exactly_in_the_view_class() {
         Correction::from_params(
             params,
             &source.dynamics,
-            1e-6,
-            1.0,
+            &RidgeMixChoice::at(1e-6, 1.0),
             2,
             DEFAULT_CONDITION_LIMIT,
             CommandOrder::DynThenPol,

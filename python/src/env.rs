@@ -77,6 +77,14 @@ impl DynamicsChart for Chart<'_> {
     fn command_frame(&self, z: &[f64]) -> csa_core::ident::frame::Frame {
         self.space.command_frame(self.controller, z)
     }
+
+    fn command_bound(&self) -> Vec<f64> {
+        self.space.command_bound()
+    }
+
+    fn tracked_rows(&self, z: &[f64]) -> Vec<Vec<f64>> {
+        self.space.tracked_rows(self.controller, z)
+    }
 }
 
 /// A deployment's exact state: the simulation, the commands in flight and the deployed

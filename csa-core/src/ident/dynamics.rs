@@ -316,6 +316,9 @@ pub struct ActionCorrector {
     ridge: f64,
     mix: f64,
     free: usize,
+    /// Steps a correction plans ahead ([`crate::ident::horizon`]); 1, the one-step solve
+    /// here, unless [`ActionCorrector::with_horizon`] says otherwise.
+    horizon: usize,
     /// `B_fᵀ`, the transposed free columns of the shifted action block.
     free_block_t: DMatrix<f64>,
     /// `(B_fᵀ B_f + ridge I)⁻¹`, fixed per corrector, so a step is two small products.
@@ -380,9 +383,23 @@ impl ActionCorrector {
             ridge,
             mix,
             free,
+            horizon: 1,
             free_block_t,
             normal_inverse,
         })
+    }
+
+    /// The same corrector planning `horizon` steps ahead ([`crate::ident::horizon`]); a
+    /// horizon of 0 is refused.
+    pub fn with_horizon(mut self, horizon: usize) -> Result<ActionCorrector> {
+        check_horizon(horizon)?;
+        self.horizon = horizon;
+        Ok(self)
+    }
+
+    /// Steps a correction plans ahead (1: the one-step solve).
+    pub fn horizon(&self) -> usize {
+        self.horizon
     }
 
     pub fn ridge(&self) -> f64 {
@@ -434,6 +451,19 @@ impl ActionCorrector {
     }
 }
 
+/// Refuses a horizon that cannot run.
+pub fn check_horizon(horizon: usize) -> Result<()> {
+    if horizon == 0 {
+        return Err(CsaError::InvalidArgument {
+            name: "identify.horizons".into(),
+            reason: "a horizon of 0 steps plans no action; every horizon must be at least 1 \
+                     (1 is the one-step operator)"
+                .into(),
+        });
+    }
+    Ok(())
+}
+
 /// The `(ridge, mix)` chosen on validation probes, with the whole grid for reporting.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RidgeMixChoice {
@@ -445,6 +475,39 @@ pub struct RidgeMixChoice {
     pub uncorrected_error: f64,
     /// `(ridge, mix, val_error)` for every grid point, in grid order.
     pub grid: Vec<(f64, f64, f64)>,
+    /// Steps the correction plans ahead ([`crate::ident::horizon`]): 1, the one-step
+    /// operator, unless the config lists candidate horizons (`identify.horizons`); then
+    /// the one with the least tracking error on validation probes at the chosen
+    /// `(ridge, mix)`.
+    #[serde(default = "one_step", skip_serializing_if = "is_one_step")]
+    pub horizon: usize,
+    /// `(horizon, tracking error)` for every candidate horizon, in the config's order;
+    /// empty when 1 is the only candidate.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub horizon_grid: Vec<(usize, f64)>,
+}
+
+impl RidgeMixChoice {
+    /// A choice of `(ridge, mix)` made without a grid, with the one-step operator.
+    pub fn at(ridge: f64, mix: f64) -> RidgeMixChoice {
+        RidgeMixChoice {
+            ridge,
+            mix,
+            val_error: f64::NAN,
+            uncorrected_error: f64::NAN,
+            grid: Vec::new(),
+            horizon: 1,
+            horizon_grid: Vec::new(),
+        }
+    }
+}
+
+fn one_step() -> usize {
+    1
+}
+
+fn is_one_step(horizon: &usize) -> bool {
+    *horizon == 1
 }
 
 /// Steps a validation pair's state in the shifted system with another action and returns
@@ -526,6 +589,8 @@ pub fn select_ridge_mix(
         val_error,
         uncorrected_error,
         grid,
+        horizon: 1,
+        horizon_grid: Vec::new(),
     };
     Ok((corrector, choice))
 }

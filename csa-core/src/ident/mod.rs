@@ -9,6 +9,7 @@ pub mod appearance;
 pub mod delay;
 pub mod dynamics;
 pub mod frame;
+pub mod horizon;
 pub mod pixel;
 pub mod policy;
 pub mod view;

@@ -182,6 +182,14 @@ impl DynamicsChart for TaskPlant<'_> {
     fn command_frame(&self, z: &[f64]) -> Frame {
         self.space.command_frame(self.env.env().controller(), z)
     }
+
+    fn command_bound(&self) -> Vec<f64> {
+        self.space.command_bound()
+    }
+
+    fn tracked_rows(&self, z: &[f64]) -> Vec<Vec<f64>> {
+        self.space.tracked_rows(self.env.env().controller(), z)
+    }
 }
 
 /// The chart of a space at a controller, for loops that have no plant.
@@ -201,6 +209,14 @@ impl DynamicsChart for SpaceChart<'_> {
 
     fn command_frame(&self, z: &[f64]) -> Frame {
         self.space.command_frame(self.controller, z)
+    }
+
+    fn command_bound(&self) -> Vec<f64> {
+        self.space.command_bound()
+    }
+
+    fn tracked_rows(&self, z: &[f64]) -> Vec<Vec<f64>> {
+        self.space.tracked_rows(self.controller, z)
     }
 }
 

@@ -9,7 +9,9 @@ use csa_core::ResolvedSpec;
 use csa_core::ident::dynamics::TransitionPair;
 use csa_core::ident::frame::Frame;
 use csa_core::mask::Mask;
-use csa_core::probe::{DynamicsChart, DynamicsCoords, Executed, ObsPair, ProbeSource};
+use csa_core::probe::{
+    DynamicsChart, DynamicsCoords, Executed, ObsPair, ProbeSource, TrackCorrection, Tracked,
+};
 use mujoco::{Model, Snapshot};
 use rand::{Rng, RngCore};
 use std::sync::Arc;
@@ -51,6 +53,10 @@ struct ProbeState {
 /// How many of the solver's earlier commands a probe state keeps; longer than any delay
 /// a ShiftSpec may ask for with a useful step budget.
 const HISTORY: usize = 16;
+
+/// Source commands a probe state keeps after it: the longest tracking probe
+/// ([`ProbeSource::track`]), and so the longest horizon a correction may be chosen on.
+pub const TRACKED_COMMANDS: usize = HISTORY;
 
 /// Exact-reset probes of one task under one seed's resolved ShiftSpec: the source and one
 /// deployment per mask, built on demand, all restored to the same stored states.
@@ -452,6 +458,32 @@ impl ProbeSource for TaskProbes {
         }))
     }
 
+    fn track(
+        &mut self,
+        state: usize,
+        steps: usize,
+        correct: &mut TrackCorrection<'_>,
+        mask: Mask,
+    ) -> Result<Option<Tracked>, TaskError> {
+        if self.states[state].next.len() < steps {
+            return Ok(None);
+        }
+        let commands = self.states[state].next[..steps].to_vec();
+        self.restore_both(state, mask)?;
+        let space = self.space();
+        let (mut source, mut shifted) = (Vec::with_capacity(steps), Vec::with_capacity(steps));
+        for command in &commands {
+            self.source.step(command)?;
+            source.push(space.flatten(&self.source.true_state()));
+            let z = space.flatten(&self.deployment(mask)?.true_state());
+            let sent = correct(&*self, &z, command);
+            let deployed = self.deployment(mask)?;
+            deployed.step(&sent)?;
+            shifted.push(space.flatten(&deployed.true_state()));
+        }
+        Ok(Some(Tracked { source, shifted }))
+    }
+
     fn step_shifted(
         &mut self,
         state: usize,
@@ -483,5 +515,13 @@ impl DynamicsChart for TaskProbes {
     fn command_frame(&self, z: &[f64]) -> Frame {
         self.space()
             .command_frame(self.source.env().controller(), z)
+    }
+
+    fn command_bound(&self) -> Vec<f64> {
+        self.space().command_bound()
+    }
+
+    fn tracked_rows(&self, z: &[f64]) -> Vec<Vec<f64>> {
+        self.space().tracked_rows(self.source.env().controller(), z)
     }
 }

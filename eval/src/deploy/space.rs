@@ -123,6 +123,54 @@ impl CommandSpace {
         action
     }
 
+    /// The bound on each leading command entry that the controller clips to
+    /// ([`csa_core::probe::DynamicsChart::command_bound`]): 1 on each of the six TCP
+    /// entries of a `pd_ee_delta_pose` command, in units of the controller's bounds. The
+    /// controller clips the translation entry by entry and the rotation by its norm, so
+    /// the box is the rotation's outer bound. None in joint space: a `pd_joint_pos` command
+    /// is an absolute target, bounded only by the joints' limits.
+    pub fn command_bound(self) -> Vec<f64> {
+        match self {
+            CommandSpace::Tcp | CommandSpace::TcpDrive => vec![1.0; CORRECTED_DIM],
+            CommandSpace::Joint => Vec::new(),
+        }
+    }
+
+    /// What a horizon correction tracks at `z` ([`csa_core::probe::DynamicsChart::tracked_rows`]):
+    /// in `TcpDrive`, the TCP's pose and motion the joints in `z` give to first order (the
+    /// TCP Jacobian at them, in the root's axes and units of the controller's bounds, as
+    /// [`tcp_delta_between`] measures a command; then the gripper opening; then the same
+    /// Jacobian on the joints' motion), which is what a TCP command moves; the arm's null
+    /// space, which no TCP command moves, is not tracked. Elsewhere `z` itself (empty).
+    pub fn tracked_rows(self, controller: &Controller, z: &[f64]) -> Vec<Vec<f64>> {
+        if self != CommandSpace::TcpDrive {
+            return Vec::new();
+        }
+        let chain = controller.chain();
+        let (_, jacobian) = chain.fk_jacobian(&joints_of(z));
+        let to_root = chain.base.rotation.inverse().to_rotation_matrix();
+        let linear = to_root.matrix() * jacobian.fixed_rows::<3>(0) / EE_POS_LIMIT;
+        let angular = to_root.matrix() * jacobian.fixed_rows::<3>(3) / EE_ROT_LIMIT;
+        let pose_row = |i: usize, offset: usize| -> Vec<f64> {
+            let mut row = vec![0.0; JOINT_STATE_DIM];
+            for j in 0..ARM_DOF {
+                row[offset + j] = if i < 3 {
+                    linear[(i, j)]
+                } else {
+                    angular[(i - 3, j)]
+                };
+            }
+            row
+        };
+        let mut rows = Vec::with_capacity(2 * CORRECTED_DIM + 1);
+        rows.extend((0..CORRECTED_DIM).map(|i| pose_row(i, 0)));
+        let mut gripper = vec![0.0; JOINT_STATE_DIM];
+        gripper[ARM_DOF] = 1.0;
+        rows.push(gripper);
+        rows.extend((0..CORRECTED_DIM).map(|i| pose_row(i, ARM_DOF + 1)));
+        rows
+    }
+
     /// Whether this space's `z` carries the TCP's orientation exactly, so that a command
     /// frame ([`CommandSpace::command_frame`]) can be read from it: `TcpDrive`, whose `z`
     /// holds the joints (forward kinematics gives the TCP's rotation bit for bit as the

@@ -100,6 +100,48 @@ pub(super) fn validate_probes_in(protocol: &Protocol, table: &str) -> Result<(),
              simulator_lead and direct_lead, not both",
         ));
     }
+    let horizons = &c.identify.horizons;
+    if horizons.is_empty() || horizons.contains(&0) {
+        return Err(protocol.bad(
+            &format!("{table}.identify.horizons"),
+            format!(
+                "a horizon is the steps a correction plans ahead, at least 1 (1 is the one-step \
+                 operator); got {horizons:?}"
+            ),
+        ));
+    }
+    if horizons.as_slice() != [1] {
+        if delayed {
+            return Err(protocol.bad(
+                &format!("{table}.identify.horizons"),
+                "a horizon correction with a delay lead is not built (its plan would start at \
+                 the led state, which its tracking probes do not lead): list only 1, or drop \
+                 shift.dynamics.delay",
+            ));
+        }
+        let longest = horizons.iter().copied().max().unwrap_or(1);
+        if longest > crate::deploy::TRACKED_COMMANDS {
+            return Err(protocol.bad(
+                &format!("{table}.identify.horizons"),
+                format!(
+                    "a horizon is chosen on tracking probes as long as the longest candidate, \
+                     and the probes keep {} of the source's commands after each state; got {longest}",
+                    crate::deploy::TRACKED_COMMANDS
+                ),
+            ));
+        }
+        if space == CommandSpace::Joint {
+            return Err(protocol.bad(
+                &format!("{table}.identify.horizons"),
+                format!(
+                    "a horizon correction plans within the command's bound, and {} commands \
+                     have none it knows (a pd_joint_pos command is an absolute target): list \
+                     only 1",
+                    protocol.common.controller
+                ),
+            ));
+        }
+    }
     if let Some(policy) = &protocol.spec.policy {
         let dim = policy.dim();
         if dim != space.arm_dim() {

@@ -244,6 +244,35 @@ fn a_simulator_lead_without_a_delay_or_beside_a_direct_lead_is_refused_by_name()
     );
 }
 
+/// A horizon correction plans at least one step, within the bound of TCP commands, without a
+/// delay lead and within the tracking probes' length: every other setting is refused by
+/// `identify.horizons`, and stack-residual with candidate horizons loads.
+#[test]
+fn a_horizon_that_cannot_run_is_refused_by_name() {
+    let with_horizons = |name: &str, horizons: &str| -> String {
+        std::fs::read_to_string(shipped(name)).unwrap().replace(
+            "identify]\n",
+            &format!("identify]\nhorizons = {horizons}\n"),
+        )
+    };
+    let path = shipped("stack-residual.toml");
+    let text = with_horizons("stack-residual.toml", "[1, 3, 5]");
+    assert!(Protocol::from_toml(&text, &path).is_ok());
+    let refused = |name: &str, horizons: &str, reason: &str| {
+        let text = with_horizons(name, horizons);
+        let err = crate::error_chain(&Protocol::from_toml(&text, &shipped(name)).unwrap_err());
+        assert!(
+            err.contains("identify.horizons") && err.contains(reason),
+            "{name} with {horizons}: {err}"
+        );
+    };
+    refused("stack-residual.toml", "[1, 0]", "at least 1");
+    refused("stack-residual.toml", "[]", "at least 1");
+    refused("stack-residual.toml", "[1, 17]", "keep 16");
+    refused("stack-delay.toml", "[1, 3]", "delay lead");
+    refused("peg-joint8.toml", "[1, 3]", "absolute target");
+}
+
 /// Every committed summary is recomputed, to the byte, from its seed files alone; and a
 /// run whose seeds keep their episodes reports the episode-level intervals, the paired
 /// differences and both decisions.
