@@ -1606,6 +1606,43 @@ mod tests {
         assert!(err.to_string().contains("n_probes"), "{err}");
     }
 
+    /// A horizon is chosen on tracking probes; a source that keeps no commands to track
+    /// (the synthetic world) has none, and a horizon of 0 cannot run: both are refused by
+    /// `identify.horizons`.
+    #[test]
+    fn horizons_on_a_source_that_keeps_no_commands_are_refused_by_name() {
+        for (horizons, reason) in [(vec![1, 3], "to track"), (vec![0, 1], "at least 1")] {
+            let mut world = crate::synthetic::ReachWorld::new(
+                crate::spec::ResolvedSpec {
+                    observation: None,
+                    policy: None,
+                    actuator: None,
+                    frame: None,
+                    dynamics: None,
+                },
+                crate::synthetic::ObsMode::Pixels,
+                0,
+            );
+            let config = IdentifyConfig {
+                horizons,
+                ..Default::default()
+            };
+            let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+            let err = identify_dynamics(
+                &mut world,
+                TrainMask::single(Factor::Dynamics),
+                &config,
+                &mut rng,
+            )
+            .unwrap_err()
+            .to_string();
+            assert!(
+                err.contains("identify.horizons") && err.contains(reason),
+                "{err}"
+            );
+        }
+    }
+
     #[test]
     fn an_empty_validation_split_is_refused() {
         let mut world = crate::synthetic::ReachWorld::new(

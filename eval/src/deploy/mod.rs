@@ -59,6 +59,32 @@ mod tests {
         }
     }
 
+    /// A tracking probe (`ProbeSource::track`) steps the source through its own next
+    /// commands and the deployment through the corrected ones: with no shift and no
+    /// correction the two stay bit-identical, under the gain single they part, and a state
+    /// with too few commands after it has no probe.
+    #[test]
+    fn a_tracking_probe_follows_the_source_commands_in_both_simulations() {
+        let mut probes = stack_probes(0.9, 0, 3);
+        let mut uncorrected = |_: &dyn DynamicsChart, _: &[f64], u: &[f64]| u.to_vec();
+        let state = 2;
+        let unshifted = probes
+            .track(state, 5, &mut uncorrected, Mask::SOURCE)
+            .unwrap()
+            .unwrap();
+        assert_eq!(unshifted.source.len(), 5);
+        assert_eq!(unshifted.source, unshifted.shifted);
+        let shifted = probes
+            .track(state, 5, &mut uncorrected, Mask::DYNAMICS)
+            .unwrap()
+            .unwrap();
+        assert_eq!(shifted.source, unshifted.source);
+        assert_ne!(shifted.shifted, shifted.source);
+        let last = probes.n_states() - 1;
+        let beyond = probes.track(last, TRACKED_COMMANDS, &mut uncorrected, Mask::DYNAMICS);
+        assert!(beyond.unwrap().is_none());
+    }
+
     /// StackCube probes along one source episode (every `every`-th state), under a
     /// dynamics single with this gain and delay.
     fn stack_probes(gain: f64, delay: usize, every: usize) -> TaskProbes {
