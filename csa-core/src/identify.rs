@@ -1606,23 +1606,28 @@ mod tests {
         assert!(err.to_string().contains("n_probes"), "{err}");
     }
 
+    /// The synthetic world with no shift at all.
+    fn unshifted_world() -> crate::synthetic::ReachWorld {
+        crate::synthetic::ReachWorld::new(
+            crate::spec::ResolvedSpec {
+                observation: None,
+                policy: None,
+                actuator: None,
+                frame: None,
+                dynamics: None,
+            },
+            crate::synthetic::ObsMode::Pixels,
+            0,
+        )
+    }
+
     /// A horizon is chosen on tracking probes; a source that keeps no commands to track
     /// (the synthetic world) has none, and a horizon of 0 cannot run: both are refused by
     /// `identify.horizons`.
     #[test]
     fn horizons_on_a_source_that_keeps_no_commands_are_refused_by_name() {
         for (horizons, reason) in [(vec![1, 3], "to track"), (vec![0, 1], "at least 1")] {
-            let mut world = crate::synthetic::ReachWorld::new(
-                crate::spec::ResolvedSpec {
-                    observation: None,
-                    policy: None,
-                    actuator: None,
-                    frame: None,
-                    dynamics: None,
-                },
-                crate::synthetic::ObsMode::Pixels,
-                0,
-            );
+            let mut world = unshifted_world();
             let config = IdentifyConfig {
                 horizons,
                 ..Default::default()
@@ -1645,17 +1650,7 @@ mod tests {
 
     #[test]
     fn an_empty_validation_split_is_refused() {
-        let mut world = crate::synthetic::ReachWorld::new(
-            crate::spec::ResolvedSpec {
-                observation: None,
-                policy: None,
-                actuator: None,
-                frame: None,
-                dynamics: None,
-            },
-            crate::synthetic::ObsMode::Pixels,
-            0,
-        );
+        let mut world = unshifted_world();
         let config = IdentifyConfig {
             val_fraction: 0.0,
             ..Default::default()
