@@ -15,16 +15,19 @@
 //!   command makes. The chart is linearized at `(z, u)` (by central differences about the
 //!   zero command, so the controller's clip does not flatten it, and one-sided in `z`):
 //!   `aₖ ≈ a(z, u) + K (cₖ − u) + K_z (ẑₖ − z)`, which makes the shifted rollout affine in
-//!   the commands. The commands minimize `Σₖ ‖ẑₖ − rₖ‖² + ridge Σₖ ‖K (cₖ − u)‖²`, where `ẑ`
-//!   is the shifted model's rollout and `r` the intended one: the one-step operator's
+//!   the commands. The commands minimize `Σₖ ‖W (ẑₖ − rₖ)‖² + ridge Σₖ ‖K (cₖ − u)‖²`, where
+//!   `ẑ` is the shifted model's rollout, `r` the intended one and `W` what the chart says is
+//!   tracked ([`CommandMap::tracked`]: the TCP's pose and motion in the drive's
+//!   coordinates, `z` itself elsewhere); with `W` the identity, the one-step operator's
 //!   objective, in its units, summed over the horizon.
 //! - **Bound.** Each planned command entry stays within the deployment's bound
 //!   (`|cᵢ| ≤ bound[i]`, [`CommandMap::bound`]): a box, solved by a fixed number of ADMM
 //!   iterations (OSQP's splitting), so the same inputs give the same bits.
 //! - The first planned command is mixed toward the controller's, `u + mix (c₀ − u)`.
 //!
-//! `H = 1` is the one-step operator itself ([`correct`] calls it), so every configuration
-//! without a horizon resolves to the same bytes.
+//! `H = 1` is the one-step operator itself ([`correct`] leaves it to its caller,
+//! `crate::arms::dynamics_command`, which solves it in the operator's coordinates as before),
+//! so every configuration without a horizon resolves to the same bytes.
 
 use nalgebra::{DMatrix, DVector};
 
@@ -55,9 +58,9 @@ impl std::fmt::Debug for CommandMap<'_> {
     }
 }
 
-/// ADMM iterations per plan: a fixed count, so a plan is bit-reproducible; on the tests'
-/// systems the plan's first command moves less than 1e-6 of the bound between further
-/// iterations.
+/// ADMM iterations per plan: a fixed count, so a plan is bit-reproducible
+/// (`a_bounded_plan_where_the_bound_is_slack_is_the_unbounded_one` measures how close it
+/// comes).
 pub const ADMM_ITERATIONS: usize = 200;
 const RHO: f64 = 0.1;
 const SIGMA: f64 = 1e-6;
@@ -306,6 +309,39 @@ mod tests {
             err.contains("identify.horizons") && err.contains("at least 1"),
             "{err}"
         );
+    }
+
+    /// Where no planned command reaches the bound, the box is slack and the ADMM's plan is
+    /// the unbounded least-squares plan, up to the ADMM's tolerance after its fixed count.
+    /// Measured: the first commands differ by 6.9e-6 of the bound (`cargo test -p csa-core
+    /// --lib horizon -- --nocapture`; 0.7 µm for a TCP translation); the bound, 1e-4,
+    /// leaves room for other systems' conditioning and still catches a wrong splitting,
+    /// which is off by the whole correction (here 0.07 of the bound).
+    #[test]
+    fn a_bounded_plan_where_the_bound_is_slack_is_the_unbounded_one() {
+        let c = ActionCorrector::new(
+            planar([1.0, 0.0, 0.0, 1.0]),
+            planar([0.8, 0.0, 0.1, 0.9]),
+            1e-6,
+            1.0,
+        )
+        .unwrap()
+        .with_horizon(4)
+        .unwrap();
+        let (z, u) = ([0.1, -0.2, 0.3, 0.0], [0.3, -0.2]);
+        let bounded = plan(&c, &z, &u, &identity_map(&[1.0, 1.0]));
+        let unbounded = plan(&c, &z, &u, &identity_map(&[]));
+        let gap = bounded
+            .iter()
+            .zip(&unbounded)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        eprintln!("bounded {bounded:?}, unbounded {unbounded:?}, gap {gap:.1e}");
+        assert!(
+            unbounded.iter().all(|v| v.abs() < 0.9),
+            "the bound binds: {unbounded:?}"
+        );
+        assert!(gap < 1e-4, "gap {gap:e}");
     }
 
     /// A point mass in the plane, `z = (x, y, vx, vy)`, pushed over one step of 0.1 by the
