@@ -89,7 +89,7 @@ fn dynamics_fit(c: &mut Criterion) {
 /// coordinates' sizes: `z` of 15, actions of 8 (7 free), 6 bounded command entries mapped to
 /// the free entries by a fixed linear chart, 13 tracked rows; horizon 5. A deployment's
 /// chart adds its own calls (an IK per call in the drive's coordinates) on top: the plan
-/// asks it `6·2 + 15 + 1 + 5` times.
+/// asks it `6·2 + 15 + 5` times.
 fn horizon_plan(c: &mut Criterion) {
     use csa_core::ident::horizon::{self, CommandMap};
     let pairs = linear_pairs(15, 8, 400, 5);

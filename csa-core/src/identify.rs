@@ -709,7 +709,9 @@ fn choose_horizon(
         return Err(CsaError::InvalidArgument {
             name: "identify.horizons".into(),
             reason: format!(
-                "a delay of {lag} steps was measured, and a horizon correction with a delay                  lead is not built (its plan would start at the led state, which the                  tracking probes do not lead); list only 1"
+                "a delay of {lag} steps was measured, and a horizon correction with a delay \
+                 lead is not built (its plan would start at the led state, which the \
+                 tracking probes do not lead); list only 1"
             ),
         });
     }
@@ -745,7 +747,8 @@ fn choose_horizon(
         if tracked < MIN_TRACKED_STATES {
             return Err(CsaError::NotEnoughData {
                 what: format!(
-                    "identify.horizons: validation states followed by {steps} source commands                      to track"
+                    "identify.horizons: validation states followed by {steps} source commands \
+                     to track"
                 ),
                 needed: MIN_TRACKED_STATES,
                 found: tracked,
@@ -753,16 +756,19 @@ fn choose_horizon(
         }
         grid.push((horizon, total / tracked as f64));
     }
-    let best = grid
-        .iter()
+    choice.horizon = least_error(&grid).expect("horizons are non-empty");
+    choice.horizon_grid = grid;
+    Ok(())
+}
+
+/// The horizon of a `(horizon, error)` grid with the least error, ties to the earlier.
+fn least_error(grid: &[(usize, f64)]) -> Option<usize> {
+    grid.iter()
         .fold(None::<(usize, f64)>, |best, &(h, e)| match best {
             Some((_, b)) if b <= e => best,
             _ => Some((h, e)),
         })
-        .expect("horizons are non-empty");
-    choice.horizon = best.0;
-    choice.horizon_grid = grid;
-    Ok(())
+        .map(|(h, _)| h)
 }
 
 /// Observation parameters from a training mask's probes, in the whole module's class.
@@ -1224,13 +1230,7 @@ fn joint_choice(dynamics: &[(Factor, &DynamicsFit)]) -> Result<RidgeMixChoice> {
         .enumerate()
         .map(|(j, &(h, _))| (h, mean(&|d| d.choice.horizon_grid[j].1)))
         .collect();
-    let horizon = horizon_grid
-        .iter()
-        .fold(None::<(usize, f64)>, |best, &(h, e)| match best {
-            Some((_, b)) if b <= e => best,
-            _ => Some((h, e)),
-        })
-        .map_or(1, |(h, _)| h);
+    let horizon = least_error(&horizon_grid).unwrap_or(1);
     Ok(RidgeMixChoice {
         ridge: grid[i].0,
         mix: grid[i].1,
@@ -1606,9 +1606,10 @@ mod tests {
         assert!(err.to_string().contains("n_probes"), "{err}");
     }
 
-    /// The synthetic world with no shift at all.
-    fn unshifted_world() -> crate::synthetic::ReachWorld {
-        crate::synthetic::ReachWorld::new(
+    /// The error of the dynamics single's fit with `config` on the synthetic world with no
+    /// shift at all.
+    fn dynamics_fit_error(config: &IdentifyConfig) -> CsaError {
+        let mut world = crate::synthetic::ReachWorld::new(
             crate::spec::ResolvedSpec {
                 observation: None,
                 policy: None,
@@ -1618,7 +1619,15 @@ mod tests {
             },
             crate::synthetic::ObsMode::Pixels,
             0,
+        );
+        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+        identify_dynamics(
+            &mut world,
+            TrainMask::single(Factor::Dynamics),
+            config,
+            &mut rng,
         )
+        .unwrap_err()
     }
 
     /// A horizon is chosen on tracking probes; a source that keeps no commands to track
@@ -1627,20 +1636,11 @@ mod tests {
     #[test]
     fn horizons_on_a_source_that_keeps_no_commands_are_refused_by_name() {
         for (horizons, reason) in [(vec![1, 3], "to track"), (vec![0, 1], "at least 1")] {
-            let mut world = unshifted_world();
             let config = IdentifyConfig {
                 horizons,
                 ..Default::default()
             };
-            let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
-            let err = identify_dynamics(
-                &mut world,
-                TrainMask::single(Factor::Dynamics),
-                &config,
-                &mut rng,
-            )
-            .unwrap_err()
-            .to_string();
+            let err = dynamics_fit_error(&config).to_string();
             assert!(
                 err.contains("identify.horizons") && err.contains(reason),
                 "{err}"
@@ -1650,19 +1650,10 @@ mod tests {
 
     #[test]
     fn an_empty_validation_split_is_refused() {
-        let mut world = unshifted_world();
-        let config = IdentifyConfig {
+        let err = dynamics_fit_error(&IdentifyConfig {
             val_fraction: 0.0,
             ..Default::default()
-        };
-        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
-        let err = identify_dynamics(
-            &mut world,
-            TrainMask::single(Factor::Dynamics),
-            &config,
-            &mut rng,
-        )
-        .unwrap_err();
+        });
         assert!(
             matches!(err, CsaError::InvalidArgument { ref name, .. } if name == "val_fraction"),
             "{err:?}"

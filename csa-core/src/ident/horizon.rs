@@ -119,14 +119,15 @@ pub fn plan(corrector: &ActionCorrector, z: &[f64], u: &[f64], map: &CommandMap)
     let z0 = &z[..n];
     let action = |z: &[f64], c: &[f64]| -> Vec<f64> { (map.dynamics_action)(z, c) };
     // The intended trajectory: the controller's command held, through the source model.
+    let a0 = action(z0, u);
     let mut reference: Vec<f64> = Vec::with_capacity(n * h);
-    let mut zs = z0.to_vec();
-    for _ in 0..h {
+    let mut zs = source.predict(z0, &a0);
+    reference.extend_from_slice(&zs);
+    for _ in 1..h {
         zs = source.predict(&zs, &action(&zs, u));
         reference.extend_from_slice(&zs);
     }
     // The chart at (z, u): a ≈ a₀ + K (c − u) + K_z (ẑ − z), over the free action entries.
-    let a0 = action(z0, u);
     let mut k = DMatrix::<f64>::zeros(f, d);
     let mut centre = u.to_vec();
     centre[..d].fill(0.0);
@@ -189,7 +190,12 @@ pub fn plan(corrector: &ActionCorrector, z: &[f64], u: &[f64], map: &CommandMap)
         let mut block = p.view_mut((d * step, d * step), (d, d));
         block += &regularizer;
     }
-    let q = phi.transpose() * gap - block_diagonal(&regularizer, h) * &nominal;
+    let mut q = phi.transpose() * gap;
+    let pull = &regularizer * &u_planned;
+    for step in 0..h {
+        let mut block = q.rows_mut(d * step, d);
+        block -= &pull;
+    }
     let bounded = map.bound.iter().any(|b| b.is_finite());
     let x = if bounded {
         let bound = DVector::from_iterator(d * h, (0..h).flat_map(|_| map.bound.to_vec()));
